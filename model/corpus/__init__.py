@@ -1,0 +1,1 @@
+"""Procedural, license-clean multi-person motion corpus with text (numpy only)."""
