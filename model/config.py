@@ -1,0 +1,55 @@
+"""Network sizes of the FreeMotion denoisers (no torch here: the service reads the config too)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from model.features import FEATURE_DIM
+from model.skeleton import NUM_JOINTS
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    feature_dim: int = FEATURE_DIM  # per-person, per-frame motion features
+    text_dim: int = 384             # all-MiniLM-L6-v2 sentence embedding
+    d_model: int = 128
+    n_blocks: int = 4
+    n_heads: int = 4
+    ff_dim: int = 256
+    dropout: float = 0.1
+    max_frames: int = 200           # 10 s at 20 fps: the longest clip trained and served
+    fps: int = 20
+    hint_joints: int = NUM_JOINTS   # spatial control targets: (x, y, z) of every joint, plus a mask each
+    person_mask_prob: float = 0.1   # masking module: chance to hide a conditioning person in training
+
+    def __post_init__(self):
+        if self.d_model % self.n_heads or self.d_model % 2:
+            raise ValueError("d_model must be even and a multiple of n_heads")
+
+    @classmethod
+    def cpu_default(cls) -> "ModelConfig":
+        """The shipped model (the field defaults). A 2-person, 4-second request is 50 DDIM steps of the
+        generation module for person 1 and 50 of the interaction module (K = 1) for person 2, each a
+        batch of 2 (CFG) x 80 frames. Measured on 1 thread, torch / onnxruntime: generation module
+        3.4 / 2.9 ms, interaction module 13.4 / 11.6 ms a call: 0.7-0.8 s a request on one core, so about
+        half a second on the service's two (compute bound: ~45 GFLOP a request). FF 4x would cost 25%
+        more a request, d = 160 40% more. Generation module: 0.94M parameters.
+        """
+        return cls()
+
+    @classmethod
+    def release(cls) -> "ModelConfig":
+        """The FreeMotion release's size (CLIP ViT-L/14 text, 768-d; 300 frames at 30 fps).
+
+        Its denoiser has 154.6M parameters: input Linear(262->1024), timestep MLP, text Linear(768->1024),
+        8 blocks of [self-attention, second self-attention, FFN], each sublayer behind its own AdaLN
+        projection, and the output head; the CLIP encoder and its 2-layer text transformer are outside it.
+        Here the generation module leaves out the second self-attention it would only run over its own
+        frames (104.2M at this size) and the interaction module's interactive blocks hold it, so the
+        release's 154.6M = generation module + one second self-attention (with its AdaLN) per block.
+        """
+        return cls(text_dim=768, d_model=1024, n_blocks=8, n_heads=8, ff_dim=2048, max_frames=300, fps=30)
+
+    @classmethod
+    def tiny(cls) -> "ModelConfig":
+        """For unit tests: every code path, in milliseconds."""
+        return cls(text_dim=16, d_model=32, n_blocks=2, n_heads=2, ff_dim=64, dropout=0.0, max_frames=40)

@@ -1,0 +1,128 @@
+"""Training losses of the FreeMotion denoisers (torch).
+
+The reconstruction term compares normalised features. The geometric terms take joint positions in
+metres: de-normalise the features (`model.features.denormalize` works on torch tensors) and read them
+with `model.features.features_to_joints`; foot contacts are the de-normalised CONTACTS channels.
+
+Every term is a mean over the entries its masks select, pooled over the batch (0 when nothing is
+selected). `valid` (B, T) marks real frames. `sample_weight` (B,) selects the samples that take the
+geometric terms (`geometric_sample_weight(t)`); None means all of them.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from model.skeleton import BONES, FOOT_JOINTS
+
+# Geometric terms only where x0 is predictable enough to have a shape: t <= 700 of 1000 steps.
+GEOMETRIC_MAX_T = 700
+NEAR = 1.0   # m: the distance map counts joint pairs the prediction puts closer than this
+TOUCH = 0.1  # m: joint affinity pulls together joint pairs closer than this in the ground truth
+
+
+@dataclass(frozen=True)
+class LossWeights:
+    """Reference weights (FreeMotion release), named as the loss functions and interaction()'s keys."""
+
+    reconstruction: float = 1.0
+    velocity: float = 30.0
+    bone_length: float = 10.0
+    foot_contact: float = 30.0
+    distance_map: float = 3.0    # stage 2 only
+    joint_affinity: float = 3.0  # stage 2 only
+
+    def total(self, terms: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Weighted sum of the terms computed, keyed by loss name."""
+        return sum(getattr(self, name) * value for name, value in terms.items())
+
+
+def geometric_sample_weight(t: torch.Tensor) -> torch.Tensor:
+    return (t <= GEOMETRIC_MAX_T).float()
+
+
+def _masked_mean(values, mask):
+    """Mean of `values` over the entries of `mask` (broadcast to values' shape; bool or weights)."""
+    mask = mask.to(values.dtype).expand_as(values)
+    return (values * mask).sum() / mask.sum().clamp_min(1e-8)
+
+
+def _weights(valid, sample_weight):
+    """(B, ...) bool -> float weights: `valid`, times the sample's weight."""
+    weights = valid.float()
+    if sample_weight is None:
+        return weights
+    return weights * sample_weight.float().reshape(-1, *[1] * (valid.dim() - 1))
+
+
+def _steps(joints):
+    """Per-frame displacement p[t+1] - p[t] along the frame axis (dim 1)."""
+    return joints[:, 1:] - joints[:, :-1]
+
+
+def _pairs(valid):
+    """Frame pairs (t, t+1) that are both real."""
+    return valid[:, 1:] & valid[:, :-1]
+
+
+def reconstruction(pred, target, valid):
+    """MSE in normalised feature space over all feature dims of the valid frames."""
+    return _masked_mean((pred - target).square(), valid[..., None])
+
+
+def velocity(pred_joints, target_joints, valid, sample_weight=None):
+    """MSE of the per-frame joint displacements (m per frame), on pairs of valid frames."""
+    error = (_steps(pred_joints) - _steps(target_joints)).square()
+    return _masked_mean(error, _weights(_pairs(valid), sample_weight)[..., None, None])
+
+
+_PARENTS = [parent for parent, _ in BONES]
+_CHILDREN = [child for _, child in BONES]
+
+
+def _bone_lengths(joints):
+    return torch.linalg.vector_norm(joints[..., _CHILDREN, :] - joints[..., _PARENTS, :], dim=-1)
+
+
+def bone_length(pred_joints, target_joints, valid, sample_weight=None):
+    """MSE of the 21 bone lengths."""
+    error = (_bone_lengths(pred_joints) - _bone_lengths(target_joints)).square()
+    return _masked_mean(error, _weights(valid, sample_weight)[..., None])
+
+
+def foot_contact(pred_joints, contacts, valid, sample_weight=None):
+    """Squared displacement of the predicted FOOT_JOINTS, pushed to 0 where the foot is planted.
+
+    contacts (B, T, 4) in FOOT_JOINTS order, contact when > 0.5; frame t's contact describes the step
+    t -> t+1, as in the features. Pass the ground truth's: a fixed target from the first step, where
+    the prediction's own contact channels are noise until learnt (reconstruction then trains them to
+    the ground truth's anyway).
+    """
+    step = _steps(pred_joints[..., FOOT_JOINTS, :]).square()  # (B, T-1, 4, 3)
+    planted = _weights(_pairs(valid), sample_weight)[..., None] * (contacts[:, :-1] > 0.5)
+    return _masked_mean(step, planted[..., None])
+
+
+def _distances(joints, cond_joints):
+    """(B, T, J, 3) target and (B, K, T, J, 3) others -> (B, K, T, J, J) joint-to-joint distances."""
+    shape, joint_count = cond_joints.shape, cond_joints.shape[-2]
+    target = joints[:, None].expand(shape).reshape(-1, joint_count, 3)
+    distances = torch.cdist(target, cond_joints.reshape(-1, joint_count, 3))
+    return distances.reshape(*shape[:3], joint_count, joint_count)
+
+
+def interaction(pred_joints, target_joints, cond_joints, valid, cond_valid, sample_weight=None):
+    """Stage 2 terms between the target and each conditioning person (ground truth), as a dict:
+
+    distance_map: MSE of the target-to-other joint distances, on the pairs the prediction puts
+    within NEAR (where interaction happens); joint_affinity: the predicted distance squared, on the
+    pairs that touch (within TOUCH) in the ground truth.
+    cond_joints (B, K, T, J, 3), cond_valid (B, K, T): frames count where both persons are real.
+    """
+    pred, true = _distances(pred_joints, cond_joints), _distances(target_joints, cond_joints)
+    weights = _weights(valid[:, None] & cond_valid, sample_weight)[..., None, None]
+    return {
+        "distance_map": _masked_mean((pred - true).square(), weights * (pred < NEAR)),
+        "joint_affinity": _masked_mean(pred.square(), weights * (true < TOUCH)),
+    }
