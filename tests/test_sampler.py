@@ -1,0 +1,231 @@
+import math
+
+import numpy as np
+import pytest
+
+from service.sampler import (
+    DDIMSampler, SpatialGuidance, classifier_free_guidance, cosine_alphas_cumprod, joint_positions, sample,
+    separation_loss_and_grad, target_loss_and_grad,
+)
+
+B, T, D = 4, 40, 262
+
+
+def feature_stats():
+    """Normalisation stats shaped like a corpus's: positions with metre-scale spread, pelvis at 0.9 m."""
+    mean, std = np.zeros(D), np.ones(D)
+    mean[:66] = np.tile([0.0, 0.9, 0.0], 22)
+    std[:66] = np.tile([0.8, 0.3, 0.8], 22)
+    return mean, std
+
+
+def smooth_gaussian_denoiser(frames=T, length_scale=6.0):
+    """Exact x0 = E[x0 | x_t] for data x0 ~ N(0, C) in normalised space, C an RBF kernel over frames
+    (independent feature dims): a denoiser that produces smooth motions and knows no targets."""
+    f = np.arange(frames)
+    cov = np.exp(-0.5 * ((f[:, None] - f[None]) / length_scale) ** 2) + 1e-4 * np.eye(frames)
+    evals, evecs = np.linalg.eigh(cov)
+    alphas_cumprod = DDIMSampler().alphas_cumprod
+
+    def denoise(x_t, t):
+        a = alphas_cumprod[t[0]]
+        gain = np.sqrt(a) * evals / (a * evals + 1.0 - a)
+        return np.matmul((evecs * gain) @ evecs.T, x_t).astype(np.float32)
+
+    return denoise
+
+
+def test_cosine_schedule():
+    alphas_cumprod = cosine_alphas_cumprod(1000)
+    assert alphas_cumprod.shape == (1000,)
+    assert np.all(np.diff(alphas_cumprod) < 0)
+    assert alphas_cumprod[0] > 0.9999 and alphas_cumprod[999] < 1e-6
+    # Away from the clipped end the product of the betas telescopes back to the closed form.
+    f = lambda t: math.cos((t / 1000 + 0.008) / 1.008 * math.pi / 2) ** 2
+    for t in (0, 100, 500, 900):
+        assert alphas_cumprod[t] == pytest.approx(f(t + 1) / f(0), rel=1e-9)
+    betas = 1.0 - alphas_cumprod[1:] / alphas_cumprod[:-1]
+    assert betas.max() == pytest.approx(0.999)
+
+
+def test_timesteps_are_evenly_spaced_and_descending():
+    sampler = DDIMSampler()
+    assert list(sampler.set_timesteps(50)) == list(range(980, -1, -20))
+    assert list(sampler.set_timesteps(10)) == list(range(900, -1, -100))
+
+
+def test_ddim_step_matches_direct_formula():
+    sampler = DDIMSampler()
+    sampler.set_timesteps(50)
+    rng = np.random.default_rng(0)
+    x0, x_t = rng.normal(size=(2, B, T, D)).astype(np.float32)
+    ac = cosine_alphas_cumprod(1000)
+    for t, t_prev in ((980, 960), (500, 480), (20, 0)):
+        eps = (x_t - np.sqrt(ac[t]) * x0) / np.sqrt(1 - ac[t])
+        expected = np.sqrt(ac[t_prev]) * x0 + np.sqrt(1 - ac[t_prev]) * eps
+        out = sampler.step(x0, t, x_t)
+        np.testing.assert_allclose(out.prev_sample, expected, rtol=1e-5, atol=1e-5)
+        assert out.prev_sample.dtype == np.float32
+    # The last step goes to alpha_bar = 1: exactly the predicted x0.
+    np.testing.assert_array_equal(sampler.step(x0, 0, x_t).prev_sample, x0)
+
+
+def test_perfect_denoiser_stays_on_the_forward_process_and_ends_at_x0():
+    rng = np.random.default_rng(1)
+    true_x0 = rng.normal(size=(B, T, D)).astype(np.float32)
+    sampler = DDIMSampler()
+    seen = []
+
+    def oracle(x_t, t):
+        seen.append((int(t[0]), x_t))
+        return true_x0
+
+    out = sample(oracle, (B, T, D), np.random.default_rng(2), steps=25, guidance_scale=1.0, sampler=sampler)
+    np.testing.assert_array_equal(out, true_x0)
+    # With the true x0 the implied noise is the same at every step, so each x_t is add_noise(x0, eps, t).
+    eps = sampler.predicted_noise(true_x0, seen[0][0], seen[0][1])
+    for t, x_t in seen:
+        expected = sampler.add_noise(true_x0, eps, np.full(B, t))
+        np.testing.assert_allclose(x_t, expected, atol=2e-4)
+    last = sampler.step(true_x0, seen[-1][0], seen[-1][1]).prev_sample
+    np.testing.assert_allclose(last, true_x0, atol=1e-6)
+
+
+def test_add_noise_uses_each_samples_timestep():
+    sampler = DDIMSampler()
+    x0, noise = np.random.default_rng(3).normal(size=(2, 3, T, D))
+    t = np.array([0, 400, 999])
+    out = sampler.add_noise(x0, noise, t)
+    for i, ti in enumerate(t):
+        a = sampler.alphas_cumprod[ti]
+        np.testing.assert_allclose(out[i], np.sqrt(a) * x0[i] + np.sqrt(1 - a) * noise[i])
+
+
+def test_classifier_free_guidance_formula_and_pairing():
+    rng = np.random.default_rng(4)
+    cond, uncond = rng.normal(size=(2, B, T, D))
+    np.testing.assert_allclose(classifier_free_guidance(cond, uncond), cond + 2.5 * (cond - uncond))
+    np.testing.assert_allclose(classifier_free_guidance(cond, uncond, 1.0), cond)
+    np.testing.assert_allclose(classifier_free_guidance(cond, uncond, 0.0), uncond)
+
+    # A caller returning (cond, uncond) gets the same result as one that combines them itself.
+    denoise = smooth_gaussian_denoiser()
+    pair = lambda x, t: (denoise(x, t), 0.5 * denoise(x, t))
+    combined = lambda x, t: classifier_free_guidance(*pair(x, t), 3.5)
+    a = sample(pair, (B, T, D), np.random.default_rng(5), steps=10, guidance_scale=3.5)
+    b = sample(combined, (B, T, D), np.random.default_rng(5), steps=10, guidance_scale=1.0)
+    np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError):
+        sample(combined, (B, T, D), np.random.default_rng(5), steps=10, guidance_scale=3.5)
+
+
+def test_sampling_is_deterministic_for_a_seed():
+    denoise = smooth_gaussian_denoiser()
+    run = lambda seed: sample(denoise, (B, T, D), np.random.default_rng(seed), steps=10, guidance_scale=1.0)
+    a, b, c = run(7), run(7), run(8)
+    assert a.dtype == np.float32
+    np.testing.assert_array_equal(a, b)
+    assert np.abs(a - c).max() > 0.1
+
+
+def random_targets(rng, mean, std):
+    """Targets for the pelvis, a foot and a wrist at 3 random frames each, drawn from the data spread."""
+    targets, mask = np.zeros((B, T, 22, 3)), np.zeros((B, T, 22), bool)
+    pos_mean, pos_std = mean[:66].reshape(22, 3), std[:66].reshape(22, 3)
+    for b in range(B):
+        for joint in (0, 11, 20):
+            frames = rng.choice(T, 3, replace=False)
+            mask[b, frames, joint] = True
+            targets[b, frames, joint] = pos_mean[joint] + rng.normal(size=(3, 3)) * pos_std[joint]
+    return targets, mask
+
+
+def target_error(x0, mean, std, targets, mask):
+    return np.linalg.norm(joint_positions(x0, mean, std) - targets, axis=-1)[mask].mean()
+
+
+def test_explicit_guidance_reduces_target_error():
+    mean, std = feature_stats()
+    targets, mask = random_targets(np.random.default_rng(9), mean, std)
+    denoise = smooth_gaussian_denoiser()
+    run = lambda guidance: sample(denoise, (B, T, D), np.random.default_rng(10), 50, 1.0, guidance)
+    free = target_error(run(None), mean, std, targets, mask)
+    guided_x0 = run(SpatialGuidance(mean, std, targets, mask))
+    guided = target_error(guided_x0, mean, std, targets, mask)
+    assert free > 0.5
+    assert guided < free / 20
+    # The network's smoothing spreads the correction over neighbouring frames instead of a lone spike:
+    # the frame next to a controlled one moved most of the way too.
+    free_x0 = run(None)
+    b, f, j = np.argwhere(mask[:, 1:-1])[0] + [0, 1, 0]
+    moved = lambda x: joint_positions(x, mean, std)[b, f + 1, j] - joint_positions(free_x0, mean, std)[b, f + 1, j]
+    pulled = joint_positions(guided_x0, mean, std)[b, f, j] - joint_positions(free_x0, mean, std)[b, f, j]
+    assert np.dot(moved(guided_x0), pulled) > 0.5 * np.dot(pulled, pulled)
+
+
+def finite_difference(loss_fn, z, dims, h=1e-6):
+    grads = []
+    for idx in dims:
+        step = np.zeros_like(z)
+        step[idx] = h
+        grads.append((loss_fn(z + step) - loss_fn(z - step)).sum() / (2 * h))
+    return np.array(grads)
+
+
+def test_target_gradient_matches_finite_differences():
+    rng = np.random.default_rng(11)
+    mean, std = feature_stats()
+    targets, mask = random_targets(rng, mean, std)
+    z = rng.normal(size=(B, T, D))
+    loss = lambda z: target_loss_and_grad(joint_positions(z, mean, std), targets, mask)[0]
+    # Chain rule through p = z * std + mean: dL/dz = std * dL/dp on the position dims, zero elsewhere.
+    grad_p = target_loss_and_grad(joint_positions(z, mean, std), targets, mask)[1]
+    grad_z = np.zeros_like(z)
+    grad_z[..., :66] = grad_p.reshape(B, T, 66) * std[:66]
+    b, f, j = np.argwhere(mask)[0]
+    uncontrolled_joint, other_feature = 5, 100
+    dims = [(b, f, 3 * j + k) for k in range(3)] + [(b, f, 3 * uncontrolled_joint), (b, f, other_feature)]
+    np.testing.assert_allclose(finite_difference(loss, z, dims), [grad_z[d] for d in dims], atol=1e-5)
+    assert np.count_nonzero(grad_z) == 3 * mask.sum()
+
+
+def test_separation_gradient_matches_finite_differences():
+    rng = np.random.default_rng(12)
+    mean, std = feature_stats()
+    z = rng.normal(size=(B, T, D)) * 0.1
+    others = joint_positions(z, mean, std)[:, None, :, 0, [0, 2]] + rng.uniform(-0.2, 0.2, size=(B, 2, T, 2))
+    loss = lambda z: separation_loss_and_grad(joint_positions(z, mean, std), others, 0.3)[0]
+    grad_p = separation_loss_and_grad(joint_positions(z, mean, std), others, 0.3)[1]
+    assert np.count_nonzero(grad_p[..., 1:, :]) == 0 and np.count_nonzero(grad_p[..., 0, 1]) == 0
+    dims = [(b, f, k) for b, f in ((0, 3), (1, 17), (3, 39)) for k in (0, 1, 2)]
+    expected = [grad_p[b, f, 0, k] * std[k] for b, f, k in dims]
+    np.testing.assert_allclose(finite_difference(loss, z, dims), expected, atol=1e-5)
+    assert np.abs(expected).max() > 0.1
+
+
+def test_separation_pushes_the_root_away_from_other_persons():
+    mean, std = feature_stats()
+    denoise = smooth_gaussian_denoiser()
+    run = lambda guidance: sample(denoise, (B, T, D), np.random.default_rng(13), 50, 1.0, guidance)
+    root_xz = lambda x: joint_positions(x, mean, std)[:, None, :, 0, [0, 2]]
+    free = run(None)
+    others = root_xz(free) + 0.05  # another person walking 7 cm from where this one would go
+    guided = run(SpatialGuidance(mean, std, other_roots_xz=others, radius=0.3))
+    free_dist = np.linalg.norm(root_xz(free) - others, axis=-1)
+    guided_dist = np.linalg.norm(root_xz(guided) - others, axis=-1)
+    assert free_dist.max() < 0.1
+    assert guided_dist.min() > 0.25 and (guided_dist < 0.3).mean() < 0.1
+
+
+@pytest.mark.parametrize("carry_body", [True, False])
+def test_carry_body_moves_the_whole_body_with_the_pelvis(carry_body):
+    mean, std = feature_stats()
+    x0 = np.random.default_rng(14).normal(size=(B, T, D)).astype(np.float32)
+    before = joint_positions(x0, mean, std)
+    others = before[:, None, :, 0, [0, 2]] + 0.05
+    guidance = SpatialGuidance(mean, std, other_roots_xz=others, carry_body=carry_body)
+    after = joint_positions(guidance(x0, 0.1), mean, std)
+    assert np.abs(after[..., 0, [0, 2]] - before[..., 0, [0, 2]]).max() > 0.1
+    relative = lambda p: p[..., 1:, :] - p[..., :1, :]
+    offsets_kept = np.allclose(relative(after), relative(before), atol=1e-5)
+    assert offsets_kept == carry_body
