@@ -1,0 +1,1 @@
+"""Export of a trained checkpoint to the onnxruntime model bundle the service loads."""

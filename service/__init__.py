@@ -1,0 +1,1 @@
+"""The FreeMotion command line and, later, the torch-free inference service."""

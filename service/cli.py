@@ -1,0 +1,130 @@
+"""The `freemotion` command. Each subcommand imports its implementation only when it runs, so the
+serving process never imports torch or the training code.
+
+A subcommand is a pair: `_add_NAME(subparsers)` declares its arguments and sets `run=_run_NAME`.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+# ---------------------------------------------------------------- corpus
+def _add_corpus(subparsers) -> None:
+    p = subparsers.add_parser("corpus", help="write the procedural training corpus",
+                              description="Write N procedural clips (1-4 people with text) in the InterHuman layout.")
+    p.add_argument("--out", required=True, help="output directory (new or empty)")
+    p.add_argument("--clips", type=int, required=True, help="number of clips")
+    p.add_argument("--seed", type=int, required=True, help="the corpus is a function of this seed")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--fps", type=int, default=20, help="frame rate (default 20)")
+    p.set_defaults(run=_run_corpus)
+
+
+def _run_corpus(args) -> int:
+    from model.corpus.build import build_corpus
+
+    meta = build_corpus(args.out, args.clips, args.seed, workers=args.workers, fps=args.fps)
+    print(f"wrote {meta['clips']} clips ({meta['frames']} frames, persons {meta['counts']['persons']}) "
+          f"to {args.out} in {meta['elapsed_seconds']:.1f} s")
+    return 0
+
+
+# ---------------------------------------------------------------- preview
+def _add_preview(subparsers) -> None:
+    p = subparsers.add_parser("preview", help="render a clip as stick figures (PNG strip or GIF)",
+                              description="Render a clip of any number of people to a PNG strip or an animated GIF.")
+    source = p.add_mutually_exclusive_group(required=True)
+    source.add_argument("--corpus", help="corpus directory (with --id)")
+    source.add_argument("--kind", help="generate a fresh clip of this kind (with --seed)")
+    source.add_argument("--npy", nargs="+", metavar="FILE", help="(T, 262) feature files, one per person")
+    p.add_argument("--id", help="clip id in --corpus")
+    p.add_argument("--seed", type=int, default=0, help="seed for --kind (default 0)")
+    p.add_argument("--text", default="", help="caption for --npy")
+    p.add_argument("--fps", type=int, default=20, help="frame rate for --kind and --npy (default 20)")
+    p.add_argument("--frames", type=int, default=6, help="frames side by side in a PNG (default 6)")
+    p.add_argument("--gif", action="store_true", help="write an animated GIF (also implied by a .gif --out)")
+    p.add_argument("--out", default="preview.png", help="output image (default preview.png)")
+    p.set_defaults(run=_run_preview)
+
+
+def _run_preview(args) -> int:
+    import numpy as np
+
+    from model import preview
+
+    if args.corpus:
+        if not args.id:
+            raise SystemExit("freemotion preview: --corpus needs --id")
+        scene = preview.scene_from_corpus(args.corpus, args.id)
+    elif args.kind:
+        scene = preview.scene_from_generator(args.kind, args.seed, args.fps)
+    else:
+        features = [np.load(path) for path in args.npy]
+        scene = preview.scene_from_features(features, args.text, [""] * len(features), args.fps)
+    path = preview.save_preview(scene, args.out, frames=args.frames, gif=args.gif or None)
+    print(f"wrote {path}")
+    return 0
+
+
+# ---------------------------------------------------------------- train
+def _add_train(subparsers) -> None:
+    p = subparsers.add_parser("train", help="train the denoisers (stage 1, stage 2, spatial control)",
+                              description="Train the generation module (stage 1), the interaction module (stage 2) "
+                                          "and its spatial control (spatial) on a corpus; checkpoints and log.jsonl "
+                                          "go to --out.")
+    p.add_argument("--corpus", required=True, help="corpus directory (InterHuman layout with stats.npz)")
+    p.add_argument("--out", required=True, help="run directory: stage1.pt, stage2.pt, spatial.pt, log.jsonl")
+    p.add_argument("--stage", choices=("1", "2", "spatial", "all"), default="all",
+                   help="stage to train; all runs 1, 2, spatial in turn (default all)")
+    p.add_argument("--steps", type=int, help="optimiser steps per stage (the cosine schedule's length)")
+    p.add_argument("--minutes", type=float, help="wall-clock budget per stage; stops and saves when spent")
+    p.add_argument("--batch", type=int, default=32, help="batch size (default 32)")
+    p.add_argument("--crop", type=int, default=120, help="longest training window in frames (default 120)")
+    p.add_argument("--config", choices=("cpu_default", "tiny"), default="cpu_default",
+                   help="network size (default cpu_default)")
+    p.add_argument("--seed", type=int, default=0, help="seed of initialisation and data order (default 0)")
+    p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    p.add_argument("--val-every", type=int, default=250, help="validation and checkpoint interval (default 250)")
+    p.add_argument("--resume", action="store_true", help="continue from the checkpoints in --out")
+    p.set_defaults(run=_run_train)
+
+
+def _run_train(args) -> int:
+    if args.steps is None and args.minutes is None:
+        raise SystemExit("freemotion train: give --steps or --minutes (per stage)")
+    from model.train import MODEL_CONFIGS, STAGES, TrainConfig, train
+
+    cfg = TrainConfig(steps=args.steps, minutes=args.minutes, batch=args.batch, crop_frames=args.crop,
+                      seed=args.seed, threads=args.threads, val_every=args.val_every)
+    stages = STAGES if args.stage == "all" else (args.stage,)
+    try:
+        results = train(args.corpus, args.out, stages, MODEL_CONFIGS[args.config](), cfg, resume=args.resume)
+    except (FileExistsError, FileNotFoundError) as error:
+        raise SystemExit(f"freemotion train: {error}")
+    except KeyboardInterrupt:
+        return 130  # the stage saved its checkpoint: --resume continues it
+    for stage, val in results.items():
+        print(f"stage {stage}: val loss {val['loss']:.4f}" if val else f"stage {stage}: no validation data")
+    return 0
+
+
+# ---------------------------------------------------------------- entry point
+SUBCOMMANDS = (_add_corpus, _add_preview, _add_train)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="freemotion", description="FreeMotion: number-free text-to-motion.")
+    subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in SUBCOMMANDS:
+        add(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
