@@ -78,7 +78,8 @@ def _add_train(subparsers) -> None:
     p.add_argument("--stage", choices=("1", "2", "spatial", "all"), default="all",
                    help="stage to train; all runs 1, 2, spatial in turn (default all)")
     p.add_argument("--steps", type=int, help="optimiser steps per stage (the cosine schedule's length)")
-    p.add_argument("--minutes", type=float, help="wall-clock budget per stage; stops and saves when spent")
+    p.add_argument("--minutes", type=float, help="wall-clock budget per stage: stops and saves when spent (without --steps the cosine "
+                        "schedule spans it)")
     p.add_argument("--batch", type=int, default=32, help="batch size (default 32)")
     p.add_argument("--crop", type=int, default=120, help="longest training window in frames (default 120)")
     p.add_argument("--config", choices=("cpu_default", "tiny"), default="cpu_default",
@@ -93,6 +94,11 @@ def _add_train(subparsers) -> None:
 def _run_train(args) -> int:
     if args.steps is None and args.minutes is None:
         raise SystemExit("freemotion train: give --steps or --minutes (per stage)")
+    import os
+
+    # Idle OpenMP threads sleep instead of spinning (read when torch loads): next to another torch
+    # process on 2 shared cores, spinning made a step 8x slower. OMP_WAIT_POLICY=ACTIVE overrides.
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     from model.train import MODEL_CONFIGS, STAGES, TrainConfig, train
 
     cfg = TrainConfig(steps=args.steps, minutes=args.minutes, batch=args.batch, crop_frames=args.crop,

@@ -1,0 +1,209 @@
+import itertools
+import json
+from collections import Counter
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from model.corpus.build import build_corpus
+from model.features import (
+    POSITIONS, features_to_joints, features_to_rotations, load_stats, mirror, mirror_text, motion_to_features,
+    normalize,
+)
+from model.network import GenerationModule
+from model.train import (
+    CHECKPOINTS, LOG_FILE, MODEL_CONFIGS, SCHEDULE, Example, ExampleDrawer, Scene, TrainConfig, condition_text,
+    draw_hint_mask, load_checkpoint, load_training_data, make_batch, torch_denoiser, train,
+)
+
+torch.set_num_threads(1)
+TINY = MODEL_CONFIGS["tiny"]()
+# A few steps at a larger learning rate than the real run's, so 30 steps move the tiny model visibly.
+FAST = TrainConfig(steps=30, batch=8, lr=2e-3, warmup_steps=0, log_every=1, val_every=10, val_batches=2,
+                   sample_prompts=2, sample_steps=5, threads=1)
+
+
+@pytest.fixture(scope="module")
+def corpus(tmp_path_factory):
+    root = tmp_path_factory.mktemp("corpus")
+    build_corpus(root, 32, seed=0, workers=1, progress=False)
+    return root
+
+
+@pytest.fixture(scope="module")
+def data(corpus):
+    return load_training_data(corpus, TINY, FAST)
+
+
+def read_log(run_dir):
+    return [json.loads(line) for line in (run_dir / LOG_FILE).read_text().splitlines()]
+
+
+def events(log, event, stage):
+    return [r for r in log if r["event"] == event and r["stage"] == stage]
+
+
+# ---------------------------------------------------------------- pieces
+def mirror_by_kinematics(features):
+    """The definition: mirror the joints and rotations (features.mirror), recompute the features."""
+    local = features_to_rotations(features)
+    rotations = np.concatenate([np.broadcast_to(np.eye(3), (len(local), 1, 3, 3)), local], axis=1)
+    return motion_to_features(*mirror(features_to_joints(features), rotations), 20)
+
+
+def test_feature_mirror_matches_mirroring_the_skeleton(data):
+    checked = 0
+    for scene in data.train[:6]:
+        for z in scene.persons:
+            raw = z * data.std + data.mean
+            expected = normalize(mirror_by_kinematics(raw), data.mean, data.std)
+            np.testing.assert_allclose(data.mirror(z), expected, atol=2e-4)
+            np.testing.assert_allclose(data.mirror(data.mirror(z)), z, atol=2e-4)
+            checked += 1
+    assert checked >= 8
+    assert not np.allclose(data.mirror(z), z, atol=0.1)
+
+
+def test_batches_share_k_and_cover_one_to_three_others(data):
+    scenes = data.train
+    assert max(len(s.persons) for s in scenes) == 4  # the corpus has 4-person groups
+    drawer, rng = ExampleDrawer("2", scenes, FAST), np.random.default_rng(0)
+    seen = Counter()
+    for _ in range(60):
+        batch = drawer.draw_batch(rng, 8)
+        ks = {len(e.others) for e in batch}
+        assert len(ks) == 1
+        seen[ks.pop()] += 1
+        for e in batch:
+            assert e.target not in e.others and len(set(e.others)) == len(e.others)
+            assert max(e.others) < len(scenes[e.scene].persons)
+    assert set(seen) == {1, 2, 3} and seen[1] > seen[3]
+    spatial = ExampleDrawer("spatial", scenes, FAST)
+    batches = [spatial.draw_batch(rng, 8) for _ in range(40)]
+    assert any(len(b[0].others) == 0 for b in batches) and any(len(b[0].others) > 0 for b in batches)
+    hinted = np.mean([e.hinted for b in batches for e in b])
+    mirrored = np.mean([e.mirrored for b in batches for e in b])
+    assert 0.6 < hinted < 0.95 and 0.35 < mirrored < 0.65
+
+
+def test_hint_masks_pick_few_joints_at_some_frames():
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        mask = draw_hint_mask(rng, 30)
+        joints = np.flatnonzero(mask.any(0))
+        assert 1 <= len(joints) <= 3 and mask.any()
+        assert (mask[:, joints] == mask[:, joints[:1]]).all()  # the chosen joints share the keyframes
+
+
+def test_condition_text_is_the_mean_and_a_single_text_gives_its_embedding(data):
+    table = data.texts
+    scene = next(s for s in data.train if len(s.persons) >= 2)
+    both = condition_text(table, scene, 1, 0, scene_as_person=False)
+    np.testing.assert_allclose(both, (table[scene.person_texts[1][0]] + table[scene.scene_texts[0]]) / 2)
+    alone = condition_text(table, scene, 1, 0, scene_as_person=True)
+    np.testing.assert_allclose(alone, table[scene.scene_texts[0]])
+
+
+def test_make_batch_crops_pads_mirrors_noises_and_hints(data):
+    source = next(s for s in data.train if mirror_text(s.person_texts[0][0]) != s.person_texts[0][0])
+    scenes = [Scene([p[:30] for p in source.persons], source.scene_texts, source.person_texts), data.train[2]]
+    examples = [Example(scene=0, target=0, hinted=True, mirrored=True), Example(scene=1, target=0, hinted=True)]
+    cfg, t = replace(FAST, crop_frames=40, text_dropout=0.0, scene_as_person_text=0.0), np.array([3, 900])
+    batch = make_batch(examples, scenes, data, np.random.default_rng(0), cfg, t)
+    assert batch["x0"].shape[1] == 40 and batch["valid"][0].sum() == 30 and batch["valid"][1].all()
+    assert (batch["x0"][0, 30:] == 0).all() and not batch["hint_mask"][0, 30:].any()
+    np.testing.assert_allclose(batch["x0"][0, :30].numpy(), data.mirror(source.persons[0][:30]))
+    texts = [mirror_text(source.person_texts[0][0]), mirror_text(source.scene_texts[0])]
+    np.testing.assert_allclose(batch["text"][0].numpy(), (data.texts[texts[0]] + data.texts[texts[1]]) / 2)
+    # x_t = sqrt(a_t) x0 + sqrt(1 - a_t) noise with each sample's own t: the implied noise is standard.
+    a = torch.from_numpy(SCHEDULE.alphas_cumprod[t]).float()[:, None, None]
+    noise = (batch["x_t"] - a.sqrt() * batch["x0"]) / (1 - a).sqrt()
+    assert all(0.9 < noise[i].std() < 1.1 and abs(noise[i].mean()) < 0.05 for i in range(2))
+    hinted = batch["hint_mask"].repeat_interleave(3, -1)
+    assert (batch["hint"][~hinted] == 0).all()
+    assert torch.equal(batch["hint"][hinted], batch["x0"][..., POSITIONS][hinted])
+
+
+def test_torch_denoiser_returns_conditional_and_unconditional_halves():
+    torch.manual_seed(0)
+    model = GenerationModule(TINY)
+    for p in model.parameters():  # off the zero init, so the text matters
+        p.data.normal_(0, 0.1)
+    model.eval()
+    text, valid = torch.randn(2, TINY.text_dim), torch.ones(2, 12, dtype=torch.bool)
+    x_t, t = np.random.default_rng(0).standard_normal((2, 12, 262)).astype(np.float32), np.array([5, 500])
+    cond, uncond = torch_denoiser(model, text, valid)(x_t, t)
+    with torch.no_grad():
+        expected = model(torch.from_numpy(x_t), torch.from_numpy(t), text, valid).numpy()
+        expected_uncond = model(torch.from_numpy(x_t), torch.from_numpy(t), torch.zeros_like(text), valid).numpy()
+    np.testing.assert_allclose(cond, expected, atol=1e-5)
+    np.testing.assert_allclose(uncond, expected_uncond, atol=1e-5)
+    assert not np.allclose(cond, uncond, atol=1e-3)
+
+
+# ---------------------------------------------------------------- end to end
+def test_three_stages_lower_the_loss_and_write_checkpoints_and_log(corpus, tmp_path):
+    run = tmp_path / "run"
+    train(corpus, run, model_config=TINY, cfg=FAST, progress=False)
+    log = read_log(run)
+    for stage, name in CHECKPOINTS.items():
+        checkpoint = load_checkpoint(run / name)
+        assert checkpoint["step"] == 30 and checkpoint["finished"] and checkpoint["stage"] == stage
+        assert checkpoint["model_config"]["text_dim"] == 384
+        np.testing.assert_array_equal(checkpoint["mean"].numpy(), load_stats(corpus / "stats.npz")[0])
+        assert [r["step"] for r in events(log, "train", stage)] == list(range(1, 31))
+        val = events(log, "val", stage)
+        assert [r["step"] for r in val] == [0, 10, 20, 30]
+        (figures,) = events(log, "sample", stage)
+        assert 0 <= figures["foot_skating"] <= 1 and np.isfinite(figures["bone_length_error"])
+    assert {"distance_map", "joint_affinity"} <= set(events(log, "train", "2")[0])
+    assert "hint_error" in events(log, "sample", "spatial")[0]
+    # Validation batches are fixed (examples, noise, timesteps), so their loss is comparable: it falls.
+    # Stage 2 learns slower (its signal is the interaction terms of a handful of touching pairs).
+    for stage, margin in (("1", 0.9), ("2", 0.97)):
+        val = [r["loss"] for r in events(log, "val", stage)]
+        assert val[-1] < margin * val[0], (stage, val)
+    train_loss = [r["loss"] for r in events(log, "train", "1")]
+    assert np.mean(train_loss[-10:]) < 0.9 * np.mean(train_loss[:10]), train_loss
+    with pytest.raises(FileExistsError):
+        train(corpus, run, stages=("1",), model_config=TINY, cfg=FAST, progress=False)
+
+
+def test_resume_after_a_time_budget_continues_exactly(corpus, tmp_path):
+    """Stop each stage half-way on a time budget, resume it, and get the uninterrupted run's losses
+    and weights (optimiser state, data stream and torch RNG - the masking module - all restored).
+    Records average 3 steps."""
+    cfg = replace(FAST, steps=12, val_every=4, log_every=3)
+    whole, split = tmp_path / "whole", tmp_path / "split"
+    train(corpus, whole, model_config=TINY, cfg=cfg, progress=False)
+    for stage in CHECKPOINTS:
+        # A fake clock, one second a step: a 6-second budget stops the stage after step 6.
+        train(corpus, split, stages=(stage,), model_config=TINY, cfg=replace(cfg, minutes=0.1),
+              clock=itertools.count().__next__, progress=False)
+        assert load_checkpoint(split / CHECKPOINTS[stage])["step"] == 6
+        train(corpus, split, stages=(stage,), model_config=TINY, cfg=cfg, resume=True, progress=False)
+        records = {name: events(read_log(name), "train", stage) for name in (whole, split)}
+        assert [r["step"] for r in records[split]] == [3, 6, 9, 12]
+        for a, b in zip(records[whole], records[split]):
+            assert a.keys() == b.keys()
+            numbers = [k for k in a if k not in ("event", "stage", "elapsed")]
+            np.testing.assert_allclose([b[k] for k in numbers], [a[k] for k in numbers], rtol=1e-5)
+        a, b = load_checkpoint(whole / CHECKPOINTS[stage]), load_checkpoint(split / CHECKPOINTS[stage])
+        assert b["step"] == 12
+        for key in a["model"]:
+            torch.testing.assert_close(a["model"][key], b["model"][key])
+
+
+def test_cli_train_runs_a_stage_and_refuses_an_open_ended_run(corpus, tmp_path):
+    from service.cli import main
+
+    args = ["train", "--corpus", str(corpus), "--out", str(tmp_path), "--config", "tiny", "--batch", "4",
+            "--threads", "1", "--stage", "1"]
+    with pytest.raises(SystemExit):
+        main(args)  # neither --steps nor --minutes
+    assert main(args + ["--steps", "3"]) == 0
+    assert load_checkpoint(tmp_path / CHECKPOINTS["1"])["step"] == 3
+    assert main(args + ["--steps", "5", "--resume"]) == 0
+    assert load_checkpoint(tmp_path / CHECKPOINTS["1"])["step"] == 5
