@@ -115,8 +115,50 @@ def _run_train(args) -> int:
     return 0
 
 
+# ---------------------------------------------------------------- eval
+def _add_eval(subparsers) -> None:
+    p = subparsers.add_parser("eval", help="evaluate a trained run (text-to-motion, spatial control, groups, probes)",
+                              description="Evaluate the checkpoints in --run on the corpus's test split with the "
+                                          "contrastive evaluator; prints markdown tables and writes them as JSON.")
+    p.add_argument("--corpus", required=True, help="corpus directory (InterHuman layout; test and val splits)")
+    p.add_argument("--run", dest="run_dir", metavar="DIR", required=True,
+                   help="run directory: stage1.pt, stage2.pt and (optional) spatial.pt")
+    p.add_argument("--evaluator", required=True, help="evaluator checkpoint (evaluator.pt)")
+    p.add_argument("--seeds", type=int, default=3, help="repeats over sampler seeds (default 3)")
+    p.add_argument("--clips", type=int, default=96, help="clips per text-to-motion test set (default 96)")
+    p.add_argument("--spatial-clips", type=int, default=32, help="clips per spatial-control set (default 32)")
+    p.add_argument("--group-clips", type=int, default=16, help="clips per group size, 3 and 4 persons (default 16)")
+    p.add_argument("--steps", type=int, default=50, help="DDIM steps (default 50)")
+    p.add_argument("--guidance", type=float, default=3.5, help="classifier-free guidance scale (default 3.5)")
+    p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    p.add_argument("--out", help="JSON results (default DIR/eval.json)")
+    p.set_defaults(run=_run_eval)
+
+
+def _run_eval(args) -> int:
+    import json
+    import os
+    from pathlib import Path
+
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as for train
+    from model import evaluate
+
+    try:
+        cfg = evaluate.EvalConfig(seeds=args.seeds, clips=args.clips, spatial_clips=args.spatial_clips,
+                                  group_clips=args.group_clips, steps=args.steps, guidance_scale=args.guidance,
+                                  threads=args.threads)
+        results = evaluate.evaluate(args.corpus, args.run_dir, args.evaluator, cfg)
+    except (FileNotFoundError, ValueError) as error:
+        raise SystemExit(f"freemotion eval: {error}")
+    print(evaluate.format_report(results))
+    out = Path(args.out or Path(args.run_dir) / "eval.json")
+    out.write_text(json.dumps(results, indent=1))
+    print(f"wrote {out}")
+    return 0
+
+
 # ---------------------------------------------------------------- entry point
-SUBCOMMANDS = (_add_corpus, _add_preview, _add_train)
+SUBCOMMANDS = (_add_corpus, _add_preview, _add_train, _add_eval)
 
 
 def build_parser() -> argparse.ArgumentParser:
