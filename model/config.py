@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from model.features import FEATURE_DIM
+from model.features import FEATURE_DIM, MODEL_FPS
 from model.skeleton import NUM_JOINTS
 
 
@@ -17,7 +17,7 @@ class ModelConfig:
     ff_dim: int = 256
     dropout: float = 0.1
     max_frames: int = 200           # 10 s at 20 fps: the longest clip trained and served
-    fps: int = 20
+    fps: int = MODEL_FPS
     hint_joints: int = NUM_JOINTS   # spatial control targets: (x, y, z) of every joint, plus a mask each
     person_mask_prob: float = 0.1   # masking module: chance to hide a conditioning person in training
 

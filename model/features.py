@@ -15,6 +15,8 @@ from model.skeleton import (
     facing_direction, matrix_to_6d, rot_y, sixd_to_matrix, yaw_of_direction,
 )
 
+# Frame rate of the corpus and of the model (cheaper training on 2 CPU cores than 30 fps; see README).
+MODEL_FPS = 20
 FEATURE_DIM = 262
 POSITIONS = slice(0, 66)
 DISPLACEMENTS = slice(66, 132)

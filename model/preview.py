@@ -62,7 +62,7 @@ def scene_from_corpus(corpus_dir, clip_id: str) -> Scene:
                                MODEL_FPS)
 
 
-def scene_from_generator(kind: str, seed: int, fps: int = 20) -> Scene:
+def scene_from_generator(kind: str, seed: int, fps: int = MODEL_FPS) -> Scene:
     """A fresh clip of `kind`, canonicalised and featurised exactly as the corpus writer does."""
     from model.corpus.build import clip_features, find_generator  # the registries: only when asked for
 

@@ -27,7 +27,7 @@ from model.corpus.actions import SINGLE
 from model.corpus.clip import Clip
 from model.corpus.groups import GROUPS
 from model.corpus.interactions import PAIRS
-from model.features import FEATURE_DIM, canonicalize, compute_stats, motion_to_features, save_stats
+from model.features import FEATURE_DIM, MODEL_FPS, canonicalize, compute_stats, motion_to_features, save_stats
 from model.skeleton import JOINT_NAMES, PARENTS
 
 GENERATOR_VERSION = "1"  # bump whenever a generator changes what a seed produces
@@ -104,7 +104,7 @@ def _train_features(out_dir: Path, rows, train_ids: set[str]):
                 yield np.load(out_dir / "motions_processed" / f"person{k}" / f"{clip_id}.npy")
 
 
-def build_corpus(out_dir, clips: int, seed: int, workers: int = 2, fps: int = 20,
+def build_corpus(out_dir, clips: int, seed: int, workers: int = 2, fps: int = MODEL_FPS,
                  progress: bool = True) -> dict:
     """Write `clips` clips for `seed` into the empty or new directory `out_dir`; returns meta.json's dict."""
     start = time.perf_counter()

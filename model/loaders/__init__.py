@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from model.features import MODEL_FPS  # noqa: F401  (the loaders resample to it)
 from model.skeleton import axis_angle_to_matrix, matrix_to_axis_angle
 
-MODEL_FPS = 20  # the corpus and the model run at 20 fps
 # Z-up capture axes to ours (Y up): p' = Z_UP_TO_Y_UP @ p, i.e. (x, y, z) -> (x, z, -y).
 Z_UP_TO_Y_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 
