@@ -32,6 +32,17 @@ def test_training_lowers_the_loss_and_validates(trained):
     assert 0.0 <= history["val"][-1]["top1_all"] <= 1.0
 
 
+def test_the_evaluator_command_trains_and_saves(trained, tmp_path):
+    from service.cli import main
+
+    corpus, _, _ = trained
+    out = tmp_path / "cli_evaluator.pt"
+    assert main(["evaluator", "--corpus", str(corpus), "--out", str(out), "--steps", "3", "--batch", "8",
+                 "--config", "tiny", "--threads", "1"]) == 0
+    clips = [load_clip(corpus, clip_id).features for clip_id in read_split(corpus, "val")[:2]]
+    assert load_evaluator(out).embed_motion(clips).shape == (2, EvaluatorConfig.tiny().embed_dim)
+
+
 def test_sentences_are_cached_next_to_the_corpus(trained):
     corpus, _, _ = trained
     text = load_clip(corpus, read_split(corpus, "train")[0]).scene_texts[0]
