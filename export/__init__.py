@@ -1,1 +1,5 @@
-"""Export of a trained checkpoint to the onnxruntime model bundle the service loads."""
+"""Export of a trained checkpoint to the onnxruntime model bundle the service loads.
+
+bundle.py: the bundle's layout, manifest and verify_bundle (no torch: the service imports it);
+onnx_export.py: `freemotion export` (torch), the checkpoints to ONNX, checked against torch.
+"""

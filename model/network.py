@@ -191,7 +191,9 @@ class HintEncoder(nn.Module):
         """hint (B, T, 3 J) normalised joint positions; hint_mask (B, T, J) bool: joint j controlled."""
         mask = hint_mask.to(hint.dtype)
         # Uncontrolled slots are ignored whatever they hold.
-        x = torch.cat([hint * mask.repeat_interleave(3, -1), mask], -1)
+        # dim 2, not -1: torch's TorchScript ONNX exporter turns a negative repeat_interleave dim positive in
+        # place, which rewrites every other -1 constant of the trace (later concatenations break in onnxruntime).
+        x = torch.cat([hint * mask.repeat_interleave(3, dim=2), mask], -1)
         hinted_frames = hint_mask.any(-1, keepdim=True).to(hint.dtype)
         return self.net(x) * hinted_frames
 

@@ -186,8 +186,43 @@ def _run_evaluator(args) -> int:
     return 0
 
 
+# ---------------------------------------------------------------- export
+def _add_export(subparsers) -> None:
+    p = subparsers.add_parser("export", help="export a trained run to the onnxruntime model bundle",
+                              description="Export the denoisers of --run (stage1.pt; spatial.pt, else stage2.pt) and "
+                                          "the MiniLM text encoder to ONNX, checked against torch, with tokenizer.json "
+                                          "and manifest.json (config, skeleton, statistics, eval figures, sha256 of "
+                                          "every file).")
+    p.add_argument("--run", dest="run_dir", metavar="DIR", required=True,
+                   help="run directory: stage1.pt, stage2.pt and (optional) spatial.pt")
+    p.add_argument("--out", required=True, help="bundle directory (created if missing; its bundle files are replaced)")
+    p.add_argument("--int8-text", choices=("auto", "on", "off"), default="auto",
+                   help="int8 text encoder weights: auto keeps them if their cosine to torch is >= 0.999, else "
+                        "float32 (default); on fails instead; off exports float32")
+    p.add_argument("--eval", metavar="FILE",
+                   help="freemotion eval results of these checkpoints, embedded in the manifest (default DIR/eval.json "
+                        "if it exists)")
+    p.set_defaults(run=_run_export)
+
+
+def _run_export(args) -> int:
+    from pathlib import Path
+
+    from export.onnx_export import ExportError, export_bundle
+
+    eval_path = args.eval
+    if eval_path is None and (Path(args.run_dir) / "eval.json").exists():
+        eval_path = Path(args.run_dir) / "eval.json"
+        print(f"embedding the eval figures of {eval_path}")
+    try:
+        export_bundle(args.run_dir, args.out, int8_text=args.int8_text, eval_path=eval_path)
+    except (ExportError, FileNotFoundError, ValueError) as error:
+        raise SystemExit(f"freemotion export: {error}")
+    return 0
+
+
 # ---------------------------------------------------------------- entry point
-SUBCOMMANDS = (_add_corpus, _add_preview, _add_train, _add_evaluator, _add_eval)
+SUBCOMMANDS = (_add_corpus, _add_preview, _add_train, _add_evaluator, _add_eval, _add_export)
 
 
 def build_parser() -> argparse.ArgumentParser:

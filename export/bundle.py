@@ -1,0 +1,89 @@
+"""The model bundle: a directory of ONNX models, the tokenizer and manifest.json (no torch here: the service
+imports this to check a bundle before it loads it).
+
+    text_encoder.onnx   MiniLM sentence encoder: input_ids, attention_mask (B, L) int64 -> embedding (B, 384)
+    tokenizer.json      its tokenizer, set to truncate at the encoder's max length and pad to the longest text
+    generation.onnx     x_t (B, T, 262) float32, t (B,) int64, text (B, 384) float32, valid (B, T) bool
+                        -> x0 (B, T, 262)
+    interaction.onnx    the same inputs and cond (B, K, T, 262), cond_valid (B, K, T) bool, hint (B, T, 66),
+                        hint_mask (B, T, 22) bool -> x0; K >= 0; an all-false hint_mask is "no hints"
+    manifest.json       everything else the service needs (see export.onnx_export.build_manifest), with the
+                        sha256 and size of each file above and the sha256 of its own content
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+FORMAT_VERSION = 1
+MANIFEST = "manifest.json"
+TEXT_ENCODER = "text_encoder.onnx"
+TOKENIZER = "tokenizer.json"
+GENERATION = "generation.onnx"
+INTERACTION = "interaction.onnx"
+FILES = (TEXT_ENCODER, TOKENIZER, GENERATION, INTERACTION)
+
+
+class BundleError(Exception):
+    """A bundle that must not be served; the message names the offending file."""
+
+
+def file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def file_record(path: Path) -> dict:
+    return {"sha256": file_sha256(path), "size": path.stat().st_size}
+
+
+def content_sha256(manifest: dict) -> str:
+    """sha256 of the manifest's content (canonical JSON, without this hash itself): any changed value is
+    caught, reformatting is not."""
+    content = {key: value for key, value in manifest.items() if key != "content_sha256"}
+    return hashlib.sha256(json.dumps(content, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def write_manifest(bundle_dir, manifest: dict) -> dict:
+    """Add the records of every file of FILES (already written) and the content hash, write manifest.json.
+    Returns the manifest as written."""
+    bundle_dir = Path(bundle_dir)
+    manifest = dict(manifest, format_version=FORMAT_VERSION,
+                    files={name: file_record(bundle_dir / name) for name in FILES})
+    manifest = json.loads(json.dumps(manifest))  # numbers and lists exactly as a reader will parse them
+    manifest["content_sha256"] = content_sha256(manifest)
+    (bundle_dir / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
+    return manifest
+
+
+def verify_bundle(bundle_dir) -> dict:
+    """Check the manifest and the size and sha256 of every file; return the manifest. Raises BundleError
+    naming the first missing, changed or unlisted file."""
+    bundle_dir = Path(bundle_dir)
+    path = bundle_dir / MANIFEST
+    if not path.is_file():
+        raise BundleError(f"{path} is missing: not a model bundle (run freemotion export)")
+    try:
+        manifest = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise BundleError(f"{path} is not valid JSON: {error}") from None
+    if not isinstance(manifest, dict) or manifest.get("content_sha256") != content_sha256(manifest):
+        raise BundleError(f"{path} was changed after export (its content sha256 does not match)")
+    if manifest.get("format_version") != FORMAT_VERSION:
+        raise BundleError(f"{path}: format version {manifest.get('format_version')}, "
+                          f"this code reads {FORMAT_VERSION}")
+    for name in FILES:
+        record, file = manifest["files"].get(name), bundle_dir / name
+        if record is None:
+            raise BundleError(f"{path} does not list {name}")
+        if not file.is_file():
+            raise BundleError(f"{file} is missing")
+        if file.stat().st_size != record["size"]:
+            raise BundleError(f"{file} has {file.stat().st_size} bytes, the manifest says {record['size']}")
+        if file_sha256(file) != record["sha256"]:
+            raise BundleError(f"{file} is corrupt: its sha256 does not match the manifest")
+    return manifest
