@@ -1,0 +1,154 @@
+"""glTF 2.0 binary (GLB) export: a skinned skeleton per person and one animation, via pygltflib.
+
+glTF shares our conventions (metres, Y up, right-handed, +Z forward), so no axis change is needed.
+Per person: 22 joint nodes whose rest translations are the fitted bone offsets (rest rotations are the
+T-pose, identity), a skin over them with inverse bind matrices of that rest pose, and a mesh of one
+octahedron per bone, rigidly skinned to the bone's parent joint so any viewer shows the body. The
+animation drives the pelvis translation and every joint rotation (LINEAR, times = frame / fps).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pygltflib as gl
+
+from model.skeleton import BONES, JOINT_NAMES, NUM_JOINTS, forward_kinematics, matrix_to_axis_angle
+from service.formats.skeleton_fit import CHILDREN, fit_skeleton
+
+PALETTE = ((0.85, 0.33, 0.24), (0.25, 0.5, 0.85), (0.3, 0.7, 0.35), (0.9, 0.7, 0.2),
+           (0.6, 0.35, 0.75), (0.2, 0.7, 0.75), (0.85, 0.45, 0.65), (0.55, 0.55, 0.55))
+RING_AT = 0.25  # where along the bone the octahedron is widest
+RING_RADIUS = (0.12, 0.01, 0.04)  # fraction of the bone length, clipped to [min, max] metres
+_COMPONENTS = {np.dtype(np.float32): gl.FLOAT, np.dtype(np.uint16): gl.UNSIGNED_SHORT,
+               np.dtype(np.uint8): gl.UNSIGNED_BYTE}
+_TYPES = {1: gl.SCALAR, 3: gl.VEC3, 4: gl.VEC4, 16: gl.MAT4}
+
+
+def matrix_to_quaternion(matrix) -> np.ndarray:
+    """(..., 3, 3) -> (..., 4) unit quaternions in glTF order (x, y, z, w)."""
+    rotvec = matrix_to_axis_angle(matrix)
+    angle = np.linalg.norm(rotvec, axis=-1, keepdims=True)
+    axis = rotvec / np.maximum(angle, 1e-12)
+    return np.concatenate([axis * np.sin(angle / 2), np.cos(angle / 2)], -1)
+
+
+def continuous(quaternions) -> np.ndarray:
+    """Flip signs along time (axis 0) so consecutive quaternions lie in one hemisphere: glTF LINEAR
+    interpolates q[t] -> q[t+1] literally, and q, -q are the same rotation."""
+    q = np.array(quaternions)
+    for t in range(1, len(q)):
+        q[t] *= np.where(np.sum(q[t] * q[t - 1], -1, keepdims=True) < 0, -1.0, 1.0)
+    return q
+
+
+class _Binary:
+    """The single GLB buffer: appends arrays as 4-byte aligned buffer views with one accessor each."""
+
+    def __init__(self, gltf: gl.GLTF2):
+        self.gltf, self.chunks, self.size = gltf, [], 0
+
+    def accessor(self, array, target=None, bounds=False) -> int:
+        array = np.ascontiguousarray(array)
+        data = array.tobytes()
+        self.gltf.bufferViews.append(gl.BufferView(buffer=0, byteOffset=self.size, byteLength=len(data),
+                                                   target=target))
+        self.chunks.append(data + b"\0" * (-len(data) % 4))
+        self.size += len(self.chunks[-1])
+        flat = array.reshape(len(array), -1)
+        self.gltf.accessors.append(gl.Accessor(
+            bufferView=len(self.gltf.bufferViews) - 1, componentType=_COMPONENTS[array.dtype],
+            count=len(array), type=_TYPES[flat.shape[1]],
+            min=flat.min(0).tolist() if bounds else None, max=flat.max(0).tolist() if bounds else None))
+        return len(self.gltf.accessors) - 1
+
+    def finish(self) -> None:
+        self.gltf.buffers.append(gl.Buffer(byteLength=self.size))
+        self.gltf.set_binary_blob(b"".join(self.chunks))
+
+
+def bone_octahedra(rest_positions):
+    """Vertices (21*6, 3), triangles (21*8, 3) and the joint skinning each vertex (the bone's parent)."""
+    vertices, triangles, owners = [], [], []
+    low, high = RING_RADIUS[1:]
+    for parent, child in BONES:
+        start, end = rest_positions[parent], rest_positions[child]
+        length = np.linalg.norm(end - start)
+        direction = (end - start) / length
+        side = np.cross(direction, np.eye(3)[np.argmin(np.abs(direction))])
+        side /= np.linalg.norm(side)
+        up = np.cross(direction, side)  # (side, up, direction) is right-handed: the ring turns about it
+        radius = np.clip(RING_RADIUS[0] * length, low, high)
+        ring = [start + RING_AT * (end - start) + radius * (np.cos(a) * side + np.sin(a) * up)
+                for a in np.arange(4) * np.pi / 2]
+        first = len(vertices)
+        vertices += [start, end] + ring
+        for i in range(4):  # counter-clockwise seen from outside
+            a, b = first + 2 + i, first + 2 + (i + 1) % 4
+            triangles += [(a, b, first + 1), (b, a, first)]
+        owners += [parent] * 6
+    return np.array(vertices), np.array(triangles), np.array(owners)
+
+
+def _add_skinned_skeleton(gltf: gl.GLTF2, binary: _Binary, fit, name: str, color) -> int:
+    """Joint nodes in the T-pose (pelvis where it starts), their skin and the bone mesh; returns the
+    pelvis node, whose 22 joints follow it in JOINT_NAMES order."""
+    first = len(gltf.nodes)
+    bind = forward_kinematics(np.broadcast_to(np.eye(3), (NUM_JOINTS, 3, 3)), fit.root[0], fit.offsets)[0]
+    for j in range(NUM_JOINTS):
+        gltf.nodes.append(gl.Node(
+            name=f"{name}:{JOINT_NAMES[j]}", children=[first + c for c in CHILDREN[j]],
+            translation=(bind[0] if j == 0 else fit.offsets[j]).tolist(), rotation=[0.0, 0.0, 0.0, 1.0]))
+    inverse_bind = np.tile(np.eye(4), (NUM_JOINTS, 1, 1))
+    inverse_bind[:, :3, 3] = -bind  # bind rotations are identity
+    gltf.skins.append(gl.Skin(
+        name=name, joints=list(range(first, first + NUM_JOINTS)), skeleton=first,
+        inverseBindMatrices=binary.accessor(np.swapaxes(inverse_bind, 1, 2).reshape(-1, 16).astype(np.float32))))
+    vertices, triangles, owners = bone_octahedra(bind)
+    weights = np.zeros((len(vertices), 4), np.float32)
+    weights[:, 0] = 1.0
+    gltf.materials.append(gl.Material(name=name, doubleSided=True, pbrMetallicRoughness=gl.PbrMetallicRoughness(
+        baseColorFactor=[*color, 1.0], metallicFactor=0.0, roughnessFactor=0.8)))
+    attributes = gl.Attributes(
+        POSITION=binary.accessor(vertices.astype(np.float32), gl.ARRAY_BUFFER, bounds=True),
+        JOINTS_0=binary.accessor(np.pad(owners[:, None], ((0, 0), (0, 3))).astype(np.uint8), gl.ARRAY_BUFFER),
+        WEIGHTS_0=binary.accessor(weights, gl.ARRAY_BUFFER))
+    indices = binary.accessor(triangles.reshape(-1).astype(np.uint16), gl.ELEMENT_ARRAY_BUFFER)
+    gltf.meshes.append(gl.Mesh(name=name, primitives=[
+        gl.Primitive(attributes=attributes, indices=indices, material=len(gltf.materials) - 1)]))
+    # glTF ignores the transform of a skinned mesh's node; it sits at the scene root beside the skeleton.
+    gltf.nodes.append(gl.Node(name=f"{name}:body", mesh=len(gltf.meshes) - 1, skin=len(gltf.skins) - 1))
+    gltf.scenes[0].nodes += [first, len(gltf.nodes) - 1]
+    return first
+
+
+def _add_tracks(animation: gl.Animation, binary: _Binary, fit, pelvis_node: int, times: int) -> None:
+    """The pelvis translation and all 22 joint rotations, sampled at the `times` accessor."""
+    quaternions = continuous(matrix_to_quaternion(fit.rotations))
+    tracks = [(pelvis_node, "translation", fit.root)]
+    tracks += [(pelvis_node + j, "rotation", quaternions[:, j]) for j in range(NUM_JOINTS)]
+    for node, path, values in tracks:
+        animation.samplers.append(gl.AnimationSampler(
+            input=times, output=binary.accessor(values.astype(np.float32)), interpolation="LINEAR"))
+        animation.channels.append(gl.AnimationChannel(
+            sampler=len(animation.samplers) - 1, target=gl.AnimationChannelTarget(node=node, path=path)))
+
+
+def write_glb(persons, fps: float, names=None, rotation_hints=None) -> bytes:
+    """persons: list of (T, 22, 3) joints (metres); names: one per person (default person_1, ...), used
+    as node name prefixes ("person_1:pelvis"); rotation_hints: optional list of (T, 21, 3, 3) predicted
+    local rotations (see fit_skeleton)."""
+    names = list(names or [f"person_{i + 1}" for i in range(len(persons))])
+    hints = list(rotation_hints or [None] * len(persons))
+    gltf = gl.GLTF2(asset=gl.Asset(generator="FreeMotion"), scene=0, scenes=[gl.Scene(name="scene", nodes=[])])
+    binary = _Binary(gltf)
+    animation = gl.Animation(name="motion")
+    times = {}  # one time accessor per clip length
+    for index, (joints, name, hint) in enumerate(zip(persons, names, hints)):
+        fit = fit_skeleton(joints, hint)
+        pelvis_node = _add_skinned_skeleton(gltf, binary, fit, name, PALETTE[index % len(PALETTE)])
+        frames = len(fit.root)
+        if frames not in times:
+            times[frames] = binary.accessor((np.arange(frames) / fps).astype(np.float32), bounds=True)
+        _add_tracks(animation, binary, fit, pelvis_node, times[frames])
+    gltf.animations.append(animation)
+    binary.finish()
+    return b"".join(gltf.save_to_bytes())

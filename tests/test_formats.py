@@ -1,0 +1,267 @@
+"""GLB and BVH export on real corpus motion, read back by independent readers (pygltflib, bvhio)."""
+import io
+import zipfile
+
+import numpy as np
+import pygltflib as gl
+import pytest
+
+from model.corpus.build import clip_features, find_generator
+from model.features import MODEL_FPS, features_to_joints, features_to_rotations
+from model.skeleton import (
+    BONES, JOINT_NAMES, NUM_JOINTS, PARENTS, STANDARD_OFFSETS, axis_angle_to_matrix, bone_lengths,
+    rot_x, rot_y, rot_z,
+)
+from service.formats.bvh import matrix_to_euler_zyx, write_bvh, write_bvh_zip
+from service.formats.glb import matrix_to_quaternion, write_glb
+from service.formats.skeleton_fit import CHILDREN, best_rotation, fit_skeleton, swing
+
+TOLERANCE = 0.02  # metres: the issue's bar for every exported format
+FRAMES = 4 * MODEL_FPS  # the service's default 4 s
+
+
+def corpus_persons(kind: str, seed: int = 3):
+    """[(joints (T, 22, 3), local rotations (T, 21, 3, 3))] of one generated scene, canonical frame."""
+    features = clip_features(find_generator(kind)(np.random.default_rng(seed), MODEL_FPS))
+    return [(features_to_joints(f)[:FRAMES].astype(np.float64), features_to_rotations(f)[:FRAMES])
+            for f in features]
+
+
+def wobble_bones(joints, rng, relative=0.0075):
+    """Joints whose every bone length varies by `relative` (std) from frame to frame, like network
+    output (0.75 %: 3 mm on a thigh); directions are kept and the tree is rebuilt from the pelvis.
+    The fit error is this mismatch summed along nearly straight chains: at 1 % the ankles reach ~1.9 cm."""
+    noisy = joints.copy()
+    for parent, child in BONES:
+        bone = joints[:, child] - joints[:, parent]
+        noisy[:, child] = noisy[:, parent] + bone * (1.0 + rng.normal(scale=relative, size=(len(bone), 1)))
+    return noisy
+
+
+@pytest.fixture(scope="module")
+def walk():
+    return corpus_persons("walk")[0]
+
+
+@pytest.fixture(scope="module")
+def handshake():
+    return corpus_persons("shake_hands")
+
+
+@pytest.fixture(scope="module")
+def noisy_handshake(handshake):
+    rng = np.random.default_rng(7)
+    return [wobble_bones(joints, rng) for joints, _ in handshake]
+
+
+def joint_errors(a, b):
+    return np.linalg.norm(np.asarray(a) - np.asarray(b), axis=-1)
+
+
+# ---------------------------------------------------------------- skeleton fit
+def test_rotation_helpers():
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
+    turned = np.einsum("tij,tj->ti", swing(a, b), a)
+    np.testing.assert_allclose(turned / np.linalg.norm(turned, axis=-1, keepdims=True),
+                               b / np.linalg.norm(b, axis=-1, keepdims=True), atol=1e-9)
+    flipped = swing(a[:1], -a[:1])[0]  # opposite directions: a half turn, still a rotation
+    np.testing.assert_allclose(flipped @ a[0], -a[0], atol=1e-9)
+    np.testing.assert_allclose(np.linalg.det(flipped), 1.0, atol=1e-9)
+    rest = rng.normal(size=(3, 3))
+    truth = axis_angle_to_matrix(rng.normal(size=(20, 3)))
+    np.testing.assert_allclose(best_rotation(rest, np.einsum("tij,kj->tki", truth, rest)), truth, atol=1e-9)
+
+
+@pytest.mark.parametrize("use_hint", [True, False])
+def test_fit_is_exact_on_a_rigid_skeleton(walk, use_hint):
+    joints, hint = walk
+    fit = fit_skeleton(joints, hint if use_hint else None)
+    assert fit.rotations.shape == (FRAMES, NUM_JOINTS, 3, 3)
+    assert joint_errors(fit.joints(), joints).max() < 1e-5
+    # Offsets: the standard rest directions at the person's bone lengths.
+    np.testing.assert_allclose(np.linalg.norm(fit.offsets[1:], axis=-1), bone_lengths(joints).mean(0), atol=1e-9)
+    unit = lambda v: v / np.linalg.norm(v, axis=-1, keepdims=True)  # noqa: E731
+    np.testing.assert_allclose(unit(fit.offsets[1:]), unit(STANDARD_OFFSETS[1:]), atol=1e-12)
+    leaves = [j for j in range(NUM_JOINTS) if not CHILDREN[j]]
+    if use_hint:  # the corpus rotations are recovered, twists and leaves included
+        np.testing.assert_allclose(fit.rotations[:, 1:], hint, atol=1e-4)
+    else:
+        np.testing.assert_allclose(fit.rotations[:, leaves], np.broadcast_to(np.eye(3), (FRAMES, len(leaves), 3, 3)),
+                                   atol=1e-12)
+
+
+def test_fit_on_wobbling_bone_lengths(handshake, noisy_handshake):
+    for (_, hint), joints in zip(handshake, noisy_handshake):
+        fit = fit_skeleton(joints, hint)
+        error = joint_errors(fit.joints(), joints)
+        assert error.max() < TOLERANCE and error.mean() < 0.005
+        # Single-child joints aim their bone exactly: the child's residual lies along the fitted bone.
+        positions = fit.joints()
+        for j in range(NUM_JOINTS):
+            if len(CHILDREN[j]) == 1:
+                c = CHILDREN[j][0]
+                bone = positions[:, c] - positions[:, j]
+                aim = joints[:, c] - positions[:, j]
+                sine = np.linalg.norm(np.cross(bone, aim), axis=-1) / (np.linalg.norm(bone, axis=-1)
+                                                                       * np.linalg.norm(aim, axis=-1))
+                assert sine.max() < 1e-9, JOINT_NAMES[j]
+        # Errors grow along a chain by no more than each bone's length mismatch (triangle inequality):
+        # nothing is lost beyond what fixed bone lengths make unavoidable.
+        mismatch = np.abs(bone_lengths(joints) - np.linalg.norm(fit.offsets[1:], axis=-1))
+        for b, (parent, child) in enumerate(BONES):
+            if len(CHILDREN[parent]) == 1:
+                assert np.all(error[:, child] <= error[:, parent] + mismatch[:, b] + 1e-9), JOINT_NAMES[child]
+
+
+# ---------------------------------------------------------------- GLB
+def quaternion_to_matrix(q):
+    x, y, z, w = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def test_quaternions_and_euler_angles_round_trip():
+    rng = np.random.default_rng(1)
+    matrices = axis_angle_to_matrix(rng.normal(scale=1.5, size=(100, 3)))
+    quaternions = matrix_to_quaternion(matrices)
+    np.testing.assert_allclose([quaternion_to_matrix(q) for q in quaternions], matrices, atol=1e-9)
+    locked = rot_z(0.3) @ rot_y(np.pi / 2) @ rot_x(-0.2)  # gimbal lock still gives the same matrix
+    for m in [*matrices, locked]:
+        z, y, x = matrix_to_euler_zyx(m)
+        np.testing.assert_allclose(rot_z(z) @ rot_y(y) @ rot_x(x), m, atol=1e-9)
+
+
+class GlbReader:
+    """Decodes a GLB with pygltflib and evaluates its node hierarchy at animation frames."""
+
+    DTYPES = {gl.FLOAT: np.float32, gl.UNSIGNED_SHORT: np.uint16, gl.UNSIGNED_BYTE: np.uint8}
+    WIDTHS = {gl.SCALAR: 1, gl.VEC3: 3, gl.VEC4: 4, gl.MAT4: 16}
+
+    def __init__(self, data: bytes):
+        self.gltf = gl.GLTF2.load_from_bytes(data)
+        self.blob = self.gltf.binary_blob()
+        self.parent = {c: n for n, node in enumerate(self.gltf.nodes) for c in node.children}
+        self.tracks = {}
+        for animation in self.gltf.animations:
+            for channel in animation.channels:
+                sampler = animation.samplers[channel.sampler]
+                assert sampler.interpolation == "LINEAR"
+                self.tracks[channel.target.node, channel.target.path] = (
+                    self.array(sampler.input), self.array(sampler.output))
+
+    def array(self, index):
+        accessor = self.gltf.accessors[index]
+        view = self.gltf.bufferViews[accessor.bufferView]
+        dtype, width = np.dtype(self.DTYPES[accessor.componentType]), self.WIDTHS[accessor.type]
+        start = (view.byteOffset or 0) + (accessor.byteOffset or 0)
+        values = np.frombuffer(self.blob, dtype, accessor.count * width, start)
+        return values.reshape(accessor.count, width).astype(np.float64).squeeze(-1 if width == 1 else ())
+
+    def local(self, node_index, frame=None):
+        node = self.gltf.nodes[node_index]
+        translation, rotation = np.array(node.translation or [0, 0, 0]), np.array(node.rotation or [0, 0, 0, 1])
+        if frame is not None:
+            for path in ("translation", "rotation"):
+                if (node_index, path) in self.tracks:
+                    value = self.tracks[node_index, path][1][frame]
+                    translation, rotation = (value, rotation) if path == "translation" else (translation, value)
+        matrix = np.eye(4)
+        matrix[:3, :3], matrix[:3, 3] = quaternion_to_matrix(rotation / np.linalg.norm(rotation)), translation
+        return matrix
+
+    def world(self, node_index, frame=None):
+        matrix = self.local(node_index, frame)
+        while node_index in self.parent:
+            node_index = self.parent[node_index]
+            matrix = self.local(node_index, frame) @ matrix
+        return matrix
+
+
+def test_glb_reproduces_the_joints(handshake, noisy_handshake):
+    data = write_glb(noisy_handshake, MODEL_FPS, rotation_hints=[h for _, h in handshake])
+    assert data[:4] == b"glTF"
+    reader = GlbReader(data)
+    gltf = reader.gltf
+    assert len(gltf.skins) == len(gltf.meshes) == 2 and len(gltf.animations) == 1
+    for person, (skin, joints) in enumerate(zip(gltf.skins, noisy_handshake)):
+        assert [gltf.nodes[n].name.split(":")[-1] for n in skin.joints] == list(JOINT_NAMES)
+        for j, node in enumerate(skin.joints):  # the joint hierarchy is ours
+            assert reader.parent.get(node) == (skin.joints[PARENTS[j]] if j else None)
+        times, _ = reader.tracks[skin.joints[0], "translation"]
+        np.testing.assert_allclose(times, np.arange(FRAMES) / MODEL_FPS, atol=1e-6)
+        rebuilt = np.array([[reader.world(n, f)[:3, 3] for n in skin.joints] for f in range(FRAMES)])
+        error = joint_errors(rebuilt, joints)
+        assert error.max() < TOLERANCE and error.mean() < 0.005, (error.max(), error.mean())
+
+        # Skin: the bind pose of the inverse bind matrices is the nodes' rest pose.
+        inverse_bind = reader.array(skin.inverseBindMatrices).reshape(-1, 4, 4).transpose(0, 2, 1)
+        rest = np.array([reader.world(n) for n in skin.joints])
+        np.testing.assert_allclose(inverse_bind @ rest, np.broadcast_to(np.eye(4), rest.shape), atol=1e-5)
+        # Mesh: linear blend skinning puts each bone's octahedron tips on its two joints every frame.
+        mesh_node = next(n for n in gltf.nodes if n.skin == person)
+        primitive = gltf.meshes[mesh_node.mesh].primitives[0]
+        vertices = reader.array(primitive.attributes.POSITION)
+        owners = reader.array(primitive.attributes.JOINTS_0)[:, 0].astype(int)
+        np.testing.assert_array_equal(reader.array(primitive.attributes.WEIGHTS_0)[:, 0], 1.0)
+        triangles = reader.array(primitive.indices).astype(int).reshape(-1, 3)
+        assert triangles.max() < len(vertices) and len(triangles) >= 8 * len(BONES)
+        for f in (0, FRAMES // 2, FRAMES - 1):
+            skinning = np.array([reader.world(n, f) for n in skin.joints]) @ inverse_bind
+            skinned = np.einsum("vij,vj->vi", skinning[owners], np.c_[vertices, np.ones(len(vertices))])[:, :3]
+            for b, (parent, child) in enumerate(BONES):
+                tips = skinned[6 * b: 6 * b + 2]
+                assert owners[6 * b] == parent
+                assert joint_errors(tips, joints[f, [parent, child]]).max() < TOLERANCE
+
+
+def test_glb_is_deterministic_and_sized(handshake):
+    persons = [j for j, _ in handshake]
+    first, again = write_glb(persons, MODEL_FPS), write_glb(persons, MODEL_FPS)
+    assert first == again and len(first) < 200_000
+    assert write_glb(persons[:1], MODEL_FPS, names=["alice"]) != first
+    assert GlbReader(write_glb(persons[:1], MODEL_FPS, names=["alice"])).gltf.nodes[0].name == "alice:pelvis"
+
+
+# ---------------------------------------------------------------- BVH
+def bvhio_world_positions(text: str, path) -> np.ndarray:
+    """(F, 22, 3) metres: bvhio's own forward kinematics of the file."""
+    bvhio = pytest.importorskip("bvhio")
+    path.write_text(text)
+    hierarchy = bvhio.readAsHierarchy(str(path))
+    frames = []
+    for frame in range(len(hierarchy.Keyframes)):
+        hierarchy.loadPose(frame)
+        world = {joint.Name: np.array(joint.PositionWorld) for joint, _, _ in hierarchy.layout()}
+        frames.append([world[name] for name in JOINT_NAMES])
+    return np.array(frames) / 100.0  # the files are in centimetres
+
+
+def test_bvh_reproduces_the_joints(walk, tmp_path):
+    joints, hint = walk
+    rng = np.random.default_rng(11)
+    noisy = wobble_bones(joints, rng)
+    text = write_bvh(noisy, MODEL_FPS, hint)
+    header = text.split("MOTION")[0]
+    assert header.count("CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation") == 1
+    assert header.count("CHANNELS 3 Zrotation Yrotation Xrotation") == NUM_JOINTS - 1
+    assert header.count("End Site") == sum(not c for c in CHILDREN)
+    assert f"Frames: {FRAMES}\nFrame Time: 0.0500000\n" in text
+    world = bvhio_world_positions(text, tmp_path / "walk.bvh")
+    assert world.shape == (FRAMES, NUM_JOINTS, 3)
+    error = joint_errors(world, noisy)
+    assert error.max() < TOLERANCE and error.mean() < 0.005, (error.max(), error.mean())
+    exact = joint_errors(bvhio_world_positions(write_bvh(joints, MODEL_FPS), tmp_path / "exact.bvh"), joints)
+    assert exact.max() < 1e-4  # a rigid skeleton comes back to float32 and print precision
+
+
+def test_bvh_zip_holds_one_file_per_person(noisy_handshake, tmp_path):
+    data = write_bvh_zip(noisy_handshake, MODEL_FPS)
+    assert data == write_bvh_zip(noisy_handshake, MODEL_FPS)  # byte-identical for identical motion
+    with zipfile.ZipFile(io.BytesIO(data)) as archive:
+        assert archive.namelist() == ["person_1.bvh", "person_2.bvh"]
+        texts = [archive.read(name).decode() for name in archive.namelist()]
+    for k, (text, joints) in enumerate(zip(texts, noisy_handshake)):
+        error = joint_errors(bvhio_world_positions(text, tmp_path / f"p{k}.bvh"), joints)
+        assert error.max() < TOLERANCE
