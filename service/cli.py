@@ -221,8 +221,94 @@ def _run_export(args) -> int:
     return 0
 
 
+# ---------------------------------------------------------------- serve
+def _add_serve(subparsers) -> None:
+    p = subparsers.add_parser("serve", help="serve the REST API (POST /v1/motions, /docs)",
+                              description="Serve the model bundle over HTTP (settings from FREEMOTION_* variables; "
+                                          "FREEMOTION_BUNDLE picks the bundle, default the committed bundle/).")
+    p.add_argument("--host", help="interface to listen on (default FREEMOTION_HOST or 127.0.0.1)")
+    p.add_argument("--port", type=int, help="port (default FREEMOTION_PORT or 8000)")
+    p.set_defaults(run=_run_serve)
+
+
+def _run_serve(args) -> int:
+    import logging
+
+    import uvicorn
+
+    from service.app import create_app
+    from service.settings import Settings
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    settings = Settings()
+    uvicorn.run(create_app(settings), host=args.host or settings.host, port=args.port or settings.port)
+    return 0
+
+
+# ---------------------------------------------------------------- generate
+FORMAT_OF_SUFFIX = {".json": "json", ".glb": "glb", ".bvh": "bvh", ".zip": "bvh"}
+
+
+def _add_generate(subparsers) -> None:
+    p = subparsers.add_parser("generate", help="generate a motion in-process (no server) into a file",
+                              description="Run the service's engine in this process: text and a person count in, "
+                                          "a JSON, GLB or BVH file out (BVH of 2+ persons: a zip, one file each).")
+    p.add_argument("text", help="the scene or interaction description")
+    p.add_argument("--persons", type=int, default=1, help="number of persons (default 1)")
+    p.add_argument("--person-text", action="append", dest="person_texts", metavar="TEXT",
+                   help="one individual description per person, in order (repeat it persons times)")
+    p.add_argument("--duration", type=float, default=4.0, help="seconds (default 4)")
+    p.add_argument("--seed", type=int, help="seed (drawn and printed when absent)")
+    p.add_argument("--steps", type=int, help="sampler steps (default: the model's)")
+    p.add_argument("--guidance", type=float, help="classifier-free guidance scale (default: the model's)")
+    p.add_argument("--out", required=True, help="output file: .json, .glb, .bvh (one person) or .zip (BVH per person)")
+    p.set_defaults(run=_run_generate)
+
+
+def _run_generate(args) -> int:
+    from pathlib import Path
+
+    from pydantic import ValidationError
+
+    from export.bundle import BundleError
+    from service.app import validation_fields
+    from service.engine import Engine, encode
+    from service.schemas import MotionRequest
+    from service.settings import Settings
+
+    out = Path(args.out)
+    fmt = FORMAT_OF_SUFFIX.get(out.suffix.lower())
+    if fmt is None:
+        raise SystemExit(f"freemotion generate: --out must end in one of {', '.join(FORMAT_OF_SUFFIX)}")
+    if fmt == "bvh" and (out.suffix.lower() == ".zip") != (args.persons > 1):
+        raise SystemExit("freemotion generate: BVH is one .bvh file for one person, a .zip for more")
+    fields = {key: value for key in ("text", "persons", "person_texts", "duration", "seed", "steps", "guidance")
+              if (value := getattr(args, key)) is not None}
+    def refuse(errors):
+        rules = "; ".join(f"{f['field']}: {f['rule']}" for f in validation_fields(errors))
+        raise SystemExit(f"freemotion generate: {rules}")
+
+    try:
+        request = MotionRequest(**fields, format=fmt)
+    except ValidationError as error:
+        refuse(error.errors())
+    settings = Settings()
+    try:
+        engine = Engine(settings.bundle, threads=settings.threads, separation=settings.separation)
+    except BundleError as error:
+        raise SystemExit(f"freemotion generate: {error}")
+    if errors := engine.limits(settings.max_persons, settings.max_steps).check(request):
+        refuse(errors)
+    motion = engine.generate(request)
+    out.write_bytes(encode(motion, fmt, engine.manifest)[0])
+    print(f"wrote {out}: {len(motion.joints)} persons, {motion.frames} frames at {motion.fps} fps, seed {motion.seed}, "
+          f"{motion.timing['total_ms'] / 1000:.2f} s")
+    return 0
+
+
 # ---------------------------------------------------------------- entry point
-SUBCOMMANDS = (_add_corpus, _add_preview, _add_train, _add_evaluator, _add_eval, _add_export)
+SUBCOMMANDS = (_add_corpus, _add_preview, _add_train, _add_evaluator, _add_eval, _add_export, _add_serve,
+               _add_generate)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,261 @@
+"""The REST service: `create_app(settings)` builds a FastAPI app whose lifespan loads the engine.
+
+    POST /v1/motions       text, person count and joint targets in; JSON, GLB or BVH motion out
+    GET  /v1/capabilities  model, fps, limits, skeleton, defaults, formats
+    GET  /healthz          liveness;  GET /readyz: 503 until the bundle is loaded
+    GET  /metrics          Prometheus: requests, latency, errors by status code
+    GET  /docs             OpenAPI
+
+Errors: every bad input is a 4xx whose message names the field and the rule (422 for a request that
+breaks the contract, 400 for a body that is not JSON, 413 for one over max_body_bytes); an internal
+failure is a 500 carrying the request id that the log line of its traceback also carries. Each app has
+its own metrics registry and keeps its engine in app.state, set by the lifespan: no module-level state.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import time
+import uuid
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse, Response
+from prometheus_client import CONTENT_TYPE_LATEST, CollectorRegistry, Counter, Histogram, generate_latest
+from starlette.exceptions import HTTPException
+
+from export.bundle import BundleError
+from service.engine import MEDIA_TYPES, Engine, encode
+from service.schemas import (
+    DEFAULT_DURATION, FORMATS, MAX_GUIDANCE, MAX_TARGETS, MAX_TEXT_CHARS, MIN_DURATION, MotionRequest, MotionResponse,
+)
+from service.settings import Settings
+
+log = logging.getLogger("freemotion.service")
+REQUEST_ID_HEADER = "X-Request-ID"
+LATENCY_BUCKETS = (0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0)
+
+
+class Metrics:
+    def __init__(self, registry: CollectorRegistry):
+        self.requests = Counter("freemotion_requests", "HTTP requests", ["method", "route", "code"],
+                                registry=registry)
+        self.latency = Histogram("freemotion_request_seconds", "HTTP request latency", ["route"],
+                                 buckets=LATENCY_BUCKETS, registry=registry)
+        self.errors = Counter("freemotion_errors", "HTTP error responses by status code", ["code"],
+                              registry=registry)
+
+    def record(self, method: str, route: str, code: int, seconds: float) -> None:
+        self.requests.labels(method, route, str(code)).inc()
+        self.latency.labels(route).observe(seconds)
+        if code >= 400:
+            self.errors.labels(str(code)).inc()
+
+
+def error_body(status: int, message: str, request_id: str, fields: list | None = None) -> bytes:
+    body = {"error": {"code": status, "message": message, "request_id": request_id}}
+    if fields is not None:
+        body["error"]["fields"] = fields
+    return json.dumps(body).encode()
+
+
+class RequestGuard:
+    """ASGI middleware around every request: gives it an id (X-Request-ID), refuses a body over the
+    limit with 413 before anything parses it, and records the metrics (a 500 too: on an exception it
+    records 500 and re-raises it to the error handler)."""
+
+    def __init__(self, app, max_body_bytes: int, metrics: Metrics):
+        self.app, self.max_body_bytes, self.metrics = app, max_body_bytes, metrics
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        start, status = time.perf_counter(), 500
+        request_id = uuid.uuid4().hex[:16]
+        scope.setdefault("state", {})["request_id"] = request_id
+
+        async def send_with_id(message):
+            nonlocal status
+            if message["type"] == "http.response.start":
+                status = message["status"]
+                message["headers"] = [*message.get("headers", []), (b"x-request-id", request_id.encode())]
+            await send(message)
+
+        try:
+            body = await self.read_body(receive)
+            if body is None:
+                await self.refuse_too_large(send_with_id, request_id)
+            else:
+                await self.app(scope, self.replay(body, receive), send_with_id)
+        finally:
+            route = scope.get("route")
+            self.metrics.record(scope["method"], route.path if route else "unmatched", status,
+                                time.perf_counter() - start)
+
+    async def read_body(self, receive) -> bytes | None:
+        """The whole body, or None once it passes max_body_bytes (a Content-Length can lie, so count)."""
+        chunks, size = [], 0
+        while True:
+            message = await receive()
+            if message["type"] == "http.disconnect":
+                break
+            chunk = message.get("body", b"")
+            size += len(chunk)
+            if size > self.max_body_bytes:
+                return None
+            chunks.append(chunk)
+            if not message.get("more_body"):
+                break
+        return b"".join(chunks)
+
+    @staticmethod
+    def replay(body: bytes, receive):
+        sent = False
+
+        async def receive_body():
+            nonlocal sent
+            if sent:
+                return await receive()  # the app waits for the disconnect after its response
+            sent = True
+            return {"type": "http.request", "body": body, "more_body": False}
+
+        return receive_body
+
+    async def refuse_too_large(self, send, request_id: str) -> None:
+        body = error_body(413, f"body: the request body is larger than {self.max_body_bytes} bytes "
+                          "(this server's max_body_bytes)", request_id)
+        await send({"type": "http.response.start", "status": 413,
+                    "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+        await send({"type": "http.response.body", "body": body})
+
+
+def field_name(loc) -> str:
+    """("body", "targets", 0, "position") -> "targets[0].position"."""
+    name = ""
+    for part in loc[1:] if loc and loc[0] == "body" else loc:
+        name += f"[{part}]" if isinstance(part, int) else (f".{part}" if name else str(part))
+    return name or "body"
+
+
+def validation_fields(errors) -> list[dict]:
+    return [{"field": field_name(e["loc"]), "rule": e["msg"].removeprefix("Value error, "), "type": e["type"]}
+            for e in errors]
+
+
+def install_error_handlers(app: FastAPI) -> None:
+    def request_id(request: Request) -> str:
+        return request.state.request_id
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid_request(request: Request, error: RequestValidationError):
+        fields, status = validation_fields(error.errors()), 422
+        if any(f["type"] == "json_invalid" for f in fields):
+            status, fields = 400, [{"field": "body", "rule": "the body must be valid JSON (" + f["rule"] + ")",
+                                    "type": "json_invalid"} for f in fields if f["type"] == "json_invalid"]
+        elif "json" not in request.headers.get("content-type", ""):  # FastAPI then does not parse the body
+            status, fields = 415, [{"field": "body", "rule": "send the request as JSON (Content-Type: "
+                                    "application/json)", "type": "unsupported_media_type"}]
+        message = "; ".join(f"{f['field']}: {f['rule']}" for f in fields)
+        return Response(error_body(status, message, request_id(request), fields), status,
+                        media_type="application/json")
+
+    @app.exception_handler(HTTPException)
+    async def http_error(request: Request, error: HTTPException):
+        return Response(error_body(error.status_code, str(error.detail), request_id(request)), error.status_code,
+                        media_type="application/json", headers=error.headers)
+
+    @app.exception_handler(Exception)
+    async def internal_error(request: Request, error: Exception):
+        # Runs outside RequestGuard (Starlette's outermost middleware), so the id header is set here.
+        rid = request.scope.get("state", {}).get("request_id", "none")
+        log.error("request %s failed: %r", rid, error, exc_info=error)
+        return Response(error_body(500, f"internal error (request id {rid})", rid), 500,
+                        media_type="application/json", headers={REQUEST_ID_HEADER: rid})
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or Settings()
+    registry = CollectorRegistry()
+    metrics = Metrics(registry)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        try:
+            engine = Engine(settings.bundle, threads=settings.threads, separation=settings.separation)
+        except BundleError as error:
+            log.error("refusing to start: %s", error)
+            raise
+        app.state.engine = engine
+        app.state.limits = engine.limits(settings.max_persons, settings.max_steps)
+        log.info("serving %s (%d fps, up to %d persons)", settings.bundle, engine.fps, settings.max_persons)
+        yield
+        app.state.engine = None
+
+    app = FastAPI(title="FreeMotion", version="0.1.0", lifespan=lifespan,
+                  description="Number-free text-to-motion: text, a person count and joint targets in; "
+                              "motion of every person out as JSON joints, GLB or BVH.")
+    app.state.engine = None
+    app.add_middleware(RequestGuard, max_body_bytes=settings.max_body_bytes, metrics=metrics)
+    install_error_handlers(app)
+
+    def engine_of(request: Request) -> Engine:
+        engine = request.app.state.engine
+        if engine is None:
+            raise HTTPException(503, "the model bundle is not loaded yet")
+        return engine
+
+    @app.post("/v1/motions", response_model=MotionResponse, responses={
+        200: {"content": {MEDIA_TYPES["glb"]: {}, MEDIA_TYPES["bvh"]: {}, MEDIA_TYPES["zip"]: {}},
+              "description": "JSON (the schema below), a GLB file, a BVH file or a zip of one BVH per person"},
+        413: {"description": "body over max_body_bytes"}, 422: {"description": "names the field and rule"}})
+    def create_motion(body: MotionRequest, request: Request):
+        engine = engine_of(request)
+        errors = request.app.state.limits.check(body)
+        if errors:
+            raise RequestValidationError(errors)
+        fmt = body.format
+        if "format" not in body.model_fields_set and MEDIA_TYPES["glb"] in request.headers.get("accept", ""):
+            fmt = "glb"
+        motion = engine.generate(body)
+        data, media_type, filename = encode(motion, fmt, engine.manifest)
+        log.info("motion %s: %d persons, %d frames, %s, %.0f ms", motion.id, len(motion.joints), motion.frames,
+                 fmt, motion.timing["total_ms"])
+        headers = {} if fmt == "json" else {"Content-Disposition": f'attachment; filename="{filename}"'}
+        return Response(data, media_type=media_type, headers=headers)
+
+    @app.get("/v1/capabilities")
+    def capabilities(request: Request):
+        engine, limits = engine_of(request), request.app.state.limits
+        manifest = engine.manifest
+        return {
+            "model": {"name": "freemotion", "bundle_sha256": manifest["content_sha256"],
+                      "interaction_spatial_control": engine.hinted, "eval": manifest.get("eval")},
+            "fps": engine.fps,
+            "limits": {"max_persons": limits.max_persons, "min_duration": MIN_DURATION,
+                       "max_duration": limits.max_duration, "max_targets": MAX_TARGETS,
+                       "max_text_chars": MAX_TEXT_CHARS, "max_steps": limits.max_steps, "max_guidance": MAX_GUIDANCE,
+                       "max_body_bytes": settings.max_body_bytes},
+            "joint_names": manifest["skeleton"]["joint_names"],
+            "parents": manifest["skeleton"]["parents"],
+            "defaults": {"persons": 1, "duration": DEFAULT_DURATION, "steps": engine.default_steps,
+                         "guidance": engine.default_guidance, "format": "json", "separation": engine.separation},
+            "formats": list(FORMATS),
+            "coordinates": "metres, Y up, right-handed; person 0 starts at the origin facing +Z (their left is +X)",
+        }
+
+    @app.get("/healthz")
+    def healthz():
+        return {"status": "ok"}
+
+    @app.get("/readyz")
+    def readyz(request: Request):
+        if request.app.state.engine is None:
+            return JSONResponse({"status": "loading"}, 503)
+        return {"status": "ready"}
+
+    @app.get("/metrics")
+    def prometheus_metrics():
+        return Response(generate_latest(registry), media_type=CONTENT_TYPE_LATEST)
+
+    return app

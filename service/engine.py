@@ -1,0 +1,215 @@
+"""The inference engine: a verified model bundle in onnxruntime, driven by the numpy sampler.
+
+A request becomes one sampling task per person, in order: person 0 from the generation module, person k
+from the interaction module conditioned on the finished persons 0..k-1 (their normalised x0, any number
+of them). Every model call runs the conditional and the unconditional (zero text) half of classifier-free
+guidance as one batch of 2. Explicit guidance (service/sampler.py SpatialGuidance) pulls the person
+toward their targets and, for k >= 1, keeps their pelvis apart from the earlier persons' pelvises.
+
+Deterministic: person k draws its noise from default_rng([seed, k]) and nothing else is random, so the
+same request and seed give the same motion; a missing seed is drawn and returned.
+No torch anywhere on this path (tests/test_service.py imports it with torch made unimportable).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import secrets
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+from tokenizers import Tokenizer
+
+from export.bundle import GENERATION, INTERACTION, TEXT_ENCODER, TOKENIZER, BundleError, verify_bundle
+from model.features import POSITIONS, denormalize, features_to_joints, features_to_rotations, normalize
+from model.skeleton import JOINT_NAMES, NUM_JOINTS
+from service.formats.bvh import write_bvh, write_bvh_zip
+from service.formats.glb import write_glb
+from service.sampler import DDIMSampler, SpatialGuidance, sample
+from service.schemas import MAX_SEED, Limits, MotionRequest, clip_frames, target_frame
+
+OUTPUT_DECIMALS = 5  # joints are returned to 0.01 mm: every format encodes these same numbers
+
+
+@dataclass
+class Motion:
+    """What the engine made of a request; service/app.py and the CLI encode it."""
+
+    id: str
+    seed: int
+    fps: int
+    texts: list[str]                 # per person, the individual text (the scene text where none was given)
+    joints: list[np.ndarray]         # per person (frames, 22, 3) float64 metres
+    rotations: list[np.ndarray]      # per person (frames, 21, 3, 3) predicted local rotations: GLB/BVH twists
+    targets: list[dict]              # the request's targets with joint_name, resolved_frame and error (m)
+    timing: dict
+
+    @property
+    def frames(self) -> int:
+        return len(self.joints[0])
+
+
+def onnx_session(path: Path, threads: int) -> ort.InferenceSession:
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = threads
+    options.inter_op_num_threads = 1
+    try:
+        return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    except Exception as error:  # onnxruntime's own exception classes derive from Exception only
+        raise BundleError(f"{path} does not load in onnxruntime: {error}") from None
+
+
+class Engine:
+    def __init__(self, bundle_dir, threads: int = 2, separation: bool = True):
+        bundle_dir = Path(bundle_dir)
+        self.manifest = verify_bundle(bundle_dir)  # raises BundleError naming the bad file
+        self.separation = separation
+        config = self.manifest["model_config"]
+        self.fps = int(self.manifest["fps"])
+        self.max_frames = int(config["max_frames"])
+        self.feature_dim = int(config["feature_dim"])
+        self.mean = np.asarray(self.manifest["normalization"]["mean"], dtype=np.float32)
+        self.std = np.asarray(self.manifest["normalization"]["std"], dtype=np.float32)
+        sampler = self.manifest["sampler"]
+        self.default_steps, self.default_guidance = int(sampler["steps"]), float(sampler["guidance_scale"])
+        self.schedule = DDIMSampler(int(sampler["num_train_steps"]))
+        # The interaction module trained with hints (spatial.pt) also takes the targets as input.
+        self.hinted = bool(self.manifest["denoisers"]["interaction"]["spatial_control"])
+        self.tokenizer = Tokenizer.from_file(str(bundle_dir / TOKENIZER))
+        self.text_encoder = onnx_session(bundle_dir / TEXT_ENCODER, threads)
+        self.generation = onnx_session(bundle_dir / GENERATION, threads)
+        self.interaction = onnx_session(bundle_dir / INTERACTION, threads)
+
+    def limits(self, max_persons: int, max_steps: int) -> Limits:
+        return Limits(fps=self.fps, max_frames=self.max_frames, max_persons=max_persons, max_steps=max_steps)
+
+    # ------------------------------------------------------------ the steps of a request
+    def embed(self, texts: list[str]) -> np.ndarray:
+        """(N, 384) sentence embeddings, one padded batch."""
+        encodings = self.tokenizer.encode_batch(texts)
+        ids = np.array([e.ids for e in encodings], dtype=np.int64)
+        mask = np.array([e.attention_mask for e in encodings], dtype=np.int64)
+        return self.text_encoder.run(None, {"input_ids": ids, "attention_mask": mask})[0]
+
+    def conditioning(self, request: MotionRequest) -> tuple[list[str], list[np.ndarray]]:
+        """Per person, their text and (enc(person text) + enc(scene text)) / 2 (the manifest's rule)."""
+        texts = request.person_texts or [request.text] * request.persons
+        unique = list(dict.fromkeys([request.text, *texts]))
+        vectors = dict(zip(unique, self.embed(unique)))
+        return texts, [(vectors[t] + vectors[request.text]) / 2 for t in texts]
+
+    def person_targets(self, request: MotionRequest, frames: int) -> list[tuple[np.ndarray, np.ndarray] | None]:
+        """Per person, (positions (1, T, 22, 3), mask (1, T, 22)) of their targets, or None."""
+        out = [None] * request.persons
+        for target in request.targets:
+            if out[target.person] is None:
+                out[target.person] = (np.zeros((1, frames, NUM_JOINTS, 3), np.float32),
+                                      np.zeros((1, frames, NUM_JOINTS), bool))
+            positions, mask = out[target.person]
+            frame = target_frame(target, self.fps, frames)
+            positions[0, frame, target.joint_index] = target.position
+            mask[0, frame, target.joint_index] = True
+        return out
+
+    def denoiser(self, text: np.ndarray, frames: int, others: list[np.ndarray], targets):
+        """The sampler's denoise_fn for one person: the generation module for the first, the interaction
+        module given `others` (normalised (T, 262) each) after; (cond, uncond) from one batch of 2."""
+        feeds = {"text": np.stack([text, np.zeros_like(text)]).astype(np.float32),
+                 "valid": np.ones((2, frames), bool)}
+        session = self.generation
+        if others:
+            session = self.interaction
+            cond = np.stack(others)[None].astype(np.float32)
+            hint = np.zeros((1, frames, 3 * NUM_JOINTS), np.float32)
+            hint_mask = np.zeros((1, frames, NUM_JOINTS), bool)  # all false: no hints
+            if targets is not None and self.hinted:
+                positions, hint_mask = targets
+                hint = normalize(positions.reshape(1, frames, -1), self.mean[POSITIONS], self.std[POSITIONS])
+                hint = (hint * np.repeat(hint_mask, 3, -1)).astype(np.float32)
+            feeds.update(cond=np.concatenate([cond, cond]), cond_valid=np.ones((2, len(others), frames), bool),
+                         hint=np.concatenate([hint, hint]), hint_mask=np.concatenate([hint_mask, hint_mask]))
+
+        def denoise(x_t: np.ndarray, t: np.ndarray):
+            x0 = session.run(None, {"x_t": np.concatenate([x_t, x_t]), "t": np.concatenate([t, t]), **feeds})[0]
+            return x0[:1], x0[1:]
+
+        return denoise
+
+    def guidance(self, targets, others_joints: list[np.ndarray]) -> SpatialGuidance | None:
+        """Explicit guidance toward the targets and, on by default, apart from the earlier persons' roots.
+        Where the request places this person's pelvis the target wins: no separation on those frames."""
+        other_roots = None
+        if self.separation and others_joints:
+            other_roots = np.stack([j[:, 0, [0, 2]] for j in others_joints])[None]  # (1, P, T, 2)
+        if targets is None and other_roots is None:
+            return None
+        positions, mask = targets if targets is not None else (None, None)
+        separated_frames = None if mask is None else ~mask[:, :, 0]
+        return SpatialGuidance(self.mean, self.std, positions, mask, other_roots_xz=other_roots,
+                               frame_mask=separated_frames)
+
+    def generate(self, request: MotionRequest) -> Motion:
+        start = time.perf_counter()
+        seed = request.seed if request.seed is not None else secrets.randbelow(MAX_SEED + 1)
+        frames = clip_frames(request.duration, self.fps)
+        steps = request.steps or self.default_steps
+        guidance_scale = request.guidance if request.guidance is not None else self.default_guidance
+        texts, vectors = self.conditioning(request)
+        text_ms = 1000 * (time.perf_counter() - start)
+        targets = self.person_targets(request, frames)
+        normalised, joints, rotations, persons_ms = [], [], [], []
+        for k in range(request.persons):
+            person_start = time.perf_counter()
+            z = sample(self.denoiser(vectors[k], frames, normalised, targets[k]),
+                       (1, frames, self.feature_dim), np.random.default_rng([seed, k]), steps=steps,
+                       guidance_scale=guidance_scale, spatial_guidance=self.guidance(targets[k], joints),
+                       sampler=self.schedule)[0]
+            features = denormalize(z, self.mean, self.std).astype(np.float64)
+            normalised.append(z)
+            joints.append(np.round(features_to_joints(features), OUTPUT_DECIMALS))
+            rotations.append(features_to_rotations(features))
+            persons_ms.append(1000 * (time.perf_counter() - person_start))
+        results = []
+        for target in request.targets:
+            frame = target_frame(target, self.fps, frames)
+            error = np.linalg.norm(joints[target.person][frame, target.joint_index] - target.position)
+            results.append({**target.model_dump(), "joint_name": JOINT_NAMES[target.joint_index],
+                            "resolved_frame": frame, "error": round(float(error), OUTPUT_DECIMALS)})
+        timing = {"text_ms": round(text_ms, 1), "persons_ms": [round(ms, 1) for ms in persons_ms],
+                  "total_ms": round(1000 * (time.perf_counter() - start), 1)}
+        return Motion(self.motion_id(request, seed), seed, self.fps, texts, joints, rotations, results, timing)
+
+    def motion_id(self, request: MotionRequest, seed: int) -> str:
+        """Names the motion, not the call: the model, the request (its format aside) and the seed."""
+        key = json.dumps([self.manifest["content_sha256"], request.model_dump(exclude={"format", "seed"}), seed],
+                         sort_keys=True)
+        return hashlib.sha256(key.encode()).hexdigest()[:16]
+
+
+# ---------------------------------------------------------------- the output formats
+MEDIA_TYPES = {"json": "application/json", "glb": "model/gltf-binary", "bvh": "text/plain", "zip": "application/zip"}
+
+
+def motion_json(motion: Motion, manifest: dict) -> dict:
+    skeleton = manifest["skeleton"]
+    return {"id": motion.id, "fps": motion.fps, "frames": motion.frames, "joint_names": skeleton["joint_names"],
+            "parents": skeleton["parents"], "seed": motion.seed,
+            "persons": [{"text": text, "joints": joints.tolist()} for text, joints in zip(motion.texts, motion.joints)],
+            "targets": motion.targets, "timing": motion.timing}
+
+
+def encode(motion: Motion, fmt: str, manifest: dict) -> tuple[bytes, str, str]:
+    """(bytes, media type, file name) of the motion in one of the request formats."""
+    if fmt == "json":
+        body = json.dumps(motion_json(motion, manifest), separators=(",", ":")).encode()
+        return body, MEDIA_TYPES["json"], f"{motion.id}.json"
+    if fmt == "glb":
+        data = write_glb(motion.joints, motion.fps, rotation_hints=motion.rotations)
+        return data, MEDIA_TYPES["glb"], f"{motion.id}.glb"
+    if len(motion.joints) == 1:
+        return (write_bvh(motion.joints[0], motion.fps, motion.rotations[0]).encode(), MEDIA_TYPES["bvh"],
+                f"{motion.id}.bvh")
+    return write_bvh_zip(motion.joints, motion.fps, motion.rotations), MEDIA_TYPES["zip"], f"{motion.id}.zip"
