@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from model.features import MODEL_FPS  # numpy only: keeps the CLI torch-free
+
 
 # ---------------------------------------------------------------- corpus
 def _add_corpus(subparsers) -> None:
@@ -17,7 +19,7 @@ def _add_corpus(subparsers) -> None:
     p.add_argument("--clips", type=int, required=True, help="number of clips")
     p.add_argument("--seed", type=int, required=True, help="the corpus is a function of this seed")
     p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
-    p.add_argument("--fps", type=int, default=20, help="frame rate (default 20)")
+    p.add_argument("--fps", type=int, default=MODEL_FPS, help=f"frame rate (default {MODEL_FPS})")
     p.set_defaults(run=_run_corpus)
 
 
@@ -41,7 +43,7 @@ def _add_preview(subparsers) -> None:
     p.add_argument("--id", help="clip id in --corpus")
     p.add_argument("--seed", type=int, default=0, help="seed for --kind (default 0)")
     p.add_argument("--text", default="", help="caption for --npy")
-    p.add_argument("--fps", type=int, default=20, help="frame rate for --kind and --npy (default 20)")
+    p.add_argument("--fps", type=int, default=MODEL_FPS, help=f"frame rate for --kind and --npy (default {MODEL_FPS})")
     p.add_argument("--frames", type=int, default=6, help="frames side by side in a PNG (default 6)")
     p.add_argument("--gif", action="store_true", help="write an animated GIF (also implied by a .gif --out)")
     p.add_argument("--out", default="preview.png", help="output image (default preview.png)")
