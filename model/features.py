@@ -103,9 +103,32 @@ def canonicalize(persons, floor: float | None = None):
     first = np.asarray(persons[0][0], dtype=np.float64)
     if floor is None:
         floor = min(float(np.min(np.asarray(j)[..., 1])) for j, _ in persons) - FOOT_CLEARANCE
-    offset = np.array([first[0, 0, 0], floor, first[0, 0, 2]])
-    transform = Transform(yaw=-float(yaw_of_direction(facing_direction(first[0]))), offset=offset)
+    transform = first_frame_transform(first[0], floor)
     return [transform.apply(j, r) for j, r in persons], transform
+
+
+def first_frame_transform(pose, floor: float = 0.0) -> Transform:
+    """The map that puts this (22, 3) pose's pelvis above the origin, facing +Z, the floor at y = 0."""
+    pose = np.asarray(pose, dtype=np.float64)
+    return Transform(yaw=-float(yaw_of_direction(facing_direction(pose))),
+                     offset=np.array([pose[0, 0], floor, pose[0, 2]]))
+
+
+def recanonicalize_features(persons: list[np.ndarray]) -> list[np.ndarray]:
+    """Raw (T, 262) features of a scene's persons, turned into the canonical frame of their own first
+    frame (person 1's), the floor kept: for windows cut from the middle of a canonical clip, so that
+    every training window begins as a request's motion does. Positions move, displacements turn;
+    local rotations and contacts do not depend on the frame."""
+    transform = first_frame_transform(features_to_joints(persons[0][0]))
+    turn = rot_y(transform.yaw).T
+    out = []
+    for features in persons:
+        features = np.array(features, dtype=np.float64)
+        frames = len(features)
+        features[:, POSITIONS] = transform.points(features_to_joints(features)).reshape(frames, -1)
+        features[:, DISPLACEMENTS] = (features[:, DISPLACEMENTS].reshape(frames, NUM_JOINTS, 3) @ turn).reshape(frames, -1)
+        out.append(features.astype(np.float32))
+    return out
 
 
 # ---------------------------------------------------------------- mirroring

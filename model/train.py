@@ -18,7 +18,9 @@ Files in the run directory:
         spatial stage)
 
 Augmentation: the mirror image (FeatureMirror, texts through mirror_text) half of the time, and a
-random window of at most crop_frames frames of longer clips; a batch is padded to its longest window.
+random window of at most crop_frames frames of longer clips, turned into its own first frame's
+canonical frame (person 1 at the origin facing +Z, as every generated motion begins); a batch is
+padded to its longest window.
 
 Conditioning text: (enc(individual text) + enc(scene text)) / 2, so a single text t at inference gives
 exactly enc(t); with probability `scene_as_person_text` the scene text stands in for the individual
@@ -43,7 +45,7 @@ from model.config import ModelConfig
 from model.evaluator import sentence_embeddings
 from model.features import (
     CONTACTS, DISPLACEMENTS, FEATURE_DIM, POSITIONS, ROTATIONS, denormalize, features_to_joints, load_stats,
-    mirror_text, normalize,
+    mirror_text, normalize, recanonicalize_features,
 )
 from model.loaders.interhuman import iter_interhuman
 from model.metrics import foot_skating_ratio, spatial_control_errors
@@ -284,15 +286,17 @@ def make_batch(examples: list[Example], scenes: list[Scene], data: TrainingData,
     text = np.zeros((batch, data.texts.vectors.shape[1]), dtype=np.float32)
     for i, (example, (start, length)) in enumerate(zip(examples, crops)):
         scene = scenes[example.scene]
-
-        def motion(person):
-            window = scene.persons[person][start:start + length]
-            return data.mirror(window) if example.mirrored else window
-
-        x0[i, :length] = motion(example.target)
+        windows = {person: scene.persons[person][start:start + length]
+                   for person in dict.fromkeys([0, example.target, *example.others])}
+        if start > 0:  # a window from the middle of the clip: into its own first frame's canonical frame
+            raw = recanonicalize_features([denormalize(w, data.mean, data.std) for w in windows.values()])
+            windows = {person: normalize(w, data.mean, data.std) for person, w in zip(windows, raw)}
+        if example.mirrored:
+            windows = {person: data.mirror(w) for person, w in windows.items()}
+        x0[i, :length] = windows[example.target]
         valid[i, :length] = True
         for k, other in enumerate(example.others):
-            cond[i, k, :length] = motion(other)
+            cond[i, k, :length] = windows[other]
             cond_valid[i, k, :length] = True
         if example.hinted:
             hint_mask[i, :length] = draw_hint_mask(rng, length)

@@ -4,7 +4,7 @@ import pytest
 from model.features import (
     CONTACTS, DISPLACEMENTS, FEATURE_DIM, FOOT_CLEARANCE, STD_FLOOR, canonicalize, compute_stats,
     denormalize, features_to_joints, features_to_rotations, foot_contacts, load_stats, mirror,
-    mirror_text, motion_to_features, normalize, save_stats,
+    mirror_text, motion_to_features, normalize, recanonicalize_features, save_stats,
 )
 from model.skeleton import (
     FOOT_JOINTS, JOINT_INDEX, axis_angle_to_matrix, facing_direction, forward_kinematics, rest_offsets,
@@ -118,6 +118,22 @@ def test_canonicalize_known_floor_and_transform_reuse():
     np.testing.assert_allclose(ca[..., 1], ja[..., 1], atol=1e-12)  # heights untouched
     transform = canonicalize([(ja, ra), (jb, rb)], floor=0.0)[1]
     np.testing.assert_allclose(transform.points(jb[:, 0]), cb[:, 0], atol=1e-12)  # pelvis trajectory
+
+
+def test_recanonicalize_features_equals_recomputing_a_window_in_its_own_frame():
+    """A window from the middle of a scene, turned in feature space, is the scene canonicalised at the
+    window's first frame (floor kept) with its features computed afresh."""
+    rng = np.random.default_rng(6)
+    (ja, ra, _), (jb, rb, _) = two_people(rng)
+    window = slice(5, 12)
+    features = [motion_to_features(j, r, 20)[window] for j, r in ((ja, ra), (jb, rb))]
+    turned = recanonicalize_features(features)
+    expected = canonicalize([(ja[window], ra[window]), (jb[window], rb[window])], floor=0.0)[0]
+    for got, (joints, rotations), original in zip(turned, expected, features):
+        np.testing.assert_allclose(got[:-1], motion_to_features(joints, rotations, 20)[:-1], atol=1e-5)
+        np.testing.assert_array_equal(got[:, 132:], original[:, 132:])  # rotations, contacts untouched
+    np.testing.assert_allclose(features_to_joints(turned[0])[0, 0, [0, 2]], 0.0, atol=1e-5)
+    np.testing.assert_allclose(facing_direction(features_to_joints(turned[0])[0]), [0, 0, 1], atol=1e-5)
 
 
 def test_mirror_matches_forward_kinematics_and_is_an_involution():

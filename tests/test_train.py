@@ -13,6 +13,7 @@ from model.features import (
     normalize,
 )
 from model.network import GenerationModule
+from model.skeleton import JOINT_INDEX
 from model.train import (
     CHECKPOINTS, LOG_FILE, MODEL_CONFIGS, SCHEDULE, Example, ExampleDrawer, Scene, TrainConfig, condition_text,
     draw_hint_mask, load_checkpoint, load_training_data, make_batch, torch_denoiser, train,
@@ -124,6 +125,26 @@ def test_make_batch_crops_pads_mirrors_noises_and_hints(data):
     hinted = batch["hint_mask"].repeat_interleave(3, -1)
     assert (batch["hint"][~hinted] == 0).all()
     assert torch.equal(batch["hint"][hinted], batch["x0"][..., POSITIONS][hinted])
+
+
+def test_windows_from_the_middle_of_a_clip_begin_canonical(data):
+    """Every training window starts as a generated motion does: person 1 at the origin facing +Z, the
+    other persons moved with them (their distances kept)."""
+    index = max(range(len(data.train)), key=lambda i: len(data.train[i].persons) * 1000 + len(data.train[i].persons[0]))
+    scene = data.train[index]
+    cfg = replace(FAST, crop_frames=len(scene.persons[0]) // 2)
+    examples = [Example(scene=index, target=1, others=(0,)) for _ in range(8)]
+    batch = make_batch(examples, data.train, data, np.random.default_rng(1), cfg)
+    joints = features_to_joints(batch["cond"][:, 0].numpy() * data.std + data.mean)
+    np.testing.assert_allclose(joints[:, 0, 0, [0, 2]], 0.0, atol=1e-4)
+    hips = joints[:, 0, JOINT_INDEX["left_hip"]] - joints[:, 0, JOINT_INDEX["right_hip"]]
+    assert (hips[:, 0] > 0).all() and np.abs(hips[:, 2]).max() < 0.05  # left hip on +X: facing +Z
+    target = features_to_joints(batch["x0"].numpy() * data.std + data.mean)
+    apart = np.linalg.norm(target[:, :, 0] - joints[:, :, 0], axis=-1)  # (8, window) pelvis distances
+    first, second = (features_to_joints(p * data.std + data.mean)[:, 0] for p in scene.persons[:2])
+    whole_clip = np.linalg.norm(second - first, axis=-1)
+    windows = np.lib.stride_tricks.sliding_window_view(whole_clip, apart.shape[1])
+    assert all(np.abs(windows - row).max(axis=1).min() < 1e-4 for row in apart)  # some window of the clip
 
 
 def test_torch_denoiser_returns_conditional_and_unconditional_halves():
