@@ -114,21 +114,23 @@ def first_frame_transform(pose, floor: float = 0.0) -> Transform:
                      offset=np.array([pose[0, 0], floor, pose[0, 2]]))
 
 
+def transform_features(features, transform: Transform) -> np.ndarray:
+    """Raw (T, 262) features in another frame: positions move, displacements turn; local rotations
+    and contacts do not depend on the frame."""
+    features = np.array(features, dtype=np.float64)
+    frames = len(features)
+    features[:, POSITIONS] = transform.points(features_to_joints(features)).reshape(frames, -1)
+    steps = features[:, DISPLACEMENTS].reshape(frames, NUM_JOINTS, 3)
+    features[:, DISPLACEMENTS] = (steps @ rot_y(transform.yaw).T).reshape(frames, -1)
+    return features.astype(np.float32)
+
+
 def recanonicalize_features(persons: list[np.ndarray]) -> list[np.ndarray]:
     """Raw (T, 262) features of a scene's persons, turned into the canonical frame of their own first
     frame (person 1's), the floor kept: for windows cut from the middle of a canonical clip, so that
-    every training window begins as a request's motion does. Positions move, displacements turn;
-    local rotations and contacts do not depend on the frame."""
+    every training window begins as a request's motion does."""
     transform = first_frame_transform(features_to_joints(persons[0][0]))
-    turn = rot_y(transform.yaw).T
-    out = []
-    for features in persons:
-        features = np.array(features, dtype=np.float64)
-        frames = len(features)
-        features[:, POSITIONS] = transform.points(features_to_joints(features)).reshape(frames, -1)
-        features[:, DISPLACEMENTS] = (features[:, DISPLACEMENTS].reshape(frames, NUM_JOINTS, 3) @ turn).reshape(frames, -1)
-        out.append(features.astype(np.float32))
-    return out
+    return [transform_features(features, transform) for features in persons]
 
 
 # ---------------------------------------------------------------- mirroring

@@ -62,6 +62,16 @@ def scene_from_corpus(corpus_dir, clip_id: str) -> Scene:
                                MODEL_FPS)
 
 
+def scene_from_motion(path, scene_text: str = "") -> Scene:
+    """A JSON motion as POST /v1/motions or `freemotion generate` writes it."""
+    import json
+
+    motion = json.loads(Path(path).read_text())
+    texts = [person["text"] for person in motion["persons"]]
+    return Scene([np.asarray(person["joints"], dtype=np.float64) for person in motion["persons"]],
+                 scene_text or " / ".join(dict.fromkeys(texts)), texts, int(motion["fps"]))
+
+
 def scene_from_generator(kind: str, seed: int, fps: int = MODEL_FPS) -> Scene:
     """A fresh clip of `kind`, canonicalised and featurised exactly as the corpus writer does."""
     from model.corpus.build import clip_features, find_generator  # the registries: only when asked for

@@ -40,9 +40,10 @@ def _add_preview(subparsers) -> None:
     source.add_argument("--corpus", help="corpus directory (with --id)")
     source.add_argument("--kind", help="generate a fresh clip of this kind (with --seed)")
     source.add_argument("--npy", nargs="+", metavar="FILE", help="(T, 262) feature files, one per person")
+    source.add_argument("--motion", metavar="FILE", help="a JSON motion (POST /v1/motions, freemotion generate)")
     p.add_argument("--id", help="clip id in --corpus")
     p.add_argument("--seed", type=int, default=0, help="seed for --kind (default 0)")
-    p.add_argument("--text", default="", help="caption for --npy")
+    p.add_argument("--text", default="", help="caption for --npy (--motion: default its texts)")
     p.add_argument("--fps", type=int, default=MODEL_FPS, help=f"frame rate for --kind and --npy (default {MODEL_FPS})")
     p.add_argument("--frames", type=int, default=6, help="frames side by side in a PNG (default 6)")
     p.add_argument("--gif", action="store_true", help="write an animated GIF (also implied by a .gif --out)")
@@ -61,6 +62,8 @@ def _run_preview(args) -> int:
         scene = preview.scene_from_corpus(args.corpus, args.id)
     elif args.kind:
         scene = preview.scene_from_generator(args.kind, args.seed, args.fps)
+    elif args.motion:
+        scene = preview.scene_from_motion(args.motion, args.text)
     else:
         features = [np.load(path) for path in args.npy]
         scene = preview.scene_from_features(features, args.text, [""] * len(features), args.fps)
@@ -308,9 +311,36 @@ def _run_generate(args) -> int:
     return 0
 
 
+# ---------------------------------------------------------------- guidance-report
+def _add_guidance_report(subparsers) -> None:
+    p = subparsers.add_parser("guidance-report", help="measure explicit guidance on a bundle (errors, naturalness, "
+                                                      "handshake contact, latency)",
+                              description="Generate with the engine over seeds and prompts: target errors per kind "
+                                          "of target with foot skating and joint accelerations guided vs unguided, "
+                                          "a handshake with the separation term on and off, and the latency of 1-3 "
+                                          "person requests; prints the tables.")
+    p.add_argument("--bundle", help="model bundle directory (default FREEMOTION_BUNDLE or the committed bundle/)")
+    p.add_argument("--seeds", type=int, default=4, help="seeds per prompt (default 4)")
+    p.add_argument("--steps", type=int, help="sampler steps (default: the model's)")
+    p.set_defaults(run=_run_guidance_report)
+
+
+def _run_guidance_report(args) -> int:
+    from export.bundle import BundleError
+    from service.guidance_report import guidance_report
+    from service.settings import Settings
+
+    settings = Settings()
+    try:
+        guidance_report(args.bundle or settings.bundle, seeds=args.seeds, steps=args.steps, threads=settings.threads)
+    except BundleError as error:
+        raise SystemExit(f"freemotion guidance-report: {error}")
+    return 0
+
+
 # ---------------------------------------------------------------- entry point
 SUBCOMMANDS = (_add_corpus, _add_preview, _add_train, _add_evaluator, _add_eval, _add_export, _add_serve,
-               _add_generate)
+               _add_generate, _add_guidance_report)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -2,7 +2,10 @@
 
 A request becomes one sampling task per person, in order: person 0 from the generation module, person k
 from the interaction module conditioned on the finished persons 0..k-1 (their normalised x0, any number
-of them). Every model call runs the conditional and the unconditional (zero text) half of classifier-free
+of them). Person 0 is then moved rigidly to start at the origin facing +Z (the API's convention, which
+the model only approximates) unless the request has targets for them: then the targets place them.
+The network's joints are then fitted with a rigid skeleton (their bone lengths wobble a little) and the
+targets reached exactly on it, so JSON, GLB and BVH carry the same motion. Every model call runs the conditional and the unconditional (zero text) half of classifier-free
 guidance as one batch of 2. Explicit guidance (service/sampler.py SpatialGuidance) pulls the person
 toward their targets and, for k >= 1, keeps their pelvis apart from the earlier persons' pelvises.
 
@@ -16,7 +19,7 @@ import hashlib
 import json
 import secrets
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -24,10 +27,14 @@ import onnxruntime as ort
 from tokenizers import Tokenizer
 
 from export.bundle import GENERATION, INTERACTION, TEXT_ENCODER, TOKENIZER, BundleError, verify_bundle
-from model.features import POSITIONS, denormalize, features_to_joints, features_to_rotations, normalize
+from model.features import (
+    POSITIONS, denormalize, features_to_joints, features_to_rotations, first_frame_transform, normalize,
+    transform_features,
+)
 from model.skeleton import JOINT_NAMES, NUM_JOINTS
 from service.formats.bvh import write_bvh, write_bvh_zip
 from service.formats.glb import write_glb
+from service.formats.skeleton_fit import fit_skeleton, reach_targets
 from service.sampler import DDIMSampler, SpatialGuidance, sample
 from service.schemas import MAX_SEED, Limits, MotionRequest, clip_frames, target_frame
 
@@ -42,8 +49,8 @@ class Motion:
     seed: int
     fps: int
     texts: list[str]                 # per person, the individual text (the scene text where none was given)
-    joints: list[np.ndarray]         # per person (frames, 22, 3) float64 metres
-    rotations: list[np.ndarray]      # per person (frames, 21, 3, 3) predicted local rotations: GLB/BVH twists
+    joints: list[np.ndarray]         # per person (frames, 22, 3) float64 metres, a rigid skeleton's
+    rotations: list[np.ndarray]      # per person (frames, 21, 3, 3) its local rotations (GLB/BVH twists)
     targets: list[dict]              # the request's targets with joint_name, resolved_frame and error (m)
     timing: dict
 
@@ -160,6 +167,10 @@ class Engine:
         texts, vectors = self.conditioning(request)
         text_ms = 1000 * (time.perf_counter() - start)
         targets = self.person_targets(request, frames)
+        target_lists = [[] for _ in range(request.persons)]  # (frame, joint, position) per person
+        for target in request.targets:
+            target_lists[target.person].append(
+                (target_frame(target, self.fps, frames), target.joint_index, target.position))
         normalised, joints, rotations, persons_ms = [], [], [], []
         for k in range(request.persons):
             person_start = time.perf_counter()
@@ -168,9 +179,15 @@ class Engine:
                        guidance_scale=guidance_scale, spatial_guidance=self.guidance(targets[k], joints),
                        sampler=self.schedule)[0]
             features = denormalize(z, self.mean, self.std).astype(np.float64)
+            fit = reach_targets(fit_skeleton(features_to_joints(features), features_to_rotations(features)),
+                                target_lists[k])
+            if k == 0 and targets[0] is None:  # the convention: person 0 starts at the origin facing +Z
+                transform = first_frame_transform(fit.joints()[0])
+                fit = replace(fit, root=transform.points(fit.root), rotations=transform.apply(fit.root, fit.rotations)[1])
+                z = normalize(transform_features(features, transform), self.mean, self.std).astype(np.float32)
             normalised.append(z)
-            joints.append(np.round(features_to_joints(features), OUTPUT_DECIMALS))
-            rotations.append(features_to_rotations(features))
+            joints.append(np.round(fit.joints(), OUTPUT_DECIMALS))
+            rotations.append(fit.rotations[:, 1:])
             persons_ms.append(1000 * (time.perf_counter() - person_start))
         results = []
         for target in request.targets:

@@ -3,18 +3,21 @@ import io
 import zipfile
 
 import numpy as np
-import pygltflib as gl
 import pytest
 
 from model.corpus.build import clip_features, find_generator
 from model.features import MODEL_FPS, features_to_joints, features_to_rotations
 from model.skeleton import (
-    BONES, JOINT_NAMES, NUM_JOINTS, PARENTS, STANDARD_OFFSETS, axis_angle_to_matrix, bone_lengths,
-    rot_x, rot_y, rot_z,
+    BONES, JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS, STANDARD_OFFSETS, axis_angle_to_matrix, bone_lengths,
+    forward_kinematics, rot_x, rot_y, rot_z,
 )
 from service.formats.bvh import matrix_to_euler_zyx, write_bvh, write_bvh_zip
 from service.formats.glb import matrix_to_quaternion, write_glb
-from service.formats.skeleton_fit import CHILDREN, best_rotation, fit_skeleton, swing
+from service.formats.skeleton_fit import (
+    CHILDREN, TARGET_FADE, best_rotation, fit_skeleton, reach_targets, swing,
+)
+
+from readers import GlbReader, bvhio_world_positions, quaternion_to_matrix
 
 TOLERANCE = 0.02  # metres: the issue's bar for every exported format
 FRAMES = 4 * MODEL_FPS  # the service's default 4 s
@@ -79,10 +82,11 @@ def test_fit_is_exact_on_a_rigid_skeleton(walk, use_hint):
     fit = fit_skeleton(joints, hint if use_hint else None)
     assert fit.rotations.shape == (FRAMES, NUM_JOINTS, 3, 3)
     assert joint_errors(fit.joints(), joints).max() < 1e-5
-    # Offsets: the standard rest directions at the person's bone lengths.
-    np.testing.assert_allclose(np.linalg.norm(fit.offsets[1:], axis=-1), bone_lengths(joints).mean(0), atol=1e-9)
+    # Offsets: the standard rest directions at the person's bone lengths (the corpus skeleton is the
+    # standard one; the branching bones' mean layout recovers it to the float32 data's precision).
+    np.testing.assert_allclose(np.linalg.norm(fit.offsets[1:], axis=-1), bone_lengths(joints).mean(0), atol=1e-6)
     unit = lambda v: v / np.linalg.norm(v, axis=-1, keepdims=True)  # noqa: E731
-    np.testing.assert_allclose(unit(fit.offsets[1:]), unit(STANDARD_OFFSETS[1:]), atol=1e-12)
+    np.testing.assert_allclose(unit(fit.offsets[1:]), unit(STANDARD_OFFSETS[1:]), atol=1e-6)
     leaves = [j for j in range(NUM_JOINTS) if not CHILDREN[j]]
     if use_hint:  # the corpus rotations are recovered, twists and leaves included
         np.testing.assert_allclose(fit.rotations[:, 1:], hint, atol=1e-4)
@@ -114,14 +118,37 @@ def test_fit_on_wobbling_bone_lengths(handshake, noisy_handshake):
                 assert np.all(error[:, child] <= error[:, parent] + mismatch[:, b] + 1e-9), JOINT_NAMES[child]
 
 
+def test_fit_is_exact_for_a_person_built_unlike_the_standard_skeleton(walk):
+    """The branching bones (hips, spine, neck, collars) take the person's own layout: network output
+    rarely has the standard hip width or collar height, and a fixed layout would miss it every frame."""
+    joints, hint = walk
+    offsets = STANDARD_OFFSETS.copy()
+    for name, change in (("left_hip", [0.03, -0.02, 0.01]), ("right_hip", [-0.03, -0.02, 0.01]),
+                         ("left_collar", [0.0, -0.04, 0.02]), ("right_collar", [0.0, -0.04, 0.02])):
+        offsets[JOINT_INDEX[name]] += change
+    rotations = np.concatenate([fit_skeleton(joints, hint).rotations[:, :1], hint], axis=1)
+    built = forward_kinematics(rotations, joints[:, 0], offsets)[0]
+    assert joint_errors(fit_skeleton(built, hint).joints(), built).max() < 1e-6
+
+
+def test_reach_targets_meets_them_locally_on_the_rigid_skeleton(walk):
+    joints, hint = walk
+    fit = fit_skeleton(joints, hint)
+    start = fit.joints()
+    targets = [(40, JOINT_INDEX["right_wrist"], start[40, JOINT_INDEX["right_wrist"]] + [0.04, 0.03, -0.02]),
+               (40, JOINT_INDEX["left_foot"], start[40, JOINT_INDEX["left_foot"]] + [0.0, 0.03, 0.03]),
+               (60, 0, start[60, 0] + [0.05, 0.0, -0.04]),
+               (61, 0, start[61, 0] + [0.05, 0.0, -0.04])]  # a trajectory: no fade between its frames
+    reached = reach_targets(fit, targets).joints()
+    for frame, joint, position in targets:
+        assert np.linalg.norm(reached[frame, joint] - position) < 1e-3
+    np.testing.assert_allclose(bone_lengths(reached), bone_lengths(start), atol=1e-9)  # still rigid
+    changed = joint_errors(reached, start).max(axis=1)
+    assert changed[:40 - TARGET_FADE].max() < 1e-9 and changed[62 + TARGET_FADE:].max() < 1e-9  # only nearby
+    assert changed[40 - TARGET_FADE] > 0 and changed[40 - TARGET_FADE] < changed[40]  # faded in, no pop
+
+
 # ---------------------------------------------------------------- GLB
-def quaternion_to_matrix(q):
-    x, y, z, w = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
 def test_quaternions_and_euler_angles_round_trip():
     rng = np.random.default_rng(1)
     matrices = axis_angle_to_matrix(rng.normal(scale=1.5, size=(100, 3)))
@@ -131,52 +158,6 @@ def test_quaternions_and_euler_angles_round_trip():
     for m in [*matrices, locked]:
         z, y, x = matrix_to_euler_zyx(m)
         np.testing.assert_allclose(rot_z(z) @ rot_y(y) @ rot_x(x), m, atol=1e-9)
-
-
-class GlbReader:
-    """Decodes a GLB with pygltflib and evaluates its node hierarchy at animation frames."""
-
-    DTYPES = {gl.FLOAT: np.float32, gl.UNSIGNED_SHORT: np.uint16, gl.UNSIGNED_BYTE: np.uint8}
-    WIDTHS = {gl.SCALAR: 1, gl.VEC3: 3, gl.VEC4: 4, gl.MAT4: 16}
-
-    def __init__(self, data: bytes):
-        self.gltf = gl.GLTF2.load_from_bytes(data)
-        self.blob = self.gltf.binary_blob()
-        self.parent = {c: n for n, node in enumerate(self.gltf.nodes) for c in node.children}
-        self.tracks = {}
-        for animation in self.gltf.animations:
-            for channel in animation.channels:
-                sampler = animation.samplers[channel.sampler]
-                assert sampler.interpolation == "LINEAR"
-                self.tracks[channel.target.node, channel.target.path] = (
-                    self.array(sampler.input), self.array(sampler.output))
-
-    def array(self, index):
-        accessor = self.gltf.accessors[index]
-        view = self.gltf.bufferViews[accessor.bufferView]
-        dtype, width = np.dtype(self.DTYPES[accessor.componentType]), self.WIDTHS[accessor.type]
-        start = (view.byteOffset or 0) + (accessor.byteOffset or 0)
-        values = np.frombuffer(self.blob, dtype, accessor.count * width, start)
-        return values.reshape(accessor.count, width).astype(np.float64).squeeze(-1 if width == 1 else ())
-
-    def local(self, node_index, frame=None):
-        node = self.gltf.nodes[node_index]
-        translation, rotation = np.array(node.translation or [0, 0, 0]), np.array(node.rotation or [0, 0, 0, 1])
-        if frame is not None:
-            for path in ("translation", "rotation"):
-                if (node_index, path) in self.tracks:
-                    value = self.tracks[node_index, path][1][frame]
-                    translation, rotation = (value, rotation) if path == "translation" else (translation, value)
-        matrix = np.eye(4)
-        matrix[:3, :3], matrix[:3, 3] = quaternion_to_matrix(rotation / np.linalg.norm(rotation)), translation
-        return matrix
-
-    def world(self, node_index, frame=None):
-        matrix = self.local(node_index, frame)
-        while node_index in self.parent:
-            node_index = self.parent[node_index]
-            matrix = self.local(node_index, frame) @ matrix
-        return matrix
 
 
 def test_glb_reproduces_the_joints(handshake, noisy_handshake):
@@ -191,8 +172,7 @@ def test_glb_reproduces_the_joints(handshake, noisy_handshake):
             assert reader.parent.get(node) == (skin.joints[PARENTS[j]] if j else None)
         times, _ = reader.tracks[skin.joints[0], "translation"]
         np.testing.assert_allclose(times, np.arange(FRAMES) / MODEL_FPS, atol=1e-6)
-        rebuilt = np.array([[reader.world(n, f)[:3, 3] for n in skin.joints] for f in range(FRAMES)])
-        error = joint_errors(rebuilt, joints)
+        error = joint_errors(reader.skin_joints(person), joints)
         assert error.max() < TOLERANCE and error.mean() < 0.005, (error.max(), error.mean())
 
         # Skin: the bind pose of the inverse bind matrices is the nodes' rest pose.
@@ -225,19 +205,6 @@ def test_glb_is_deterministic_and_sized(handshake):
 
 
 # ---------------------------------------------------------------- BVH
-def bvhio_world_positions(text: str, path) -> np.ndarray:
-    """(F, 22, 3) metres: bvhio's own forward kinematics of the file."""
-    bvhio = pytest.importorskip("bvhio")
-    path.write_text(text)
-    hierarchy = bvhio.readAsHierarchy(str(path))
-    frames = []
-    for frame in range(len(hierarchy.Keyframes)):
-        hierarchy.loadPose(frame)
-        world = {joint.Name: np.array(joint.PositionWorld) for joint, _, _ in hierarchy.layout()}
-        frames.append([world[name] for name in JOINT_NAMES])
-    return np.array(frames) / 100.0  # the files are in centimetres
-
-
 def test_bvh_reproduces_the_joints(walk, tmp_path):
     joints, hint = walk
     rng = np.random.default_rng(11)

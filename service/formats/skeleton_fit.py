@@ -15,9 +15,11 @@ import numpy as np
 
 from model.skeleton import (
     NUM_JOINTS, PARENTS, STANDARD_OFFSETS, axis_angle_to_matrix, bone_lengths, forward_kinematics,
+    matrix_to_axis_angle,
 )
 
 CHILDREN = tuple(tuple(c for c in range(NUM_JOINTS) if PARENTS[c] == j) for j in range(NUM_JOINTS))
+BRANCHING = tuple(j for j in range(NUM_JOINTS) if len(CHILDREN[j]) > 1)
 
 
 @dataclass(frozen=True)
@@ -62,21 +64,9 @@ def best_rotation(rest_vectors, observed_vectors) -> np.ndarray:
     return (u * flip[:, None, :]) @ vt
 
 
-def fit_skeleton(joints, rotation_hint=None) -> SkeletonFit:
-    """joints (T, 22, 3) of one person -> a SkeletonFit whose forward kinematics reproduces them.
-
-    rotation_hint: optional (T, 21, 3, 3) predicted local rotations of joints 1..21
-    (features_to_rotations). They fix what positions cannot: the twist of single-child joints about
-    their bone and the rotation of the leaves (head, wrists, feet); each is corrected by the minimal
-    swing that aims its bone exactly. Without a hint twists are minimal and leaves are identity.
-    Joints with several children (pelvis, spine3) take the best rigid fit of all their child bones.
-    """
-    joints = np.asarray(joints, dtype=np.float64)
+def _global_rotations(joints, offsets, hint) -> np.ndarray:
+    """(T, 22, 3, 3) global rotations, solved down the tree (see the module docstring)."""
     frames = len(joints)
-    offsets = person_offsets(joints)
-    hint = np.broadcast_to(np.eye(3), (frames, NUM_JOINTS, 3, 3)).copy()
-    if rotation_hint is not None:
-        hint[:, 1:] = rotation_hint
     global_rot = np.empty((frames, NUM_JOINTS, 3, 3))
     positions = np.empty_like(joints)  # reconstructed, so the next bone aims from where FK puts it
     for j in range(NUM_JOINTS):
@@ -94,7 +84,106 @@ def fit_skeleton(joints, rotation_hint=None) -> SkeletonFit:
             global_rot[:, j] = swing(guess @ offsets[children[0]], aims[:, 0]) @ guess
         else:
             global_rot[:, j] = guess
+    return global_rot
+
+
+def fit_skeleton(joints, rotation_hint=None) -> SkeletonFit:
+    """joints (T, 22, 3) of one person -> a SkeletonFit whose forward kinematics reproduces them.
+
+    rotation_hint: optional (T, 21, 3, 3) predicted local rotations of joints 1..21
+    (features_to_rotations). They fix what positions cannot: the twist of single-child joints about
+    their bone and the rotation of the leaves (head, wrists, feet); each is corrected by the minimal
+    swing that aims its bone exactly. Without a hint twists are minimal and leaves are identity.
+    Joints with several children (pelvis, spine3) take the best rigid fit of all their child bones.
+    """
+    joints = np.asarray(joints, dtype=np.float64)
+    frames = len(joints)
+    hint = np.broadcast_to(np.eye(3), (frames, NUM_JOINTS, 3, 3)).copy()
+    if rotation_hint is not None:
+        hint[:, 1:] = rotation_hint
+    offsets = person_offsets(joints)
+    global_rot = _global_rotations(joints, offsets, hint)
+    # The branching bones (pelvis to hips and spine, spine3 to neck and collars) take the person's mean
+    # layout in their parent's frame: the standard directions would leave every frame off by their
+    # mismatch (up to ~5 cm at the collars of generated motion); then the tree is solved again.
+    for j in BRANCHING:
+        observed = joints[:, CHILDREN[j]] - joints[:, j, None]
+        offsets[list(CHILDREN[j])] = np.einsum("tji,tkj->ki", global_rot[:, j], observed) / frames
+    global_rot = _global_rotations(joints, offsets, hint)
     local = global_rot.copy()
     for j in range(1, NUM_JOINTS):
         local[:, j] = np.swapaxes(global_rot[:, PARENTS[j]], -1, -2) @ global_rot[:, j]
     return SkeletonFit(offsets=offsets, rotations=local, root=joints[:, 0].copy())
+
+
+# ---------------------------------------------------------------- targets on the rigid skeleton
+IK_CHAIN = 3  # the nearest ancestors a target may turn (a wrist: elbow, shoulder, collar); never the root
+TARGET_FADE = 3  # frames either side over which a target's correction fades out
+
+
+def ancestors(joint: int) -> list[int]:
+    """Non-root ancestors of a joint, nearest first."""
+    chain = []
+    while PARENTS[joint] > 0:
+        joint = PARENTS[joint]
+        chain.append(joint)
+    return chain
+
+
+def _bend(pose, root, offsets, joint: int, position) -> None:
+    """Two-bone IK's first half, in place: turn the joint's parent (the elbow of a wrist) in the plane
+    of the limb until the joint is as far from its grandparent as the target is (within reach), so
+    that the grandparent's swing then lands on the target. Plain CCD crawls on a nearly straight limb."""
+    parent, grand = PARENTS[joint], PARENTS[PARENTS[joint]]
+    positions, global_rot = forward_kinematics(pose, root, offsets)
+    upper, lower = positions[parent] - positions[grand], positions[joint] - positions[parent]
+    a, b = np.linalg.norm(upper), np.linalg.norm(lower)
+    reach = np.clip(np.linalg.norm(position - positions[grand]), abs(a - b) + 1e-6, a + b - 1e-6)
+    inner = np.arccos(np.clip(np.dot(-upper, lower) / (a * b), -1.0, 1.0))
+    wanted = np.arccos(np.clip((a * a + b * b - reach * reach) / (2 * a * b), -1.0, 1.0))
+    axis = np.cross(upper, lower)
+    if np.linalg.norm(axis) < 1e-9:  # straight: bend toward the target
+        axis = np.cross(upper, position - positions[grand])
+    if np.linalg.norm(axis) < 1e-9:
+        return
+    turn = axis_angle_to_matrix(axis / np.linalg.norm(axis) * (inner - wanted))
+    pose[parent] = global_rot[PARENTS[parent]].T @ turn @ global_rot[parent]
+
+
+def reach_targets(fit: SkeletonFit, targets, passes: int = 4) -> SkeletonFit:
+    """The fit with every target (frame, joint, position) reached: the pelvis by moving the root, any
+    other joint by IK over its IK_CHAIN nearest ancestors (the parent bends the limb to the target's
+    distance, the ones above swing it onto the target).
+
+    The sampler's explicit guidance brings the network's joints to the targets; a rigid skeleton cannot
+    follow their frame-to-frame bone-length wobble, so the fit leaves a few centimetres, which this
+    removes. Each correction fades out linearly over TARGET_FADE frames either side (fewer where another
+    target of the person is closer), so nothing pops; the passes settle targets that share bones.
+    """
+    rotations, root = fit.rotations.copy(), fit.root.copy()
+    frames = len(root)
+    targets = [(int(f), int(j), np.asarray(p, dtype=np.float64)) for f, j, p in targets]
+    for _ in range(passes):
+        for frame, joint, position in targets:
+            nearest = min([abs(frame - f) for f, _, _ in targets if f != frame], default=TARGET_FADE + 1)
+            fade = min(TARGET_FADE, nearest - 1)
+            span = range(max(0, frame - fade), min(frames, frame + fade + 1))
+            weights = [1.0 - abs(f - frame) / (fade + 1) for f in span]
+            if joint == 0:
+                shift = position - root[frame]
+                for f, w in zip(span, weights):
+                    root[f] += w * shift
+                continue
+            pose = rotations[frame].copy()
+            chain = ancestors(joint)[:IK_CHAIN]
+            if len(chain) >= 2:
+                _bend(pose, root[frame], fit.offsets, joint, position)
+            for a in chain[1:] if len(chain) >= 2 else chain:
+                positions, global_rot = forward_kinematics(pose, root[frame], fit.offsets)
+                turn = swing(positions[joint] - positions[a], position - positions[a])
+                pose[a] = global_rot[PARENTS[a]].T @ turn @ global_rot[a]
+            for a in ancestors(joint)[:IK_CHAIN]:
+                change = matrix_to_axis_angle(pose[a] @ rotations[frame, a].T)
+                for f, w in zip(span, weights):
+                    rotations[f, a] = axis_angle_to_matrix(w * change) @ rotations[f, a]
+    return SkeletonFit(offsets=fit.offsets, rotations=rotations, root=root)
