@@ -1,4 +1,5 @@
-"""The REST service: `create_app(settings)` builds a FastAPI app whose lifespan loads the engine.
+"""The REST service: `create_app(settings)` builds a FastAPI app whose lifespan loads the engine; the
+routes are service/routes.py, the request and response schemas service/schemas.py.
 
     POST /v1/motions       text, person count and joint targets in; JSON, GLB or BVH motion out
     GET  /v1/capabilities  model, fps, limits, skeleton, defaults, formats
@@ -21,15 +22,13 @@ from contextlib import asynccontextmanager
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse, Response
-from prometheus_client import CONTENT_TYPE_LATEST, CollectorRegistry, Counter, Histogram, generate_latest
+from fastapi.responses import Response
+from prometheus_client import CollectorRegistry, Counter, Histogram
 from starlette.exceptions import HTTPException
 
 from export.bundle import BundleError
-from service.engine import MEDIA_TYPES, Engine, encode
-from service.schemas import (
-    DEFAULT_DURATION, FORMATS, MAX_GUIDANCE, MAX_TARGETS, MAX_TEXT_CHARS, MIN_DURATION, MotionRequest, MotionResponse,
-)
+from service.engine import Engine
+from service.routes import router
 from service.settings import Settings
 
 log = logging.getLogger("freemotion.service")
@@ -195,67 +194,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app = FastAPI(title="FreeMotion", version="0.1.0", lifespan=lifespan,
                   description="Number-free text-to-motion: text, a person count and joint targets in; "
                               "motion of every person out as JSON joints, GLB or BVH.")
-    app.state.engine = None
+    app.state.engine, app.state.settings, app.state.registry = None, settings, registry
     app.add_middleware(RequestGuard, max_body_bytes=settings.max_body_bytes, metrics=metrics)
     install_error_handlers(app)
 
-    def engine_of(request: Request) -> Engine:
-        engine = request.app.state.engine
-        if engine is None:
-            raise HTTPException(503, "the model bundle is not loaded yet")
-        return engine
-
-    @app.post("/v1/motions", response_model=MotionResponse, responses={
-        200: {"content": {MEDIA_TYPES["glb"]: {}, MEDIA_TYPES["bvh"]: {}, MEDIA_TYPES["zip"]: {}},
-              "description": "JSON (the schema below), a GLB file, a BVH file or a zip of one BVH per person"},
-        413: {"description": "body over max_body_bytes"}, 422: {"description": "names the field and rule"}})
-    def create_motion(body: MotionRequest, request: Request):
-        engine = engine_of(request)
-        errors = request.app.state.limits.check(body)
-        if errors:
-            raise RequestValidationError(errors)
-        fmt = body.format
-        if "format" not in body.model_fields_set and MEDIA_TYPES["glb"] in request.headers.get("accept", ""):
-            fmt = "glb"
-        motion = engine.generate(body)
-        data, media_type, filename = encode(motion, fmt, engine.manifest)
-        log.info("motion %s: %d persons, %d frames, %s, %.0f ms", motion.id, len(motion.joints), motion.frames,
-                 fmt, motion.timing["total_ms"])
-        headers = {} if fmt == "json" else {"Content-Disposition": f'attachment; filename="{filename}"'}
-        return Response(data, media_type=media_type, headers=headers)
-
-    @app.get("/v1/capabilities")
-    def capabilities(request: Request):
-        engine, limits = engine_of(request), request.app.state.limits
-        manifest = engine.manifest
-        return {
-            "model": {"name": "freemotion", "bundle_sha256": manifest["content_sha256"],
-                      "interaction_spatial_control": engine.hinted, "eval": manifest.get("eval")},
-            "fps": engine.fps,
-            "limits": {"max_persons": limits.max_persons, "min_duration": MIN_DURATION,
-                       "max_duration": limits.max_duration, "max_targets": MAX_TARGETS,
-                       "max_text_chars": MAX_TEXT_CHARS, "max_steps": limits.max_steps, "max_guidance": MAX_GUIDANCE,
-                       "max_body_bytes": settings.max_body_bytes},
-            "joint_names": manifest["skeleton"]["joint_names"],
-            "parents": manifest["skeleton"]["parents"],
-            "defaults": {"persons": 1, "duration": DEFAULT_DURATION, "steps": engine.default_steps,
-                         "guidance": engine.default_guidance, "format": "json", "separation": engine.separation},
-            "formats": list(FORMATS),
-            "coordinates": "metres, Y up, right-handed; person 0 starts at the origin facing +Z (their left is +X)",
-        }
-
-    @app.get("/healthz")
-    def healthz():
-        return {"status": "ok"}
-
-    @app.get("/readyz")
-    def readyz(request: Request):
-        if request.app.state.engine is None:
-            return JSONResponse({"status": "loading"}, 503)
-        return {"status": "ready"}
-
-    @app.get("/metrics")
-    def prometheus_metrics():
-        return Response(generate_latest(registry), media_type=CONTENT_TYPE_LATEST)
-
+    app.include_router(router)
     return app
