@@ -14,8 +14,8 @@ from typing import Callable, NamedTuple
 
 import numpy as np
 
-from model.features import POSITIONS
-from model.skeleton import NUM_JOINTS
+from model.features import MODEL_FPS, POSITIONS, foot_contacts
+from model.skeleton import FOOT_JOINTS, NUM_JOINTS, PARENTS, bone_lengths
 
 DEFAULT_GUIDANCE_SCALE = 3.5
 
@@ -105,16 +105,23 @@ def joint_positions(z: np.ndarray, mean: np.ndarray, std: np.ndarray) -> np.ndar
     return (z[..., POSITIONS] * std[POSITIONS] + mean[POSITIONS]).reshape(z.shape[:-1] + (NUM_JOINTS, 3))
 
 
-def target_loss_and_grad(positions, targets, mask):
+def target_loss_and_grad(positions, targets, mask, delta: float = 0.0):
     """OmniControl's loss, sum over controlled (frame, joint) of ||p - target||_2 (a norm, not squared:
     every controlled joint is pulled with the same strength however far it is), per sample.
 
+    delta > 0 makes it a Huber loss: within delta of its target a joint's loss is d^2 / (2 delta) and
+    its gradient (p - target) / delta, so a descent step of delta lands it on the target instead of
+    oscillating one step around it.
     positions, targets (B, T, 22, 3) metres; mask (B, T, 22) bool. Returns loss (B,), dL/dp.
     """
     diff = (positions - targets) * mask[..., None]
     dist = np.linalg.norm(diff, axis=-1)
     unit = diff / np.maximum(dist, 1e-9)[..., None]  # subgradient 0 on a joint that sits on its target
-    return dist.sum(axis=(1, 2)), unit
+    if delta <= 0:
+        return dist.sum(axis=(1, 2)), unit
+    near = dist < delta
+    loss = np.where(near, dist**2 / (2 * delta), dist - delta / 2)
+    return loss.sum(axis=(1, 2)), np.where(near[..., None], diff / delta, unit)
 
 
 def separation_loss_and_grad(positions, other_roots_xz, radius, frame_mask=None):
@@ -134,6 +141,86 @@ def separation_loss_and_grad(positions, other_roots_xz, radius, frame_mask=None)
     return loss, grad
 
 
+def reach_chains(joints_turned: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per joint j, the base of the chain that can bring it to a target by turning its `joints_turned`
+    nearest non-root ancestors (the root itself when it has fewer), and (22, 21) 0/1 of the bones
+    (BONES order: bone i ends at joint i + 1) between that base and j."""
+    bases, bones = np.zeros(NUM_JOINTS, dtype=int), np.zeros((NUM_JOINTS, NUM_JOINTS - 1))
+    for joint in range(1, NUM_JOINTS):
+        link = joint
+        for _ in range(joints_turned):
+            bones[joint, link - 1] = 1.0
+            link = PARENTS[link]
+            if link == 0:
+                break
+        bases[joint] = link
+    return bases, bones
+
+
+def reach_loss_and_grad(positions, targets, mask, joints_turned: int = 2, margin: float = 0.0):
+    """Hinge sum over controlled (frame, joint), the pelvis aside, of (d - reach): d the distance from
+    the joint's chain base (reach_chains) to the target, reach the length of the chain's bones (this
+    person's, measured on `positions`) less `margin`, so that the limb ends a little bent rather than
+    locked straight. Where a target is out of the limb's reach the body has to move.
+
+    Returns loss (B,), dL/dp (nonzero on pelvis x, z only: the body as a whole steps toward what it
+    reaches for, carry_body moving the base with it; it does not levitate).
+    """
+    bases, bones = reach_chains(joints_turned)
+    reach = np.median(bone_lengths(positions), axis=1) @ bones.T - margin  # (B, 22)
+    offset = targets - positions[:, :, bases]  # (B, T, 22, 3) from each joint's base
+    dist = np.linalg.norm(offset, axis=-1)
+    out = mask & (dist > reach[:, None, :])
+    out[..., 0] = False
+    loss = np.where(out, dist - reach[:, None, :], 0.0).sum(axis=(1, 2))
+    grad = np.zeros_like(positions)
+    grad[..., 0, [0, 2]] = -(out[..., None] * offset / np.maximum(dist, 1e-9)[..., None]).sum(axis=2)[..., [0, 2]]
+    return loss, grad
+
+
+def smooth_in_time(move, active, sigma: float, constant: float = 0.0, ridge: float = 1e-2):
+    """The smooth per-joint trajectory change that makes the given moves at the active frames.
+
+    move (B, T, J, C), active (B, T, J) bool. Per sample and joint, the mean of a Gaussian process over
+    frames with kernel exp(-(dt / sigma)^2 / 2) + constant conditioned on the moves at its active
+    frames (ridge: relative noise, keeps nearly coincident frames well-posed): near an active frame
+    the joint moves with it, far from all it moves by `constant`'s share of them (0: not at all, 1: a
+    shift of the whole clip). On the active frames it is K (K + ridge)^-1 of the move, a contraction,
+    so gradient steps through it still descend.
+    """
+    frames = np.arange(move.shape[1])
+    kernel = np.exp(-0.5 * ((frames[:, None] - frames[None]) / sigma) ** 2) + constant
+    smooth = np.zeros_like(move)
+    for b, j in zip(*np.nonzero(active.any(axis=1))):
+        on = np.flatnonzero(active[b, :, j])
+        weights = np.linalg.solve(kernel[np.ix_(on, on)] + ridge * (1 + constant) * np.eye(len(on)), move[b, on, j])
+        smooth[b, :, j] = kernel[:, on] @ weights
+    return smooth
+
+
+def planted_stretches(positions, fps: float) -> np.ndarray:
+    """(B, T, 4) labels of the FOOT_JOINTS' planted stretches (runs of contact frames by
+    model.features.foot_contacts), each run its own positive number, 0 where not in contact."""
+    contact = np.stack([foot_contacts(p, fps) > 0 for p in positions]).transpose(0, 2, 1)  # (B, 4, T)
+    starts = contact & ~np.pad(contact, ((0, 0), (0, 0), (1, 0)))[..., :-1]
+    labels = np.cumsum(starts.ravel()).reshape(contact.shape) * contact
+    return labels.transpose(0, 2, 1)
+
+
+def hold_planted(move, labels) -> np.ndarray:
+    """move (B, T, 22, 3) with each planted stretch's foot joint moving by its mean xz move over the
+    stretch: a correction may shift a planted foot, never slide it."""
+    feet = move[:, :, FOOT_JOINTS][..., [0, 2]]  # (B, T, 4, 2)
+    flat = labels.ravel()
+    counts = np.maximum(np.bincount(flat), 1)
+    means = np.stack([np.bincount(flat, weights=feet[..., k].ravel()) / counts for k in range(2)], -1)
+    held = np.where((flat > 0)[:, None], means[flat], feet.reshape(-1, 2)).reshape(feet.shape)
+    out = move.copy()
+    for k, axis in enumerate((0, 2)):
+        out[:, :, FOOT_JOINTS, axis] = held[..., k]
+    return out
+
+
 @dataclass
 class SpatialGuidance:
     """Gradient steps on the predicted x0 toward joint targets and away from other persons' roots.
@@ -147,8 +234,8 @@ class SpatialGuidance:
     Descent is in metres, not in normalised units, so a step means the same whatever the corpus
     statistics: each iteration moves a controlled joint by step = scale * max(sigma^2, min_variance)
     metres along its unit gradient, sigma^2 the sampler's posterior variance (OmniControl's schedule:
-    long strides at high noise, a floor that keeps the last steps effective). The norm loss makes a
-    joint oscillate within one step of its target, hence the small floor.
+    long strides at high noise, a floor that keeps the last steps effective). The target loss is a
+    Huber loss with delta = step, so a joint within one step of its target lands on it.
 
     carry_body: a pelvis xz correction translates every joint of its frame (the body moves as a whole,
     instead of the pelvis being torn out of the skeleton); other joints move alone.
@@ -166,27 +253,70 @@ class SpatialGuidance:
     iterations: int = 10
     min_variance: float = 0.01
     carry_body: bool = True
+    final_iterations: int = 300
+    tolerance: float = 1e-4
+    body_seconds: float = 0.8
+    body_constant: float = 1.0
+    limb_seconds: float = 0.3
+    # A target beyond what turning this many joints reaches moves the body (0: never). 2 is what the engine's
+    # two-bone IK (service/formats/skeleton_fit.py) reaches exactly: the parent bends, the grandparent swings.
+    reach_joints: int = 2
+    reach_margin: float = 0.03  # metres short of the chain's full length
+    keep_planted: bool = True
+    fps: float = MODEL_FPS
 
-    def loss_and_grad(self, positions):
+    def loss_and_grad(self, positions, delta: float = 0.0):
         """Total loss (B,) and dL/dp (B, T, 22, 3) of positions in metres."""
         loss, grad = np.zeros(len(positions)), np.zeros_like(positions)
+        terms = []
         if self.targets is not None:
-            target_loss, target_grad = target_loss_and_grad(positions, self.targets, self.mask)
-            loss, grad = loss + target_loss, grad + target_grad
+            terms.append((1.0, target_loss_and_grad(positions, self.targets, self.mask, delta)))
+            if self.reach_joints:
+                terms.append((1.0, reach_loss_and_grad(positions, self.targets, self.mask, self.reach_joints,
+                                                       self.reach_margin)))
         if self.other_roots_xz is not None:
-            sep_loss, sep_grad = separation_loss_and_grad(
-                positions, self.other_roots_xz, self.radius, self.frame_mask)
-            loss, grad = loss + self.separation_weight * sep_loss, grad + self.separation_weight * sep_grad
+            terms.append((self.separation_weight, separation_loss_and_grad(
+                positions, self.other_roots_xz, self.radius, self.frame_mask)))
+        for weight, (term_loss, term_grad) in terms:
+            loss, grad = loss + weight * term_loss, grad + weight * term_grad
         return loss, grad
+
+    def smooth_move(self, move):
+        """Per-frame moves -> smooth trajectory changes: the body's (pelvis xz) over body_seconds with a
+        shift of the whole clip allowed, every other joint coordinate locally over limb_seconds."""
+        body = np.zeros_like(move)
+        body[..., :1, [0, 2]] = move[..., :1, [0, 2]]
+        limbs = move - body
+        out = np.zeros_like(move)
+        if self.body_seconds > 0:
+            active = np.any(body[..., :1, :] != 0, -1)  # separation and reach frames
+            if self.mask is not None:
+                active |= self.mask[..., :1]  # a pelvis on its target keeps it: a move of 0 there
+            out[..., :1, [0, 2]] = smooth_in_time(body[..., :1, [0, 2]], active, self.body_seconds * self.fps,
+                                                  self.body_constant)
+        else:
+            out += body
+        if self.limb_seconds > 0 and self.mask is not None:
+            out += smooth_in_time(limbs, self.mask, self.limb_seconds * self.fps)
+        else:
+            out += limbs
+        return out
 
     def __call__(self, x0: np.ndarray, variance: float) -> np.ndarray:
         step = self.scale * max(variance, self.min_variance)
         positions = joint_positions(x0, self.mean, self.std)
-        for _ in range(self.iterations):
-            move = -step * self.loss_and_grad(positions)[1]
+        planted = planted_stretches(positions, self.fps) if self.keep_planted else None
+        # sigma^2 is 0 only at the last step: its x0 is returned, no later model call re-denoises it.
+        iterations = self.final_iterations if variance == 0 else self.iterations
+        for _ in range(iterations):
+            move = self.smooth_move(-step * self.loss_and_grad(positions, step)[1])
             if self.carry_body:
                 move[..., 1:, [0, 2]] += move[..., :1, [0, 2]]
+            if planted is not None:
+                move = hold_planted(move, planted)
             positions = positions + move
+            if np.abs(move).max() < self.tolerance:
+                break
         guided = x0.copy()
         flat = positions.reshape(x0.shape[:-1] + (3 * NUM_JOINTS,))
         guided[..., POSITIONS] = (flat - self.mean[POSITIONS]) / self.std[POSITIONS]

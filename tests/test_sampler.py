@@ -3,9 +3,12 @@ import math
 import numpy as np
 import pytest
 
+from model.features import foot_contacts
+from model.skeleton import FOOT_JOINTS, JOINT_INDEX, PARENTS
 from service.sampler import (
-    DDIMSampler, SpatialGuidance, classifier_free_guidance, cosine_alphas_cumprod, joint_positions, sample,
-    separation_loss_and_grad, target_loss_and_grad,
+    DDIMSampler, SpatialGuidance, classifier_free_guidance, cosine_alphas_cumprod, hold_planted, joint_positions,
+    planted_stretches, reach_chains, reach_loss_and_grad, sample, separation_loss_and_grad, smooth_in_time,
+    target_loss_and_grad,
 )
 
 B, T, D = 4, 40, 262
@@ -229,3 +232,96 @@ def test_carry_body_moves_the_whole_body_with_the_pelvis(carry_body):
     relative = lambda p: p[..., 1:, :] - p[..., :1, :]
     offsets_kept = np.allclose(relative(after), relative(before), atol=1e-5)
     assert offsets_kept == carry_body
+
+
+def test_huber_target_loss_gradient_and_landing():
+    rng = np.random.default_rng(15)
+    mean, std = feature_stats()
+    targets, mask = random_targets(rng, mean, std)
+    positions = joint_positions(rng.normal(size=(B, T, D)), mean, std)
+    delta = 0.05
+    b, f, j = np.argwhere(mask)[0]
+    positions[b, f, j] = targets[b, f, j] + [0.02, -0.01, 0.01]  # one joint within delta of its target
+    loss_fn = lambda p: target_loss_and_grad(p, targets, mask, delta)[0]
+    grad = target_loss_and_grad(positions, targets, mask, delta)[1]
+    for index in [(b, f, j, k) for k in range(3)] + [tuple(np.argwhere(mask)[1]) + (0,)]:
+        step = np.zeros_like(positions)
+        step[index] = 1e-6
+        assert (loss_fn(positions + step) - loss_fn(positions - step)).sum() / 2e-6 == pytest.approx(grad[index], abs=1e-5)
+    # Within delta a descent step of delta lands on the target; farther out the step is delta long.
+    moved = positions - delta * grad
+    np.testing.assert_allclose(moved[b, f, j], targets[b, f, j], atol=1e-9)
+    far = np.linalg.norm(positions - targets, axis=-1) > delta
+    np.testing.assert_allclose(np.linalg.norm(delta * grad, axis=-1)[mask & far], delta)
+
+
+def standing_person(frames=T):
+    """(1, T, 22, 3) a person standing still at the origin (the rest pose, feet on the floor)."""
+    from model.skeleton import STANDARD_OFFSETS
+    rest = np.zeros((22, 3))
+    for joint in range(1, 22):
+        rest[joint] = rest[PARENTS[joint]] + STANDARD_OFFSETS[joint]
+    rest[:, 1] -= rest[:, 1].min() - 0.03
+    return np.repeat(rest[None, None], frames, axis=1)
+
+
+def test_reach_chains_follow_the_skeleton():
+    bases, bones = reach_chains(2)
+    wrist, elbow, shoulder = (JOINT_INDEX[n] for n in ("right_wrist", "right_elbow", "right_shoulder"))
+    assert bases[wrist] == shoulder and np.flatnonzero(bones[wrist]).tolist() == [elbow - 1, wrist - 1]
+    assert bases[JOINT_INDEX["left_hip"]] == 0 and bones[JOINT_INDEX["left_hip"]].sum() == 1
+
+
+def test_reach_moves_the_body_only_for_targets_out_of_reach():
+    positions = standing_person()
+    wrist = JOINT_INDEX["right_wrist"]
+    mask = np.zeros(positions.shape[:-1], bool)
+    mask[0, 20, wrist] = True
+    near, far = positions.copy(), positions.copy()
+    near[0, 20, wrist] = positions[0, 20, JOINT_INDEX["right_shoulder"]] + [0.0, -0.1, 0.3]  # the arm alone
+    far[0, 20, wrist] += [0.0, 0.0, 1.5]  # 1.5 m ahead: the person must step forward
+    assert reach_loss_and_grad(positions, near, mask)[0][0] == 0
+    loss, grad = reach_loss_and_grad(positions, far, mask)
+    assert loss[0] > 0.5
+    assert np.count_nonzero(grad) == 2 and np.count_nonzero(grad[0, 20, 0, [0, 2]]) == 2
+    assert grad[0, 20, 0, 2] < 0  # descent moves the pelvis toward +Z, toward the target
+
+
+def test_smooth_in_time_interpolates_the_moves():
+    move = np.zeros((1, T, 1, 1))
+    active = np.zeros((1, T, 1), bool)
+    move[0, 20, 0, 0], active[0, 20, 0] = 1.0, True
+    local = smooth_in_time(move, active, sigma=4.0)[0, :, 0, 0]
+    shifted = smooth_in_time(move, active, sigma=4.0, constant=1.0)[0, :, 0, 0]
+    assert local[20] == pytest.approx(1.0, abs=0.02) and shifted[20] == pytest.approx(1.0, abs=0.02)
+    assert local[0] < 1e-3 and local[16] > 0.5  # a local bump
+    assert shifted[0] == pytest.approx(0.5, abs=0.02)  # half the clip's shift far away
+    assert np.all(np.diff(local[:21]) >= 0) and np.all(np.diff(local[20:]) <= 0)
+
+
+def test_hold_planted_shifts_a_planted_foot_without_sliding_it():
+    positions = standing_person()
+    labels = planted_stretches(positions, 20)
+    assert (labels > 0).all() and len(np.unique(labels)) == 4  # both feet stand the whole clip
+    move = np.zeros_like(positions)
+    move[0, :, :, 0] = np.linspace(0.0, 0.4, T)[:, None]  # a correction that would drag the body sideways
+    held = hold_planted(move, labels)
+    feet = held[0][:, FOOT_JOINTS]
+    np.testing.assert_allclose(feet[..., 0], 0.2, atol=1e-9)  # each foot shifts by the stretch's mean
+    np.testing.assert_allclose(held[0, :, 0], move[0, :, 0])  # the rest of the body moves as asked
+
+
+def test_guidance_reaches_a_target_without_sliding_planted_feet():
+    mean, std = feature_stats()
+    positions = standing_person()
+    x0 = np.zeros((1, T, D), np.float32)
+    x0[..., :66] = ((positions.reshape(1, T, 66) - mean[:66]) / std[:66])
+    targets = np.zeros_like(positions)
+    mask = np.zeros(positions.shape[:-1], bool)
+    targets[0, 20, 0] = positions[0, 20, 0] + [0.3, 0.0, 0.0]
+    mask[0, 20, 0] = True
+    guided = joint_positions(SpatialGuidance(mean, std, targets, mask)(x0, 0.0), mean, std)
+    assert np.linalg.norm(guided[0, 20, 0] - targets[0, 20, 0]) < 1e-3
+    feet = guided[0][:, FOOT_JOINTS]
+    assert np.ptp(feet[..., [0, 2]], axis=0).max() < 1e-6  # moved, not slid
+    assert (foot_contacts(guided[0], 20) > 0).all()

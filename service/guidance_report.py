@@ -1,0 +1,217 @@
+"""`freemotion guidance-report`: what explicit guidance buys and costs on a model bundle (torch-free).
+
+Re-measures, on whatever bundle it is given, over seeds and a handful of prompts (some worded unlike
+any corpus template):
+  targets      per kind of target (a pelvis path every 8 frames, a right-wrist reach, head keyframes,
+               the second person's pelvis placed in a 2-person scene): mean and max target error, and
+               the naturalness cost against the unguided motion of the same prompts and seeds (foot
+               skating ratio and mean joint acceleration, guided / unguided);
+  handshake    two people shaking hands with the separation (collision) term on and off: the closest
+               right wrists (the contact must survive), the closest pelvises, frames with pelvises
+               closer than 0.3 m;
+  latency      median time of 1-, 2- and 3-person 4-second requests.
+Target positions come from the bundle's own statistics where a height is needed (the corpus's mean
+pelvis and head heights), so the paths are plausible for any model trained on the corpus.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from model.metrics import foot_skating_ratio, root_proximity_fraction
+from model.skeleton import JOINT_INDEX
+from service.engine import Engine
+from service.schemas import MotionRequest, clip_frames
+
+DURATION = 4.0  # seconds, every request
+WALK_SPEED = 1.2  # m/s along the synthesised pelvis paths
+PATH_EVERY = 8  # frames between pelvis path targets
+TURN_RADIUS = 2.5  # m, the curved path veers left on this circle
+HANDSHAKE_REACH = 0.15  # m: right wrists closer than this at some frame count as having met
+LATENCY_REPEATS = 3
+
+PELVIS, HEAD, RIGHT_WRIST = JOINT_INDEX["pelvis"], JOINT_INDEX["head"], JOINT_INDEX["right_wrist"]
+
+
+def mean_height(engine, joint: int) -> float:
+    """The corpus's mean height of a joint, read from the bundle's feature statistics."""
+    return float(engine.mean[3 * joint + 1])
+
+
+def target(person: int, joint: int, frame: int, position) -> dict:
+    return {"person": person, "joint": joint, "frame": int(frame), "position": [float(v) for v in position]}
+
+
+# ---------------------------------------------------------------- target kinds
+def straight_walk_targets(engine, frames: int) -> list[dict]:
+    """The pelvis every PATH_EVERY frames along +Z from the origin at WALK_SPEED."""
+    y = mean_height(engine, PELVIS)
+    return [target(0, PELVIS, f, (0.0, y, WALK_SPEED * f / engine.fps)) for f in range(0, frames, PATH_EVERY)]
+
+
+def curved_walk_targets(engine, frames: int) -> list[dict]:
+    """The pelvis every PATH_EVERY frames on a left-veering arc (centre at +X) at WALK_SPEED."""
+    y = mean_height(engine, PELVIS)
+    out = []
+    for f in range(0, frames, PATH_EVERY):
+        angle = WALK_SPEED * f / engine.fps / TURN_RADIUS
+        out.append(target(0, PELVIS, f, (TURN_RADIUS * (1 - np.cos(angle)), y, TURN_RADIUS * np.sin(angle))))
+    return out
+
+
+def reach_targets(engine, frames: int) -> list[dict]:
+    """The right wrist (the person's right is -X) forward and up at mid-clip."""
+    return [target(0, RIGHT_WRIST, frames // 2, (-0.25, mean_height(engine, PELVIS) + 0.35, 0.45))]
+
+
+def bow_targets(engine, frames: int) -> list[dict]:
+    """Head keyframes of a bow: upright, 35 cm lower and 30 cm forward at mid-clip, upright again."""
+    y = mean_height(engine, HEAD)
+    keys = ((0, (0.0, y, 0.05)), (frames // 2, (0.0, y - 0.35, 0.35)), (frames - 1, (0.0, y, 0.05)))
+    return [target(0, HEAD, f, p) for f, p in keys]
+
+
+def placement_targets(engine, frames: int) -> list[dict]:
+    """The second person's pelvis 1.2 m in front of the first's start, at the start, middle and end."""
+    y = mean_height(engine, PELVIS)
+    return [target(1, PELVIS, f, (0.0, y, 1.2)) for f in (0, frames // 2, frames - 1)]
+
+
+@dataclass(frozen=True)
+class TargetKind:
+    name: str
+    persons: int
+    prompts: tuple[str, ...]
+    make_targets: Callable  # (engine, frames) -> target dicts, all for one person
+
+    def person(self, engine, frames: int) -> int:
+        return self.make_targets(engine, frames)[0]["person"]
+
+
+TARGET_KINDS = (
+    TargetKind("pelvis path, straight", 1, ("a person walks forward", "someone strolls toward the camera"),
+               straight_walk_targets),
+    TargetKind("pelvis path, curved", 1, ("a person walks and veers to the left", "a man paces back and forth"),
+               curved_walk_targets),
+    TargetKind("right wrist reach", 1, ("a person reaches forward with the right hand",
+                                        "someone picks an apple from a tree"), reach_targets),
+    TargetKind("head keyframes (bow)", 1, ("a person bows", "someone bends down to look at the floor"),
+               bow_targets),
+    TargetKind("person 2 pelvis placed", 2, ("two people talk to each other", "two friends chat face to face"),
+               placement_targets),
+)
+HANDSHAKE_PROMPTS = ("two people shake hands", "two colleagues greet each other with a firm handshake")
+
+
+# ---------------------------------------------------------------- measures
+def mean_acceleration(joints: np.ndarray, fps: float) -> float:
+    """Mean over frames and joints of the second-difference acceleration magnitude (m/s^2)."""
+    second = joints[2:] - 2 * joints[1:-1] + joints[:-2]
+    return float(np.linalg.norm(second, axis=-1).mean() * fps**2)
+
+
+def generate(engine, text: str, persons: int, seed: int, steps: int | None, targets=()):
+    return engine.generate(MotionRequest(text=text, persons=persons, duration=DURATION, seed=seed, steps=steps,
+                                         targets=list(targets)))
+
+
+def measure_kind(engine, kind: TargetKind, seeds: int, steps: int | None) -> dict:
+    """Target errors and guided / unguided naturalness of one target kind over its prompts and seeds."""
+    frames = clip_frames(DURATION, engine.fps)
+    targets = kind.make_targets(engine, frames)
+    person = kind.person(engine, frames)
+    errors, guided, free = [], [], []
+    for prompt in kind.prompts:
+        for seed in range(seeds):
+            motion = generate(engine, prompt, kind.persons, seed, steps, targets)
+            errors += [t["error"] for t in motion.targets]
+            guided.append(motion.joints[person])
+            free.append(generate(engine, prompt, kind.persons, seed, steps).joints[person])
+    skating = foot_skating_ratio(guided, engine.fps), foot_skating_ratio(free, engine.fps)
+    accel = (np.mean([mean_acceleration(j, engine.fps) for j in guided]),
+             np.mean([mean_acceleration(j, engine.fps) for j in free]))
+    return {"kind": kind.name, "targets": len(targets), "clips": len(guided),
+            "mean_error": float(np.mean(errors)), "max_error": float(np.max(errors)),
+            "skating_guided": skating[0], "skating_free": skating[1],
+            "accel_guided": float(accel[0]), "accel_free": float(accel[1])}
+
+
+def measure_handshake(engines: dict, seeds: int, steps: int | None) -> list[dict]:
+    """Per prompt and separation setting: the closest right wrists and pelvises over each clip."""
+    rows = []
+    for prompt in HANDSHAKE_PROMPTS:
+        for setting, engine in engines.items():
+            wrist, pelvis, scenes = [], [], []
+            for seed in range(seeds):
+                a, b = generate(engine, prompt, 2, seed, steps).joints
+                wrist.append(np.linalg.norm(a[:, RIGHT_WRIST] - b[:, RIGHT_WRIST], axis=-1).min())
+                pelvis.append(np.linalg.norm(a[:, PELVIS] - b[:, PELVIS], axis=-1).min())
+                scenes.append([a, b])
+            rows.append({"prompt": prompt, "separation": setting, "clips": seeds,
+                         "wrist_min_mean": float(np.mean(wrist)), "wrist_min_max": float(np.max(wrist)),
+                         "met": float(np.mean(np.array(wrist) < HANDSHAKE_REACH)),
+                         "pelvis_min_mean": float(np.mean(pelvis)),
+                         "pelvis_close_frames": root_proximity_fraction(scenes)})
+    return rows
+
+
+def measure_latency(engine, steps: int | None, repeats: int) -> list[dict]:
+    rows = []
+    for persons in (1, 2, 3):
+        times = []
+        for seed in range(repeats):
+            start = time.perf_counter()
+            generate(engine, "people walk around together", persons, seed, steps)
+            times.append(time.perf_counter() - start)
+        rows.append({"persons": persons, "median_s": float(np.median(times)), "repeats": repeats})
+    return rows
+
+
+# ---------------------------------------------------------------- the report
+def format_report(results: dict) -> str:
+    lines = [f"guidance report: {results['bundle']} ({results['content_sha256'][:12]}), {results['seeds']} seeds, "
+             f"{results['steps']} steps, {DURATION:g} s clips at {results['fps']} fps", "",
+             "targets (error in m; skating ratio and mean joint acceleration m/s^2: guided / unguided = ratio)",
+             f"{'kind':<26}{'targets':>8}{'clips':>6}{'mean err':>10}{'max err':>9}"
+             f"{'skating':>26}{'acceleration':>26}"]
+    for r in results["targets"]:
+        skating = f"{r['skating_guided']:.3f} / {r['skating_free']:.3f} = {ratio(r['skating_guided'], r['skating_free'])}"
+        accel = f"{r['accel_guided']:.2f} / {r['accel_free']:.2f} = {ratio(r['accel_guided'], r['accel_free'])}"
+        lines.append(f"{r['kind']:<26}{r['targets']:>8}{r['clips']:>6}{r['mean_error']:>10.4f}{r['max_error']:>9.4f}"
+                     f"{skating:>26}{accel:>26}")
+    lines += ["", f"handshake (2 persons; distances in m; met = clips whose right wrists come within "
+                  f"{HANDSHAKE_REACH:g} m)",
+              f"{'prompt':<56}{'separation':>11}{'wrist min':>10}{'worst':>7}{'met':>6}{'pelvis min':>11}"
+              f"{'< 0.3 m':>9}"]
+    for r in results["handshake"]:
+        lines.append(f"{r['prompt']:<56}{r['separation']:>11}{r['wrist_min_mean']:>10.3f}{r['wrist_min_max']:>7.3f}"
+                     f"{r['met']:>6.2f}{r['pelvis_min_mean']:>11.3f}{r['pelvis_close_frames']:>9.3f}")
+    lines += ["", f"latency ({DURATION:g} s requests, median of {results['latency'][0]['repeats']})"]
+    lines += [f"  {r['persons']} person{'s' if r['persons'] > 1 else ' '}  {r['median_s']:.2f} s"
+              for r in results["latency"]]
+    lines.append(f"\nmeasured in {results['elapsed_s']:.0f} s")
+    return "\n".join(lines)
+
+
+def ratio(guided: float, free: float) -> str:
+    return f"{guided / free:.2f}" if free > 0 else "n/a"
+
+
+def guidance_report(bundle_dir, seeds: int = 4, steps: int | None = None, latency_repeats: int = LATENCY_REPEATS,
+                    threads: int = 2, print_fn=print) -> dict:
+    """Measure the engine of `bundle_dir` (separation on, its default, and off for the handshake block),
+    print the report and return its figures."""
+    start = time.perf_counter()
+    engine = Engine(bundle_dir, threads=threads)
+    without_separation = Engine(bundle_dir, threads=threads, separation=False)
+    results = {"bundle": str(bundle_dir), "content_sha256": engine.manifest["content_sha256"], "seeds": seeds,
+               "steps": steps or engine.default_steps, "fps": engine.fps,
+               "targets": [measure_kind(engine, kind, seeds, steps) for kind in TARGET_KINDS],
+               "handshake": measure_handshake({"on": engine, "off": without_separation}, seeds, steps),
+               "latency": measure_latency(engine, steps, latency_repeats)}
+    results["elapsed_s"] = time.perf_counter() - start
+    print_fn(format_report(results))
+    return results

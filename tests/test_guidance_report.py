@@ -1,0 +1,31 @@
+"""`freemotion guidance-report` on the shipped bundle: every kind of target is met, and the report prints
+the naturalness, handshake and latency figures it promises."""
+import numpy as np
+import pytest
+
+from service.cli import main
+from service.guidance_report import HANDSHAKE_PROMPTS, TARGET_KINDS, guidance_report
+from service.settings import DEFAULT_BUNDLE
+
+
+def test_report_measures_every_target_kind_on_the_shipped_bundle():
+    printed = []
+    results = guidance_report(DEFAULT_BUNDLE, seeds=1, steps=20, latency_repeats=1, print_fn=printed.append)
+    assert [r["kind"] for r in results["targets"]] == [k.name for k in TARGET_KINDS]
+    for row in results["targets"]:
+        assert row["clips"] == len(next(k for k in TARGET_KINDS if k.name == row["kind"]).prompts)
+        assert row["mean_error"] <= 0.02, row  # the service's promise, on every kind of target
+        assert np.isfinite([row["skating_guided"], row["accel_guided"], row["accel_free"]]).all()
+        assert row["accel_free"] > 0
+    assert {(r["prompt"], r["separation"]) for r in results["handshake"]} == {
+        (p, s) for p in HANDSHAKE_PROMPTS for s in ("on", "off")}
+    assert [r["persons"] for r in results["latency"]] == [1, 2, 3]
+    assert all(r["median_s"] > 0 for r in results["latency"])
+    report = printed[0]
+    assert all(k.name in report for k in TARGET_KINDS) and "handshake" in report and "3 persons" in report
+
+
+def test_the_command_names_a_bad_bundle(tmp_path):
+    with pytest.raises(SystemExit) as stopped:
+        main(["guidance-report", "--bundle", str(tmp_path), "--seeds", "1"])
+    assert "freemotion guidance-report:" in str(stopped.value.code) and str(tmp_path) in str(stopped.value.code)
