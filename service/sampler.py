@@ -2,12 +2,14 @@
 callable, the service through onnxruntime sessions).
 
 The model is a callable that predicts x0 and knows nothing of sampling. This module holds the cosine
-noise schedule, the DDIM update (eta 0, x0 prediction, no clipping), classifier-free guidance on x0 and
+noise schedule, the DDIM update (eta 0, x0 prediction, no clipping), DPM-Solver++(2M) on the same
+schedule (second order: closer to the ODE's solution in few steps), classifier-free guidance on x0 and
 explicit spatial guidance (joint targets, separation from other persons) with analytic gradients on the
 position features, and a `sample` loop tying them together.
 """
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 from typing import Callable, NamedTuple
@@ -85,6 +87,47 @@ class DDIMSampler:
         """q(x_t | x0) for a batch of timesteps t (B,): sqrt(alpha_bar) x0 + sqrt(1 - alpha_bar) noise."""
         a = self.alphas_cumprod[np.asarray(t)].reshape((-1,) + (1,) * (x0.ndim - 1)).astype(x0.dtype)
         return np.sqrt(a) * x0 + np.sqrt(1.0 - a) * noise
+
+
+class DPMSolverPP(DDIMSampler):
+    """DPM-Solver++(2M): second-order multistep on the x0 prediction, DDIM's schedule and timesteps.
+
+    Each step extrapolates x0 linearly in lambda = log(sqrt(a) / sqrt(1 - a)) from this and the previous
+    prediction, D = x0 + h / (2 h_last) (x0 - x0_last) with h the lambda gain of this step and h_last of
+    the last, and takes the DDIM step on D. The first step, and the last (to alpha_bar 1, lambda
+    infinite), are first order: DDIM's step. The previous prediction is per task state: set_timesteps
+    resets it and SamplingTask calls that on its own copy, so tasks sharing one instance stay apart.
+    """
+
+    def set_timesteps(self, num_steps: int) -> np.ndarray:
+        timesteps = super().set_timesteps(num_steps)
+        self.last = None  # (t, x0_pred) of the step before; reassigned, never mutated, so copies don't share it
+        return timesteps
+
+    def log_snr(self, t: int) -> float:
+        a = self.alpha_bar(t)
+        return 0.5 * math.log(a / (1.0 - a))
+
+    def step(self, x0_pred: np.ndarray, t: int, sample: np.ndarray, pred_noise=None) -> StepOutput:
+        """x_t -> x_{t-k}. pred_noise as in DDIMSampler.step: its offset from the noise implied by x0_pred
+        (explicit guidance) passes through as DDIM's does, so guidance acts the same with either sampler;
+        without it the step is DPM-Solver++(2M)'s from (x_t, x0_pred) alone."""
+        if pred_noise is None:
+            pred_noise = self.predicted_noise(x0_pred, t, sample)
+        t_prev = t - self.stride
+        x0_step, noise = x0_pred, pred_noise
+        # Second order only right after the step from t + k (an out of order call falls back to DDIM).
+        if self.last is not None and self.last[0] == t + self.stride and t_prev >= 0:
+            lam = self.log_snr(t)
+            ratio = (self.log_snr(t_prev) - lam) / (2.0 * (lam - self.log_snr(t + self.stride)))
+            x0_step = x0_pred + ratio * (x0_pred - self.last[1])
+            # The noise implied at x_t moves with x0 (x_t fixed): the DDIM step on (D, noise) is the 2M update.
+            a_t = self.alpha_bar(t)
+            noise = pred_noise - math.sqrt(a_t / (1.0 - a_t)) * (x0_step - x0_pred)
+        self.last = (t, x0_pred)
+        a_prev = self.alpha_bar(t_prev)
+        prev_sample = math.sqrt(a_prev) * x0_step + math.sqrt(1.0 - a_prev) * noise
+        return StepOutput(prev_sample, pred_noise)
 
 
 def classifier_free_guidance(x0_cond, x0_uncond, scale: float = DEFAULT_GUIDANCE_SCALE):
@@ -323,6 +366,49 @@ class SpatialGuidance:
         return guided
 
 
+class SamplingTask:
+    """One sampling run as a state machine, so that a scheduler can interleave many and batch their model
+    calls: `model_input()` is the (x_t, t) of the next denoiser call, `advance(out)` takes its output
+    (one x0, or the pair (x0_cond, x0_uncond)) and takes the sampler step; `done` after the last one,
+    when `x0` is the result (B, T, 262), normalised features. `sample` is this loop with one caller.
+
+    The task owns its copy of the sampler's timesteps, so tasks with different step counts can share
+    one schedule. Deterministic for a given rng: it only draws the initial noise (eta 0).
+    """
+
+    def __init__(self, shape: tuple, rng: np.random.Generator, steps: int = 50,
+                 guidance_scale: float = DEFAULT_GUIDANCE_SCALE, spatial_guidance: SpatialGuidance | None = None,
+                 sampler: DDIMSampler | None = None):
+        self.sampler = copy.copy(sampler or DDIMSampler())
+        self.timesteps = [int(t) for t in self.sampler.set_timesteps(steps)]
+        self.guidance_scale, self.spatial_guidance = guidance_scale, spatial_guidance
+        self.x = rng.standard_normal(shape).astype(np.float32)
+        self.x0: np.ndarray | None = None
+        self.index = 0
+
+    @property
+    def done(self) -> bool:
+        return self.index == len(self.timesteps)
+
+    def model_input(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.x, np.full(len(self.x), self.timesteps[self.index], dtype=np.int64)
+
+    def advance(self, out) -> None:
+        t = self.timesteps[self.index]
+        if isinstance(out, tuple):
+            x0 = classifier_free_guidance(out[0], out[1], self.guidance_scale)
+        elif self.guidance_scale != 1.0:
+            raise ValueError("denoise_fn returned one prediction but guidance_scale != 1: return (cond, uncond)")
+        else:
+            x0 = out
+        noise = self.sampler.predicted_noise(x0, t, self.x)
+        if self.spatial_guidance is not None:
+            x0 = self.spatial_guidance(x0, self.sampler.posterior_variance(t))
+        self.x = self.sampler.step(x0, t, self.x, pred_noise=noise).prev_sample
+        self.x0 = x0
+        self.index += 1
+
+
 def sample(
     denoise_fn: Callable,
     shape: tuple,
@@ -332,27 +418,15 @@ def sample(
     spatial_guidance: SpatialGuidance | None = None,
     sampler: DDIMSampler | None = None,
 ) -> np.ndarray:
-    """Run DDIM from pure noise and return the last x0 prediction (B, T, 262), normalised features.
+    """Run the sampler (DDIM unless given another) from pure noise and return the last x0 prediction
+    (B, T, 262), normalised features.
 
     denoise_fn(x_t (B, T, 262), t (B,) int64) returns either one x0 array (no classifier-free guidance;
     then guidance_scale must be 1) or a pair (x0_cond, x0_uncond) which is combined with guidance_scale.
     Returning the pair lets the caller run both halves as one batch of 2B (one onnxruntime call) and
-    split it. Deterministic for a given rng: it only draws the initial noise (eta 0).
+    split it. Deterministic for a given rng (see SamplingTask).
     """
-    sampler = sampler or DDIMSampler()
-    sampler.set_timesteps(steps)
-    x = rng.standard_normal(shape).astype(np.float32)
-    for t in sampler.timesteps:
-        t = int(t)
-        out = denoise_fn(x, np.full(shape[0], t, dtype=np.int64))
-        if isinstance(out, tuple):
-            x0 = classifier_free_guidance(out[0], out[1], guidance_scale)
-        elif guidance_scale != 1.0:
-            raise ValueError("denoise_fn returned one prediction but guidance_scale != 1: return (cond, uncond)")
-        else:
-            x0 = out
-        noise = sampler.predicted_noise(x0, t, x)
-        if spatial_guidance is not None:
-            x0 = spatial_guidance(x0, sampler.posterior_variance(t))
-        x = sampler.step(x0, t, x, pred_noise=noise).prev_sample
-    return x0
+    task = SamplingTask(shape, rng, steps, guidance_scale, spatial_guidance, sampler)
+    while not task.done:
+        task.advance(denoise_fn(*task.model_input()))
+    return task.x0

@@ -6,7 +6,7 @@ import pytest
 from model.features import foot_contacts
 from model.skeleton import FOOT_JOINTS, JOINT_INDEX, PARENTS
 from service.sampler import (
-    DDIMSampler, SpatialGuidance, classifier_free_guidance, cosine_alphas_cumprod, hold_planted, joint_positions,
+    DDIMSampler, DPMSolverPP, SamplingTask, SpatialGuidance, classifier_free_guidance, cosine_alphas_cumprod, hold_planted, joint_positions,
     planted_stretches, reach_chains, reach_loss_and_grad, sample, separation_loss_and_grad, smooth_in_time,
     target_loss_and_grad,
 )
@@ -325,3 +325,83 @@ def test_guidance_reaches_a_target_without_sliding_planted_feet():
     feet = guided[0][:, FOOT_JOINTS]
     assert np.ptp(feet[..., [0, 2]], axis=0).max() < 1e-6  # moved, not slid
     assert (foot_contacts(guided[0], 20) > 0).all()
+
+
+def test_dpm_solver_first_and_last_steps_are_ddim_and_the_rest_second_order():
+    rng = np.random.default_rng(16)
+    x0, x0_next, x_t, noise = rng.normal(size=(4, B, T, D)).astype(np.float32)
+    ddim, dpm = DDIMSampler(), DPMSolverPP()
+    assert list(dpm.set_timesteps(10)) == list(ddim.set_timesteps(10))
+    assert dpm.posterior_variance(500) == ddim.posterior_variance(500) and dpm.posterior_variance(0) == 0
+    for pred_noise in (None, noise):  # with and without a noise estimate of its own (explicit guidance)
+        dpm.set_timesteps(10)
+        first = dpm.step(x0, 900, x_t, pred_noise)
+        np.testing.assert_array_equal(first.prev_sample, ddim.step(x0, 900, x_t, pred_noise).prev_sample)
+        assert first.prev_sample.dtype == np.float32
+    # The next step extrapolates x0 in lambda: DPM-Solver++(2M) written out from x_t.
+    dpm.set_timesteps(10)
+    dpm.step(x0, 900, x_t)
+    ac = cosine_alphas_cumprod(1000)
+    alpha, sigma = np.sqrt(ac), np.sqrt(1 - ac)
+    lam = np.log(alpha / sigma)
+    h, h_last = lam[700] - lam[800], lam[800] - lam[900]
+    d = x0_next + h / (2 * h_last) * (x0_next - x0)
+    expected = sigma[700] / sigma[800] * x_t - alpha[700] * np.expm1(-h) * d
+    second = dpm.step(x0_next, 800, x_t).prev_sample
+    np.testing.assert_allclose(second, expected, rtol=1e-4, atol=1e-4)
+    assert second.dtype == np.float32 and np.abs(second - ddim.step(x0_next, 800, x_t).prev_sample).max() > 0.01
+    # The last step (to alpha_bar 1, lambda infinite) is first order and lands on x0.
+    for t in range(700, -1, -100):
+        out = dpm.step(x0, t, x_t)
+    np.testing.assert_array_equal(out.prev_sample, x0)
+
+
+def test_dpm_solver_is_closer_to_the_ode_solution_than_ddim_in_few_steps():
+    denoise = smooth_gaussian_denoiser()
+    run = lambda steps, sampler=None: sample(denoise, (B, T, D), np.random.default_rng(17), steps, 1.0,
+                                             sampler=sampler)
+    reference = run(500)
+    ddim_error = np.abs(run(10) - reference).mean()
+    dpm_error = np.abs(run(10, DPMSolverPP()) - reference).mean()
+    # Measured 0.147 against 0.101 (ratio 0.69, the same on other seeds). Part of both errors is where the
+    # chains start: t=998 for the reference, t=900 for 10 steps; from t=900 exactly, 0.074 against 0.035.
+    assert dpm_error < 0.8 * ddim_error
+
+
+def test_dpm_solver_history_is_per_task():
+    denoise = smooth_gaussian_denoiser()
+    shared = DPMSolverPP()
+    make = lambda seed, steps: SamplingTask((B, T, D), np.random.default_rng(seed), steps, 1.0, sampler=shared)
+    alone = []
+    for seed, steps in ((18, 10), (19, 7)):
+        task = make(seed, steps)
+        while not task.done:
+            task.advance(denoise(*task.model_input()))
+        alone.append(task.x0)
+    tasks = [make(18, 10), make(19, 7)]
+    while not all(task.done for task in tasks):
+        for task in tasks:
+            if not task.done:
+                task.advance(denoise(*task.model_input()))
+    for task, x0 in zip(tasks, alone):
+        np.testing.assert_array_equal(task.x0, x0)
+    assert shared.last is None
+
+
+def test_explicit_guidance_reduces_target_error_with_dpm_solver():
+    mean, std = feature_stats()
+    targets, mask = random_targets(np.random.default_rng(9), mean, std)
+    denoise = smooth_gaussian_denoiser()
+    run = lambda guidance: sample(denoise, (B, T, D), np.random.default_rng(10), 20, 1.0, guidance,
+                                  sampler=DPMSolverPP())
+    free_x0 = run(None)
+    guided_x0 = run(SpatialGuidance(mean, std, targets, mask))
+    free = target_error(free_x0, mean, std, targets, mask)
+    assert free > 0.5
+    assert target_error(guided_x0, mean, std, targets, mask) < free / 20
+    # As with DDIM the correction is re-denoised: the frame next to a controlled one moved along too.
+    b, f, j = np.argwhere(mask[:, 1:-1])[0] + [0, 1, 0]
+    position = lambda x, frame: joint_positions(x, mean, std)[b, frame, j]
+    moved = lambda x, frame: position(x, frame) - position(free_x0, frame)
+    pulled = moved(guided_x0, f)
+    assert np.dot(moved(guided_x0, f + 1), pulled) > 0.5 * np.dot(pulled, pulled)
