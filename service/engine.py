@@ -35,7 +35,7 @@ from model.skeleton import JOINT_NAMES, NUM_JOINTS
 from service.formats.bvh import write_bvh, write_bvh_zip
 from service.formats.glb import write_glb
 from service.formats.skeleton_fit import fit_skeleton, reach_targets
-from service.sampler import DDIMSampler, SpatialGuidance, sample
+from service.sampler import DDIMSampler, SamplingTask, SpatialGuidance
 from service.schemas import MAX_SEED, Limits, MotionRequest, clip_frames, target_frame
 
 OUTPUT_DECIMALS = 5  # joints are returned to 0.01 mm: every format encodes these same numbers
@@ -57,6 +57,39 @@ class Motion:
     @property
     def frames(self) -> int:
         return len(self.joints[0])
+
+
+GENERATION_MODULE, INTERACTION_MODULE = "generation", "interaction"
+FRAME_AXIS = {"x_t": 1, "valid": 1, "cond": 2, "cond_valid": 2, "hint": 1, "hint_mask": 1}  # other inputs have none
+
+
+@dataclass(frozen=True)
+class ModelCall:
+    """One denoiser call of one person: a batch of 2 rows (conditional, unconditional) for `module`."""
+
+    module: str
+    feeds: dict[str, np.ndarray]
+
+    @property
+    def frames(self) -> int:
+        return self.feeds["valid"].shape[1]
+
+    @property
+    def batch_key(self) -> tuple[str, int]:
+        """Calls with the same key run as one batch: the same module and number of conditioning persons."""
+        return self.module, len(self.feeds["cond"][0]) if "cond" in self.feeds else 0
+
+    def with_step(self, x_t: np.ndarray, t: np.ndarray) -> ModelCall:
+        return ModelCall(self.module, {**self.feeds, "x_t": np.concatenate([x_t, x_t]), "t": np.concatenate([t, t])})
+
+    def padded(self, name: str, frames: int) -> np.ndarray:
+        """Input `name` with zeros (masks: False) appended up to `frames`."""
+        array = self.feeds[name]
+        if name not in FRAME_AXIS or array.shape[FRAME_AXIS[name]] == frames:
+            return array
+        widths = [(0, 0)] * array.ndim
+        widths[FRAME_AXIS[name]] = (0, frames - array.shape[FRAME_AXIS[name]])
+        return np.pad(array, widths)
 
 
 def onnx_session(path: Path, threads: int) -> ort.InferenceSession:
@@ -87,8 +120,8 @@ class Engine:
         self.hinted = bool(self.manifest["denoisers"]["interaction"]["spatial_control"])
         self.tokenizer = Tokenizer.from_file(str(bundle_dir / TOKENIZER))
         self.text_encoder = onnx_session(bundle_dir / TEXT_ENCODER, threads)
-        self.generation = onnx_session(bundle_dir / GENERATION, threads)
-        self.interaction = onnx_session(bundle_dir / INTERACTION, threads)
+        self.sessions = {GENERATION_MODULE: onnx_session(bundle_dir / GENERATION, threads),
+                         INTERACTION_MODULE: onnx_session(bundle_dir / INTERACTION, threads)}
 
     def limits(self, max_persons: int, max_steps: int) -> Limits:
         return Limits(fps=self.fps, max_frames=self.max_frames, max_persons=max_persons, max_steps=max_steps)
@@ -121,29 +154,48 @@ class Engine:
             mask[0, frame, target.joint_index] = True
         return out
 
-    def denoiser(self, text: np.ndarray, frames: int, others: list[np.ndarray], targets):
-        """The sampler's denoise_fn for one person: the generation module for the first, the interaction
-        module given `others` (normalised (T, 262) each) after; (cond, uncond) from one batch of 2."""
+    def person_feeds(self, text: np.ndarray, frames: int, others: list[np.ndarray], targets) -> ModelCall:
+        """The model inputs of one person that stay fixed over their sampling loop: the generation module
+        for the first, the interaction module given `others` (normalised (T, 262) each) after; every call
+        is a batch of 2, the conditional and the unconditional (zero text) half."""
         feeds = {"text": np.stack([text, np.zeros_like(text)]).astype(np.float32),
                  "valid": np.ones((2, frames), bool)}
-        session = self.generation
-        if others:
-            session = self.interaction
-            cond = np.stack(others)[None].astype(np.float32)
-            hint = np.zeros((1, frames, 3 * NUM_JOINTS), np.float32)
-            hint_mask = np.zeros((1, frames, NUM_JOINTS), bool)  # all false: no hints
-            if targets is not None and self.hinted:
-                positions, hint_mask = targets
-                hint = normalize(positions.reshape(1, frames, -1), self.mean[POSITIONS], self.std[POSITIONS])
-                hint = (hint * np.repeat(hint_mask, 3, -1)).astype(np.float32)
-            feeds.update(cond=np.concatenate([cond, cond]), cond_valid=np.ones((2, len(others), frames), bool),
-                         hint=np.concatenate([hint, hint]), hint_mask=np.concatenate([hint_mask, hint_mask]))
+        if not others:
+            return ModelCall(GENERATION_MODULE, feeds)
+        cond = np.stack(others)[None].astype(np.float32)
+        hint = np.zeros((1, frames, 3 * NUM_JOINTS), np.float32)
+        hint_mask = np.zeros((1, frames, NUM_JOINTS), bool)  # all false: no hints
+        if targets is not None and self.hinted:
+            positions, hint_mask = targets
+            hint = normalize(positions.reshape(1, frames, -1), self.mean[POSITIONS], self.std[POSITIONS])
+            hint = (hint * np.repeat(hint_mask, 3, -1)).astype(np.float32)
+        feeds.update(cond=np.concatenate([cond, cond]), cond_valid=np.ones((2, len(others), frames), bool),
+                     hint=np.concatenate([hint, hint]), hint_mask=np.concatenate([hint_mask, hint_mask]))
+        return ModelCall(INTERACTION_MODULE, feeds)
 
-        def denoise(x_t: np.ndarray, t: np.ndarray):
-            x0 = session.run(None, {"x_t": np.concatenate([x_t, x_t]), "t": np.concatenate([t, t]), **feeds})[0]
-            return x0[:1], x0[1:]
+    def run(self, calls: list[ModelCall]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Each call's (x0_cond, x0_uncond), running compatible calls (same module and number of
+        conditioning persons) as one onnxruntime batch, frames padded to the longest with the masks off."""
+        results: list = [None] * len(calls)
+        groups: dict[tuple, list[int]] = {}
+        for i, call in enumerate(calls):
+            groups.setdefault(call.batch_key, []).append(i)
+        for (module, _), members in groups.items():
+            longest = max(calls[i].frames for i in members)
+            feeds = {name: np.concatenate([calls[i].padded(name, longest) for i in members])
+                     for name in calls[members[0]].feeds}
+            x0 = self.sessions[module].run(None, feeds)[0]
+            for row, i in enumerate(members):
+                pair = x0[2 * row:2 * row + 2, :calls[i].frames]
+                results[i] = (pair[:1], pair[1:])
+        return results
 
-        return denoise
+    def generate(self, request: MotionRequest) -> Motion:
+        """The whole request in this thread, one model call at a time (the scheduler batches many jobs)."""
+        job = Job(self, request)
+        while not job.done:
+            job.advance(self.run([job.next_call()])[0])
+        return job.motion()
 
     def guidance(self, targets, others_joints: list[np.ndarray]) -> SpatialGuidance | None:
         """Explicit guidance toward the targets and, on by default, apart from the earlier persons' roots.
@@ -158,52 +210,89 @@ class Engine:
         return SpatialGuidance(self.mean, self.std, positions, mask, other_roots_xz=other_roots,
                                frame_mask=separated_frames)
 
-    def generate(self, request: MotionRequest) -> Motion:
-        start = time.perf_counter()
-        seed = request.seed if request.seed is not None else secrets.randbelow(MAX_SEED + 1)
-        frames = clip_frames(request.duration, self.fps)
-        steps = request.steps or self.default_steps
-        guidance_scale = request.guidance if request.guidance is not None else self.default_guidance
-        texts, vectors = self.conditioning(request)
-        text_ms = 1000 * (time.perf_counter() - start)
-        targets = self.person_targets(request, frames)
-        target_lists = [[] for _ in range(request.persons)]  # (frame, joint, position) per person
-        for target in request.targets:
-            target_lists[target.person].append(
-                (target_frame(target, self.fps, frames), target.joint_index, target.position))
-        normalised, joints, rotations, persons_ms = [], [], [], []
-        for k in range(request.persons):
-            person_start = time.perf_counter()
-            z = sample(self.denoiser(vectors[k], frames, normalised, targets[k]),
-                       (1, frames, self.feature_dim), np.random.default_rng([seed, k]), steps=steps,
-                       guidance_scale=guidance_scale, spatial_guidance=self.guidance(targets[k], joints),
-                       sampler=self.schedule)[0]
-            features = denormalize(z, self.mean, self.std).astype(np.float64)
-            fit = reach_targets(fit_skeleton(features_to_joints(features), features_to_rotations(features)),
-                                target_lists[k])
-            if k == 0 and targets[0] is None:  # the convention: person 0 starts at the origin facing +Z
-                transform = first_frame_transform(fit.joints()[0])
-                fit = replace(fit, root=transform.points(fit.root), rotations=transform.apply(fit.root, fit.rotations)[1])
-                z = normalize(transform_features(features, transform), self.mean, self.std).astype(np.float32)
-            normalised.append(z)
-            joints.append(np.round(fit.joints(), OUTPUT_DECIMALS))
-            rotations.append(fit.rotations[:, 1:])
-            persons_ms.append(1000 * (time.perf_counter() - person_start))
-        results = []
-        for target in request.targets:
-            frame = target_frame(target, self.fps, frames)
-            error = np.linalg.norm(joints[target.person][frame, target.joint_index] - target.position)
-            results.append({**target.model_dump(), "joint_name": JOINT_NAMES[target.joint_index],
-                            "resolved_frame": frame, "error": round(float(error), OUTPUT_DECIMALS)})
-        timing = {"text_ms": round(text_ms, 1), "persons_ms": [round(ms, 1) for ms in persons_ms],
-                  "total_ms": round(1000 * (time.perf_counter() - start), 1)}
-        return Motion(self.motion_id(request, seed), seed, self.fps, texts, joints, rotations, results, timing)
-
     def motion_id(self, request: MotionRequest, seed: int) -> str:
         """Names the motion, not the call: the model, the request (its format aside) and the seed."""
         key = json.dumps([self.manifest["content_sha256"], request.model_dump(exclude={"format", "seed"}), seed],
                          sort_keys=True)
         return hashlib.sha256(key.encode()).hexdigest()[:16]
+
+
+class Job:
+    """One request as a state machine over its model calls: person k's sampling task starts when person
+    k-1 is finished (the recursion), so a scheduler can hold many jobs and batch their next calls.
+    `next_call()` is the next model call, `advance(x0_pair)` feeds its result back; `motion()` once done."""
+
+    def __init__(self, engine: Engine, request: MotionRequest):
+        self.engine, self.request = engine, request
+        self.started = time.perf_counter()
+        self.seed = request.seed if request.seed is not None else secrets.randbelow(MAX_SEED + 1)
+        self.frames = clip_frames(request.duration, engine.fps)
+        self.steps = request.steps or engine.default_steps
+        self.guidance_scale = request.guidance if request.guidance is not None else engine.default_guidance
+        self.texts, self.vectors = engine.conditioning(request)
+        self.text_ms = 1000 * (time.perf_counter() - self.started)
+        self.targets = engine.person_targets(request, self.frames)
+        self.target_lists = [[] for _ in range(request.persons)]  # (frame, joint, position) per person
+        for target in request.targets:
+            self.target_lists[target.person].append(
+                (target_frame(target, engine.fps, self.frames), target.joint_index, target.position))
+        self.normalised, self.joints, self.rotations, self.persons_ms = [], [], [], []
+        self.start_person()
+
+    @property
+    def done(self) -> bool:
+        return len(self.joints) == self.request.persons
+
+    @property
+    def person(self) -> int:
+        return len(self.joints)
+
+    def start_person(self) -> None:
+        k, engine = self.person, self.engine
+        self.person_started = time.perf_counter()
+        self.feeds = engine.person_feeds(self.vectors[k], self.frames, self.normalised, self.targets[k])
+        self.task = SamplingTask((1, self.frames, engine.feature_dim), np.random.default_rng([self.seed, k]),
+                                 steps=self.steps, guidance_scale=self.guidance_scale,
+                                 spatial_guidance=engine.guidance(self.targets[k], self.joints),
+                                 sampler=engine.schedule)
+
+    def next_call(self) -> ModelCall:
+        x_t, t = self.task.model_input()
+        return self.feeds.with_step(x_t, t)
+
+    def advance(self, x0_pair) -> None:
+        self.task.advance(x0_pair)
+        if self.task.done:
+            self.finish_person()
+            if not self.done:
+                self.start_person()
+
+    def finish_person(self) -> None:
+        k, engine = self.person, self.engine
+        z = self.task.x0[0]
+        features = denormalize(z, engine.mean, engine.std).astype(np.float64)
+        fit = reach_targets(fit_skeleton(features_to_joints(features), features_to_rotations(features)),
+                            self.target_lists[k])
+        if k == 0 and self.targets[0] is None:  # the convention: person 0 starts at the origin facing +Z
+            transform = first_frame_transform(fit.joints()[0])
+            fit = replace(fit, root=transform.points(fit.root), rotations=transform.apply(fit.root, fit.rotations)[1])
+            z = normalize(transform_features(features, transform), engine.mean, engine.std).astype(np.float32)
+        self.normalised.append(z)
+        self.rotations.append(fit.rotations[:, 1:])
+        self.persons_ms.append(1000 * (time.perf_counter() - self.person_started))
+        self.joints.append(np.round(fit.joints(), OUTPUT_DECIMALS))
+
+    def motion(self) -> Motion:
+        results = []
+        for target in self.request.targets:
+            frame = target_frame(target, self.engine.fps, self.frames)
+            error = np.linalg.norm(self.joints[target.person][frame, target.joint_index] - target.position)
+            results.append({**target.model_dump(), "joint_name": JOINT_NAMES[target.joint_index],
+                            "resolved_frame": frame, "error": round(float(error), OUTPUT_DECIMALS)})
+        timing = {"text_ms": round(self.text_ms, 1), "persons_ms": [round(ms, 1) for ms in self.persons_ms],
+                  "total_ms": round(1000 * (time.perf_counter() - self.started), 1)}
+        return Motion(self.engine.motion_id(self.request, self.seed), self.seed, self.engine.fps, self.texts,
+                      self.joints, self.rotations, results, timing)
 
 
 # ---------------------------------------------------------------- the output formats
