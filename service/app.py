@@ -7,6 +7,10 @@ routes are service/routes.py, the request and response schemas service/schemas.p
     GET  /metrics          Prometheus: requests, latency, errors by status code
     GET  /docs             OpenAPI
 
+Requests are denoised by the scheduler (service/scheduler.py), which batches the model calls of all
+in-flight requests step by step; a full queue answers 429 with Retry-After, a request past
+request_timeout 504, and a client that disconnects has its work dropped.
+
 Errors: every bad input is a 4xx whose message names the field and the rule (422 for a request that
 breaks the contract, 400 for a body that is not JSON, 413 for one over max_body_bytes); an internal
 failure is a 500 carrying the request id that the log line of its traceback also carries. Each app has
@@ -29,6 +33,7 @@ from starlette.exceptions import HTTPException
 from export.bundle import BundleError
 from service.engine import Engine
 from service.routes import router
+from service.scheduler import Scheduler
 from service.settings import Settings
 
 log = logging.getLogger("freemotion.service")
@@ -185,16 +190,19 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         except BundleError as error:
             log.error("refusing to start: %s", error)
             raise
+        app.state.scheduler = Scheduler(engine, settings.max_batch, settings.max_queue, registry).start()
         app.state.engine = engine
         app.state.limits = engine.limits(settings.max_persons, settings.max_steps)
-        log.info("serving %s (%d fps, up to %d persons)", settings.bundle, engine.fps, settings.max_persons)
+        log.info("serving %s (%d fps, up to %d persons, batches of up to %d requests)", settings.bundle, engine.fps,
+                 settings.max_persons, settings.max_batch)
         yield
         app.state.engine = None
+        app.state.scheduler.stop()
 
     app = FastAPI(title="FreeMotion", version="0.1.0", lifespan=lifespan,
                   description="Number-free text-to-motion: text, a person count and joint targets in; "
                               "motion of every person out as JSON joints, GLB or BVH.")
-    app.state.engine, app.state.settings, app.state.registry = None, settings, registry
+    app.state.engine, app.state.scheduler, app.state.settings, app.state.registry = None, None, settings, registry
     app.add_middleware(RequestGuard, max_body_bytes=settings.max_body_bytes, metrics=metrics)
     install_error_handlers(app)
 

@@ -3,21 +3,29 @@ and its lifespan: the engine (None until the bundle is loaded), the request limi
 the app's own metrics registry."""
 from __future__ import annotations
 
+import asyncio
 import logging
 
 from fastapi import APIRouter, Depends, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
+from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException
 
-from service.engine import MEDIA_TYPES, Engine, encode
+from service.engine import MEDIA_TYPES, Engine, Motion, encode
+from service.scheduler import QueueFull
 from service.schemas import (
     DEFAULT_DURATION, FORMATS, MAX_GUIDANCE, MAX_TARGETS, MAX_TEXT_CHARS, MIN_DURATION, MotionRequest, MotionResponse,
 )
 
 log = logging.getLogger("freemotion.service")
 router = APIRouter()
+DISCONNECT_POLL = 0.02  # seconds between checks for a client that went away while its motion is made
+
+
+class ClientGone(Exception):
+    pass
 
 
 def loaded_engine(request: Request) -> Engine:
@@ -31,19 +39,48 @@ def loaded_engine(request: Request) -> Engine:
     200: {"content": {MEDIA_TYPES["glb"]: {}, MEDIA_TYPES["bvh"]: {}, MEDIA_TYPES["zip"]: {}},
           "description": "JSON (the schema below), a GLB file, a BVH file or a zip of one BVH per person"},
     413: {"description": "body over max_body_bytes"}, 422: {"description": "names the field and rule"}})
-def create_motion(body: MotionRequest, request: Request, engine: Engine = Depends(loaded_engine)):
+async def create_motion(body: MotionRequest, request: Request, engine: Engine = Depends(loaded_engine)):
     errors = request.app.state.limits.check(body)
     if errors:
         raise RequestValidationError(errors)
     fmt = body.format
     if "format" not in body.model_fields_set and MEDIA_TYPES["glb"] in request.headers.get("accept", ""):
         fmt = "glb"
-    motion = engine.generate(body)
-    data, media_type, filename = encode(motion, fmt, engine.manifest)
+    try:
+        motion = await scheduled_motion(request, body)
+    except ClientGone:
+        log.info("client went away: request dropped")
+        return Response(status_code=499)  # nobody reads it; the status is for the access log
+    data, media_type, filename = await run_in_threadpool(encode, motion, fmt, engine.manifest)
     log.info("motion %s: %d persons, %d frames, %s, %.0f ms", motion.id, len(motion.joints), motion.frames,
              fmt, motion.timing["total_ms"])
     headers = {} if fmt == "json" else {"Content-Disposition": f'attachment; filename="{filename}"'}
     return Response(data, media_type=media_type, headers=headers)
+
+
+async def scheduled_motion(request: Request, body: MotionRequest) -> Motion:
+    """The scheduler's motion for the body: 429 at once when its queue is full, 504 past the deadline;
+    a client that disconnects has its ticket cancelled (the scheduler drops it at its next tick)."""
+    scheduler, timeout = request.app.state.scheduler, request.app.state.settings.request_timeout
+    try:
+        ticket = scheduler.submit(body)
+    except QueueFull as full:
+        raise HTTPException(429, str(full), headers={"Retry-After": str(full.retry_after)}) from None
+    waiter = asyncio.wrap_future(ticket.future)
+    deadline = asyncio.get_running_loop().time() + timeout
+    try:
+        while not waiter.done():
+            await asyncio.wait({waiter}, timeout=DISCONNECT_POLL)
+            if waiter.done():
+                break
+            if await request.is_disconnected():
+                raise ClientGone
+            if asyncio.get_running_loop().time() > deadline:
+                raise HTTPException(504, f"the motion took longer than this server's request_timeout ({timeout:g} s)")
+    finally:
+        if not waiter.done():
+            ticket.cancel()
+    return waiter.result()
 
 
 @router.get("/v1/capabilities")

@@ -267,10 +267,10 @@ def test_the_server_stays_healthy_after_bad_input(client):
 def test_an_internal_error_is_a_500_with_the_logged_request_id(bundle, caplog):
     app = create_app(Settings(bundle=bundle))
     with TestClient(app, raise_server_exceptions=False) as client:
-        def fail(request):
+        def fail(calls):
             raise RuntimeError("the denoiser fell over")
 
-        app.state.engine.generate = fail
+        app.state.engine.run = fail  # in the scheduler's thread
         with caplog.at_level(logging.ERROR, logger="freemotion.service"):
             response = post(client, {"text": "a"})
         assert response.status_code == 500

@@ -1,0 +1,175 @@
+"""Step-level (continuous) batching: one thread owns the engine's onnxruntime sessions and runs every
+in-flight request's next model call together.
+
+Each request is a Job (service/engine.py): a sampling task per person, person k starting when person
+k-1 is done. Every tick the scheduler takes the next call of each active job, runs compatible ones as one
+onnxruntime batch (Engine.run: same module and number of conditioning persons, frames padded under the
+masks) and advances each job with the numpy sampler. Waiting requests join at the next tick, up to
+max_batch active jobs; a job whose person finishes starts the next person in the same tick's follow-up.
+
+Bounded: at most max_queue requests wait; past that `submit` raises QueueFull at once (the route answers
+429 with Retry-After). A ticket whose future is cancelled (deadline, client gone) is dropped at the next
+tick, freeing its slot. Batching changes float rounding only, never the motion: a seed gives the same
+joints within 1 mm with batching on or off (max_batch 1).
+"""
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections import deque
+from concurrent.futures import Future, InvalidStateError
+from dataclasses import dataclass, field
+
+from prometheus_client import CollectorRegistry, Gauge, Histogram
+
+from service.engine import Engine, Job, Motion
+from service.schemas import MotionRequest
+
+log = logging.getLogger("freemotion.scheduler")
+TICK_BUCKETS = (0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0)
+WAIT_BUCKETS = (0.001, 0.01, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0)
+
+
+class QueueFull(Exception):
+    def __init__(self, waiting: int, retry_after: int):
+        super().__init__(f"the server is busy: {waiting} requests are already waiting; retry in {retry_after} s")
+        self.retry_after = retry_after
+
+
+class SchedulerMetrics:
+    def __init__(self, registry: CollectorRegistry | None):
+        self.queue_depth = Gauge("freemotion_queue_depth", "requests waiting to be scheduled", registry=registry)
+        self.active = Gauge("freemotion_active_jobs", "requests being denoised", registry=registry)
+        self.batch_size = Histogram("freemotion_batch_size", "model calls run together per tick",
+                                    buckets=(1, 2, 3, 4, 6, 8, 12, 16, 24, 32), registry=registry)
+        self.tick = Histogram("freemotion_tick_seconds", "time of one scheduler tick", buckets=TICK_BUCKETS,
+                              registry=registry)
+        self.queue_wait = Histogram("freemotion_queue_wait_seconds", "time from submission to the first model call",
+                                    buckets=WAIT_BUCKETS, registry=registry)
+
+
+@dataclass(eq=False)
+class Ticket:
+    """A submitted request: its future resolves to the Motion (or raises the job's error)."""
+
+    request: MotionRequest
+    future: Future = field(default_factory=Future)
+    submitted: float = field(default_factory=time.perf_counter)
+    job: Job | None = None
+
+    def cancel(self) -> None:
+        """Give up on the request (deadline, disconnect): the scheduler drops it at its next tick."""
+        self.future.cancel()
+
+
+class Scheduler:
+    def __init__(self, engine: Engine, max_batch: int = 8, max_queue: int = 32,
+                 registry: CollectorRegistry | None = None):
+        self.engine, self.max_batch, self.max_queue = engine, max_batch, max_queue
+        self.metrics = SchedulerMetrics(registry)
+        self._changed = threading.Condition()
+        self._waiting: deque[Ticket] = deque()
+        self._active: list[Ticket] = []
+        self._job_seconds = 1.0  # running mean of a job's time in the scheduler, for Retry-After
+        self._stopping = False
+        self._thread = threading.Thread(target=self._run, name="freemotion-scheduler", daemon=True)
+
+    def start(self) -> Scheduler:
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        with self._changed:
+            self._stopping = True
+            self._changed.notify()
+        self._thread.join()
+        for ticket in [*self._waiting, *self._active]:
+            ticket.future.cancel()
+
+    def submit(self, request: MotionRequest) -> Ticket:
+        with self._changed:
+            if len(self._waiting) >= self.max_queue:
+                rounds = math.ceil((len(self._waiting) + len(self._active)) / self.max_batch)
+                raise QueueFull(len(self._waiting), max(1, math.ceil(rounds * self._job_seconds)))
+            ticket = Ticket(request)
+            self._waiting.append(ticket)
+            self.metrics.queue_depth.set(len(self._waiting))
+            self._changed.notify()
+        return ticket
+
+    def in_flight(self) -> int:
+        """Requests waiting or being denoised (cancelled ones until the next tick drops them)."""
+        with self._changed:
+            return len(self._waiting) + len(self._active)
+
+    # ------------------------------------------------------------ the scheduler thread
+    def _run(self) -> None:
+        while True:
+            with self._changed:
+                self._changed.wait_for(lambda: self._stopping or self._waiting or self._active)
+                if self._stopping:
+                    return
+                admitted = self._admit()
+            start = time.perf_counter()
+            for ticket in admitted:  # text encoding and the first person's setup
+                self._guarded(ticket, lambda t: setattr(t, "job", Job(self.engine, t.request)))
+            self._tick()
+            self.metrics.tick.observe(time.perf_counter() - start)
+
+    def _admit(self) -> list[Ticket]:
+        """Drop cancelled tickets and move waiting ones into the free slots (under the lock)."""
+        self._active = [t for t in self._active if not t.future.cancelled()]
+        self._waiting = deque(t for t in self._waiting if not t.future.cancelled())
+        admitted = []
+        while self._waiting and len(self._active) < self.max_batch:
+            ticket = self._waiting.popleft()
+            self.metrics.queue_wait.observe(time.perf_counter() - ticket.submitted)
+            self._active.append(ticket)
+            admitted.append(ticket)
+        self.metrics.queue_depth.set(len(self._waiting))
+        self.metrics.active.set(len(self._active))
+        return admitted
+
+    def _tick(self) -> None:
+        ready = [t for t in self._active if t.job is not None and not t.future.done()]
+        if ready:
+            self.metrics.batch_size.observe(len(ready))
+            try:
+                outputs = self.engine.run([t.job.next_call() for t in ready])
+            except Exception as error:  # a failed batch fails its requests, never the scheduler
+                log.exception("model batch failed")
+                for ticket in ready:
+                    self._fail(ticket, error)
+                outputs = []
+            for ticket, output in zip(ready, outputs):
+                self._guarded(ticket, lambda t, out=output: self._advance(t, out))
+        with self._changed:
+            self._active = [t for t in self._active if not t.future.done()]
+            self.metrics.active.set(len(self._active))
+
+    def _advance(self, ticket: Ticket, output) -> None:
+        ticket.job.advance(output)
+        if ticket.job.done:
+            motion: Motion = ticket.job.motion()
+            seconds = time.perf_counter() - ticket.submitted
+            self._job_seconds = 0.8 * self._job_seconds + 0.2 * seconds
+            try:
+                ticket.future.set_result(motion)
+            except InvalidStateError:  # cancelled by the route meanwhile
+                pass
+
+    def _guarded(self, ticket: Ticket, work) -> None:
+        try:
+            work(ticket)
+        except Exception as error:
+            log.exception("request failed in the scheduler")
+            self._fail(ticket, error)
+
+    @staticmethod
+    def _fail(ticket: Ticket, error: Exception) -> None:
+        try:
+            ticket.future.set_exception(error)
+        except InvalidStateError:  # cancelled by the route meanwhile
+            pass

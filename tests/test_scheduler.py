@@ -1,0 +1,143 @@
+"""Step-level batching across requests (service/scheduler.py) on the shipped bundle, and the service's
+backpressure through a real server: 429 under a flood, 504 past the deadline, disconnects dropped."""
+import socket
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import httpx
+import numpy as np
+import pytest
+import uvicorn
+
+from service.app import create_app
+from service.engine import Engine
+from service.scheduler import QueueFull, Scheduler
+from service.schemas import MotionRequest, MotionResponse
+from service.settings import DEFAULT_BUNDLE, Settings
+
+REQUESTS = [  # different person counts, durations, step counts and targets: all batched together
+    {"text": "two people shake hands", "persons": 2, "duration": 4, "seed": 1},
+    {"text": "a person walks forward", "duration": 2.5, "seed": 2},
+    {"text": "three friends dance together", "persons": 3, "duration": 3, "seed": 3, "steps": 20},
+    {"text": "a person waves", "persons": 2, "duration": 6, "seed": 4,
+     "targets": [{"person": 1, "joint": "right_wrist", "frame": 30, "position": [0.3, 1.4, 0.6]}]},
+]
+SLOW = {"text": "people walk around", "persons": 3, "duration": 10, "steps": 200, "seed": 5}
+
+
+@pytest.fixture(scope="module")
+def engine():
+    return Engine(DEFAULT_BUNDLE)
+
+
+def test_batched_and_unbatched_generation_give_the_same_motion(engine):
+    requests = [MotionRequest(**body) for body in REQUESTS]
+    alone = [engine.generate(r) for r in requests]
+    scheduler = Scheduler(engine, max_batch=8, max_queue=8)
+    tickets = [scheduler.submit(r) for r in requests]  # all waiting before the thread starts: one batch
+    scheduler.start()
+    try:
+        batched = [t.future.result(timeout=300) for t in tickets]
+    finally:
+        scheduler.stop()
+    sizes = scheduler.metrics.batch_size.collect()[0].samples
+    observed = {s.name: s.value for s in sizes if not s.labels}
+    assert observed["freemotion_batch_size_sum"] / observed["freemotion_batch_size_count"] > 2  # really batched
+    for one, many in zip(alone, batched):
+        assert one.seed == many.seed and one.id == many.id
+        for a, b in zip(one.joints, many.joints):
+            assert a.shape == b.shape and np.abs(a - b).max() < 1e-3  # within 1 mm on every joint
+        assert [t["error"] for t in one.targets] == pytest.approx([t["error"] for t in many.targets], abs=1e-3)
+
+
+def test_a_full_queue_refuses_at_once(engine):
+    scheduler = Scheduler(engine, max_batch=1, max_queue=2)  # not started: nothing leaves the queue
+    request = MotionRequest(**REQUESTS[1])
+    scheduler.submit(request), scheduler.submit(request)
+    with pytest.raises(QueueFull) as refused:
+        scheduler.submit(request)
+    assert refused.value.retry_after >= 1 and "2 requests are already waiting" in str(refused.value)
+    assert scheduler.in_flight() == 2
+
+
+# ---------------------------------------------------------------- through a real server
+class Server:
+    """The app under uvicorn on a free loopback port, in a thread; `app` gives the test its scheduler."""
+
+    def __init__(self, **settings):
+        with socket.socket() as probe:
+            probe.bind(("127.0.0.1", 0))
+            self.port = probe.getsockname()[1]
+        self.app = create_app(Settings(bundle=DEFAULT_BUNDLE, **settings))
+        self.server = uvicorn.Server(uvicorn.Config(self.app, host="127.0.0.1", port=self.port, log_level="warning"))
+        self.thread = threading.Thread(target=self.server.run, daemon=True)
+
+    def __enter__(self):
+        self.thread.start()
+        deadline = time.monotonic() + 60
+        while not self.server.started:
+            assert time.monotonic() < deadline, "the server did not start"
+            time.sleep(0.05)
+        return self
+
+    def __exit__(self, *exc):
+        self.server.should_exit = True
+        self.thread.join(timeout=30)
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    @property
+    def scheduler(self):
+        return self.app.state.scheduler
+
+    def wait_until_idle(self, seconds: float) -> bool:
+        deadline = time.monotonic() + seconds
+        while self.scheduler.in_flight() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        return self.scheduler.in_flight() == 0
+
+
+def test_a_flood_gets_429_with_retry_after_and_every_accepted_request_is_valid():
+    body = {"text": "a person jumps", "duration": 2, "steps": 10}
+    with Server(max_batch=1, max_queue=2) as server, httpx.Client(base_url=server.url, timeout=120) as client:
+        with ThreadPoolExecutor(12) as pool:
+            responses = list(pool.map(lambda seed: client.post("/v1/motions", json={**body, "seed": seed}), range(12)))
+        codes = [r.status_code for r in responses]
+        assert set(codes) == {200, 429} and codes.count(200) >= 3, codes
+        for response in responses:
+            if response.status_code == 429:
+                assert int(response.headers["retry-after"]) >= 1
+                assert "busy" in response.json()["error"]["message"]
+            else:
+                motion = MotionResponse.model_validate(response.json())
+                assert np.isfinite(np.array(motion.persons[0].joints)).all() and motion.frames == 40
+        assert client.get("/healthz").status_code == 200
+        assert client.post("/v1/motions", json={**body, "seed": 99}).status_code == 200
+
+
+def test_the_deadline_answers_504_and_frees_the_slot():
+    with Server(request_timeout=0.5) as server, httpx.Client(base_url=server.url, timeout=120) as client:
+        started = time.monotonic()
+        response = client.post("/v1/motions", json=SLOW)
+        assert response.status_code == 504 and time.monotonic() - started < 5
+        assert "request_timeout" in response.json()["error"]["message"]
+        assert server.wait_until_idle(5)
+
+
+def test_a_client_that_disconnects_frees_its_capacity():
+    body = httpx.Request("POST", "/v1/motions", json=SLOW).content
+    with Server() as server:
+        with socket.create_connection(("127.0.0.1", server.port)) as connection:
+            connection.sendall(b"POST /v1/motions HTTP/1.1\r\nHost: test\r\nContent-Type: application/json\r\n"
+                               b"Content-Length: %d\r\n\r\n%s" % (len(body), body))
+            deadline = time.monotonic() + 30
+            while server.scheduler.in_flight() == 0:
+                assert time.monotonic() < deadline, "the request never reached the scheduler"
+                time.sleep(0.02)
+        # The 3-person 10 s request at 200 steps takes far longer than this when it is not dropped.
+        assert server.wait_until_idle(3)
+        with httpx.Client(base_url=server.url, timeout=120) as client:
+            assert client.post("/v1/motions", json=REQUESTS[1]).status_code == 200
