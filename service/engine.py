@@ -34,8 +34,8 @@ from model.features import (
 from model.skeleton import JOINT_NAMES, NUM_JOINTS
 from service.formats.bvh import write_bvh, write_bvh_zip
 from service.formats.glb import write_glb
-from service.formats.skeleton_fit import fit_skeleton, reach_targets
-from service.sampler import DDIMSampler, SamplingTask, SpatialGuidance
+from service.formats.skeleton_fit import SkeletonFit, fit_skeleton, reach_targets
+from service.sampler import DDIMSampler, SamplingTask, SpatialGuidance, joint_positions
 from service.schemas import MAX_SEED, Limits, MotionRequest, clip_frames, target_frame
 
 OUTPUT_DECIMALS = 5  # joints are returned to 0.01 mm: every format encodes these same numbers
@@ -192,9 +192,9 @@ class Engine:
 
     def generate(self, request: MotionRequest) -> Motion:
         """The whole request in this thread, one model call at a time (the scheduler batches many jobs)."""
-        job = Job(self, request)
+        job = start_job(self, request)
         while not job.done:
-            job.advance(self.run([job.next_call()])[0])
+            job.advance(self.run(job.next_calls()))
         return job.motion()
 
     def guidance(self, targets, others_joints: list[np.ndarray]) -> SpatialGuidance | None:
@@ -218,9 +218,12 @@ class Engine:
 
 
 class Job:
-    """One request as a state machine over its model calls: person k's sampling task starts when person
-    k-1 is finished (the recursion), so a scheduler can hold many jobs and batch their next calls.
-    `next_call()` is the next model call, `advance(x0_pair)` feeds its result back; `motion()` once done."""
+    """One request as a state machine over its model calls, so that a scheduler can hold many jobs and
+    batch their calls: `next_calls()` are the model calls of the job's next step, `advance(outputs)`
+    feeds their (x0_cond, x0_uncond) back; `motion()` once `done`. `start_job` picks the mode's class.
+
+    This base class is the recursive mode (the paper's): person k's sampling task starts when person
+    k-1 is finished and is conditioned on persons 0..k-1."""
 
     def __init__(self, engine: Engine, request: MotionRequest):
         self.engine, self.request = engine, request
@@ -237,49 +240,58 @@ class Job:
             self.target_lists[target.person].append(
                 (target_frame(target, engine.fps, self.frames), target.joint_index, target.position))
         self.normalised, self.joints, self.rotations, self.persons_ms = [], [], [], []
-        self.start_person()
+        self.start()
 
     @property
     def done(self) -> bool:
         return len(self.joints) == self.request.persons
 
-    @property
-    def person(self) -> int:
-        return len(self.joints)
+    def task(self, k: int, others_joints: list[np.ndarray]) -> SamplingTask:
+        """Person k's sampling task: noise from default_rng([seed, k]), explicit guidance toward their
+        targets and apart from `others_joints`."""
+        engine = self.engine
+        return SamplingTask((1, self.frames, engine.feature_dim), np.random.default_rng([self.seed, k]),
+                            steps=self.steps, guidance_scale=self.guidance_scale,
+                            spatial_guidance=engine.guidance(self.targets[k], others_joints), sampler=engine.schedule)
 
-    def start_person(self) -> None:
-        k, engine = self.person, self.engine
+    def start(self) -> None:
+        k = len(self.joints)
         self.person_started = time.perf_counter()
-        self.feeds = engine.person_feeds(self.vectors[k], self.frames, self.normalised, self.targets[k])
-        self.task = SamplingTask((1, self.frames, engine.feature_dim), np.random.default_rng([self.seed, k]),
-                                 steps=self.steps, guidance_scale=self.guidance_scale,
-                                 spatial_guidance=engine.guidance(self.targets[k], self.joints),
-                                 sampler=engine.schedule)
+        self.feeds = self.engine.person_feeds(self.vectors[k], self.frames, self.normalised, self.targets[k])
+        self.current = self.task(k, self.joints)
 
-    def next_call(self) -> ModelCall:
-        x_t, t = self.task.model_input()
-        return self.feeds.with_step(x_t, t)
+    def next_calls(self) -> list[ModelCall]:
+        return [self.feeds.with_step(*self.current.model_input())]
 
-    def advance(self, x0_pair) -> None:
-        self.task.advance(x0_pair)
-        if self.task.done:
-            self.finish_person()
+    def advance(self, outputs: list) -> None:
+        self.current.advance(outputs[0])
+        if self.current.done:
+            k = len(self.joints)
+            fit, z = self.fitted(k, self.current.x0[0])
+            if k == 0 and self.targets[0] is None:  # the convention: person 0 starts at the origin facing +Z
+                transform = first_frame_transform(fit.joints()[0])
+                fit, z = self.moved(fit, z, transform)
+            self.keep(fit, z, 1000 * (time.perf_counter() - self.person_started))
             if not self.done:
-                self.start_person()
+                self.start()
 
-    def finish_person(self) -> None:
-        k, engine = self.person, self.engine
-        z = self.task.x0[0]
+    def fitted(self, k: int, z: np.ndarray) -> tuple[SkeletonFit, np.ndarray]:
+        """Person k's rigid skeleton for their sampled features z, with their targets reached."""
+        features = denormalize(z, self.engine.mean, self.engine.std).astype(np.float64)
+        fit = fit_skeleton(features_to_joints(features), features_to_rotations(features))
+        return reach_targets(fit, self.target_lists[k]), z
+
+    def moved(self, fit: SkeletonFit, z: np.ndarray, transform) -> tuple[SkeletonFit, np.ndarray]:
+        """The fit and its features under a rigid transform of the scene."""
+        engine = self.engine
+        fit = replace(fit, root=transform.points(fit.root), rotations=transform.apply(fit.root, fit.rotations)[1])
         features = denormalize(z, engine.mean, engine.std).astype(np.float64)
-        fit = reach_targets(fit_skeleton(features_to_joints(features), features_to_rotations(features)),
-                            self.target_lists[k])
-        if k == 0 and self.targets[0] is None:  # the convention: person 0 starts at the origin facing +Z
-            transform = first_frame_transform(fit.joints()[0])
-            fit = replace(fit, root=transform.points(fit.root), rotations=transform.apply(fit.root, fit.rotations)[1])
-            z = normalize(transform_features(features, transform), engine.mean, engine.std).astype(np.float32)
+        return fit, normalize(transform_features(features, transform), engine.mean, engine.std).astype(np.float32)
+
+    def keep(self, fit: SkeletonFit, z: np.ndarray, ms: float) -> None:
         self.normalised.append(z)
         self.rotations.append(fit.rotations[:, 1:])
-        self.persons_ms.append(1000 * (time.perf_counter() - self.person_started))
+        self.persons_ms.append(ms)
         self.joints.append(np.round(fit.joints(), OUTPUT_DECIMALS))
 
     def motion(self) -> Motion:
@@ -293,6 +305,49 @@ class Job:
                   "total_ms": round(1000 * (time.perf_counter() - self.started), 1)}
         return Motion(self.engine.motion_id(self.request, self.seed), self.seed, self.engine.fps, self.texts,
                       self.joints, self.rotations, results, timing)
+
+
+class ParallelJob(Job):
+    """mode "parallel" (beyond the paper, which names it future work): every person is denoised in
+    lockstep, one sampling loop whose every step is a batch of all persons. The first step runs the
+    generation module for each; after it, person k's interaction module is conditioned on the other
+    persons' x0 estimates of the previous step, and the separation term keeps k's pelvis off theirs.
+    Without targets the whole scene is moved so that person 0 starts at the origin facing +Z."""
+
+    def start(self) -> None:
+        self.tasks = [self.task(k, []) for k in range(self.request.persons)]
+        self.estimates: list[np.ndarray] | None = None  # per person, the last x0 (T, 262)
+
+    def next_calls(self) -> list[ModelCall]:
+        calls = []
+        for k, task in enumerate(self.tasks):
+            others = [] if self.estimates is None or len(self.tasks) == 1 else \
+                [z for j, z in enumerate(self.estimates) if j != k]
+            feeds = self.engine.person_feeds(self.vectors[k], self.frames, others, self.targets[k])
+            calls.append(feeds.with_step(*task.model_input()))
+        return calls
+
+    def advance(self, outputs: list) -> None:
+        if self.estimates is not None and self.engine.separation:
+            joints = [joint_positions(z, self.engine.mean, self.engine.std) for z in self.estimates]
+            for k, task in enumerate(self.tasks):
+                task.spatial_guidance = self.engine.guidance(self.targets[k], [j for i, j in enumerate(joints) if i != k])
+        for task, output in zip(self.tasks, outputs):
+            task.advance(output)
+        self.estimates = [task.x0[0] for task in self.tasks]
+        if not self.tasks[0].done:
+            return
+        fits = [self.fitted(k, z) for k, z in enumerate(self.estimates)]
+        if not self.request.targets:
+            transform = first_frame_transform(fits[0][0].joints()[0])
+            fits = [self.moved(fit, z, transform) for fit, z in fits]
+        loop_ms = 1000 * (time.perf_counter() - self.started) - self.text_ms
+        for fit, z in fits:
+            self.keep(fit, z, loop_ms)  # one shared loop: every person's time is all of it
+
+
+def start_job(engine: Engine, request: MotionRequest) -> Job:
+    return (ParallelJob if request.mode == "parallel" else Job)(engine, request)
 
 
 # ---------------------------------------------------------------- the output formats

@@ -2,7 +2,7 @@
 in-flight request's next model call together.
 
 Each request is a Job (service/engine.py): a sampling task per person, person k starting when person
-k-1 is done. Every tick the scheduler takes the next call of each active job, runs compatible ones as one
+k-1 is done (or, mode "parallel", all persons in lockstep). Every tick the scheduler takes the next call of each active job, runs compatible ones as one
 onnxruntime batch (Engine.run: same module and number of conditioning persons, frames padded under the
 masks) and advances each job with the numpy sampler. Waiting requests join at the next tick, up to
 max_batch active jobs; a job whose person finishes starts the next person in the same tick's follow-up.
@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 from prometheus_client import CollectorRegistry, Gauge, Histogram
 
-from service.engine import Engine, Job, Motion
+from service.engine import Engine, Job, Motion, start_job
 from service.schemas import MotionRequest
 
 log = logging.getLogger("freemotion.scheduler")
@@ -114,7 +114,7 @@ class Scheduler:
                 admitted = self._admit()
             start = time.perf_counter()
             for ticket in admitted:  # text encoding and the first person's setup
-                self._guarded(ticket, lambda t: setattr(t, "job", Job(self.engine, t.request)))
+                self._guarded(ticket, lambda t: setattr(t, "job", start_job(self.engine, t.request)))
             self._tick()
             self.metrics.tick.observe(time.perf_counter() - start)
 
@@ -134,23 +134,29 @@ class Scheduler:
 
     def _tick(self) -> None:
         ready = [t for t in self._active if t.job is not None and not t.future.done()]
+        calls = [t.job.next_calls() for t in ready]
         if ready:
-            self.metrics.batch_size.observe(len(ready))
+            self.metrics.batch_size.observe(sum(map(len, calls)))
             try:
-                outputs = self.engine.run([t.job.next_call() for t in ready])
+                outputs = self.engine.run([call for job_calls in calls for call in job_calls])
             except Exception as error:  # a failed batch fails its requests, never the scheduler
                 log.exception("model batch failed")
                 for ticket in ready:
                     self._fail(ticket, error)
                 outputs = []
-            for ticket, output in zip(ready, outputs):
-                self._guarded(ticket, lambda t, out=output: self._advance(t, out))
+            offset = 0
+            for ticket, job_calls in zip(ready, calls):
+                if not outputs:
+                    break
+                job_outputs = outputs[offset:offset + len(job_calls)]
+                offset += len(job_calls)
+                self._guarded(ticket, lambda t, out=job_outputs: self._advance(t, out))
         with self._changed:
             self._active = [t for t in self._active if not t.future.done()]
             self.metrics.active.set(len(self._active))
 
-    def _advance(self, ticket: Ticket, output) -> None:
-        ticket.job.advance(output)
+    def _advance(self, ticket: Ticket, outputs: list) -> None:
+        ticket.job.advance(outputs)
         if ticket.job.done:
             motion: Motion = ticket.job.motion()
             seconds = time.perf_counter() - ticket.submitted

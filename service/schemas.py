@@ -78,6 +78,9 @@ class MotionRequest(BaseModel):
     guidance: Finite | None = Field(None, ge=0.0, le=MAX_GUIDANCE,
                                     description="classifier-free guidance scale (default: the model's)")
     targets: list[Target] = Field(default_factory=list, max_length=MAX_TARGETS)
+    mode: Literal["recursive", "parallel"] = Field(
+        "recursive", description="recursive: person k made after and given persons 0..k-1 (the paper's); "
+                                 "parallel: all persons in one lockstep loop, each given the others' current estimates")
     format: Literal["json", "glb", "bvh"] = "json"
 
     @field_validator("text")

@@ -22,6 +22,7 @@ REQUESTS = [  # different person counts, durations, step counts and targets: all
     {"text": "three friends dance together", "persons": 3, "duration": 3, "seed": 3, "steps": 20},
     {"text": "a person waves", "persons": 2, "duration": 6, "seed": 4,
      "targets": [{"person": 1, "joint": "right_wrist", "frame": 30, "position": [0.3, 1.4, 0.6]}]},
+    {"text": "two people walk side by side", "persons": 2, "duration": 2, "seed": 6, "mode": "parallel"},
 ]
 SLOW = {"text": "people walk around", "persons": 3, "duration": 10, "steps": 200, "seed": 5}
 

@@ -143,6 +143,26 @@ def test_glb_and_bvh_reproduce_the_json_joints(client, tmp_path):
             assert rebuilt.shape == joints.shape and error.max() < FORMAT_TOLERANCE, (name, k, error.max())
 
 
+def test_parallel_mode_makes_every_person_in_one_loop(client):
+    body = {"text": "three people stand in a circle and talk", "persons": 3, "seed": 8, "mode": "parallel",
+            "duration": 3}
+    response = post(client, body)
+    assert response.status_code == 200
+    motion = MotionResponse.model_validate(response.json())
+    joints = np.array([p.joints for p in motion.persons])
+    assert joints.shape == (3, 60, 22, 3) and np.isfinite(joints).all()
+    np.testing.assert_allclose(joints[0, 0, 0, [0, 2]], 0.0, atol=1e-4)  # the scene moved as a whole
+    np.testing.assert_allclose(facing_direction(joints[0, 0]), [0.0, 0.0, 1.0], atol=1e-3)
+    for a in range(3):
+        for b in range(a + 1, 3):
+            assert np.linalg.norm(joints[a, :, 0, [0, 2]] - joints[b, :, 0, [0, 2]], axis=0).mean() > 0.3
+    assert len(set(motion.timing.persons_ms)) == 1  # one shared loop
+    recursive = post(client, {**body, "mode": "recursive"})
+    assert recursive.json()["id"] != response.json()["id"]
+    assert np.abs(joints_of(recursive, 2) - joints[2]).mean() > 1e-3
+    assert without_timing(post(client, body)) == without_timing(response)  # deterministic too
+
+
 # ---------------------------------------------------------------- determinism
 def without_timing(response) -> str:
     body = response.json()
@@ -180,6 +200,7 @@ def target(**change):
 
 BAD_REQUESTS = [
     ({}, "text"),
+    ({"text": "a", "mode": "sequential"}, "mode"),
     ({"text": ""}, "text"),
     ({"text": "   "}, "text"),
     ({"text": "x" * 501}, "text"),
