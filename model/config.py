@@ -31,7 +31,8 @@ class ModelConfig:
         generation module for person 1 and 50 of the interaction module (K = 1) for person 2, each a
         batch of 2 (CFG) x 80 frames. Measured on 1 thread, torch / onnxruntime: generation module
         3.4 / 2.9 ms, interaction module 13.4 / 11.6 ms a call: 0.7-0.8 s a request on one core, so about
-        half a second on the service's two (compute bound: ~45 GFLOP a request). FF 4x would cost 25%
+        half a second on the service's two (compute bound: 52.39 GFLOP a request, exactly 52,391,116,800 by
+        request_flops; 108.4 / 415.5 MFLOP a row for the two modules). FF 4x would cost 25%
         more a request, d = 160 40% more. Generation module: 0.94M parameters.
         """
         return cls()
@@ -53,3 +54,52 @@ class ModelConfig:
     def tiny(cls) -> "ModelConfig":
         """For unit tests: every code path, in milliseconds."""
         return cls(text_dim=16, d_model=32, n_blocks=2, n_heads=2, ff_dim=64, dropout=0.0, max_frames=40)
+
+
+def denoiser_flops(cfg: ModelConfig, frames: int, others: int | None) -> int:
+    """Floating-point operations (2 per multiply-add) of one batch row of one forward call: the generation
+    module on `frames` frames (others=None), or the interaction module with `others` = K conditioning
+    persons and hints, whose forward ends with a full generation-module call. Matrix products only: every
+    Linear, and attention's scores and weighted values; norms, activations, softmax and adds are left out.
+    """
+    if others is not None and others < 0:
+        raise ValueError("others must be None or >= 0")
+    d = cfg.d_model
+
+    def linear(n_in: int, n_out: int, rows: int = 1) -> int:
+        return 2 * n_in * n_out * rows
+
+    def attention(tokens: int) -> int:
+        # q k^T and weights @ v: tokens^2 x head width multiply-adds each, per head, so tokens^2 x d in all.
+        return 2 * (2 * tokens * tokens * d)
+
+    adaln = linear(d, 2 * d)  # once per row: it reads the conditioning vector, not the frames
+
+    def self_attention(tokens: int) -> int:
+        return adaln + linear(d, 3 * d, tokens) + attention(tokens) + linear(d, d, tokens)
+
+    def feed_forward(tokens: int) -> int:
+        return adaln + linear(d, cfg.ff_dim, tokens) + linear(cfg.ff_dim, d, tokens)
+
+    condition = 2 * linear(d, d) + linear(cfg.text_dim, d)  # timestep MLP and text, once per row
+    generation = (condition + linear(cfg.feature_dim, d, frames)
+                  + cfg.n_blocks * (self_attention(frames) + feed_forward(frames))
+                  + linear(d, cfg.feature_dim, frames))
+    if others is None:
+        return generation
+
+    tokens = (1 + others) * frames  # the target's frames, then every other person's
+    hint_encoder = linear(4 * cfg.hint_joints, d, frames) + 3 * linear(d, d, frames)
+    interactive_block = self_attention(frames) + self_attention(tokens) + feed_forward(tokens)
+    injection = linear(d, d, frames)
+    control_branch = (condition + linear(cfg.feature_dim, d, tokens) + hint_encoder
+                      + cfg.n_blocks * (interactive_block + injection))
+    return control_branch + generation
+
+
+def request_flops(cfg: ModelConfig, frames: int, persons: int, steps: int) -> int:
+    """Floating-point operations of one recursive request: every step runs a batch of 2 rows (the
+    classifier-free guidance pair) of the generation module for person 0 and of the interaction module
+    with K = k for person k = 1 .. persons - 1."""
+    per_row = denoiser_flops(cfg, frames, None) + sum(denoiser_flops(cfg, frames, k) for k in range(1, persons))
+    return steps * 2 * per_row

@@ -2,8 +2,10 @@ import dataclasses
 
 import pytest
 import torch
+from torch.nn.attention import SDPBackend, sdpa_kernel
+from torch.utils.flop_counter import FlopCounterMode
 
-from model.config import ModelConfig
+from model.config import ModelConfig, denoiser_flops, request_flops
 from model.network import GenerationModule, InteractionModule
 
 torch.set_num_threads(1)
@@ -229,3 +231,61 @@ def test_release_parameter_count():
     release = count(generation) + sum(count(block.joint_attn) for block in interaction.blocks)
     assert abs(release - 154.6e6) < 0.1e6
     assert count(interaction) == count(generation) + sum(p.numel() for p in interaction.trainable_parameters())
+
+
+# --- floating-point operation counts (model.config.denoiser_flops) against torch's FlopCounterMode ---
+
+NON_SQUARE = ModelConfig(text_dim=16, d_model=48, n_blocks=3, n_heads=4, ff_dim=80, dropout=0.0, max_frames=40)
+
+
+def counted_flops(module, **batch):
+    """FlopCounterMode's total for one forward call. On CPU, F.scaled_dot_product_attention runs
+    aten._scaled_dot_product_flash_attention_for_cpu, which FlopCounterMode has no formula for (it counts 0);
+    the math backend spells attention out as the two bmm's of scores and weighted values, which it counts."""
+    with torch.no_grad(), sdpa_kernel(SDPBackend.MATH), FlopCounterMode(display=False) as counter:
+        module(**batch)
+    return counter.get_total_flops()
+
+
+def one_row(cfg, k, frames, device="cpu"):
+    """A batch of 1 with k others and hints, as the service calls the interaction module."""
+    batch = {key: value[:1].to(device) for key, value in inputs(k, frames).items()}
+    hint, hint_mask = hints(frames)
+    return dict(batch, text=torch.randn(1, cfg.text_dim, device=device),
+                hint=hint[:1].to(device), hint_mask=hint_mask[:1].to(device))
+
+
+@pytest.mark.parametrize("cfg, frames, device", [(CFG, T, "cpu"), (NON_SQUARE, T, "cpu"),
+                                                 # the shipped size: shapes only, so full size is free
+                                                 (ModelConfig.cpu_default(), 80, "meta")])
+def test_denoiser_flops_match_torch_flop_counter(cfg, frames, device):
+    with torch.device(device):
+        generation = GenerationModule(cfg).eval()
+        interaction = InteractionModule(generation).eval()
+    assert counted_flops(generation, **generation_inputs(one_row(cfg, 0, frames, device))) == \
+        denoiser_flops(cfg, frames, None)
+    for k in (0, 1, 2):
+        assert counted_flops(interaction, **one_row(cfg, k, frames, device)) == denoiser_flops(cfg, frames, k)
+
+
+def test_default_cpu_attention_kernel_is_invisible_to_the_flop_counter():
+    """Why counted_flops forces the math backend: with the default CPU kernel, FlopCounterMode sees only
+    the Linears (or, should a later torch add a formula for the CPU kernel, everything)."""
+    generation = GenerationModule(CFG).eval()
+    with torch.no_grad(), FlopCounterMode(display=False) as counter:
+        generation(**generation_inputs(one_row(CFG, 0, T)))
+    attention = CFG.n_blocks * 4 * T * T * CFG.d_model  # scores and weighted values, 2 FLOP a multiply-add
+    total = denoiser_flops(CFG, T, None)
+    assert counter.get_total_flops() in (total - attention, total)
+
+
+def test_request_flops_is_the_sum_of_its_denoiser_calls():
+    for persons in (1, 2, 3):
+        calls = [denoiser_flops(NON_SQUARE, T, None)] + [denoiser_flops(NON_SQUARE, T, k)
+                                                         for k in range(1, persons)]
+        assert request_flops(NON_SQUARE, T, persons, steps=7) == 7 * 2 * sum(calls)
+
+
+def test_cpu_default_request_is_tens_of_gflop():
+    """The figure ModelConfig.cpu_default quotes: 2 persons, 4 s (80 frames), 50 steps."""
+    assert 10e9 < request_flops(ModelConfig.cpu_default(), 80, persons=2, steps=50) < 100e9
