@@ -338,9 +338,44 @@ def _run_guidance_report(args) -> int:
     return 0
 
 
+# ---------------------------------------------------------------- bench
+def _add_bench(subparsers) -> None:
+    p = subparsers.add_parser("bench", help="benchmark the real server: latency, load with batching on/off, "
+                                            "torch vs onnxruntime, GFLOP/s vs peak, memory",
+                              description="Start `freemotion serve` on loopback and measure everything in one run "
+                                          "(service/bench.py); print the table and write it to --out.")
+    p.add_argument("--bundle", help="model bundle directory (default FREEMOTION_BUNDLE or the committed bundle/)")
+    p.add_argument("--out", default="docs/benchmarks.md", help="markdown file to write (default docs/benchmarks.md)")
+    p.add_argument("--repeats", type=int, default=5, help="requests per person count for latency (default 5)")
+    p.add_argument("--load-requests", type=int, default=32, help="requests per load level (default 32)")
+    p.add_argument("--soak-requests", type=int, default=2000, help="requests of the memory soak (default 2000)")
+    p.set_defaults(run=_run_bench)
+
+
+def _run_bench(args) -> int:
+    import datetime
+    from pathlib import Path
+
+    from export.bundle import BundleError
+    from service.bench import format_report, run_bench
+    from service.settings import Settings
+
+    try:
+        results = run_bench(args.bundle or Settings().bundle, repeats=args.repeats,
+                            load_requests=args.load_requests, soak_requests=args.soak_requests)
+    except BundleError as error:
+        raise SystemExit(f"freemotion bench: {error}")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(f"# Serving benchmark\n\n`freemotion bench`, run on {datetime.date.today()}.\n\n"
+                   f"{format_report(results)}\n")
+    print(f"wrote {out}")
+    return 0
+
+
 # ---------------------------------------------------------------- entry point
 SUBCOMMANDS = (_add_corpus, _add_preview, _add_train, _add_evaluator, _add_eval, _add_export, _add_serve,
-               _add_generate, _add_guidance_report)
+               _add_generate, _add_guidance_report, _add_bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

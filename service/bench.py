@@ -1,0 +1,304 @@
+"""`freemotion bench`: the serving benchmark. It starts the real server (`freemotion serve`, a subprocess
+on loopback) and measures, in one run on this machine, so that every ratio compares like with like:
+
+  latency      p50 / p95 of 1, 2, 3 and 5-person 4-second requests, default settings, one at a time;
+  load         throughput and p95 latency at 1, 4 and 16 concurrent clients, batching on (max_batch 16)
+               against off (max_batch 1), on 1-person 4-second requests;
+  torch        the same sampler loop on onnxruntime against torch eager (the bundle's config; speed does
+               not depend on the weights' values), when torch is installed;
+  compute      the denoiser's GFLOP/s (floating-point operations counted from the config) against this
+               machine's fp32 matrix-multiply peak, measured here with numpy; the requests/s that peak
+               allows for a request's operations, and the achieved fraction of it at 16 clients;
+  sessions     the generation module's call time under onnxruntime session variants (graph
+               optimisation level, threads, spinning), each against the service's own;
+  memory       resident memory of the server after start-up and after 2,000 requests; time to ready.
+
+Prints one table and writes it, with the machine description, to --out (docs/benchmarks.md).
+"""
+from __future__ import annotations
+
+import os
+import platform
+import socket
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+from model.config import ModelConfig, denoiser_flops, request_flops
+from service.engine import GENERATION_MODULE, Engine
+from service.schemas import clip_frames
+
+DURATION = 4.0
+LATENCY_PERSONS = (1, 2, 3, 5)
+CLIENTS = (1, 4, 16)
+BATCHING = {"on": 16, "off": 1}  # max_batch of the server under test
+SOAK_REQUESTS = 2000
+SOAK_BODY = {"text": "a person nods", "duration": 0.5, "steps": 2}  # small, so 2,000 take about a minute
+
+
+class Server:
+    """`freemotion serve` in a subprocess on a free loopback port, with FREEMOTION_* overrides."""
+
+    def __init__(self, bundle, **settings):
+        with socket.socket() as probe:
+            probe.bind(("127.0.0.1", 0))
+            self.port = probe.getsockname()[1]
+        env = {**os.environ, "FREEMOTION_BUNDLE": str(bundle),
+               **{f"FREEMOTION_{k.upper()}": str(v) for k, v in settings.items()}}
+        started = time.perf_counter()
+        self.process = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--port", str(self.port)],
+                                        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        self.url = f"http://127.0.0.1:{self.port}"
+        while True:
+            if self.process.poll() is not None:
+                raise RuntimeError(f"the server exited: {self.process.stderr.read().decode()[-2000:]}")
+            try:
+                if httpx.get(f"{self.url}/readyz", timeout=1).status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            time.sleep(0.05)
+        self.ready_s = time.perf_counter() - started
+
+    def rss_mb(self) -> float:
+        for line in Path(f"/proc/{self.process.pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+        return float("nan")
+
+    def close(self) -> None:
+        self.process.terminate()
+        self.process.wait(timeout=30)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def body(persons: int, seed: int) -> dict:
+    return {"text": "people walk around and greet each other", "persons": persons, "duration": DURATION,
+            "seed": seed}
+
+
+def timed_post(client: httpx.Client, payload: dict) -> float:
+    start = time.perf_counter()
+    response = client.post("/v1/motions", json=payload)
+    response.raise_for_status()
+    return time.perf_counter() - start
+
+
+def percentiles(times) -> tuple[float, float]:
+    return float(np.percentile(times, 50)), float(np.percentile(times, 95))
+
+
+# ---------------------------------------------------------------- measurements
+def measure_latency(server: Server, repeats: int) -> list[dict]:
+    rows = []
+    with httpx.Client(base_url=server.url, timeout=600) as client:
+        timed_post(client, body(1, 0))  # warm-up
+        for persons in LATENCY_PERSONS:
+            times = [timed_post(client, body(persons, seed)) for seed in range(repeats)]
+            p50, p95 = percentiles(times)
+            rows.append({"persons": persons, "p50_s": p50, "p95_s": p95, "requests": repeats})
+    return rows
+
+
+def measure_load(server: Server, clients: int, requests: int) -> dict:
+    """`requests` 1-person requests from `clients` concurrent clients, each waiting for its answer."""
+    with httpx.Client(base_url=server.url, timeout=600,
+                      limits=httpx.Limits(max_connections=clients)) as client, ThreadPoolExecutor(clients) as pool:
+        timed_post(client, body(1, 0))
+        start = time.perf_counter()
+        times = list(pool.map(lambda seed: timed_post(client, body(1, seed)), range(requests)))
+        elapsed = time.perf_counter() - start
+    return {"clients": clients, "requests": requests, "throughput": requests / elapsed,
+            "p50_s": percentiles(times)[0], "p95_s": percentiles(times)[1]}
+
+
+def matmul_peak_gflops(size: int = 2048, seconds: float = 3.0) -> float:
+    """Best fp32 GFLOP/s of numpy's matrix multiply (its BLAS on every core) over a few seconds."""
+    a, b = (np.random.default_rng(i).standard_normal((size, size), dtype=np.float32) for i in (0, 1))
+    best, end = 0.0, time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        start = time.perf_counter()
+        a @ b
+        best = max(best, 2 * size**3 / (time.perf_counter() - start) / 1e9)
+    return best
+
+
+def median_call_s(run, repeats: int = 30) -> float:
+    run()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        run()
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
+def generation_feeds(engine: Engine, rows: int, frames: int) -> dict:
+    rng = np.random.default_rng(0)
+    return {"x_t": rng.standard_normal((rows, frames, engine.feature_dim), dtype=np.float32),
+            "t": np.full(rows, 500, np.int64), "text": rng.standard_normal((rows, 384), dtype=np.float32),
+            "valid": np.ones((rows, frames), bool)}
+
+
+def measure_denoiser(engine: Engine, config: ModelConfig, frames: int) -> list[dict]:
+    """onnxruntime generation-module calls at the batch of one request (2: the guidance pair) and of 16."""
+    rows = []
+    for batch in (2, 32):
+        feeds = generation_feeds(engine, batch, frames)
+        seconds = median_call_s(lambda: engine.sessions[GENERATION_MODULE].run(None, feeds))
+        rows.append({"rows": batch, "ms": 1000 * seconds,
+                     "gflops": batch * denoiser_flops(config, frames, None) / seconds / 1e9})
+    return rows
+
+
+SESSION_VARIANTS = {  # each a change from the service's session (service/engine.py onnx_session)
+    "service (2 threads, all graph optimisations, spinning)": {},
+    "basic graph optimisations only": {"graph_optimization_level": "ORT_ENABLE_BASIC"},
+    "no graph optimisations": {"graph_optimization_level": "ORT_DISABLE_ALL"},
+    "1 intra-op thread": {"intra_op_num_threads": 1},
+    "no thread spinning": {"config": {"session.intra_op.allow_spinning": "0"}},
+}
+
+
+def measure_session_variants(bundle, engine: Engine, frames: int) -> list[dict]:
+    """The generation module's call time, 2 and 32 rows, under each onnxruntime session variant."""
+    import onnxruntime as ort
+
+    from export.bundle import GENERATION
+
+    rows = []
+    for name, change in SESSION_VARIANTS.items():
+        options = ort.SessionOptions()
+        options.intra_op_num_threads, options.inter_op_num_threads = change.get("intra_op_num_threads", 2), 1
+        if "graph_optimization_level" in change:
+            options.graph_optimization_level = getattr(ort.GraphOptimizationLevel, change["graph_optimization_level"])
+        for key, value in change.get("config", {}).items():
+            options.add_session_config_entry(key, value)
+        session = ort.InferenceSession(str(Path(bundle) / GENERATION), options, providers=["CPUExecutionProvider"])
+        timings = {batch: 1000 * median_call_s(lambda f=generation_feeds(engine, batch, frames): session.run(None, f))
+                   for batch in (2, 32)}
+        rows.append({"variant": name, "ms_2": timings[2], "ms_32": timings[32]})
+    return rows
+
+
+def measure_torch_vs_onnxruntime(engine: Engine, config: ModelConfig, frames: int, steps: int) -> dict | None:
+    """One 1-person sampling loop (the numpy sampler, `steps` calls of the guidance pair) on each."""
+    try:
+        import torch
+    except ImportError:
+        return None
+    from model.network import GenerationModule
+    from model.train import torch_denoiser
+    from service.sampler import sample
+
+    torch.set_num_threads(int(os.environ.get("FREEMOTION_THREADS", 2)))
+    module = GenerationModule(config).eval()
+    text = np.random.default_rng(1).standard_normal((1, config.text_dim), dtype=np.float32)
+    shape = (1, frames, engine.feature_dim)
+    torch_fn = torch_denoiser(module, torch.from_numpy(text), torch.ones(1, frames, dtype=torch.bool))
+    feeds = {"text": np.concatenate([text, np.zeros_like(text)]), "valid": np.ones((2, frames), bool)}
+
+    def onnx_fn(x_t, t):
+        x0 = engine.sessions[GENERATION_MODULE].run(None, {"x_t": np.concatenate([x_t, x_t]),
+                                                            "t": np.concatenate([t, t]), **feeds})[0]
+        return x0[:1], x0[1:]
+
+    loop = lambda fn: median_call_s(lambda: sample(fn, shape, np.random.default_rng(2), steps=steps), repeats=5)
+    onnx_s, torch_s = loop(onnx_fn), loop(torch_fn)
+    return {"onnxruntime_s": onnx_s, "torch_s": torch_s, "ratio": torch_s / onnx_s, "steps": steps}
+
+
+def soak(server: Server, requests: int, clients: int = 4) -> float:
+    with httpx.Client(base_url=server.url, timeout=600) as client, ThreadPoolExecutor(clients) as pool:
+        list(pool.map(lambda seed: client.post("/v1/motions", json={**SOAK_BODY, "seed": seed}).raise_for_status(),
+                      range(requests)))
+    return server.rss_mb()
+
+
+# ---------------------------------------------------------------- the run and its table
+def machine_description() -> str:
+    model = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                  if line.startswith("model name")), platform.processor()) if Path("/proc/cpuinfo").exists() else ""
+    import onnxruntime
+    return (f"{model}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}, "
+            f"onnxruntime {onnxruntime.__version__}")
+
+
+def run_bench(bundle, repeats: int = 5, load_requests: int = 32, soak_requests: int = SOAK_REQUESTS,
+              print_fn=print) -> dict:
+    engine = Engine(bundle)
+    config = ModelConfig(**{k: v for k, v in engine.manifest["model_config"].items()
+                            if k in ModelConfig.__dataclass_fields__})
+    frames = clip_frames(DURATION, engine.fps)
+    results = {"machine": machine_description(), "bundle": str(bundle), "frames": frames,
+               "steps": engine.default_steps}
+    print_fn("measuring the matmul peak and the denoiser ...")
+    results["peak_gflops"] = matmul_peak_gflops()
+    results["denoiser"] = measure_denoiser(engine, config, frames)
+    results["sessions"] = measure_session_variants(bundle, engine, frames)
+    results["torch"] = measure_torch_vs_onnxruntime(engine, config, frames, engine.default_steps)
+    results["request_gflop"] = request_flops(config, frames, 1, engine.default_steps) / 1e9
+    del engine
+    results["load"] = {}
+    for setting, max_batch in BATCHING.items():
+        with Server(bundle, max_batch=max_batch, max_queue=64) as server:
+            if setting == "on":
+                results["ready_s"], results["rss_start_mb"] = server.ready_s, server.rss_mb()
+                print_fn("latency ...")
+                results["latency"] = measure_latency(server, repeats)
+            print_fn(f"load, batching {setting} ...")
+            results["load"][setting] = [measure_load(server, clients, max(load_requests // 4, clients * 2)
+                                                     if clients == 1 else load_requests) for clients in CLIENTS]
+            if setting == "on":
+                print_fn(f"{soak_requests} requests for the memory soak ...")
+                results["rss_soak_mb"], results["soak_requests"] = soak(server, soak_requests), soak_requests
+    limit = results["peak_gflops"] / results["request_gflop"]
+    results["compute_limit_rps"] = limit
+    results["achieved_fraction_16"] = results["load"]["on"][-1]["throughput"] / limit
+    print_fn(format_report(results))
+    return results
+
+
+def format_report(r: dict) -> str:
+    on, off = r["load"]["on"], r["load"]["off"]
+    single_p50 = on[0]["p50_s"]
+    lines = [f"Machine: {r['machine']}", f"Bundle: {r['bundle']}; {r['frames']} frames (4 s), {r['steps']} steps", "",
+             "| latency, one request at a time | p50 (s) | p95 (s) |", "|---|---|---|"]
+    lines += [f"| {row['persons']} person{'s' if row['persons'] > 1 else ''} | {row['p50_s']:.3f} | {row['p95_s']:.3f} |"
+              for row in r["latency"]]
+    lines += ["", "| clients | batching on: req/s | p95 (s) | batching off: req/s | p95 (s) | on / off |",
+              "|---|---|---|---|---|---|"]
+    for a, b in zip(on, off):
+        lines.append(f"| {a['clients']} | {a['throughput']:.2f} | {a['p95_s']:.2f} | {b['throughput']:.2f} | "
+                     f"{b['p95_s']:.2f} | {a['throughput'] / b['throughput']:.2f} |")
+    sixteen = on[-1]
+    lines += ["", f"p95 at 16 clients (batching on) / (16 x the 1-client p50): {sixteen['p95_s']:.2f} / "
+                  f"{16 * single_p50:.2f} = {sixteen['p95_s'] / (16 * single_p50):.2f}"]
+    if r["torch"]:
+        t = r["torch"]
+        lines.append(f"sampler loop, 1 person, {t['steps']} steps: onnxruntime {t['onnxruntime_s']:.3f} s, torch eager "
+                     f"{t['torch_s']:.3f} s: onnxruntime is {t['ratio']:.2f}x faster")
+    else:
+        lines.append("sampler loop on torch eager: not measured (torch is not installed; the train extra has it)")
+    lines += ["", "| onnxruntime session (generation module) | ms, 2 rows | ms, 32 rows |", "|---|---|---|"]
+    lines += [f"| {row['variant']} | {row['ms_2']:.2f} | {row['ms_32']:.2f} |" for row in r["sessions"]]
+    lines += ["", f"fp32 matmul peak (numpy, 2048^2): {r['peak_gflops']:.1f} GFLOP/s"]
+    for row in r["denoiser"]:
+        lines.append(f"generation module, {row['rows']} rows x {r['frames']} frames: {row['ms']:.2f} ms a call, "
+                     f"{row['gflops']:.1f} GFLOP/s = {100 * row['gflops'] / r['peak_gflops']:.0f} % of peak")
+    lines += [f"compute limit: {r['request_gflop']:.2f} GFLOP a 1-person request -> {r['compute_limit_rps']:.2f} req/s "
+              f"at peak; achieved at 16 clients: {sixteen['throughput']:.2f} req/s = "
+              f"{100 * r['achieved_fraction_16']:.0f} % of it",
+              f"resident memory: {r['rss_start_mb']:.0f} MB after start-up, {r['rss_soak_mb']:.0f} MB after "
+              f"{r['soak_requests']} more requests; start to ready: {r['ready_s']:.1f} s"]
+    return "\n".join(lines)
