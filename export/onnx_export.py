@@ -243,8 +243,9 @@ def load_eval(path, run: Run) -> dict:
     return results
 
 
-def build_manifest(run: Run, text_record: dict, parity: dict, eval_results: dict | None) -> dict:
-    eval_defaults = EvalConfig()
+def build_manifest(run: Run, text_record: dict, parity: dict, eval_results: dict | None,
+                   sampler: EvalConfig) -> dict:
+    """`sampler`'s steps, solver and guidance scale become the service's defaults."""
     return {
         "model_config": asdict(run.config),
         "fps": run.config.fps,
@@ -259,7 +260,8 @@ def build_manifest(run: Run, text_record: dict, parity: dict, eval_results: dict
                             "spatial_control": run.hinted, "relative_error": parity[INTERACTION]},
         },
         "sampler": {"schedule": "cosine", "prediction": "x0", "num_train_steps": DDIMSampler().num_train_steps,
-                    "steps": eval_defaults.steps, "guidance_scale": eval_defaults.guidance_scale, "eta": 0.0},
+                    "solver": sampler.solver, "steps": sampler.steps, "guidance_scale": sampler.guidance_scale,
+                    "eta": 0.0},
         "training": {stage: {"checkpoint": CHECKPOINTS[stage], "step": info["step"],
                              "elapsed_s": info["elapsed"], "finished": info["finished"]}
                      for stage, info in run.checkpoints.items()},
@@ -267,8 +269,10 @@ def build_manifest(run: Run, text_record: dict, parity: dict, eval_results: dict
     }
 
 
-def export_bundle(run_dir, out_dir, int8_text: str = "auto", eval_path=None, seed: int = 0, log=print) -> dict:
-    """Export the run in `run_dir` into the bundle directory `out_dir`; returns the manifest."""
+def export_bundle(run_dir, out_dir, int8_text: str = "auto", eval_path=None, seed: int = 0, log=print,
+                  sampler: EvalConfig | None = None) -> dict:
+    """Export the run in `run_dir` into the bundle directory `out_dir`; returns the manifest. The served
+    sampler defaults are `sampler`'s (default: the evaluation's)."""
     run = load_run(run_dir)
     eval_results = load_eval(eval_path, run) if eval_path else None
     out_dir = Path(out_dir)
@@ -280,7 +284,7 @@ def export_bundle(run_dir, out_dir, int8_text: str = "auto", eval_path=None, see
     text_record = export_text_encoder(SentenceEncoder.from_package(), out_dir, int8_text)
     log(f"{TEXT_ENCODER}: {text_record['weights']} (cosine float32 {text_record['fp32_cosine']:.6f}"
         + (f", int8 {text_record['int8_cosine']:.6f})" if "int8_cosine" in text_record else ")"))
-    manifest = write_manifest(out_dir, build_manifest(run, text_record, parity, eval_results))
+    manifest = write_manifest(out_dir, build_manifest(run, text_record, parity, eval_results, sampler or EvalConfig()))
     for name, record in manifest["files"].items():
         log(f"{out_dir / name}: {record['size'] / 1e6:.1f} MB")
     return manifest

@@ -52,7 +52,7 @@ from model.skeleton import NUM_JOINTS
 from model.train import (
     CHECKPOINTS, HINT_JOINTS, Scene, TextTable, condition_text, load_checkpoint, torch_denoiser,
 )
-from service.sampler import DEFAULT_GUIDANCE_SCALE, SpatialGuidance, sample
+from service.sampler import DEFAULT_GUIDANCE_SCALE, SOLVERS, SpatialGuidance, sample
 
 # Streams of np.random.default_rng([seed, STREAM, ...]): each part draws its own noise.
 ORDER_STREAM, TEXT_STREAM, SPATIAL_STREAM, GROUP_STREAM, PROBE_STREAM, HINT_STREAM = range(1, 7)
@@ -68,7 +68,8 @@ class EvalConfig:
     clips: int = 96              # per text-to-motion set
     spatial_clips: int = 32      # per spatial set (hint kinds alternate over them)
     group_clips: int = 16        # per group size (3 and 4 persons)
-    steps: int = 50              # DDIM steps
+    steps: int = 50              # sampler steps
+    solver: str = "ddim"         # a service.sampler.SOLVERS name
     guidance_scale: float = DEFAULT_GUIDANCE_SCALE
     batch: int = 32              # persons per sampler call
     r_precision_batch: int = 32
@@ -172,7 +173,8 @@ def generate(run: Run, persons: list[Person], rng, cfg: EvalConfig, hints: bool 
                           hint_mask=torch.from_numpy(mask))
         spatial = SpatialGuidance(run.mean, run.std, targets, mask, frame_mask=valid) if guidance else None
         z = sample(torch_denoiser(module, **inputs), (batch, frames, run.config.feature_dim), rng,
-                   steps=cfg.steps, guidance_scale=cfg.guidance_scale, spatial_guidance=spatial)
+                   steps=cfg.steps, guidance_scale=cfg.guidance_scale, spatial_guidance=spatial,
+                   sampler=SOLVERS[cfg.solver]())
         for i, person, motion in zip(chunk, items, z):
             out[i] = motion[:person.frames]
     return out
@@ -416,8 +418,8 @@ def format_report(results: dict) -> str:
     stages = [[stage, Path(c["file"]).name, str(c["step"]), f"{c['elapsed'] / 60:.1f}", str(c["finished"])]
               for stage, c in results["checkpoints"].items()]
     parts.append("### Checkpoints\n" + markdown_table(["stage", "file", "steps", "minutes", "finished"], stages)
-                 + f"\n\nInteraction module from stage {results['interaction_checkpoint']}; {cfg['steps']} DDIM "
-                   f"steps, guidance {cfg['guidance_scale']}, {n} seeds (mean ±1.96 std/sqrt({n})).")
+                 + f"\n\nInteraction module from stage {results['interaction_checkpoint']}; {cfg['steps']} "
+                   f"{cfg.get('solver', 'ddim')} steps, guidance {cfg['guidance_scale']}, {n} seeds (mean ±1.96 std/sqrt({n})).")
     for part, title in (("single", "single person"), ("pair", "two persons")):
         t2m = results[part]
         rows = [[name] + [cell(row, metric) for metric in T2M_COLUMNS] for name, row in t2m["rows"].items()]

@@ -99,11 +99,11 @@ def percentiles(times) -> tuple[float, float]:
 
 
 # ---------------------------------------------------------------- measurements
-def measure_latency(server: Server, repeats: int) -> list[dict]:
+def measure_latency(server: Server, repeats: int, person_counts=LATENCY_PERSONS) -> list[dict]:
     rows = []
     with httpx.Client(base_url=server.url, timeout=600) as client:
         timed_post(client, body(1, 0))  # warm-up
-        for persons in LATENCY_PERSONS:
+        for persons in person_counts:
             times = [timed_post(client, body(persons, seed)) for seed in range(repeats)]
             p50, p95 = percentiles(times)
             rows.append({"persons": persons, "p50_s": p50, "p95_s": p95, "requests": repeats})
@@ -235,7 +235,7 @@ def machine_description() -> str:
 
 
 def run_bench(bundle, repeats: int = 5, load_requests: int = 32, soak_requests: int = SOAK_REQUESTS,
-              print_fn=print) -> dict:
+              person_counts=LATENCY_PERSONS, client_counts=CLIENTS, print_fn=print) -> dict:
     engine = Engine(bundle)
     config = ModelConfig(**{k: v for k, v in engine.manifest["model_config"].items()
                             if k in ModelConfig.__dataclass_fields__})
@@ -255,16 +255,16 @@ def run_bench(bundle, repeats: int = 5, load_requests: int = 32, soak_requests: 
             if setting == "on":
                 results["ready_s"], results["rss_start_mb"] = server.ready_s, server.rss_mb()
                 print_fn("latency ...")
-                results["latency"] = measure_latency(server, repeats)
+                results["latency"] = measure_latency(server, repeats, person_counts)
             print_fn(f"load, batching {setting} ...")
             results["load"][setting] = [measure_load(server, clients, max(load_requests // 4, clients * 2)
-                                                     if clients == 1 else load_requests) for clients in CLIENTS]
+                                                     if clients == 1 else load_requests) for clients in client_counts]
             if setting == "on":
                 print_fn(f"{soak_requests} requests for the memory soak ...")
                 results["rss_soak_mb"], results["soak_requests"] = soak(server, soak_requests), soak_requests
     limit = results["peak_gflops"] / results["request_gflop"]
     results["compute_limit_rps"] = limit
-    results["achieved_fraction_16"] = results["load"]["on"][-1]["throughput"] / limit
+    results["achieved_fraction"] = results["load"]["on"][-1]["throughput"] / limit
     print_fn(format_report(results))
     return results
 
@@ -281,9 +281,10 @@ def format_report(r: dict) -> str:
     for a, b in zip(on, off):
         lines.append(f"| {a['clients']} | {a['throughput']:.2f} | {a['p95_s']:.2f} | {b['throughput']:.2f} | "
                      f"{b['p95_s']:.2f} | {a['throughput'] / b['throughput']:.2f} |")
-    sixteen = on[-1]
-    lines += ["", f"p95 at 16 clients (batching on) / (16 x the 1-client p50): {sixteen['p95_s']:.2f} / "
-                  f"{16 * single_p50:.2f} = {sixteen['p95_s'] / (16 * single_p50):.2f}"]
+    most = on[-1]
+    lines += ["", f"p95 at {most['clients']} clients (batching on) / ({most['clients']} x the 1-client p50): "
+                  f"{most['p95_s']:.2f} / {most['clients'] * single_p50:.2f} = "
+                  f"{most['p95_s'] / (most['clients'] * single_p50):.2f}"]
     if r["torch"]:
         t = r["torch"]
         lines.append(f"sampler loop, 1 person, {t['steps']} steps: onnxruntime {t['onnxruntime_s']:.3f} s, torch eager "
@@ -297,8 +298,8 @@ def format_report(r: dict) -> str:
         lines.append(f"generation module, {row['rows']} rows x {r['frames']} frames: {row['ms']:.2f} ms a call, "
                      f"{row['gflops']:.1f} GFLOP/s = {100 * row['gflops'] / r['peak_gflops']:.0f} % of peak")
     lines += [f"compute limit: {r['request_gflop']:.2f} GFLOP a 1-person request -> {r['compute_limit_rps']:.2f} req/s "
-              f"at peak; achieved at 16 clients: {sixteen['throughput']:.2f} req/s = "
-              f"{100 * r['achieved_fraction_16']:.0f} % of it",
+              f"at peak; achieved at {most['clients']} clients: {most['throughput']:.2f} req/s = "
+              f"{100 * r['achieved_fraction']:.0f} % of it",
               f"resident memory: {r['rss_start_mb']:.0f} MB after start-up, {r['rss_soak_mb']:.0f} MB after "
               f"{r['soak_requests']} more requests; start to ready: {r['ready_s']:.1f} s"]
     return "\n".join(lines)

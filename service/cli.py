@@ -133,7 +133,8 @@ def _add_eval(subparsers) -> None:
     p.add_argument("--clips", type=int, default=96, help="clips per text-to-motion test set (default 96)")
     p.add_argument("--spatial-clips", type=int, default=32, help="clips per spatial-control set (default 32)")
     p.add_argument("--group-clips", type=int, default=16, help="clips per group size, 3 and 4 persons (default 16)")
-    p.add_argument("--steps", type=int, default=50, help="DDIM steps (default 50)")
+    p.add_argument("--steps", type=int, default=50, help="sampler steps (default 50)")
+    p.add_argument("--solver", choices=("ddim", "dpm++"), default="ddim", help="sampler (default ddim)")
     p.add_argument("--guidance", type=float, default=3.5, help="classifier-free guidance scale (default 3.5)")
     p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     p.add_argument("--out", help="JSON results (default DIR/eval.json)")
@@ -150,7 +151,8 @@ def _run_eval(args) -> int:
 
     try:
         cfg = evaluate.EvalConfig(seeds=args.seeds, clips=args.clips, spatial_clips=args.spatial_clips,
-                                  group_clips=args.group_clips, steps=args.steps, guidance_scale=args.guidance,
+                                  group_clips=args.group_clips, steps=args.steps, solver=args.solver,
+                                  guidance_scale=args.guidance,
                                   threads=args.threads)
         results = evaluate.evaluate(args.corpus, args.run_dir, args.evaluator, cfg)
     except (FileNotFoundError, ValueError) as error:
@@ -207,6 +209,8 @@ def _add_export(subparsers) -> None:
     p.add_argument("--eval", metavar="FILE",
                    help="freemotion eval results of these checkpoints, embedded in the manifest (default DIR/eval.json "
                         "if it exists)")
+    p.add_argument("--steps", type=int, default=50, help="the service's default sampler steps (default 50)")
+    p.add_argument("--solver", choices=("ddim", "dpm++"), default="ddim", help="the service's sampler (default ddim)")
     p.set_defaults(run=_run_export)
 
 
@@ -214,13 +218,15 @@ def _run_export(args) -> int:
     from pathlib import Path
 
     from export.onnx_export import ExportError, export_bundle
+    from model.evaluate import EvalConfig
 
     eval_path = args.eval
     if eval_path is None and (Path(args.run_dir) / "eval.json").exists():
         eval_path = Path(args.run_dir) / "eval.json"
         print(f"embedding the eval figures of {eval_path}")
     try:
-        export_bundle(args.run_dir, args.out, int8_text=args.int8_text, eval_path=eval_path)
+        export_bundle(args.run_dir, args.out, int8_text=args.int8_text, eval_path=eval_path,
+                      sampler=EvalConfig(steps=args.steps, solver=args.solver))
     except (ExportError, FileNotFoundError, ValueError) as error:
         raise SystemExit(f"freemotion export: {error}")
     return 0

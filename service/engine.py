@@ -35,7 +35,7 @@ from model.skeleton import JOINT_NAMES, NUM_JOINTS
 from service.formats.bvh import write_bvh, write_bvh_zip
 from service.formats.glb import write_glb
 from service.formats.skeleton_fit import SkeletonFit, fit_skeleton, reach_targets
-from service.sampler import DDIMSampler, SamplingTask, SpatialGuidance, joint_positions
+from service.sampler import SOLVERS, SamplingTask, SpatialGuidance, joint_positions
 from service.schemas import MAX_SEED, Limits, MotionRequest, clip_frames, target_frame
 
 OUTPUT_DECIMALS = 5  # joints are returned to 0.01 mm: every format encodes these same numbers
@@ -115,7 +115,8 @@ class Engine:
         self.std = np.asarray(self.manifest["normalization"]["std"], dtype=np.float32)
         sampler = self.manifest["sampler"]
         self.default_steps, self.default_guidance = int(sampler["steps"]), float(sampler["guidance_scale"])
-        self.schedule = DDIMSampler(int(sampler["num_train_steps"]))
+        self.solver = sampler.get("solver", "ddim")  # bundles exported before the solver choice are DDIM
+        self.schedule = SOLVERS[self.solver](int(sampler["num_train_steps"]))
         # The interaction module trained with hints (spatial.pt) also takes the targets as input.
         self.hinted = bool(self.manifest["denoisers"]["interaction"]["spatial_control"])
         self.tokenizer = Tokenizer.from_file(str(bundle_dir / TOKENIZER))

@@ -97,7 +97,8 @@ def capabilities(request: Request, engine: Engine = Depends(loaded_engine)):
         "joint_names": manifest["skeleton"]["joint_names"],
         "parents": manifest["skeleton"]["parents"],
         "defaults": {"persons": 1, "duration": DEFAULT_DURATION, "steps": engine.default_steps,
-                     "guidance": engine.default_guidance, "format": "json", "separation": engine.separation},
+                     "guidance": engine.default_guidance, "solver": engine.solver, "mode": "recursive",
+                     "format": "json", "separation": engine.separation},
         "formats": list(FORMATS),
         "coordinates": "metres, Y up, right-handed; person 0 starts at the origin facing +Z (their left is +X)",
     }

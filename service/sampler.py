@@ -366,6 +366,9 @@ class SpatialGuidance:
         return guided
 
 
+SOLVERS = {"ddim": DDIMSampler, "dpm++": DPMSolverPP}  # by the name requests, eval and the manifest use
+
+
 class SamplingTask:
     """One sampling run as a state machine, so that a scheduler can interleave many and batch their model
     calls: `model_input()` is the (x_t, t) of the next denoiser call, `advance(out)` takes its output

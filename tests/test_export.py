@@ -28,6 +28,8 @@ from model.skeleton import JOINT_NAMES, PARENTS, STANDARD_OFFSETS  # noqa: E402
 from model.text_encoder import SentenceEncoder  # noqa: E402
 from model.train import CHECKPOINTS, MODEL_CONFIGS  # noqa: E402
 from service.cli import main  # noqa: E402
+from service.engine import Engine  # noqa: E402
+from service.sampler import DDIMSampler, DPMSolverPP  # noqa: E402
 
 torch.set_num_threads(1)
 TINY = MODEL_CONFIGS["tiny"]()  # 384-d text: the real MiniLM embeddings
@@ -92,9 +94,10 @@ def bundle(run, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def fp32_bundle(run, tmp_path_factory):
-    """The same run through the command line, text encoder in float32."""
+    """The same run through the command line, text encoder in float32, served with DPM-Solver++ at 20 steps."""
     out = tmp_path_factory.mktemp("bundle_fp32")
-    assert main(["export", "--run", str(run["dir"]), "--out", str(out), "--int8-text", "off"]) == 0
+    assert main(["export", "--run", str(run["dir"]), "--out", str(out), "--int8-text", "off",
+                 "--steps", "20", "--solver", "dpm++"]) == 0
     return out
 
 
@@ -183,6 +186,14 @@ def test_the_command_embeds_the_runs_eval_by_default(fp32_bundle, run):
     assert manifest["eval"] == run["eval"] and manifest["text_encoder"]["requested_int8"] == "off"
 
 
+def test_the_exported_sampler_defaults_are_what_the_engine_serves(fp32_bundle, bundle):
+    assert verify_bundle(fp32_bundle)["sampler"]["solver"] == "dpm++"
+    engine = Engine(fp32_bundle, threads=1)
+    assert type(engine.schedule) is DPMSolverPP and engine.default_steps == 20
+    default = Engine(bundle["dir"], threads=1)
+    assert type(default.schedule) is DDIMSampler and default.default_steps == 50
+
+
 def test_blockwise_int8_reconstructs_the_weight_within_half_a_step():
     weight = np.random.default_rng(0).standard_normal((64, 96)).astype(np.float32)
     weight[:32, 0] = 0.0  # an all-zero block gets a usable scale
@@ -205,8 +216,8 @@ def test_manifest_describes_the_model(bundle, run):
     np.testing.assert_array_equal(np.float32(manifest["normalization"]["mean"]), run["mean"])
     np.testing.assert_array_equal(np.float32(manifest["normalization"]["std"]), run["std"])
     assert manifest["text_conditioning"].startswith("mean of individual and scene embeddings")
-    sampler = {key: manifest["sampler"][key] for key in ("num_train_steps", "steps", "guidance_scale")}
-    assert sampler == {"num_train_steps": 1000, "steps": 50, "guidance_scale": 3.5}
+    sampler = {key: manifest["sampler"][key] for key in ("num_train_steps", "solver", "steps", "guidance_scale")}
+    assert sampler == {"num_train_steps": 1000, "solver": "ddim", "steps": 50, "guidance_scale": 3.5}
     assert {stage: record["step"] for stage, record in manifest["training"].items()} == STEPS
     assert manifest["denoisers"]["interaction"]["checkpoint"] == "spatial.pt"
     assert manifest["denoisers"]["interaction"]["spatial_control"] is True
