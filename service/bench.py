@@ -122,7 +122,7 @@ def measure_load(server: Server, clients: int, requests: int) -> dict:
             "p50_s": percentiles(times)[0], "p95_s": percentiles(times)[1]}
 
 
-def matmul_peak_gflops(size: int = 2048, seconds: float = 3.0) -> float:
+def matmul_peak_gflops(size: int = 2048, seconds: float = 2.0) -> float:
     """Best fp32 GFLOP/s of numpy's matrix multiply (its BLAS on every core) over a few seconds."""
     a, b = (np.random.default_rng(i).standard_normal((size, size), dtype=np.float32) for i in (0, 1))
     best, end = 0.0, time.perf_counter() + seconds
@@ -150,12 +150,12 @@ def generation_feeds(engine: Engine, rows: int, frames: int) -> dict:
             "valid": np.ones((rows, frames), bool)}
 
 
-def measure_denoiser(engine: Engine, config: ModelConfig, frames: int) -> list[dict]:
+def measure_denoiser(engine: Engine, config: ModelConfig, frames: int, repeats: int) -> list[dict]:
     """onnxruntime generation-module calls at the batch of one request (2: the guidance pair) and of 16."""
     rows = []
     for batch in (2, 32):
         feeds = generation_feeds(engine, batch, frames)
-        seconds = median_call_s(lambda: engine.sessions[GENERATION_MODULE].run(None, feeds))
+        seconds = median_call_s(lambda: engine.sessions[GENERATION_MODULE].run(None, feeds), repeats)
         rows.append({"rows": batch, "ms": 1000 * seconds,
                      "gflops": batch * denoiser_flops(config, frames, None) / seconds / 1e9})
     return rows
@@ -170,7 +170,7 @@ SESSION_VARIANTS = {  # each a change from the service's session (service/engine
 }
 
 
-def measure_session_variants(bundle, engine: Engine, frames: int) -> list[dict]:
+def measure_session_variants(bundle, engine: Engine, frames: int, repeats: int) -> list[dict]:
     """The generation module's call time, 2 and 32 rows, under each onnxruntime session variant."""
     import onnxruntime as ort
 
@@ -185,13 +185,14 @@ def measure_session_variants(bundle, engine: Engine, frames: int) -> list[dict]:
         for key, value in change.get("config", {}).items():
             options.add_session_config_entry(key, value)
         session = ort.InferenceSession(str(Path(bundle) / GENERATION), options, providers=["CPUExecutionProvider"])
-        timings = {batch: 1000 * median_call_s(lambda f=generation_feeds(engine, batch, frames): session.run(None, f))
-                   for batch in (2, 32)}
+        timings = {batch: 1000 * median_call_s(lambda f=generation_feeds(engine, batch, frames): session.run(None, f),
+                                               repeats) for batch in (2, 32)}
         rows.append({"variant": name, "ms_2": timings[2], "ms_32": timings[32]})
     return rows
 
 
-def measure_torch_vs_onnxruntime(engine: Engine, config: ModelConfig, frames: int, steps: int) -> dict | None:
+def measure_torch_vs_onnxruntime(engine: Engine, config: ModelConfig, frames: int, steps: int,
+                                 repeats: int) -> dict | None:
     """One 1-person sampling loop (the numpy sampler, `steps` calls of the guidance pair) on each."""
     try:
         import torch
@@ -213,7 +214,7 @@ def measure_torch_vs_onnxruntime(engine: Engine, config: ModelConfig, frames: in
                                                             "t": np.concatenate([t, t]), **feeds})[0]
         return x0[:1], x0[1:]
 
-    loop = lambda fn: median_call_s(lambda: sample(fn, shape, np.random.default_rng(2), steps=steps), repeats=5)
+    loop = lambda fn: median_call_s(lambda: sample(fn, shape, np.random.default_rng(2), steps=steps), repeats)
     onnx_s, torch_s = loop(onnx_fn), loop(torch_fn)
     return {"onnxruntime_s": onnx_s, "torch_s": torch_s, "ratio": torch_s / onnx_s, "steps": steps}
 
@@ -235,7 +236,9 @@ def machine_description() -> str:
 
 
 def run_bench(bundle, repeats: int = 5, load_requests: int = 32, soak_requests: int = SOAK_REQUESTS,
-              person_counts=LATENCY_PERSONS, client_counts=CLIENTS, print_fn=print) -> dict:
+              person_counts=LATENCY_PERSONS, client_counts=CLIENTS, call_repeats: int = 30,
+              print_fn=print) -> dict:
+    """call_repeats: timed calls per single-call figure (a median); the sampler loops run a sixth as often."""
     engine = Engine(bundle)
     config = ModelConfig(**{k: v for k, v in engine.manifest["model_config"].items()
                             if k in ModelConfig.__dataclass_fields__})
@@ -244,9 +247,10 @@ def run_bench(bundle, repeats: int = 5, load_requests: int = 32, soak_requests: 
                "steps": engine.default_steps}
     print_fn("measuring the matmul peak and the denoiser ...")
     results["peak_gflops"] = matmul_peak_gflops()
-    results["denoiser"] = measure_denoiser(engine, config, frames)
-    results["sessions"] = measure_session_variants(bundle, engine, frames)
-    results["torch"] = measure_torch_vs_onnxruntime(engine, config, frames, engine.default_steps)
+    results["denoiser"] = measure_denoiser(engine, config, frames, call_repeats)
+    results["sessions"] = measure_session_variants(bundle, engine, frames, call_repeats)
+    results["torch"] = measure_torch_vs_onnxruntime(engine, config, frames, engine.default_steps,
+                                                    max(1, call_repeats // 6))
     results["request_gflop"] = request_flops(config, frames, 1, engine.default_steps) / 1e9
     del engine
     results["load"] = {}

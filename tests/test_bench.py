@@ -1,0 +1,21 @@
+"""`freemotion bench` end to end, on the shipped bundle with a real server, at a tiny size: every
+measurement it promises is taken and lands in the table (the figures themselves go to docs/benchmarks.md)."""
+from service.bench import format_report, run_bench
+from service.settings import DEFAULT_BUNDLE
+
+
+def test_bench_measures_everything_in_one_run():
+    printed = []
+    r = run_bench(DEFAULT_BUNDLE, repeats=1, load_requests=2, soak_requests=10, person_counts=(1, 2),
+                  client_counts=(1, 2), call_repeats=3, print_fn=printed.append)
+    assert [row["persons"] for row in r["latency"]] == [1, 2]
+    assert r["latency"][1]["p50_s"] > r["latency"][0]["p50_s"] > 0  # a second person costs a second loop
+    for setting in ("on", "off"):
+        assert [row["clients"] for row in r["load"][setting]] == [1, 2]
+        assert all(row["throughput"] > 0 and row["p95_s"] >= row["p50_s"] > 0 for row in r["load"][setting])
+    assert r["peak_gflops"] > 1 and all(0 < row["gflops"] < r["peak_gflops"] * 1.2 for row in r["denoiser"])
+    assert r["request_gflop"] > 1 and r["compute_limit_rps"] > 0 and 0 < r["achieved_fraction"] < 1.2
+    assert r["torch"] is None or r["torch"]["ratio"] > 0  # torch comes with the train extra
+    assert len(r["sessions"]) == 5 and all(row["ms_2"] > 0 for row in r["sessions"])
+    assert 0 < r["ready_s"] < 120 and 50 < r["rss_start_mb"] <= r["rss_soak_mb"] * 1.5
+    assert printed[-1] == format_report(r) and "resident memory" in printed[-1]
