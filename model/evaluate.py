@@ -9,6 +9,8 @@ and reported as mean +- 1.96 std / sqrt(n).
      full model               person 1 by the generation module, person k by the interaction module
                               given the generated persons 1..k-1 (the service's recursion). For one
                               person the full model is the generation module: one row.
+     full model, parallel mode  (pair, with `parallel`) both persons in one lockstep loop, each given
+                              the other's x0 of the previous step (the service's mode "parallel").
    FID of every row is against as many real clips of the val split, so Real's FID is the floor that
    two samples of real motion set. R-precision in batches of `r_precision_batch`, the clip order
    shuffled per seed; MM Dist; Diversity over min(300, N) pairs; MModality over `mm_generations`
@@ -23,8 +25,10 @@ and reported as mean +- 1.96 std / sqrt(n).
    Average error (m), trajectory and location error at 0.2 / 0.5 m, foot skating (also of the real
    motions). Without spatial.pt the implicit rows are left out, with a note.
 3. Groups: the first `group_clips` 3- and 4-person test clips generated with the full model's
-   recursion; the fraction of frames with two pelvises closer than 0.3 m, and the real clips'.
-4. The semantic probes (model/probes.py) on the full model, `probe_seconds` long.
+   recursion (and in parallel mode); the fraction of frames with two pelvises closer than 0.3 m, and
+   the real clips'.
+4. The semantic probes (model/probes.py) on the full model, `probe_seconds` long (and, with
+   `parallel`, in parallel mode).
 
 Generation conditions on (enc(individual text) + enc(scene text)) / 2 with the zero vector as the
 unconditional branch, as in training; clips longer than the model's max_frames are cut to it (both the
@@ -52,12 +56,12 @@ from model.skeleton import NUM_JOINTS
 from model.train import (
     CHECKPOINTS, HINT_JOINTS, Scene, TextTable, condition_text, load_checkpoint, torch_denoiser,
 )
-from service.sampler import DEFAULT_GUIDANCE_SCALE, SOLVERS, SpatialGuidance, sample
+from service.sampler import DEFAULT_GUIDANCE_SCALE, SOLVERS, SamplingTask, SpatialGuidance, sample
 
 # Streams of np.random.default_rng([seed, STREAM, ...]): each part draws its own noise.
 ORDER_STREAM, TEXT_STREAM, SPATIAL_STREAM, GROUP_STREAM, PROBE_STREAM, HINT_STREAM = range(1, 7)
 TRAJECTORY, KEYFRAMES = "pelvis trajectory", "keyframes"
-REAL, GENERATION_ONLY, FULL = "Real", "generation module only", "full model"
+REAL, GENERATION_ONLY, FULL, PARALLEL = "Real", "generation module only", "full model", "full model, parallel mode"
 IMPLICIT, EXPLICIT, BOTH = "implicit", "explicit", "implicit + explicit"
 SPATIAL_METHODS = {IMPLICIT: (True, False), EXPLICIT: (False, True), BOTH: (True, True)}  # (hints in, guidance)
 
@@ -69,6 +73,7 @@ class EvalConfig:
     spatial_clips: int = 32      # per spatial set (hint kinds alternate over them)
     group_clips: int = 16        # per group size (3 and 4 persons)
     steps: int = 50              # sampler steps
+    parallel: bool = True        # also the rows of mode "parallel" (pair, groups, multi-person probes)
     solver: str = "ddim"         # a service.sampler.SOLVERS name
     guidance_scale: float = DEFAULT_GUIDANCE_SCALE
     batch: int = 32              # persons per sampler call
@@ -192,6 +197,47 @@ def generate_scenes(run: Run, texts: list[list[np.ndarray]], frames: list[int], 
     return scenes
 
 
+def generate_scenes_parallel(run: Run, texts: list[list[np.ndarray]], frames: list[int], rng, cfg: EvalConfig):
+    """The service's mode "parallel": the persons of a scene denoised in lockstep, the first step by the
+    generation module, every later one by the interaction module given the scene's other persons' x0
+    of the step before. Scenes with the same person count share a loop, whole scenes per batch."""
+    scenes = [None] * len(texts)
+    by_size = defaultdict(list)
+    for s, scene in enumerate(texts):
+        by_size[len(scene)].append(s)
+    single = by_size.pop(1, [])  # one person: nobody to react to, the generation module alone
+    if single:
+        made = generate_scenes(run, [texts[s] for s in single], [frames[s] for s in single], rng, cfg)
+        for s, scene in zip(single, made):
+            scenes[s] = scene
+    for size, members in sorted(by_size.items()):
+        per_batch = max(1, cfg.batch // size)
+        for start in range(0, len(members), per_batch):
+            chunk = members[start:start + per_batch]
+            length = max(frames[s] for s in chunk)
+            valid = np.zeros((len(chunk), size, length), dtype=bool)
+            for b, s in enumerate(chunk):
+                valid[b, :, :frames[s]] = True
+            text = torch.from_numpy(np.stack([v for s in chunk for v in texts[s]]).astype(np.float32))
+            flat_valid = torch.from_numpy(valid.reshape(-1, length))
+            others = [[j for j in range(size) if j != k] for k in range(size)]
+            cond_valid = torch.from_numpy(valid[:, others].reshape(-1, size - 1, length))
+            task = SamplingTask((len(chunk) * size, length, run.config.feature_dim), rng, steps=cfg.steps,
+                                guidance_scale=cfg.guidance_scale, sampler=SOLVERS[cfg.solver]())
+            while not task.done:
+                if task.x0 is None:
+                    denoise = torch_denoiser(run.generation, text, flat_valid)
+                else:
+                    estimates = task.x0.reshape(len(chunk), size, length, -1)
+                    cond = torch.from_numpy(estimates[:, others].reshape(-1, size - 1, length, estimates.shape[-1]))
+                    denoise = torch_denoiser(run.interaction, text, flat_valid, cond, cond_valid)
+                task.advance(denoise(*task.model_input()))
+            z = task.x0.reshape(len(chunk), size, length, -1)
+            for b, s in enumerate(chunk):
+                scenes[s] = [z[b, k, :frames[s]] for k in range(size)]
+    return scenes
+
+
 def generate_independently(run: Run, texts: list[list[np.ndarray]], frames: list[int], rng, cfg: EvalConfig):
     """Every person by the generation module alone, from their own text."""
     flat = [(s, text) for s, scene in enumerate(texts) for text in scene]
@@ -260,6 +306,8 @@ def text_to_motion(run: Run, evaluator, table: TextTable, scenes: list[Scene], r
     real_motion = evaluator.embed_motion([raw(run, s.persons) for s in scenes])
     procedures = {FULL: generate_scenes} if persons == 1 else {GENERATION_ONLY: generate_independently,
                                                                FULL: generate_scenes}
+    if persons > 1 and cfg.parallel:
+        procedures[PARALLEL] = generate_scenes_parallel
     prompts = [i for i in range(cfg.mm_prompts) for _ in range(cfg.mm_generations)]
     rows = defaultdict(lambda: defaultdict(list))
     for seed in seeds:
@@ -337,24 +385,29 @@ def groups(run: Run, table: TextTable, scenes_by_size: dict[int, list[Scene]], s
             continue
         frames = [len(s.persons[0]) for s in scenes]
         real = metrics.root_proximity_fraction([[joints_of(run, p) for p in s.persons] for s in scenes])
-        generated = []
-        for seed in seeds:
-            rng = np.random.default_rng([seed, GROUP_STREAM, size])
-            motions = generate_scenes(run, conditioning(table, scenes), frames, rng, cfg)
-            generated.append(metrics.root_proximity_fraction([[joints_of(run, p) for p in s] for s in motions]))
-        result[str(size)] = {"clips": len(scenes), REAL: real, FULL: summary(generated)}
+        procedures = {FULL: generate_scenes, **({PARALLEL: generate_scenes_parallel} if cfg.parallel else {})}
+        result[str(size)] = {"clips": len(scenes), REAL: real}
+        for name, procedure in procedures.items():
+            generated = []
+            for seed in seeds:
+                rng = np.random.default_rng([seed, GROUP_STREAM, size])
+                motions = procedure(run, conditioning(table, scenes), frames, rng, cfg)
+                generated.append(metrics.root_proximity_fraction([[joints_of(run, p) for p in s] for s in motions]))
+            result[str(size)][name] = summary(generated)
     return result
 
 
 # ---------------------------------------------------------------- 4. probes
-def probes(run: Run, prompt_vectors: dict[str, np.ndarray], seeds, cfg: EvalConfig) -> list[dict]:
-    """run_probes over the full model; every probe and seed is drawn up front, batched per seed."""
+def probes(run: Run, prompt_vectors: dict[str, np.ndarray], seeds, cfg: EvalConfig,
+           procedure=generate_scenes) -> list[dict]:
+    """run_probes over the full model (`procedure`: its mode); every probe and seed is drawn up front,
+    batched per seed."""
     frames = round(cfg.probe_seconds * run.config.fps)
     drawn = {}
     for seed in seeds:
         texts = [[prompt_vectors[p.prompt]] * p.persons for p in PROBES]
         rng = np.random.default_rng([seed, PROBE_STREAM])
-        scenes = generate_scenes(run, texts, [frames] * len(PROBES), rng, cfg)
+        scenes = procedure(run, texts, [frames] * len(PROBES), rng, cfg)
         for probe, motions in zip(PROBES, scenes):
             drawn[probe.prompt, probe.persons, seed] = [joints_of(run, m) for m in motions]
     return run_probes(lambda prompt, persons, seed: drawn[prompt, persons, seed], seeds)
@@ -390,6 +443,8 @@ def evaluate(corpus, run_dir, evaluator_path, cfg: EvalConfig = EvalConfig(), en
     timed("spatial_pair", spatial_control, run, table, test[2][:cfg.spatial_clips], 1, seeds, cfg)
     timed("groups", groups, run, table, {size: test[size] for size in (3, 4)}, seeds, cfg)
     timed("probes", probes, run, prompt_vectors, seeds, cfg)
+    if cfg.parallel:
+        timed("probes_parallel", probes, run, prompt_vectors, seeds, cfg, generate_scenes_parallel)
     results["seconds"]["total"] = time.perf_counter() - start
     return results
 
@@ -435,12 +490,15 @@ def format_report(results: dict) -> str:
         note = f"\n\n{spatial['note']}" if "note" in spatial else ""
         parts.append(f"### Spatial control, {title} ({clips})\n"
                      + markdown_table(["hint", "row"] + list(SPATIAL_COLUMNS.values()), rows) + note)
-    rows = [[size, str(g["clips"]), f"{g[REAL]:.3f}", metrics.format_interval(g[FULL]["values"])]
+    generated = [name for name in (FULL, PARALLEL) if all(name in g for g in results["groups"].values())]
+    rows = [[size, str(g["clips"]), f"{g[REAL]:.3f}"] + [metrics.format_interval(g[name]["values"]) for name in generated]
             for size, g in results["groups"].items()]
     parts.append(f"### Groups: fraction of frames with two pelvises closer than {metrics.PROXIMITY} m\n"
-                 + markdown_table(["persons", "clips", REAL, FULL], rows))
-    parts.append(f"### Semantic probes (full model, {cfg['probe_seconds']:g} s, {n} seeds)\n```\n"
-                 + format_probe_table(results["probes"]) + "\n```")
+                 + markdown_table(["persons", "clips", REAL, *generated], rows))
+    for part, name in (("probes", FULL), ("probes_parallel", PARALLEL)):
+        if part in results:
+            parts.append(f"### Semantic probes ({name}, {cfg['probe_seconds']:g} s, {n} seeds)\n```\n"
+                         + format_probe_table(results[part]) + "\n```")
     seconds = results["seconds"]
     parts.append("Wall time: " + ", ".join(f"{part} {s:.1f} s" for part, s in seconds.items() if part != "total")
                  + f"; total {seconds['total'] / 60:.1f} min.")

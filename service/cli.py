@@ -135,6 +135,8 @@ def _add_eval(subparsers) -> None:
     p.add_argument("--group-clips", type=int, default=16, help="clips per group size, 3 and 4 persons (default 16)")
     p.add_argument("--steps", type=int, default=50, help="sampler steps (default 50)")
     p.add_argument("--solver", choices=("ddim", "dpm++"), default="ddim", help="sampler (default ddim)")
+    p.add_argument("--no-parallel", dest="parallel", action="store_false",
+                   help="leave out the rows of the service's parallel mode")
     p.add_argument("--guidance", type=float, default=3.5, help="classifier-free guidance scale (default 3.5)")
     p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     p.add_argument("--out", help="JSON results (default DIR/eval.json)")
@@ -151,7 +153,7 @@ def _run_eval(args) -> int:
 
     try:
         cfg = evaluate.EvalConfig(seeds=args.seeds, clips=args.clips, spatial_clips=args.spatial_clips,
-                                  group_clips=args.group_clips, steps=args.steps, solver=args.solver,
+                                  group_clips=args.group_clips, steps=args.steps, solver=args.solver, parallel=args.parallel,
                                   guidance_scale=args.guidance,
                                   threads=args.threads)
         results = evaluate.evaluate(args.corpus, args.run_dir, args.evaluator, cfg)

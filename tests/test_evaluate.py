@@ -68,7 +68,7 @@ def all_values(rows):
 # ---------------------------------------------------------------- 1. text-to-motion
 def test_text_to_motion_rows_are_sane(results):
     assert list(results["single"]["rows"]) == [ev.REAL, ev.FULL]  # one person: full model = generation module
-    assert list(results["pair"]["rows"]) == [ev.REAL, ev.GENERATION_ONLY, ev.FULL]
+    assert list(results["pair"]["rows"]) == [ev.REAL, ev.GENERATION_ONLY, ev.FULL, ev.PARALLEL]
     for part in ("single", "pair"):
         rows = results[part]["rows"]
         assert results[part]["clips"] == HELD_OUT and results[part]["reference_clips"] == HELD_OUT
@@ -114,6 +114,22 @@ def test_recursion_conditions_person_k_on_the_persons_before(trained):
                                               np.random.default_rng(5), CFG)
     # ...while the generation module alone draws person 2 the same whatever person 1 is.
     np.testing.assert_allclose(alone_changed[0][1], alone[0][1], atol=1e-5)
+
+
+def test_parallel_mode_conditions_every_person_on_the_others(trained):
+    corpus, run_dir, _ = trained
+    run = ev.load_run(run_dir)
+    vectors = np.random.default_rng(2).standard_normal((4, TINY.text_dim)).astype(np.float32)
+    texts, frames = [[vectors[0], vectors[1]], [vectors[2]], [vectors[0], vectors[1], vectors[3]]], [20, 15, 12]
+    scenes = ev.generate_scenes_parallel(run, texts, frames, np.random.default_rng(5), CFG)
+    assert [[m.shape for m in s] for s in scenes] == [[(20, 262)] * 2, [(15, 262)], [(12, 262)] * 3]
+    assert all(np.isfinite(m).all() for s in scenes for m in s)
+    again = ev.generate_scenes_parallel(run, texts, frames, np.random.default_rng(5), CFG)
+    np.testing.assert_array_equal(again[2][2], scenes[2][2])
+    # Another person 2 in the 2-person scene changes person 1 too: in lockstep, everyone reacts to everyone.
+    changed = ev.generate_scenes_parallel(run, [[vectors[0], vectors[3]], *texts[1:]], frames,
+                                          np.random.default_rng(5), CFG)
+    assert not np.allclose(changed[0][0], scenes[0][0], atol=1e-4)
 
 
 def test_hints_are_a_trajectory_or_sparse_keyframes():
@@ -168,9 +184,10 @@ def test_groups_and_probes(results):
     assert set(results["groups"]) == {"3", "4"}
     for group in results["groups"].values():
         assert group["clips"] == CFG.group_clips
-        assert 0 <= group[ev.REAL] <= 1 and 0 <= group[ev.FULL]["mean"] <= 1
-    assert [row["name"] for row in results["probes"]] == [p.name for p in PROBES]
-    assert all(row["trials"] == CFG.seeds and 0 <= row["pass_rate"] <= 1 for row in results["probes"])
+        assert 0 <= group[ev.REAL] <= 1 and 0 <= group[ev.FULL]["mean"] <= 1 and 0 <= group[ev.PARALLEL]["mean"] <= 1
+    for part in ("probes", "probes_parallel"):
+        assert [row["name"] for row in results[part]] == [p.name for p in PROBES]
+        assert all(row["trials"] == CFG.seeds and 0 <= row["pass_rate"] <= 1 for row in results[part])
 
 
 def test_report_and_checkpoint_figures(results):
@@ -182,6 +199,8 @@ def test_report_and_checkpoint_figures(results):
         assert title in report
     assert all(p.name in report for p in PROBES)
     assert [line.startswith("| full model |") for line in report.splitlines()].count(True) == 2
+    assert [line.startswith("| full model, parallel mode |") for line in report.splitlines()].count(True) == 1
+    assert "Semantic probes (full model, parallel mode" in report
     json.dumps(results)  # JSON-ready
 
 
@@ -197,10 +216,12 @@ def test_cli_eval_passes_its_settings_and_writes_json(trained, results, monkeypa
 
     monkeypatch.setattr(ev, "evaluate", fake_evaluate)
     args = ["eval", "--corpus", str(corpus), "--run", str(run_dir), "--evaluator", str(evaluator)]
-    assert main(args + ["--seeds", "5", "--clips", "40", "--steps", "20", "--guidance", "2.5"]) == 0
+    assert main(args + ["--seeds", "5", "--clips", "40", "--steps", "20", "--guidance", "2.5", "--solver", "dpm++",
+                        "--no-parallel"]) == 0
     assert seen["run"] == str(run_dir) and seen["evaluator"] == str(evaluator)
     cfg = seen["cfg"]
     assert (cfg.seeds, cfg.clips, cfg.steps, cfg.guidance_scale, cfg.threads) == (5, 40, 20, 2.5, 2)
+    assert (cfg.solver, cfg.parallel) == ("dpm++", False)
     assert json.loads((run_dir / "eval.json").read_text()) == json.loads(json.dumps(results))
     assert "### Text-to-motion, two persons" in capsys.readouterr().out
     with pytest.raises(SystemExit, match="R-precision"):
