@@ -7,7 +7,7 @@ any corpus template):
                the naturalness cost against the unguided motion of the same prompts and seeds (foot
                skating ratio and mean joint acceleration, guided / unguided);
   handshake    two people shaking hands with the separation (collision) term on and off: the closest
-               right wrists (the contact must survive), the closest pelvises, frames with pelvises
+               same-side wrists (the contact must survive), the closest pelvises, frames with pelvises
                closer than 0.3 m;
   latency      median time of 1-, 2- and 3-person 4-second requests.
 Target positions come from the bundle's own statistics where a height is needed (the corpus's mean
@@ -30,10 +30,11 @@ DURATION = 4.0  # seconds, every request
 WALK_SPEED = 1.2  # m/s along the synthesised pelvis paths
 PATH_EVERY = 8  # frames between pelvis path targets
 TURN_RADIUS = 2.5  # m, the curved path veers left on this circle
-HANDSHAKE_REACH = 0.15  # m: right wrists closer than this at some frame count as having met
+HANDSHAKE_REACH = 0.15  # m: same-side wrists closer than this at some frame count as having met
 LATENCY_REPEATS = 3
 
 PELVIS, HEAD, RIGHT_WRIST = JOINT_INDEX["pelvis"], JOINT_INDEX["head"], JOINT_INDEX["right_wrist"]
+WRISTS = (JOINT_INDEX["left_wrist"], RIGHT_WRIST)
 
 
 def mean_height(engine, joint: int) -> float:
@@ -139,15 +140,21 @@ def measure_kind(engine, kind: TargetKind, seeds: int, steps: int | None) -> dic
             "accel_guided": float(accel[0]), "accel_free": float(accel[1])}
 
 
+def hands_apart(a: np.ndarray, b: np.ndarray) -> float:
+    """Over a clip, the closest the two persons' same-side wrists come (right to right or left to left:
+    the corpus shakes either hand)."""
+    return float(min(np.linalg.norm(a[:, w] - b[:, w], axis=-1).min() for w in WRISTS))
+
+
 def measure_handshake(engines: dict, seeds: int, steps: int | None) -> list[dict]:
-    """Per prompt and separation setting: the closest right wrists and pelvises over each clip."""
+    """Per prompt and separation setting: the closest same-side wrists and pelvises over each clip."""
     rows = []
     for prompt in HANDSHAKE_PROMPTS:
         for setting, engine in engines.items():
             wrist, pelvis, scenes = [], [], []
             for seed in range(seeds):
                 a, b = generate(engine, prompt, 2, seed, steps).joints
-                wrist.append(np.linalg.norm(a[:, RIGHT_WRIST] - b[:, RIGHT_WRIST], axis=-1).min())
+                wrist.append(hands_apart(a, b))
                 pelvis.append(np.linalg.norm(a[:, PELVIS] - b[:, PELVIS], axis=-1).min())
                 scenes.append([a, b])
             rows.append({"prompt": prompt, "separation": setting, "clips": seeds,
@@ -182,7 +189,7 @@ def format_report(results: dict) -> str:
         accel = f"{r['accel_guided']:.2f} / {r['accel_free']:.2f} = {ratio(r['accel_guided'], r['accel_free'])}"
         lines.append(f"{r['kind']:<26}{r['targets']:>8}{r['clips']:>6}{r['mean_error']:>10.4f}{r['max_error']:>9.4f}"
                      f"{skating:>26}{accel:>26}")
-    lines += ["", f"handshake (2 persons; distances in m; met = clips whose right wrists come within "
+    lines += ["", f"handshake (2 persons; distances in m; met = clips whose same-side wrists come within "
                   f"{HANDSHAKE_REACH:g} m)",
               f"{'prompt':<56}{'separation':>11}{'wrist min':>10}{'worst':>7}{'met':>6}{'pelvis min':>11}"
               f"{'< 0.3 m':>9}"]
