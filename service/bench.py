@@ -1,7 +1,8 @@
 """`freemotion bench`: the serving benchmark. It starts the real server (`freemotion serve`, a subprocess
 on loopback) and measures, in one run on this machine, so that every ratio compares like with like:
 
-  latency      p50 / p95 of 1, 2, 3 and 5-person 4-second requests, default settings, one at a time;
+  latency      p50 / p95 of 1, 2, 3 and 5-person 4-second requests, default settings, one at a time,
+               and of the same requests in mode "parallel";
   load         throughput and p95 latency at 1, 4 and 16 concurrent clients, batching on (max_batch 16)
                against off (max_batch 1), on 1-person 4-second requests;
   torch        the same sampler loop on onnxruntime against torch eager (the bundle's config; speed does
@@ -106,7 +107,11 @@ def measure_latency(server: Server, repeats: int, person_counts=LATENCY_PERSONS)
         for persons in person_counts:
             times = [timed_post(client, body(persons, seed)) for seed in range(repeats)]
             p50, p95 = percentiles(times)
-            rows.append({"persons": persons, "p50_s": p50, "p95_s": p95, "requests": repeats})
+            row = {"persons": persons, "p50_s": p50, "p95_s": p95, "requests": repeats}
+            if persons > 1:
+                parallel = [timed_post(client, {**body(persons, seed), "mode": "parallel"}) for seed in range(repeats)]
+                row["parallel_p50_s"], row["parallel_p95_s"] = percentiles(parallel)
+            rows.append(row)
     return rows
 
 
@@ -277,9 +282,13 @@ def format_report(r: dict) -> str:
     on, off = r["load"]["on"], r["load"]["off"]
     single_p50 = on[0]["p50_s"]
     lines = [f"Machine: {r['machine']}", f"Bundle: {r['bundle']}; {r['frames']} frames (4 s), {r['steps']} steps", "",
-             "| latency, one request at a time | p50 (s) | p95 (s) |", "|---|---|---|"]
-    lines += [f"| {row['persons']} person{'s' if row['persons'] > 1 else ''} | {row['p50_s']:.3f} | {row['p95_s']:.3f} |"
-              for row in r["latency"]]
+             "| latency, one request at a time | p50 (s) | p95 (s) | parallel mode p50 (s) | p95 (s) |",
+             "|---|---|---|---|---|"]
+    for row in r["latency"]:
+        parallel = (f"{row['parallel_p50_s']:.3f} | {row['parallel_p95_s']:.3f}" if "parallel_p50_s" in row
+                    else "- | -")
+        lines.append(f"| {row['persons']} person{'s' if row['persons'] > 1 else ''} | {row['p50_s']:.3f} | "
+                     f"{row['p95_s']:.3f} | {parallel} |")
     lines += ["", "| clients | batching on: req/s | p95 (s) | batching off: req/s | p95 (s) | on / off |",
               "|---|---|---|---|---|---|"]
     for a, b in zip(on, off):

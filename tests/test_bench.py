@@ -10,6 +10,7 @@ def test_bench_measures_everything_in_one_run():
                   client_counts=(1, 2), call_repeats=3, print_fn=printed.append)
     assert [row["persons"] for row in r["latency"]] == [1, 2]
     assert r["latency"][1]["p50_s"] > r["latency"][0]["p50_s"] > 0  # a second person costs a second loop
+    assert r["latency"][1]["parallel_p50_s"] > 0 and "parallel_p50_s" not in r["latency"][0]
     for setting in ("on", "off"):
         assert [row["clients"] for row in r["load"][setting]] == [1, 2]
         assert all(row["throughput"] > 0 and row["p95_s"] >= row["p50_s"] > 0 for row in r["load"][setting])
