@@ -12,6 +12,7 @@ on loopback) and measures, in one run on this machine, so that every ratio compa
                allows for a request's operations, and the achieved fraction of it at 16 clients;
   sessions     the generation module's call time under onnxruntime session variants (graph
                optimisation level, threads, spinning), each against the service's own;
+  breakdown    where a 2-person request's time goes: text, model calls, the numpy loop, each format;
   memory       resident memory of the server after start-up and after 2,000 requests; time to ready.
 
 Prints one table and writes it, with the machine description, to --out (docs/benchmarks.md).
@@ -224,6 +225,43 @@ def measure_torch_vs_onnxruntime(engine: Engine, config: ModelConfig, frames: in
     return {"onnxruntime_s": onnx_s, "torch_s": torch_s, "ratio": torch_s / onnx_s, "steps": steps}
 
 
+def measure_breakdown(engine: Engine, repeats: int = 3) -> dict:
+    """Where a 2-person 4-second request's time goes, in process: text encoding, the model calls, the
+    rest of the loop (classifier-free guidance, sampler steps, separation guidance, skeleton fit), and
+    the encoding of each output format, milliseconds: the request of median total time of `repeats`."""
+    from service.engine import encode
+    from service.schemas import MotionRequest
+
+    model_s = 0.0
+    run = engine.run
+
+    def timed_run(calls):
+        nonlocal model_s
+        start = time.perf_counter()
+        try:
+            return run(calls)
+        finally:
+            model_s += time.perf_counter() - start
+
+    engine.run = timed_run
+    rows = []
+    try:
+        for seed in range(repeats):
+            model_s = 0.0
+            motion = engine.generate(MotionRequest(**body(2, seed)))
+            timing = motion.timing
+            row = {"total": timing["total_ms"], "text": timing["text_ms"], "model calls": 1000 * model_s}
+            row["sampler, guidance, fit"] = row["total"] - row["text"] - row["model calls"]
+            for fmt in ("json", "glb", "bvh"):
+                start = time.perf_counter()
+                encode(motion, fmt, engine.manifest)
+                row[f"encode {fmt}"] = 1000 * (time.perf_counter() - start)
+            rows.append(row)
+    finally:
+        del engine.run
+    return sorted(rows, key=lambda row: row["total"])[len(rows) // 2]  # the median request, whole
+
+
 def soak(server: Server, requests: int, clients: int = 4) -> float:
     with httpx.Client(base_url=server.url, timeout=600) as client, ThreadPoolExecutor(clients) as pool:
         list(pool.map(lambda seed: client.post("/v1/motions", json={**SOAK_BODY, "seed": seed}).raise_for_status(),
@@ -257,6 +295,7 @@ def run_bench(bundle, repeats: int = 5, load_requests: int = 32, soak_requests: 
     results["torch"] = measure_torch_vs_onnxruntime(engine, config, frames, engine.default_steps,
                                                     max(1, call_repeats // 6))
     results["request_gflop"] = request_flops(config, frames, 1, engine.default_steps) / 1e9
+    results["breakdown"] = measure_breakdown(engine)
     del engine
     results["load"] = {}
     for setting, max_batch in BATCHING.items():
@@ -304,6 +343,8 @@ def format_report(r: dict) -> str:
                      f"{t['torch_s']:.3f} s: onnxruntime is {t['ratio']:.2f}x faster")
     else:
         lines.append("sampler loop on torch eager: not measured (torch is not installed; the train extra has it)")
+    lines += ["", "| a 2-person 4 s request, in process | ms |", "|---|---|"]
+    lines += [f"| {part} | {ms:.1f} |" for part, ms in r["breakdown"].items()]
     lines += ["", "| onnxruntime session (generation module) | ms, 2 rows | ms, 32 rows |", "|---|---|---|"]
     lines += [f"| {row['variant']} | {row['ms_2']:.2f} | {row['ms_32']:.2f} |" for row in r["sessions"]]
     lines += ["", f"fp32 matmul peak (numpy, 2048^2): {r['peak_gflops']:.1f} GFLOP/s"]

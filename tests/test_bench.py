@@ -1,5 +1,7 @@
 """`freemotion bench` end to end, on the shipped bundle with a real server, at a tiny size: every
 measurement it promises is taken and lands in the table (the figures themselves go to docs/benchmarks.md)."""
+import pytest
+
 from service.bench import format_report, run_bench
 from service.settings import DEFAULT_BUNDLE
 
@@ -18,5 +20,8 @@ def test_bench_measures_everything_in_one_run():
     assert r["request_gflop"] > 1 and r["compute_limit_rps"] > 0 and 0 < r["achieved_fraction"] < 1.2
     assert r["torch"] is None or r["torch"]["ratio"] > 0  # torch comes with the train extra
     assert len(r["sessions"]) == 5 and all(row["ms_2"] > 0 for row in r["sessions"])
+    parts = r["breakdown"]
+    assert parts["model calls"] > 0 and parts["sampler, guidance, fit"] > 0 and parts["encode glb"] > 0
+    assert parts["total"] == pytest.approx(parts["text"] + parts["model calls"] + parts["sampler, guidance, fit"])
     assert 0 < r["ready_s"] < 120 and 50 < r["rss_start_mb"] <= r["rss_soak_mb"] * 1.5
     assert printed[-1] == format_report(r) and "resident memory" in printed[-1]
