@@ -245,7 +245,9 @@ def planted_stretches(positions, fps: float) -> np.ndarray:
     """(B, T, 4) labels of the FOOT_JOINTS' planted stretches (runs of contact frames by
     model.features.foot_contacts), each run its own positive number, 0 where not in contact."""
     contact = np.stack([foot_contacts(p, fps) > 0 for p in positions]).transpose(0, 2, 1)  # (B, 4, T)
-    starts = contact & ~np.pad(contact, ((0, 0), (0, 0), (1, 0)))[..., :-1]
+    before = np.zeros_like(contact)
+    before[..., 1:] = contact[..., :-1]
+    starts = contact & ~before
     labels = np.cumsum(starts.ravel()).reshape(contact.shape) * contact
     return labels.transpose(0, 2, 1)
 
@@ -348,11 +350,16 @@ class SpatialGuidance:
     def __call__(self, x0: np.ndarray, variance: float) -> np.ndarray:
         step = self.scale * max(variance, self.min_variance)
         positions = joint_positions(x0, self.mean, self.std)
-        planted = planted_stretches(positions, self.fps) if self.keep_planted else None
+        planted = None
         # sigma^2 is 0 only at the last step: its x0 is returned, no later model call re-denoises it.
         iterations = self.final_iterations if variance == 0 else self.iterations
         for _ in range(iterations):
-            move = self.smooth_move(-step * self.loss_and_grad(positions, step)[1])
+            grad = self.loss_and_grad(positions, step)[1]
+            if not grad.any():  # nothing to correct (the usual case of the separation term alone)
+                break
+            if planted is None and self.keep_planted:
+                planted = planted_stretches(positions, self.fps)
+            move = self.smooth_move(-step * grad)
             if self.carry_body:
                 move[..., 1:, [0, 2]] += move[..., :1, [0, 2]]
             if planted is not None:
