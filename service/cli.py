@@ -365,9 +365,12 @@ def _run_bench(args) -> int:
     from pathlib import Path
 
     from export.bundle import BundleError
-    from service.bench import format_report, run_bench
     from service.settings import Settings
 
+    try:
+        from service.bench import format_report, run_bench
+    except ImportError as error:  # its HTTP client comes with the dev extra
+        raise SystemExit(f"freemotion bench needs the dev extra (pip install -e '.[dev]'): {error}")
     try:
         results = run_bench(args.bundle or Settings().bundle, repeats=args.repeats,
                             load_requests=args.load_requests, soak_requests=args.soak_requests)
