@@ -142,18 +142,15 @@ class Engine:
         vectors = dict(zip(unique, self.embed(unique)))
         return texts, [(vectors[t] + vectors[request.text]) / 2 for t in texts]
 
-    def person_targets(self, request: MotionRequest, frames: int) -> list[tuple[np.ndarray, np.ndarray] | None]:
-        """Per person, (positions (1, T, 22, 3), mask (1, T, 22)) of their targets, or None."""
-        out = [None] * request.persons
-        for target in request.targets:
-            if out[target.person] is None:
-                out[target.person] = (np.zeros((1, frames, NUM_JOINTS, 3), np.float32),
-                                      np.zeros((1, frames, NUM_JOINTS), bool))
-            positions, mask = out[target.person]
-            frame = target_frame(target, self.fps, frames)
-            positions[0, frame, target.joint_index] = target.position
-            mask[0, frame, target.joint_index] = True
-        return out
+    def target_arrays(self, targets: list[tuple], frames: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """(positions (1, T, 22, 3), mask (1, T, 22)) of one person's (frame, joint, position) targets, or
+        None without any."""
+        if not targets:
+            return None
+        positions, mask = np.zeros((1, frames, NUM_JOINTS, 3), np.float32), np.zeros((1, frames, NUM_JOINTS), bool)
+        for frame, joint, position in targets:
+            positions[0, frame, joint], mask[0, frame, joint] = position, True
+        return positions, mask
 
     def person_feeds(self, text: np.ndarray, frames: int, others: list[np.ndarray], targets) -> ModelCall:
         """The model inputs of one person that stay fixed over their sampling loop: the generation module
@@ -235,11 +232,18 @@ class Job:
         self.guidance_scale = request.guidance if request.guidance is not None else engine.default_guidance
         self.texts, self.vectors = engine.conditioning(request)
         self.text_ms = 1000 * (time.perf_counter() - self.started)
-        self.targets = engine.person_targets(request, self.frames)
-        self.target_lists = [[] for _ in range(request.persons)]  # (frame, joint, position) per person
+        # Per person, (frame, joint, position) targets; a contact (frame, joint, (person, joint)) belongs to
+        # the later of its two persons and becomes a position when they start: the earlier one's joint there.
+        self.target_lists = [[] for _ in range(request.persons)]
         for target in request.targets:
-            self.target_lists[target.person].append(
-                (target_frame(target, engine.fps, self.frames), target.joint_index, target.position))
+            frame = target_frame(target, engine.fps, self.frames)
+            if target.contact is None:
+                self.target_lists[target.person].append((frame, target.joint_index, target.position))
+            else:
+                earlier, (later, joint) = sorted([(target.person, target.joint_index),
+                                                  (target.contact.person, target.contact.joint_index)])
+                self.target_lists[later].append((frame, joint, earlier))
+        self.targets: list = [None] * request.persons  # per person, target_arrays once they start
         self.normalised, self.joints, self.rotations, self.persons_ms = [], [], [], []
         self.start()
 
@@ -255,9 +259,16 @@ class Job:
                             steps=self.steps, guidance_scale=self.guidance_scale,
                             spatial_guidance=engine.guidance(self.targets[k], others_joints), sampler=engine.schedule)
 
+    def resolve_targets(self, k: int) -> None:
+        """Person k's contacts at the finished persons' joints, and k's target arrays."""
+        self.target_lists[k] = [(f, j, self.joints[p[0]][f, p[1]] if isinstance(p, tuple) else p)
+                                for f, j, p in self.target_lists[k]]
+        self.targets[k] = self.engine.target_arrays(self.target_lists[k], self.frames)
+
     def start(self) -> None:
         k = len(self.joints)
         self.person_started = time.perf_counter()
+        self.resolve_targets(k)
         self.feeds = self.engine.person_feeds(self.vectors[k], self.frames, self.normalised, self.targets[k])
         self.current = self.task(k, self.joints)
 
@@ -299,7 +310,9 @@ class Job:
         results = []
         for target in self.request.targets:
             frame = target_frame(target, self.engine.fps, self.frames)
-            error = np.linalg.norm(self.joints[target.person][frame, target.joint_index] - target.position)
+            place = target.position if target.contact is None else \
+                self.joints[target.contact.person][frame, target.contact.joint_index]
+            error = np.linalg.norm(self.joints[target.person][frame, target.joint_index] - place)
             results.append({**target.model_dump(), "joint_name": JOINT_NAMES[target.joint_index],
                             "resolved_frame": frame, "error": round(float(error), OUTPUT_DECIMALS)})
         timing = {"text_ms": round(self.text_ms, 1), "persons_ms": [round(ms, 1) for ms in self.persons_ms],
@@ -316,6 +329,8 @@ class ParallelJob(Job):
     Without targets the whole scene is moved so that person 0 starts at the origin facing +Z."""
 
     def start(self) -> None:
+        for k in range(self.request.persons):  # no contacts here (the request's rule): positions only
+            self.resolve_targets(k)
         self.tasks = [self.task(k, []) for k in range(self.request.persons)]
         self.estimates: list[np.ndarray] | None = None  # per person, the last x0 (T, 262)
 

@@ -6,9 +6,10 @@ any corpus template):
                the second person's pelvis placed in a 2-person scene): mean and max target error, and
                the naturalness cost against the unguided motion of the same prompts and seeds (foot
                skating ratio and mean joint acceleration, guided / unguided);
-  handshake    two people shaking hands with the separation (collision) term on and off: the closest
-               same-side wrists (the contact must survive), the closest pelvises, frames with pelvises
-               closer than 0.3 m;
+  handshake    two people shaking hands with the separation (collision) term on and off, from the text
+               alone and with contact targets (the right wrists meet mid-clip): the closest same-side
+               wrists (the contact must survive), the closest pelvises, frames with pelvises closer
+               than 0.3 m;
   latency      median time of 1-, 2- and 3-person 4-second requests.
 Target positions come from the bundle's own statistics where a height is needed (the corpus's mean
 pelvis and head heights), so the paths are plausible for any model trained on the corpus.
@@ -146,22 +147,32 @@ def hands_apart(a: np.ndarray, b: np.ndarray) -> float:
     return float(min(np.linalg.norm(a[:, w] - b[:, w], axis=-1).min() for w in WRISTS))
 
 
+def handshake_contacts(frames: int) -> list[dict]:
+    """Person 1's right wrist meets person 0's over the middle fifth of the clip, every 5 frames."""
+    return [{"person": 1, "joint": RIGHT_WRIST, "frame": f, "contact": {"person": 0, "joint": RIGHT_WRIST}}
+            for f in range(2 * frames // 5, 3 * frames // 5 + 1, 5)]
+
+
 def measure_handshake(engines: dict, seeds: int, steps: int | None) -> list[dict]:
-    """Per prompt and separation setting: the closest same-side wrists and pelvises over each clip."""
+    """Per prompt, separation setting and contact targets (none: the model alone; or
+    handshake_contacts): the closest same-side wrists and pelvises over each clip."""
     rows = []
     for prompt in HANDSHAKE_PROMPTS:
-        for setting, engine in engines.items():
-            wrist, pelvis, scenes = [], [], []
-            for seed in range(seeds):
-                a, b = generate(engine, prompt, 2, seed, steps).joints
-                wrist.append(hands_apart(a, b))
-                pelvis.append(np.linalg.norm(a[:, PELVIS] - b[:, PELVIS], axis=-1).min())
-                scenes.append([a, b])
-            rows.append({"prompt": prompt, "separation": setting, "clips": seeds,
-                         "wrist_min_mean": float(np.mean(wrist)), "wrist_min_max": float(np.max(wrist)),
-                         "met": float(np.mean(np.array(wrist) < HANDSHAKE_REACH)),
-                         "pelvis_min_mean": float(np.mean(pelvis)),
-                         "pelvis_close_frames": root_proximity_fraction(scenes)})
+        for contact in (False, True):
+            for setting, engine in engines.items():
+                targets = handshake_contacts(clip_frames(DURATION, engine.fps)) if contact else ()
+                wrist, pelvis, scenes = [], [], []
+                for seed in range(seeds):
+                    a, b = generate(engine, prompt, 2, seed, steps, targets).joints
+                    wrist.append(hands_apart(a, b))
+                    pelvis.append(np.linalg.norm(a[:, PELVIS] - b[:, PELVIS], axis=-1).min())
+                    scenes.append([a, b])
+                rows.append({"prompt": prompt, "contact": "targets" if contact else "none", "separation": setting,
+                             "clips": seeds, "wrist_min_mean": float(np.mean(wrist)),
+                             "wrist_min_max": float(np.max(wrist)),
+                             "met": float(np.mean(np.array(wrist) < HANDSHAKE_REACH)),
+                             "pelvis_min_mean": float(np.mean(pelvis)),
+                             "pelvis_close_frames": root_proximity_fraction(scenes)})
     return rows
 
 
@@ -191,10 +202,11 @@ def format_report(results: dict) -> str:
                      f"{skating:>26}{accel:>26}")
     lines += ["", f"handshake (2 persons; distances in m; met = clips whose same-side wrists come within "
                   f"{HANDSHAKE_REACH:g} m)",
-              f"{'prompt':<56}{'separation':>11}{'wrist min':>10}{'worst':>7}{'met':>6}{'pelvis min':>11}"
-              f"{'< 0.3 m':>9}"]
+              f"{'prompt':<56}{'contact':>8}{'separation':>11}{'wrist min':>10}{'worst':>7}{'met':>6}"
+              f"{'pelvis min':>11}{'< 0.3 m':>9}"]
     for r in results["handshake"]:
-        lines.append(f"{r['prompt']:<56}{r['separation']:>11}{r['wrist_min_mean']:>10.3f}{r['wrist_min_max']:>7.3f}"
+        lines.append(f"{r['prompt']:<56}{r['contact']:>8}{r['separation']:>11}{r['wrist_min_mean']:>10.3f}"
+                     f"{r['wrist_min_max']:>7.3f}"
                      f"{r['met']:>6.2f}{r['pelvis_min_mean']:>11.3f}{r['pelvis_close_frames']:>9.3f}")
     lines += ["", f"latency ({DURATION:g} s requests, median of {results['latency'][0]['repeats']})"]
     lines += [f"  {r['persons']} person{'s' if r['persons'] > 1 else ' '}  {r['median_s']:.2f} s"

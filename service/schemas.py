@@ -34,16 +34,13 @@ def not_blank(text: str, field: str) -> str:
     return text
 
 
-class Target(BaseModel):
-    """Where one joint of one person should be at one moment."""
+class JointRef(BaseModel):
+    """One joint of one person."""
 
     model_config = STRICT
 
     person: int = Field(ge=0, description="0-based person index")
     joint: int | str = Field(description=f"joint name ({', '.join(JOINT_NAMES)}) or index 0..{NUM_JOINTS - 1}")
-    frame: int | None = Field(None, ge=0, description="frame index (give frame or time, not both)")
-    time: Finite | None = Field(None, ge=0.0, description="seconds from the start (give frame or time, not both)")
-    position: list[Finite] = Field(min_length=3, max_length=3, description="[x, y, z] in metres")
 
     @field_validator("joint")
     @classmethod
@@ -54,15 +51,33 @@ class Target(BaseModel):
             raise ValueError(f"joint index {joint} is out of range 0..{NUM_JOINTS - 1}")
         return joint
 
-    @model_validator(mode="after")
-    def exactly_one_moment(self):
-        if (self.frame is None) == (self.time is None):
-            raise ValueError("give exactly one of frame and time")
-        return self
-
     @property
     def joint_index(self) -> int:
         return JOINT_INDEX[self.joint] if isinstance(self.joint, str) else self.joint
+
+
+class Target(JointRef):
+    """Where one joint of one person should be at one moment: at a position, or touching another
+    person's joint (a contact: a handshake is two right wrists at the same frames)."""
+
+    frame: int | None = Field(None, ge=0, description="frame index (give frame or time, not both)")
+    time: Finite | None = Field(None, ge=0.0, description="seconds from the start (give frame or time, not both)")
+    position: list[Finite] | None = Field(None, min_length=3, max_length=3,
+                                          description="[x, y, z] in metres (give position or contact, not both)")
+    contact: JointRef | None = Field(
+        None, description="another person's joint that this joint meets at that moment, wherever it is "
+                          "(give position or contact, not both; recursive mode only)")
+
+    @model_validator(mode="after")
+    def exactly_one_moment_and_place(self):
+        if (self.frame is None) == (self.time is None):
+            raise ValueError("give exactly one of frame and time")
+        if (self.position is None) == (self.contact is None):
+            raise ValueError("give exactly one of position and contact")
+        if self.contact is not None and self.contact.person == self.person:
+            raise ValueError(f"contact.person is {self.person}, the target's own person: a contact is with "
+                             "another person")
+        return self
 
 
 class MotionRequest(BaseModel):
@@ -105,12 +120,20 @@ class MotionRequest(BaseModel):
     def targets_in_scene(cls, targets, info: ValidationInfo):
         persons, duration = info.data.get("persons"), info.data.get("duration")
         for i, target in enumerate(targets):
-            if persons is not None and target.person >= persons:
-                raise ValueError(f"targets[{i}].person is {target.person}, past the {persons} persons "
-                                 f"(0-based, at most {persons - 1})")
+            for field, ref in (("person", target), ("contact.person", target.contact)):
+                if persons is not None and ref is not None and ref.person >= persons:
+                    raise ValueError(f"targets[{i}].{field} is {ref.person}, past the {persons} persons "
+                                     f"(0-based, at most {persons - 1})")
             if duration is not None and target.time is not None and target.time > duration:
                 raise ValueError(f"targets[{i}].time is {target.time} s, past the duration ({duration} s)")
         return targets
+
+    @model_validator(mode="after")
+    def contacts_need_recursion(self):
+        if self.mode == "parallel" and any(t.contact is not None for t in self.targets):
+            raise ValueError("contact targets need mode recursive: a contact is placed where the earlier "
+                             "person's finished joint is")
+        return self
 
 
 def clip_frames(duration: float, fps: int) -> int:
@@ -166,7 +189,8 @@ class PersonOut(BaseModel):
 class TargetOut(Target):
     joint_name: str
     resolved_frame: int = Field(description="the frame the target applies to")
-    error: float = Field(description="distance of the generated joint from the target, metres")
+    error: float = Field(description="distance of the generated joint from the target position (or from the "
+                                     "contact joint), metres")
 
 
 class Timing(BaseModel):

@@ -148,6 +148,29 @@ def test_reach_targets_meets_them_locally_on_the_rigid_skeleton(walk):
     assert changed[40 - TARGET_FADE] > 0 and changed[40 - TARGET_FADE] < changed[40]  # faded in, no pop
 
 
+
+@pytest.mark.parametrize("drop", [0.6, -0.08])
+def test_a_head_target_past_the_spine_moves_the_body_with_the_feet_kept(walk, drop):
+    """A head far lower than the neck and spine reach (a deep bow) lowers the body and bends the knees;
+    one a little higher than the straightened spine rises onto straighter legs: either way the head
+    lands and the ankles stay where they were as far as the legs reach."""
+    joints, hint = walk
+    fit = fit_skeleton(joints, hint)
+    start = fit.joints()
+    head, ankles = JOINT_INDEX["head"], [JOINT_INDEX["left_ankle"], JOINT_INDEX["right_ankle"]]
+    goal = start[40, head] + [0.0, -drop, 0.25 * max(drop, 0)]
+    moved = reach_targets(fit, [(40, head, goal)])
+    reached = moved.joints()
+    assert np.linalg.norm(reached[40, head] - goal) < 1e-3
+    assert abs(moved.root[40, 1] - fit.root[40, 1]) > 0.02  # the chain alone could not reach it
+    rise = moved.root[40, 1] - fit.root[40, 1]
+    if rise < 0:  # lowered: the knees bend and the ankles stay exactly
+        np.testing.assert_allclose(reached[40, ankles], start[40, ankles], atol=1e-3)
+    else:  # raised: the legs straighten as far as they go and take up part of the rise
+        assert (reached[40, ankles, 1] - start[40, ankles, 1]).max() < 0.75 * rise
+    np.testing.assert_allclose(bone_lengths(reached), bone_lengths(start), atol=1e-9)
+
+
 # ---------------------------------------------------------------- GLB
 def test_quaternions_and_euler_angles_round_trip():
     rng = np.random.default_rng(1)

@@ -17,8 +17,11 @@ def test_report_measures_every_target_kind_on_the_shipped_bundle():
         assert row["mean_error"] <= 0.02, row  # the service's promise, on every kind of target
         assert np.isfinite([row["skating_guided"], row["accel_guided"], row["accel_free"]]).all()
         assert row["accel_free"] > 0
-    assert {(r["prompt"], r["separation"]) for r in results["handshake"]} == {
-        (p, s) for p in HANDSHAKE_PROMPTS for s in ("on", "off")}
+    assert {(r["prompt"], r["contact"], r["separation"]) for r in results["handshake"]} == {
+        (p, c, s) for p in HANDSHAKE_PROMPTS for c in ("none", "targets") for s in ("on", "off")}
+    for row in results["handshake"]:
+        if row["contact"] == "targets":  # the hands meet, the collision term on or off
+            assert row["met"] == 1.0 and row["wrist_min_max"] <= 0.02, row
     assert [r["persons"] for r in results["latency"]] == [1, 2, 3]
     assert all(r["median_s"] > 0 for r in results["latency"])
     report = printed[0]

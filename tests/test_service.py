@@ -52,7 +52,7 @@ def joints_of(response, person):
 @pytest.mark.parametrize("persons", [1, 2, 3])
 def test_one_two_and_three_persons(client, persons):
     texts = ["a person waves with the right hand", "someone walks up and stops", "a person claps"][:persons]
-    response = post(client, {"text": TEXT, "persons": persons, "person_texts": texts, "duration": 4})
+    response = post(client, {"text": TEXT, "persons": persons, "person_texts": texts, "duration": 4, "seed": 5})
     assert response.status_code == 200 and response.headers["content-type"] == "application/json"
     motion = MotionResponse.model_validate(response.json())
     assert (motion.fps, motion.frames) == (20, 80)
@@ -91,6 +91,27 @@ def test_targets_are_met(client):
     assert np.mean(unguided) > 5 * TARGET_TOLERANCE  # the targets are not where the motion goes anyway
 
 
+@pytest.mark.parametrize("owner", [0, 1])
+def test_contact_targets_meet_with_the_pelvises_kept_apart(client, owner):
+    """A handshake as contacts: the right wrists meet over the middle of the clip, whichever person the
+    request gives the contact to, while the collision term keeps the pelvises apart."""
+    frames = range(30, 51, 5)
+    targets = [{"person": owner, "joint": "right_wrist", "frame": f,
+                "contact": {"person": 1 - owner, "joint": "right_wrist"}} for f in frames]
+    response = post(client, {"text": TEXT, "persons": 2, "seed": 3, "targets": targets})
+    assert response.status_code == 200, response.text
+    first, second = joints_of(response, 0), joints_of(response, 1)
+    wrist = JOINT_INDEX["right_wrist"]
+    apart = np.linalg.norm(first[list(frames), wrist] - second[list(frames), wrist], axis=-1)
+    reported = [t["error"] for t in response.json()["targets"]]
+    np.testing.assert_allclose(reported, apart, atol=1e-4)  # the error is the wrists' distance
+    assert np.mean(reported) <= TARGET_TOLERANCE, reported
+    pelvises = np.linalg.norm(first[:, 0, [0, 2]] - second[:, 0, [0, 2]], axis=-1)
+    assert pelvises.min() > 0.25  # the collision radius is 0.3 m: hands meet at arm's length
+    free = post(client, {"text": TEXT, "persons": 2, "seed": 3})
+    assert np.linalg.norm(joints_of(free, 0)[40, wrist] - joints_of(free, 1)[40, wrist]) > 5 * TARGET_TOLERANCE
+
+
 def test_separation_keeps_later_persons_off_earlier_roots(bundle):
     request = {"text": "three people stand in a group", "persons": 3, "seed": 5, "steps": 10}
 
@@ -106,9 +127,8 @@ def test_separation_yields_where_the_request_places_the_pelvis(bundle):
     """A pelvis target near another person is the user's placement: separation must not fight it there."""
     engine = Engine(bundle, threads=1)
     frames, place = 10, [0.0, 0.9, 0.0]
-    request = MotionRequest(text="a", persons=2, duration=0.5,
-                            targets=[{"person": 1, "joint": "pelvis", "frame": 3, "position": place}])
-    guidance = engine.guidance(engine.person_targets(request, frames)[1], [np.zeros((frames, 22, 3))])
+    guidance = engine.guidance(engine.target_arrays([(3, JOINT_INDEX["pelvis"], place)], frames),
+                               [np.zeros((frames, 22, 3))])
     positions = np.zeros((1, frames, 22, 3))
     positions[..., 0, :] = place
     positions[..., 0, 0] = 0.1  # 10 cm from the other pelvis, 0.1 m off the target
@@ -237,6 +257,14 @@ BAD_REQUESTS = [
     ({"text": "a", "targets": target(position=[0.0, "1", 0.0])}, "targets[0].position[1]"),
     ({"text": "a", "targets": target(size=2)}, "targets[0].size"),
     ({"text": "a", "targets": {"person": 0}}, "targets"),
+    ({"text": "a", "persons": 2, "targets": target(contact={"person": 1, "joint": "head"})}, "targets[0]"),  # both
+    ({"text": "a", "persons": 2, "targets": target(position=None, contact={"person": 0, "joint": 0})}, "targets[0]"),
+    ({"text": "a", "persons": 2, "targets": target(position=None, contact={"person": 2, "joint": 0})},
+     "targets[0].contact.person"),
+    ({"text": "a", "persons": 2, "targets": target(position=None, contact={"person": 1, "joint": "nose"})},
+     "targets[0].contact.joint"),
+    ({"text": "a", "persons": 2, "mode": "parallel",
+      "targets": target(position=None, contact={"person": 1, "joint": 0})}, "mode recursive"),
 ]
 RAW_BAD_REQUESTS = [  # bodies json= cannot send
     (b'{"text": "a", "targets": [{"person": 0, "joint": 0, "frame": 0, "position": [NaN, 0, 0]}]}',

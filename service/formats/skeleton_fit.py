@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from model.skeleton import (
-    NUM_JOINTS, PARENTS, STANDARD_OFFSETS, axis_angle_to_matrix, bone_lengths, forward_kinematics,
+    JOINT_INDEX, NUM_JOINTS, PARENTS, STANDARD_OFFSETS, axis_angle_to_matrix, bone_lengths, forward_kinematics,
     matrix_to_axis_angle,
 )
 
@@ -119,6 +119,8 @@ def fit_skeleton(joints, rotation_hint=None) -> SkeletonFit:
 # ---------------------------------------------------------------- targets on the rigid skeleton
 IK_CHAIN = 3  # the nearest ancestors a target may turn (a wrist: elbow, shoulder, collar); never the root
 TARGET_FADE = 3  # frames either side over which a target's correction fades out
+REACH_TOLERANCE = 1e-4  # metres; a joint further than this from its target after IK moves the body
+ANKLES = (JOINT_INDEX["left_ankle"], JOINT_INDEX["right_ankle"])
 
 
 def ancestors(joint: int) -> list[int]:
@@ -150,10 +152,36 @@ def _bend(pose, root, offsets, joint: int, position) -> None:
     pose[parent] = global_rot[PARENTS[parent]].T @ turn @ global_rot[parent]
 
 
+def _solve_ik(pose, root, offsets, joint: int, position) -> None:
+    """In place on one frame's pose: bring the joint toward position by turning its IK_CHAIN nearest
+    ancestors (the parent bends the limb to the target's distance, the ones above swing it onto it)."""
+    chain = ancestors(joint)[:IK_CHAIN]
+    if len(chain) >= 2:
+        _bend(pose, root, offsets, joint, position)
+    for a in chain[1:] if len(chain) >= 2 else chain:
+        positions, global_rot = forward_kinematics(pose, root, offsets)
+        turn = swing(positions[joint] - positions[a], position - positions[a])
+        pose[a] = global_rot[PARENTS[a]].T @ turn @ global_rot[a]
+
+
+def _move_body(rotations, root, offsets, frames, shifts) -> None:
+    """In place: translate the body by shifts[i] at frames[i] with each ankle kept where it was by
+    two-bone leg IK, as far as the leg reaches, and its global rotation kept so the foot stays flat
+    (a body lowered bends its knees; one raised past straight legs leaves the ground)."""
+    for f, shift in zip(frames, shifts):
+        before, global_before = forward_kinematics(rotations[f], root[f], offsets)
+        root[f] += shift
+        for ankle in ANKLES:
+            _solve_ik(rotations[f], root[f], offsets, ankle, before[ankle])
+            global_now = forward_kinematics(rotations[f], root[f], offsets)[1]
+            rotations[f, ankle] = global_now[PARENTS[ankle]].T @ global_before[ankle]
+
+
 def reach_targets(fit: SkeletonFit, targets, passes: int = 4) -> SkeletonFit:
     """The fit with every target (frame, joint, position) reached: the pelvis by moving the root, any
-    other joint by IK over its IK_CHAIN nearest ancestors (the parent bends the limb to the target's
-    distance, the ones above swing it onto the target).
+    other joint by IK over its IK_CHAIN nearest ancestors (_solve_ik) and, where that chain cannot
+    reach, by moving the body the rest of the way with the feet kept planted (_move_body), except on
+    frames whose pelvis has a target of its own.
 
     The sampler's explicit guidance brings the network's joints to the targets; a rigid skeleton cannot
     follow their frame-to-frame bone-length wobble, so the fit leaves a few centimetres, which this
@@ -163,6 +191,7 @@ def reach_targets(fit: SkeletonFit, targets, passes: int = 4) -> SkeletonFit:
     rotations, root = fit.rotations.copy(), fit.root.copy()
     frames = len(root)
     targets = [(int(f), int(j), np.asarray(p, dtype=np.float64)) for f, j, p in targets]
+    pinned = {f for f, j, _ in targets if j == 0}  # frames whose pelvis has a target: the body stays put
     for _ in range(passes):
         for frame, joint, position in targets:
             nearest = min([abs(frame - f) for f, _, _ in targets if f != frame], default=TARGET_FADE + 1)
@@ -175,15 +204,12 @@ def reach_targets(fit: SkeletonFit, targets, passes: int = 4) -> SkeletonFit:
                     root[f] += w * shift
                 continue
             pose = rotations[frame].copy()
-            chain = ancestors(joint)[:IK_CHAIN]
-            if len(chain) >= 2:
-                _bend(pose, root[frame], fit.offsets, joint, position)
-            for a in chain[1:] if len(chain) >= 2 else chain:
-                positions, global_rot = forward_kinematics(pose, root[frame], fit.offsets)
-                turn = swing(positions[joint] - positions[a], position - positions[a])
-                pose[a] = global_rot[PARENTS[a]].T @ turn @ global_rot[a]
+            _solve_ik(pose, root[frame], fit.offsets, joint, position)
             for a in ancestors(joint)[:IK_CHAIN]:
                 change = matrix_to_axis_angle(pose[a] @ rotations[frame, a].T)
                 for f, w in zip(span, weights):
                     rotations[f, a] = axis_angle_to_matrix(w * change) @ rotations[f, a]
+            miss = position - forward_kinematics(rotations[frame], root[frame], fit.offsets)[0][joint]
+            if frame not in pinned and np.linalg.norm(miss) > REACH_TOLERANCE:
+                _move_body(rotations, root, fit.offsets, span, [w * miss for w in weights])
     return SkeletonFit(offsets=fit.offsets, rotations=rotations, root=root)
