@@ -13,7 +13,8 @@ on loopback) and measures, in one run on this machine, so that every ratio compa
   sessions     the generation module's call time under onnxruntime session variants (graph
                optimisation level, threads, spinning), each against the service's own;
   breakdown    where a 2-person request's time goes: text, model calls, the numpy loop, each format;
-  memory       resident memory of the server after start-up and after 2,000 requests; time to ready.
+  memory       resident memory of the server after start-up, after the latency and load runs (warm)
+               and after 2,000 more requests (flat if the last two agree); time to ready.
 
 Prints one table and writes it, with the machine description, to --out (docs/benchmarks.md).
 """
@@ -319,6 +320,7 @@ def run_bench(bundle, repeats: int = 5, load_requests: int = 32, soak_requests: 
                                                      if clients == 1 else load_requests) for clients in client_counts]
             if setting == "on":
                 print_fn(f"{soak_requests} requests for the memory soak ...")
+                results["rss_warm_mb"] = server.rss_mb()  # onnxruntime's arenas grown to the largest batches
                 results["rss_soak_mb"], results["soak_requests"] = soak(server, soak_requests), soak_requests
     limit = results["peak_gflops"] / results["request_gflop"]
     results["compute_limit_rps"] = limit
@@ -364,6 +366,7 @@ def format_report(r: dict) -> str:
     lines += [f"compute limit: {r['request_gflop']:.2f} GFLOP a 1-person request -> {r['compute_limit_rps']:.2f} req/s "
               f"at peak; achieved at {most['clients']} clients: {most['throughput']:.2f} req/s = "
               f"{100 * r['achieved_fraction']:.0f} % of it",
-              f"resident memory: {r['rss_start_mb']:.0f} MB after start-up, {r['rss_soak_mb']:.0f} MB after "
-              f"{r['soak_requests']} more requests; start to ready: {r['ready_s']:.1f} s"]
+              f"resident memory: {r['rss_start_mb']:.0f} MB after start-up, {r['rss_warm_mb']:.0f} MB after the "
+              f"latency and load runs, {r['rss_soak_mb']:.1f} MB after {r['soak_requests']} more requests "
+              f"({r['rss_soak_mb'] - r['rss_warm_mb']:+.1f} MB over them); start to ready: {r['ready_s']:.1f} s"]
     return "\n".join(lines)
