@@ -18,7 +18,7 @@ from service.engine import Engine
 from service.sampler import SOLVERS
 from service.schemas import MotionRequest
 
-SETTINGS = [("ddim", 50), ("ddim", 25), ("dpm++", 25), ("ddim", 10), ("dpm++", 10)]
+SETTINGS = [("ddim", 50), ("dpm++", 40), ("ddim", 25), ("dpm++", 25), ("ddim", 10), ("dpm++", 10)]
 LATENCY_REPEATS = 3
 
 

@@ -205,7 +205,27 @@ def measure_session_variants(bundle, engine: Engine, frames: int, repeats: int) 
         timings = {batch: 1000 * median_call_s(lambda f=generation_feeds(engine, batch, frames): session.run(None, f),
                                                repeats) for batch in (2, 32)}
         rows.append({"variant": name, "ms_2": timings[2], "ms_32": timings[32]})
+    rows.append({"variant": "service, IO binding (inputs bound in place, output preallocated)",
+                 **{f"ms_{batch}": 1000 * median_call_s(bound_call(engine.sessions[GENERATION_MODULE],
+                                                                   generation_feeds(engine, batch, frames)), repeats)
+                    for batch in (2, 32)}})
     return rows
+
+
+def bound_call(session, feeds: dict):
+    """A call of `session` on `feeds` through an IO binding: no input copies, the output written into one
+    preallocated array."""
+    binding = session.io_binding()
+    for name, value in feeds.items():
+        binding.bind_cpu_input(name, value)
+    out = np.empty(feeds["x_t"].shape, np.float32)
+    binding.bind_output(session.get_outputs()[0].name, "cpu", 0, np.float32, list(out.shape), out.ctypes.data)
+
+    def call() -> np.ndarray:
+        session.run_with_iobinding(binding)
+        return out  # the closure keeps the bound array alive
+
+    return call
 
 
 def measure_torch_vs_onnxruntime(engine: Engine, config: ModelConfig, frames: int, steps: int,

@@ -19,7 +19,7 @@ def test_bench_measures_everything_in_one_run():
     assert r["peak_gflops"] > 1 and all(0 < row["gflops"] < r["peak_gflops"] * 1.2 for row in r["denoiser"])
     assert r["request_gflop"] > 1 and r["compute_limit_rps"] > 0 and 0 < r["achieved_fraction"] < 1.2
     assert r["torch"] is None or r["torch"]["ratio"] > 0  # torch comes with the train extra
-    assert len(r["sessions"]) == 5 and all(row["ms_2"] > 0 for row in r["sessions"])
+    assert len(r["sessions"]) == 6 and all(row["ms_2"] > 0 for row in r["sessions"])
     parts = r["breakdown"]
     assert parts["model calls"] > 0 and parts["sampler, guidance, fit"] > 0 and parts["encode glb"] > 0
     assert parts["total"] == pytest.approx(parts["text"] + parts["model calls"] + parts["sampler, guidance, fit"])
