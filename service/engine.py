@@ -233,7 +233,7 @@ class Job:
         self.texts, self.vectors = engine.conditioning(request)
         self.text_ms = 1000 * (time.perf_counter() - self.started)
         # Per person, (frame, joint, position) targets; a contact (frame, joint, (person, joint)) belongs to
-        # the later of its two persons and becomes a position when they start: the earlier one's joint there.
+        # the later of its two persons and is placed on the earlier one's joint (resolve_targets).
         self.target_lists = [[] for _ in range(request.persons)]
         for target in request.targets:
             frame = target_frame(target, engine.fps, self.frames)
@@ -243,7 +243,8 @@ class Job:
                 earlier, (later, joint) = sorted([(target.person, target.joint_index),
                                                   (target.contact.person, target.contact.joint_index)])
                 self.target_lists[later].append((frame, joint, earlier))
-        self.targets: list = [None] * request.persons  # per person, target_arrays once they start
+        self.resolved: list[list] = [[] for _ in range(request.persons)]  # per person, positions only
+        self.targets: list = [None] * request.persons  # per person, target_arrays of `resolved`
         self.normalised, self.joints, self.rotations, self.persons_ms = [], [], [], []
         self.start()
 
@@ -259,16 +260,17 @@ class Job:
                             steps=self.steps, guidance_scale=self.guidance_scale,
                             spatial_guidance=engine.guidance(self.targets[k], others_joints), sampler=engine.schedule)
 
-    def resolve_targets(self, k: int) -> None:
-        """Person k's contacts at the finished persons' joints, and k's target arrays."""
-        self.target_lists[k] = [(f, j, self.joints[p[0]][f, p[1]] if isinstance(p, tuple) else p)
-                                for f, j, p in self.target_lists[k]]
-        self.targets[k] = self.engine.target_arrays(self.target_lists[k], self.frames)
+    def resolve_targets(self, k: int, joints: list[np.ndarray]) -> None:
+        """Person k's targets as positions, each contact at its other person's joint in `joints` (per
+        person (T, 22, 3), the earlier persons at least; a contact with a person not in it is left out)."""
+        self.resolved[k] = [(f, j, p if not isinstance(p, tuple) else joints[p[0]][f, p[1]])
+                            for f, j, p in self.target_lists[k] if not isinstance(p, tuple) or p[0] < len(joints)]
+        self.targets[k] = self.engine.target_arrays(self.resolved[k], self.frames)
 
     def start(self) -> None:
         k = len(self.joints)
         self.person_started = time.perf_counter()
-        self.resolve_targets(k)
+        self.resolve_targets(k, self.joints)
         self.feeds = self.engine.person_feeds(self.vectors[k], self.frames, self.normalised, self.targets[k])
         self.current = self.task(k, self.joints)
 
@@ -291,7 +293,7 @@ class Job:
         """Person k's rigid skeleton for their sampled features z, with their targets reached."""
         features = denormalize(z, self.engine.mean, self.engine.std).astype(np.float64)
         fit = fit_skeleton(features_to_joints(features), features_to_rotations(features))
-        return reach_targets(fit, self.target_lists[k]), z
+        return reach_targets(fit, self.resolved[k]), z
 
     def moved(self, fit: SkeletonFit, z: np.ndarray, transform) -> tuple[SkeletonFit, np.ndarray]:
         """The fit and its features under a rigid transform of the scene."""
@@ -325,12 +327,13 @@ class ParallelJob(Job):
     """mode "parallel" (beyond the paper, which names it future work): every person is denoised in
     lockstep, one sampling loop whose every step is a batch of all persons. The first step runs the
     generation module for each; after it, person k's interaction module is conditioned on the other
-    persons' x0 estimates of the previous step, and the separation term keeps k's pelvis off theirs.
-    Without targets the whole scene is moved so that person 0 starts at the origin facing +Z."""
+    persons' x0 estimates of the previous step, the separation term keeps k's pelvis off theirs and
+    k's contacts are placed on their joints. Without position targets the whole scene is moved so
+    that person 0 starts at the origin facing +Z."""
 
     def start(self) -> None:
-        for k in range(self.request.persons):  # no contacts here (the request's rule): positions only
-            self.resolve_targets(k)
+        for k in range(self.request.persons):  # contacts join once there are estimates to place them on
+            self.resolve_targets(k, [])
         self.tasks = [self.task(k, []) for k in range(self.request.persons)]
         self.estimates: list[np.ndarray] | None = None  # per person, the last x0 (T, 262)
 
@@ -344,17 +347,22 @@ class ParallelJob(Job):
         return calls
 
     def advance(self, outputs: list) -> None:
-        if self.estimates is not None and self.engine.separation:
+        if self.estimates is not None:
             joints = [joint_positions(z, self.engine.mean, self.engine.std) for z in self.estimates]
             for k, task in enumerate(self.tasks):
-                task.spatial_guidance = self.engine.guidance(self.targets[k], [j for i, j in enumerate(joints) if i != k])
+                self.resolve_targets(k, joints)
+                others = [j for i, j in enumerate(joints) if i != k] if self.engine.separation else []
+                task.spatial_guidance = self.engine.guidance(self.targets[k], others)
         for task, output in zip(self.tasks, outputs):
             task.advance(output)
         self.estimates = [task.x0[0] for task in self.tasks]
         if not self.tasks[0].done:
             return
-        fits = [self.fitted(k, z) for k, z in enumerate(self.estimates)]
-        if not self.request.targets:
+        fits = []
+        for k, z in enumerate(self.estimates):  # contacts on the earlier persons' final skeletons
+            self.resolve_targets(k, [fit.joints() for fit, _ in fits])
+            fits.append(self.fitted(k, z))
+        if all(t.contact is not None for t in self.request.targets):  # contacts survive a move of the scene
             transform = first_frame_transform(fits[0][0].joints()[0])
             fits = [self.moved(fit, z, transform) for fit, z in fits]
         loop_ms = 1000 * (time.perf_counter() - self.started) - self.text_ms

@@ -7,7 +7,8 @@ any corpus template):
                the naturalness cost against the unguided motion of the same prompts and seeds (foot
                skating ratio and mean joint acceleration, guided / unguided);
   handshake    two people shaking hands with the separation (collision) term on and off, from the text
-               alone and with contact targets (the right wrists meet mid-clip): the closest same-side
+               alone and with contact targets (the right wrists meet mid-clip), in recursive and
+               parallel mode: the closest same-side
                wrists (the contact must survive), the closest pelvises, frames with pelvises closer
                than 0.3 m;
   latency      median time of 1-, 2- and 3-person 4-second requests.
@@ -115,9 +116,9 @@ def mean_acceleration(joints: np.ndarray, fps: float) -> float:
     return float(np.linalg.norm(second, axis=-1).mean() * fps**2)
 
 
-def generate(engine, text: str, persons: int, seed: int, steps: int | None, targets=()):
+def generate(engine, text: str, persons: int, seed: int, steps: int | None, targets=(), mode: str = "recursive"):
     return engine.generate(MotionRequest(text=text, persons=persons, duration=DURATION, seed=seed, steps=steps,
-                                         targets=list(targets)))
+                                         targets=list(targets), mode=mode))
 
 
 def measure_kind(engine, kind: TargetKind, seeds: int, steps: int | None) -> dict:
@@ -153,26 +154,31 @@ def handshake_contacts(frames: int) -> list[dict]:
             for f in range(2 * frames // 5, 3 * frames // 5 + 1, 5)]
 
 
+HANDSHAKE_SETTINGS = (  # (contact targets, separation, mode)
+    ("none", "on", "recursive"), ("none", "off", "recursive"), ("targets", "on", "recursive"),
+    ("targets", "off", "recursive"), ("none", "on", "parallel"), ("targets", "on", "parallel"))
+
+
 def measure_handshake(engines: dict, seeds: int, steps: int | None) -> list[dict]:
-    """Per prompt, separation setting and contact targets (none: the model alone; or
-    handshake_contacts): the closest same-side wrists and pelvises over each clip."""
+    """Per prompt and HANDSHAKE_SETTINGS (contact targets none: the model alone, or handshake_contacts):
+    the closest same-side wrists and pelvises over each clip."""
     rows = []
     for prompt in HANDSHAKE_PROMPTS:
-        for contact in (False, True):
-            for setting, engine in engines.items():
-                targets = handshake_contacts(clip_frames(DURATION, engine.fps)) if contact else ()
-                wrist, pelvis, scenes = [], [], []
-                for seed in range(seeds):
-                    a, b = generate(engine, prompt, 2, seed, steps, targets).joints
-                    wrist.append(hands_apart(a, b))
-                    pelvis.append(np.linalg.norm(a[:, PELVIS] - b[:, PELVIS], axis=-1).min())
-                    scenes.append([a, b])
-                rows.append({"prompt": prompt, "contact": "targets" if contact else "none", "separation": setting,
-                             "clips": seeds, "wrist_min_mean": float(np.mean(wrist)),
-                             "wrist_min_max": float(np.max(wrist)),
-                             "met": float(np.mean(np.array(wrist) < HANDSHAKE_REACH)),
-                             "pelvis_min_mean": float(np.mean(pelvis)),
-                             "pelvis_close_frames": root_proximity_fraction(scenes)})
+        for contact, separation, mode in HANDSHAKE_SETTINGS:
+            engine = engines[separation]
+            targets = handshake_contacts(clip_frames(DURATION, engine.fps)) if contact == "targets" else ()
+            wrist, pelvis, scenes = [], [], []
+            for seed in range(seeds):
+                a, b = generate(engine, prompt, 2, seed, steps, targets, mode).joints
+                wrist.append(hands_apart(a, b))
+                pelvis.append(np.linalg.norm(a[:, PELVIS] - b[:, PELVIS], axis=-1).min())
+                scenes.append([a, b])
+            rows.append({"prompt": prompt, "contact": contact, "separation": separation, "mode": mode,
+                         "clips": seeds, "wrist_min_mean": float(np.mean(wrist)),
+                         "wrist_min_max": float(np.max(wrist)),
+                         "met": float(np.mean(np.array(wrist) < HANDSHAKE_REACH)),
+                         "pelvis_min_mean": float(np.mean(pelvis)),
+                         "pelvis_close_frames": root_proximity_fraction(scenes)})
     return rows
 
 
@@ -202,10 +208,11 @@ def format_report(results: dict) -> str:
                      f"{skating:>26}{accel:>26}")
     lines += ["", f"handshake (2 persons; distances in m; met = clips whose same-side wrists come within "
                   f"{HANDSHAKE_REACH:g} m)",
-              f"{'prompt':<56}{'contact':>8}{'separation':>11}{'wrist min':>10}{'worst':>7}{'met':>6}"
+              f"{'prompt':<56}{'contact':>8}{'separation':>11}{'mode':>10}{'wrist min':>10}{'worst':>7}{'met':>6}"
               f"{'pelvis min':>11}{'< 0.3 m':>9}"]
     for r in results["handshake"]:
-        lines.append(f"{r['prompt']:<56}{r['contact']:>8}{r['separation']:>11}{r['wrist_min_mean']:>10.3f}"
+        lines.append(f"{r['prompt']:<56}{r['contact']:>8}{r['separation']:>11}{r['mode']:>10}"
+                     f"{r['wrist_min_mean']:>10.3f}"
                      f"{r['wrist_min_max']:>7.3f}"
                      f"{r['met']:>6.2f}{r['pelvis_min_mean']:>11.3f}{r['pelvis_close_frames']:>9.3f}")
     lines += ["", f"latency ({DURATION:g} s requests, median of {results['latency'][0]['repeats']})"]

@@ -66,7 +66,7 @@ class Target(JointRef):
                                           description="[x, y, z] in metres (give position or contact, not both)")
     contact: JointRef | None = Field(
         None, description="another person's joint that this joint meets at that moment, wherever it is "
-                          "(give position or contact, not both; recursive mode only)")
+                          "(give position or contact, not both)")
 
     @model_validator(mode="after")
     def exactly_one_moment_and_place(self):
@@ -127,13 +127,6 @@ class MotionRequest(BaseModel):
             if duration is not None and target.time is not None and target.time > duration:
                 raise ValueError(f"targets[{i}].time is {target.time} s, past the duration ({duration} s)")
         return targets
-
-    @model_validator(mode="after")
-    def contacts_need_recursion(self):
-        if self.mode == "parallel" and any(t.contact is not None for t in self.targets):
-            raise ValueError("contact targets need mode recursive: a contact is placed where the earlier "
-                             "person's finished joint is")
-        return self
 
 
 def clip_frames(duration: float, fps: int) -> int:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from service.cli import main
-from service.guidance_report import HANDSHAKE_PROMPTS, TARGET_KINDS, guidance_report
+from service.guidance_report import HANDSHAKE_PROMPTS, HANDSHAKE_SETTINGS, TARGET_KINDS, guidance_report
 from service.settings import DEFAULT_BUNDLE
 
 
@@ -17,8 +17,8 @@ def test_report_measures_every_target_kind_on_the_shipped_bundle():
         assert row["mean_error"] <= 0.02, row  # the service's promise, on every kind of target
         assert np.isfinite([row["skating_guided"], row["accel_guided"], row["accel_free"]]).all()
         assert row["accel_free"] > 0
-    assert {(r["prompt"], r["contact"], r["separation"]) for r in results["handshake"]} == {
-        (p, c, s) for p in HANDSHAKE_PROMPTS for c in ("none", "targets") for s in ("on", "off")}
+    assert [(r["prompt"], r["contact"], r["separation"], r["mode"]) for r in results["handshake"]] == [
+        (p, *setting) for p in HANDSHAKE_PROMPTS for setting in HANDSHAKE_SETTINGS]
     for row in results["handshake"]:
         if row["contact"] == "targets":  # the hands meet, the collision term on or off
             assert row["met"] == 1.0 and row["wrist_min_max"] <= 0.02, row

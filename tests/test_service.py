@@ -91,14 +91,14 @@ def test_targets_are_met(client):
     assert np.mean(unguided) > 5 * TARGET_TOLERANCE  # the targets are not where the motion goes anyway
 
 
-@pytest.mark.parametrize("owner", [0, 1])
-def test_contact_targets_meet_with_the_pelvises_kept_apart(client, owner):
+@pytest.mark.parametrize("owner, mode", [(0, "recursive"), (1, "recursive"), (1, "parallel")])
+def test_contact_targets_meet_with_the_pelvises_kept_apart(client, owner, mode):
     """A handshake as contacts: the right wrists meet over the middle of the clip, whichever person the
-    request gives the contact to, while the collision term keeps the pelvises apart."""
+    request gives the contact to and in either mode, while the collision term keeps the pelvises apart."""
     frames = range(30, 51, 5)
     targets = [{"person": owner, "joint": "right_wrist", "frame": f,
                 "contact": {"person": 1 - owner, "joint": "right_wrist"}} for f in frames]
-    response = post(client, {"text": TEXT, "persons": 2, "seed": 3, "targets": targets})
+    response = post(client, {"text": TEXT, "persons": 2, "seed": 3, "targets": targets, "mode": mode})
     assert response.status_code == 200, response.text
     first, second = joints_of(response, 0), joints_of(response, 1)
     wrist = JOINT_INDEX["right_wrist"]
@@ -108,7 +108,8 @@ def test_contact_targets_meet_with_the_pelvises_kept_apart(client, owner):
     assert np.mean(reported) <= TARGET_TOLERANCE, reported
     pelvises = np.linalg.norm(first[:, 0, [0, 2]] - second[:, 0, [0, 2]], axis=-1)
     assert pelvises.min() > 0.25  # the collision radius is 0.3 m: hands meet at arm's length
-    free = post(client, {"text": TEXT, "persons": 2, "seed": 3})
+    np.testing.assert_allclose(first[0, 0, [0, 2]], 0.0, atol=1e-4)  # contacts leave person 0 at the origin
+    free = post(client, {"text": TEXT, "persons": 2, "seed": 3, "mode": mode})
     assert np.linalg.norm(joints_of(free, 0)[40, wrist] - joints_of(free, 1)[40, wrist]) > 5 * TARGET_TOLERANCE
 
 
@@ -263,8 +264,6 @@ BAD_REQUESTS = [
      "targets[0].contact.person"),
     ({"text": "a", "persons": 2, "targets": target(position=None, contact={"person": 1, "joint": "nose"})},
      "targets[0].contact.joint"),
-    ({"text": "a", "persons": 2, "mode": "parallel",
-      "targets": target(position=None, contact={"person": 1, "joint": 0})}, "mode recursive"),
 ]
 RAW_BAD_REQUESTS = [  # bodies json= cannot send
     (b'{"text": "a", "targets": [{"person": 0, "joint": 0, "frame": 0, "position": [NaN, 0, 0]}]}',
