@@ -389,4 +389,30 @@ def format_report(r: dict) -> str:
               f"resident memory: {r['rss_start_mb']:.0f} MB after start-up, {r['rss_warm_mb']:.0f} MB after the "
               f"latency and load runs, {r['rss_soak_mb']:.1f} MB after {r['soak_requests']} more requests "
               f"({r['rss_soak_mb'] - r['rss_warm_mb']:+.1f} MB over them); start to ready: {r['ready_s']:.1f} s"]
+    lines += ["", "| goal (issue 5, this machine) | wanted | measured | met |", "|---|---|---|---|"]
+    lines += [f"| {goal} | {wanted} | {measured} | {'yes' if met else 'no'} |" for goal, wanted, measured, met in goals(r)]
     return "\n".join(lines)
+
+
+def goals(r: dict) -> list[tuple[str, str, str, bool]]:
+    """(goal, wanted, measured, met) of each serving goal, from one run's results."""
+    on, off = r["load"]["on"], r["load"]["off"]
+    two = next((row for row in r["latency"] if row["persons"] == 2), None)
+    ratios = [a["throughput"] / b["throughput"] for a, b in zip(on, off)]
+    starve = on[-1]["p95_s"] / (on[-1]["clients"] * on[0]["p50_s"])
+    peak = [100 * row["gflops"] / r["peak_gflops"] for row in r["denoiser"]]
+    rows = [("2-person p50", "<= 0.5 s", f"{two['p50_s']:.3f} s" if two else "not measured",
+             bool(two) and two["p50_s"] <= 0.5),
+            (f"throughput at {on[-1]['clients']} clients / compute limit", ">= 85 %",
+             f"{100 * r['achieved_fraction']:.0f} %", r["achieved_fraction"] >= 0.85),
+            ("batching on / off, every load level", ">= 1", " / ".join(f"{x:.2f}" for x in ratios), min(ratios) >= 1),
+            (f"p95 at {on[-1]['clients']} clients / ({on[-1]['clients']} x 1-client p50)", "<= 1.5", f"{starve:.2f}",
+             starve <= 1.5),
+            ("denoiser GFLOP/s / matmul peak", ">= 70 %", " / ".join(f"{x:.0f} %" for x in peak) + " (rows "
+             + " / ".join(str(row["rows"]) for row in r["denoiser"]) + ")", max(peak) >= 70),
+            ("resident memory, and its growth over the soak", "<= 1 GB, flat",
+             f"{r['rss_soak_mb']:.0f} MB, {r['rss_soak_mb'] - r['rss_warm_mb']:+.1f} MB",
+             r["rss_soak_mb"] <= 1024 and r["rss_soak_mb"] - r["rss_warm_mb"] < 0.05 * r["rss_warm_mb"])]
+    if r["torch"]:
+        rows.insert(4, ("onnxruntime / torch eager", ">= 1.25", f"{r['torch']['ratio']:.2f}", r["torch"]["ratio"] >= 1.25))
+    return rows

@@ -378,7 +378,8 @@ def _run_bench(args) -> int:
         raise SystemExit(f"freemotion bench: {error}")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(f"# Serving benchmark\n\n`freemotion bench`, run on {datetime.date.today()}.\n\n"
+    out.write_text(f"# Serving benchmark\n\n`freemotion bench`, run on {datetime.date.today()}. Where the time goes "
+                   f"and why the unmet goals are out of reach: [performance.md](performance.md).\n\n"
                    f"{format_report(results)}\n")
     print(f"wrote {out}")
     return 0

@@ -2,7 +2,7 @@
 measurement it promises is taken and lands in the table (the figures themselves go to docs/benchmarks.md)."""
 import pytest
 
-from service.bench import format_report, run_bench
+from service.bench import format_report, goals, run_bench
 from service.settings import DEFAULT_BUNDLE
 
 
@@ -26,3 +26,5 @@ def test_bench_measures_everything_in_one_run():
     assert 0 < r["ready_s"] < 120 and 50 < r["rss_start_mb"] <= r["rss_warm_mb"] * 1.5
     assert r["rss_soak_mb"] > 50
     assert printed[-1] == format_report(r) and "resident memory" in printed[-1]
+    assert [row[0] for row in goals(r)][:2] == ["2-person p50", "throughput at 2 clients / compute limit"]
+    assert all(row[3] in (True, False) for row in goals(r)) and "| goal (issue 5" in printed[-1]
