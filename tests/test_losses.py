@@ -4,9 +4,10 @@ import torch
 
 from model.features import denormalize, features_to_joints, normalize
 from model.losses import (
-    LossWeights, bone_length, foot_contact, geometric_sample_weight, interaction, reconstruction, velocity,
+    LossWeights, body_shape, bone_length, foot_contact, geometric_sample_weight, interaction, reconstruction,
+    velocity,
 )
-from model.skeleton import FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS, forward_kinematics
+from model.skeleton import FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS, PARENTS, forward_kinematics, rot_y
 
 torch.set_num_threads(1)
 
@@ -64,6 +65,30 @@ def test_stretched_bone_gives_the_exact_bone_length_loss():
     pred[..., wrist, :] += 0.1 * forearm / forearm.norm()  # one bone 0.1 m longer, nothing else changes
     assert bone_length(pred, target, all_valid()).item() == pytest.approx(0.01 / 21)
     assert bone_length(target + 3.0, target, all_valid()).item() == pytest.approx(0.0, abs=1e-20)
+
+
+def test_body_shape_sees_a_narrowed_body_that_bone_lengths_miss():
+    target = standing()
+    leg = [j for j in range(NUM_JOINTS) if j == JOINT_INDEX["left_hip"] or PARENTS[j] in
+           (JOINT_INDEX["left_hip"], JOINT_INDEX["left_knee"], JOINT_INDEX["left_ankle"])]
+    pelvis = target[0, 0, 0]
+    swing = torch.tensor(np.array([[np.cos(0.3), np.sin(0.3), 0], [-np.sin(0.3), np.cos(0.3), 0], [0, 0, 1]]))
+    narrowed = target.clone()  # the left leg swung in about the pelvis (the z axis): every bone keeps its length
+    narrowed[..., leg, :] = (target[..., leg, :] - pelvis) @ swing.T + pelvis
+    assert bone_length(narrowed, target, all_valid()).item() == pytest.approx(0.0, abs=1e-20)
+    assert body_shape(narrowed, target, all_valid()).item() > 1e-4
+    turned = target @ torch.tensor(rot_y(1.1)).T + torch.tensor([2.0, 0.0, -1.0], dtype=torch.float64)
+    assert body_shape(turned, target, all_valid()).item() == pytest.approx(0.0, abs=1e-20)  # shape, not place
+    valid = all_valid()
+    valid[:, 2:] = False
+    padded = target.clone()
+    padded[:, 2:] *= 3.0
+    assert body_shape(padded, target, valid).item() == pytest.approx(0.0, abs=1e-20)
+    coincident = target.clone().requires_grad_(True)
+    with torch.no_grad():
+        coincident[..., JOINT_INDEX["left_foot"], :] = coincident[..., JOINT_INDEX["left_ankle"], :]
+    body_shape(coincident, target, all_valid()).backward()
+    assert torch.isfinite(coincident.grad).all()
 
 
 def test_foot_contact_penalises_only_planted_feet():
@@ -161,7 +186,7 @@ def test_geometric_terms_of_denormalised_features_and_their_weights():
     torch.testing.assert_close(back, joints, atol=1e-5, rtol=0)
 
     weights = LossWeights()
-    assert (weights.velocity, weights.bone_length, weights.foot_contact) == (30.0, 10.0, 30.0)
+    assert (weights.velocity, weights.bone_length, weights.foot_contact, weights.body_shape) == (30.0, 10.0, 30.0, 30.0)
     assert (weights.reconstruction, weights.distance_map, weights.joint_affinity) == (1.0, 3.0, 3.0)
     total = weights.total({"reconstruction": torch.tensor(2.0), "velocity": torch.tensor(0.5)})
     assert total.item() == pytest.approx(2.0 + 30.0 * 0.5)
