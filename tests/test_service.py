@@ -114,14 +114,16 @@ def test_contact_targets_meet_with_the_pelvises_kept_apart(client, owner, mode):
 
 
 def test_separation_keeps_later_persons_off_earlier_roots(bundle):
-    request = {"text": "three people stand in a group", "persons": 3, "seed": 5, "steps": 10}
+    request = {"text": "three people stand in a group", "persons": 3, "seed": 3, "steps": 10}
 
-    def close_frames(separation):
+    def closest_pelvises(separation):
         motion = Engine(bundle, threads=1, separation=separation).generate(MotionRequest(**request))
         roots = np.stack([j[:, 0, [0, 2]] for j in motion.joints])
         return min(np.linalg.norm(roots[a] - roots[b], axis=-1).min() for a in range(3) for b in range(a))
 
-    assert close_frames(True) > close_frames(False)
+    free = closest_pelvises(False)
+    assert free < 0.3  # the scene this seed gives needs separating: two pelvises within the 0.3 m radius
+    assert closest_pelvises(True) > max(free + 0.1, 0.25)
 
 
 def test_separation_yields_where_the_request_places_the_pelvis(bundle):
