@@ -118,7 +118,8 @@ def fit_skeleton(joints, rotation_hint=None) -> SkeletonFit:
 
 # ---------------------------------------------------------------- targets on the rigid skeleton
 IK_CHAIN = 3  # the nearest ancestors a target may turn (a wrist: elbow, shoulder, collar); never the root
-TARGET_FADE = 3  # frames either side over which a target's correction fades out
+TARGET_FADE = 8  # frames either side over which a target's correction fades out
+BODY_FADE = 12  # frames either side over which moving the body for an out-of-reach target fades out
 REACH_TOLERANCE = 1e-4  # metres; a joint further than this from its target after IK moves the body
 ANKLES = (JOINT_INDEX["left_ankle"], JOINT_INDEX["right_ankle"])
 
@@ -177,6 +178,12 @@ def _move_body(rotations, root, offsets, frames, shifts) -> None:
             rotations[f, ankle] = global_now[PARENTS[ankle]].T @ global_before[ankle]
 
 
+def _faded(frame: int, fade: int, frames: int) -> tuple[range, list[float]]:
+    """The frames within `fade` of `frame` and their linear weights (1 at the frame)."""
+    span = range(max(0, frame - fade), min(frames, frame + fade + 1))
+    return span, [1.0 - abs(f - frame) / (fade + 1) for f in span]
+
+
 def reach_targets(fit: SkeletonFit, targets, passes: int = 4) -> SkeletonFit:
     """The fit with every target (frame, joint, position) reached: the pelvis by moving the root, any
     other joint by IK over its IK_CHAIN nearest ancestors (_solve_ik) and, where that chain cannot
@@ -185,8 +192,9 @@ def reach_targets(fit: SkeletonFit, targets, passes: int = 4) -> SkeletonFit:
 
     The sampler's explicit guidance brings the network's joints to the targets; a rigid skeleton cannot
     follow their frame-to-frame bone-length wobble, so the fit leaves a few centimetres, which this
-    removes. Each correction fades out linearly over TARGET_FADE frames either side (fewer where another
-    target of the person is closer), so nothing pops; the passes settle targets that share bones.
+    removes. Each correction fades out linearly over TARGET_FADE frames either side (BODY_FADE where
+    the body moves; fewer where another target of the person is closer), so nothing pops; the passes
+    settle targets that share bones.
     """
     rotations, root = fit.rotations.copy(), fit.root.copy()
     frames = len(root)
@@ -195,9 +203,7 @@ def reach_targets(fit: SkeletonFit, targets, passes: int = 4) -> SkeletonFit:
     for _ in range(passes):
         for frame, joint, position in targets:
             nearest = min([abs(frame - f) for f, _, _ in targets if f != frame], default=TARGET_FADE + 1)
-            fade = min(TARGET_FADE, nearest - 1)
-            span = range(max(0, frame - fade), min(frames, frame + fade + 1))
-            weights = [1.0 - abs(f - frame) / (fade + 1) for f in span]
+            span, weights = _faded(frame, min(TARGET_FADE, nearest - 1), frames)
             if joint == 0:
                 shift = position - root[frame]
                 for f, w in zip(span, weights):
@@ -210,6 +216,7 @@ def reach_targets(fit: SkeletonFit, targets, passes: int = 4) -> SkeletonFit:
                 for f, w in zip(span, weights):
                     rotations[f, a] = axis_angle_to_matrix(w * change) @ rotations[f, a]
             miss = position - forward_kinematics(rotations[frame], root[frame], fit.offsets)[0][joint]
-            if frame not in pinned and np.linalg.norm(miss) > REACH_TOLERANCE:
-                _move_body(rotations, root, fit.offsets, span, [w * miss for w in weights])
+            if frame not in pinned and np.linalg.norm(miss) > REACH_TOLERANCE:  # slower than a limb's turn
+                body_span, body_weights = _faded(frame, min(BODY_FADE, nearest - 1), frames)
+                _move_body(rotations, root, fit.offsets, body_span, [w * miss for w in body_weights])
     return SkeletonFit(offsets=fit.offsets, rotations=rotations, root=root)
