@@ -334,6 +334,8 @@ class ParallelJob(Job):
     def start(self) -> None:
         for k in range(self.request.persons):  # contacts join once there are estimates to place them on
             self.resolve_targets(k, [])
+        self.in_contact = {k for k, targets in enumerate(self.target_lists)  # persons with contacts to place
+                           if any(isinstance(place, tuple) for *_, place in targets)}
         self.tasks = [self.task(k, []) for k in range(self.request.persons)]
         self.estimates: list[np.ndarray] | None = None  # per person, the last x0 (T, 262)
 
@@ -350,7 +352,10 @@ class ParallelJob(Job):
         if self.estimates is not None:
             joints = [joint_positions(z, self.engine.mean, self.engine.std) for z in self.estimates]
             for k, task in enumerate(self.tasks):
-                self.resolve_targets(k, joints)
+                if k in self.in_contact:
+                    self.resolve_targets(k, joints)
+                elif not self.engine.separation:
+                    continue  # nothing in k's guidance depends on the estimates
                 others = [j for i, j in enumerate(joints) if i != k] if self.engine.separation else []
                 task.spatial_guidance = self.engine.guidance(self.targets[k], others)
         for task, output in zip(self.tasks, outputs):
@@ -358,10 +363,11 @@ class ParallelJob(Job):
         self.estimates = [task.x0[0] for task in self.tasks]
         if not self.tasks[0].done:
             return
-        fits = []
+        fits, fitted_joints = [], []
         for k, z in enumerate(self.estimates):  # contacts on the earlier persons' final skeletons
-            self.resolve_targets(k, [fit.joints() for fit, _ in fits])
+            self.resolve_targets(k, fitted_joints)
             fits.append(self.fitted(k, z))
+            fitted_joints.append(fits[-1][0].joints())
         if all(t.contact is not None for t in self.request.targets):  # contacts survive a move of the scene
             transform = first_frame_transform(fits[0][0].joints()[0])
             fits = [self.moved(fit, z, transform) for fit, z in fits]
