@@ -66,7 +66,10 @@ def verify_bundle(bundle_dir) -> dict:
     bundle_dir = Path(bundle_dir)
     path = bundle_dir / MANIFEST
     if not path.is_file():
-        raise BundleError(f"{path} is missing: not a model bundle (run freemotion export)")
+        where = "does not exist" if not bundle_dir.exists() else f"has no {MANIFEST}"
+        raise BundleError(f"no model bundle: {bundle_dir} {where}. Set FREEMOTION_BUNDLE to a bundle directory: "
+                          "the repository's bundle/ (a wheel or non-editable install does not carry it) or "
+                          "one written by `freemotion export`")
     try:
         manifest = json.loads(path.read_text())
     except (UnicodeDecodeError, json.JSONDecodeError) as error:

@@ -94,7 +94,48 @@ def test_dockerfile_is_a_slim_multi_stage_non_root_serving_image():
 def test_dockerignore_keeps_local_state_out_of_the_context():
     ignored = set((REPO / ".dockerignore").read_text().split())
     assert {".venv", "runs", "data", ".git", "**/__pycache__", "tests"} <= ignored
-    assert not ignored & {"bundle", "model", "service", "export", "docker", "pyproject.toml", "README.md"}
+    assert not ignored & {"bundle", "model", "service", "export", "docker", "requirements", "pyproject.toml",
+                          "README.md"}
+
+
+# ---------------------------------------------------------------- dependencies: ranges and locks
+def locked(path: Path) -> dict[str, list[str]]:
+    """name -> its sha256 hashes, of a pip-compile --generate-hashes lock."""
+    pins, name = {}, None
+    for line in path.read_text().splitlines():
+        if match := re.match(r"^([A-Za-z0-9_.-]+)==(\S+)", line):
+            name = match.group(1).lower()
+            pins[name] = []
+        elif name and (match := re.search(r"--hash=sha256:([0-9a-f]{64})", line)):
+            pins[name].append(match.group(1))
+    return pins
+
+
+def test_every_dependency_has_an_upper_bound_and_a_hashed_pin():
+    import tomllib
+
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    base = project["dependencies"]
+    extras = [spec for group in project["optional-dependencies"].values() for spec in group]
+    for spec in base + extras:
+        assert re.search(r"<|==", spec), f"{spec}: no upper bound"
+    serve, dev = locked(REPO / "requirements" / "serve.txt"), locked(REPO / "requirements" / "dev.txt")
+    name_of = lambda spec: re.split(r"[<>=!~ \[]", spec, maxsplit=1)[0].lower()  # noqa: E731
+    assert {name_of(spec) for spec in base} <= set(serve)
+    assert {name_of(spec) for spec in base + extras} <= set(dev)
+    assert "torch" not in serve and all(hashes for hashes in (*serve.values(), *dev.values()))
+
+
+def test_the_readme_and_ci_install_through_the_locks():
+    readme = (REPO / "README.md").read_text()
+    blocks = re.findall(r"```\n(.*?)\n```", readme, re.S)
+    serve_cmd = next(block for block in blocks if "freemotion serve" in block)
+    test_cmd = next(block for block in blocks if "pytest" in block)
+    assert "--require-hashes -r requirements/serve.txt" in serve_cmd and "--no-deps -e ." in serve_cmd
+    assert "--require-hashes -r requirements/dev.txt" in test_cmd and "--no-deps -e ." in test_cmd
+    ci = (REPO / ".ci" / "run").read_text()
+    assert re.sub(r"--no-input --progress-bar off ", "", ci.strip().splitlines()[-1]) == test_cmd
+    assert "--require-hashes" in INSTALL_SCRIPT.read_text()
 
 
 # ---------------------------------------------------------------- the serving install, run
@@ -174,6 +215,15 @@ def status_of(url: str, body: dict | None = None, timeout: float = 5) -> tuple[i
             return response.status, response.read()
     except urllib.error.HTTPError as error:
         return error.code, error.read()
+
+
+def test_an_install_without_a_bundle_says_what_to_set(serving):
+    """A wheel carries no bundle: `freemotion serve` stops at start-up and names the variable to set."""
+    env = {key: value for key, value in serving["env"].items() if key != "FREEMOTION_BUNDLE"}
+    done = run([serving["venv"] / "bin" / "freemotion", "serve", "--port", str(free_port())], env,
+               cwd=serving["root"], timeout=120)
+    assert done.returncode != 0
+    assert "FREEMOTION_BUNDLE" in done.stderr and "no model bundle" in done.stderr, done.stderr[-2000:]
 
 
 def test_the_server_starts_from_the_install_and_generates(serving):
