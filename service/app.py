@@ -1,20 +1,22 @@
-"""The REST service: `create_app(settings)` builds a FastAPI app whose lifespan loads the engine; the
-routes are service/routes.py, the request and response schemas service/schemas.py.
+"""The REST service: `create_app(settings)` builds a FastAPI app whose lifespan loads the engine and
+starts admission; the routes are service/routes.py, the request and response schemas service/schemas.py.
 
     POST /v1/motions       text, person count and joint targets in; JSON, GLB or BVH motion out
     GET  /v1/capabilities  model, fps, limits, skeleton, defaults, formats
     GET  /healthz          liveness;  GET /readyz: 503 until the bundle is loaded
-    GET  /metrics          Prometheus: requests, latency, errors by status code
-    GET  /docs             OpenAPI
+    GET  /metrics          Prometheus text: requests, latency, errors by status code, lanes
+    GET  /docs             the OpenAPI contract in Swagger UI, its assets served from this process
 
-Requests are denoised by the scheduler (service/scheduler.py), which batches the model calls of all
-in-flight requests step by step; a full queue answers 429 with Retry-After, a request past
-request_timeout 504, and a client that disconnects has its work dropped.
+The layers, outside in: RequestGuard (request id, body limit, UTF-8, metrics), the Host guard, CORS, the
+HTTP routes (API keys, validation against the schema and the server's limits), admission (cost estimate,
+lane, refusal; service/admission.py) and the two lanes' schedulers, which see only validated requests.
 
 Errors: every bad input is a 4xx whose message names the field and the rule (422 for a request that
-breaks the contract, 400 for a body that is not JSON, 413 for one over max_body_bytes); an internal
-failure is a 500 carrying the request id that the log line of its traceback also carries. Each app has
-its own metrics registry and keeps its engine in app.state, set by the lifespan: no module-level state.
+breaks the contract, 400 for a body that is not JSON in UTF-8, 413 for one over max_body_bytes, 415 for
+one that is not sent as JSON), and the body is always {"error": {"code", "message", "request_id",
+"fields"?}}; an internal failure is a 500 carrying the request id that the log line of its traceback also
+carries. Each app has its own metrics registry and keeps its engine in app.state, set by the lifespan:
+no module-level state.
 """
 from __future__ import annotations
 
@@ -23,22 +25,30 @@ import logging
 import time
 import uuid
 from contextlib import asynccontextmanager
+from email.message import Message
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
+from fastapi_offline import FastAPIOffline
 from prometheus_client import CollectorRegistry, Counter, Histogram
 from starlette.exceptions import HTTPException
+from starlette.middleware.cors import CORSMiddleware
+from starlette.middleware.trustedhost import TrustedHostMiddleware
 
 from export.bundle import BundleError
+from service.admission import Admission
 from service.engine import Engine
 from service.routes import router
-from service.scheduler import Scheduler
+from service.openapi import openapi_with_limits
 from service.settings import Settings
 
 log = logging.getLogger("freemotion.service")
 REQUEST_ID_HEADER = "X-Request-ID"
 LATENCY_BUCKETS = (0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0)
+# Label values come from these sets only, so no request can add series: any other method is "OTHER" and a
+# path no route matches is "unmatched".
+METHODS = frozenset({"GET", "HEAD", "POST", "PUT", "DELETE", "OPTIONS", "PATCH"})
 
 
 class Metrics:
@@ -51,6 +61,7 @@ class Metrics:
                               registry=registry)
 
     def record(self, method: str, route: str, code: int, seconds: float) -> None:
+        method = method if method in METHODS else "OTHER"
         self.requests.labels(method, route, str(code)).inc()
         self.latency.labels(route).observe(seconds)
         if code >= 400:
@@ -89,7 +100,12 @@ class RequestGuard:
         try:
             body = await self.read_body(receive)
             if body is None:
-                await self.refuse_too_large(send_with_id, request_id)
+                await self.refuse(send_with_id, 413, f"body: the request body is larger than {self.max_body_bytes} "
+                                  "bytes (this server's max_body_bytes)", request_id, close=True)
+            elif json_media_type(content_type(scope)) and not utf8(body):
+                await self.refuse(send_with_id, 400, "body: the body must be valid JSON in UTF-8 (it is not UTF-8)",
+                                  request_id, [{"field": "body", "rule": "the body must be valid JSON in UTF-8",
+                                                "type": "json_invalid"}])
             else:
                 await self.app(scope, self.replay(body, receive), send_with_id)
         finally:
@@ -126,12 +142,40 @@ class RequestGuard:
 
         return receive_body
 
-    async def refuse_too_large(self, send, request_id: str) -> None:
-        body = error_body(413, f"body: the request body is larger than {self.max_body_bytes} bytes "
-                          "(this server's max_body_bytes)", request_id)
-        await send({"type": "http.response.start", "status": 413,
-                    "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+    @staticmethod
+    async def refuse(send, status: int, message: str, request_id: str, fields: list | None = None,
+                     close: bool = False) -> None:
+        """Answer before the app sees the request; `close`: the unread rest of the body ends the connection."""
+        body = error_body(status, message, request_id, fields)
+        headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
+        await send({"type": "http.response.start", "status": status,
+                    "headers": headers + ([(b"connection", b"close")] if close else [])})
         await send({"type": "http.response.body", "body": body})
+
+
+def content_type(scope) -> str | None:
+    for name, value in scope.get("headers", []):
+        if name == b"content-type":
+            return value.decode("latin-1")
+    return None
+
+
+def utf8(body: bytes) -> bool:
+    try:
+        body.decode("utf-8")
+    except UnicodeDecodeError:
+        return False
+    return True
+
+
+def json_media_type(content_type: str | None) -> bool:
+    """What FastAPI parses as JSON: no Content-Type, application/json or application/*+json."""
+    if not content_type:
+        return True
+    message = Message()
+    message["content-type"] = content_type
+    subtype = message.get_content_subtype()
+    return message.get_content_maintype() == "application" and (subtype == "json" or subtype.endswith("+json"))
 
 
 def field_name(loc) -> str:
@@ -157,7 +201,7 @@ def install_error_handlers(app: FastAPI) -> None:
         if any(f["type"] == "json_invalid" for f in fields):
             status, fields = 400, [{"field": "body", "rule": "the body must be valid JSON (" + f["rule"] + ")",
                                     "type": "json_invalid"} for f in fields if f["type"] == "json_invalid"]
-        elif "json" not in request.headers.get("content-type", ""):  # FastAPI then does not parse the body
+        elif not json_media_type(request.headers.get("content-type")):  # FastAPI then does not parse the body
             status, fields = 415, [{"field": "body", "rule": "send the request as JSON (Content-Type: "
                                     "application/json)", "type": "unsupported_media_type"}]
         message = "; ".join(f"{f['field']}: {f['rule']}" for f in fields)
@@ -190,21 +234,27 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         except BundleError as error:
             log.error("refusing to start: %s", error)
             raise
-        app.state.scheduler = Scheduler(engine, settings.max_batch, settings.max_queue, registry).start()
+        app.state.admission = Admission(engine, settings, registry).start()
         app.state.engine = engine
         app.state.limits = engine.limits(settings.max_persons, settings.max_steps)
-        log.info("serving %s (%d fps, up to %d persons, batches of up to %d requests)", settings.bundle, engine.fps,
-                 settings.max_persons, settings.max_batch)
+        log.info("serving %s (%d fps, up to %d persons, batches of up to %d requests a lane)", settings.bundle,
+                 engine.fps, settings.max_persons, settings.max_batch)
         yield
         app.state.engine = None
-        app.state.scheduler.stop()
+        app.state.admission.stop()
 
-    app = FastAPI(title="FreeMotion", version="0.1.0", lifespan=lifespan,
-                  description="Number-free text-to-motion: text, a person count and joint targets in; "
-                              "motion of every person out as JSON joints, GLB or BVH.")
-    app.state.engine, app.state.scheduler, app.state.settings, app.state.registry = None, None, settings, registry
+    app = FastAPIOffline(title="FreeMotion", version="0.1.0", lifespan=lifespan,
+                         description="Number-free text-to-motion: text, a person count and joint targets in; "
+                                     "motion of every person out as JSON joints, GLB or BVH.")
+    app.state.engine, app.state.admission, app.state.settings, app.state.registry = None, None, settings, registry
+    app.state.key_in_flight = {}  # per API key digest, its motions in flight
+    app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST"],
+                       allow_headers=["Authorization", "X-API-Key", "Content-Type", "Accept", REQUEST_ID_HEADER],
+                       expose_headers=[REQUEST_ID_HEADER, "Retry-After", "Content-Disposition"])
+    app.add_middleware(TrustedHostMiddleware, allowed_hosts=settings.allowed_hosts, www_redirect=False)
     app.add_middleware(RequestGuard, max_body_bytes=settings.max_body_bytes, metrics=metrics)
     install_error_handlers(app)
 
     app.include_router(router)
+    app.openapi = lambda: openapi_with_limits(app, settings)
     return app

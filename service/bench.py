@@ -172,7 +172,7 @@ def measure_denoiser(engine: Engine, config: ModelConfig, frames: int, repeats: 
     rows = []
     for batch in (2, 32):
         feeds = generation_feeds(engine, batch, frames)
-        seconds = median_call_s(lambda: engine.sessions[GENERATION_MODULE].run(None, feeds), repeats)
+        seconds = median_call_s(lambda: engine.denoisers.sessions[GENERATION_MODULE].run(None, feeds), repeats)
         rows.append({"rows": batch, "ms": 1000 * seconds,
                      "gflops": batch * denoiser_flops(config, frames, None) / seconds / 1e9})
     return rows
@@ -206,7 +206,7 @@ def measure_session_variants(bundle, engine: Engine, frames: int, repeats: int) 
                                                repeats) for batch in (2, 32)}
         rows.append({"variant": name, "ms_2": timings[2], "ms_32": timings[32]})
     rows.append({"variant": "service, IO binding (inputs bound in place, output preallocated)",
-                 **{f"ms_{batch}": 1000 * median_call_s(bound_call(engine.sessions[GENERATION_MODULE],
+                 **{f"ms_{batch}": 1000 * median_call_s(bound_call(engine.denoisers.sessions[GENERATION_MODULE],
                                                                    generation_feeds(engine, batch, frames)), repeats)
                     for batch in (2, 32)}})
     return rows
@@ -247,7 +247,7 @@ def measure_torch_vs_onnxruntime(engine: Engine, config: ModelConfig, frames: in
     feeds = {"text": np.concatenate([text, np.zeros_like(text)]), "valid": np.ones((2, frames), bool)}
 
     def onnx_fn(x_t, t):
-        x0 = engine.sessions[GENERATION_MODULE].run(None, {"x_t": np.concatenate([x_t, x_t]),
+        x0 = engine.denoisers.sessions[GENERATION_MODULE].run(None, {"x_t": np.concatenate([x_t, x_t]),
                                                             "t": np.concatenate([t, t]), **feeds})[0]
         return x0[:1], x0[1:]
 
@@ -416,3 +416,57 @@ def goals(r: dict) -> list[tuple[str, str, str, bool]]:
     if r["torch"]:
         rows.insert(4, ("onnxruntime / torch eager", ">= 1.25", f"{r['torch']['ratio']:.2f}", r["torch"]["ratio"] >= 1.25))
     return rows
+
+
+# ---------------------------------------------------------------- admission: light work under heavy load
+LIGHT_BODY = {"text": "a person waves", "duration": 4.0, "steps": 10}
+HEAVY_BODY = {"text": "people walk around and greet each other", "persons": 4, "duration": 5.0, "steps": 40}
+TOO_LARGE_BODY = {"text": "people walk around", "persons": 8, "duration": 10.0, "steps": 200}
+
+
+def run_admission_bench(bundle, heavy_requests: int = 8, light_repeats: int = 10, print_fn=print) -> dict:
+    """Light-request latency alone and with `heavy_requests` heavy requests in flight, how fast a request
+    too large for the deployment is refused, and resident memory before, right after and after the
+    heavy jobs. The heavy requests are sized to pass admission."""
+    r = {"heavy_requests": heavy_requests, "light_body": LIGHT_BODY, "heavy_body": HEAVY_BODY}
+    with Server(bundle) as server, httpx.Client(base_url=server.url, timeout=300) as client:
+        for seed in range(2):  # warm-up
+            timed_post(client, {**LIGHT_BODY, "seed": seed})
+        r["rss_start_mb"] = server.rss_mb()
+        r["light_alone_s"] = [timed_post(client, {**LIGHT_BODY, "seed": s}) for s in range(light_repeats)]
+        start = time.perf_counter()
+        refused = client.post("/v1/motions", json=TOO_LARGE_BODY)
+        r["too_large"] = {"status": refused.status_code, "seconds": time.perf_counter() - start}
+        with ThreadPoolExecutor(heavy_requests) as pool:
+            heavy = [pool.submit(lambda s: client.post("/v1/motions", json={**HEAVY_BODY, "seed": s}), s)
+                     for s in range(heavy_requests)]
+            time.sleep(1.0)  # all admitted and running
+            r["light_loaded_s"] = [timed_post(client, {**LIGHT_BODY, "seed": s}) for s in range(light_repeats)]
+            r["heavy_running_after_light"] = sum(not f.done() for f in heavy)
+            r["rss_peak_mb"] = server.rss_mb()
+            statuses = [f.result().status_code for f in heavy]
+        r["heavy_statuses"] = {code: statuses.count(code) for code in sorted(set(statuses))}
+        r["heavy_total_s"] = time.perf_counter() - start
+        r["rss_after_heavy_mb"] = server.rss_mb()
+        time.sleep(2.0)
+        r["rss_settled_mb"] = server.rss_mb()
+    r["light_alone_p50_s"] = float(np.median(r["light_alone_s"]))
+    r["light_loaded_p50_s"] = float(np.median(r["light_loaded_s"]))
+    r["ratio"] = r["light_loaded_p50_s"] / r["light_alone_p50_s"]
+    print_fn(format_admission_report(r))
+    return r
+
+
+def format_admission_report(r: dict) -> str:
+    return "\n".join([
+        f"light request {r['light_body']}, heavy request {r['heavy_body']} x {r['heavy_requests']}",
+        "| measure | value |", "|---|---|",
+        f"| light p50 alone | {r['light_alone_p50_s']:.3f} s |",
+        f"| light p50 with {r['heavy_requests']} heavy in flight | {r['light_loaded_p50_s']:.3f} s "
+        f"(heavy still running after the light ones: {r['heavy_running_after_light']}) |",
+        f"| loaded / alone (goal <= 3) | {r['ratio']:.2f} |",
+        f"| heavy statuses | {r['heavy_statuses']}, all done in {r['heavy_total_s']:.1f} s |",
+        f"| too large (8 persons, 10 s, 200 steps) | {r['too_large']['status']} in "
+        f"{1000 * r['too_large']['seconds']:.0f} ms |",
+        f"| resident memory | {r['rss_start_mb']:.0f} MB warm, {r['rss_peak_mb']:.0f} MB with the heavy jobs, "
+        f"{r['rss_after_heavy_mb']:.0f} MB right after, {r['rss_settled_mb']:.0f} MB 2 s later |"])

@@ -250,11 +250,34 @@ def _run_serve(args) -> int:
     import uvicorn
 
     from service.app import create_app
+    from service.server import uvicorn_config
     from service.settings import Settings
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     settings = Settings()
-    uvicorn.run(create_app(settings), host=args.host or settings.host, port=args.port or settings.port)
+    server = uvicorn.Server(uvicorn_config(create_app(settings), settings, args.host, args.port))
+    server.run()
+    return 0 if server.started else 1
+
+
+# ---------------------------------------------------------------- hash-key
+def _add_hash_key(subparsers) -> None:
+    p = subparsers.add_parser("hash-key", help="print the sha256 digest of an API key, for FREEMOTION_API_KEYS",
+                              description="Print the digest to list in FREEMOTION_API_KEYS for an API key "
+                                          "(the server keeps digests only). With no KEY, a new random key is "
+                                          "made and printed with its digest.")
+    p.add_argument("key", nargs="?", help="the key (default: a new random one)")
+    p.set_defaults(run=_run_hash_key)
+
+
+def _run_hash_key(args) -> int:
+    import hashlib
+    import secrets
+
+    key = args.key or secrets.token_urlsafe(32)
+    if not args.key:
+        print(f"key:    {key}")
+    print(("digest: " if not args.key else "") + hashlib.sha256(key.encode()).hexdigest())
     return 0
 
 
@@ -357,6 +380,10 @@ def _add_bench(subparsers) -> None:
     p.add_argument("--repeats", type=int, default=5, help="requests per person count for latency (default 5)")
     p.add_argument("--load-requests", type=int, default=32, help="requests per load level (default 32)")
     p.add_argument("--soak-requests", type=int, default=2000, help="requests of the memory soak (default 2000)")
+    p.add_argument("--admission", action="store_true",
+                   help="only the admission run: light-request latency alone and with 8 heavy requests in flight, "
+                        "the refusal of a request too large for the server, resident memory around heavy jobs "
+                        "(printed, not written)")
     p.set_defaults(run=_run_bench)
 
 
@@ -368,9 +395,12 @@ def _run_bench(args) -> int:
     from service.settings import Settings
 
     try:
-        from service.bench import format_report, run_bench
+        from service.bench import format_report, run_admission_bench, run_bench
     except ImportError as error:  # its HTTP client comes with the dev extra
         raise SystemExit(f"freemotion bench needs the dev extra (pip install -e '.[dev]'): {error}")
+    if args.admission:
+        run_admission_bench(args.bundle or Settings().bundle)
+        return 0
     try:
         results = run_bench(args.bundle or Settings().bundle, repeats=args.repeats,
                             load_requests=args.load_requests, soak_requests=args.soak_requests)
@@ -387,7 +417,7 @@ def _run_bench(args) -> int:
 
 # ---------------------------------------------------------------- entry point
 SUBCOMMANDS = (_add_corpus, _add_preview, _add_train, _add_evaluator, _add_eval, _add_export, _add_serve,
-               _add_generate, _add_guidance_report, _add_bench)
+               _add_hash_key, _add_generate, _add_guidance_report, _add_bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

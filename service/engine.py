@@ -92,19 +92,48 @@ class ModelCall:
         return np.pad(array, widths)
 
 
-def onnx_session(path: Path, threads: int) -> ort.InferenceSession:
+def onnx_session(path: Path, threads: int, memory_arena: bool = True) -> ort.InferenceSession:
+    """memory_arena False: every run allocates and frees its own buffers, so memory goes back after a
+    large call instead of staying in onnxruntime's arena at the size of the largest call seen."""
     options = ort.SessionOptions()
     options.intra_op_num_threads = threads
     options.inter_op_num_threads = 1
+    options.enable_cpu_mem_arena = memory_arena
     try:
         return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
     except Exception as error:  # onnxruntime's own exception classes derive from Exception only
         raise BundleError(f"{path} does not load in onnxruntime: {error}") from None
 
 
+class Denoisers:
+    """A bundle's two denoiser sessions: the model calls of one scheduler lane (each lane has its own, so
+    that two lanes run at once without sharing a thread pool)."""
+
+    def __init__(self, bundle_dir: Path, threads: int, memory_arena: bool = True):
+        self.sessions = {GENERATION_MODULE: onnx_session(bundle_dir / GENERATION, threads, memory_arena),
+                         INTERACTION_MODULE: onnx_session(bundle_dir / INTERACTION, threads, memory_arena)}
+
+    def run(self, calls: list[ModelCall]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Each call's (x0_cond, x0_uncond), running compatible calls (same module and number of
+        conditioning persons) as one onnxruntime batch, frames padded to the longest with the masks off."""
+        results: list = [None] * len(calls)
+        groups: dict[tuple, list[int]] = {}
+        for i, call in enumerate(calls):
+            groups.setdefault(call.batch_key, []).append(i)
+        for (module, _), members in groups.items():
+            longest = max(calls[i].frames for i in members)
+            feeds = {name: np.concatenate([calls[i].padded(name, longest) for i in members])
+                     for name in calls[members[0]].feeds}
+            x0 = self.sessions[module].run(None, feeds)[0]
+            for row, i in enumerate(members):
+                pair = x0[2 * row:2 * row + 2, :calls[i].frames]
+                results[i] = (pair[:1], pair[1:])
+        return results
+
+
 class Engine:
     def __init__(self, bundle_dir, threads: int = 2, separation: bool = True):
-        bundle_dir = Path(bundle_dir)
+        self.bundle_dir = bundle_dir = Path(bundle_dir)
         self.manifest = verify_bundle(bundle_dir)  # raises BundleError naming the bad file
         self.separation = separation
         config = self.manifest["model_config"]
@@ -121,8 +150,7 @@ class Engine:
         self.hinted = bool(self.manifest["denoisers"]["interaction"]["spatial_control"])
         self.tokenizer = Tokenizer.from_file(str(bundle_dir / TOKENIZER))
         self.text_encoder = onnx_session(bundle_dir / TEXT_ENCODER, threads)
-        self.sessions = {GENERATION_MODULE: onnx_session(bundle_dir / GENERATION, threads),
-                         INTERACTION_MODULE: onnx_session(bundle_dir / INTERACTION, threads)}
+        self.denoisers = Denoisers(bundle_dir, threads)
 
     def limits(self, max_persons: int, max_steps: int) -> Limits:
         return Limits(fps=self.fps, max_frames=self.max_frames, max_persons=max_persons, max_steps=max_steps)
@@ -172,21 +200,7 @@ class Engine:
         return ModelCall(INTERACTION_MODULE, feeds)
 
     def run(self, calls: list[ModelCall]) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Each call's (x0_cond, x0_uncond), running compatible calls (same module and number of
-        conditioning persons) as one onnxruntime batch, frames padded to the longest with the masks off."""
-        results: list = [None] * len(calls)
-        groups: dict[tuple, list[int]] = {}
-        for i, call in enumerate(calls):
-            groups.setdefault(call.batch_key, []).append(i)
-        for (module, _), members in groups.items():
-            longest = max(calls[i].frames for i in members)
-            feeds = {name: np.concatenate([calls[i].padded(name, longest) for i in members])
-                     for name in calls[members[0]].feeds}
-            x0 = self.sessions[module].run(None, feeds)[0]
-            for row, i in enumerate(members):
-                pair = x0[2 * row:2 * row + 2, :calls[i].frames]
-                results[i] = (pair[:1], pair[1:])
-        return results
+        return self.denoisers.run(calls)
 
     def generate(self, request: MotionRequest) -> Motion:
         """The whole request in this thread, one model call at a time (the scheduler batches many jobs)."""
@@ -251,6 +265,11 @@ class Job:
     @property
     def done(self) -> bool:
         return len(self.joints) == self.request.persons
+
+    @property
+    def progress(self) -> float:
+        """The fraction of the job's sampler steps taken, 0 to 1."""
+        return min(1.0, (len(self.joints) + self.current.index / self.steps) / self.request.persons)
 
     def task(self, k: int, others_joints: list[np.ndarray]) -> SamplingTask:
         """Person k's sampling task: noise from default_rng([seed, k]), explicit guidance toward their
@@ -338,6 +357,10 @@ class ParallelJob(Job):
                            if any(isinstance(place, tuple) for *_, place in targets)}
         self.tasks = [self.task(k, []) for k in range(self.request.persons)]
         self.estimates: list[np.ndarray] | None = None  # per person, the last x0 (T, 262)
+
+    @property
+    def progress(self) -> float:
+        return self.tasks[0].index / self.steps
 
     def next_calls(self) -> list[ModelCall]:
         calls = []

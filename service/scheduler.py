@@ -1,19 +1,24 @@
-"""Step-level (continuous) batching: one thread owns the engine's onnxruntime sessions and runs every
-in-flight request's next model call together.
+"""Step-level (continuous) batching: one thread owns a lane's denoiser sessions and runs every in-flight
+request's next model call together. The service has two such lanes, light and heavy
+(service/admission.py), each a Scheduler; this module knows nothing of costs.
 
 Each request is a Job (service/engine.py): a sampling task per person, person k starting when person
-k-1 is done (or, mode "parallel", all persons in lockstep). Every tick the scheduler takes the next call of each active job, runs compatible ones as one
-onnxruntime batch (Engine.run: same module and number of conditioning persons, frames padded under the
-masks) and advances each job with the numpy sampler. Waiting requests join at the next tick, up to
-max_batch active jobs; a job whose person finishes starts the next person in the same tick's follow-up.
+k-1 is done (or, mode "parallel", all persons in lockstep). Every tick the scheduler takes the next call
+of each active job, runs compatible ones as one onnxruntime batch (Denoisers.run: same module and number
+of conditioning persons, frames padded under the masks) and advances each job with the numpy sampler.
+Waiting requests join at the next tick, up to max_batch active jobs; a job whose person finishes starts
+the next person in the same tick's follow-up.
 
 Bounded: at most max_queue requests wait; past that `submit` raises QueueFull at once (the route answers
-429 with Retry-After). A ticket whose future is cancelled (deadline, client gone) is dropped at the next
-tick, freeing its slot. Batching changes float rounding only, never the motion: a seed gives the same
-joints within 1 mm with batching on or off (max_batch 1).
+429 with Retry-After). A request that waits longer than queue_timeout for a slot fails with QueueTimeout
+(503). A ticket whose future is cancelled (deadline, client gone) is dropped at the next tick, freeing
+its slot. Batching changes float rounding only, never the motion: a seed gives the same joints within
+1 mm with batching on or off (max_batch 1).
 """
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import logging
 import math
 import threading
@@ -24,12 +29,22 @@ from dataclasses import dataclass, field
 
 from prometheus_client import CollectorRegistry, Gauge, Histogram
 
-from service.engine import Engine, Job, Motion, start_job
+from service.engine import Denoisers, Engine, Job, Motion, start_job
 from service.schemas import MotionRequest
 
 log = logging.getLogger("freemotion.scheduler")
 TICK_BUCKETS = (0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0)
 WAIT_BUCKETS = (0.001, 0.01, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0)
+
+
+def release_free_memory() -> None:
+    """Hand the heap's free pages back to the system (glibc's malloc_trim; elsewhere nothing): freed
+    buffers of a large job otherwise stay in the process."""
+    name = ctypes.util.find_library("c")
+    if name:
+        libc = ctypes.CDLL(name)
+        if hasattr(libc, "malloc_trim"):
+            libc.malloc_trim(0)
 
 
 class QueueFull(Exception):
@@ -38,16 +53,27 @@ class QueueFull(Exception):
         self.retry_after = retry_after
 
 
+class QueueTimeout(Exception):
+    def __init__(self, waited: float, retry_after: int):
+        super().__init__(f"the server is busy: the request waited {waited:.0f} s for a free slot (this server's "
+                         f"queue_timeout); retry in {retry_after} s")
+        self.retry_after = retry_after
+
+
 class SchedulerMetrics:
+    """One set per registry, a `lane` label per scheduler."""
+
     def __init__(self, registry: CollectorRegistry | None):
-        self.queue_depth = Gauge("freemotion_queue_depth", "requests waiting to be scheduled", registry=registry)
-        self.active = Gauge("freemotion_active_jobs", "requests being denoised", registry=registry)
-        self.batch_size = Histogram("freemotion_batch_size", "model calls run together per tick",
+        lane = ["lane"]
+        self.queue_depth = Gauge("freemotion_queue_depth", "requests waiting to be scheduled", lane,
+                                 registry=registry)
+        self.active = Gauge("freemotion_active_jobs", "requests being denoised", lane, registry=registry)
+        self.batch_size = Histogram("freemotion_batch_size", "model calls run together per tick", lane,
                                     buckets=(1, 2, 3, 4, 6, 8, 12, 16, 24, 32), registry=registry)
-        self.tick = Histogram("freemotion_tick_seconds", "time of one scheduler tick", buckets=TICK_BUCKETS,
+        self.tick = Histogram("freemotion_tick_seconds", "time of one scheduler tick", lane, buckets=TICK_BUCKETS,
                               registry=registry)
         self.queue_wait = Histogram("freemotion_queue_wait_seconds", "time from submission to the first model call",
-                                    buckets=WAIT_BUCKETS, registry=registry)
+                                    lane, buckets=WAIT_BUCKETS, registry=registry)
 
 
 @dataclass(eq=False)
@@ -55,9 +81,14 @@ class Ticket:
     """A submitted request: its future resolves to the Motion (or raises the job's error)."""
 
     request: MotionRequest
+    cost: float = 0.0  # estimated seconds of compute alone (service/admission.py); 0 where nobody estimated
     future: Future = field(default_factory=Future)
     submitted: float = field(default_factory=time.perf_counter)
     job: Job | None = None
+
+    @property
+    def remaining_cost(self) -> float:
+        return self.cost * (1.0 - (self.job.progress if self.job is not None else 0.0))
 
     def cancel(self) -> None:
         """Give up on the request (deadline, disconnect): the scheduler drops it at its next tick."""
@@ -66,9 +97,15 @@ class Ticket:
 
 class Scheduler:
     def __init__(self, engine: Engine, max_batch: int = 8, max_queue: int = 32,
-                 registry: CollectorRegistry | None = None):
-        self.engine, self.max_batch, self.max_queue = engine, max_batch, max_queue
-        self.metrics = SchedulerMetrics(registry)
+                 metrics: SchedulerMetrics | None = None, denoisers: Denoisers | None = None,
+                 queue_timeout: float = float("inf"), lane: str = "light", trim_when_idle: bool = False):
+        self.engine, self.max_batch, self.max_queue, self.queue_timeout = engine, max_batch, max_queue, queue_timeout
+        self.trim_when_idle, self._ran_since_trim = trim_when_idle, False
+        self.denoisers = denoisers or engine.denoisers
+        metrics = metrics or SchedulerMetrics(None)
+        self.queue_depth, self.active_jobs, self.batch_size, self.tick_seconds, self.queue_wait = (
+            metric.labels(lane) for metric in (metrics.queue_depth, metrics.active, metrics.batch_size, metrics.tick,
+                                               metrics.queue_wait))
         self._changed = threading.Condition()
         self._waiting: deque[Ticket] = deque()
         self._active: list[Ticket] = []
@@ -88,16 +125,25 @@ class Scheduler:
         for ticket in [*self._waiting, *self._active]:
             ticket.future.cancel()
 
-    def submit(self, request: MotionRequest) -> Ticket:
+    def submit(self, request: MotionRequest, cost: float = 0.0) -> Ticket:
         with self._changed:
             if len(self._waiting) >= self.max_queue:
-                rounds = math.ceil((len(self._waiting) + len(self._active)) / self.max_batch)
-                raise QueueFull(len(self._waiting), max(1, math.ceil(rounds * self._job_seconds)))
-            ticket = Ticket(request)
+                raise QueueFull(len(self._waiting), self.retry_after())
+            ticket = Ticket(request, cost)
             self._waiting.append(ticket)
-            self.metrics.queue_depth.set(len(self._waiting))
+            self.queue_depth.set(len(self._waiting))
             self._changed.notify()
         return ticket
+
+    def retry_after(self) -> int:
+        """Seconds until a slot is likely free: the rounds of max_batch jobs ahead times a job's mean time."""
+        rounds = math.ceil((len(self._waiting) + len(self._active)) / self.max_batch)
+        return max(1, math.ceil(rounds * self._job_seconds))
+
+    def backlog(self) -> float:
+        """Estimated seconds of compute still ahead for the requests in this lane, run one after another."""
+        with self._changed:
+            return sum(t.remaining_cost for t in [*self._active, *self._waiting] if not t.future.done())
 
     def in_flight(self) -> int:
         """Requests waiting or being denoised (cancelled ones until the next tick drops them)."""
@@ -116,29 +162,33 @@ class Scheduler:
             for ticket in admitted:  # text encoding and the first person's setup
                 self._guarded(ticket, lambda t: setattr(t, "job", start_job(self.engine, t.request)))
             self._tick()
-            self.metrics.tick.observe(time.perf_counter() - start)
+            self.tick_seconds.observe(time.perf_counter() - start)
 
     def _admit(self) -> list[Ticket]:
         """Drop cancelled tickets and move waiting ones into the free slots (under the lock)."""
-        self._active = [t for t in self._active if not t.future.cancelled()]
-        self._waiting = deque(t for t in self._waiting if not t.future.cancelled())
+        now = time.perf_counter()
+        for ticket in self._waiting:
+            if now - ticket.submitted > self.queue_timeout:
+                self._fail(ticket, QueueTimeout(now - ticket.submitted, self.retry_after()))
+        self._active = [t for t in self._active if not t.future.done()]
+        self._waiting = deque(t for t in self._waiting if not t.future.done())
         admitted = []
         while self._waiting and len(self._active) < self.max_batch:
             ticket = self._waiting.popleft()
-            self.metrics.queue_wait.observe(time.perf_counter() - ticket.submitted)
+            self.queue_wait.observe(now - ticket.submitted)
             self._active.append(ticket)
             admitted.append(ticket)
-        self.metrics.queue_depth.set(len(self._waiting))
-        self.metrics.active.set(len(self._active))
+        self.queue_depth.set(len(self._waiting))
+        self.active_jobs.set(len(self._active))
         return admitted
 
     def _tick(self) -> None:
         ready = [t for t in self._active if t.job is not None and not t.future.done()]
         calls = [t.job.next_calls() for t in ready]
         if ready:
-            self.metrics.batch_size.observe(sum(map(len, calls)))
+            self.batch_size.observe(sum(map(len, calls)))
             try:
-                outputs = self.engine.run([call for job_calls in calls for call in job_calls])
+                outputs = self.denoisers.run([call for job_calls in calls for call in job_calls])
             except Exception as error:  # a failed batch fails its requests, never the scheduler
                 log.exception("model batch failed")
                 for ticket in ready:
@@ -153,7 +203,12 @@ class Scheduler:
                 self._guarded(ticket, lambda t, out=job_outputs: self._advance(t, out))
         with self._changed:
             self._active = [t for t in self._active if not t.future.done()]
-            self.metrics.active.set(len(self._active))
+            self.active_jobs.set(len(self._active))
+            idle = not self._active and not self._waiting
+        self._ran_since_trim |= bool(ready)
+        if idle and self.trim_when_idle and self._ran_since_trim:
+            release_free_memory()
+            self._ran_since_trim = False
 
     def _advance(self, ticket: Ticket, outputs: list) -> None:
         ticket.job.advance(outputs)

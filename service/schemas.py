@@ -3,15 +3,18 @@
 Every rule of the request that needs nothing but the request is a validator here, so FastAPI answers a
 422 that names the field before the engine sees it. The rules that depend on the served model and the
 settings (max persons and steps, the clip length in frames) are `Limits.check`, which reports its
-violations in the same shape. Models are strict: "3" is not a number, true is not an integer.
+violations in the same shape. Models are strict: "3" is not a number, true is not an integer (2.0 is the integer 2: JSON has one number type).
 """
 from __future__ import annotations
 
+import functools
+import sys
+import unicodedata
 from dataclasses import dataclass
 from typing import Annotated, Literal
 
 from pydantic import (
-    BaseModel, ConfigDict, Field, StringConstraints, ValidationInfo, field_validator, model_validator,
+    BaseModel, BeforeValidator, ConfigDict, Field, StringConstraints, ValidationInfo, field_validator, model_validator,
 )
 
 from model.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS
@@ -22,16 +25,85 @@ MIN_DURATION, MAX_DURATION, DEFAULT_DURATION = 0.5, 10.0, 4.0
 MAX_GUIDANCE = 20.0
 MAX_SEED = 2**32 - 1
 FORMATS = ("json", "glb", "bvh")
+# The scene a target may lie in, metres: person 0 starts at the origin, the floor is y = 0.
+SCENE_HALF_WIDTH, SCENE_HEIGHT = 100.0, 3.0
 
-Text = Annotated[str, StringConstraints(min_length=1, max_length=MAX_TEXT_CHARS)]
+INVISIBLE_CATEGORIES = ("Zs", "Zl", "Zp", "Cc", "Cf")  # spaces, controls, format characters (the zero-width ones)
+
+
+@functools.cache
+def visible_text_pattern() -> str:
+    """A regex that matches where a text has a visible character (the JSON schema's form of not_blank),
+    built from this Python's Unicode tables; characters are literal, so it reads the same in any engine."""
+    ranges, start = [], None
+    for code in range(sys.maxunicode + 2):
+        invisible = code <= sys.maxunicode and unicodedata.category(chr(code)) in INVISIBLE_CATEGORIES
+        if invisible and start is None:
+            start = code
+        elif not invisible and start is not None:
+            ranges.append((start, code - 1))
+            start = None
+
+    def literal(code: int) -> str:
+        char = chr(code)
+        return "\\" + char if char in "\\]^-[" else char
+
+    return "[^" + "".join(literal(a) if a == b else f"{literal(a)}-{literal(b)}" for a, b in ranges) + "]"
+
+
+Text = Annotated[str, StringConstraints(min_length=1, max_length=MAX_TEXT_CHARS),
+                 Field(json_schema_extra=lambda schema: schema.update(pattern=visible_text_pattern()))]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
+
+
+def whole_number(value):
+    """JSON has one number type: 2.0 is the integer 2 (as JSON Schema's "integer" says), 2.5 is not."""
+    return int(value) if isinstance(value, float) and value.is_integer() else value
+
+
+def integer(**bounds):
+    """An integer (whole floats too) with bounds; the bounds come before the validator so that the JSON
+    schema carries them."""
+    return Annotated[int, Field(**bounds), BeforeValidator(whole_number)]
+
+
+Integer = integer()
 STRICT = ConfigDict(extra="forbid", strict=True)
+Position = Annotated[list[Finite], Field(min_length=3, max_length=3, json_schema_extra={"prefixItems": [
+    {"type": "number", "minimum": -SCENE_HALF_WIDTH, "maximum": SCENE_HALF_WIDTH},
+    {"type": "number", "minimum": 0.0, "maximum": SCENE_HEIGHT},
+    {"type": "number", "minimum": -SCENE_HALF_WIDTH, "maximum": SCENE_HALF_WIDTH}]})]
+
+
+def visible(char: str) -> bool:
+    """Not a space, a control or a format character (the zero-width ones are format characters)."""
+    return unicodedata.category(char) not in INVISIBLE_CATEGORIES
 
 
 def not_blank(text: str, field: str) -> str:
-    if not text.strip():
-        raise ValueError(f"{field} must contain a non-space character")
+    if any(0xD800 <= ord(char) <= 0xDFFF for char in text):  # JSON's \ud800 escapes: no Unicode text
+        raise ValueError(f"{field} has a lone surrogate (an unpaired \\ud800-\\udfff escape): it is not valid "
+                         "Unicode text")
+    if not any(map(visible, text)):
+        raise ValueError(f"{field} must contain a visible character (not only spaces, control or zero-width "
+                         "characters)")
     return text
+
+
+def in_scene(position: list[float], field: str = "position") -> list[float]:
+    x, y, z = position
+    if max(abs(x), abs(z)) > SCENE_HALF_WIDTH or not 0.0 <= y <= SCENE_HEIGHT:
+        raise ValueError(f"{field} {position} is outside the scene: |x| and |z| at most {SCENE_HALF_WIDTH:g} m, "
+                         f"y from 0 (the floor) to {SCENE_HEIGHT:g} m")
+    return position
+
+
+# Exactly one moment and one place, in JSON Schema (absent and null are the same).
+ONE_MOMENT_AND_PLACE = {"allOf": [
+    {"oneOf": [{"required": ["frame"], "properties": {"frame": {"type": "integer"}}},
+               {"required": ["time"], "properties": {"time": {"type": "number"}}}]},
+    {"oneOf": [{"required": ["position"], "properties": {"position": {"type": "array"}}},
+               {"required": ["contact"], "properties": {"contact": {"type": "object"}}}]}]}
 
 
 class JointRef(BaseModel):
@@ -39,8 +111,11 @@ class JointRef(BaseModel):
 
     model_config = STRICT
 
-    person: int = Field(ge=0, description="0-based person index")
-    joint: int | str = Field(description=f"joint name ({', '.join(JOINT_NAMES)}) or index 0..{NUM_JOINTS - 1}")
+    person: Integer = Field(ge=0, description="0-based person index")
+    joint: Integer | str = Field(
+        description=f"joint name ({', '.join(JOINT_NAMES)}) or index 0..{NUM_JOINTS - 1}",
+        json_schema_extra={"anyOf": [{"type": "integer", "minimum": 0, "maximum": NUM_JOINTS - 1},
+                                     {"type": "string", "enum": list(JOINT_NAMES)}]})
 
     @field_validator("joint")
     @classmethod
@@ -60,13 +135,24 @@ class Target(JointRef):
     """Where one joint of one person should be at one moment: at a position, or touching another
     person's joint (a contact: a handshake is two right wrists at the same frames)."""
 
-    frame: int | None = Field(None, ge=0, description="frame index (give frame or time, not both)")
-    time: Finite | None = Field(None, ge=0.0, description="seconds from the start (give frame or time, not both)")
-    position: list[Finite] | None = Field(None, min_length=3, max_length=3,
-                                          description="[x, y, z] in metres (give position or contact, not both)")
+    model_config = ConfigDict(**STRICT, json_schema_extra=ONE_MOMENT_AND_PLACE)
+
+    frame: integer(ge=0) | None = Field(None, description="frame index, below the clip's frame count (duration x fps) "
+                                                      "(give frame or time, not both)")
+    time: Finite | None = Field(None, ge=0.0, le=MAX_DURATION,
+                                description="seconds from the start, at most the duration (give frame or time, "
+                                            "not both)")
+    position: Position | None = Field(
+        None, description=f"[x, y, z] in metres, inside the scene: |x|, |z| <= {SCENE_HALF_WIDTH:g}, "
+                          f"0 <= y <= {SCENE_HEIGHT:g} (give position or contact, not both)")
     contact: JointRef | None = Field(
         None, description="another person's joint that this joint meets at that moment, wherever it is "
                           "(give position or contact, not both)")
+
+    @field_validator("position")
+    @classmethod
+    def position_in_scene(cls, position):
+        return position if position is None else in_scene(position)
 
     @model_validator(mode="after")
     def exactly_one_moment_and_place(self):
@@ -84,12 +170,12 @@ class MotionRequest(BaseModel):
     model_config = STRICT
 
     text: Text = Field(description="the scene or interaction description")
-    persons: int = Field(1, ge=1, description="number of persons (at most the server's max_persons)")
+    persons: Integer = Field(1, ge=1, description="number of persons (at most the server's max_persons)")
     person_texts: list[Text] | None = Field(
         None, description="one description per person, exactly `persons` long; absent: each person uses `text`")
     duration: Finite = Field(DEFAULT_DURATION, ge=MIN_DURATION, le=MAX_DURATION, description="seconds")
-    seed: int | None = Field(None, ge=0, le=MAX_SEED, description="drawn (and returned) when absent")
-    steps: int | None = Field(None, ge=1, description="sampler steps (default: the model's)")
+    seed: integer(ge=0, le=MAX_SEED) | None = Field(None, description="drawn (and returned) when absent")
+    steps: integer(ge=1) | None = Field(None, description="sampler steps (default: the model's)")
     guidance: Finite | None = Field(None, ge=0.0, le=MAX_GUIDANCE,
                                     description="classifier-free guidance scale (default: the model's)")
     targets: list[Target] = Field(default_factory=list, max_length=MAX_TARGETS)
@@ -202,3 +288,20 @@ class MotionResponse(BaseModel):
     persons: list[PersonOut]
     targets: list[TargetOut]
     timing: Timing
+
+
+class ErrorField(BaseModel):
+    field: str = Field(description="the offending field, e.g. targets[0].position; body for the whole body")
+    rule: str = Field(description="the rule it breaks")
+    type: str = Field(description="a machine-readable kind of error")
+
+
+class ErrorDetail(BaseModel):
+    code: int = Field(description="the HTTP status")
+    message: str
+    request_id: str = Field(description="also sent as X-Request-ID, and in the server's log lines")
+    fields: list[ErrorField] | None = Field(None, description="on 400 and 422: every field and rule broken")
+
+
+class ErrorBody(BaseModel):
+    error: ErrorDetail

@@ -273,7 +273,7 @@ def test_verify_bundle_names_a_changed_manifest(bundle_copy):
     with pytest.raises(BundleError, match=MANIFEST):
         verify_bundle(bundle_copy)
     path.unlink()
-    with pytest.raises(BundleError, match=f"{MANIFEST} is missing"):
+    with pytest.raises(BundleError, match=f"has no {MANIFEST}"):
         verify_bundle(bundle_copy)
 
 

@@ -10,10 +10,12 @@ import numpy as np
 import pytest
 import uvicorn
 
+from service.admission import CostModel
 from service.app import create_app
 from service.engine import Engine
 from service.scheduler import QueueFull, Scheduler
 from service.schemas import MotionRequest, MotionResponse
+from service.server import uvicorn_config
 from service.settings import DEFAULT_BUNDLE, Settings
 
 REQUESTS = [  # different person counts, durations, step counts and targets: all batched together
@@ -42,8 +44,8 @@ def test_batched_and_unbatched_generation_give_the_same_motion(engine):
         batched = [t.future.result(timeout=300) for t in tickets]
     finally:
         scheduler.stop()
-    sizes = scheduler.metrics.batch_size.collect()[0].samples
-    observed = {s.name: s.value for s in sizes if not s.labels}
+    sizes = scheduler.batch_size.collect()[0].samples
+    observed = {s.name: s.value for s in sizes if "le" not in s.labels}
     assert observed["freemotion_batch_size_sum"] / observed["freemotion_batch_size_count"] > 2  # really batched
     for one, many in zip(alone, batched):
         assert one.seed == many.seed and one.id == many.id
@@ -70,8 +72,10 @@ class Server:
         with socket.socket() as probe:
             probe.bind(("127.0.0.1", 0))
             self.port = probe.getsockname()[1]
-        self.app = create_app(Settings(bundle=DEFAULT_BUNDLE, **settings))
-        self.server = uvicorn.Server(uvicorn.Config(self.app, host="127.0.0.1", port=self.port, log_level="warning"))
+        self.settings = Settings(bundle=DEFAULT_BUNDLE, **settings)
+        self.app = create_app(self.settings)
+        self.server = uvicorn.Server(uvicorn_config(self.app, self.settings, "127.0.0.1", self.port,
+                                                    log_level="warning"))
         self.thread = threading.Thread(target=self.server.run, daemon=True)
 
     def __enter__(self):
@@ -91,14 +95,14 @@ class Server:
         return f"http://127.0.0.1:{self.port}"
 
     @property
-    def scheduler(self):
-        return self.app.state.scheduler
+    def admission(self):
+        return self.app.state.admission
 
     def wait_until_idle(self, seconds: float) -> bool:
         deadline = time.monotonic() + seconds
-        while self.scheduler.in_flight() and time.monotonic() < deadline:
+        while self.admission.in_flight() and time.monotonic() < deadline:
             time.sleep(0.02)
-        return self.scheduler.in_flight() == 0
+        return self.admission.in_flight() == 0
 
 
 def test_a_flood_gets_429_with_retry_after_and_every_accepted_request_is_valid():
@@ -119,8 +123,16 @@ def test_a_flood_gets_429_with_retry_after_and_every_accepted_request_is_valid()
         assert client.post("/v1/motions", json={**body, "seed": 99}).status_code == 200
 
 
+def underestimating(cost: CostModel, factor: float) -> CostModel:
+    return CostModel({module: tuple((n, seconds * factor) for n, seconds in points)
+                      for module, points in cost.points.items()})
+
+
 def test_the_deadline_answers_504_and_frees_the_slot():
     with Server(request_timeout=0.5) as server, httpx.Client(base_url=server.url, timeout=120) as client:
+        # Admission would refuse SLOW at once (422): the deadline is the backstop where its estimate is wrong.
+        for lane in (server.admission.light, server.admission.heavy):
+            lane.cost = underestimating(lane.cost, 1e-3)
         started = time.monotonic()
         response = client.post("/v1/motions", json=SLOW)
         assert response.status_code == 504 and time.monotonic() - started < 5
@@ -132,10 +144,10 @@ def test_a_client_that_disconnects_frees_its_capacity():
     body = httpx.Request("POST", "/v1/motions", json=SLOW).content
     with Server() as server:
         with socket.create_connection(("127.0.0.1", server.port)) as connection:
-            connection.sendall(b"POST /v1/motions HTTP/1.1\r\nHost: test\r\nContent-Type: application/json\r\n"
+            connection.sendall(b"POST /v1/motions HTTP/1.1\r\nHost: localhost\r\nContent-Type: application/json\r\n"
                                b"Content-Length: %d\r\n\r\n%s" % (len(body), body))
             deadline = time.monotonic() + 30
-            while server.scheduler.in_flight() == 0:
+            while server.admission.in_flight() == 0:
                 assert time.monotonic() < deadline, "the request never reached the scheduler"
                 time.sleep(0.02)
         # The 3-person 10 s request at 200 steps takes far longer than this when it is not dropped.

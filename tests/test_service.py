@@ -2,6 +2,7 @@
 import io
 import json
 import logging
+import re
 import shutil
 import subprocess
 import sys
@@ -17,7 +18,7 @@ from model.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS, facing_direction
 from service.app import create_app
 from service.cli import main
 from service.engine import Engine
-from service.schemas import MotionRequest, MotionResponse
+from service.schemas import MotionRequest, MotionResponse, visible_text_pattern
 from service.settings import DEFAULT_BUNDLE, Settings
 
 from readers import GlbReader, bvhio_world_positions
@@ -26,6 +27,7 @@ REPO = Path(__file__).resolve().parents[1]
 TEXT = "two people shake hands"
 FORMAT_TOLERANCE = 0.02  # metres: GLB and BVH reproduce the JSON joints this closely
 TARGET_TOLERANCE = 0.02  # metres: the mean error explicit guidance must reach
+LOCAL = "http://localhost"  # a Host the default allowed_hosts answers
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +38,7 @@ def bundle():
 
 @pytest.fixture(scope="module")
 def client(bundle):
-    with TestClient(create_app(Settings(bundle=bundle))) as client:
+    with TestClient(create_app(Settings(bundle=bundle)), base_url=LOCAL) as client:
         yield client
 
 
@@ -266,6 +268,18 @@ BAD_REQUESTS = [
      "targets[0].contact.person"),
     ({"text": "a", "persons": 2, "targets": target(position=None, contact={"person": 1, "joint": "nose"})},
      "targets[0].contact.joint"),
+    # Finite but outside the scene: refused before any work, never a 500 after it.
+    ({"text": "walk", "seed": 1, "targets": target(joint="pelvis", frame=5, position=[1.7e308, 0.0, 0.0])},
+     "targets[0].position"),
+    ({"text": "a", "targets": target(position=[1e6, 1.0, 0.0])}, "targets[0].position"),
+    ({"text": "a", "targets": target(position=[0.0, 1.0, -100.5])}, "targets[0].position"),
+    ({"text": "a", "targets": target(position=[0.0, -0.01, 0.0])}, "targets[0].position"),
+    ({"text": "a", "targets": target(position=[0.0, 3.5, 0.0])}, "targets[0].position"),
+    # Texts with nothing visible in them.
+    ({"text": "\u0001\u0002\u007f"}, "text"),
+    ({"text": "\u200b\u200c\u200d\ufeff"}, "text"),
+    ({"text": " \u00a0\u2003\n\t"}, "text"),
+    ({"text": "a", "person_texts": ["\u200b"]}, "person_texts[0]"),
 ]
 RAW_BAD_REQUESTS = [  # bodies json= cannot send
     (b'{"text": "a", "targets": [{"person": 0, "joint": 0, "frame": 0, "position": [NaN, 0, 0]}]}',
@@ -299,12 +313,32 @@ def test_bad_json_gets_a_4xx_naming_the_field(client, content, field, status):
     assert_names_the_field(response, field, status)
 
 
-def test_a_body_that_is_not_json_and_an_oversized_body(client):
-    response = client.post("/v1/motions", content=b'{"text": "a"}', headers={"Content-Type": "text/plain"})
+@pytest.mark.parametrize("content_type", ["text/plain", "text/json", "application/x-www-form-urlencoded",
+                                          "multipart/form-data; boundary=x", "application/jsonl"])
+def test_a_body_that_is_not_sent_as_json_is_a_415(client, content_type):
+    response = client.post("/v1/motions", content=b'{"text": "a"}', headers={"Content-Type": content_type})
     assert_names_the_field(response, "body", 415)
+
+
+@pytest.mark.parametrize("content_type", ["application/json; charset=utf-8", "application/vnd.api+json"])
+def test_json_media_types_are_parsed(client, content_type):
+    response = client.post("/v1/motions", content=b'{"text": "a", "steps": 2, "duration": 1}',
+                           headers={"Content-Type": content_type})
+    assert response.status_code == 200, response.text
+
+
+def test_a_body_that_is_not_utf8_is_a_400_naming_the_body(client):
+    response = client.post("/v1/motions", content=b'{"text": "\xff\xfe"}', headers={"Content-Type": "application/json"})
+    assert_names_the_field(response, "body", 400)
+    assert response.json()["error"]["fields"] == [{"field": "body", "rule": "the body must be valid JSON in UTF-8",
+                                                    "type": "json_invalid"}]
+
+
+def test_an_oversized_body_is_a_413_that_closes_the_connection(client):
     huge = json.dumps({"text": "a", "person_texts": ["b" * 400] * 1000}).encode()
     response = client.post("/v1/motions", content=huge, headers={"Content-Type": "application/json"})
     assert_names_the_field(response, "body", 413)
+    assert response.headers["connection"] == "close"
 
 
 def test_the_server_stays_healthy_after_bad_input(client):
@@ -316,11 +350,11 @@ def test_the_server_stays_healthy_after_bad_input(client):
 
 def test_an_internal_error_is_a_500_with_the_logged_request_id(bundle, caplog):
     app = create_app(Settings(bundle=bundle))
-    with TestClient(app, raise_server_exceptions=False) as client:
+    with TestClient(app, base_url=LOCAL, raise_server_exceptions=False) as client:
         def fail(calls):
             raise RuntimeError("the denoiser fell over")
 
-        app.state.engine.run = fail  # in the scheduler's thread
+        app.state.engine.denoisers.run = fail  # the light lane's sessions, in its scheduler thread
         with caplog.at_level(logging.ERROR, logger="freemotion.service"):
             response = post(client, {"text": "a"})
         assert response.status_code == 500
@@ -334,11 +368,11 @@ def test_an_internal_error_is_a_500_with_the_logged_request_id(bundle, caplog):
 # ---------------------------------------------------------------- the other endpoints
 def test_readyz_is_503_until_the_bundle_is_loaded(bundle):
     app = create_app(Settings(bundle=bundle))
-    unstarted = TestClient(app)  # no `with`: the lifespan has not run
+    unstarted = TestClient(app, base_url=LOCAL)  # no `with`: the lifespan has not run
     assert unstarted.get("/healthz").status_code == 200
     assert unstarted.get("/readyz").status_code == 503
     assert post(unstarted, {"text": "a"}).status_code == 503
-    with TestClient(app) as started:
+    with TestClient(app, base_url=LOCAL) as started:
         assert started.get("/readyz").json() == {"status": "ready"}
 
 
@@ -351,18 +385,22 @@ def test_capabilities(client, bundle):
     assert caps["limits"]["max_duration"] == 10.0 and caps["limits"]["min_duration"] == 0.5
     assert caps["defaults"]["steps"] == manifest["sampler"]["steps"] and caps["defaults"]["duration"] == 4.0
     assert set(caps["formats"]) == {"json", "glb", "bvh"}
+    assert caps["limits"]["scene"] == {"max_abs_x": 100.0, "max_abs_z": 100.0, "min_y": 0.0, "max_y": 3.0}
+    # The manifest's evaluation names the trainer's checkpoint files by absolute path: none is shown.
+    assert "/runs/" in json.dumps(manifest["eval"]) and "/runs/" not in json.dumps(caps)
+    assert caps["model"]["eval"]["checkpoints"]["1"]["step"] == manifest["eval"]["checkpoints"]["1"]["step"]
 
 
 def test_settings_come_from_the_environment(bundle, monkeypatch):
     monkeypatch.setenv("FREEMOTION_BUNDLE", str(bundle))
     monkeypatch.setenv("FREEMOTION_MAX_PERSONS", "2")
-    with TestClient(create_app()) as client:
+    with TestClient(create_app(), base_url=LOCAL) as client:
         assert client.get("/v1/capabilities").json()["limits"]["max_persons"] == 2
         assert_names_the_field(post(client, {"text": "a", "persons": 3}), "persons", 422)
 
 
 def test_metrics_count_requests_latency_and_errors_per_app(bundle):
-    with TestClient(create_app(Settings(bundle=bundle))) as client:
+    with TestClient(create_app(Settings(bundle=bundle)), base_url=LOCAL) as client:
         post(client, {"text": "a person waves", "steps": 2, "duration": 1})
         post(client, {"text": ""})
         post(client, {"text": ""})
@@ -371,14 +409,62 @@ def test_metrics_count_requests_latency_and_errors_per_app(bundle):
         assert 'freemotion_requests_total{code="422",method="POST",route="/v1/motions"} 2.0' in text
         assert 'freemotion_errors_total{code="422"} 2.0' in text
         assert 'freemotion_request_seconds_count{route="/v1/motions"} 3.0' in text
-    with TestClient(create_app(Settings(bundle=bundle))) as fresh:  # its own registry
+    with TestClient(create_app(Settings(bundle=bundle)), base_url=LOCAL) as fresh:  # its own registry
         assert "freemotion_errors_total{" not in fresh.get("/metrics").text
 
 
-def test_openapi_docs(client):
-    assert client.get("/docs").status_code == 200
+def test_metrics_labels_come_from_fixed_sets(client):
+    before = client.get("/metrics").text.count("\n")
+    for i in range(40):
+        client.request(f"M{i:05d}X", "/healthz")
+        client.get(f"/no/such/path/{i}")
+    text = client.get("/metrics").text
+    assert 'method="OTHER",route="/healthz"' in text and 'route="unmatched"' in text
+    assert "M00001X" not in text and "/no/such/path" not in text
+    assert text.count("\n") - before < 40  # a few new series, not one per request
+
+
+def test_openapi_names_the_keys_where_the_server_wants_them(bundle):
+    settings = Settings(bundle=bundle, api_keys=["0" * 64])
+    with TestClient(create_app(settings), base_url=LOCAL) as client:
+        schema = client.get("/openapi.json").json()
+    motions = schema["paths"]["/v1/motions"]["post"]
+    assert {"401", "403"} <= set(motions["responses"]) and motions["security"]
+    assert {"HTTPBearer", "APIKeyHeader"} <= set(schema["components"]["securitySchemes"])
+
+
+def test_openapi_docs_work_offline(client):
+    page = client.get("/docs")
+    assert page.status_code == 200
+    scripts = re.findall(r'<(?:script|link)[^>]+(?:src|href)="([^"]+)"', page.text)
+    assert scripts and all(src.startswith("/") for src in scripts), scripts  # nothing from another host
+    for src in scripts:
+        asset = client.get(src)
+        assert asset.status_code == 200 and len(asset.content) > 1000, src
     schema = client.get("/openapi.json").json()
     assert "/v1/motions" in schema["paths"] and "MotionRequest" in schema["components"]["schemas"]
+
+
+def test_openapi_says_what_the_server_enforces(client):
+    schema = client.get("/openapi.json").json()
+    motions = schema["paths"]["/v1/motions"]["post"]["responses"]
+    assert {"200", "400", "413", "415", "422", "429", "500", "503", "504"} <= set(motions)
+    assert not {"401", "403"} & set(motions) and "securitySchemes" not in schema["components"]  # no keys here
+    assert motions["422"]["content"]["application/json"]["schema"] == {"$ref": "#/components/schemas/ErrorBody"}
+    assert "Retry-After" in motions["429"]["headers"] and "Retry-After" in motions["503"]["headers"]
+    metrics = schema["paths"]["/metrics"]["get"]["responses"]["200"]["content"]
+    assert list(metrics) == ["text/plain"]
+    # One whole request schema per person count: person_texts exactly that long, targets among those persons.
+    variants = {v["properties"].get("persons", {}).get("const"): v
+                for v in schema["components"]["schemas"]["MotionRequest"]["anyOf"]}
+    assert set(variants) == {None, *range(1, 9)}
+    assert variants[3]["properties"]["persons"]["maximum"] == 8
+    assert [o["maximum"] for o in variants[3]["properties"]["steps"]["anyOf"] if "maximum" in o] == [200]
+    texts = variants[3]["properties"]["person_texts"]["anyOf"][0]
+    assert (texts["type"], texts["minItems"], texts["maxItems"]) == ("array", 3, 3)
+    targets = variants[3]["properties"]["targets"]["items"]["anyOf"]
+    assert {t["properties"]["person"]["const"] for t in targets} == {0, 1, 2}
+    assert re.search(visible_text_pattern(), "a") and not re.search(visible_text_pattern(), "\u200b \u0001")
 
 
 # ---------------------------------------------------------------- the serving process
@@ -389,7 +475,7 @@ from fastapi.testclient import TestClient
 from service.app import create_app
 from service.settings import Settings
 
-with TestClient(create_app(Settings(bundle=sys.argv[1]))) as client:
+with TestClient(create_app(Settings(bundle=sys.argv[1])), base_url="http://localhost") as client:
     response = client.post("/v1/motions", json={"text": "two people shake hands", "persons": 2, "steps": 3,
                                                 "duration": 1, "format": sys.argv[2]})
 assert response.status_code == 200, response.text
@@ -419,7 +505,7 @@ def flipped_copy(bundle, tmp_path, name) -> Path:
 def test_a_changed_bundle_file_stops_the_app_from_starting(bundle, tmp_path, name):
     app = create_app(Settings(bundle=flipped_copy(bundle, tmp_path, name)))
     with pytest.raises(BundleError, match=name):
-        with TestClient(app):
+        with TestClient(app, base_url=LOCAL):
             pass
 
 
@@ -436,7 +522,7 @@ def test_cli_generate_writes_each_format(bundle, tmp_path, monkeypatch, capsys):
     assert len(zipfile.ZipFile(tmp_path / "scene.zip").namelist()) == 2
     assert "seed 7" in capsys.readouterr().out
     # The same engine as the service: the same request gives the same motion.
-    with TestClient(create_app(Settings(bundle=bundle))) as client:
+    with TestClient(create_app(Settings(bundle=bundle)), base_url=LOCAL) as client:
         served = post(client, {"text": TEXT, "persons": 2, "seed": 7, "steps": 5, "duration": 1})
     assert without_timing(served) == json.dumps({k: v for k, v in json.loads(
         (tmp_path / "scene.json").read_text()).items() if k != "timing"})

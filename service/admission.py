@@ -1,0 +1,158 @@
+"""Admission by cost: what a request will take is estimated before it is queued, and it goes to one of
+two lanes, so that heavy requests never hold light ones up.
+
+- CostModel: the seconds of one model call as a function of its module and size, measured on this
+  machine at start-up (`calibrate`), and from it the compute of a whole request run alone.
+- Admission: a light lane and a heavy lane, each a Scheduler (service/scheduler.py) with its own
+  denoiser sessions and thread. Requests estimated at up to light_seconds go to the light lane, which
+  keeps the full thread count and onnxruntime's memory arena; the others to the heavy lane, whose
+  sessions use heavy_threads and no arena, and which hands freed memory back to the system whenever it
+  falls idle, so resident memory returns after a large job. Both lanes run at once, so a light request
+  waits for no heavy model call.
+- Refusals, at once and before any work: a request that alone needs longer than request_timeout is a
+  422 (the request is too large for this deployment: fewer persons, steps or seconds); one that would
+  wait longer than queue_timeout behind its lane's backlog, or finish after request_timeout, a 503 with
+  Retry-After; a full queue is 429. The estimates are measured, not exact: the deadline (504) and the
+  queue deadline (503) still hold where one is wrong.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from prometheus_client import CollectorRegistry
+
+from service.engine import GENERATION_MODULE, INTERACTION_MODULE, Denoisers, Engine
+from service.scheduler import Scheduler, SchedulerMetrics, Ticket
+from service.schemas import MotionRequest, clip_frames
+from service.settings import Settings
+
+# Sampler, guidance and the skeleton fit run in numpy beside the model calls: a margin on their time,
+# and a fixed part per person (the fit and the text).
+NUMPY_MARGIN, PER_PERSON_SECONDS = 1.15, 0.02
+
+
+def tokens(module: str, others: int, frames: int) -> int:
+    """The sequence a call attends over: the person's frames, and in the interaction module every
+    conditioning person's frames as well."""
+    return frames * (1 + others) if module == INTERACTION_MODULE else frames
+
+
+@dataclass(frozen=True)
+class CostModel:
+    """Per module, measured (tokens, seconds) of one 2-row call, ascending; between points the time is
+    interpolated log-log (a power law), past the last it grows with the last segment's power (at least
+    linearly), below the first proportionally."""
+
+    points: dict[str, tuple[tuple[int, float], ...]]
+
+    @classmethod
+    def calibrate(cls, engine: Engine, denoisers: Denoisers, repeats: int = 2) -> CostModel:
+        """Time a few calls of each module on these sessions: the shortest and the longest clip, and
+        for the interaction module one and three conditioning persons at the longest."""
+        longest, shortest = engine.max_frames, min(engine.max_frames, 2 * engine.fps)
+        sizes = {GENERATION_MODULE: [(0, shortest), (0, longest)],
+                 INTERACTION_MODULE: [(1, shortest), (1, longest), (3, longest)]}
+        text = np.zeros(engine.manifest["model_config"]["text_dim"], np.float32)
+        points = {}
+        for module, shapes in sizes.items():
+            measured = []
+            for others, frames in shapes:
+                cond = [np.zeros((frames, engine.feature_dim), np.float32)] * others
+                call = engine.person_feeds(text, frames, cond, None).with_step(
+                    np.zeros((1, frames, engine.feature_dim), np.float32), np.array([500], np.int64))
+                denoisers.run([call])  # warm-up: first runs allocate
+                seconds = []
+                for _ in range(repeats):
+                    start = time.perf_counter()
+                    denoisers.run([call])
+                    seconds.append(time.perf_counter() - start)
+                measured.append((tokens(module, others, frames), float(np.median(seconds))))
+            points[module] = tuple(sorted(measured))
+        return cls(points)
+
+    def call_seconds(self, module: str, others: int, frames: int) -> float:
+        n, points = tokens(module, others, frames), self.points[module]
+        (n0, t0) = points[0]
+        if n <= n0:
+            return t0 * n / n0
+        for (na, ta), (nb, tb) in zip(points, points[1:]):
+            if n <= nb:
+                return ta * (n / na) ** (math.log(tb / ta) / math.log(nb / na))
+        (na, ta), (nb, tb) = points[-2], points[-1]
+        power = max(1.0, math.log(tb / ta) / math.log(nb / na))
+        return tb * (n / nb) ** power
+
+    def request_seconds(self, request: MotionRequest, fps: int, default_steps: int) -> float:
+        """Compute of the whole request alone: every person's model calls at every step, and the margin."""
+        frames, steps, persons = clip_frames(request.duration, fps), request.steps or default_steps, request.persons
+        if request.mode == "parallel" and persons > 1:
+            per_step = persons * self.call_seconds(INTERACTION_MODULE, persons - 1, frames)
+        else:
+            per_step = self.call_seconds(GENERATION_MODULE, 0, frames) + sum(
+                self.call_seconds(INTERACTION_MODULE, k, frames) for k in range(1, persons))
+        return NUMPY_MARGIN * steps * per_step + PER_PERSON_SECONDS * persons
+
+
+class Refused(Exception):
+    """A request admission turns away: `status` 422 (too large for this server) or 503 (busy)."""
+
+    def __init__(self, status: int, message: str, retry_after: int | None = None):
+        super().__init__(message)
+        self.status, self.retry_after = status, retry_after
+
+
+class Lane:
+    def __init__(self, name: str, engine: Engine, denoisers: Denoisers, settings: Settings,
+                 metrics: SchedulerMetrics, max_batch: int, trim_when_idle: bool = False):
+        self.name = name
+        self.scheduler = Scheduler(engine, max_batch, settings.max_queue, metrics, denoisers,
+                                   settings.queue_timeout, lane=name, trim_when_idle=trim_when_idle)
+        self.cost = CostModel.calibrate(engine, denoisers)
+
+
+class Admission:
+    """The two lanes behind POST /v1/motions: `submit` estimates, picks the lane or refuses."""
+
+    def __init__(self, engine: Engine, settings: Settings, registry: CollectorRegistry | None = None):
+        self.engine, self.settings = engine, settings
+        metrics = SchedulerMetrics(registry)
+        self.light = Lane("light", engine, engine.denoisers, settings, metrics, settings.max_batch)
+        heavy = Denoisers(engine.bundle_dir, settings.heavy_threads, memory_arena=False)
+        self.heavy = Lane("heavy", engine, heavy, settings, metrics, settings.heavy_max_batch, trim_when_idle=True)
+
+    def start(self) -> Admission:
+        self.light.scheduler.start(), self.heavy.scheduler.start()
+        return self
+
+    def stop(self) -> None:
+        self.light.scheduler.stop(), self.heavy.scheduler.stop()
+
+    def in_flight(self) -> int:
+        return self.light.scheduler.in_flight() + self.heavy.scheduler.in_flight()
+
+    def estimate(self, request: MotionRequest) -> tuple[Lane, float]:
+        """The lane the request runs in and its estimated seconds of compute there."""
+        fps, steps = self.engine.fps, self.engine.default_steps
+        light = self.light.cost.request_seconds(request, fps, steps)
+        if light <= self.settings.light_seconds:
+            return self.light, light
+        return self.heavy, self.heavy.cost.request_seconds(request, fps, steps)
+
+    def submit(self, request: MotionRequest) -> Ticket:
+        lane, seconds = self.estimate(request)
+        timeout = self.settings.request_timeout
+        if seconds > timeout:
+            raise Refused(422, f"this request needs about {seconds:.0f} s of computation on this server, more than "
+                               f"its request_timeout ({timeout:g} s): ask for fewer persons, steps or seconds")
+        # The backlog, run one after another, bounds the wait: batching only shortens it.
+        backlog, queue_timeout = lane.scheduler.backlog(), self.settings.queue_timeout
+        if backlog + seconds > timeout or backlog > queue_timeout:
+            late = max(backlog + seconds - timeout, backlog - queue_timeout)
+            raise Refused(503, f"the server is busy: the {lane.name} requests ahead of this one need about "
+                               f"{backlog:.0f} s more and this one about {seconds:.0f} s, past this server's "
+                               f"queue_timeout ({queue_timeout:g} s) or request_timeout ({timeout:g} s)",
+                          retry_after=max(1, math.ceil(late)))
+        return lane.scheduler.submit(request, cost=seconds)

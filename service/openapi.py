@@ -1,0 +1,129 @@
+"""The OpenAPI contract: every status a route can answer with its error body, /metrics as Prometheus
+text, and the request schema with the rules the server enforces, this server's limits among them.
+
+API keys appear (security schemes, 401 and 403) only where the server has api_keys set. Pydantic's
+schema of MotionRequest says what one field allows. The rules across fields are added here, as one
+whole request schema per person count (at most max_persons): person_texts has exactly that many
+entries, and each target is one of its whole forms: one of those persons, a frame or a time, a position
+or a contact with another of them. Two rules depend on the duration
+and stay in the descriptions only, since JSON Schema cannot compare two values: a target's frame lies in
+the clip (below duration x fps) and its time at most the duration.
+"""
+from __future__ import annotations
+
+import copy
+
+from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
+
+from service.schemas import ErrorBody
+from service.settings import Settings
+
+RETRY_AFTER = {"Retry-After": {"description": "seconds to wait before retrying", "schema": {"type": "integer"}}}
+ERRORS = {
+    400: "the body is not JSON in UTF-8",
+    401: "an API key is needed (the server has api_keys set)",
+    403: "the API key is not valid",
+    413: "the body is larger than max_body_bytes; the connection is closed",
+    415: "the body is not sent as JSON (Content-Type: application/json)",
+    422: "the request breaks a rule of the contract or this server's limits; `fields` names each field and rule",
+    429: "this server's queue, or this API key's concurrent motions, are full",
+    500: "an internal failure; the message carries the request id that the server's log also has",
+    503: "the model is not loaded yet, or the server is too busy to finish this request within request_timeout",
+    504: "the motion took longer than request_timeout",
+}
+
+
+def error_responses(*codes: int) -> dict:
+    return {code: {"model": ErrorBody, "description": ERRORS[code], **({"headers": RETRY_AFTER}
+                                                                        if code in (429, 503) else {})}
+            for code in codes}
+
+
+ERROR_RESPONSES = error_responses(401, 403, 500, 503)
+MOTION_RESPONSES = {
+    200: {"content": {"model/gltf-binary": {}, "text/plain": {}, "application/zip": {}},
+          "description": "JSON (the schema below), a GLB file, a BVH file or a zip of one BVH per person"},
+    **error_responses(400, 401, 403, 413, 415, 422, 429, 500, 503, 504),
+}
+METRICS_RESPONSE = {
+    200: {"content": {"text/plain": {"schema": {"type": "string"}}},
+          "description": "Prometheus text exposition format"},
+    **error_responses(401, 403, 500),
+}
+
+
+def nullable(schema: dict) -> dict:
+    return {"anyOf": [schema, {"type": "null"}]}
+
+
+def present(option: dict) -> dict:
+    """The non-null alternative of a pydantic `X | None` property."""
+    return next(alternative for alternative in option["anyOf"] if alternative.get("type") != "null")
+
+
+def target_variants(target: dict, joint_ref: dict, persons: int) -> list[dict]:
+    """Every whole form a target can take among `persons` persons: its person, a frame or a time, a
+    position or a contact with another of the persons. Whole schemas, not constraints beside the base
+    one, so that a generator drawing from one alternative draws a valid target."""
+    variants = []
+    for person in range(persons):
+        for moment, other_moment in (("frame", "time"), ("time", "frame")):
+            for place, other_place in (("position", "contact"), ("contact", "position")):
+                variant = {key: copy.deepcopy(value) for key, value in target.items() if key != "allOf"}
+                properties = variant["properties"]
+                properties["person"] = {"type": "integer", "const": person}
+                properties[moment] = present(properties[moment])
+                properties[other_moment] = {"type": "null"}
+                properties[other_place] = {"type": "null"}
+                if place == "contact":
+                    contact = copy.deepcopy(joint_ref)
+                    contact["properties"]["person"] = {"type": "integer", "minimum": 0, "maximum": persons - 1,
+                                                       "not": {"const": person}}
+                    properties["contact"] = contact
+                else:
+                    properties["position"] = present(properties["position"])
+                variant["required"] = ["person", "joint", moment, place]
+                variants.append(variant)
+    return variants
+
+
+def request_variant(request: dict, target: dict, joint_ref: dict, persons: int, given: bool) -> dict:
+    """The whole request schema for one person count (`given`: persons present, else absent and 1)."""
+    variant = copy.deepcopy(request)
+    properties = variant["properties"]
+    if given:
+        properties["persons"] = {**properties["persons"], "const": persons}
+        variant["required"] = [*variant.get("required", []), "persons"]
+    else:
+        properties.pop("persons")
+    texts = present(properties["person_texts"])
+    properties["person_texts"] = nullable({**texts, "minItems": persons, "maxItems": persons})
+    properties["targets"] = {**properties["targets"],
+                             "items": {"anyOf": target_variants(target, joint_ref, persons)}}
+    return variant
+
+
+def openapi_with_limits(app: FastAPI, settings: Settings) -> dict:
+    if app.openapi_schema is not None:
+        return app.openapi_schema
+    schema = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
+    request = copy.deepcopy(schema["components"]["schemas"]["MotionRequest"])
+    request["properties"]["persons"]["maximum"] = settings.max_persons
+    present(request["properties"]["steps"])["maximum"] = settings.max_steps
+    components = schema["components"]["schemas"]
+    target, joint_ref = components["Target"], components["JointRef"]
+    request_variants = [request_variant(request, target, joint_ref, 1, given=False)] + [
+        request_variant(request, target, joint_ref, persons, given=True)
+        for persons in range(1, settings.max_persons + 1)]
+    components["MotionRequest"] = {"title": request["title"], "description": request.get("description", ""),
+                                   "anyOf": request_variants}
+    if not settings.api_keys:  # this server asks for no key: the contract names none
+        schema["components"].pop("securitySchemes", None)
+        for path in schema["paths"].values():
+            for operation in path.values():
+                operation.pop("security", None)
+                for code in ("401", "403"):
+                    operation["responses"].pop(code, None)
+    app.openapi_schema = schema
+    return schema

@@ -1,0 +1,71 @@
+"""uvicorn as `freemotion serve` runs it: bounded connections and a deadline for request headers.
+
+uvicorn times out idle keep-alive connections but not a client that opens a connection and sends its
+headers slowly (or never): every such connection would stay open. HeaderDeadlineProtocol, uvicorn's h11
+protocol with a timer, closes a connection whose request headers are not complete within
+header_timeout seconds of its opening or of the previous response.
+"""
+from __future__ import annotations
+
+import asyncio
+
+import h11
+import uvicorn
+from uvicorn.protocols.http.h11_impl import H11Protocol
+
+from service.settings import Settings
+
+# h11's own bound on a request line and headers not yet complete (its default is 16 KiB).
+MAX_HEADER_BYTES = 16 * 1024
+
+
+class HeaderDeadlineProtocol(H11Protocol):
+    header_timeout = 10.0  # set per server by `protocol_with_header_deadline`
+
+    def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
+        super().connection_made(transport)
+        self.header_timer: asyncio.TimerHandle | None = None
+        self.arm_header_timer()
+
+    def arm_header_timer(self) -> None:
+        if self.header_timer is None:
+            self.header_timer = self.loop.call_later(self.header_timeout, self.headers_too_slow)
+
+    def cancel_header_timer(self) -> None:
+        if self.header_timer is not None:
+            self.header_timer.cancel()
+            self.header_timer = None
+
+    def data_received(self, data: bytes) -> None:
+        super().data_received(data)
+        if self.conn.their_state is not h11.IDLE:  # the request line and headers are in
+            self.cancel_header_timer()
+
+    def on_response_complete(self) -> None:
+        super().on_response_complete()
+        if self.conn.their_state is h11.IDLE and not self.transport.is_closing():  # waiting for the next request
+            self.arm_header_timer()
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self.cancel_header_timer()
+        super().connection_lost(exc)
+
+    def headers_too_slow(self) -> None:
+        self.header_timer = None
+        if self.conn.their_state is h11.IDLE and not self.transport.is_closing():
+            self.transport.close()
+
+
+def protocol_with_header_deadline(seconds: float) -> type[HeaderDeadlineProtocol]:
+    return type("HeaderDeadlineProtocol", (HeaderDeadlineProtocol,), {"header_timeout": seconds})
+
+
+def uvicorn_config(app, settings: Settings, host: str | None = None, port: int | None = None,
+                   **options) -> uvicorn.Config:
+    """The server's connection limits from the settings: header deadline, keep-alive, how many
+    connections and requests at once (past it 503), and the drain time after SIGTERM."""
+    return uvicorn.Config(app, host=host or settings.host, port=port or settings.port,
+                          http=protocol_with_header_deadline(settings.header_timeout),
+                          timeout_keep_alive=settings.keep_alive, limit_concurrency=settings.max_connections,
+                          timeout_graceful_shutdown=settings.drain_timeout,
+                          h11_max_incomplete_event_size=MAX_HEADER_BYTES, **options)

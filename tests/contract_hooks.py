@@ -1,0 +1,36 @@
+"""schemathesis hooks for tests/test_contract.py (loaded through SCHEMATHESIS_HOOKS).
+
+Two rules of POST /v1/motions compare a target with the duration, which JSON Schema cannot say: a
+target's frame lies below duration x fps and its time at most the duration. The contract states them
+in words; here a generated body that the schema allows is brought inside them, so that schemathesis
+tests what the schema promises (and a schema-valid body it sends is one the server must accept).
+Values the schema itself forbids are left as they are, so negative cases stay negative.
+"""
+import schemathesis
+
+FPS, DEFAULT_DURATION, MAX_DURATION = 20, 4.0, 10.0
+
+
+@schemathesis.hook
+def before_call(context, case, kwargs):
+    """Every phase's request passes here (a map_body hook misses the coverage phase)."""
+    if case.operation.path == "/v1/motions" and isinstance(case.body, dict):
+        within_the_clip(case.body)
+
+
+def within_the_clip(body: dict) -> dict:
+    duration = body.get("duration", DEFAULT_DURATION)
+    targets = body.get("targets")
+    if not isinstance(duration, (int, float)) or isinstance(duration, bool) or not isinstance(targets, list):
+        return body
+    frames = max(1, round(duration * FPS))
+    for target in targets:
+        if not isinstance(target, dict):
+            continue
+        frame, time = target.get("frame"), target.get("time")
+        whole = isinstance(frame, int) or (isinstance(frame, float) and frame.is_integer())  # 2.0 is 2
+        if whole and not isinstance(frame, bool) and frame >= frames:
+            target["frame"] = int(frame) % frames
+        if isinstance(time, (int, float)) and not isinstance(time, bool) and 0 <= duration < time <= MAX_DURATION:
+            target["time"] = time % duration if duration > 0 else 0.0
+    return body

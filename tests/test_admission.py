@@ -1,0 +1,120 @@
+"""Admission by cost (service/admission.py) on the shipped bundle: estimates that grow with the work,
+refusals before any work, two lanes so light requests finish while heavy ones run, the queue deadline,
+and memory that returns after a large job. The latency figures themselves come from
+`freemotion bench --admission` (docs/benchmarks.md)."""
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import httpx
+import pytest
+
+from service.admission import Admission, CostModel
+from service.bench import Server as ServerProcess
+from service.engine import Engine
+from service.scheduler import QueueTimeout, Scheduler
+from service.schemas import MotionRequest
+from service.settings import DEFAULT_BUNDLE, Settings
+
+from test_scheduler import Server
+
+LIGHT = {"text": "a person waves", "duration": 2.0, "steps": 10}
+HEAVY = {"text": "people walk around", "persons": 4, "duration": 5.0, "steps": 40}
+TOO_LARGE = {"text": "people walk around", "persons": 8, "duration": 10.0, "steps": 200}
+RESIDENT_LIMIT_MB = 1024  # docs/performance.md: the bound at the default limits
+
+
+@pytest.fixture(scope="module")
+def admission():
+    return Admission(Engine(DEFAULT_BUNDLE), Settings(bundle=DEFAULT_BUNDLE))
+
+
+def seconds(admission, **body) -> float:
+    return admission.estimate(MotionRequest(text="a", **body))[1]
+
+
+def test_estimates_grow_with_persons_frames_and_steps(admission):
+    base = seconds(admission)
+    assert 0 < base < seconds(admission, persons=2) < seconds(admission, persons=3)
+    assert base < seconds(admission, duration=8.0) and base < seconds(admission, steps=100)
+    assert seconds(admission, steps=100) == pytest.approx(2 * seconds(admission, steps=50), rel=0.05)
+    for module, points in admission.light.cost.points.items():  # measured, every call takes some time
+        assert len(points) >= 2 and all(t > 0 for _, t in points), module
+
+
+def test_the_cost_model_interpolates_between_and_beyond_its_points():
+    cost = CostModel({"generation": ((10, 1.0), (100, 10.0)), "interaction": ((10, 1.0), (20, 4.0))})
+    assert cost.call_seconds("generation", 0, 5) == pytest.approx(0.5)
+    assert cost.call_seconds("generation", 0, 50) == pytest.approx(5.0)
+    assert cost.call_seconds("interaction", 1, 10) == pytest.approx(4.0)  # 20 tokens: a measured point
+    assert cost.call_seconds("interaction", 3, 10) == pytest.approx(16.0)  # past the last: its power, 2
+
+
+def test_requests_go_to_the_lane_their_cost_calls_for(admission):
+    assert admission.estimate(MotionRequest(**LIGHT))[0] is admission.light
+    lane, estimate = admission.estimate(MotionRequest(**HEAVY))
+    assert lane is admission.heavy and estimate > admission.settings.light_seconds
+
+
+def test_a_request_too_large_for_the_server_is_refused_at_once():
+    with Server() as server, httpx.Client(base_url=server.url, timeout=60) as client:
+        started = time.monotonic()
+        response = client.post("/v1/motions", json=TOO_LARGE)
+        assert response.status_code == 422 and time.monotonic() - started < 2
+        error = response.json()["error"]
+        assert "request_timeout" in error["message"] and error["fields"][0]["type"] == "too_costly"
+        assert server.admission.in_flight() == 0  # nothing was queued
+
+
+def test_light_requests_finish_while_heavy_ones_run():
+    with Server() as server, httpx.Client(base_url=server.url, timeout=300) as client:
+        with ThreadPoolExecutor(3) as pool:
+            heavy = [pool.submit(client.post, "/v1/motions", json={**HEAVY, "seed": s}) for s in range(3)]
+            deadline = time.monotonic() + 30
+            while server.admission.heavy.scheduler.in_flight() < 3:
+                assert time.monotonic() < deadline, "the heavy requests never arrived"
+                time.sleep(0.02)
+            for seed in range(3):
+                light = client.post("/v1/motions", json={**LIGHT, "seed": seed})
+                assert light.status_code == 200 and len(light.json()["persons"]) == 1
+            assert server.admission.heavy.scheduler.in_flight() > 0  # the light ones overtook them
+            assert [f.result().status_code for f in heavy] == [200, 200, 200]
+
+
+def test_a_backlog_past_the_deadline_is_refused_with_retry_after():
+    with Server(queue_timeout=1.0) as server, httpx.Client(base_url=server.url, timeout=300) as client:
+        estimate = server.admission.estimate(MotionRequest(**HEAVY))[1]
+        assert estimate > 1.0  # so the second one would wait past queue_timeout
+        first = threading.Thread(target=client.post, args=("/v1/motions",), kwargs={"json": HEAVY})
+        first.start()
+        while server.admission.heavy.scheduler.in_flight() == 0:
+            time.sleep(0.02)
+        response = client.post("/v1/motions", json={**HEAVY, "seed": 2})
+        assert response.status_code == 503 and int(response.headers["retry-after"]) >= 1
+        assert "busy" in response.json()["error"]["message"]
+        first.join()
+
+
+def test_a_request_that_waits_past_the_queue_deadline_fails():
+    engine = Engine(DEFAULT_BUNDLE)
+    scheduler = Scheduler(engine, max_batch=1, queue_timeout=0.2)
+    busy = scheduler.submit(MotionRequest(text="a", duration=4.0, steps=100))
+    waiting = scheduler.submit(MotionRequest(text="a", duration=1.0, steps=2))
+    scheduler.start()
+    try:
+        with pytest.raises(QueueTimeout, match="queue_timeout"):
+            waiting.future.result(timeout=60)
+        assert busy.future.result(timeout=60).frames == 80  # the one in its slot finishes
+    finally:
+        scheduler.stop()
+
+
+def test_resident_memory_returns_after_a_large_job():
+    with ServerProcess(DEFAULT_BUNDLE) as server, httpx.Client(base_url=server.url, timeout=300) as client:
+        assert client.post("/v1/motions", json={**LIGHT, "seed": 0}).status_code == 200
+        warm = server.rss_mb()
+        large = client.post("/v1/motions", json={**TOO_LARGE, "steps": 4, "seed": 1})
+        assert large.status_code == 200 and len(large.json()["persons"]) == 8
+        time.sleep(1.0)
+        after = server.rss_mb()
+    assert after < RESIDENT_LIMIT_MB and after < warm + 100, (warm, after)

@@ -1,0 +1,33 @@
+"""The OpenAPI contract, fuzzed: schemathesis (its command line, every check, positive and negative
+cases) against a real server on loopback, open and with API keys, which must pass with no failure.
+Small limits keep each generated request cheap on the shipped bundle. The phases are the bounded ones
+(examples and fuzzing, MAX_EXAMPLES each): the coverage phase enumerates the request schema's variants
+and ran past ten minutes here."""
+import hashlib
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from test_scheduler import Server
+
+MAX_EXAMPLES = 40  # per operation and phase: bounded, under a minute a run on 2 cores
+KEY = "contract-test-key"
+
+
+@pytest.mark.parametrize("keys", [False, True], ids=["open", "with-api-keys"])
+def test_schemathesis_finds_no_failure(keys, tmp_path):
+    settings = {"api_keys": [hashlib.sha256(KEY.encode()).hexdigest()], "metrics_need_key": True} if keys else {}
+    with Server(max_persons=3, max_steps=3, max_batch=4, **settings) as server:
+        env = {**os.environ, "SCHEMATHESIS_HOOKS": "contract_hooks",
+               "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")])}
+        done = subprocess.run(
+            [Path(sys.executable).with_name("schemathesis"), "run", f"{server.url}/openapi.json",
+             "--checks", "all", "--max-examples", str(MAX_EXAMPLES), "--workers", "1", "--request-timeout", "60",
+             "--phases", "examples,fuzzing", "--generation-deterministic",
+             *(["--header", f"Authorization: Bearer {KEY}"] if keys else [])],
+            env=env, cwd=tmp_path, capture_output=True, text=True, timeout=900)  # its reports go to cwd
+    report = done.stdout[-6000:] + done.stderr[-2000:]
+    assert done.returncode == 0 and "No issues found" in done.stdout, report
