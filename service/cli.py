@@ -369,6 +369,39 @@ def _run_guidance_report(args) -> int:
     return 0
 
 
+# ---------------------------------------------------------------- motion-check
+def _add_motion_check(subparsers) -> None:
+    p = subparsers.add_parser("motion-check", help="does a bundle's motion do what the text says? speeds, heights, "
+                                                   "probes, in about a minute",
+                              description="Generate walk, run, jump, squat and wave prompts through the service's "
+                                          "engine and compare net speed, pelvis rise and drop and wrist height with "
+                                          "the corpus; then the semantic probes (service/motion_check.py).")
+    p.add_argument("--bundle", help="model bundle directory (default FREEMOTION_BUNDLE or the committed bundle/)")
+    p.add_argument("--seeds", type=int, default=3, help="seeds per prompt (default 3)")
+    p.add_argument("--guidance", default="", help="comma-separated guidance scales to compare (default: the model's)")
+    p.add_argument("--steps", type=int, help="sampler steps (default: the model's)")
+    p.add_argument("--no-probes", action="store_true", help="skip the semantic probes")
+    p.set_defaults(run=_run_motion_check)
+
+
+def _run_motion_check(args) -> int:
+    from export.bundle import BundleError
+    from service.motion_check import motion_check
+    from service.settings import Settings
+
+    settings = Settings()
+    try:
+        scales = tuple(float(s) for s in args.guidance.split(",") if s.strip()) or (None,)
+    except ValueError:
+        raise SystemExit(f"freemotion motion-check: --guidance takes numbers separated by commas, not {args.guidance!r}")
+    try:
+        motion_check(args.bundle or settings.bundle, seeds=args.seeds, guidance_scales=scales, steps=args.steps,
+                     probes=not args.no_probes, threads=settings.threads)
+    except BundleError as error:
+        raise SystemExit(f"freemotion motion-check: {error}")
+    return 0
+
+
 # ---------------------------------------------------------------- bench
 def _add_bench(subparsers) -> None:
     p = subparsers.add_parser("bench", help="benchmark the real server: latency, load with batching on/off, "
@@ -417,7 +450,7 @@ def _run_bench(args) -> int:
 
 # ---------------------------------------------------------------- entry point
 SUBCOMMANDS = (_add_corpus, _add_preview, _add_train, _add_evaluator, _add_eval, _add_export, _add_serve,
-               _add_hash_key, _add_generate, _add_guidance_report, _add_bench)
+               _add_hash_key, _add_generate, _add_guidance_report, _add_motion_check, _add_bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

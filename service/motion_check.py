@@ -1,0 +1,135 @@
+"""`freemotion motion-check`: does a bundle's motion do what the text says, at human speed? A proxy that
+answers in about a minute on 2 cores, through the service's own engine (what is measured is what is
+served).
+
+For each kind of motion (walk, run, jump, squat, wave) it generates, from prompts worded unlike the
+corpus templates, over seeds and one or more guidance scales, and measures one quantity per clip:
+  walk, run   net speed: the pelvis's horizontal displacement from the first to the last frame over
+              the clip's duration (m/s); goal: the median within 20 % of the corpus's median
+  jump        pelvis rise: highest pelvis height above the clip's median pelvis height (m); goal >= 0.12
+  squat       pelvis drop: the clip's 90th-percentile pelvis height minus its lowest (m); goal >= 0.25
+  wave        frames with a wrist above the head (fraction); goal: above the head on some frame
+The same quantities are measured on fresh corpus clips of the kind (the procedural generator the model
+trains on), for reference. With `probes`, the project's semantic probes (model/probes.py) too.
+"""
+from __future__ import annotations
+
+import statistics
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from model.probes import format_probe_table, run_probes
+from model.skeleton import JOINT_INDEX
+from service.engine import Engine
+from service.schemas import MotionRequest
+
+DURATION = 4.0  # seconds, every clip
+PROBE_DURATION = 6.0  # the evaluation's probe length
+CORPUS_CLIPS = 12  # per kind
+PELVIS, HEAD = JOINT_INDEX["pelvis"], JOINT_INDEX["head"]
+WRISTS = (JOINT_INDEX["left_wrist"], JOINT_INDEX["right_wrist"])
+
+
+def net_speed(joints: np.ndarray, fps: int) -> float:
+    travel = joints[-1, PELVIS, [0, 2]] - joints[0, PELVIS, [0, 2]]
+    return float(np.linalg.norm(travel) * fps / (len(joints) - 1))
+
+
+def pelvis_rise(joints: np.ndarray, fps: int) -> float:
+    height = joints[:, PELVIS, 1]
+    return float(height.max() - np.median(height))
+
+
+def pelvis_drop(joints: np.ndarray, fps: int) -> float:
+    height = joints[:, PELVIS, 1]
+    return float(np.percentile(height, 90) - height.min())
+
+
+def wrist_over_head(joints: np.ndarray, fps: int) -> float:
+    return float((joints[:, WRISTS, 1].max(axis=1) > joints[:, HEAD, 1]).mean())
+
+
+@dataclass(frozen=True)
+class Kind:
+    name: str
+    corpus_kind: str
+    prompts: tuple[str, ...]
+    quantity: str
+    measure: Callable[[np.ndarray, int], float]
+    goal: Callable[[float, float], bool]  # (served median, corpus median) -> met
+    goal_text: str
+
+
+def within(fraction: float):
+    return lambda served, corpus: abs(served - corpus) <= fraction * corpus
+
+
+KINDS = (
+    Kind("walk", "walk", ("a person walks forward", "someone strolls straight ahead at an easy pace",
+                          "a man heads forward on foot"),
+         "net speed (m/s)", net_speed, within(0.2), "within 20 % of the corpus median"),
+    Kind("run", "run", ("a person runs forward", "a woman sprints ahead as fast as she can",
+                        "somebody dashes forward"),
+         "net speed (m/s)", net_speed, within(0.2), "within 20 % of the corpus median"),
+    Kind("jump", "jump", ("a person jumps", "the kid hops up in the air", "someone leaps up on the spot"),
+         "pelvis rise (m)", pelvis_rise, lambda served, corpus: served >= 0.12, ">= 0.12 m"),
+    Kind("squat", "squat", ("a person squats down", "someone bends their knees and lowers into a squat",
+                            "the man crouches down low"),
+         "pelvis drop (m)", pelvis_drop, lambda served, corpus: served >= 0.25, ">= 0.25 m"),
+    Kind("wave", "wave", ("a person waves with the right hand", "someone waves hello over their head",
+                          "a girl greets a friend with a wave"),
+         "wrist above head (frames)", wrist_over_head, lambda served, corpus: served > 0, "above the head"),
+)
+
+
+def corpus_values(kind: Kind, fps: int, clips: int = CORPUS_CLIPS) -> list[float]:
+    from model.preview import scene_from_generator  # the corpus generator: numpy only
+
+    return [kind.measure(scene_from_generator(kind.corpus_kind, seed, fps).joints[0], fps) for seed in range(clips)]
+
+
+def generate(engine: Engine, text: str, persons: int, seed: int, duration: float,
+             guidance: float | None, steps: int | None) -> list[np.ndarray]:
+    request = MotionRequest(text=text, persons=persons, duration=duration, seed=seed, guidance=guidance, steps=steps)
+    return engine.generate(request).joints
+
+
+def motion_check(bundle, seeds: int = 3, guidance_scales: tuple[float | None, ...] = (None,),
+                 steps: int | None = None, probes: bool = True, threads: int = 2, print_fn=print) -> dict:
+    """The kinds' table (and the probes' pass rates) for `bundle`; returns the rows and prints them."""
+    engine = Engine(bundle, threads=threads)
+    rows = []
+    for kind in KINDS:
+        reference = statistics.median(corpus_values(kind, engine.fps))
+        for scale in guidance_scales:
+            values = [kind.measure(generate(engine, prompt, 1, seed, DURATION, scale, steps)[0], engine.fps)
+                      for prompt in kind.prompts for seed in range(seeds)]
+            served = statistics.median(values)
+            rows.append({"kind": kind.name, "quantity": kind.quantity, "guidance": scale or engine.default_guidance,
+                         "served_median": served, "served_min": min(values), "served_max": max(values),
+                         "corpus_median": reference, "goal": kind.goal_text, "met": kind.goal(served, reference)})
+    result = {"bundle": str(bundle), "seeds": seeds, "rows": rows}
+    if probes:
+        result["probes"] = run_probes(lambda prompt, persons, seed: generate(
+            engine, prompt, persons, seed, PROBE_DURATION, None, steps), range(seeds))
+    print_fn(format_motion_check(result))
+    return result
+
+
+def format_motion_check(result: dict) -> str:
+    lines = [f"motion check of {result['bundle']}: {result['seeds']} seeds x 3 prompts per kind, {DURATION:g} s clips",
+             "| kind | quantity | guidance | served median (min-max) | corpus median | goal | met |",
+             "|---|---|---|---|---|---|---|"]
+    for r in result["rows"]:
+        lines.append(f"| {r['kind']} | {r['quantity']} | {r['guidance']:g} | {r['served_median']:.2f} "
+                     f"({r['served_min']:.2f}-{r['served_max']:.2f}) | {r['corpus_median']:.2f} | {r['goal']} | "
+                     f"{'yes' if r['met'] else 'no'} |")
+    if "probes" in result:
+        lines += ["", format_probe_table(result["probes"])]
+        for persons, label in ((1, "single-person"), (2, "multi-person")):
+            group = [r for r in result["probes"] if (r["persons"] == 1) == (persons == 1)]
+            rate = sum(r["passes"] for r in group) / max(1, sum(r["trials"] for r in group))
+            lines.append(f"{label} probes: {rate:.1%} pass (goal >= 80 %)")
+    return "\n".join(lines)

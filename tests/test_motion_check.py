@@ -1,0 +1,41 @@
+"""`freemotion motion-check` on the shipped bundle at a tiny size: every kind is measured on served and
+corpus motion, the quantities mean what they say, and the table carries them."""
+import numpy as np
+import pytest
+
+from model.preview import scene_from_generator
+from service.cli import main
+from service.motion_check import KINDS, net_speed, pelvis_drop, pelvis_rise, wrist_over_head
+from service.settings import DEFAULT_BUNDLE
+
+
+def test_the_quantities_tell_the_corpus_kinds_apart():
+    walk, run, jump, squat, wave, stand = (scene_from_generator(kind, 0, 20).joints[0]
+                                           for kind in ("walk", "run", "jump", "squat", "wave", "stand"))
+    assert 0.7 < net_speed(walk, 20) < 2.0 < net_speed(run, 20)
+    assert net_speed(stand, 20) < 0.2 and pelvis_rise(stand, 20) < 0.05 and pelvis_drop(stand, 20) < 0.05
+    assert pelvis_rise(jump, 20) > 0.12 and pelvis_drop(squat, 20) > 0.25
+    assert wrist_over_head(wave, 20) > 0 and wrist_over_head(stand, 20) == 0
+
+
+def test_a_still_figure_measures_zero():
+    joints = np.zeros((40, 22, 3))
+    joints[:, 15, 1] = 1.6  # the head above the wrists
+    assert net_speed(joints, 20) == pelvis_rise(joints, 20) == pelvis_drop(joints, 20) == wrist_over_head(joints, 20) == 0
+
+
+def test_the_command_prints_every_kind_and_the_probes(capsys):
+    assert main(["motion-check", "--bundle", str(DEFAULT_BUNDLE), "--seeds", "1", "--steps", "4",
+                 "--guidance", "1,3.5"]) == 0
+    printed = capsys.readouterr().out
+    for kind in KINDS:
+        rows = [line for line in printed.splitlines() if line.startswith(f"| {kind.name} |")]
+        assert len(rows) == 2, kind.name  # one per guidance scale
+        served, corpus = rows[0].split(" | ")[3:5]
+        assert float(served.split()[0]) >= 0 and float(corpus) > 0
+    assert "single-person probes:" in printed and "multi-person probes:" in printed
+
+
+def test_bad_guidance_is_refused():
+    with pytest.raises(SystemExit, match="--guidance"):
+        main(["motion-check", "--guidance", "high"])
