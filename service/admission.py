@@ -49,9 +49,10 @@ class CostModel:
     points: dict[str, tuple[tuple[int, float], ...]]
 
     @classmethod
-    def calibrate(cls, engine: Engine, denoisers: Denoisers, repeats: int = 2) -> CostModel:
+    def calibrate(cls, engine: Engine, denoisers: Denoisers, repeats: int = 3) -> CostModel:
         """Time a few calls of each module on these sessions: the shortest and the longest clip, and
-        for the interaction module one and three conditioning persons at the longest."""
+        for the interaction module one and three conditioning persons at the longest. Each the fastest
+        of `repeats` after a warm-up: slower runs are the machine's noise, not the call's cost."""
         longest, shortest = engine.max_frames, min(engine.max_frames, 2 * engine.fps)
         sizes = {GENERATION_MODULE: [(0, shortest), (0, longest)],
                  INTERACTION_MODULE: [(1, shortest), (1, longest), (3, longest)]}
@@ -69,7 +70,7 @@ class CostModel:
                     start = time.perf_counter()
                     denoisers.run([call])
                     seconds.append(time.perf_counter() - start)
-                measured.append((tokens(module, others, frames), float(np.median(seconds))))
+                measured.append((tokens(module, others, frames), min(seconds)))
             points[module] = tuple(sorted(measured))
         return cls(points)
 
