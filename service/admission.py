@@ -42,9 +42,9 @@ def tokens(module: str, others: int, frames: int) -> int:
 
 @dataclass(frozen=True)
 class CostModel:
-    """Per module, measured (tokens, seconds) of one 2-row call, ascending; between points the time is
-    interpolated log-log (a power law), past the last it grows with the last segment's power (at least
-    linearly), below the first proportionally."""
+    """Per module, measured (tokens, seconds) of one 2-row call, ascending by tokens; between points the
+    time is interpolated log-log (a power law), past the last it grows with the last segment's power (at
+    least linearly), below the first (or with a single point) proportionally."""
 
     points: dict[str, tuple[tuple[int, float], ...]]
 
@@ -71,13 +71,16 @@ class CostModel:
                     denoisers.run([call])
                     seconds.append(time.perf_counter() - start)
                 measured.append((tokens(module, others, frames), min(seconds)))
-            points[module] = tuple(sorted(measured))
+            by_size = {}  # a model whose shortest clip is its longest measures one size twice
+            for n, seconds_taken in measured:
+                by_size[n] = max(seconds_taken, by_size.get(n, 0.0))
+            points[module] = tuple(sorted(by_size.items()))
         return cls(points)
 
     def call_seconds(self, module: str, others: int, frames: int) -> float:
         n, points = tokens(module, others, frames), self.points[module]
         (n0, t0) = points[0]
-        if n <= n0:
+        if n <= n0 or len(points) == 1:
             return t0 * n / n0
         for (na, ta), (nb, tb) in zip(points, points[1:]):
             if n <= nb:

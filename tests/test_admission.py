@@ -37,7 +37,9 @@ def test_estimates_grow_with_persons_frames_and_steps(admission):
     base = seconds(admission)
     assert 0 < base < seconds(admission, persons=2) < seconds(admission, persons=3)
     assert base < seconds(admission, duration=8.0) and base < seconds(admission, steps=100)
-    assert seconds(admission, steps=100) == pytest.approx(2 * seconds(admission, steps=50), rel=0.05)
+    per_50_steps = seconds(admission, steps=100) - seconds(admission, steps=50)
+    assert per_50_steps > 0 and seconds(admission, steps=150) - seconds(admission, steps=100) == pytest.approx(
+        per_50_steps)  # linear in the steps
     for module, points in admission.light.cost.points.items():  # measured, every call takes some time
         assert len(points) >= 2 and all(t > 0 for _, t in points), module
 
@@ -48,6 +50,9 @@ def test_the_cost_model_interpolates_between_and_beyond_its_points():
     assert cost.call_seconds("generation", 0, 50) == pytest.approx(5.0)
     assert cost.call_seconds("interaction", 1, 10) == pytest.approx(4.0)  # 20 tokens: a measured point
     assert cost.call_seconds("interaction", 3, 10) == pytest.approx(16.0)  # past the last: its power, 2
+    single = CostModel({"generation": ((40, 2.0),), "interaction": ((80, 4.0),)})  # a 2-second model
+    assert single.call_seconds("generation", 0, 20) == pytest.approx(1.0)
+    assert single.call_seconds("interaction", 1, 80) == pytest.approx(8.0)
 
 
 def test_requests_go_to_the_lane_their_cost_calls_for(admission):
