@@ -77,6 +77,8 @@ class TrainConfig:
     lr: float = 1e-4
     weight_decay: float = 2e-5
     warmup_steps: int = 200        # at most a tenth of `steps`
+    ema_decay: float = 0.0         # > 0: keep an exponential moving average of the weights; it is what the
+                                   # checkpoint's "model" holds (validated, exported, continued by the next stage)
     grad_clip: float = 0.5
     text_dropout: float = 0.1
     scene_as_person_text: float = 0.3
@@ -472,13 +474,20 @@ def train_stage(stage: str, data: TrainingData, run_dir: Path, model_config: Mod
     model = build_model(stage, run_dir, model_config)
     parameters = trainable_parameters(model)
     optimizer = torch.optim.AdamW(parameters, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    averaged = (torch.optim.swa_utils.AveragedModel(
+        model, multi_avg_fn=torch.optim.swa_utils.get_ema_multi_avg_fn(cfg.ema_decay), use_buffers=True)
+        if cfg.ema_decay > 0 else None)
+    served = averaged.module if averaged is not None else model  # what validation and the checkpoint's model see
     rng = np.random.default_rng([cfg.seed, STAGES.index(stage)])
     step, elapsed, val = 0, 0.0, {}
     if path.exists():
         if not resume:
             raise FileExistsError(f"{path} exists: resume to continue it (--resume), or use a new run directory")
         checkpoint = load_checkpoint(path)
-        model.load_state_dict(checkpoint["model"])
+        model.load_state_dict(checkpoint.get("trained_model", checkpoint["model"]))
+        if averaged is not None:
+            averaged.module.load_state_dict(checkpoint["model"])
+            averaged.n_averaged.fill_(checkpoint.get("ema_updates", step))
         optimizer.load_state_dict(checkpoint["optimizer"])
         rng.bit_generator.state = checkpoint["rng"]["numpy"]
         torch.set_rng_state(checkpoint["rng"]["torch"])
@@ -499,8 +508,10 @@ def train_stage(stage: str, data: TrainingData, run_dir: Path, model_config: Mod
                    for _ in range(cfg.val_batches if val_drawer.available() else 0)]
 
     def save():
+        averages = {} if averaged is None else {"trained_model": model.state_dict(),
+                                                 "ema_updates": int(averaged.n_averaged)}
         torch.save({"stage": stage, "step": step, "elapsed": elapsed, "finished": cfg.finished(step, elapsed),
-                    "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+                    "model": served.state_dict(), **averages, "optimizer": optimizer.state_dict(),
                     "rng": {"numpy": rng.bit_generator.state, "torch": torch.get_rng_state()},
                     "model_config": asdict(model_config), "train_config": asdict(cfg),
                     "mean": mean_t, "std": std_t, "val_loss": val}, path)
@@ -508,7 +519,7 @@ def train_stage(stage: str, data: TrainingData, run_dir: Path, model_config: Mod
     def validate():
         nonlocal val
         if val_batches:
-            val = validation_loss(model, val_batches, mean_t, std_t, stage, weights)
+            val = validation_loss(served, val_batches, mean_t, std_t, stage, weights)
             log.write("val", stage=stage, step=step, elapsed=round(elapsed, 2), **val)
             shown["val"] = f"{val['loss']:.3f}"
             bar.set_postfix(shown)
@@ -531,6 +542,8 @@ def train_stage(stage: str, data: TrainingData, run_dir: Path, model_config: Mod
             total.backward()
             torch.nn.utils.clip_grad_norm_(parameters, cfg.grad_clip)
             optimizer.step()
+            if averaged is not None:
+                averaged.update_parameters(model)
             step, elapsed = step + 1, clock() - started
             recent.append({"loss": total.item(), **{k: v.item() for k, v in terms.items()}})
             bar.update()
@@ -549,7 +562,7 @@ def train_stage(stage: str, data: TrainingData, run_dir: Path, model_config: Mod
         print(f"stage {stage}: interrupted, saved {path} at step {step}")
         raise
     bar.close()
-    figures = sample_validation(model, stage, data, cfg)
+    figures = sample_validation(served, stage, data, cfg)
     if figures:
         log.write("sample", stage=stage, step=step, elapsed=round(elapsed, 2), **figures)
     return val

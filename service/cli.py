@@ -92,6 +92,10 @@ def _add_train(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of initialisation and data order (default 0)")
     p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     p.add_argument("--val-every", type=int, default=250, help="validation and checkpoint interval (default 250)")
+    p.add_argument("--lr", type=float, default=1e-4, help="peak learning rate (default 1e-4)")
+    p.add_argument("--ema-decay", type=float, default=0.0,
+                   help="decay of an exponential moving average of the weights, which the checkpoints then serve "
+                        "(default 0: none)")
     p.add_argument("--resume", action="store_true", help="continue from the checkpoints in --out")
     p.set_defaults(run=_run_train)
 
@@ -107,7 +111,8 @@ def _run_train(args) -> int:
     from model.train import MODEL_CONFIGS, STAGES, TrainConfig, train
 
     cfg = TrainConfig(steps=args.steps, minutes=args.minutes, batch=args.batch, crop_frames=args.crop,
-                      seed=args.seed, threads=args.threads, val_every=args.val_every)
+                      seed=args.seed, threads=args.threads, val_every=args.val_every, lr=args.lr,
+                      ema_decay=args.ema_decay)
     stages = STAGES if args.stage == "all" else (args.stage,)
     try:
         results = train(args.corpus, args.out, stages, MODEL_CONFIGS[args.config](), cfg, resume=args.resume)

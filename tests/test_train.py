@@ -217,6 +217,26 @@ def test_resume_after_a_time_budget_continues_exactly(corpus, tmp_path):
             torch.testing.assert_close(a["model"][key], b["model"][key])
 
 
+def test_ema_weights_are_served_and_resume_exactly(corpus, tmp_path):
+    """With ema_decay the checkpoint's model is the moving average (what validation, the next stage and
+    the export read), the optimiser's weights ride along, and a resumed run ends where a whole one does."""
+    cfg = replace(FAST, steps=8, val_every=4, log_every=4, ema_decay=0.5)
+    whole, split = tmp_path / "whole", tmp_path / "split"
+    train(corpus, whole, stages=("1",), model_config=TINY, cfg=cfg, progress=False)
+    checkpoint = load_checkpoint(whole / CHECKPOINTS["1"])
+    assert checkpoint["ema_updates"] == 8
+    differs = [not torch.equal(checkpoint["model"][k], checkpoint["trained_model"][k]) for k in checkpoint["model"]
+               if checkpoint["model"][k].is_floating_point()]
+    assert any(differs)  # an average of the trajectory, not its last point
+    train(corpus, split, stages=("1",), model_config=TINY, cfg=replace(cfg, minutes=0.1),
+          clock=itertools.count().__next__, progress=False)  # stopped after step 6
+    train(corpus, split, stages=("1",), model_config=TINY, cfg=cfg, resume=True, progress=False)
+    resumed = load_checkpoint(split / CHECKPOINTS["1"])
+    for key in checkpoint["model"]:
+        torch.testing.assert_close(resumed["model"][key], checkpoint["model"][key])
+        torch.testing.assert_close(resumed["trained_model"][key], checkpoint["trained_model"][key])
+
+
 def test_cli_train_runs_a_stage_and_refuses_an_open_ended_run(corpus, tmp_path):
     from service.cli import main
 
