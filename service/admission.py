@@ -25,7 +25,7 @@ import numpy as np
 from prometheus_client import CollectorRegistry
 
 from service.engine import GENERATION_MODULE, INTERACTION_MODULE, Denoisers, Engine
-from service.scheduler import Scheduler, SchedulerMetrics, Ticket
+from service.scheduler import Busy, Scheduler, SchedulerMetrics, Ticket
 from service.schemas import MotionRequest, clip_frames
 from service.settings import Settings
 
@@ -100,12 +100,8 @@ class CostModel:
         return NUMPY_MARGIN * steps * per_step + PER_PERSON_SECONDS * persons
 
 
-class Refused(Exception):
-    """A request admission turns away: `status` 422 (too large for this server) or 503 (busy)."""
-
-    def __init__(self, status: int, message: str, retry_after: int | None = None):
-        super().__init__(message)
-        self.status, self.retry_after = status, retry_after
+class TooCostly(Exception):
+    """A request that alone needs longer than request_timeout on this server (422)."""
 
 
 class Lane:
@@ -149,14 +145,14 @@ class Admission:
         lane, seconds = self.estimate(request)
         timeout = self.settings.request_timeout
         if seconds > timeout:
-            raise Refused(422, f"this request needs about {seconds:.0f} s of computation on this server, more than "
-                               f"its request_timeout ({timeout:g} s): ask for fewer persons, steps or seconds")
+            raise TooCostly(f"this request needs about {seconds:.0f} s of computation on this server, more than "
+                            f"its request_timeout ({timeout:g} s): ask for fewer persons, steps or seconds")
         # The backlog, run one after another, bounds the wait: batching only shortens it.
         backlog, queue_timeout = lane.scheduler.backlog(), self.settings.queue_timeout
         if backlog + seconds > timeout or backlog > queue_timeout:
             late = max(backlog + seconds - timeout, backlog - queue_timeout)
-            raise Refused(503, f"the server is busy: the {lane.name} requests ahead of this one need about "
-                               f"{backlog:.0f} s more and this one about {seconds:.0f} s, past this server's "
-                               f"queue_timeout ({queue_timeout:g} s) or request_timeout ({timeout:g} s)",
-                          retry_after=max(1, math.ceil(late)))
+            raise Busy(f"the server is busy: the {lane.name} requests ahead of this one need about "
+                       f"{backlog:.0f} s more and this one about {seconds:.0f} s, past this server's "
+                       f"queue_timeout ({queue_timeout:g} s) or request_timeout ({timeout:g} s)",
+                       retry_after=max(1, math.ceil(late)))
         return lane.scheduler.submit(request, cost=seconds)

@@ -24,10 +24,10 @@ from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException
 
-from service.admission import Refused
+from service.admission import TooCostly
 from service.engine import MEDIA_TYPES, Engine, Motion, encode
 from service.openapi import ERROR_RESPONSES, METRICS_RESPONSE, MOTION_RESPONSES
-from service.scheduler import QueueFull, QueueTimeout
+from service.scheduler import Busy
 from service.schemas import (
     DEFAULT_DURATION, FORMATS, MAX_GUIDANCE, MAX_TARGETS, MAX_TEXT_CHARS, MIN_DURATION, SCENE_HALF_WIDTH, SCENE_HEIGHT,
     MotionRequest, MotionResponse,
@@ -126,13 +126,11 @@ async def scheduled_motion(request: Request, body: MotionRequest) -> Motion:
     timeout = request.app.state.settings.request_timeout
     try:
         ticket = request.app.state.admission.submit(body)
-    except Refused as refused:
-        if refused.status == 422:
-            raise RequestValidationError([{"type": "too_costly", "loc": ("body",), "msg": str(refused),
-                                           "input": None}]) from None
-        raise HTTPException(refused.status, str(refused), headers={"Retry-After": str(refused.retry_after)}) from None
-    except QueueFull as full:
-        raise HTTPException(429, str(full), headers={"Retry-After": str(full.retry_after)}) from None
+    except TooCostly as refused:
+        raise RequestValidationError([{"type": "too_costly", "loc": ("body",), "msg": str(refused),
+                                       "input": None}]) from None
+    except Busy as busy:
+        raise busy_error(busy) from None
     waiter = asyncio.wrap_future(ticket.future)
     deadline = asyncio.get_running_loop().time() + timeout
     try:
@@ -149,8 +147,12 @@ async def scheduled_motion(request: Request, body: MotionRequest) -> Motion:
             ticket.cancel()
     try:
         return waiter.result()
-    except QueueTimeout as waited:
-        raise HTTPException(503, str(waited), headers={"Retry-After": str(waited.retry_after)}) from None
+    except Busy as busy:  # waited past queue_timeout
+        raise busy_error(busy) from None
+
+
+def busy_error(busy: Busy) -> HTTPException:
+    return HTTPException(busy.status, str(busy), headers={"Retry-After": str(busy.retry_after)})
 
 
 def without_paths(value):

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import functools
 import logging
 import math
 import threading
@@ -37,27 +38,42 @@ TICK_BUCKETS = (0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0)
 WAIT_BUCKETS = (0.001, 0.01, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0)
 
 
-def release_free_memory() -> None:
-    """Hand the heap's free pages back to the system (glibc's malloc_trim; elsewhere nothing): freed
-    buffers of a large job otherwise stay in the process."""
+@functools.cache
+def malloc_trim():
+    """glibc's malloc_trim, or None elsewhere; looked up once (find_library runs ldconfig)."""
     name = ctypes.util.find_library("c")
-    if name:
-        libc = ctypes.CDLL(name)
-        if hasattr(libc, "malloc_trim"):
-            libc.malloc_trim(0)
+    return getattr(ctypes.CDLL(name), "malloc_trim", None) if name else None
 
 
-class QueueFull(Exception):
-    def __init__(self, waiting: int, retry_after: int):
-        super().__init__(f"the server is busy: {waiting} requests are already waiting; retry in {retry_after} s")
+def release_free_memory() -> None:
+    """Hand the heap's free pages back to the system (glibc only): freed buffers of a large job
+    otherwise stay in the process."""
+    if (trim := malloc_trim()) is not None:
+        trim(0)
+
+
+class Busy(Exception):
+    """The server cannot take the request now: answered with `status` and Retry-After."""
+
+    status = 503
+
+    def __init__(self, message: str, retry_after: int):
+        super().__init__(message)
         self.retry_after = retry_after
 
 
-class QueueTimeout(Exception):
+class QueueFull(Busy):
+    status = 429
+
+    def __init__(self, waiting: int, retry_after: int):
+        super().__init__(f"the server is busy: {waiting} requests are already waiting; retry in {retry_after} s",
+                         retry_after)
+
+
+class QueueTimeout(Busy):
     def __init__(self, waited: float, retry_after: int):
         super().__init__(f"the server is busy: the request waited {waited:.0f} s for a free slot (this server's "
-                         f"queue_timeout); retry in {retry_after} s")
-        self.retry_after = retry_after
+                         f"queue_timeout); retry in {retry_after} s", retry_after)
 
 
 class SchedulerMetrics:
