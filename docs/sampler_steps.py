@@ -2,7 +2,8 @@
 
 Usage: python docs/sampler_steps.py RUN_DIR BUNDLE_DIR
 Reads RUN_DIR/eval.json (DDIM 50, the seeds of the full evaluation: its spread is the noise level) and
-RUN_DIR/eval_{solver}_{steps}.json (1 seed each, seed 0: compared with the 50-step run's seed-0 value;
+RUN_DIR/eval_{solver}_{steps}.json (`freemotion eval --steps N` of the bundle exported with that solver;
+1 seed each, seed 0: compared with the 50-step run's seed-0 value;
 probe pass rates are over all seeds of each run),
 times a 2-person 4-second request on BUNDLE_DIR with each setting, and prints the markdown table.
 """
@@ -13,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from model.evaluate import FULL
+from model.evaluate import FULL, SERVED
 from service.engine import Engine
 from service.sampler import SOLVERS
 from service.schemas import MotionRequest
@@ -30,11 +31,11 @@ def figures(results: dict) -> dict:
     single, pair = results["single"]["rows"][FULL], results["pair"]["rows"][FULL]
     probes = results["probes"]
     spatial = results["spatial_single"]["rows"]
-    explicit = [rows["explicit"] for rows in spatial.values() if "explicit" in rows]
+    explicit = [rows[SERVED] for rows in spatial.values()]
     return {"single R-prec top1": seed0(single, "r_precision_top1"), "single FID": seed0(single, "fid"),
             "pair R-prec top1": seed0(pair, "r_precision_top1"), "pair FID": seed0(pair, "fid"),
             "probes passed": sum(r["passes"] for r in probes) / sum(r["trials"] for r in probes),
-            "explicit avg err (m)": float(np.mean([seed0(row, "average_error") for row in explicit]))}
+            "target avg err (m)": float(np.mean([seed0(row, "average_error") for row in explicit]))}
 
 
 def spread(results: dict) -> dict:

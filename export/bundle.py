@@ -90,3 +90,15 @@ def verify_bundle(bundle_dir) -> dict:
         if file_sha256(file) != record["sha256"]:
             raise BundleError(f"{file} is corrupt: its sha256 does not match the manifest")
     return manifest
+
+
+def embed_eval(bundle_dir, results: dict) -> dict:
+    """Write `freemotion eval` results of this bundle into its manifest's eval record (the files stay as
+    they are; the content hash is renewed). Refuses results measured on other files or sampler defaults."""
+    manifest = verify_bundle(bundle_dir)
+    measured = results.get("bundle", {})
+    if (measured.get("files"), measured.get("sampler")) != (manifest["files"], manifest["sampler"]):
+        raise BundleError(f"these results were measured on another bundle than {bundle_dir} "
+                          "(other files or sampler defaults)")
+    content = {key: value for key, value in manifest.items() if key not in ("files", "content_sha256")}
+    return write_manifest(bundle_dir, dict(content, eval=results))

@@ -3,7 +3,7 @@ service runs in onnxruntime.
 
 The denoisers are traced with torch.onnx.export (TorchScript exporter, opset 17) with dynamic batch,
 frames and conditioning persons (K = 0 included); the generation module comes from stage1.pt, the
-interaction module from spatial.pt, else stage2.pt (model.evaluate.load_run, as the eval uses them).
+interaction module from spatial.pt, else stage2.pt (model.train.load_run).
 Every export is checked against torch before it is kept: the denoisers on random padded inputs
 (relative error <= 1e-4), the text encoder on a padded batch of user-worded prompts (cosine >= 0.999).
 
@@ -16,11 +16,10 @@ Computation stays float32; 25.6 MB on disk (2.8 MB of it scales), worst cosine 0
 """
 from __future__ import annotations
 
-import json
 import shutil
 import tempfile
 import warnings
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -30,12 +29,11 @@ import torch
 from onnx import TensorProto, helper, numpy_helper
 
 from export.bundle import GENERATION, INTERACTION, MANIFEST, TEXT_ENCODER, TOKENIZER, write_manifest
-from model.evaluate import EvalConfig, Run, load_run
 from model.probes import PROBES
 from model.skeleton import JOINT_NAMES, PARENTS, STANDARD_OFFSETS
 from model.text_encoder import SentenceEncoder
-from model.train import CHECKPOINTS
-from service.sampler import DDIMSampler
+from model.train import CHECKPOINTS, Run, load_run
+from service.sampler import DEFAULT_GUIDANCE_SCALE, DDIMSampler
 
 OPSET = 17
 MAX_RELATIVE_ERROR = 1e-4  # denoisers, onnxruntime against torch on valid frames
@@ -232,20 +230,18 @@ def export_text_encoder(encoder: SentenceEncoder, out_dir: Path, int8: str) -> d
 
 
 # ---------------------------------------------------------------- the bundle
-def load_eval(path, run: Run) -> dict:
-    """freemotion eval's JSON, if it was measured on exactly these checkpoints."""
-    results = json.loads(Path(path).read_text())
-    for stage, measured in results.get("checkpoints", {}).items():
-        current = run.checkpoints.get(stage)
-        if current is None or (measured["step"], measured["elapsed"]) != (current["step"], current["elapsed"]):
-            raise ExportError(f"{path} was measured on another stage {stage} checkpoint "
-                              f"(step {measured['step']}; the run has {current and current['step']})")
-    return results
+@dataclass(frozen=True)
+class ServedSampler:
+    """The service's sampler defaults, which a request may override."""
+
+    steps: int = 50
+    solver: str = "ddim"  # a service.sampler.SOLVERS name
+    guidance_scale: float = DEFAULT_GUIDANCE_SCALE
 
 
-def build_manifest(run: Run, text_record: dict, parity: dict, eval_results: dict | None,
-                   sampler: EvalConfig) -> dict:
-    """`sampler`'s steps, solver and guidance scale become the service's defaults."""
+def build_manifest(run: Run, text_record: dict, parity: dict, sampler: ServedSampler) -> dict:
+    """The manifest without its file records; "eval" stays empty until `freemotion eval --embed` scores
+    the bundle."""
     return {
         "model_config": asdict(run.config),
         "fps": run.config.fps,
@@ -265,16 +261,14 @@ def build_manifest(run: Run, text_record: dict, parity: dict, eval_results: dict
         "training": {stage: {"checkpoint": CHECKPOINTS[stage], "step": info["step"],
                              "elapsed_s": info["elapsed"], "finished": info["finished"]}
                      for stage, info in run.checkpoints.items()},
-        "eval": eval_results,
+        "eval": None,
     }
 
 
-def export_bundle(run_dir, out_dir, int8_text: str = "auto", eval_path=None, seed: int = 0, log=print,
-                  sampler: EvalConfig | None = None) -> dict:
-    """Export the run in `run_dir` into the bundle directory `out_dir`; returns the manifest. The served
-    sampler defaults are `sampler`'s (default: the evaluation's)."""
+def export_bundle(run_dir, out_dir, int8_text: str = "auto", seed: int = 0, log=print,
+                  sampler: ServedSampler = ServedSampler()) -> dict:
+    """Export the run in `run_dir` into the bundle directory `out_dir`; returns the manifest."""
     run = load_run(run_dir)
-    eval_results = load_eval(eval_path, run) if eval_path else None
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / MANIFEST).unlink(missing_ok=True)  # an export that fails half-way leaves no bundle behind
@@ -284,7 +278,7 @@ def export_bundle(run_dir, out_dir, int8_text: str = "auto", eval_path=None, see
     text_record = export_text_encoder(SentenceEncoder.from_package(), out_dir, int8_text)
     log(f"{TEXT_ENCODER}: {text_record['weights']} (cosine float32 {text_record['fp32_cosine']:.6f}"
         + (f", int8 {text_record['int8_cosine']:.6f})" if "int8_cosine" in text_record else ")"))
-    manifest = write_manifest(out_dir, build_manifest(run, text_record, parity, eval_results, sampler or EvalConfig()))
+    manifest = write_manifest(out_dir, build_manifest(run, text_record, parity, sampler))
     for name, record in manifest["files"].items():
         log(f"{out_dir / name}: {record['size'] / 1e6:.1f} MB")
     return manifest

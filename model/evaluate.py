@@ -1,39 +1,36 @@
-"""`freemotion eval`: the evaluation of a trained run (torch, like the training code whose checkpoints
-it reads). Every part is repeated over seeds (the sampler's noise; test clips and hints stay fixed)
-and reported as mean +- 1.96 std / sqrt(n).
+"""`freemotion eval --bundle DIR`: the evaluation of a model bundle through the service's own engine
+(service.engine: its Job code and onnxruntime sessions, the skeleton fit, the separation term, the
+recentring and the targets reached on the fitted skeleton), so that every figure is of the motion users
+get. Requests are built from the corpus's held-out clips as a user would send them (the scene text and
+the per-person texts), and their model calls batched across requests as the service's scheduler does.
+Every part is repeated over seeds (each request's seed is drawn from the eval seed; test clips and
+targets stay fixed) and reported as mean +- 1.96 std / sqrt(n).
 
 1. Text-to-motion, on the first `clips` clips of the test split with one person ("single") and with
-   two ("pair"). The evaluator embeds each clip's first scene text and its motion (1 or 2 persons).
+   two ("pair"). The evaluator embeds each clip's first scene text and its motion (1 or 2 persons),
+   the served motion through the features of its joints (model.features.motion_to_features).
      Real                     the test clips' own motions;
-     generation module only   (pair) each person generated alone by the generation module;
-     full model               person 1 by the generation module, person k by the interaction module
-                              given the generated persons 1..k-1 (the service's recursion). For one
-                              person the full model is the generation module: one row.
-     full model, parallel mode  (pair, with `parallel`) both persons in one lockstep loop, each given
-                              the other's x0 of the previous step (the service's mode "parallel").
+     generation module only   (pair) each person served alone, in a one-person request of their text;
+     full model               the request of the clip, mode "recursive" (the paper's);
+     full model, parallel mode  (pair, with `parallel`) the same request, mode "parallel".
    FID of every row is against as many real clips of the val split, so Real's FID is the floor that
    two samples of real motion set. R-precision in batches of `r_precision_batch`, the clip order
    shuffled per seed; MM Dist; Diversity over min(300, N) pairs; MModality over `mm_generations`
    extra samples of each of the first `mm_prompts` clips.
-2. Spatial control, on the first `spatial_clips` single clips (the person) and pair clips (person 2,
-   given the real person 1). Hints from the real motion: even clips the pelvis on every frame, odd
-   clips one random joint of pelvis/feet/head/wrists at `keyframes` random frames.
-     implicit               the hint encoder (spatial.pt), no guidance;
-     explicit               no hint input, SpatialGuidance toward the targets: the generation module
-                            for one person, the interaction module with empty hints for person 2;
-     implicit + explicit    both.
-   Average error (m), trajectory and location error at 0.2 / 0.5 m, foot skating (also of the real
-   motions). Without spatial.pt the implicit rows are left out, with a note.
-3. Groups: the first `group_clips` 3- and 4-person test clips generated with the full model's
-   recursion (and in parallel mode); the fraction of frames with two pelvises closer than 0.3 m, and
-   the real clips'.
-4. The semantic probes (model/probes.py) on the full model, `probe_seconds` long (and, with
-   `parallel`, in parallel mode).
+2. Spatial control, on the first `spatial_clips` single clips (the person) and pair clips (person 2
+   of a two-person request; person 1 is generated from their text). Targets from the real motion: even
+   clips the pelvis at up to MAX_TARGETS evenly spaced frames (the API's limit), odd clips one random
+   joint of pelvis/feet/head/wrists at `keyframes` random frames. The bundle serves them as the API
+   does: explicit guidance, the hint encoder where the bundle has one, and the skeleton fit that reaches
+   them. Average error (m), trajectory and location error at 0.2 / 0.5 m, foot skating (also of the
+   real motions).
+3. Groups: the first `group_clips` 3- and 4-person test clips served in both modes; the fraction of
+   frames with two pelvises closer than 0.3 m, and the real clips'.
+4. The semantic probes (model/probes.py), `probe_seconds` long, in both modes.
+5. The motion check (service/motion_check.py): walk and run speed, jump rise, squat drop and wave
+   height of prompts worded unlike the corpus, against the corpus's own.
 
-Generation conditions on (enc(individual text) + enc(scene text)) / 2 with the zero vector as the
-unconditional branch, as in training; clips longer than the model's max_frames are cut to it (both the
-generated and the real motion). The interaction module is the last trained one: spatial.pt's when it
-exists (the spatial stage continues stage 2 on unhinted samples too), else stage2.pt's.
+Clips longer than the bundle's max_frames are cut to it (the generated and the real motion alike).
 """
 from __future__ import annotations
 
@@ -46,42 +43,40 @@ import numpy as np
 import torch
 
 from model import metrics
-from model.config import ModelConfig
 from model.evaluator import load_evaluator, sentence_embeddings
-from model.features import POSITIONS, denormalize, features_to_joints, normalize
+from model.features import features_to_joints, motion_to_features
 from model.loaders.interhuman import iter_interhuman
-from model.network import GenerationModule, InteractionModule
 from model.probes import PROBES, format_probe_table, run_probes
-from model.skeleton import NUM_JOINTS
-from model.train import (
-    CHECKPOINTS, HINT_JOINTS, Scene, TextTable, condition_text, load_checkpoint, torch_denoiser,
-)
-from service.sampler import DEFAULT_GUIDANCE_SCALE, SOLVERS, SamplingTask, SpatialGuidance, sample
+from model.skeleton import JOINT_NAMES, NUM_JOINTS
+from model.train import HINT_JOINTS
+from service import motion_check
+from service.engine import Engine, Motion
+from service.schemas import MAX_SEED, MAX_TARGETS, SCENE_HEIGHT, MotionRequest, Target
 
-# Streams of np.random.default_rng([seed, STREAM, ...]): each part draws its own noise.
-ORDER_STREAM, TEXT_STREAM, SPATIAL_STREAM, GROUP_STREAM, PROBE_STREAM, HINT_STREAM = range(1, 7)
+# Streams of np.random.default_rng([seed, STREAM, ...]): each part draws its own request seeds.
+ORDER_STREAM, TEXT_STREAM, SPATIAL_STREAM, GROUP_STREAM, PROBE_STREAM, HINT_STREAM, CHECK_STREAM = range(1, 8)
 TRAJECTORY, KEYFRAMES = "pelvis trajectory", "keyframes"
 REAL, GENERATION_ONLY, FULL, PARALLEL = "Real", "generation module only", "full model", "full model, parallel mode"
-IMPLICIT, EXPLICIT, BOTH = "implicit", "explicit", "implicit + explicit"
-SPATIAL_METHODS = {IMPLICIT: (True, False), EXPLICIT: (False, True), BOTH: (True, True)}  # (hints in, guidance)
+SERVED = "served"
+MODES = {FULL: "recursive", PARALLEL: "parallel"}
 
 
 @dataclass(frozen=True)
 class EvalConfig:
     seeds: int = 3
     clips: int = 96              # per text-to-motion set
-    spatial_clips: int = 32      # per spatial set (hint kinds alternate over them)
+    spatial_clips: int = 32      # per spatial set (target kinds alternate over them)
     group_clips: int = 16        # per group size (3 and 4 persons)
-    steps: int = 50              # sampler steps
-    parallel: bool = True        # also the rows of mode "parallel" (pair, groups, multi-person probes)
-    solver: str = "ddim"         # a service.sampler.SOLVERS name
-    guidance_scale: float = DEFAULT_GUIDANCE_SCALE
-    batch: int = 32              # persons per sampler call
+    steps: int | None = None     # sampler steps; None: the bundle's default, as served
+    guidance_scale: float | None = None  # None: the bundle's default, as served
+    parallel: bool = True        # also the rows of mode "parallel" (pair, groups, probes)
+    batch: int = 32              # requests in flight at once, their model calls batched
     r_precision_batch: int = 32
     mm_prompts: int = 8
     mm_generations: int = 4
     keyframes: int = 5
     probe_seconds: float = 6.0   # 120 frames: the longest training window
+    check_seeds: int = 3         # the motion check's seeds per prompt
     threads: int = 2
     split: str = "test"
     reference_split: str = "val"
@@ -94,186 +89,67 @@ class EvalConfig:
             raise ValueError("MModality needs 1..clips prompts and at least 2 generations each")
 
 
-# ---------------------------------------------------------------- the trained run
-@dataclass
-class Run:
-    generation: GenerationModule
-    interaction: InteractionModule
-    hinted: bool                 # spatial.pt was found: its hint encoder is trained
-    config: ModelConfig
-    mean: np.ndarray
-    std: np.ndarray
-    checkpoints: dict            # stage -> file, step, elapsed, finished
+# ---------------------------------------------------------------- serving
+class Server:
+    """The bundle's engine with the evaluation's sampler settings: requests in, served motions out."""
+
+    def __init__(self, bundle_dir, cfg: EvalConfig):
+        self.engine = Engine(bundle_dir, threads=cfg.threads)
+        self.cfg = cfg
+
+    @property
+    def fps(self) -> int:
+        return self.engine.fps
+
+    def request(self, text: str, frames: int, seed: int, persons: int = 1, person_texts: list[str] | None = None,
+                mode: str = "recursive", targets: list[Target] = ()) -> MotionRequest:
+        return MotionRequest(text=text, persons=persons, person_texts=person_texts, duration=frames / self.fps,
+                             seed=seed, steps=self.cfg.steps, guidance=self.cfg.guidance_scale, mode=mode,
+                             targets=list(targets))
+
+    def serve(self, requests: list[MotionRequest]) -> list[Motion]:
+        return self.engine.generate_many(requests, self.cfg.batch)
+
+    def features(self, motion: Motion) -> list[np.ndarray]:
+        """Per person, the (T, 262) features of the served joints (the evaluator's input)."""
+        root = np.broadcast_to(np.eye(3), (motion.frames, 1, 3, 3))
+        return [motion_to_features(joints, np.concatenate([root, rotations], axis=1), self.fps)
+                for joints, rotations in zip(motion.joints, motion.rotations)]
 
 
-def load_run(run_dir) -> Run:
-    """The generation module of stage1.pt and the interaction module of spatial.pt, else stage2.pt."""
-    run_dir = Path(run_dir)
-    found = {stage: run_dir / name for stage, name in CHECKPOINTS.items() if (run_dir / name).exists()}
-    for stage in ("1", "2"):
-        if stage not in found:
-            raise FileNotFoundError(f"{run_dir / CHECKPOINTS[stage]} is missing: train stage {stage} first")
-    checkpoints = {stage: load_checkpoint(path) for stage, path in found.items()}
-    config = ModelConfig(**checkpoints["1"]["model_config"])
-    for stage, checkpoint in checkpoints.items():
-        if ModelConfig(**checkpoint["model_config"]) != config:
-            raise ValueError(f"{found[stage]} has another model config than {found['1']}")
-    generation = GenerationModule(config)
-    generation.load_state_dict(checkpoints["1"]["model"])
-    interaction = InteractionModule(GenerationModule(config))
-    interaction.load_state_dict(checkpoints["spatial" if "spatial" in found else "2"]["model"])
-    info = {stage: {"file": str(found[stage]), **{key: c[key] for key in ("step", "elapsed", "finished")}}
-            for stage, c in checkpoints.items()}
-    return Run(generation.eval(), interaction.eval(), "spatial" in found, config,
-               checkpoints["1"]["mean"].numpy(), checkpoints["1"]["std"].numpy(), info)
-
-
-# ---------------------------------------------------------------- sampling
-@dataclass
-class Person:
-    """One person to generate."""
-
-    text: np.ndarray                  # (text_dim,) conditioning vector
-    frames: int
-    others: tuple = ()                # normalised (frames, 262) motions of the persons it reacts to
-    targets: np.ndarray | None = None  # (frames, 22, 3) metres
-    mask: np.ndarray | None = None     # (frames, 22) bool: controlled joints
-
-
-def generate(run: Run, persons: list[Person], rng, cfg: EvalConfig, hints: bool = False,
-             guidance: bool = False) -> list[np.ndarray]:
-    """Normalised (frames, 262) motions of `persons`, in batches of persons with the same number of
-    others and similar lengths (padded to the longest, key-padding masked). hints: targets into the
-    hint encoder; guidance: explicit guidance toward them. The generation module draws a person with
-    neither others nor hints, the interaction module every other."""
-    order = sorted(range(len(persons)), key=lambda i: (len(persons[i].others), persons[i].frames))
-    out = [None] * len(persons)
-    start = 0
-    while start < len(order):
-        others = len(persons[order[start]].others)
-        chunk = [i for i in order[start:start + cfg.batch] if len(persons[i].others) == others]
-        start += len(chunk)
-        items = [persons[i] for i in chunk]
-        batch, frames = len(items), max(p.frames for p in items)
-        valid = np.zeros((batch, frames), dtype=bool)
-        cond = np.zeros((batch, others, frames, run.config.feature_dim), dtype=np.float32)
-        targets = np.zeros((batch, frames, NUM_JOINTS, 3), dtype=np.float32)
-        mask = np.zeros((batch, frames, NUM_JOINTS), dtype=bool)
-        for b, person in enumerate(items):
-            valid[b, :person.frames] = True
-            for k, other in enumerate(person.others):
-                cond[b, k, :person.frames] = other
-            if person.targets is not None:
-                targets[b, :person.frames], mask[b, :person.frames] = person.targets, person.mask
-        inputs = {"text": torch.from_numpy(np.stack([p.text for p in items]).astype(np.float32)),
-                  "valid": torch.from_numpy(valid)}
-        module = run.generation
-        if others or hints:
-            module = run.interaction
-            cond_valid = np.repeat(valid[:, None], others, 1)  # the others share the target's frames
-            inputs.update(cond=torch.from_numpy(cond), cond_valid=torch.from_numpy(cond_valid))
-        if hints:
-            position = normalize(targets.reshape(batch, frames, -1), run.mean[POSITIONS], run.std[POSITIONS])
-            inputs.update(hint=torch.from_numpy((position * np.repeat(mask, 3, -1)).astype(np.float32)),
-                          hint_mask=torch.from_numpy(mask))
-        spatial = SpatialGuidance(run.mean, run.std, targets, mask, frame_mask=valid) if guidance else None
-        z = sample(torch_denoiser(module, **inputs), (batch, frames, run.config.feature_dim), rng,
-                   steps=cfg.steps, guidance_scale=cfg.guidance_scale, spatial_guidance=spatial,
-                   sampler=SOLVERS[cfg.solver]())
-        for i, person, motion in zip(chunk, items, z):
-            out[i] = motion[:person.frames]
-    return out
-
-
-def generate_scenes(run: Run, texts: list[list[np.ndarray]], frames: list[int], rng, cfg: EvalConfig):
-    """The full model: person 1 of every scene by the generation module, person k by the interaction
-    module given the scene's persons 1..k-1 as generated. texts: per scene, one vector per person."""
-    scenes = [[] for _ in texts]
-    for k in range(max(len(t) for t in texts)):
-        todo = [s for s, t in enumerate(texts) if len(t) > k]
-        motions = generate(run, [Person(texts[s][k], frames[s], tuple(scenes[s])) for s in todo], rng, cfg)
-        for s, motion in zip(todo, motions):
-            scenes[s].append(motion)
-    return scenes
-
-
-def generate_scenes_parallel(run: Run, texts: list[list[np.ndarray]], frames: list[int], rng, cfg: EvalConfig):
-    """The service's mode "parallel": the persons of a scene denoised in lockstep, the first step by the
-    generation module, every later one by the interaction module given the scene's other persons' x0
-    of the step before. Scenes with the same person count share a loop, whole scenes per batch."""
-    scenes = [None] * len(texts)
-    by_size = defaultdict(list)
-    for s, scene in enumerate(texts):
-        by_size[len(scene)].append(s)
-    single = by_size.pop(1, [])  # one person: nobody to react to, the generation module alone
-    if single:
-        made = generate_scenes(run, [texts[s] for s in single], [frames[s] for s in single], rng, cfg)
-        for s, scene in zip(single, made):
-            scenes[s] = scene
-    for size, members in sorted(by_size.items()):
-        per_batch = max(1, cfg.batch // size)
-        for start in range(0, len(members), per_batch):
-            chunk = members[start:start + per_batch]
-            length = max(frames[s] for s in chunk)
-            valid = np.zeros((len(chunk), size, length), dtype=bool)
-            for b, s in enumerate(chunk):
-                valid[b, :, :frames[s]] = True
-            text = torch.from_numpy(np.stack([v for s in chunk for v in texts[s]]).astype(np.float32))
-            flat_valid = torch.from_numpy(valid.reshape(-1, length))
-            others = [[j for j in range(size) if j != k] for k in range(size)]
-            cond_valid = torch.from_numpy(valid[:, others].reshape(-1, size - 1, length))
-            task = SamplingTask((len(chunk) * size, length, run.config.feature_dim), rng, steps=cfg.steps,
-                                guidance_scale=cfg.guidance_scale, sampler=SOLVERS[cfg.solver]())
-            while not task.done:
-                if task.x0 is None:
-                    denoise = torch_denoiser(run.generation, text, flat_valid)
-                else:
-                    estimates = task.x0.reshape(len(chunk), size, length, -1)
-                    cond = torch.from_numpy(estimates[:, others].reshape(-1, size - 1, length, estimates.shape[-1]))
-                    denoise = torch_denoiser(run.interaction, text, flat_valid, cond, cond_valid)
-                task.advance(denoise(*task.model_input()))
-            z = task.x0.reshape(len(chunk), size, length, -1)
-            for b, s in enumerate(chunk):
-                scenes[s] = [z[b, k, :frames[s]] for k in range(size)]
-    return scenes
-
-
-def generate_independently(run: Run, texts: list[list[np.ndarray]], frames: list[int], rng, cfg: EvalConfig):
-    """Every person by the generation module alone, from their own text."""
-    flat = [(s, text) for s, scene in enumerate(texts) for text in scene]
-    motions = generate(run, [Person(text, frames[s]) for s, text in flat], rng, cfg)
-    scenes = [[] for _ in texts]
-    for (s, _), motion in zip(flat, motions):
-        scenes[s].append(motion)
-    return scenes
+def request_seed(*stream) -> int:
+    return int(np.random.default_rng(list(stream)).integers(MAX_SEED + 1))
 
 
 # ---------------------------------------------------------------- data
-def first_clips(corpus, split: str, wanted: dict[int, int], run: Run) -> dict[int, list[Scene]]:
-    """The first wanted[P] clips of `split` with P persons and a scene text, normalised with the run's
-    statistics and cut to the model's max_frames."""
+@dataclass
+class Clip:
+    """One held-out clip: per person raw (T, 262) features, its texts."""
+
+    persons: list[np.ndarray]
+    scene_text: str
+    person_texts: list[str] | None  # the first line of each person's annotation, if every person has one
+
+    @property
+    def frames(self) -> int:
+        return len(self.persons[0])
+
+    def joints(self, person: int) -> np.ndarray:
+        return features_to_joints(self.persons[person].astype(np.float64))
+
+
+def first_clips(corpus, split: str, wanted: dict[int, int], max_frames: int) -> dict[int, list[Clip]]:
+    """The first wanted[P] clips of `split` with P persons and a scene text, cut to max_frames."""
     found = {persons: [] for persons in wanted}
-    for record in iter_interhuman(corpus, split, run.config.fps):
+    for record in iter_interhuman(corpus, split):
         persons = len(record.features)
         if record.scene_texts and persons in found and len(found[persons]) < wanted[persons]:
-            found[persons].append(Scene([normalize(f[:run.config.max_frames], run.mean, run.std)
-                                         for f in record.features], record.scene_texts, record.person_texts))
+            texts = [lines[0] for lines in record.person_texts if lines]
+            found[persons].append(Clip([f[:max_frames] for f in record.features], record.scene_texts[0],
+                                       texts if len(texts) == persons else None))
         if all(len(found[p]) >= n for p, n in wanted.items()):
             break
     return found
-
-
-def conditioning(table: TextTable, scenes: list[Scene]) -> list[list[np.ndarray]]:
-    return [[condition_text(table, scene, p, 0, scene_as_person=False) for p in range(len(scene.persons))]
-            for scene in scenes]
-
-
-def raw(run: Run, motions: list[np.ndarray]) -> list[np.ndarray]:
-    return [denormalize(m, run.mean, run.std) for m in motions]
-
-
-def joints_of(run: Run, motion: np.ndarray) -> np.ndarray:
-    return features_to_joints(denormalize(motion, run.mean, run.std))
 
 
 def summary(values) -> dict:
@@ -294,142 +170,176 @@ def embedding_metrics(text, motion, reference, order, rng, cfg: EvalConfig) -> d
             "diversity": metrics.diversity(motion, min(300, len(motion)), rng)}
 
 
-def text_to_motion(run: Run, evaluator, table: TextTable, scenes: list[Scene], reference: list[Scene],
+def served_scenes(server: Server, procedure: str, clips: list[Clip], seed: int, stream: int) -> list[list[np.ndarray]]:
+    """Per clip, the served persons' features: one request per clip in the procedure's mode, or (generation
+    module only) one single-person request per person."""
+    if procedure == GENERATION_ONLY:
+        flat = [(c, p) for c, clip in enumerate(clips) for p in range(len(clip.persons))]
+        requests = [server.request(clips[c].scene_text, clips[c].frames, request_seed(seed, stream, c, p),
+                                   person_texts=clips[c].person_texts and [clips[c].person_texts[p]]) for c, p in flat]
+        scenes = [[] for _ in clips]
+        for (c, _), motion in zip(flat, server.serve(requests)):
+            scenes[c] += server.features(motion)
+        return scenes
+    requests = [server.request(clip.scene_text, clip.frames, request_seed(seed, stream, c), len(clip.persons),
+                               clip.person_texts, MODES[procedure]) for c, clip in enumerate(clips)]
+    return [server.features(motion) for motion in server.serve(requests)]
+
+
+def text_to_motion(server: Server, evaluator, text_vectors, clips: list[Clip], reference: list[Clip],
                    seeds, cfg: EvalConfig) -> dict:
-    persons = len(scenes[0].persons)
-    if len(scenes) < cfg.r_precision_batch or len(reference) < 2:
-        raise ValueError(f"{persons}-person set: {len(scenes)} {cfg.split} clips (R-precision needs "
+    persons = len(clips[0].persons)
+    if len(clips) < cfg.r_precision_batch or len(reference) < 2:
+        raise ValueError(f"{persons}-person set: {len(clips)} {cfg.split} clips (R-precision needs "
                          f"{cfg.r_precision_batch}) and {len(reference)} {cfg.reference_split} clips (FID needs 2)")
-    texts, frames = conditioning(table, scenes), [len(s.persons[0]) for s in scenes]
-    text = evaluator.embed_text(np.stack([table[s.scene_texts[0]] for s in scenes]))
-    reference_motion = evaluator.embed_motion([raw(run, s.persons) for s in reference])
-    real_motion = evaluator.embed_motion([raw(run, s.persons) for s in scenes])
-    procedures = {FULL: generate_scenes} if persons == 1 else {GENERATION_ONLY: generate_independently,
-                                                               FULL: generate_scenes}
-    if persons > 1 and cfg.parallel:
-        procedures[PARALLEL] = generate_scenes_parallel
-    prompts = [i for i in range(cfg.mm_prompts) for _ in range(cfg.mm_generations)]
+    text = evaluator.embed_text(np.stack([text_vectors[c.scene_text] for c in clips]))
+    reference_motion = evaluator.embed_motion([c.persons for c in reference])
+    real_motion = evaluator.embed_motion([c.persons for c in clips])
+    procedures = [FULL] if persons == 1 else [GENERATION_ONLY, FULL] + ([PARALLEL] if cfg.parallel else [])
+    repeated_clips = [clips[i] for i in range(cfg.mm_prompts) for _ in range(cfg.mm_generations)]
     rows = defaultdict(lambda: defaultdict(list))
     for seed in seeds:
-        order = np.random.default_rng([seed, ORDER_STREAM]).permutation(len(scenes))
-        measured = {REAL: embedding_metrics(text, real_motion, reference_motion, order,
-                                            np.random.default_rng([seed, ORDER_STREAM]), cfg)}
-        for name, procedure in procedures.items():
-            rng = np.random.default_rng([seed, TEXT_STREAM, persons])
-            motion = evaluator.embed_motion([raw(run, m) for m in procedure(run, texts, frames, rng, cfg)])
+        order = np.random.default_rng([seed, ORDER_STREAM]).permutation(len(clips))
+        rng = np.random.default_rng([seed, ORDER_STREAM])
+        measured = {REAL: embedding_metrics(text, real_motion, reference_motion, order, rng, cfg)}
+        for name in procedures:
+            motion = evaluator.embed_motion(served_scenes(server, name, clips, seed, TEXT_STREAM))
             measured[name] = embedding_metrics(text, motion, reference_motion, order, rng, cfg)
-            repeats = procedure(run, [texts[i] for i in prompts], [frames[i] for i in prompts], rng, cfg)
-            repeated = evaluator.embed_motion([raw(run, m) for m in repeats])
+            repeated = evaluator.embed_motion(served_scenes(server, name, repeated_clips, seed, TEXT_STREAM + 100))
             measured[name]["mmodality"] = metrics.multimodality(
                 repeated.reshape(cfg.mm_prompts, cfg.mm_generations, -1), rng=rng)
         for name, values in measured.items():
             for metric, value in values.items():
                 rows[name][metric].append(value)
-    return {"persons": persons, "clips": len(scenes), "reference_clips": len(reference),
+    return {"persons": persons, "clips": len(clips), "reference_clips": len(reference),
             "mmodality_samples": f"{cfg.mm_prompts} prompts x {cfg.mm_generations}", "rows": summarize_rows(rows)}
 
 
 # ---------------------------------------------------------------- 2. spatial control
-def draw_hints(joints: list[np.ndarray], cfg: EvalConfig) -> list[tuple[str, np.ndarray]]:
-    """(kind, (T, 22) mask) per clip: the pelvis on every frame for even clips; one of HINT_JOINTS at
-    `keyframes` random frames for odd ones. Fixed (not per seed), so seeds differ only in noise."""
-    hints = []
+def draw_targets(joints: list[np.ndarray], cfg: EvalConfig) -> list[tuple[str, np.ndarray]]:
+    """(kind, (T, 22) mask) per clip: the pelvis at up to MAX_TARGETS evenly spaced frames for even clips;
+    one of HINT_JOINTS at `keyframes` random frames for odd ones. Fixed (not per seed), so seeds differ
+    only in noise."""
+    drawn = []
     for i, motion in enumerate(joints):
         mask = np.zeros((len(motion), NUM_JOINTS), dtype=bool)
         if i % 2 == 0:
-            mask[:, 0] = True
-            hints.append((TRAJECTORY, mask))
+            mask[np.unique(np.linspace(0, len(motion) - 1, min(len(motion), MAX_TARGETS)).round().astype(int)), 0] = True
+            drawn.append((TRAJECTORY, mask))
         else:
             rng = np.random.default_rng([HINT_STREAM, i])
             frames = rng.choice(len(motion), min(cfg.keyframes, len(motion)), replace=False)
             mask[frames, rng.choice(HINT_JOINTS)] = True
-            hints.append((KEYFRAMES, mask))
-    return hints
+            drawn.append((KEYFRAMES, mask))
+    return drawn
 
 
-def spatial_control(run: Run, table: TextTable, scenes: list[Scene], target: int, seeds, cfg: EvalConfig) -> dict:
-    """Person `target` of each scene, given the real persons before it, with hints from its real motion."""
-    texts = conditioning(table, scenes)
-    real = [joints_of(run, s.persons[target]) for s in scenes]
-    hints = draw_hints(real, cfg)
-    persons = [Person(texts[i][target], len(real[i]), tuple(s.persons[:target]), real[i], mask)
-               for i, (s, (_, mask)) in enumerate(zip(scenes, hints))]
-    methods = {name: flags for name, flags in SPATIAL_METHODS.items() if run.hinted or not flags[0]}
-    kinds = {kind: [i for i, (k, _) in enumerate(hints) if k == kind] for kind in (TRAJECTORY, KEYFRAMES)}
+def scene_clamped(joints: np.ndarray) -> np.ndarray:
+    """Real joints as targets: heights clamped into the scene (a foot may dip below the floor)."""
+    positions = joints.copy()
+    positions[..., 1] = positions[..., 1].clip(0.0, SCENE_HEIGHT)
+    return positions
+
+
+def targets_of(joints: np.ndarray, mask: np.ndarray, person: int) -> list[Target]:
+    """The API's targets for the masked joints at their real positions."""
+    positions = scene_clamped(joints)
+    return [Target(person=person, joint=JOINT_NAMES[j], frame=int(f), position=positions[f, j].tolist())
+            for f, j in zip(*np.nonzero(mask))]
+
+
+def spatial_control(server: Server, clips: list[Clip], target: int, seeds, cfg: EvalConfig) -> dict:
+    """Person `target` of a request of each clip's first target + 1 persons, with targets from its real
+    motion (person 1 of a pair request is generated from their text)."""
+    real = [clip.joints(target) for clip in clips]
+    drawn = draw_targets(real, cfg)
+    references = [scene_clamped(joints) for joints in real]
+    kinds = {kind: [i for i, (k, _) in enumerate(drawn) if k == kind] for kind in (TRAJECTORY, KEYFRAMES)}
     kinds = {kind: chosen for kind, chosen in kinds.items() if chosen}
     rows = {kind: defaultdict(lambda: defaultdict(list)) for kind in kinds}
     for seed in seeds:
+        requests = []
+        for i, (clip, (_, mask)) in enumerate(zip(clips, drawn)):
+            texts = clip.person_texts and clip.person_texts[:target + 1]
+            requests.append(server.request(clip.scene_text, clip.frames, request_seed(seed, SPATIAL_STREAM, target, i),
+                                           target + 1, texts, targets=targets_of(real[i], mask, target)))
+        joints = [motion.joints[target] for motion in server.serve(requests)]
         for kind, chosen in kinds.items():
-            rows[kind][REAL]["foot_skating"].append(metrics.foot_skating_ratio([real[i] for i in chosen]))
-        for name, (hinted, guided) in methods.items():
-            rng = np.random.default_rng([seed, SPATIAL_STREAM, target])
-            joints = [joints_of(run, m) for m in generate(run, persons, rng, cfg, hints=hinted, guidance=guided)]
-            for kind, chosen in kinds.items():
-                errors = metrics.spatial_control_errors([joints[i] for i in chosen], [real[i] for i in chosen],
-                                                        [hints[i][1] for i in chosen])
-                errors["foot_skating"] = metrics.foot_skating_ratio([joints[i] for i in chosen])
-                for metric, value in errors.items():
-                    rows[kind][name][metric].append(value)
-    result = {"person": target + 1, "clips": {kind: len(chosen) for kind, chosen in kinds.items()},
-              "rows": {kind: summarize_rows(kind_rows) for kind, kind_rows in rows.items()}}
-    if not run.hinted:
-        result["note"] = "no spatial.pt: the implicit rows need the trained hint encoder"
-    return result
+            rows[kind][REAL]["foot_skating"].append(metrics.foot_skating_ratio([real[i] for i in chosen], server.fps))
+            errors = metrics.spatial_control_errors([joints[i] for i in chosen], [references[i] for i in chosen],
+                                                    [drawn[i][1] for i in chosen])
+            errors["foot_skating"] = metrics.foot_skating_ratio([joints[i] for i in chosen], server.fps)
+            for metric, value in errors.items():
+                rows[kind][SERVED][metric].append(value)
+    return {"person": target + 1, "clips": {kind: len(chosen) for kind, chosen in kinds.items()},
+            "rows": {kind: summarize_rows(kind_rows) for kind, kind_rows in rows.items()}}
 
 
 # ---------------------------------------------------------------- 3. groups
-def groups(run: Run, table: TextTable, scenes_by_size: dict[int, list[Scene]], seeds, cfg: EvalConfig) -> dict:
+def groups(server: Server, clips_by_size: dict[int, list[Clip]], seeds, cfg: EvalConfig) -> dict:
     result = {}
-    for size, scenes in scenes_by_size.items():
-        if not scenes:
+    procedures = [FULL] + ([PARALLEL] if cfg.parallel else [])
+    for size, clips in clips_by_size.items():
+        if not clips:
             continue
-        frames = [len(s.persons[0]) for s in scenes]
-        real = metrics.root_proximity_fraction([[joints_of(run, p) for p in s.persons] for s in scenes])
-        procedures = {FULL: generate_scenes, **({PARALLEL: generate_scenes_parallel} if cfg.parallel else {})}
-        result[str(size)] = {"clips": len(scenes), REAL: real}
-        for name, procedure in procedures.items():
+        real = metrics.root_proximity_fraction([[clip.joints(p) for p in range(size)] for clip in clips])
+        result[str(size)] = {"clips": len(clips), REAL: real}
+        for name in procedures:
             generated = []
             for seed in seeds:
-                rng = np.random.default_rng([seed, GROUP_STREAM, size])
-                motions = procedure(run, conditioning(table, scenes), frames, rng, cfg)
-                generated.append(metrics.root_proximity_fraction([[joints_of(run, p) for p in s] for s in motions]))
+                requests = [server.request(clip.scene_text, clip.frames, request_seed(seed, GROUP_STREAM, size, c),
+                                           size, clip.person_texts, MODES[name])
+                            for c, clip in enumerate(clips)]
+                generated.append(metrics.root_proximity_fraction([m.joints for m in server.serve(requests)]))
             result[str(size)][name] = summary(generated)
     return result
 
 
 # ---------------------------------------------------------------- 4. probes
-def probes(run: Run, prompt_vectors: dict[str, np.ndarray], seeds, cfg: EvalConfig,
-           procedure=generate_scenes) -> list[dict]:
-    """run_probes over the full model (`procedure`: its mode); every probe and seed is drawn up front,
-    batched per seed."""
-    frames = round(cfg.probe_seconds * run.config.fps)
-    drawn = {}
-    for seed in seeds:
-        texts = [[prompt_vectors[p.prompt]] * p.persons for p in PROBES]
-        rng = np.random.default_rng([seed, PROBE_STREAM])
-        scenes = procedure(run, texts, [frames] * len(PROBES), rng, cfg)
-        for probe, motions in zip(PROBES, scenes):
-            drawn[probe.prompt, probe.persons, seed] = [joints_of(run, m) for m in motions]
+def probes(server: Server, seeds, cfg: EvalConfig, mode: str = "recursive") -> list[dict]:
+    """run_probes over the served motion in `mode`; every probe and seed is drawn up front, in one batch."""
+    frames = round(cfg.probe_seconds * server.fps)
+    keys = [(probe.prompt, probe.persons, seed) for seed in seeds for probe in PROBES]
+    requests = [server.request(prompt, frames, request_seed(seed, PROBE_STREAM, i), persons, mode=mode)
+                for i, (prompt, persons, seed) in enumerate(keys)]
+    drawn = {key: motion.joints for key, motion in zip(keys, server.serve(requests))}
     return run_probes(lambda prompt, persons, seed: drawn[prompt, persons, seed], seeds)
 
 
+# ---------------------------------------------------------------- 5. the motion check
+def motion_kinds(server: Server, cfg: EvalConfig) -> list[dict]:
+    """motion_check's kinds at the evaluation's guidance scale, every seed's clip a fresh request seed."""
+    frames = round(motion_check.DURATION * server.fps)
+    rows = []
+    for kind in motion_check.KINDS:
+        requests = [server.request(prompt, frames, request_seed(CHECK_STREAM, p, s))
+                    for p, prompt in enumerate(kind.prompts) for s in range(cfg.check_seeds)]
+        values = [kind.measure(motion.joints[0], server.fps) for motion in server.serve(requests)]
+        rows.append(motion_check.kind_row(kind, values, motion_check.corpus_median(kind, server.fps),
+                                          cfg.guidance_scale or server.engine.default_guidance))
+    return rows
+
+
 # ---------------------------------------------------------------- all of it
-def evaluate(corpus, run_dir, evaluator_path, cfg: EvalConfig = EvalConfig(), encoder=None, log=print) -> dict:
+def evaluate(corpus, bundle_dir, evaluator_path, cfg: EvalConfig = EvalConfig(), encoder=None, log=print) -> dict:
     """Every part of the evaluation (module docstring); returns a JSON-ready dict."""
     start = time.perf_counter()
     torch.set_num_threads(cfg.threads)
     if not Path(evaluator_path).exists():
         raise FileNotFoundError(f"{evaluator_path} is missing: train the evaluator first")
-    run = load_run(run_dir)
+    server = Server(bundle_dir, cfg)
     evaluator = load_evaluator(evaluator_path)
     singles = max(cfg.clips, cfg.spatial_clips)
-    test = first_clips(corpus, cfg.split, {1: singles, 2: singles, 3: cfg.group_clips, 4: cfg.group_clips}, run)
-    reference = first_clips(corpus, cfg.reference_split, {1: cfg.clips, 2: cfg.clips}, run)
-    table = TextTable(corpus, [s for scenes in test.values() for s in scenes], with_mirror=False, encoder=encoder)
-    prompt_vectors = sentence_embeddings(corpus, [p.prompt for p in PROBES], encoder)
+    max_frames = server.engine.max_frames
+    test = first_clips(corpus, cfg.split, {1: singles, 2: singles, 3: cfg.group_clips, 4: cfg.group_clips}, max_frames)
+    reference = first_clips(corpus, cfg.reference_split, {1: cfg.clips, 2: cfg.clips}, max_frames)
+    text_vectors = sentence_embeddings(corpus, sorted({c.scene_text for clips in test.values() for c in clips}), encoder)
     seeds = range(cfg.seeds)
-    results = {"config": asdict(cfg), "model_config": asdict(run.config), "checkpoints": run.checkpoints,
-               "interaction_checkpoint": "spatial" if run.hinted else "2", "seconds": {}}
+    manifest = server.engine.manifest
+    results = {"config": asdict(cfg), "bundle": {"path": str(Path(bundle_dir).resolve()),
+                                                 "files": manifest["files"],
+                                                 "training": manifest["training"], "sampler": manifest["sampler"]},
+               "seconds": {}}
 
     def timed(part, fn, *args):
         began = time.perf_counter()
@@ -437,14 +347,15 @@ def evaluate(corpus, run_dir, evaluator_path, cfg: EvalConfig = EvalConfig(), en
         results["seconds"][part] = time.perf_counter() - began
         log(f"{part}: {results['seconds'][part]:.1f} s")
 
-    timed("single", text_to_motion, run, evaluator, table, test[1][:cfg.clips], reference[1], seeds, cfg)
-    timed("pair", text_to_motion, run, evaluator, table, test[2][:cfg.clips], reference[2], seeds, cfg)
-    timed("spatial_single", spatial_control, run, table, test[1][:cfg.spatial_clips], 0, seeds, cfg)
-    timed("spatial_pair", spatial_control, run, table, test[2][:cfg.spatial_clips], 1, seeds, cfg)
-    timed("groups", groups, run, table, {size: test[size] for size in (3, 4)}, seeds, cfg)
-    timed("probes", probes, run, prompt_vectors, seeds, cfg)
+    timed("motion", motion_kinds, server, cfg)
+    timed("single", text_to_motion, server, evaluator, text_vectors, test[1][:cfg.clips], reference[1], seeds, cfg)
+    timed("pair", text_to_motion, server, evaluator, text_vectors, test[2][:cfg.clips], reference[2], seeds, cfg)
+    timed("spatial_single", spatial_control, server, test[1][:cfg.spatial_clips], 0, seeds, cfg)
+    timed("spatial_pair", spatial_control, server, test[2][:cfg.spatial_clips], 1, seeds, cfg)
+    timed("groups", groups, server, {size: test[size] for size in (3, 4)}, seeds, cfg)
+    timed("probes", probes, server, seeds, cfg)
     if cfg.parallel:
-        timed("probes_parallel", probes, run, prompt_vectors, seeds, cfg, generate_scenes_parallel)
+        timed("probes_parallel", probes, server, seeds, cfg, "parallel")
     results["seconds"]["total"] = time.perf_counter() - start
     return results
 
@@ -468,13 +379,17 @@ def cell(row: dict, metric: str) -> str:
 
 def format_report(results: dict) -> str:
     """The results of `evaluate` as markdown tables."""
-    cfg, parts = results["config"], []
+    cfg, bundle, parts = results["config"], results["bundle"], []
     n = cfg["seeds"]
-    stages = [[stage, Path(c["file"]).name, str(c["step"]), f"{c['elapsed'] / 60:.1f}", str(c["finished"])]
-              for stage, c in results["checkpoints"].items()]
-    parts.append("### Checkpoints\n" + markdown_table(["stage", "file", "steps", "minutes", "finished"], stages)
-                 + f"\n\nInteraction module from stage {results['interaction_checkpoint']}; {cfg['steps']} "
-                   f"{cfg.get('solver', 'ddim')} steps, guidance {cfg['guidance_scale']}, {n} seeds (mean ±1.96 std/sqrt({n})).")
+    stages = [[stage, info["checkpoint"], str(info["step"]), f"{info['elapsed_s'] / 60:.1f}"]
+              for stage, info in bundle["training"].items()]
+    sampler = bundle["sampler"]
+    parts.append(f"### Bundle {bundle['path']} (generation.onnx {bundle['files']['generation.onnx']['sha256'][:12]})\n"
+                 + markdown_table(["stage", "checkpoint", "steps", "minutes"], stages)
+                 + f"\n\nServed through the engine: {cfg['steps'] or sampler['steps']} {sampler['solver']} steps, "
+                   f"guidance {cfg['guidance_scale'] or sampler['guidance_scale']}, {n} seeds "
+                   f"(mean ±1.96 std/sqrt({n})).")
+    parts.append("### Motion check\n" + motion_check.format_rows(results["motion"]))
     for part, title in (("single", "single person"), ("pair", "two persons")):
         t2m = results[part]
         rows = [[name] + [cell(row, metric) for metric in T2M_COLUMNS] for name, row in t2m["rows"].items()]
@@ -482,14 +397,13 @@ def format_report(results: dict) -> str:
                      f"{t2m['reference_clips']} {cfg['reference_split']} clips; "
                      f"MModality {t2m['mmodality_samples']})\n"
                      + markdown_table(["row"] + list(T2M_COLUMNS.values()), rows))
-    for part, title in (("spatial_single", "single person"), ("spatial_pair", "person 2 given the real person 1")):
+    for part, title in (("spatial_single", "single person"), ("spatial_pair", "person 2 of a two-person request")):
         spatial = results[part]
         rows = [[kind, name] + [cell(row, metric) for metric in SPATIAL_COLUMNS]
                 for kind, kind_rows in spatial["rows"].items() for name, row in kind_rows.items()]
         clips = ", ".join(f"{count} with {kind}" for kind, count in spatial["clips"].items())
-        note = f"\n\n{spatial['note']}" if "note" in spatial else ""
         parts.append(f"### Spatial control, {title} ({clips})\n"
-                     + markdown_table(["hint", "row"] + list(SPATIAL_COLUMNS.values()), rows) + note)
+                     + markdown_table(["targets", "row"] + list(SPATIAL_COLUMNS.values()), rows))
     generated = [name for name in (FULL, PARALLEL) if all(name in g for g in results["groups"].values())]
     rows = [[size, str(g["clips"]), f"{g[REAL]:.3f}"] + [metrics.format_interval(g[name]["values"]) for name in generated]
             for size, g in results["groups"].items()]
@@ -498,8 +412,9 @@ def format_report(results: dict) -> str:
     for part, name in (("probes", FULL), ("probes_parallel", PARALLEL)):
         if part in results:
             parts.append(f"### Semantic probes ({name}, {cfg['probe_seconds']:g} s, {n} seeds)\n```\n"
-                         + format_probe_table(results[part]) + "\n```")
+                         + format_probe_table(results[part]) + f"\n```\n{motion_check.probe_rates(results[part])} pass.")
     seconds = results["seconds"]
     parts.append("Wall time: " + ", ".join(f"{part} {s:.1f} s" for part, s in seconds.items() if part != "total")
                  + f"; total {seconds['total'] / 60:.1f} min.")
     return "\n\n".join(parts)
+

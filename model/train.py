@@ -350,6 +350,39 @@ def load_checkpoint(path) -> dict:
     return torch.load(path, map_location="cpu", weights_only=True)
 
 
+@dataclass
+class Run:
+    generation: GenerationModule
+    interaction: InteractionModule
+    hinted: bool                 # spatial.pt was found: its hint encoder is trained
+    config: ModelConfig
+    mean: np.ndarray
+    std: np.ndarray
+    checkpoints: dict            # stage -> file, step, elapsed, finished
+
+
+def load_run(run_dir) -> Run:
+    """The generation module of stage1.pt and the interaction module of spatial.pt, else stage2.pt."""
+    run_dir = Path(run_dir)
+    found = {stage: run_dir / name for stage, name in CHECKPOINTS.items() if (run_dir / name).exists()}
+    for stage in ("1", "2"):
+        if stage not in found:
+            raise FileNotFoundError(f"{run_dir / CHECKPOINTS[stage]} is missing: train stage {stage} first")
+    checkpoints = {stage: load_checkpoint(path) for stage, path in found.items()}
+    config = ModelConfig(**checkpoints["1"]["model_config"])
+    for stage, checkpoint in checkpoints.items():
+        if ModelConfig(**checkpoint["model_config"]) != config:
+            raise ValueError(f"{found[stage]} has another model config than {found['1']}")
+    generation = GenerationModule(config)
+    generation.load_state_dict(checkpoints["1"]["model"])
+    interaction = InteractionModule(GenerationModule(config))
+    interaction.load_state_dict(checkpoints["spatial" if "spatial" in found else "2"]["model"])
+    info = {stage: {"file": str(found[stage]), **{key: c[key] for key in ("step", "elapsed", "finished")}}
+            for stage, c in checkpoints.items()}
+    return Run(generation.eval(), interaction.eval(), "spatial" in found, config,
+               checkpoints["1"]["mean"].numpy(), checkpoints["1"]["std"].numpy(), info)
+
+
 def build_model(stage: str, run_dir: Path, model_config: ModelConfig):
     """A fresh generation module (stage 1), or an interaction module built on the previous stage's
     checkpoint: stage 2 copies the trained generation module into its control branch, the spatial

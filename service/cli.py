@@ -9,6 +9,7 @@ import argparse
 import sys
 
 from model.features import MODEL_FPS  # numpy only: keeps the CLI torch-free
+from service.sampler import DEFAULT_GUIDANCE_SCALE
 
 
 # ---------------------------------------------------------------- corpus
@@ -127,24 +128,26 @@ def _run_train(args) -> int:
 
 # ---------------------------------------------------------------- eval
 def _add_eval(subparsers) -> None:
-    p = subparsers.add_parser("eval", help="evaluate a trained run (text-to-motion, spatial control, groups, probes)",
-                              description="Evaluate the checkpoints in --run on the corpus's test split with the "
-                                          "contrastive evaluator; prints markdown tables and writes them as JSON.")
+    p = subparsers.add_parser("eval", help="evaluate a model bundle as served (text-to-motion, motion check, spatial "
+                                           "control, groups, probes)",
+                              description="Score the bundle in --bundle through the service's own engine on the "
+                                          "corpus's test split with the contrastive evaluator; prints markdown tables "
+                                          "and writes them as JSON.")
     p.add_argument("--corpus", required=True, help="corpus directory (InterHuman layout; test and val splits)")
-    p.add_argument("--run", dest="run_dir", metavar="DIR", required=True,
-                   help="run directory: stage1.pt, stage2.pt and (optional) spatial.pt")
+    p.add_argument("--bundle", required=True, help="model bundle directory (freemotion export)")
     p.add_argument("--evaluator", required=True, help="evaluator checkpoint (evaluator.pt)")
     p.add_argument("--seeds", type=int, default=3, help="repeats over sampler seeds (default 3)")
     p.add_argument("--clips", type=int, default=96, help="clips per text-to-motion test set (default 96)")
     p.add_argument("--spatial-clips", type=int, default=32, help="clips per spatial-control set (default 32)")
     p.add_argument("--group-clips", type=int, default=16, help="clips per group size, 3 and 4 persons (default 16)")
-    p.add_argument("--steps", type=int, default=50, help="sampler steps (default 50)")
-    p.add_argument("--solver", choices=("ddim", "dpm++"), default="ddim", help="sampler (default ddim)")
+    p.add_argument("--steps", type=int, help="sampler steps (default: the bundle's)")
+    p.add_argument("--guidance", type=float, help="classifier-free guidance scale (default: the bundle's)")
     p.add_argument("--no-parallel", dest="parallel", action="store_false",
                    help="leave out the rows of the service's parallel mode")
-    p.add_argument("--guidance", type=float, default=3.5, help="classifier-free guidance scale (default 3.5)")
-    p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
-    p.add_argument("--out", help="JSON results (default DIR/eval.json)")
+    p.add_argument("--threads", type=int, default=2, help="onnxruntime and torch threads (default 2)")
+    p.add_argument("--out", default="eval.json", help="JSON results (default eval.json)")
+    p.add_argument("--embed", action="store_true",
+                   help="also write the results into the bundle's manifest (the eval record /v1/capabilities shows)")
     p.set_defaults(run=_run_eval)
 
 
@@ -154,20 +157,22 @@ def _run_eval(args) -> int:
     from pathlib import Path
 
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as for train
+    from export.bundle import BundleError, embed_eval
     from model import evaluate
 
     try:
         cfg = evaluate.EvalConfig(seeds=args.seeds, clips=args.clips, spatial_clips=args.spatial_clips,
-                                  group_clips=args.group_clips, steps=args.steps, solver=args.solver, parallel=args.parallel,
-                                  guidance_scale=args.guidance,
-                                  threads=args.threads)
-        results = evaluate.evaluate(args.corpus, args.run_dir, args.evaluator, cfg)
-    except (FileNotFoundError, ValueError) as error:
+                                  group_clips=args.group_clips, steps=args.steps, guidance_scale=args.guidance,
+                                  parallel=args.parallel, threads=args.threads)
+        results = evaluate.evaluate(args.corpus, args.bundle, args.evaluator, cfg)
+    except (BundleError, FileNotFoundError, ValueError) as error:
         raise SystemExit(f"freemotion eval: {error}")
     print(evaluate.format_report(results))
-    out = Path(args.out or Path(args.run_dir) / "eval.json")
-    out.write_text(json.dumps(results, indent=1))
-    print(f"wrote {out}")
+    Path(args.out).write_text(json.dumps(results, indent=1))
+    print(f"wrote {args.out}")
+    if args.embed:
+        embed_eval(args.bundle, results)
+        print(f"wrote the results into {Path(args.bundle) / 'manifest.json'}")
     return 0
 
 
@@ -213,27 +218,19 @@ def _add_export(subparsers) -> None:
     p.add_argument("--int8-text", choices=("auto", "on", "off"), default="auto",
                    help="int8 text encoder weights: auto keeps them if their cosine to torch is >= 0.999, else "
                         "float32 (default); on fails instead; off exports float32")
-    p.add_argument("--eval", metavar="FILE",
-                   help="freemotion eval results of these checkpoints, embedded in the manifest (default DIR/eval.json "
-                        "if it exists)")
     p.add_argument("--steps", type=int, default=50, help="the service's default sampler steps (default 50)")
     p.add_argument("--solver", choices=("ddim", "dpm++"), default="ddim", help="the service's sampler (default ddim)")
+    p.add_argument("--guidance", type=float, default=DEFAULT_GUIDANCE_SCALE,
+                   help=f"the service's classifier-free guidance scale (default {DEFAULT_GUIDANCE_SCALE:g})")
     p.set_defaults(run=_run_export)
 
 
 def _run_export(args) -> int:
-    from pathlib import Path
+    from export.onnx_export import ExportError, ServedSampler, export_bundle
 
-    from export.onnx_export import ExportError, export_bundle
-    from model.evaluate import EvalConfig
-
-    eval_path = args.eval
-    if eval_path is None and (Path(args.run_dir) / "eval.json").exists():
-        eval_path = Path(args.run_dir) / "eval.json"
-        print(f"embedding the eval figures of {eval_path}")
     try:
-        export_bundle(args.run_dir, args.out, int8_text=args.int8_text, eval_path=eval_path,
-                      sampler=EvalConfig(steps=args.steps, solver=args.solver))
+        export_bundle(args.run_dir, args.out, int8_text=args.int8_text,
+                      sampler=ServedSampler(steps=args.steps, solver=args.solver, guidance_scale=args.guidance))
     except (ExportError, FileNotFoundError, ValueError) as error:
         raise SystemExit(f"freemotion export: {error}")
     return 0

@@ -203,11 +203,30 @@ class Engine:
         return self.denoisers.run(calls)
 
     def generate(self, request: MotionRequest) -> Motion:
-        """The whole request in this thread, one model call at a time (the scheduler batches many jobs)."""
-        job = start_job(self, request)
-        while not job.done:
-            job.advance(self.run(job.next_calls()))
-        return job.motion()
+        """The whole request in this thread (the scheduler batches many jobs)."""
+        return self.generate_many([request])[0]
+
+    def generate_many(self, requests: list[MotionRequest], in_flight: int = 32) -> list[Motion]:
+        """Many requests in this thread, `in_flight` jobs at a time, their model calls batched as the
+        scheduler batches them (the CLI tools that measure a bundle use this)."""
+        motions: list = [None] * len(requests)
+        waiting, active = list(enumerate(requests))[::-1], []
+        while waiting or active:
+            while waiting and len(active) < in_flight:
+                index, request = waiting.pop()
+                active.append((index, start_job(self, request)))
+            calls = [job.next_calls() for _, job in active]
+            outputs = self.run([call for job_calls in calls for call in job_calls])
+            still = []
+            for (index, job), job_calls in zip(active, calls):
+                job.advance(outputs[:len(job_calls)])
+                outputs = outputs[len(job_calls):]
+                if job.done:
+                    motions[index] = job.motion()
+                else:
+                    still.append((index, job))
+            active = still
+        return motions
 
     def guidance(self, targets, others_joints: list[np.ndarray]) -> SpatialGuidance | None:
         """Explicit guidance toward the targets and, on by default, apart from the earlier persons' roots.

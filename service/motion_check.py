@@ -20,7 +20,7 @@ from typing import Callable
 
 import numpy as np
 
-from model.probes import format_probe_table, run_probes
+from model.probes import PROBES, format_probe_table, run_probes
 from model.skeleton import JOINT_INDEX
 from service.engine import Engine
 from service.schemas import MotionRequest
@@ -84,16 +84,19 @@ KINDS = (
 )
 
 
-def corpus_values(kind: Kind, fps: int, clips: int = CORPUS_CLIPS) -> list[float]:
-    from model.preview import scene_from_generator  # the corpus generator: numpy only
+def corpus_median(kind: Kind, fps: int, clips: int = CORPUS_CLIPS) -> float:
+    """The kind's quantity on fresh clips of the corpus generator (numpy only), their median."""
+    from model.preview import scene_from_generator
 
-    return [kind.measure(scene_from_generator(kind.corpus_kind, seed, fps).joints[0], fps) for seed in range(clips)]
+    return statistics.median(kind.measure(scene_from_generator(kind.corpus_kind, seed, fps).joints[0], fps)
+                             for seed in range(clips))
 
 
-def generate(engine: Engine, text: str, persons: int, seed: int, duration: float,
-             guidance: float | None, steps: int | None) -> list[np.ndarray]:
-    request = MotionRequest(text=text, persons=persons, duration=duration, seed=seed, guidance=guidance, steps=steps)
-    return engine.generate(request).joints
+def kind_row(kind: Kind, values: list[float], reference: float, guidance: float) -> dict:
+    served = statistics.median(values)
+    return {"kind": kind.name, "quantity": kind.quantity, "guidance": guidance, "served_median": served,
+            "served_min": min(values), "served_max": max(values), "corpus_median": reference,
+            "goal": kind.goal_text, "met": kind.goal(served, reference)}
 
 
 def motion_check(bundle, seeds: int = 3, guidance_scales: tuple[float | None, ...] = (None,),
@@ -102,34 +105,46 @@ def motion_check(bundle, seeds: int = 3, guidance_scales: tuple[float | None, ..
     engine = Engine(bundle, threads=threads)
     rows = []
     for kind in KINDS:
-        reference = statistics.median(corpus_values(kind, engine.fps))
+        reference = corpus_median(kind, engine.fps)
         for scale in guidance_scales:
-            values = [kind.measure(generate(engine, prompt, 1, seed, DURATION, scale, steps)[0], engine.fps)
-                      for prompt in kind.prompts for seed in range(seeds)]
-            served = statistics.median(values)
-            rows.append({"kind": kind.name, "quantity": kind.quantity, "guidance": scale or engine.default_guidance,
-                         "served_median": served, "served_min": min(values), "served_max": max(values),
-                         "corpus_median": reference, "goal": kind.goal_text, "met": kind.goal(served, reference)})
+            requests = [MotionRequest(text=prompt, duration=DURATION, seed=seed, guidance=scale, steps=steps)
+                        for prompt in kind.prompts for seed in range(seeds)]
+            values = [kind.measure(motion.joints[0], engine.fps) for motion in engine.generate_many(requests)]
+            rows.append(kind_row(kind, values, reference, scale or engine.default_guidance))
     result = {"bundle": str(bundle), "seeds": seeds, "rows": rows}
     if probes:
-        result["probes"] = run_probes(lambda prompt, persons, seed: generate(
-            engine, prompt, persons, seed, PROBE_DURATION, None, steps), range(seeds))
+        keys = [(probe.prompt, probe.persons, seed) for probe in PROBES for seed in range(seeds)]
+        motions = engine.generate_many([MotionRequest(text=prompt, persons=persons, duration=PROBE_DURATION,
+                                                      seed=seed, steps=steps) for prompt, persons, seed in keys])
+        drawn = {key: motion.joints for key, motion in zip(keys, motions)}
+        result["probes"] = run_probes(lambda prompt, persons, seed: drawn[prompt, persons, seed], range(seeds))
     print_fn(format_motion_check(result))
     return result
 
 
-def format_motion_check(result: dict) -> str:
-    lines = [f"motion check of {result['bundle']}: {result['seeds']} seeds x 3 prompts per kind, {DURATION:g} s clips",
-             "| kind | quantity | guidance | served median (min-max) | corpus median | goal | met |",
+def format_rows(rows: list[dict]) -> str:
+    lines = ["| kind | quantity | guidance | served median (min-max) | corpus median | goal | met |",
              "|---|---|---|---|---|---|---|"]
-    for r in result["rows"]:
+    for r in rows:
         lines.append(f"| {r['kind']} | {r['quantity']} | {r['guidance']:g} | {r['served_median']:.2f} "
                      f"({r['served_min']:.2f}-{r['served_max']:.2f}) | {r['corpus_median']:.2f} | {r['goal']} | "
                      f"{'yes' if r['met'] else 'no'} |")
-    if "probes" in result:
-        lines += ["", format_probe_table(result["probes"])]
-        for persons, label in ((1, "single-person"), (2, "multi-person")):
-            group = [r for r in result["probes"] if (r["persons"] == 1) == (persons == 1)]
-            rate = sum(r["passes"] for r in group) / max(1, sum(r["trials"] for r in group))
-            lines.append(f"{label} probes: {rate:.1%} pass (goal >= 80 %)")
     return "\n".join(lines)
+
+
+def format_motion_check(result: dict) -> str:
+    lines = [f"motion check of {result['bundle']}: {result['seeds']} seeds x 3 prompts per kind, {DURATION:g} s clips",
+             format_rows(result["rows"])]
+    if "probes" in result:
+        lines += ["", format_probe_table(result["probes"]),
+                  f"probes pass: {probe_rates(result['probes'])} (goal >= 80 % each)"]
+    return "\n".join(lines)
+
+
+def probe_rates(rows: list[dict]) -> str:
+    """The pass rates of run_probes' rows, single-person and multi-person probes apart."""
+    rates = []
+    for label, single in (("single-person", True), ("multi-person", False)):
+        group = [r for r in rows if (r["persons"] == 1) == single]
+        rates.append(f"{label} {sum(r['passes'] for r in group) / max(1, sum(r['trials'] for r in group)):.1%}")
+    return ", ".join(rates)

@@ -1,5 +1,4 @@
 import json
-import shutil
 from collections import defaultdict
 from dataclasses import replace
 
@@ -7,12 +6,17 @@ import numpy as np
 import pytest
 import torch
 
+from export.bundle import BundleError, embed_eval, verify_bundle
+from export.onnx_export import export_bundle
 from model import evaluate as ev
 from model.corpus.build import build_corpus
 from model.evaluator import EvaluatorConfig, load_evaluator, train_evaluator
 from model.metrics import frechet_distance
 from model.probes import PROBES
-from model.train import CHECKPOINTS, HINT_JOINTS, MODEL_CONFIGS, TextTable, TrainConfig, train
+from model.train import HINT_JOINTS, MODEL_CONFIGS, TrainConfig, train
+from service import motion_check
+from service.engine import Engine
+from service.schemas import MAX_TARGETS, MotionRequest
 
 torch.set_num_threads(1)
 TINY = MODEL_CONFIGS["tiny"]()
@@ -20,7 +24,8 @@ FAST = TrainConfig(steps=100, batch=8, lr=2e-3, warmup_steps=0, log_every=5, val
                    sample_prompts=1, sample_steps=2, threads=1)
 HELD_OUT = 24  # test and val clips per person count 1 and 2 (the writer's 5 % would give four or five)
 CFG = ev.EvalConfig(seeds=1, clips=HELD_OUT, spatial_clips=4, group_clips=2, steps=10, batch=8,
-                    r_precision_batch=4, mm_prompts=2, mm_generations=2, probe_seconds=2.0, threads=1)
+                    r_precision_batch=4, mm_prompts=2, mm_generations=2, probe_seconds=2.0, check_seeds=1,
+                    threads=1)
 quiet = lambda message: None  # noqa: E731
 
 
@@ -45,15 +50,18 @@ def resplit(corpus):
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
+    """A tiny corpus, a tiny run of all three stages exported to a bundle, and an evaluator."""
     corpus, run = tmp_path_factory.mktemp("eval_corpus"), tmp_path_factory.mktemp("eval_run")
     build_corpus(corpus, 160, seed=0, workers=1, progress=False)
     resplit(corpus)
     train(corpus, run, model_config=TINY, cfg=FAST, progress=False)
+    bundle = tmp_path_factory.mktemp("eval_bundle")
+    export_bundle(run, bundle, log=quiet)
     evaluator = run / "evaluator.pt"
     # Fewer embedding dimensions than held-out clips, so that FID's covariances are estimable.
     config = replace(EvaluatorConfig.tiny(), embed_dim=8)
     train_evaluator(corpus, evaluator, steps=40, batch=16, config=config, lr=2e-3, eval_every=40, log=quiet)
-    return corpus, run, evaluator
+    return corpus, bundle, evaluator
 
 
 @pytest.fixture(scope="module")
@@ -63,6 +71,31 @@ def results(trained):
 
 def all_values(rows):
     return [v for row in rows.values() for metric in row.values() for v in metric["values"]]
+
+
+# ---------------------------------------------------------------- one inference path
+def test_the_eval_scores_exactly_what_the_engine_serves(trained):
+    """The eval's batched serving gives each request the motion the service's engine gives it alone."""
+    _, bundle, _ = trained
+    server = ev.Server(bundle, CFG)
+    requests = [server.request("a person walks forward", 30, 7),
+                server.request("two people shake hands", 24, 8, persons=2, mode="parallel"),
+                server.request("a person jumps", 16, 9, targets=[ev.Target(person=0, joint="pelvis", frame=3,
+                                                                           position=[0.2, 0.9, 0.1])])]
+    batched = server.serve(requests)
+    engine = Engine(bundle, threads=1)
+    for request, motion in zip(requests, batched):
+        alone = engine.generate(request)
+        assert motion.id == alone.id and len(motion.joints) == request.persons
+        for ours, theirs in zip(motion.joints, alone.joints):
+            np.testing.assert_allclose(ours, theirs, atol=1e-4)
+    features = server.features(batched[0])[0]
+    assert features.shape == (30, TINY.feature_dim)
+    np.testing.assert_allclose(features[:, :66].reshape(30, 22, 3), batched[0].joints[0], atol=1e-5)
+
+
+def test_request_seeds_are_fixed_per_stream():
+    assert ev.request_seed(0, 1, 2) == ev.request_seed(0, 1, 2) != ev.request_seed(1, 1, 2)
 
 
 # ---------------------------------------------------------------- 1. text-to-motion
@@ -83,104 +116,62 @@ def test_text_to_motion_rows_are_sane(results):
 
 def test_real_fid_is_small_next_to_noise(trained, results):
     """Real's FID (test clips against val clips) is the floor; motions of pure noise are far above it."""
-    corpus, run_dir, evaluator_path = trained
-    run, evaluator = ev.load_run(run_dir), load_evaluator(evaluator_path)
+    corpus, _, evaluator_path = trained
+    evaluator = load_evaluator(evaluator_path)
     rng = np.random.default_rng(0)
     for part, persons in (("single", 1), ("pair", 2)):
-        reference = ev.first_clips(corpus, "val", {persons: HELD_OUT}, run)[persons]
-        test = ev.first_clips(corpus, "test", {persons: HELD_OUT}, run)[persons]
-        noise = [ev.raw(run, [rng.standard_normal(p.shape).astype(np.float32) for p in s.persons]) for s in test]
+        reference = ev.first_clips(corpus, "val", {persons: HELD_OUT}, TINY.max_frames)[persons]
+        test = ev.first_clips(corpus, "test", {persons: HELD_OUT}, TINY.max_frames)[persons]
+        scale = np.std(np.concatenate([p for c in test for p in c.persons]), axis=0)
+        noise = [[rng.standard_normal(p.shape).astype(np.float32) * scale for p in c.persons] for c in test]
         noise_fid = frechet_distance(evaluator.embed_motion(noise),
-                                     evaluator.embed_motion([ev.raw(run, s.persons) for s in reference]))
+                                     evaluator.embed_motion([c.persons for c in reference]))
         assert results[part]["rows"][ev.REAL]["fid"]["mean"] < 0.5 * noise_fid, part
 
 
-# ---------------------------------------------------------------- generation
-def test_recursion_conditions_person_k_on_the_persons_before(trained):
-    corpus, run_dir, _ = trained
-    run = ev.load_run(run_dir)
-    table_texts = np.random.default_rng(1).standard_normal((3, TINY.text_dim)).astype(np.float32)
-    texts, frames = [[table_texts[0], table_texts[1]], [table_texts[2]]], [20, 15]
-    first = ev.generate_scenes(run, texts, frames, np.random.default_rng(5), CFG)
-    assert [len(s) for s in first] == [2, 1] and [m.shape for m in first[0]] == [(20, 262), (20, 262)]
-    again = ev.generate_scenes(run, texts, frames, np.random.default_rng(5), CFG)
-    np.testing.assert_array_equal(first[0][1], again[0][1])  # deterministic for a seed
-    changed = ev.generate_scenes(run, [[table_texts[2], table_texts[1]], [table_texts[2]]], frames,
-                                 np.random.default_rng(5), CFG)
-    # Same noise, another person 1: person 2 reacts to it through the interaction module...
-    assert not np.allclose(changed[0][1], first[0][1], atol=1e-4)
-    alone = ev.generate_independently(run, texts, frames, np.random.default_rng(5), CFG)
-    alone_changed = ev.generate_independently(run, [[table_texts[2], table_texts[1]], [table_texts[2]]], frames,
-                                              np.random.default_rng(5), CFG)
-    # ...while the generation module alone draws person 2 the same whatever person 1 is.
-    np.testing.assert_allclose(alone_changed[0][1], alone[0][1], atol=1e-5)
-
-
-def test_parallel_mode_conditions_every_person_on_the_others(trained):
-    corpus, run_dir, _ = trained
-    run = ev.load_run(run_dir)
-    vectors = np.random.default_rng(2).standard_normal((4, TINY.text_dim)).astype(np.float32)
-    texts, frames = [[vectors[0], vectors[1]], [vectors[2]], [vectors[0], vectors[1], vectors[3]]], [20, 15, 12]
-    scenes = ev.generate_scenes_parallel(run, texts, frames, np.random.default_rng(5), CFG)
-    assert [[m.shape for m in s] for s in scenes] == [[(20, 262)] * 2, [(15, 262)], [(12, 262)] * 3]
-    assert all(np.isfinite(m).all() for s in scenes for m in s)
-    again = ev.generate_scenes_parallel(run, texts, frames, np.random.default_rng(5), CFG)
-    np.testing.assert_array_equal(again[2][2], scenes[2][2])
-    # Another person 2 in the 2-person scene changes person 1 too: in lockstep, everyone reacts to everyone.
-    changed = ev.generate_scenes_parallel(run, [[vectors[0], vectors[3]], *texts[1:]], frames,
-                                          np.random.default_rng(5), CFG)
-    assert not np.allclose(changed[0][0], scenes[0][0], atol=1e-4)
-
-
-def test_hints_are_a_trajectory_or_sparse_keyframes():
-    joints = [np.zeros((30, 22, 3)) for _ in range(6)]
-    for i, (kind, mask) in enumerate(ev.draw_hints(joints, CFG)):
-        if i % 2 == 0:
-            assert kind == ev.TRAJECTORY and mask[:, 0].all() and mask.sum() == 30
-        else:
-            (joint,) = np.flatnonzero(mask.any(0))
-            assert kind == ev.KEYFRAMES and joint in HINT_JOINTS and mask.sum() == CFG.keyframes
+def test_held_out_clips_carry_the_texts_a_user_would_send(trained):
+    corpus, _, _ = trained
+    clips = ev.first_clips(corpus, "test", {1: 3, 2: 3}, 40)
+    for persons, found in clips.items():
+        assert len(found) == 3
+        for clip in found:
+            assert clip.scene_text and clip.frames <= 40 and len(clip.persons) == persons
+            assert clip.person_texts is None or len(clip.person_texts) == persons
+            np.testing.assert_allclose(clip.joints(0), clip.persons[0][:, :66].reshape(-1, 22, 3))
 
 
 # ---------------------------------------------------------------- 2. spatial control
-def test_explicit_guidance_lowers_the_target_error(results):
+def test_targets_are_a_trajectory_within_the_api_limit_or_sparse_keyframes():
+    joints = [np.zeros((200, 22, 3)), np.zeros((30, 22, 3)), np.zeros((30, 22, 3))]
+    drawn = ev.draw_targets(joints, CFG)
+    kind, mask = drawn[0]
+    assert kind == ev.TRAJECTORY and mask[:, 0].sum() == MAX_TARGETS and mask[[0, -1], 0].all() and mask.sum() == MAX_TARGETS
+    (joint,) = np.flatnonzero(drawn[1][1].any(0))
+    assert drawn[1][0] == ev.KEYFRAMES and joint in HINT_JOINTS and drawn[1][1].sum() == CFG.keyframes
+    assert drawn[2][0] == ev.TRAJECTORY and drawn[2][1][:, 0].all()
+    feet = np.zeros((2, 22, 3))
+    feet[0, 10, 1] = -0.02  # a real foot a little under the floor: its target is on the floor
+    targets = ev.targets_of(feet, np.eye(2, 22, 9, dtype=bool), person=1)
+    assert [(t.person, t.joint_index, t.frame) for t in targets] == [(1, 9, 0), (1, 10, 1)]
+    assert all(0 <= t.position[1] for t in targets)
+    MotionRequest(text="x", persons=2, duration=0.5, targets=targets)  # the API takes them
+
+
+def test_served_motion_reaches_its_targets(results):
     for part, person in (("spatial_single", 1), ("spatial_pair", 2)):
         spatial = results[part]
-        assert spatial["person"] == person and "note" not in spatial
-        assert set(spatial["rows"]) == {ev.TRAJECTORY, ev.KEYFRAMES}
+        assert spatial["person"] == person and set(spatial["rows"]) == {ev.TRAJECTORY, ev.KEYFRAMES}
         for kind, rows in spatial["rows"].items():
-            assert list(rows) == [ev.REAL, ev.IMPLICIT, ev.EXPLICIT, ev.BOTH]
+            assert list(rows) == [ev.REAL, ev.SERVED]
             assert np.isfinite(all_values(rows)).all()
-            error = {name: rows[name]["average_error"]["mean"] for name in (ev.IMPLICIT, ev.EXPLICIT, ev.BOTH)}
-            # A tiny model's x0 barely follows x_t, so corrections of early steps fade; the last steps'
-            # still pull every controlled joint by up to 0.2 m.
-            assert error[ev.EXPLICIT] < error[ev.IMPLICIT] - 0.1, (part, kind, error)
-            assert error[ev.BOTH] < error[ev.IMPLICIT] - 0.1, (part, kind, error)
-            for name in error:
-                for threshold in ("0.2", "0.5"):
-                    assert 0 <= rows[name][f"location_error_{threshold}"]["mean"] <= 1
-                assert rows[name]["trajectory_error_0.2"]["mean"] >= rows[name]["trajectory_error_0.5"]["mean"]
-            assert 0 <= rows[ev.REAL]["foot_skating"]["mean"] <= 1
+            # The engine's skeleton fit reaches every target, whatever the tiny model makes.
+            assert rows[ev.SERVED]["average_error"]["mean"] < 0.02, (part, kind)
+            assert rows[ev.SERVED]["location_error_0.2"]["mean"] == 0
+            assert 0 <= rows[ev.SERVED]["foot_skating"]["mean"] <= 1 and 0 <= rows[ev.REAL]["foot_skating"]["mean"] <= 1
 
 
-def test_without_spatial_checkpoint_implicit_rows_are_skipped(trained, tmp_path):
-    corpus, run_dir, _ = trained
-    for stage in ("1", "2"):
-        shutil.copy(run_dir / CHECKPOINTS[stage], tmp_path / CHECKPOINTS[stage])
-    run = ev.load_run(tmp_path)
-    assert not run.hinted and set(run.checkpoints) == {"1", "2"}
-    scenes = ev.first_clips(corpus, "test", {1: 2}, run)[1]
-    spatial = ev.spatial_control(run, TextTable(corpus, scenes, with_mirror=False), scenes, 0, range(1),
-                                 replace(CFG, steps=2))
-    assert "spatial.pt" in spatial["note"]
-    assert all(list(rows) == [ev.REAL, ev.EXPLICIT] for rows in spatial["rows"].values())
-    (tmp_path / CHECKPOINTS["1"]).unlink()
-    with pytest.raises(FileNotFoundError, match="stage1.pt"):
-        ev.load_run(tmp_path)
-
-
-# ---------------------------------------------------------------- 3, 4 and the report
-def test_groups_and_probes(results):
+# ---------------------------------------------------------------- 3, 4, 5 and the report
+def test_groups_probes_and_motion_check(results):
     assert set(results["groups"]) == {"3", "4"}
     for group in results["groups"].values():
         assert group["clips"] == CFG.group_clips
@@ -188,41 +179,60 @@ def test_groups_and_probes(results):
     for part in ("probes", "probes_parallel"):
         assert [row["name"] for row in results[part]] == [p.name for p in PROBES]
         assert all(row["trials"] == CFG.seeds and 0 <= row["pass_rate"] <= 1 for row in results[part])
+    assert [row["kind"] for row in results["motion"]] == [kind.name for kind in motion_check.KINDS]
+    for row in results["motion"]:
+        assert row["served_min"] <= row["served_median"] <= row["served_max"] and row["guidance"] == 3.5
+    walk = results["motion"][0]
+    assert 0.8 < walk["corpus_median"] < 2.0 and walk["met"] == (abs(walk["served_median"] / walk["corpus_median"] - 1) <= 0.2)
 
 
-def test_report_and_checkpoint_figures(results):
-    assert {stage: c["step"] for stage, c in results["checkpoints"].items()} == dict.fromkeys(CHECKPOINTS, FAST.steps)
-    assert results["interaction_checkpoint"] == "spatial"
+def test_report_names_the_bundle_and_every_part(trained, results):
+    _, bundle, _ = trained
+    manifest = verify_bundle(bundle)
+    assert results["bundle"]["files"] == manifest["files"] and results["bundle"]["sampler"] == manifest["sampler"]
+    assert {stage: info["step"] for stage, info in results["bundle"]["training"].items()} == \
+        {"1": FAST.steps, "2": FAST.steps, "spatial": FAST.steps}
     report = ev.format_report(results)
-    for title in ("Checkpoints", "Text-to-motion, single person", "Text-to-motion, two persons",
-                  "Spatial control, single person", "Groups", "Semantic probes", "Wall time"):
+    for title in ("Bundle", "Motion check", "Text-to-motion, single person", "Text-to-motion, two persons",
+                  "Spatial control, single person", "Groups", "Semantic probes", "single-person", "Wall time"):
         assert title in report
+    assert "10 ddim steps, guidance 3.5" in report
     assert all(p.name in report for p in PROBES)
     assert [line.startswith("| full model |") for line in report.splitlines()].count(True) == 2
     assert [line.startswith("| full model, parallel mode |") for line in report.splitlines()].count(True) == 1
-    assert "Semantic probes (full model, parallel mode" in report
     json.dumps(results)  # JSON-ready
 
 
-def test_cli_eval_passes_its_settings_and_writes_json(trained, results, monkeypatch, capsys):
+def test_cli_eval_passes_its_settings_writes_json_and_embeds(trained, results, monkeypatch, capsys, tmp_path):
     from service.cli import main
 
-    corpus, run_dir, evaluator = trained
+    corpus, bundle, evaluator = trained
     seen = {}
 
-    def fake_evaluate(corpus_arg, run_arg, evaluator_arg, cfg):
-        seen.update(corpus=corpus_arg, run=run_arg, evaluator=evaluator_arg, cfg=cfg)
+    def fake_evaluate(corpus_arg, bundle_arg, evaluator_arg, cfg):
+        seen.update(corpus=corpus_arg, bundle=bundle_arg, evaluator=evaluator_arg, cfg=cfg)
         return results
 
     monkeypatch.setattr(ev, "evaluate", fake_evaluate)
-    args = ["eval", "--corpus", str(corpus), "--run", str(run_dir), "--evaluator", str(evaluator)]
-    assert main(args + ["--seeds", "5", "--clips", "40", "--steps", "20", "--guidance", "2.5", "--solver", "dpm++",
-                        "--no-parallel"]) == 0
-    assert seen["run"] == str(run_dir) and seen["evaluator"] == str(evaluator)
+    out = tmp_path / "eval.json"
+    args = ["eval", "--corpus", str(corpus), "--bundle", str(bundle), "--evaluator", str(evaluator), "--out", str(out)]
+    assert main(args + ["--seeds", "5", "--clips", "40", "--steps", "20", "--guidance", "2.5", "--no-parallel"]) == 0
+    assert seen["bundle"] == str(bundle) and seen["evaluator"] == str(evaluator)
     cfg = seen["cfg"]
-    assert (cfg.seeds, cfg.clips, cfg.steps, cfg.guidance_scale, cfg.threads) == (5, 40, 20, 2.5, 2)
-    assert (cfg.solver, cfg.parallel) == ("dpm++", False)
-    assert json.loads((run_dir / "eval.json").read_text()) == json.loads(json.dumps(results))
+    assert (cfg.seeds, cfg.clips, cfg.steps, cfg.guidance_scale, cfg.threads, cfg.parallel) == (5, 40, 20, 2.5, 2, False)
+    assert json.loads(out.read_text()) == json.loads(json.dumps(results))
     assert "### Text-to-motion, two persons" in capsys.readouterr().out
+    assert verify_bundle(bundle)["eval"] is None
+    assert main(args + ["--embed"]) == 0
+    assert verify_bundle(bundle)["eval"] == json.loads(json.dumps(results))
+    monkeypatch.undo()
     with pytest.raises(SystemExit, match="R-precision"):
         main(args + ["--clips", "8"])  # fewer clips than one R-precision batch of 32
+
+
+def test_embedding_refuses_results_of_another_bundle(trained, results):
+    _, bundle, _ = trained
+    other = json.loads(json.dumps(results))
+    other["bundle"]["sampler"]["guidance_scale"] = 2.0
+    with pytest.raises(BundleError, match="another bundle"):
+        embed_eval(bundle, other)

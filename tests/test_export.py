@@ -20,7 +20,7 @@ from export.bundle import (  # noqa: E402
     FILES, GENERATION, INTERACTION, MANIFEST, TEXT_ENCODER, TOKENIZER, BundleError, verify_bundle,
 )
 from export.onnx_export import (  # noqa: E402
-    GENERATION_INPUTS, INTERACTION_INPUTS, MAX_RELATIVE_ERROR, MIN_TEXT_COSINE, ExportError, blockwise_int8,
+    GENERATION_INPUTS, INTERACTION_INPUTS, MAX_RELATIVE_ERROR, MIN_TEXT_COSINE, blockwise_int8,
     export_bundle, random_denoiser_inputs, relative_error,
 )
 from model.network import GenerationModule, InteractionModule  # noqa: E402
@@ -75,20 +75,15 @@ def run(tmp_path_factory):
     torch.save(checkpoint("2", interaction, mean, std), run_dir / CHECKPOINTS["2"])
     perturbed(interaction.trainable_parameters())  # the spatial stage moves it on: export must take this one
     torch.save(checkpoint("spatial", interaction, mean, std), run_dir / CHECKPOINTS["spatial"])
-    evaluation = {"checkpoints": {stage: {"file": str(run_dir / name), "step": STEPS[stage],
-                                          "elapsed": 1.5 * STEPS[stage], "finished": True}
-                                  for stage, name in CHECKPOINTS.items()},
-                  "single": {"fid": 1.25, "r_precision": [0.5, 0.7, 0.8]}}
-    (run_dir / "eval.json").write_text(json.dumps(evaluation))
     return {"dir": run_dir, "generation": generation.eval(), "interaction": interaction.eval(),
-            "mean": mean, "std": std, "eval": evaluation}
+            "mean": mean, "std": std}
 
 
 @pytest.fixture(scope="module")
 def bundle(run, tmp_path_factory):
     out = tmp_path_factory.mktemp("bundle")
     lines = []
-    manifest = export_bundle(run["dir"], out, int8_text="auto", eval_path=run["dir"] / "eval.json", log=lines.append)
+    manifest = export_bundle(run["dir"], out, int8_text="auto", log=lines.append)
     return {"dir": out, "manifest": manifest, "log": lines}
 
 
@@ -97,7 +92,7 @@ def fp32_bundle(run, tmp_path_factory):
     """The same run through the command line, text encoder in float32, served with DPM-Solver++ at 20 steps."""
     out = tmp_path_factory.mktemp("bundle_fp32")
     assert main(["export", "--run", str(run["dir"]), "--out", str(out), "--int8-text", "off",
-                 "--steps", "20", "--solver", "dpm++"]) == 0
+                 "--steps", "20", "--solver", "dpm++", "--guidance", "2.5"]) == 0
     return out
 
 
@@ -181,9 +176,9 @@ def test_int8_is_chosen_when_it_holds_and_keeps_the_bundle_small(bundle, fp32_bu
     assert json.loads((fp32_bundle / MANIFEST).read_text())["text_encoder"]["weights"] == "fp32"
 
 
-def test_the_command_embeds_the_runs_eval_by_default(fp32_bundle, run):
+def test_the_command_passes_its_choices(fp32_bundle):
     manifest = verify_bundle(fp32_bundle)
-    assert manifest["eval"] == run["eval"] and manifest["text_encoder"]["requested_int8"] == "off"
+    assert manifest["text_encoder"]["requested_int8"] == "off" and manifest["sampler"]["guidance_scale"] == 2.5
 
 
 def test_the_exported_sampler_defaults_are_what_the_engine_serves(fp32_bundle, bundle):
@@ -221,21 +216,12 @@ def test_manifest_describes_the_model(bundle, run):
     assert {stage: record["step"] for stage, record in manifest["training"].items()} == STEPS
     assert manifest["denoisers"]["interaction"]["checkpoint"] == "spatial.pt"
     assert manifest["denoisers"]["interaction"]["spatial_control"] is True
-    assert manifest["eval"] == run["eval"]
+    assert manifest["eval"] is None  # until freemotion eval --embed scores the bundle (tests/test_evaluate.py)
     assert set(manifest["files"]) == set(FILES)
     for name, record in manifest["files"].items():
         data = (bundle["dir"] / name).read_bytes()
         assert record == {"sha256": hashlib.sha256(data).hexdigest(), "size": len(data)}
     assert any("int8" in line for line in bundle["log"])
-
-
-def test_eval_of_other_checkpoints_is_refused(run, tmp_path):
-    stale = json.loads(json.dumps(run["eval"]))
-    stale["checkpoints"]["spatial"]["step"] += 1
-    (tmp_path / "eval.json").write_text(json.dumps(stale))
-    with pytest.raises(ExportError, match="spatial"):
-        export_bundle(run["dir"], tmp_path / "bundle", eval_path=tmp_path / "eval.json", log=print)
-    assert not (tmp_path / "bundle").exists()
 
 
 @pytest.fixture

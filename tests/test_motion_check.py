@@ -1,5 +1,7 @@
 """`freemotion motion-check` on the shipped bundle at a tiny size: every kind is measured on served and
 corpus motion, the quantities mean what they say, and the table carries them."""
+import re
+
 import numpy as np
 import pytest
 
@@ -33,7 +35,8 @@ def test_the_command_prints_every_kind_and_the_probes(capsys):
         assert len(rows) == 2, kind.name  # one per guidance scale
         served, corpus = rows[0].split(" | ")[3:5]
         assert float(served.split()[0]) >= 0 and float(corpus) > 0
-    assert "single-person probes:" in printed and "multi-person probes:" in printed
+    (rates,) = [line for line in printed.splitlines() if line.startswith("probes pass: ")]
+    assert re.fullmatch(r"probes pass: single-person [\d.]+%, multi-person [\d.]+% \(goal >= 80 % each\)", rates)
 
 
 def test_bad_guidance_is_refused():

@@ -386,9 +386,17 @@ def test_capabilities(client, bundle):
     assert caps["defaults"]["steps"] == manifest["sampler"]["steps"] and caps["defaults"]["duration"] == 4.0
     assert set(caps["formats"]) == {"json", "glb", "bvh"}
     assert caps["limits"]["scene"] == {"max_abs_x": 100.0, "max_abs_z": 100.0, "min_y": 0.0, "max_y": 3.0}
-    # The manifest's evaluation names the trainer's checkpoint files by absolute path: none is shown.
-    assert "/runs/" in json.dumps(manifest["eval"]) and "/runs/" not in json.dumps(caps)
-    assert caps["model"]["eval"]["checkpoints"]["1"]["step"] == manifest["eval"]["checkpoints"]["1"]["step"]
+    # The manifest's evaluation names files of the machine that measured it by absolute path: none is shown.
+    assert absolute_paths(manifest["eval"]) and not absolute_paths(caps)
+    assert caps["model"]["eval"]["config"] == manifest["eval"]["config"]
+
+
+def absolute_paths(value) -> list[str]:
+    if isinstance(value, dict):
+        value = list(value.values())
+    if isinstance(value, list):
+        return [path for item in value for path in absolute_paths(item)]
+    return [value] if isinstance(value, str) and value.startswith("/") else []
 
 
 def test_settings_come_from_the_environment(bundle, monkeypatch):
