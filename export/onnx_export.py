@@ -80,7 +80,10 @@ def onnx_export(module: torch.nn.Module, args: tuple, path, input_names, output_
 # ---------------------------------------------------------------- denoisers
 def random_denoiser_inputs(cfg, batch: int, frames: int, persons: int, rng: np.random.Generator) -> dict:
     """onnxruntime feeds of the interaction module (the generation module takes the first four): sample 0
-    is padded, and with 2+ conditioning persons its last one is a padded person (no valid frame)."""
+    is padded, and with 2+ conditioning persons its last one is a padded person (no valid frame). Texts
+    are unit vectors, as the L2-normalised sentence embeddings are: a standard normal draw (norm ~20)
+    drives the network far outside anything it is served, where float32 rounding alone exceeds the
+    parity bound of a well-trained model."""
     lengths = rng.integers(1, frames + 1, batch)
     lengths[0] = rng.integers(1, frames)
     valid = np.arange(frames) < lengths[:, None]
@@ -88,10 +91,11 @@ def random_denoiser_inputs(cfg, batch: int, frames: int, persons: int, rng: np.r
     if persons >= 2:
         cond_valid[0, -1] = False
     hint_mask = rng.random((batch, frames, cfg.hint_joints)) < 0.1
+    text = rng.standard_normal((batch, cfg.text_dim), dtype=np.float32)
     return {
         "x_t": rng.standard_normal((batch, frames, cfg.feature_dim), dtype=np.float32),
         "t": rng.integers(0, DDIMSampler().num_train_steps, batch),
-        "text": rng.standard_normal((batch, cfg.text_dim), dtype=np.float32),
+        "text": text / np.linalg.norm(text, axis=1, keepdims=True),
         "valid": valid,
         "cond": rng.standard_normal((batch, persons, frames, cfg.feature_dim), dtype=np.float32),
         "cond_valid": cond_valid,

@@ -66,6 +66,9 @@ HINT_JOINTS = tuple(JOINT_INDEX[name] for name in
                     ("pelvis", "left_foot", "right_foot", "head", "left_wrist", "right_wrist"))
 VAL_STREAM = 101  # seeds the fixed validation batches apart from the training streams
 SCHEDULE = DDIMSampler()  # the service's noise schedule: training q-samples with its add_noise
+# The peak learning rate of each stage when none is given (docs/training_experiments.md): stage 1 from
+# scratch takes the highest that stayed stable; stages 2 and spatial start from trained weights.
+STAGE_LR = {"1": 3e-3, "2": 1e-3, "spatial": 1e-3}
 
 
 @dataclass(frozen=True)
@@ -74,7 +77,7 @@ class TrainConfig:
     minutes: float | None = None   # per stage: stop (and save) once this much wall time is spent
     batch: int = 32
     crop_frames: int = 120         # longest training window (6 s); shorter clips are taken whole
-    lr: float = 1e-4
+    lr: float | None = None        # peak learning rate; None: STAGE_LR's for each stage
     weight_decay: float = 2e-5
     warmup_steps: int = 200        # at most a tenth of `steps`
     ema_decay: float = 0.0         # > 0: keep an exponential moving average of the weights; it is what the
@@ -500,6 +503,7 @@ def train_stage(stage: str, data: TrainingData, run_dir: Path, model_config: Mod
     """Train one stage to its step count or time budget, checkpointing every val_every steps and at the
     end (also on Ctrl-C). Returns the last validation record ({} without validation data)."""
     path, log = run_dir / CHECKPOINTS[stage], RunLog(run_dir / LOG_FILE)
+    cfg = replace(cfg, lr=STAGE_LR[stage] if cfg.lr is None else cfg.lr)
     mean_t, std_t = torch.from_numpy(data.mean), torch.from_numpy(data.std)
     weights = losses.LossWeights()
 

@@ -93,7 +93,7 @@ def _add_train(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of initialisation and data order (default 0)")
     p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     p.add_argument("--val-every", type=int, default=250, help="validation and checkpoint interval (default 250)")
-    p.add_argument("--lr", type=float, default=1e-4, help="peak learning rate (default 1e-4)")
+    p.add_argument("--lr", type=float, help="peak learning rate (default: each stage's own, model/train.py STAGE_LR)")
     p.add_argument("--ema-decay", type=float, default=0.0,
                    help="decay of an exponential moving average of the weights, which the checkpoints then serve "
                         "(default 0: none)")

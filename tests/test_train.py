@@ -15,8 +15,8 @@ from model.features import (
 from model.network import GenerationModule
 from model.skeleton import JOINT_INDEX
 from model.train import (
-    CHECKPOINTS, LOG_FILE, MODEL_CONFIGS, SCHEDULE, Example, ExampleDrawer, Scene, TrainConfig, condition_text,
-    draw_hint_mask, load_checkpoint, load_training_data, make_batch, torch_denoiser, train,
+    CHECKPOINTS, LOG_FILE, MODEL_CONFIGS, SCHEDULE, STAGE_LR, Example, ExampleDrawer, Scene, TrainConfig,
+    condition_text, draw_hint_mask, load_checkpoint, load_training_data, make_batch, torch_denoiser, train,
 )
 
 torch.set_num_threads(1)
@@ -245,6 +245,8 @@ def test_cli_train_runs_a_stage_and_refuses_an_open_ended_run(corpus, tmp_path):
     with pytest.raises(SystemExit):
         main(args)  # neither --steps nor --minutes
     assert main(args + ["--steps", "3"]) == 0
-    assert load_checkpoint(tmp_path / CHECKPOINTS["1"])["step"] == 3
-    assert main(args + ["--steps", "5", "--resume"]) == 0
-    assert load_checkpoint(tmp_path / CHECKPOINTS["1"])["step"] == 5
+    checkpoint = load_checkpoint(tmp_path / CHECKPOINTS["1"])
+    assert checkpoint["step"] == 3 and checkpoint["train_config"]["lr"] == STAGE_LR["1"]  # no --lr: the stage's own
+    assert main(args + ["--steps", "5", "--resume", "--lr", "5e-4"]) == 0
+    checkpoint = load_checkpoint(tmp_path / CHECKPOINTS["1"])
+    assert checkpoint["step"] == 5 and checkpoint["train_config"]["lr"] == 5e-4
