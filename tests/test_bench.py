@@ -23,7 +23,9 @@ def test_bench_measures_everything_in_one_run():
     parts = r["breakdown"]
     assert parts["model calls"] > 0 and parts["sampler, guidance, fit"] > 0 and parts["encode glb"] > 0
     assert parts["total"] == pytest.approx(parts["text"] + parts["model calls"] + parts["sampler, guidance, fit"])
-    assert 0 < r["ready_s"] < 120 and 50 < r["rss_start_mb"] <= r["rss_warm_mb"] * 1.5
+    # Start-up RSS includes the admission calibration's buffers, which malloc_trim may hand back before the
+    # warm reading, so the two are not ordered; both stay inside the documented 1 GB bound.
+    assert 0 < r["ready_s"] < 120 and 50 < r["rss_start_mb"] < 1024 and 50 < r["rss_warm_mb"] < 1024
     assert r["rss_soak_mb"] > 50
     assert printed[-1] == format_report(r) and "resident memory" in printed[-1]
     assert [row[0] for row in goals(r)][:2] == ["2-person p50", "throughput at 2 clients / compute limit"]
