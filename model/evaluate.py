@@ -254,15 +254,16 @@ def spatial_control(server: Server, clips: list[Clip], target: int, seeds, cfg: 
     real = [clip.joints(target) for clip in clips]
     drawn = draw_targets(real, cfg)
     references = [scene_clamped(joints) for joints in real]
+    targets = [targets_of(joints, mask, target) for joints, (_, mask) in zip(real, drawn)]
     kinds = {kind: [i for i, (k, _) in enumerate(drawn) if k == kind] for kind in (TRAJECTORY, KEYFRAMES)}
     kinds = {kind: chosen for kind, chosen in kinds.items() if chosen}
     rows = {kind: defaultdict(lambda: defaultdict(list)) for kind in kinds}
     for seed in seeds:
         requests = []
-        for i, (clip, (_, mask)) in enumerate(zip(clips, drawn)):
+        for i, clip in enumerate(clips):
             texts = clip.person_texts and clip.person_texts[:target + 1]
             requests.append(server.request(clip.scene_text, clip.frames, request_seed(seed, SPATIAL_STREAM, target, i),
-                                           target + 1, texts, targets=targets_of(real[i], mask, target)))
+                                           target + 1, texts, targets=targets[i]))
         joints = [motion.joints[target] for motion in server.serve(requests)]
         for kind, chosen in kinds.items():
             rows[kind][REAL]["foot_skating"].append(metrics.foot_skating_ratio([real[i] for i in chosen], server.fps))
@@ -316,7 +317,7 @@ def motion_kinds(server: Server, cfg: EvalConfig) -> list[dict]:
                     for p, prompt in enumerate(kind.prompts) for s in range(cfg.check_seeds)]
         values = [kind.measure(motion.joints[0], server.fps) for motion in server.serve(requests)]
         rows.append(motion_check.kind_row(kind, values, motion_check.corpus_median(kind, server.fps),
-                                          cfg.guidance_scale or server.engine.default_guidance))
+                                          server.engine.default_guidance if cfg.guidance_scale is None else cfg.guidance_scale))
     return rows
 
 
@@ -387,7 +388,7 @@ def format_report(results: dict) -> str:
     parts.append(f"### Bundle {bundle['path']} (generation.onnx {bundle['files']['generation.onnx']['sha256'][:12]})\n"
                  + markdown_table(["stage", "checkpoint", "steps", "minutes"], stages)
                  + f"\n\nServed through the engine: {cfg['steps'] or sampler['steps']} {sampler['solver']} steps, "
-                   f"guidance {cfg['guidance_scale'] or sampler['guidance_scale']}, {n} seeds "
+                   f"guidance {sampler['guidance_scale'] if cfg['guidance_scale'] is None else cfg['guidance_scale']}, {n} seeds "
                    f"(mean ±1.96 std/sqrt({n})).")
     parts.append("### Motion check\n" + motion_check.format_rows(results["motion"]))
     for part, title in (("single", "single person"), ("pair", "two persons")):

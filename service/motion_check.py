@@ -110,7 +110,7 @@ def motion_check(bundle, seeds: int = 3, guidance_scales: tuple[float | None, ..
             requests = [MotionRequest(text=prompt, duration=DURATION, seed=seed, guidance=scale, steps=steps)
                         for prompt in kind.prompts for seed in range(seeds)]
             values = [kind.measure(motion.joints[0], engine.fps) for motion in engine.generate_many(requests)]
-            rows.append(kind_row(kind, values, reference, scale or engine.default_guidance))
+            rows.append(kind_row(kind, values, reference, engine.default_guidance if scale is None else scale))
     result = {"bundle": str(bundle), "seeds": seeds, "rows": rows}
     if probes:
         keys = [(probe.prompt, probe.persons, seed) for probe in PROBES for seed in range(seeds)]
