@@ -20,6 +20,8 @@ class ModelConfig:
     fps: int = MODEL_FPS
     hint_joints: int = NUM_JOINTS   # spatial control targets: (x, y, z) of every joint, plus a mask each
     person_mask_prob: float = 0.1   # masking module: chance to hide a conditioning person in training
+    text_gain: float = 1.0          # the unit-norm sentence embedding is multiplied by this before its linear:
+                                    # its entries are small, so a gain makes text a larger share of the condition
 
     def __post_init__(self):
         if self.d_model % self.n_heads or self.d_model % 2:

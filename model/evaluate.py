@@ -61,6 +61,10 @@ SERVED = "served"
 MODES = {FULL: "recursive", PARALLEL: "parallel"}
 
 
+# The evaluation's parts, in the order they run (`parts` picks some for a quick check).
+PARTS = ("motion", "single", "pair", "spatial_single", "spatial_pair", "groups", "probes")
+
+
 @dataclass(frozen=True)
 class EvalConfig:
     seeds: int = 3
@@ -80,8 +84,12 @@ class EvalConfig:
     threads: int = 2
     split: str = "test"
     reference_split: str = "val"
+    parts: tuple[str, ...] = PARTS
 
     def __post_init__(self):
+        unknown = sorted(set(self.parts) - set(PARTS))
+        if unknown or not self.parts:
+            raise ValueError(f"parts must be some of {', '.join(PARTS)}" + (f", not {', '.join(unknown)}" if unknown else ""))
         if self.clips < self.r_precision_batch:
             raise ValueError(f"clips ({self.clips}) must be at least one R-precision batch "
                              f"({self.r_precision_batch})")
@@ -323,7 +331,7 @@ def motion_kinds(server: Server, cfg: EvalConfig) -> list[dict]:
 
 # ---------------------------------------------------------------- all of it
 def evaluate(corpus, bundle_dir, evaluator_path, cfg: EvalConfig = EvalConfig(), encoder=None, log=print) -> dict:
-    """Every part of the evaluation (module docstring); returns a JSON-ready dict."""
+    """The parts of the evaluation (module docstring) that cfg.parts names; returns a JSON-ready dict."""
     start = time.perf_counter()
     torch.set_num_threads(cfg.threads)
     if not Path(evaluator_path).exists():
@@ -343,6 +351,8 @@ def evaluate(corpus, bundle_dir, evaluator_path, cfg: EvalConfig = EvalConfig(),
                "seconds": {}}
 
     def timed(part, fn, *args):
+        if part.removesuffix("_parallel") not in cfg.parts:
+            return
         began = time.perf_counter()
         results[part] = fn(*args)
         results["seconds"][part] = time.perf_counter() - began
@@ -390,8 +400,11 @@ def format_report(results: dict) -> str:
                  + f"\n\nServed through the engine: {cfg['steps'] or sampler['steps']} {sampler['solver']} steps, "
                    f"guidance {sampler['guidance_scale'] if cfg['guidance_scale'] is None else cfg['guidance_scale']}, {n} seeds "
                    f"(mean ±1.96 std/sqrt({n})).")
-    parts.append("### Motion check\n" + motion_check.format_rows(results["motion"]))
+    if "motion" in results:
+        parts.append("### Motion check\n" + motion_check.format_rows(results["motion"]))
     for part, title in (("single", "single person"), ("pair", "two persons")):
+        if part not in results:
+            continue
         t2m = results[part]
         rows = [[name] + [cell(row, metric) for metric in T2M_COLUMNS] for name, row in t2m["rows"].items()]
         parts.append(f"### Text-to-motion, {title} ({t2m['clips']} {cfg['split']} clips; FID against "
@@ -399,17 +412,21 @@ def format_report(results: dict) -> str:
                      f"MModality {t2m['mmodality_samples']})\n"
                      + markdown_table(["row"] + list(T2M_COLUMNS.values()), rows))
     for part, title in (("spatial_single", "single person"), ("spatial_pair", "person 2 of a two-person request")):
+        if part not in results:
+            continue
         spatial = results[part]
         rows = [[kind, name] + [cell(row, metric) for metric in SPATIAL_COLUMNS]
                 for kind, kind_rows in spatial["rows"].items() for name, row in kind_rows.items()]
         clips = ", ".join(f"{count} with {kind}" for kind, count in spatial["clips"].items())
         parts.append(f"### Spatial control, {title} ({clips})\n"
                      + markdown_table(["targets", "row"] + list(SPATIAL_COLUMNS.values()), rows))
-    generated = [name for name in (FULL, PARALLEL) if all(name in g for g in results["groups"].values())]
-    rows = [[size, str(g["clips"]), f"{g[REAL]:.3f}"] + [metrics.format_interval(g[name]["values"]) for name in generated]
-            for size, g in results["groups"].items()]
-    parts.append(f"### Groups: fraction of frames with two pelvises closer than {metrics.PROXIMITY} m\n"
-                 + markdown_table(["persons", "clips", REAL, *generated], rows))
+    if "groups" in results:
+        generated = [name for name in (FULL, PARALLEL) if all(name in g for g in results["groups"].values())]
+        rows = [[size, str(g["clips"]), f"{g[REAL]:.3f}"] + [metrics.format_interval(g[name]["values"])
+                                                             for name in generated]
+                for size, g in results["groups"].items()]
+        parts.append(f"### Groups: fraction of frames with two pelvises closer than {metrics.PROXIMITY} m\n"
+                     + markdown_table(["persons", "clips", REAL, *generated], rows))
     for part, name in (("probes", FULL), ("probes_parallel", PARALLEL)):
         if part in results:
             parts.append(f"### Semantic probes ({name}, {cfg['probe_seconds']:g} s, {n} seeds)\n```\n"

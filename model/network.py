@@ -117,6 +117,7 @@ class Embedding(nn.Module):
         self.timestep = nn.Sequential(nn.Linear(cfg.d_model, cfg.d_model), nn.SiLU(),
                                       nn.Linear(cfg.d_model, cfg.d_model))
         self.text = nn.Linear(cfg.text_dim, cfg.d_model)
+        self.text_gain = cfg.text_gain
 
     def tokens(self, x):
         """(..., T, feature_dim) -> (..., T, d): one token per frame, with its frame index encoded."""
@@ -125,7 +126,7 @@ class Embedding(nn.Module):
 
     def condition(self, t, text):
         """(B,) timesteps (int or float) and (B, text_dim) text -> (B, d)."""
-        return self.timestep(sinusoidal(t, self.d_model)) + self.text(text)
+        return self.timestep(sinusoidal(t, self.d_model)) + self.text(text * self.text_gain)
 
 
 class GenerationModule(nn.Module):

@@ -80,6 +80,9 @@ class TrainConfig:
     lr: float | None = None        # peak learning rate; None: STAGE_LR's for each stage
     weight_decay: float = 2e-5
     warmup_steps: int = 200        # at most a tenth of `steps`
+    lr_floor: float = 0.0          # the cosine decays to lr * lr_floor instead of 0
+    timestep_power: float = 1.0    # t = N u^p for u uniform in [0, 1): p < 1 draws noisier steps more often
+    loss_weights: losses.LossWeights = losses.LossWeights()
     ema_decay: float = 0.0         # > 0: keep an exponential moving average of the weights; it is what the
                                    # checkpoint's "model" holds (validated, exported, continued by the next stage)
     grad_clip: float = 0.5
@@ -106,14 +109,15 @@ class TrainConfig:
                 or (self.minutes is not None and elapsed >= 60.0 * self.minutes))
 
     def learning_rate(self, step: int, elapsed: float) -> float:
-        """Linear warm-up, then cosine decay to 0 over `steps`; over the time budget when steps are not
-        set (with both, the budget only stops the stage)."""
+        """Linear warm-up, then cosine decay to lr * lr_floor over `steps`; over the time budget when steps
+        are not set (with both, the budget only stops the stage)."""
         if self.steps is not None:
             warmup, progress = min(self.warmup_steps, self.steps // 10), step / self.steps
         else:
             warmup, progress = self.warmup_steps, elapsed / (60.0 * self.minutes)
         ramp = min(1.0, (step + 1) / max(1, warmup))
-        return self.lr * ramp * 0.5 * (1 + math.cos(math.pi * min(progress, 1.0)))
+        cosine = 0.5 * (1 + math.cos(math.pi * min(progress, 1.0)))
+        return self.lr * ramp * (self.lr_floor + (1 - self.lr_floor) * cosine)
 
 
 # ---------------------------------------------------------------- data
@@ -267,6 +271,15 @@ def condition_text(table: TextTable, scene: Scene, person: int, line: int, scene
     return (table[person_text] + table[scene_text]) / 2
 
 
+def draw_timesteps(rng, size: int, power: float) -> np.ndarray:
+    """Training timesteps: uniform over the chain for power 1; power < 1 leans toward the noisy end,
+    where the motion's global course (and so most of what the text decides) is laid down."""
+    if power == 1.0:
+        return rng.integers(0, SCHEDULE.num_train_steps, size)
+    steps = np.floor(SCHEDULE.num_train_steps * rng.random(size) ** power).astype(np.int64)
+    return np.minimum(steps, SCHEDULE.num_train_steps - 1)
+
+
 def make_batch(examples: list[Example], scenes: list[Scene], data: TrainingData, rng, cfg: TrainConfig,
                timesteps=None) -> dict:
     """Crop (windows of at most cfg.crop_frames), mirror, pad to the longest example, draw timesteps and
@@ -310,7 +323,7 @@ def make_batch(examples: list[Example], scenes: list[Scene], data: TrainingData,
         if rng.random() >= cfg.text_dropout:
             text[i] = condition_text(data.texts, scene, example.target, line, scene_as_person, example.mirrored)
     if timesteps is None:
-        timesteps = rng.integers(0, SCHEDULE.num_train_steps, batch)
+        timesteps = draw_timesteps(rng, batch, cfg.timestep_power)
     noise = rng.standard_normal(x0.shape, dtype=np.float32)
     arrays = dict(x0=x0, x_t=SCHEDULE.add_noise(x0, noise, timesteps), t=np.asarray(timesteps, dtype=np.int64),
                   text=text, valid=valid, cond=cond, cond_valid=cond_valid,
@@ -505,7 +518,7 @@ def train_stage(stage: str, data: TrainingData, run_dir: Path, model_config: Mod
     path, log = run_dir / CHECKPOINTS[stage], RunLog(run_dir / LOG_FILE)
     cfg = replace(cfg, lr=STAGE_LR[stage] if cfg.lr is None else cfg.lr)
     mean_t, std_t = torch.from_numpy(data.mean), torch.from_numpy(data.std)
-    weights = losses.LossWeights()
+    weights = cfg.loss_weights
 
     torch.manual_seed(cfg.seed + STAGES.index(stage))
     model = build_model(stage, run_dir, model_config)

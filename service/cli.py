@@ -97,8 +97,39 @@ def _add_train(subparsers) -> None:
     p.add_argument("--ema-decay", type=float, default=0.0,
                    help="decay of an exponential moving average of the weights, which the checkpoints then serve "
                         "(default 0: none)")
+    p.add_argument("--warmup", type=int, default=200, help="linear warm-up steps (default 200)")
+    p.add_argument("--lr-floor", type=float, default=0.0,
+                   help="the cosine schedule ends at this fraction of the peak learning rate (default 0)")
+    p.add_argument("--timestep-power", type=float, default=1.0,
+                   help="training timesteps t = 1000 u^p, u uniform: below 1 the noisier steps come up more often "
+                        "(default 1: uniform)")
+    p.add_argument("--loss-weight", action="append", default=[], metavar="TERM=WEIGHT",
+                   help="override one loss weight of model/losses.py LossWeights, e.g. velocity=3 (repeatable)")
+    p.add_argument("--d-model", type=int, help="transformer width (default: the --config's)")
+    p.add_argument("--blocks", type=int, help="transformer blocks (default: the --config's)")
+    p.add_argument("--ff-dim", type=int, help="feed-forward width (default: the --config's)")
+    p.add_argument("--text-gain", type=float, help="factor on the sentence embedding before the network's text "
+                                                   "linear (default: the --config's)")
     p.add_argument("--resume", action="store_true", help="continue from the checkpoints in --out")
     p.set_defaults(run=_run_train)
+
+
+def _loss_weights(overrides: list[str]):
+    from dataclasses import fields, replace
+
+    from model.losses import LossWeights
+
+    names = {field.name for field in fields(LossWeights)}
+    values = {}
+    for item in overrides:
+        name, _, value = item.partition("=")
+        if name not in names:
+            raise SystemExit(f"freemotion train: --loss-weight {item!r}: the terms are {', '.join(sorted(names))}")
+        try:
+            values[name] = float(value)
+        except ValueError:
+            raise SystemExit(f"freemotion train: --loss-weight {item!r}: the weight must be a number") from None
+    return replace(LossWeights(), **values)
 
 
 def _run_train(args) -> int:
@@ -109,15 +140,20 @@ def _run_train(args) -> int:
     # Idle OpenMP threads sleep instead of spinning (read when torch loads): next to another torch
     # process on 2 shared cores, spinning made a step 8x slower. OMP_WAIT_POLICY=ACTIVE overrides.
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    from dataclasses import replace
+
     from model.train import MODEL_CONFIGS, STAGES, TrainConfig, train
 
     cfg = TrainConfig(steps=args.steps, minutes=args.minutes, batch=args.batch, crop_frames=args.crop,
                       seed=args.seed, threads=args.threads, val_every=args.val_every, lr=args.lr,
-                      ema_decay=args.ema_decay)
+                      ema_decay=args.ema_decay, warmup_steps=args.warmup, lr_floor=args.lr_floor,
+                      timestep_power=args.timestep_power, loss_weights=_loss_weights(args.loss_weight))
+    sizes = {"d_model": args.d_model, "n_blocks": args.blocks, "ff_dim": args.ff_dim, "text_gain": args.text_gain}
     stages = STAGES if args.stage == "all" else (args.stage,)
     try:
-        results = train(args.corpus, args.out, stages, MODEL_CONFIGS[args.config](), cfg, resume=args.resume)
-    except (FileExistsError, FileNotFoundError) as error:
+        model_config = replace(MODEL_CONFIGS[args.config](), **{k: v for k, v in sizes.items() if v is not None})
+        results = train(args.corpus, args.out, stages, model_config, cfg, resume=args.resume)
+    except (FileExistsError, FileNotFoundError, ValueError) as error:
         raise SystemExit(f"freemotion train: {error}")
     except KeyboardInterrupt:
         return 130  # the stage saved its checkpoint: --resume continues it
@@ -145,6 +181,8 @@ def _add_eval(subparsers) -> None:
     p.add_argument("--no-parallel", dest="parallel", action="store_false",
                    help="leave out the rows of the service's parallel mode")
     p.add_argument("--threads", type=int, default=2, help="onnxruntime and torch threads (default 2)")
+    p.add_argument("--parts", help="comma-separated parts to run, for a quick check: motion, single, pair, "
+                                   "spatial_single, spatial_pair, groups, probes (default all)")
     p.add_argument("--out", default="eval.json", help="JSON results (default eval.json)")
     p.add_argument("--embed", action="store_true",
                    help="also write the results into the bundle's manifest (the eval record /v1/capabilities shows)")
@@ -160,10 +198,13 @@ def _run_eval(args) -> int:
     from export.bundle import BundleError, embed_eval
     from model import evaluate
 
+    parts = evaluate.PARTS if args.parts is None else tuple(p.strip() for p in args.parts.split(",") if p.strip())
+    if args.embed and set(parts) != set(evaluate.PARTS):
+        raise SystemExit("freemotion eval: --embed writes a whole evaluation into the bundle: leave out --parts")
     try:
         cfg = evaluate.EvalConfig(seeds=args.seeds, clips=args.clips, spatial_clips=args.spatial_clips,
                                   group_clips=args.group_clips, steps=args.steps, guidance_scale=args.guidance,
-                                  parallel=args.parallel, threads=args.threads)
+                                  parallel=args.parallel, threads=args.threads, parts=parts)
         results = evaluate.evaluate(args.corpus, args.bundle, args.evaluator, cfg)
     except (BundleError, FileNotFoundError, ValueError) as error:
         raise SystemExit(f"freemotion eval: {error}")

@@ -230,6 +230,34 @@ def test_cli_eval_passes_its_settings_writes_json_and_embeds(trained, results, m
         main(args + ["--clips", "8"])  # fewer clips than one R-precision batch of 32
 
 
+def test_parts_run_alone_and_report_only_themselves(trained):
+    partial = ev.evaluate(*trained, replace(CFG, parts=("motion", "probes"), parallel=False), log=quiet)
+    assert set(partial["seconds"]) == {"motion", "probes", "total"}
+    assert "single" not in partial and "groups" not in partial and "probes_parallel" not in partial
+    report = ev.format_report(partial)
+    assert "### Motion check" in report and "### Semantic probes" in report
+    assert "Text-to-motion" not in report and "Groups" not in report and "Spatial control" not in report
+    with pytest.raises(ValueError, match="parts must be some of"):
+        replace(CFG, parts=("single", "speed"))
+
+
+def test_cli_eval_runs_some_parts_and_never_embeds_them(trained, monkeypatch, tmp_path):
+    from service.cli import main
+
+    corpus, bundle, evaluator = trained
+    seen = {}
+    monkeypatch.setattr(ev, "evaluate", lambda *args: seen.setdefault("cfg", args[3]) and {})
+    monkeypatch.setattr(ev, "format_report", lambda results: "")
+    args = ["eval", "--corpus", str(corpus), "--bundle", str(bundle), "--evaluator", str(evaluator),
+            "--out", str(tmp_path / "eval.json"), "--clips", "40"]
+    assert main(args + ["--parts", "single, probes"]) == 0
+    assert seen["cfg"].parts == ("single", "probes")
+    with pytest.raises(SystemExit, match="leave out --parts"):
+        main(args + ["--parts", "single", "--embed"])
+    with pytest.raises(SystemExit, match="parts must be some of"):
+        main(args + ["--parts", "single,speed"])
+
+
 def test_embedding_refuses_results_of_another_bundle(trained, results):
     _, bundle, _ = trained
     other = json.loads(json.dumps(results))

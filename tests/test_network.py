@@ -80,6 +80,17 @@ def test_float_and_int_timesteps_agree():
     torch.testing.assert_close(generation(**batch), generation(**as_float))
 
 
+def test_text_gain_scales_the_sentence_embedding_and_keeps_the_null_text():
+    plain = trained_generation()
+    gained = GenerationModule(dataclasses.replace(CFG, text_gain=4.0)).eval()
+    gained.load_state_dict(plain.state_dict())
+    batch = generation_inputs(inputs(0))
+    torch.testing.assert_close(gained(**batch), plain(**dict(batch, text=4.0 * batch["text"])))
+    null = dict(batch, text=torch.zeros_like(batch["text"]))  # classifier-free guidance's unconditional branch
+    torch.testing.assert_close(gained(**null), plain(**null))
+    assert not torch.allclose(gained(**batch), plain(**batch), atol=1e-3)
+
+
 def test_generation_ignores_padding_content_and_length():
     generation = trained_generation()
     batch = generation_inputs(inputs(0))

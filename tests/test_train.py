@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from model import losses
 from model.corpus.build import build_corpus
 from model.features import (
     POSITIONS, features_to_joints, features_to_rotations, load_stats, mirror, mirror_text, motion_to_features,
@@ -16,7 +17,8 @@ from model.network import GenerationModule
 from model.skeleton import JOINT_INDEX
 from model.train import (
     CHECKPOINTS, LOG_FILE, MODEL_CONFIGS, SCHEDULE, STAGE_LR, Example, ExampleDrawer, Scene, TrainConfig,
-    condition_text, draw_hint_mask, load_checkpoint, load_training_data, make_batch, torch_denoiser, train,
+    condition_text, draw_hint_mask, draw_timesteps, load_checkpoint, load_training_data, make_batch, torch_denoiser,
+    train,
 )
 
 torch.set_num_threads(1)
@@ -164,6 +166,36 @@ def test_torch_denoiser_returns_conditional_and_unconditional_halves():
     assert not np.allclose(cond, uncond, atol=1e-3)
 
 
+def test_schedule_warms_up_then_decays_to_its_floor():
+    cfg = TrainConfig(steps=1000, lr=1e-3, warmup_steps=100, lr_floor=0.1)
+    rates = [cfg.learning_rate(step, 0.0) for step in range(1001)]
+    assert rates[0] == pytest.approx(1e-5) and max(rates) == pytest.approx(rates[99], rel=1e-3)
+    assert rates[99] > 0.97e-3 and rates[-1] == pytest.approx(1e-4)
+    assert all(a >= b for a, b in zip(rates[99:], rates[100:]))  # no rise after the warm-up
+    assert replace(cfg, lr_floor=0.0).learning_rate(1000, 0.0) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_timestep_power_leans_toward_noisy_steps_within_the_chain():
+    rng = np.random.default_rng(0)
+    uniform, noisy = draw_timesteps(rng, 20000, 1.0), draw_timesteps(rng, 20000, 0.5)
+    for t in (uniform, noisy):
+        assert t.min() >= 0 and t.max() <= SCHEDULE.num_train_steps - 1 and t.dtype == np.int64
+    assert abs(uniform.mean() - 500) < 15
+    assert abs(noisy.mean() - 667) < 15  # E[u^0.5] = 2/3
+    assert np.mean(noisy >= 500) > 0.7
+
+
+def test_loss_weights_weight_the_trained_loss(corpus, tmp_path):
+    """The logged total is the configured weights' sum of the logged terms."""
+    weights = replace(losses.LossWeights(), velocity=0.0, body_shape=1.0)
+    cfg = replace(FAST, steps=2, val_every=2, log_every=1, loss_weights=weights)
+    train(corpus, tmp_path, stages=("1",), model_config=TINY, cfg=cfg, progress=False)
+    for record in events(read_log(tmp_path), "train", "1"):
+        terms = {name: torch.tensor(value) for name, value in record.items() if hasattr(weights, name)}
+        assert "velocity" in terms and record["loss"] == pytest.approx(weights.total(terms).item(), rel=1e-5)
+    assert load_checkpoint(tmp_path / CHECKPOINTS["1"])["train_config"]["loss_weights"]["velocity"] == 0.0
+
+
 # ---------------------------------------------------------------- end to end
 def test_three_stages_lower_the_loss_and_write_checkpoints_and_log(corpus, tmp_path):
     run = tmp_path / "run"
@@ -250,3 +282,23 @@ def test_cli_train_runs_a_stage_and_refuses_an_open_ended_run(corpus, tmp_path):
     assert main(args + ["--steps", "5", "--resume", "--lr", "5e-4"]) == 0
     checkpoint = load_checkpoint(tmp_path / CHECKPOINTS["1"])
     assert checkpoint["step"] == 5 and checkpoint["train_config"]["lr"] == 5e-4
+    with pytest.raises(SystemExit, match="the terms are"):
+        main(args + ["--steps", "3", "--loss-weight", "speed=3"])
+    with pytest.raises(SystemExit, match="multiple of n_heads"):
+        main(args + ["--steps", "3", "--d-model", "33"])
+
+
+def test_cli_train_sets_the_recipe_and_the_network_size(corpus, tmp_path):
+    from service.cli import main
+
+    assert main(["train", "--corpus", str(corpus), "--out", str(tmp_path), "--config", "tiny", "--batch", "4",
+                 "--threads", "1", "--stage", "1", "--steps", "2", "--warmup", "50", "--lr-floor", "0.2",
+                 "--timestep-power", "0.5", "--loss-weight", "velocity=3", "--loss-weight", "foot_contact=1",
+                 "--d-model", "48", "--blocks", "3", "--ff-dim", "96", "--text-gain", "4"]) == 0
+    checkpoint = load_checkpoint(tmp_path / CHECKPOINTS["1"])
+    recipe, size = checkpoint["train_config"], checkpoint["model_config"]
+    assert (recipe["warmup_steps"], recipe["lr_floor"], recipe["timestep_power"]) == (50, 0.2, 0.5)
+    assert (recipe["loss_weights"]["velocity"], recipe["loss_weights"]["foot_contact"]) == (3.0, 1.0)
+    assert recipe["loss_weights"]["body_shape"] == losses.LossWeights().body_shape
+    assert (size["d_model"], size["n_blocks"], size["ff_dim"], size["text_gain"]) == (48, 3, 96, 4.0)
+    assert checkpoint["model"]["embed.motion.weight"].shape == (48, size["feature_dim"])
