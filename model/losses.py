@@ -31,6 +31,7 @@ class LossWeights:
     bone_length: float = 10.0
     body_shape: float = 30.0     # not in the release: see body_shape()
     foot_contact: float = 30.0
+    pose: float = 0.0            # off in the shipped recipe: see pose()
     distance_map: float = 3.0    # stage 2 only
     joint_affinity: float = 3.0  # stage 2 only
 
@@ -109,6 +110,17 @@ def body_shape(pred_joints, target_joints, valid, sample_weight=None):
     layout of all facings); with it, after the same 600 steps, 11.7 and 36.4 cm."""
     error = (_shape_distances(pred_joints) - _shape_distances(target_joints)).square()
     return _masked_mean(error, _weights(valid, sample_weight)[..., None])
+
+
+def pose(pred_joints, target_joints, valid, sample_weight=None):
+    """MSE of every joint's position relative to the pelvis, in world axes (m): the body's pose and its
+    facing. The features store no root rotation, so the facing lives only in the joint positions, and the
+    reconstruction term divides those by the corpus's standard deviation, which the clips' travel makes
+    metres wide: there a body facing the wrong way costs little. Bone lengths and body shape are the same
+    whichever way the body faces, so they do not see it either."""
+    offsets = lambda joints: joints - joints[..., :1, :]  # noqa: E731
+    error = (offsets(pred_joints) - offsets(target_joints)).square()
+    return _masked_mean(error, _weights(valid, sample_weight)[..., None, None])
 
 
 def foot_contact(pred_joints, contacts, valid, sample_weight=None):

@@ -354,6 +354,7 @@ def loss_terms(model, batch: dict, mean: torch.Tensor, std: torch.Tensor, stage:
         "bone_length": losses.bone_length(pred_joints, target_joints, valid, geometric),
         "body_shape": losses.body_shape(pred_joints, target_joints, valid, geometric),
         "foot_contact": losses.foot_contact(pred_joints, target[..., CONTACTS], valid, geometric),
+        "pose": losses.pose(pred_joints, target_joints, valid, geometric),
     }
     if stage != "1":  # K = 0 batches of the spatial stage give 0 (no pairs), so every record has the keys
         cond_joints = features_to_joints(denormalize(batch["cond"], mean, std))

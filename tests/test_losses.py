@@ -4,7 +4,7 @@ import torch
 
 from model.features import denormalize, features_to_joints, normalize
 from model.losses import (
-    LossWeights, body_shape, bone_length, foot_contact, geometric_sample_weight, interaction, reconstruction,
+    LossWeights, body_shape, bone_length, foot_contact, geometric_sample_weight, interaction, pose, reconstruction,
     velocity,
 )
 from model.skeleton import FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS, PARENTS, forward_kinematics, rot_y
@@ -89,6 +89,21 @@ def test_body_shape_sees_a_narrowed_body_that_bone_lengths_miss():
         coincident[..., JOINT_INDEX["left_foot"], :] = coincident[..., JOINT_INDEX["left_ankle"], :]
     body_shape(coincident, target, all_valid()).backward()
     assert torch.isfinite(coincident.grad).all()
+
+
+def test_pose_sees_the_facing_that_shape_misses_and_ignores_the_place():
+    target = standing()
+    about_face = (target - target[..., :1, :]) @ torch.tensor(rot_y(np.pi)).T + target[..., :1, :]
+    assert body_shape(about_face, target, all_valid()).item() == pytest.approx(0.0, abs=1e-20)
+    assert bone_length(about_face, target, all_valid()).item() == pytest.approx(0.0, abs=1e-20)
+    # Turned half round, every joint's offset from the pelvis flips its x and z: the exact mean square.
+    offsets = (target - target[..., :1, :])[..., [0, 2]]
+    assert pose(about_face, target, all_valid()).item() == pytest.approx(((2 * offsets) ** 2).sum().item()
+                                                                         / (6 * NUM_JOINTS * 3))
+    moved = target + torch.tensor([2.0, 0.3, -1.0], dtype=torch.float64)
+    assert pose(moved, target, all_valid()).item() == pytest.approx(0.0, abs=1e-20)  # the pose, not the place
+    skipped = torch.tensor([0.0])  # a sample too noisy for the geometric terms
+    assert pose(about_face, target, all_valid(), skipped).item() == 0.0
 
 
 def test_foot_contact_penalises_only_planted_feet():
@@ -187,7 +202,7 @@ def test_geometric_terms_of_denormalised_features_and_their_weights():
 
     weights = LossWeights()
     assert (weights.velocity, weights.bone_length, weights.foot_contact, weights.body_shape) == (30.0, 10.0, 30.0, 30.0)
-    assert (weights.reconstruction, weights.distance_map, weights.joint_affinity) == (1.0, 3.0, 3.0)
+    assert (weights.reconstruction, weights.distance_map, weights.joint_affinity, weights.pose) == (1.0, 3.0, 3.0, 0.0)
     total = weights.total({"reconstruction": torch.tensor(2.0), "velocity": torch.tensor(0.5)})
     assert total.item() == pytest.approx(2.0 + 30.0 * 0.5)
     assert geometric_sample_weight(torch.tensor([0, 700, 701, 999])).tolist() == [1.0, 1.0, 0.0, 0.0]
