@@ -388,6 +388,53 @@ def cell(row: dict, metric: str) -> str:
     return metrics.format_interval(row[metric]["values"]) if metric in row else "-"
 
 
+# ---------------------------------------------------------------- against an earlier evaluation
+# The figures a new bundle must beat: +1 where higher is better, -1 where lower is.
+COMPARED = {"r_precision_top1": 1, "fid": -1}
+
+
+def compare(results: dict, baseline: dict) -> dict:
+    """The full model of `results` against that of `baseline` (an earlier `evaluate` result, such as the
+    shipped bundle's): for each text-to-motion set both hold and each COMPARED metric, both intervals
+    and a verdict, "better" or "worse" where the 95 % intervals do not overlap and "within the spread"
+    where they do; the probe pass rates and motion goals met beside them. `comparable` is False when
+    the Real rows differ: the two were scored with another evaluator or other clips, and their figures
+    do not compare."""
+    rows, comparable = [], True
+    for part in ("single", "pair"):
+        if part not in results or part not in baseline:
+            continue
+        real, real_before = results[part]["rows"][REAL]["fid"]["mean"], baseline[part]["rows"][REAL]["fid"]["mean"]
+        comparable &= bool(np.isclose(real, real_before, rtol=1e-6, atol=1e-9))
+        new, old = results[part]["rows"][FULL], baseline[part]["rows"][FULL]
+        for metric, sign in COMPARED.items():
+            a, b = new[metric], old[metric]
+            overlap = abs(a["mean"] - b["mean"]) <= a["ci95"] + b["ci95"]
+            verdict = "within the spread" if overlap else ("better" if sign * (a["mean"] - b["mean"]) > 0 else "worse")
+            rows.append({"set": part, "metric": metric, "new": a, "baseline": b, "verdict": verdict})
+    counts = {}
+    if "probes" in results and "probes" in baseline:
+        counts["probes passed"] = [[sum(r["passes"] for r in res["probes"]), sum(r["trials"] for r in res["probes"])]
+                                   for res in (results, baseline)]
+    if "motion" in results and "motion" in baseline:
+        counts["motion goals met"] = [[sum(r["met"] for r in res["motion"]), len(res["motion"])]
+                                      for res in (results, baseline)]
+    return {"comparable": comparable, "rows": rows, "counts": counts}
+
+
+def format_comparison(comparison: dict, baseline_name: str) -> str:
+    """`compare`'s result as a markdown section."""
+    rows = [[row["set"], T2M_COLUMNS[row["metric"]], metrics.format_interval(row["new"]["values"]),
+             metrics.format_interval(row["baseline"]["values"]), row["verdict"]] for row in comparison["rows"]]
+    rows += [["-", name, f"{new[0]} of {new[1]} ({new[0] / new[1]:.0%})", f"{old[0]} of {old[1]} ({old[0] / old[1]:.0%})",
+              "-"] for name, (new, old) in comparison["counts"].items()]
+    text = f"### Against {baseline_name}\n" + markdown_table(["set", "figure", "this bundle", "baseline", "verdict"], rows)
+    if not comparison["comparable"]:
+        text += ("\n\nThe Real rows differ: the baseline was scored with another evaluator or other clips, "
+                 "so these figures do not compare. Score both with the same evaluator.")
+    return text
+
+
 def format_report(results: dict) -> str:
     """The results of `evaluate` as markdown tables."""
     cfg, bundle, parts = results["config"], results["bundle"], []
@@ -431,6 +478,8 @@ def format_report(results: dict) -> str:
         if part in results:
             parts.append(f"### Semantic probes ({name}, {cfg['probe_seconds']:g} s, {n} seeds)\n```\n"
                          + format_probe_table(results[part]) + f"\n```\n{motion_check.probe_rates(results[part])} pass.")
+    if "comparison" in results:
+        parts.append(format_comparison(results["comparison"], results["comparison"]["baseline"]))
     seconds = results["seconds"]
     parts.append("Wall time: " + ", ".join(f"{part} {s:.1f} s" for part, s in seconds.items() if part != "total")
                  + f"; total {seconds['total'] / 60:.1f} min.")

@@ -186,6 +186,9 @@ def _add_eval(subparsers) -> None:
     p.add_argument("--out", default="eval.json", help="JSON results (default eval.json)")
     p.add_argument("--embed", action="store_true",
                    help="also write the results into the bundle's manifest (the eval record /v1/capabilities shows)")
+    p.add_argument("--against", metavar="EVAL_JSON",
+                   help="an earlier eval's JSON (e.g. of the shipped bundle, same evaluator): adds a table of which "
+                        "figures are better or worse beyond the seed spread")
     p.set_defaults(run=_run_eval)
 
 
@@ -201,6 +204,14 @@ def _run_eval(args) -> int:
     parts = evaluate.PARTS if args.parts is None else tuple(p.strip() for p in args.parts.split(",") if p.strip())
     if args.embed and set(parts) != set(evaluate.PARTS):
         raise SystemExit("freemotion eval: --embed writes a whole evaluation into the bundle: leave out --parts")
+    baseline = None
+    if args.against is not None:  # read before the evaluation, which takes minutes
+        try:
+            baseline = json.loads(Path(args.against).read_text())
+        except (OSError, ValueError) as error:
+            raise SystemExit(f"freemotion eval: --against {args.against}: {error}")
+        if not isinstance(baseline, dict) or "config" not in baseline or "bundle" not in baseline:
+            raise SystemExit(f"freemotion eval: --against {args.against} is not the JSON of a freemotion eval")
     try:
         cfg = evaluate.EvalConfig(seeds=args.seeds, clips=args.clips, spatial_clips=args.spatial_clips,
                                   group_clips=args.group_clips, steps=args.steps, guidance_scale=args.guidance,
@@ -208,11 +219,13 @@ def _run_eval(args) -> int:
         results = evaluate.evaluate(args.corpus, args.bundle, args.evaluator, cfg)
     except (BundleError, FileNotFoundError, ValueError) as error:
         raise SystemExit(f"freemotion eval: {error}")
+    if baseline is not None:
+        results["comparison"] = {"baseline": args.against, **evaluate.compare(results, baseline)}
     print(evaluate.format_report(results))
     Path(args.out).write_text(json.dumps(results, indent=1))
     print(f"wrote {args.out}")
     if args.embed:
-        embed_eval(args.bundle, results)
+        embed_eval(args.bundle, {key: value for key, value in results.items() if key != "comparison"})
         print(f"wrote the results into {Path(args.bundle) / 'manifest.json'}")
     return 0
 

@@ -264,3 +264,55 @@ def test_embedding_refuses_results_of_another_bundle(trained, results):
     other["bundle"]["sampler"]["guidance_scale"] = 2.0
     with pytest.raises(BundleError, match="another bundle"):
         embed_eval(bundle, other)
+
+
+def shifted(results, part, metric, row, delta):
+    """A copy of `results` with one figure's values (and mean) moved by delta."""
+    copy = json.loads(json.dumps(results))
+    figure = copy[part]["rows"][row][metric]
+    figure["values"] = [v + delta for v in figure["values"]]
+    figure["mean"] += delta
+    return copy
+
+
+def test_compare_calls_only_gaps_beyond_both_intervals(results):
+    same = ev.compare(results, results)
+    assert same["comparable"] and {r["set"] for r in same["rows"]} == {"single", "pair"}
+    assert {r["verdict"] for r in same["rows"]} == {"within the spread"}
+    passed, trials = same["counts"]["probes passed"][0]
+    assert same["counts"]["probes passed"] == [[passed, trials]] * 2 and 0 <= passed <= trials
+    worse_fid = shifted(results, "single", "fid", ev.FULL, 10.0)   # the baseline's FID far higher
+    better_top1 = shifted(results, "pair", "r_precision_top1", ev.FULL, 2.0)  # its top1 far higher
+    verdicts = {(r["set"], r["metric"]): r["verdict"] for r in ev.compare(results, worse_fid)["rows"]}
+    assert verdicts[("single", "fid")] == "better" and verdicts[("single", "r_precision_top1")] == "within the spread"
+    verdicts = {(r["set"], r["metric"]): r["verdict"] for r in ev.compare(results, better_top1)["rows"]}
+    assert verdicts[("pair", "r_precision_top1")] == "worse" and verdicts[("pair", "fid")] == "within the spread"
+    other_evaluator = ev.compare(results, shifted(results, "single", "fid", ev.REAL, 0.01))
+    assert not other_evaluator["comparable"]
+    report = ev.format_report(dict(results, comparison={"baseline": "v4.json", **other_evaluator}))
+    assert "### Against v4.json" in report and "do not compare" in report
+    only_single = {key: value for key, value in results.items() if key != "pair"}
+    assert {r["set"] for r in ev.compare(results, only_single)["rows"]} == {"single"}
+
+
+def test_cli_eval_against_reads_the_baseline_first(trained, results, monkeypatch, capsys, tmp_path):
+    from service.cli import main
+
+    corpus, bundle, evaluator = trained
+    calls = []
+    monkeypatch.setattr(ev, "evaluate", lambda *args: calls.append(args) or json.loads(json.dumps(results)))
+    args = ["eval", "--corpus", str(corpus), "--bundle", str(bundle), "--evaluator", str(evaluator),
+            "--out", str(tmp_path / "eval.json")]
+    with pytest.raises(SystemExit, match="--against"):
+        main(args + ["--against", str(tmp_path / "missing.json")])
+    (tmp_path / "other.json").write_text('{"rows": []}')
+    with pytest.raises(SystemExit, match="not the JSON of a freemotion eval"):
+        main(args + ["--against", str(tmp_path / "other.json")])
+    assert calls == []  # refused before minutes of evaluation
+    baseline = tmp_path / "v4.json"
+    baseline.write_text(json.dumps(shifted(results, "single", "fid", ev.FULL, 10.0)))
+    assert main(args + ["--against", str(baseline), "--embed"]) == 0
+    written = json.loads((tmp_path / "eval.json").read_text())
+    assert written["comparison"]["baseline"] == str(baseline) and written["comparison"]["comparable"]
+    assert f"### Against {baseline}" in capsys.readouterr().out
+    assert "comparison" not in verify_bundle(bundle)["eval"]
