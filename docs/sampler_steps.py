@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from model.evaluate import FULL, SERVED
+from model.probes import pass_count
 from service.engine import Engine
 from service.sampler import SOLVERS
 from service.schemas import MotionRequest
@@ -29,12 +30,12 @@ def seed0(row: dict, metric: str) -> float:
 
 def figures(results: dict) -> dict:
     single, pair = results["single"]["rows"][FULL], results["pair"]["rows"][FULL]
-    probes = results["probes"]
+    passes, trials = pass_count(results["probes"])
     spatial = results["spatial_single"]["rows"]
     explicit = [rows[SERVED] for rows in spatial.values()]
     return {"single R-prec top1": seed0(single, "r_precision_top1"), "single FID": seed0(single, "fid"),
             "pair R-prec top1": seed0(pair, "r_precision_top1"), "pair FID": seed0(pair, "fid"),
-            "probes passed": sum(r["passes"] for r in probes) / sum(r["trials"] for r in probes),
+            "probes passed": passes / trials,
             "target avg err (m)": float(np.mean([seed0(row, "average_error") for row in explicit]))}
 
 

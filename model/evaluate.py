@@ -46,7 +46,7 @@ from model import metrics
 from model.evaluator import load_evaluator, sentence_embeddings
 from model.features import features_to_joints, motion_to_features
 from model.loaders.interhuman import iter_interhuman
-from model.probes import PROBES, format_probe_table, run_probes
+from model.probes import PROBES, format_probe_table, pass_count, run_probes
 from model.skeleton import JOINT_NAMES, NUM_JOINTS
 from model.train import HINT_JOINTS
 from service import motion_check
@@ -393,9 +393,9 @@ def cell(row: dict, metric: str) -> str:
 COMPARED = {"r_precision_top1": 1, "fid": -1}
 
 
-def compare(results: dict, baseline: dict) -> dict:
+def compare(results: dict, baseline: dict, baseline_name: str) -> dict:
     """The full model of `results` against that of `baseline` (an earlier `evaluate` result, such as the
-    shipped bundle's): for each text-to-motion set both hold and each COMPARED metric, both intervals
+    shipped bundle's, shown as `baseline_name`): for each text-to-motion set both hold and each COMPARED metric, both intervals
     and a verdict, "better" or "worse" where the 95 % intervals do not overlap and "within the spread"
     where they do; the probe pass rates and motion goals met beside them. `comparable` is False when
     the Real rows differ: the two were scored with another evaluator or other clips, and their figures
@@ -414,21 +414,20 @@ def compare(results: dict, baseline: dict) -> dict:
             rows.append({"set": part, "metric": metric, "new": a, "baseline": b, "verdict": verdict})
     counts = {}
     if "probes" in results and "probes" in baseline:
-        counts["probes passed"] = [[sum(r["passes"] for r in res["probes"]), sum(r["trials"] for r in res["probes"])]
-                                   for res in (results, baseline)]
+        counts["probes passed"] = [list(pass_count(res["probes"])) for res in (results, baseline)]
     if "motion" in results and "motion" in baseline:
         counts["motion goals met"] = [[sum(r["met"] for r in res["motion"]), len(res["motion"])]
                                       for res in (results, baseline)]
-    return {"comparable": comparable, "rows": rows, "counts": counts}
+    return {"baseline": baseline_name, "comparable": comparable, "rows": rows, "counts": counts}
 
 
-def format_comparison(comparison: dict, baseline_name: str) -> str:
+def format_comparison(comparison: dict) -> str:
     """`compare`'s result as a markdown section."""
     rows = [[row["set"], T2M_COLUMNS[row["metric"]], metrics.format_interval(row["new"]["values"]),
              metrics.format_interval(row["baseline"]["values"]), row["verdict"]] for row in comparison["rows"]]
     rows += [["-", name, f"{new[0]} of {new[1]} ({new[0] / new[1]:.0%})", f"{old[0]} of {old[1]} ({old[0] / old[1]:.0%})",
               "-"] for name, (new, old) in comparison["counts"].items()]
-    text = f"### Against {baseline_name}\n" + markdown_table(["set", "figure", "this bundle", "baseline", "verdict"], rows)
+    text = f"### Against {comparison['baseline']}\n" + markdown_table(["set", "figure", "this bundle", "baseline", "verdict"], rows)
     if not comparison["comparable"]:
         text += ("\n\nThe Real rows differ: the baseline was scored with another evaluator or other clips, "
                  "so these figures do not compare. Score both with the same evaluator.")
@@ -479,7 +478,7 @@ def format_report(results: dict) -> str:
             parts.append(f"### Semantic probes ({name}, {cfg['probe_seconds']:g} s, {n} seeds)\n```\n"
                          + format_probe_table(results[part]) + f"\n```\n{motion_check.probe_rates(results[part])} pass.")
     if "comparison" in results:
-        parts.append(format_comparison(results["comparison"], results["comparison"]["baseline"]))
+        parts.append(format_comparison(results["comparison"]))
     seconds = results["seconds"]
     parts.append("Wall time: " + ", ".join(f"{part} {s:.1f} s" for part, s in seconds.items() if part != "total")
                  + f"; total {seconds['total'] / 60:.1f} min.")

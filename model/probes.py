@@ -559,6 +559,11 @@ def run_probes(generate_fn, seeds, probes=PROBES) -> list[dict]:
     return rows
 
 
+def pass_count(rows) -> tuple[int, int]:
+    """(passes, trials) summed over rows of run_probes."""
+    return sum(row["passes"] for row in rows), sum(row["trials"] for row in rows)
+
+
 def format_probe_table(rows) -> str:
     """The rows of run_probes as an aligned text table, with the overall pass rate last."""
     width = max(len(row["name"]) for row in rows)
@@ -566,6 +571,7 @@ def format_probe_table(rows) -> str:
     for row in rows:
         lines.append(f"{row['name']:<{width}}  {row['persons']:>7}  {row['passes']:>4}/{row['trials']:<4} "
                      f"{row['mean_value']:>6.2f}  {row['prompt']}")
-    overall = sum(r["passes"] for r in rows) / sum(r["trials"] for r in rows)
+    passes, trials = pass_count(rows)
+    overall = passes / trials
     lines.append(f"{'overall':<{width}}  {'':>7}  {overall:>9.1%}")
     return "\n".join(lines)

@@ -220,7 +220,7 @@ def _run_eval(args) -> int:
     except (BundleError, FileNotFoundError, ValueError) as error:
         raise SystemExit(f"freemotion eval: {error}")
     if baseline is not None:
-        results["comparison"] = {"baseline": args.against, **evaluate.compare(results, baseline)}
+        results["comparison"] = evaluate.compare(results, baseline, args.against)
     print(evaluate.format_report(results))
     Path(args.out).write_text(json.dumps(results, indent=1))
     print(f"wrote {args.out}")

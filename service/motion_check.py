@@ -20,7 +20,7 @@ from typing import Callable
 
 import numpy as np
 
-from model.probes import PROBES, format_probe_table, run_probes
+from model.probes import PROBES, format_probe_table, pass_count, run_probes
 from model.skeleton import JOINT_INDEX
 from service.engine import Engine
 from service.schemas import MotionRequest
@@ -146,5 +146,6 @@ def probe_rates(rows: list[dict]) -> str:
     rates = []
     for label, single in (("single-person", True), ("multi-person", False)):
         group = [r for r in rows if (r["persons"] == 1) == single]
-        rates.append(f"{label} {sum(r['passes'] for r in group) / max(1, sum(r['trials'] for r in group)):.1%}")
+        passes, trials = pass_count(group)
+        rates.append(f"{label} {passes / max(1, trials):.1%}")
     return ", ".join(rates)

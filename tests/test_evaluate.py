@@ -276,23 +276,23 @@ def shifted(results, part, metric, row, delta):
 
 
 def test_compare_calls_only_gaps_beyond_both_intervals(results):
-    same = ev.compare(results, results)
+    same = ev.compare(results, results, "same")
     assert same["comparable"] and {r["set"] for r in same["rows"]} == {"single", "pair"}
     assert {r["verdict"] for r in same["rows"]} == {"within the spread"}
     passed, trials = same["counts"]["probes passed"][0]
     assert same["counts"]["probes passed"] == [[passed, trials]] * 2 and 0 <= passed <= trials
     worse_fid = shifted(results, "single", "fid", ev.FULL, 10.0)   # the baseline's FID far higher
     better_top1 = shifted(results, "pair", "r_precision_top1", ev.FULL, 2.0)  # its top1 far higher
-    verdicts = {(r["set"], r["metric"]): r["verdict"] for r in ev.compare(results, worse_fid)["rows"]}
+    verdicts = {(r["set"], r["metric"]): r["verdict"] for r in ev.compare(results, worse_fid, "worse_fid")["rows"]}
     assert verdicts[("single", "fid")] == "better" and verdicts[("single", "r_precision_top1")] == "within the spread"
-    verdicts = {(r["set"], r["metric"]): r["verdict"] for r in ev.compare(results, better_top1)["rows"]}
+    verdicts = {(r["set"], r["metric"]): r["verdict"] for r in ev.compare(results, better_top1, "better_top1")["rows"]}
     assert verdicts[("pair", "r_precision_top1")] == "worse" and verdicts[("pair", "fid")] == "within the spread"
-    other_evaluator = ev.compare(results, shifted(results, "single", "fid", ev.REAL, 0.01))
+    other_evaluator = ev.compare(results, shifted(results, "single", "fid", ev.REAL, 0.01), "v4.json")
     assert not other_evaluator["comparable"]
-    report = ev.format_report(dict(results, comparison={"baseline": "v4.json", **other_evaluator}))
+    report = ev.format_report(dict(results, comparison=other_evaluator))
     assert "### Against v4.json" in report and "do not compare" in report
     only_single = {key: value for key, value in results.items() if key != "pair"}
-    assert {r["set"] for r in ev.compare(results, only_single)["rows"]} == {"single"}
+    assert {r["set"] for r in ev.compare(results, only_single, "only_single")["rows"]} == {"single"}
 
 
 def test_cli_eval_against_reads_the_baseline_first(trained, results, monkeypatch, capsys, tmp_path):
