@@ -13,7 +13,7 @@ from service.app import create_app
 from service.cli import main
 from service.settings import DEFAULT_BUNDLE, Settings
 
-from test_scheduler import Server
+from test_scheduler import Server, eventually
 
 KEY, OTHER_KEY = "s3cret-key-for-tests", "another-key"
 LOCAL = "http://localhost"
@@ -145,8 +145,7 @@ def test_sigterm_lets_in_flight_requests_finish():
         worker = threading.Thread(target=lambda: results.append(
             client.post("/v1/motions", json={"text": "a person walks", "duration": 4.0, "steps": 100})))
         worker.start()
-        while server.admission.in_flight() == 0:
-            time.sleep(0.01)
+        assert eventually(lambda: server.admission.in_flight() > 0, 30), "the request never reached the scheduler"
         server.server.should_exit = True  # what uvicorn's SIGTERM handler sets
         worker.join(60)
         assert results and results[0].status_code == 200

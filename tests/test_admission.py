@@ -2,7 +2,6 @@
 refusals before any work, two lanes so light requests finish while heavy ones run, the queue deadline,
 and memory that returns after a large job. The latency figures themselves come from
 `freemotion bench --admission` (docs/benchmarks.md)."""
-import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 
@@ -16,7 +15,7 @@ from service.scheduler import QueueTimeout, Scheduler
 from service.schemas import MotionRequest
 from service.settings import DEFAULT_BUNDLE, Settings
 
-from test_scheduler import Server
+from test_scheduler import Server, eventually
 
 LIGHT = {"text": "a person waves", "duration": 2.0, "steps": 10}
 HEAVY = {"text": "people walk around", "persons": 4, "duration": 5.0, "steps": 40}
@@ -72,13 +71,14 @@ def test_a_request_too_large_for_the_server_is_refused_at_once():
 
 
 def test_light_requests_finish_while_heavy_ones_run():
-    with Server() as server, httpx.Client(base_url=server.url, timeout=300) as client:
+    # Deadlines far past the heavy requests' cost on any machine: this test is about the lanes, and a
+    # slow machine must not turn the heavy requests into refusals.
+    with Server(request_timeout=3600, queue_timeout=3600) as server, \
+            httpx.Client(base_url=server.url, timeout=3600) as client:
         with ThreadPoolExecutor(3) as pool:
             heavy = [pool.submit(client.post, "/v1/motions", json={**HEAVY, "seed": s}) for s in range(3)]
-            deadline = time.monotonic() + 30
-            while server.admission.heavy.scheduler.in_flight() < 3:
-                assert time.monotonic() < deadline, "the heavy requests never arrived"
-                time.sleep(0.02)
+            assert eventually(lambda: server.admission.heavy.scheduler.in_flight() == 3, 60), \
+                [f.result().text for f in heavy if f.done()]
             for seed in range(3):
                 light = client.post("/v1/motions", json={**LIGHT, "seed": seed})
                 assert light.status_code == 200 and len(light.json()["persons"]) == 1
@@ -87,17 +87,18 @@ def test_light_requests_finish_while_heavy_ones_run():
 
 
 def test_a_backlog_past_the_deadline_is_refused_with_retry_after():
-    with Server(queue_timeout=1.0) as server, httpx.Client(base_url=server.url, timeout=300) as client:
+    with Server(queue_timeout=1.0, request_timeout=3600) as server, \
+            httpx.Client(base_url=server.url, timeout=3600) as client:
         estimate = server.admission.estimate(MotionRequest(**HEAVY))[1]
         assert estimate > 1.0  # so the second one would wait past queue_timeout
-        first = threading.Thread(target=client.post, args=("/v1/motions",), kwargs={"json": HEAVY})
-        first.start()
-        while server.admission.heavy.scheduler.in_flight() == 0:
-            time.sleep(0.02)
-        response = client.post("/v1/motions", json={**HEAVY, "seed": 2})
-        assert response.status_code == 503 and int(response.headers["retry-after"]) >= 1
-        assert "busy" in response.json()["error"]["message"]
-        first.join()
+        with ThreadPoolExecutor(1) as pool:
+            first = pool.submit(client.post, "/v1/motions", json=HEAVY)
+            assert eventually(lambda: server.admission.heavy.scheduler.in_flight() > 0, 60), \
+                first.result().text if first.done() else "the first request never reached the scheduler"
+            response = client.post("/v1/motions", json={**HEAVY, "seed": 2})
+            assert response.status_code == 503 and int(response.headers["retry-after"]) >= 1
+            assert "busy" in response.json()["error"]["message"]
+            assert first.result().status_code == 200
 
 
 def test_a_request_that_waits_past_the_queue_deadline_fails():

@@ -99,10 +99,16 @@ class Server:
         return self.app.state.admission
 
     def wait_until_idle(self, seconds: float) -> bool:
-        deadline = time.monotonic() + seconds
-        while self.admission.in_flight() and time.monotonic() < deadline:
-            time.sleep(0.02)
-        return self.admission.in_flight() == 0
+        return eventually(lambda: self.admission.in_flight() == 0, seconds)
+
+
+def eventually(condition, seconds: float) -> bool:
+    """Whether `condition()` holds within `seconds`: every wait in these tests has a deadline, so a
+    request that was refused or lost fails its test instead of hanging the suite."""
+    deadline = time.monotonic() + seconds
+    while not condition() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    return condition()
 
 
 def test_a_flood_gets_429_with_retry_after_and_every_accepted_request_is_valid():
@@ -146,10 +152,7 @@ def test_a_client_that_disconnects_frees_its_capacity():
         with socket.create_connection(("127.0.0.1", server.port)) as connection:
             connection.sendall(b"POST /v1/motions HTTP/1.1\r\nHost: localhost\r\nContent-Type: application/json\r\n"
                                b"Content-Length: %d\r\n\r\n%s" % (len(body), body))
-            deadline = time.monotonic() + 30
-            while server.admission.in_flight() == 0:
-                assert time.monotonic() < deadline, "the request never reached the scheduler"
-                time.sleep(0.02)
+            assert eventually(lambda: server.admission.in_flight() > 0, 30), "the request never reached the scheduler"
         # The 3-person 10 s request at 200 steps takes far longer than this when it is not dropped.
         assert server.wait_until_idle(3)
         with httpx.Client(base_url=server.url, timeout=120) as client:
