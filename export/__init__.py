@@ -1,5 +1,6 @@
-"""Export of a trained checkpoint to the onnxruntime model bundle the service loads.
+"""Export of a trained checkpoint to the onnxruntime model bundle the service loads, and back.
 
 bundle.py: the bundle's layout, manifest and verify_bundle (no torch: the service imports it);
-onnx_export.py: `freemotion export` (torch), the checkpoints to ONNX, checked against torch.
+onnx_export.py: `freemotion export` (torch), the checkpoints to ONNX, checked against torch;
+onnx_weights.py: a bundle's denoisers read back into torch modules (`freemotion train --init-from`).
 """

@@ -263,7 +263,8 @@ def build_manifest(run: Run, text_record: dict, parity: dict, sampler: ServedSam
                     "solver": sampler.solver, "steps": sampler.steps, "guidance_scale": sampler.guidance_scale,
                     "eta": 0.0},
         "training": {stage: {"checkpoint": CHECKPOINTS[stage], "step": info["step"],
-                             "elapsed_s": info["elapsed"], "finished": info["finished"]}
+                             "elapsed_s": info["elapsed"], "finished": info["finished"],
+                             "init_from": info["init_from"]}
                      for stage, info in run.checkpoints.items()},
         "eval": None,
     }

@@ -10,7 +10,8 @@ Files in the run directory:
     stage1.pt, stage2.pt, spatial.pt   torch checkpoints: {"stage", "step", "elapsed", "finished",
         "model" (state dict: GenerationModule for stage 1, InteractionModule, generation module
         included, for the others), "optimizer", "rng" {"numpy", "torch"}, "model_config",
-        "train_config" (dataclass dicts), "mean", "std" (corpus statistics, (262,) tensors), "val_loss"}
+        "train_config" (dataclass dicts), "mean", "std" (corpus statistics, (262,) tensors), "val_loss",
+        "init_from" (the bundle the run started from, `--init-from`, or None)}
     log.jsonl   one JSON object a line, "event" says which: "train" (step, stage, each loss term and the
         weighted total averaged since the previous record, lr, elapsed s), "val" (the same terms on
         fixed validation batches), "sample" (end of a stage: motions drawn with the numpy DDIM sampler
@@ -375,7 +376,7 @@ class Run:
     config: ModelConfig
     mean: np.ndarray
     std: np.ndarray
-    checkpoints: dict            # stage -> file, step, elapsed, finished
+    checkpoints: dict            # stage -> file, step, elapsed, finished, init_from
 
 
 def load_run(run_dir) -> Run:
@@ -394,18 +395,37 @@ def load_run(run_dir) -> Run:
     generation.load_state_dict(checkpoints["1"]["model"])
     interaction = InteractionModule(GenerationModule(config))
     interaction.load_state_dict(checkpoints["spatial" if "spatial" in found else "2"]["model"])
-    info = {stage: {"file": str(found[stage]), **{key: c[key] for key in ("step", "elapsed", "finished")}}
-            for stage, c in checkpoints.items()}
+    info = {stage: {"file": str(found[stage]), **{key: c[key] for key in ("step", "elapsed", "finished")},
+                    "init_from": c.get("init_from")} for stage, c in checkpoints.items()}
     return Run(generation.eval(), interaction.eval(), "spatial" in found, config,
                checkpoints["1"]["mean"].numpy(), checkpoints["1"]["std"].numpy(), info)
 
 
-def build_model(stage: str, run_dir: Path, model_config: ModelConfig):
+@dataclass(frozen=True)
+class InitialWeights:
+    """Where stages 1 and 2 start instead of from scratch (export.onnx_weights.read_bundle reads them
+    from a bundle): the served modules' state dicts, the network and corpus statistics they were
+    trained with, and where they came from (recorded in the checkpoints)."""
+
+    config: ModelConfig
+    generation: dict
+    interaction: dict
+    mean: np.ndarray
+    std: np.ndarray
+    source: dict
+
+
+def build_model(stage: str, run_dir: Path, model_config: ModelConfig, initial: InitialWeights | None = None):
     """A fresh generation module (stage 1), or an interaction module built on the previous stage's
     checkpoint: stage 2 copies the trained generation module into its control branch, the spatial
-    stage continues the stage-2 interaction module."""
+    stage continues the stage-2 interaction module. With `initial`, stage 1 starts from its generation
+    module and stage 2's control branch (everything but the frozen generation module) from its
+    interaction module."""
     if stage == "1":
-        return GenerationModule(model_config)
+        model = GenerationModule(model_config)
+        if initial is not None:
+            model.load_state_dict(initial.generation)
+        return model
     previous = run_dir / CHECKPOINTS[STAGES[STAGES.index(stage) - 1]]
     if not previous.exists():
         raise FileNotFoundError(f"stage {stage} starts from {previous}: train the stage before it first")
@@ -415,7 +435,11 @@ def build_model(stage: str, run_dir: Path, model_config: ModelConfig):
     generation = GenerationModule(model_config)
     if stage == "2":
         generation.load_state_dict(checkpoint["model"])
-        return InteractionModule(generation)
+        model = InteractionModule(generation)
+        if initial is not None:
+            control = {key: value for key, value in initial.interaction.items() if not key.startswith("generation.")}
+            model.load_state_dict({**model.state_dict(), **control})
+        return model
     model = InteractionModule(generation)
     model.load_state_dict(checkpoint["model"])
     return model
@@ -513,7 +537,8 @@ def validation_loss(model, batches: list[dict], mean, std, stage: str, weights: 
 
 
 def train_stage(stage: str, data: TrainingData, run_dir: Path, model_config: ModelConfig, cfg: TrainConfig,
-                resume: bool, clock=time.perf_counter, progress: bool = True) -> dict:
+                resume: bool, clock=time.perf_counter, progress: bool = True,
+                initial: InitialWeights | None = None) -> dict:
     """Train one stage to its step count or time budget, checkpointing every val_every steps and at the
     end (also on Ctrl-C). Returns the last validation record ({} without validation data)."""
     path, log = run_dir / CHECKPOINTS[stage], RunLog(run_dir / LOG_FILE)
@@ -522,7 +547,7 @@ def train_stage(stage: str, data: TrainingData, run_dir: Path, model_config: Mod
     weights = cfg.loss_weights
 
     torch.manual_seed(cfg.seed + STAGES.index(stage))
-    model = build_model(stage, run_dir, model_config)
+    model = build_model(stage, run_dir, model_config, initial)
     parameters = trainable_parameters(model)
     optimizer = torch.optim.AdamW(parameters, lr=cfg.lr, weight_decay=cfg.weight_decay)
     averaged = (torch.optim.swa_utils.AveragedModel(
@@ -565,7 +590,8 @@ def train_stage(stage: str, data: TrainingData, run_dir: Path, model_config: Mod
                     "model": served.state_dict(), **averages, "optimizer": optimizer.state_dict(),
                     "rng": {"numpy": rng.bit_generator.state, "torch": torch.get_rng_state()},
                     "model_config": asdict(model_config), "train_config": asdict(cfg),
-                    "mean": mean_t, "std": std_t, "val_loss": val}, path)
+                    "mean": mean_t, "std": std_t, "val_loss": val,
+                    "init_from": None if initial is None else initial.source}, path)
 
     def validate():
         nonlocal val
@@ -633,10 +659,12 @@ def load_training_data(corpus, model_config: ModelConfig, cfg: TrainConfig, enco
 
 def train(corpus, run_dir, stages=STAGES, model_config: ModelConfig | None = None,
           cfg: TrainConfig | None = None, resume: bool = False, encoder=None, clock=time.perf_counter,
-          progress: bool = True) -> dict:
-    """Run `stages` in order into `run_dir`. `clock` is the wall clock the minutes budget reads (a
-    parameter so a test can stop a stage at a chosen step). Returns the last val loss of each stage."""
-    model_config = model_config or ModelConfig.cpu_default()
+          progress: bool = True, initial: InitialWeights | None = None) -> dict:
+    """Run `stages` in order into `run_dir`, from scratch or from `initial` (whose network the run takes,
+    and whose corpus statistics the corpus must have: the weights are only meaningful in the features
+    they were trained on). `clock` is the wall clock the minutes budget reads (a parameter so a test can
+    stop a stage at a chosen step). Returns the last val loss of each stage."""
+    model_config = initial.config if initial is not None else model_config or ModelConfig.cpu_default()
     cfg = cfg or TrainConfig(steps=1000)
     cfg = replace(cfg, crop_frames=min(cfg.crop_frames, model_config.max_frames))
     run_dir = Path(run_dir)
@@ -646,5 +674,9 @@ def train(corpus, run_dir, stages=STAGES, model_config: ModelConfig | None = Non
     data = load_training_data(corpus, model_config, cfg, encoder)
     print(f"loaded {len(data.train)} train and {len(data.val)} val clips, {len(data.texts.index)} texts "
           f"in {time.perf_counter() - start:.1f} s")
-    return {stage: train_stage(stage, data, run_dir, model_config, cfg, resume, clock, progress)
+    if initial is not None and not (np.allclose(data.mean, initial.mean, rtol=1e-5, atol=1e-6)
+                                    and np.allclose(data.std, initial.std, rtol=1e-5, atol=1e-6)):
+        raise ValueError(f"{initial.source['bundle']} was trained on a corpus with other feature statistics than "
+                         f"{corpus}: continue it on the corpus it was trained on")
+    return {stage: train_stage(stage, data, run_dir, model_config, cfg, resume, clock, progress, initial)
             for stage in stages}

@@ -110,6 +110,10 @@ def _add_train(subparsers) -> None:
     p.add_argument("--ff-dim", type=int, help="feed-forward width (default: the --config's)")
     p.add_argument("--text-gain", type=float, help="factor on the sentence embedding before the network's text "
                                                    "linear (default: the --config's)")
+    p.add_argument("--init-from", metavar="BUNDLE",
+                   help="start stages 1 and 2 from the weights of this model bundle (e.g. bundle, the shipped one) "
+                        "instead of from scratch; the network size is the bundle's, the corpus must have the "
+                        "statistics it was trained with")
     p.add_argument("--resume", action="store_true", help="continue from the checkpoints in --out")
     p.set_defaults(run=_run_train)
 
@@ -142,18 +146,27 @@ def _run_train(args) -> int:
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     from dataclasses import replace
 
+    from export.bundle import BundleError
+    from export.onnx_export import ExportError
+    from export.onnx_weights import read_bundle
     from model.train import MODEL_CONFIGS, STAGES, TrainConfig, train
 
     cfg = TrainConfig(steps=args.steps, minutes=args.minutes, batch=args.batch, crop_frames=args.crop,
                       seed=args.seed, threads=args.threads, val_every=args.val_every, lr=args.lr,
                       ema_decay=args.ema_decay, warmup_steps=args.warmup, lr_floor=args.lr_floor,
                       timestep_power=args.timestep_power, loss_weights=_loss_weights(args.loss_weight))
-    sizes = {"d_model": args.d_model, "n_blocks": args.blocks, "ff_dim": args.ff_dim, "text_gain": args.text_gain}
+    sizes = {name: value for name, value in (("d_model", args.d_model), ("n_blocks", args.blocks),
+                                             ("ff_dim", args.ff_dim), ("text_gain", args.text_gain))
+             if value is not None}
     stages = STAGES if args.stage == "all" else (args.stage,)
+    if args.init_from and (sizes or args.config != "cpu_default"):
+        raise SystemExit("freemotion train: --init-from takes the bundle's network: leave out --config, --d-model, "
+                         "--blocks, --ff-dim and --text-gain")
     try:
-        model_config = replace(MODEL_CONFIGS[args.config](), **{k: v for k, v in sizes.items() if v is not None})
-        results = train(args.corpus, args.out, stages, model_config, cfg, resume=args.resume)
-    except (FileExistsError, FileNotFoundError, ValueError) as error:
+        initial = read_bundle(args.init_from).initial if args.init_from else None
+        model_config = replace(MODEL_CONFIGS[args.config](), **sizes)
+        results = train(args.corpus, args.out, stages, model_config, cfg, resume=args.resume, initial=initial)
+    except (FileExistsError, FileNotFoundError, ValueError, BundleError, ExportError) as error:
         raise SystemExit(f"freemotion train: {error}")
     except KeyboardInterrupt:
         return 130  # the stage saved its checkpoint: --resume continues it

@@ -4,7 +4,7 @@ import os
 import shutil
 import subprocess
 import sys
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 os.environ["HF_HUB_OFFLINE"] = "1"  # MiniLM comes from the package's files, never the hub
@@ -20,9 +20,10 @@ from export.bundle import (  # noqa: E402
     FILES, GENERATION, INTERACTION, MANIFEST, TEXT_ENCODER, TOKENIZER, BundleError, verify_bundle,
 )
 from export.onnx_export import (  # noqa: E402
-    GENERATION_INPUTS, INTERACTION_INPUTS, MAX_RELATIVE_ERROR, MIN_TEXT_COSINE, blockwise_int8,
+    GENERATION_INPUTS, INTERACTION_INPUTS, MAX_RELATIVE_ERROR, MIN_TEXT_COSINE, ExportError, blockwise_int8,
     export_bundle, random_denoiser_inputs, relative_error,
 )
+from export.onnx_weights import read_bundle, read_state_dict, scope_path  # noqa: E402
 from model.network import GenerationModule, InteractionModule  # noqa: E402
 from model.skeleton import JOINT_NAMES, PARENTS, STANDARD_OFFSETS  # noqa: E402
 from model.text_encoder import SentenceEncoder  # noqa: E402
@@ -30,6 +31,7 @@ from model.train import CHECKPOINTS, MODEL_CONFIGS  # noqa: E402
 from service.cli import main  # noqa: E402
 from service.engine import Engine  # noqa: E402
 from service.sampler import DDIMSampler, DPMSolverPP  # noqa: E402
+from service.settings import DEFAULT_BUNDLE  # noqa: E402
 
 torch.set_num_threads(1)
 TINY = MODEL_CONFIGS["tiny"]()  # 384-d text: the real MiniLM embeddings
@@ -129,6 +131,35 @@ def test_generation_module_matches_torch_on_fresh_padded_inputs(bundle, run):
         with torch.no_grad():
             expected = run["generation"](*(torch.from_numpy(feeds[name]) for name in GENERATION_INPUTS)).numpy()
         assert relative_error(onnx_model.run(None, feeds)[0], expected, feeds["valid"]) <= MAX_RELATIVE_ERROR
+
+
+def test_the_bundle_reads_back_into_the_modules_it_was_exported_from(bundle, run):
+    weights = read_bundle(bundle["dir"])
+    for name in ("generation", "interaction"):
+        expected, read = run[name].state_dict(), getattr(weights, name).state_dict()
+        assert read.keys() == expected.keys()
+        for key in expected:
+            torch.testing.assert_close(read[key], expected[key], rtol=0, atol=0)
+    assert weights.initial.config == TINY and np.array_equal(weights.initial.std, run["std"])
+    assert weights.initial.source["content_sha256"] == bundle["manifest"]["content_sha256"]
+
+
+def test_the_shipped_bundle_reads_back_for_training_to_go_on():
+    """`freemotion train --init-from bundle`: the shipped denoisers match onnxruntime once read back."""
+    weights = read_bundle(DEFAULT_BUNDLE)
+    assert weights.initial.generation.keys() == weights.generation.state_dict().keys()
+
+
+def test_scope_paths_follow_the_module_tree():
+    assert scope_path("/hint_encoder/net/net.0/MatMul") == ["hint_encoder", "net", "0"]
+    assert scope_path("/generation/blocks.3/attn/qkv/MatMul") == ["generation", "blocks", "3", "attn", "qkv"]
+    assert scope_path("/MatMul") == []
+
+
+def test_a_bundle_of_another_network_is_refused(bundle):
+    deeper = GenerationModule(replace(TINY, n_blocks=TINY.n_blocks + 1))
+    with pytest.raises(ExportError, match="holds no value for blocks"):
+        read_state_dict(deeper, bundle["dir"] / GENERATION)
 
 
 def test_an_empty_hint_mask_is_no_hint(bundle, run):

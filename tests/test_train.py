@@ -13,10 +13,11 @@ from model.features import (
     POSITIONS, features_to_joints, features_to_rotations, load_stats, mirror, mirror_text, motion_to_features,
     normalize,
 )
-from model.network import GenerationModule
+from model.network import GenerationModule, InteractionModule
 from model.skeleton import JOINT_INDEX
 from model.train import (
-    CHECKPOINTS, LOG_FILE, MODEL_CONFIGS, SCHEDULE, STAGE_LR, Example, ExampleDrawer, Scene, TrainConfig,
+    CHECKPOINTS, LOG_FILE, MODEL_CONFIGS, SCHEDULE, STAGE_LR, Example, ExampleDrawer, InitialWeights, Scene,
+    TrainConfig,
     condition_text, draw_hint_mask, draw_timesteps, load_checkpoint, load_training_data, make_batch, torch_denoiser,
     train,
 )
@@ -269,6 +270,46 @@ def test_ema_weights_are_served_and_resume_exactly(corpus, tmp_path):
         torch.testing.assert_close(resumed["trained_model"][key], checkpoint["trained_model"][key])
 
 
+def initial_weights(corpus) -> InitialWeights:
+    """Trained-looking weights to start from: random modules, every parameter moved off its initial value."""
+    torch.manual_seed(1)
+    generation, interaction = GenerationModule(TINY), InteractionModule(GenerationModule(TINY))
+    with torch.no_grad():
+        for p in [*generation.parameters(), *interaction.parameters()]:
+            p.add_(torch.randn_like(p) * 0.1)
+    mean, std = load_stats(corpus / "stats.npz")
+    return InitialWeights(TINY, generation.state_dict(), interaction.state_dict(), mean, std,
+                          {"bundle": "elsewhere", "content_sha256": "0" * 64})
+
+
+def test_stages_1_and_2_start_from_initial_weights(corpus, tmp_path):
+    """At a learning rate of 0 nothing moves: stage 1 is the initial generation module, stage 2 its
+    control branch on top of this run's stage 1, and every checkpoint names where it started."""
+    initial = initial_weights(corpus)
+    train(corpus, tmp_path, stages=("1", "2", "spatial"), cfg=replace(FAST, steps=2, lr=0.0), progress=False,
+          initial=initial)
+    stage1, stage2 = (load_checkpoint(tmp_path / CHECKPOINTS[stage]) for stage in ("1", "2"))
+    for key, value in initial.generation.items():
+        torch.testing.assert_close(stage1["model"][key], value, rtol=0, atol=0)
+        torch.testing.assert_close(stage2["model"]["generation." + key], value, rtol=0, atol=0)
+    for key, value in initial.interaction.items():
+        if not key.startswith("generation."):
+            torch.testing.assert_close(stage2["model"][key], value, rtol=0, atol=0)
+    for stage in CHECKPOINTS:
+        assert load_checkpoint(tmp_path / CHECKPOINTS[stage])["init_from"] == initial.source
+    scratch = tmp_path / "scratch"
+    train(corpus, scratch, stages=("1",), model_config=TINY, cfg=replace(FAST, steps=2), progress=False)
+    assert load_checkpoint(scratch / CHECKPOINTS["1"])["init_from"] is None
+
+
+def test_initial_weights_need_the_corpus_they_were_trained_on(corpus, tmp_path):
+    initial = initial_weights(corpus)
+    moved = replace(initial, mean=initial.mean + 0.01)
+    with pytest.raises(ValueError, match="other feature statistics"):
+        train(corpus, tmp_path, stages=("1",), cfg=replace(FAST, steps=2), progress=False, initial=moved)
+    assert not (tmp_path / CHECKPOINTS["1"]).exists()
+
+
 def test_cli_train_runs_a_stage_and_refuses_an_open_ended_run(corpus, tmp_path):
     from service.cli import main
 
@@ -286,6 +327,11 @@ def test_cli_train_runs_a_stage_and_refuses_an_open_ended_run(corpus, tmp_path):
         main(args + ["--steps", "3", "--loss-weight", "speed=3"])
     with pytest.raises(SystemExit, match="multiple of n_heads"):
         main(args + ["--steps", "3", "--d-model", "33"])
+    with pytest.raises(SystemExit, match="takes the bundle's network"):
+        main(args + ["--steps", "3", "--init-from", "bundle"])  # --config tiny is not the bundle's
+    with pytest.raises(SystemExit, match="freemotion train: no model bundle"):
+        main(["train", "--corpus", str(corpus), "--out", str(tmp_path / "other"), "--steps", "3",
+              "--init-from", str(tmp_path / "no_bundle")])
 
 
 def test_cli_train_sets_the_recipe_and_the_network_size(corpus, tmp_path):
