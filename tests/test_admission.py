@@ -29,7 +29,11 @@ def admission():
 
 
 def seconds(admission, **body) -> float:
-    return admission.estimate(MotionRequest(text="a", **body))[1]
+    """The light lane's estimate: one cost model. The lanes' sessions differ (threads, arena), so
+    estimate() on sizes either side of light_seconds compares two cost models, and on a loaded machine
+    the single-threaded heavy lane can be the faster one."""
+    return admission.light.cost.request_seconds(MotionRequest(text="a", **body), admission.engine.fps,
+                                                admission.engine.default_steps)
 
 
 def test_estimates_grow_with_persons_frames_and_steps(admission):
