@@ -26,6 +26,7 @@ def test_schemathesis_finds_no_failure(keys, tmp_path):
         done = subprocess.run(
             [Path(sys.executable).with_name("schemathesis"), "run", f"{server.url}/openapi.json",
              "--checks", "all", "--max-examples", str(MAX_EXAMPLES), "--workers", "1", "--request-timeout", "60",
+             "--max-response-time", "60",  # "all" holds responses to 10 s, a latency target: bench measures those
              "--phases", "examples,fuzzing", "--generation-deterministic",
              *(["--header", f"Authorization: Bearer {KEY}"] if keys else [])],
             env=env, cwd=tmp_path, capture_output=True, text=True, timeout=900)  # its reports go to cwd
