@@ -8,8 +8,8 @@ node is named after the scopes of the modules that were called on the way ("/blo
 A scope is the path relative to the scope above it, a module called again gets a numbered one
 ("/motion_1/"), and a module whose methods rather than its forward were called has none (the embedding's
 Linears appear as "/motion/MatMul"), so a MatMul is matched to the shortest weight path that holds its
-scopes in order. The exporter may also share one initializer between
-equal weights through Identity nodes, which are followed.
+scopes in order. The exporter may also share one initializer between equal weights through Identity
+nodes, which are followed.
 
 Whatever the matching finds is checked the way an export is: the module with the weights read back
 against onnxruntime on the file itself, on random padded inputs. A bundle of another network, or a
@@ -18,7 +18,6 @@ wrong weights.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -99,18 +98,9 @@ def read_back(module: torch.nn.Module, path: Path, input_names, cases, seed: int
     return module
 
 
-@dataclass(frozen=True)
-class BundleWeights:
-    """The served modules of a bundle as torch modules, and what training needs to go on from them."""
-
-    generation: GenerationModule
-    interaction: InteractionModule
-    initial: InitialWeights
-
-
-def read_bundle(bundle_dir, seed: int = 0) -> BundleWeights:
+def read_bundle(bundle_dir, seed: int = 0) -> InitialWeights:
     """Both denoisers of the bundle in `bundle_dir` (verified against its manifest first), each checked
-    against onnxruntime at the shortest and the longest clip."""
+    against onnxruntime at the shortest and the longest clip, as the weights training starts from."""
     bundle_dir = Path(bundle_dir)
     manifest = verify_bundle(bundle_dir)
     config = ModelConfig(**manifest["model_config"])
@@ -121,8 +111,7 @@ def read_bundle(bundle_dir, seed: int = 0) -> BundleWeights:
                             INTERACTION_INPUTS, [(2, frames, persons) for frames in lengths for persons in (0, 1, 3)],
                             seed)
     normalization = manifest["normalization"]
-    initial = InitialWeights(
+    return InitialWeights(
         config=config, generation=generation.state_dict(), interaction=interaction.state_dict(),
         mean=np.asarray(normalization["mean"], np.float32), std=np.asarray(normalization["std"], np.float32),
         source={"bundle": str(bundle_dir), "content_sha256": manifest["content_sha256"]})
-    return BundleWeights(generation, interaction, initial)

@@ -163,7 +163,7 @@ def _run_train(args) -> int:
         raise SystemExit("freemotion train: --init-from takes the bundle's network: leave out --config, --d-model, "
                          "--blocks, --ff-dim and --text-gain")
     try:
-        initial = read_bundle(args.init_from).initial if args.init_from else None
+        initial = read_bundle(args.init_from) if args.init_from else None
         model_config = replace(MODEL_CONFIGS[args.config](), **sizes)
         results = train(args.corpus, args.out, stages, model_config, cfg, resume=args.resume, initial=initial)
     except (FileExistsError, FileNotFoundError, ValueError, BundleError, ExportError) as error:

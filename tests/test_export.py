@@ -134,20 +134,20 @@ def test_generation_module_matches_torch_on_fresh_padded_inputs(bundle, run):
 
 
 def test_the_bundle_reads_back_into_the_modules_it_was_exported_from(bundle, run):
-    weights = read_bundle(bundle["dir"])
+    initial = read_bundle(bundle["dir"])
     for name in ("generation", "interaction"):
-        expected, read = run[name].state_dict(), getattr(weights, name).state_dict()
+        expected, read = run[name].state_dict(), getattr(initial, name)
         assert read.keys() == expected.keys()
         for key in expected:
             torch.testing.assert_close(read[key], expected[key], rtol=0, atol=0)
-    assert weights.initial.config == TINY and np.array_equal(weights.initial.std, run["std"])
-    assert weights.initial.source["content_sha256"] == bundle["manifest"]["content_sha256"]
+    assert initial.config == TINY and np.array_equal(initial.std, run["std"])
+    assert initial.source["content_sha256"] == bundle["manifest"]["content_sha256"]
 
 
 def test_the_shipped_bundle_reads_back_for_training_to_go_on():
     """`freemotion train --init-from bundle`: the shipped denoisers match onnxruntime once read back."""
-    weights = read_bundle(DEFAULT_BUNDLE)
-    assert weights.initial.generation.keys() == weights.generation.state_dict().keys()
+    initial = read_bundle(DEFAULT_BUNDLE)
+    assert initial.config.d_model > 0 and "head.weight" in initial.generation
 
 
 def test_scope_paths_follow_the_module_tree():
