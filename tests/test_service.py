@@ -116,16 +116,18 @@ def test_contact_targets_meet_with_the_pelvises_kept_apart(client, owner, mode):
 
 
 def test_separation_keeps_later_persons_off_earlier_roots(bundle):
-    request = {"text": "three people stand in a group", "persons": 3, "seed": 3, "steps": 10}
+    """The first seed whose scene crowds two pelvises within the 0.3 m radius without the separation
+    term (which seeds do is the bundle's doing) has them apart with it."""
+    engines = {separation: Engine(bundle, threads=1, separation=separation) for separation in (False, True)}
 
-    def closest_pelvises(separation):
-        motion = Engine(bundle, threads=1, separation=separation).generate(MotionRequest(**request))
-        roots = np.stack([j[:, 0, [0, 2]] for j in motion.joints])
+    def closest_pelvises(seed, separation):
+        request = MotionRequest(text="three people stand in a group", persons=3, seed=seed, steps=10)
+        roots = np.stack([j[:, 0, [0, 2]] for j in engines[separation].generate(request).joints])
         return min(np.linalg.norm(roots[a] - roots[b], axis=-1).min() for a in range(3) for b in range(a))
 
-    free = closest_pelvises(False)
-    assert free < 0.3  # the scene this seed gives needs separating: two pelvises within the 0.3 m radius
-    assert closest_pelvises(True) > max(free + 0.1, 0.25)
+    crowded = next((seed for seed in range(20) if closest_pelvises(seed, False) < 0.3), None)
+    assert crowded is not None, "no seed of 20 crowds the scene without separation: nothing to test"
+    assert closest_pelvises(crowded, True) > max(closest_pelvises(crowded, False) + 0.1, 0.25)
 
 
 def test_separation_yields_where_the_request_places_the_pelvis(bundle):
