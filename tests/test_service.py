@@ -125,9 +125,10 @@ def test_separation_keeps_later_persons_off_earlier_roots(bundle):
         roots = np.stack([j[:, 0, [0, 2]] for j in engines[separation].generate(request).joints])
         return min(np.linalg.norm(roots[a] - roots[b], axis=-1).min() for a in range(3) for b in range(a))
 
-    crowded = next((seed for seed in range(20) if closest_pelvises(seed, False) < 0.3), None)
+    free = ((seed, closest_pelvises(seed, False)) for seed in range(20))
+    crowded, free_distance = next(((seed, d) for seed, d in free if d < 0.3), (None, None))
     assert crowded is not None, "no seed of 20 crowds the scene without separation: nothing to test"
-    assert closest_pelvises(crowded, True) > max(closest_pelvises(crowded, False) + 0.1, 0.25)
+    assert closest_pelvises(crowded, True) > max(free_distance + 0.1, 0.25)
 
 
 def test_separation_yields_where_the_request_places_the_pelvis(bundle):
