@@ -17,7 +17,7 @@ import numpy as np
 from model.evaluate import FULL, SERVED
 from model.probes import pass_count
 from service.engine import Engine
-from service.sampler import SOLVERS
+from model.diffusion import SOLVERS
 from service.schemas import MotionRequest
 
 SETTINGS = [("ddim", 50), ("dpm++", 40), ("ddim", 25), ("dpm++", 25), ("ddim", 10), ("dpm++", 10)]

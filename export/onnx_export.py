@@ -33,7 +33,7 @@ from model.probes import PROBES
 from model.skeleton import JOINT_NAMES, PARENTS, STANDARD_OFFSETS
 from model.text_encoder import SentenceEncoder
 from model.train import CHECKPOINTS, Run, load_run
-from service.sampler import DEFAULT_GUIDANCE_SCALE, DDIMSampler
+from model.diffusion import DEFAULT_GUIDANCE_SCALE, DDIMSampler
 
 OPSET = 17
 MAX_RELATIVE_ERROR = 1e-4  # denoisers, onnxruntime against torch on valid frames
@@ -239,7 +239,7 @@ class ServedSampler:
     """The service's sampler defaults, which a request may override."""
 
     steps: int = 50
-    solver: str = "ddim"  # a service.sampler.SOLVERS name
+    solver: str = "ddim"  # a model.diffusion.SOLVERS name
     guidance_scale: float = DEFAULT_GUIDANCE_SCALE
 
 

@@ -52,7 +52,7 @@ from model.loaders.interhuman import iter_interhuman
 from model.metrics import foot_skating_ratio, spatial_control_errors
 from model.network import GenerationModule, InteractionModule
 from model.skeleton import FOOT_JOINTS, JOINT_INDEX, MIRROR, NUM_JOINTS, bone_lengths, matrix_to_6d
-from service.sampler import DDIMSampler, sample
+from model.diffusion import DDIMSampler, sample
 
 STAGES = ("1", "2", "spatial")
 CHECKPOINTS = {"1": "stage1.pt", "2": "stage2.pt", "spatial": "spatial.pt"}

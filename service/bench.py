@@ -237,7 +237,7 @@ def measure_torch_vs_onnxruntime(engine: Engine, config: ModelConfig, frames: in
         return None
     from model.network import GenerationModule
     from model.train import torch_denoiser
-    from service.sampler import sample
+    from model.diffusion import sample
 
     torch.set_num_threads(int(os.environ.get("FREEMOTION_THREADS", 2)))
     module = GenerationModule(config).eval()

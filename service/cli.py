@@ -9,7 +9,7 @@ import argparse
 import sys
 
 from model.features import MODEL_FPS  # numpy only: keeps the CLI torch-free
-from service.sampler import DEFAULT_GUIDANCE_SCALE
+from model.diffusion import DEFAULT_GUIDANCE_SCALE
 
 
 # ---------------------------------------------------------------- corpus

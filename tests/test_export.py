@@ -30,7 +30,7 @@ from model.text_encoder import SentenceEncoder  # noqa: E402
 from model.train import CHECKPOINTS, MODEL_CONFIGS  # noqa: E402
 from service.cli import main  # noqa: E402
 from service.engine import Engine  # noqa: E402
-from service.sampler import DDIMSampler, DPMSolverPP  # noqa: E402
+from model.diffusion import DDIMSampler, DPMSolverPP  # noqa: E402
 from service.settings import DEFAULT_BUNDLE  # noqa: E402
 
 torch.set_num_threads(1)

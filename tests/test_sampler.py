@@ -5,9 +5,12 @@ import pytest
 
 from model.features import foot_contacts
 from model.skeleton import FOOT_JOINTS, JOINT_INDEX, PARENTS
-from service.sampler import (
-    DDIMSampler, DPMSolverPP, SamplingTask, SpatialGuidance, classifier_free_guidance, cosine_alphas_cumprod, hold_planted, joint_positions,
-    planted_stretches, reach_chains, reach_loss_and_grad, sample, separation_loss_and_grad, smooth_in_time,
+from model.diffusion import (
+    DDIMSampler, DPMSolverPP, SamplingTask, SpatialGuidance, classifier_free_guidance, cosine_alphas_cumprod,
+    joint_positions, sample,
+)
+from model.diffusion.guidance import (
+    hold_planted, planted_stretches, reach_chains, reach_loss_and_grad, separation_loss_and_grad, smooth_in_time,
     target_loss_and_grad,
 )
 

@@ -1,18 +1,9 @@
-"""Diffusion sampling for the FreeMotion denoisers (numpy only: training validates with it through a torch
-callable, the service through onnxruntime sessions).
-
-The model is a callable that predicts x0 and knows nothing of sampling. This module holds the cosine
-noise schedule, the DDIM update (eta 0, x0 prediction, no clipping), DPM-Solver++(2M) on the same
-schedule (second order: closer to the ODE's solution in few steps), classifier-free guidance on x0 and
-explicit spatial guidance (joint targets, separation from other persons) with analytic gradients on the
-position features, and a `sample` loop tying them together.
+"""Guidance on the x0 prediction: classifier-free guidance, and explicit spatial guidance (joint targets,
+separation from other persons) with analytic gradients on the position features (numpy only).
 """
 from __future__ import annotations
 
-import copy
-import math
 from dataclasses import dataclass
-from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -20,114 +11,6 @@ from model.features import MODEL_FPS, POSITIONS, foot_contacts
 from model.skeleton import FOOT_JOINTS, NUM_JOINTS, PARENTS, bone_lengths
 
 DEFAULT_GUIDANCE_SCALE = 3.5
-
-
-def cosine_alphas_cumprod(num_train_steps: int = 1000, offset: float = 0.008, max_beta: float = 0.999):
-    """alpha_bar for t = 0..T-1 from the cosine schedule alpha_bar(t) = cos^2(((t/T + s)/(1 + s)) pi/2).
-
-    The betas between consecutive alpha_bar values are clipped at max_beta (the raw last beta is 1) and
-    the cumulative product is taken from the clipped betas, so the schedule is exactly that of a DDPM.
-    """
-    t = np.arange(num_train_steps + 1, dtype=np.float64) / num_train_steps
-    alpha_bar = np.cos((t + offset) / (1.0 + offset) * np.pi / 2) ** 2
-    betas = np.minimum(1.0 - alpha_bar[1:] / alpha_bar[:-1], max_beta)
-    return np.cumprod(1.0 - betas)
-
-
-class StepOutput(NamedTuple):
-    prev_sample: np.ndarray
-    pred_noise: np.ndarray
-
-
-class DDIMSampler:
-    """DDIM with eta 0 over evenly spaced timesteps (0, k, 2k, ... for k = T // steps), x0 prediction."""
-
-    def __init__(self, num_train_steps: int = 1000):
-        self.num_train_steps = num_train_steps
-        self.alphas_cumprod = cosine_alphas_cumprod(num_train_steps)
-        self.set_timesteps(50)
-
-    def set_timesteps(self, num_steps: int) -> np.ndarray:
-        if not 1 <= num_steps <= self.num_train_steps:
-            raise ValueError(f"num_steps must be in 1..{self.num_train_steps}, got {num_steps}")
-        self.stride = self.num_train_steps // num_steps
-        self.timesteps = np.arange(num_steps)[::-1] * self.stride
-        return self.timesteps
-
-    def alpha_bar(self, t: int) -> float:
-        """alpha_bar of a timestep; t < 0 is the clean end of the chain (alpha_bar 1), so the last step
-        lands exactly on the predicted x0."""
-        return float(self.alphas_cumprod[t]) if t >= 0 else 1.0
-
-    def posterior_variance(self, t: int) -> float:
-        """Variance of q(x_{t-k} | x_t, x0) over one stride k: what a DDPM (eta 1) step would add. Zero at
-        the last step. Explicit guidance scales its steps by it, as OmniControl does with sigma^2."""
-        a_t, a_prev = self.alpha_bar(t), self.alpha_bar(t - self.stride)
-        return (1.0 - a_prev) / (1.0 - a_t) * (1.0 - a_t / a_prev)
-
-    def predicted_noise(self, x0_pred: np.ndarray, t: int, sample: np.ndarray) -> np.ndarray:
-        """The noise that takes x0_pred to sample at t. math.sqrt keeps float32 arrays float32."""
-        a_t = self.alpha_bar(t)
-        return (sample - math.sqrt(a_t) * x0_pred) / math.sqrt(1.0 - a_t)
-
-    def step(self, x0_pred: np.ndarray, t: int, sample: np.ndarray, pred_noise=None) -> StepOutput:
-        """x_t -> x_{t-k}: keep the noise direction and move to the lower noise level around x0_pred.
-
-        pred_noise defaults to the one implied by (sample, x0_pred). Explicit guidance passes the noise
-        implied by the model's own prediction, so that its correction of x0 enters x_{t-k} as signal
-        (scaled by sqrt(alpha_bar_{t-k})) instead of being mostly absorbed into the noise estimate.
-        """
-        if pred_noise is None:
-            pred_noise = self.predicted_noise(x0_pred, t, sample)
-        a_prev = self.alpha_bar(t - self.stride)
-        prev_sample = math.sqrt(a_prev) * x0_pred + math.sqrt(1.0 - a_prev) * pred_noise
-        return StepOutput(prev_sample, pred_noise)
-
-    def add_noise(self, x0: np.ndarray, noise: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """q(x_t | x0) for a batch of timesteps t (B,): sqrt(alpha_bar) x0 + sqrt(1 - alpha_bar) noise."""
-        a = self.alphas_cumprod[np.asarray(t)].reshape((-1,) + (1,) * (x0.ndim - 1)).astype(x0.dtype)
-        return np.sqrt(a) * x0 + np.sqrt(1.0 - a) * noise
-
-
-class DPMSolverPP(DDIMSampler):
-    """DPM-Solver++(2M): second-order multistep on the x0 prediction, DDIM's schedule and timesteps.
-
-    Each step extrapolates x0 linearly in lambda = log(sqrt(a) / sqrt(1 - a)) from this and the previous
-    prediction, D = x0 + h / (2 h_last) (x0 - x0_last) with h the lambda gain of this step and h_last of
-    the last, and takes the DDIM step on D. The first step, and the last (to alpha_bar 1, lambda
-    infinite), are first order: DDIM's step. The previous prediction is per task state: set_timesteps
-    resets it and SamplingTask calls that on its own copy, so tasks sharing one instance stay apart.
-    """
-
-    def set_timesteps(self, num_steps: int) -> np.ndarray:
-        timesteps = super().set_timesteps(num_steps)
-        self.last = None  # (t, x0_pred) of the step before; reassigned, never mutated, so copies don't share it
-        return timesteps
-
-    def log_snr(self, t: int) -> float:
-        a = self.alpha_bar(t)
-        return 0.5 * math.log(a / (1.0 - a))
-
-    def step(self, x0_pred: np.ndarray, t: int, sample: np.ndarray, pred_noise=None) -> StepOutput:
-        """x_t -> x_{t-k}. pred_noise as in DDIMSampler.step: its offset from the noise implied by x0_pred
-        (explicit guidance) passes through as DDIM's does, so guidance acts the same with either sampler;
-        without it the step is DPM-Solver++(2M)'s from (x_t, x0_pred) alone."""
-        if pred_noise is None:
-            pred_noise = self.predicted_noise(x0_pred, t, sample)
-        t_prev = t - self.stride
-        x0_step, noise = x0_pred, pred_noise
-        # Second order only right after the step from t + k (an out of order call falls back to DDIM).
-        if self.last is not None and self.last[0] == t + self.stride and t_prev >= 0:
-            lam = self.log_snr(t)
-            ratio = (self.log_snr(t_prev) - lam) / (2.0 * (lam - self.log_snr(t + self.stride)))
-            x0_step = x0_pred + ratio * (x0_pred - self.last[1])
-            # The noise implied at x_t moves with x0 (x_t fixed): the DDIM step on (D, noise) is the 2M update.
-            a_t = self.alpha_bar(t)
-            noise = pred_noise - math.sqrt(a_t / (1.0 - a_t)) * (x0_step - x0_pred)
-        self.last = (t, x0_pred)
-        a_prev = self.alpha_bar(t_prev)
-        prev_sample = math.sqrt(a_prev) * x0_step + math.sqrt(1.0 - a_prev) * noise
-        return StepOutput(prev_sample, pred_noise)
 
 
 def classifier_free_guidance(x0_cond, x0_uncond, scale: float = DEFAULT_GUIDANCE_SCALE):
@@ -273,8 +156,7 @@ class SpatialGuidance:
     Called on the (classifier-free guided) x0 after every model call; `sample` then takes the DDIM step
     with the model's own noise estimate, so the correction enters x_{t-k} as signal and the network
     re-denoises around it: early corrections shape the whole motion, the last lands on the returned x0.
-    (Recomputing the noise from the corrected x0 instead cancels most of it at high noise: on the toy
-    denoiser of the tests the mean target error then only fell from 1.42 m to 0.61 m, against 0.02 m.)
+    (Recomputing the noise from the corrected x0 instead cancels most of the correction at high noise.)
 
     Descent is in metres, not in normalised units, so a step means the same whatever the corpus
     statistics: each iteration moves a controlled joint by step = scale * max(sigma^2, min_variance)
@@ -303,8 +185,9 @@ class SpatialGuidance:
     body_seconds: float = 0.8
     body_constant: float = 1.0
     limb_seconds: float = 0.3
-    # A target beyond what turning this many joints reaches moves the body (0: never). 2 is what the engine's
-    # two-bone IK (service/formats/skeleton_fit.py) reaches exactly: the parent bends, the grandparent swings.
+    # A target beyond what turning this many joints reaches moves the body (0: never). 2 is a limb's two
+    # bones (a wrist's elbow and shoulder): within that reach the skeleton fit's IK, which may also turn a
+    # third joint (model.kinematics.IK_CHAIN), lands the joint exactly.
     reach_joints: int = 2
     reach_margin: float = 0.03  # metres short of the chain's full length
     keep_planted: bool = True
@@ -371,72 +254,3 @@ class SpatialGuidance:
         flat = positions.reshape(x0.shape[:-1] + (3 * NUM_JOINTS,))
         guided[..., POSITIONS] = (flat - self.mean[POSITIONS]) / self.std[POSITIONS]
         return guided
-
-
-SOLVERS = {"ddim": DDIMSampler, "dpm++": DPMSolverPP}  # by the name requests, eval and the manifest use
-
-
-class SamplingTask:
-    """One sampling run as a state machine, so that a scheduler can interleave many and batch their model
-    calls: `model_input()` is the (x_t, t) of the next denoiser call, `advance(out)` takes its output
-    (one x0, or the pair (x0_cond, x0_uncond)) and takes the sampler step; `done` after the last one,
-    when `x0` is the result (B, T, 262), normalised features. `sample` is this loop with one caller.
-
-    The task owns its copy of the sampler's timesteps, so tasks with different step counts can share
-    one schedule. Deterministic for a given rng: it only draws the initial noise (eta 0).
-    """
-
-    def __init__(self, shape: tuple, rng: np.random.Generator, steps: int = 50,
-                 guidance_scale: float = DEFAULT_GUIDANCE_SCALE, spatial_guidance: SpatialGuidance | None = None,
-                 sampler: DDIMSampler | None = None):
-        self.sampler = copy.copy(sampler or DDIMSampler())
-        self.timesteps = [int(t) for t in self.sampler.set_timesteps(steps)]
-        self.guidance_scale, self.spatial_guidance = guidance_scale, spatial_guidance
-        self.x = rng.standard_normal(shape).astype(np.float32)
-        self.x0: np.ndarray | None = None
-        self.index = 0
-
-    @property
-    def done(self) -> bool:
-        return self.index == len(self.timesteps)
-
-    def model_input(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.x, np.full(len(self.x), self.timesteps[self.index], dtype=np.int64)
-
-    def advance(self, out) -> None:
-        t = self.timesteps[self.index]
-        if isinstance(out, tuple):
-            x0 = classifier_free_guidance(out[0], out[1], self.guidance_scale)
-        elif self.guidance_scale != 1.0:
-            raise ValueError("denoise_fn returned one prediction but guidance_scale != 1: return (cond, uncond)")
-        else:
-            x0 = out
-        noise = self.sampler.predicted_noise(x0, t, self.x)
-        if self.spatial_guidance is not None:
-            x0 = self.spatial_guidance(x0, self.sampler.posterior_variance(t))
-        self.x = self.sampler.step(x0, t, self.x, pred_noise=noise).prev_sample
-        self.x0 = x0
-        self.index += 1
-
-
-def sample(
-    denoise_fn: Callable,
-    shape: tuple,
-    rng: np.random.Generator,
-    steps: int = 50,
-    guidance_scale: float = DEFAULT_GUIDANCE_SCALE,
-    spatial_guidance: SpatialGuidance | None = None,
-    sampler: DDIMSampler | None = None,
-) -> np.ndarray:
-    """Run the sampler (DDIM unless given another) from pure noise and return the last x0 prediction
-    (B, T, 262), normalised features.
-
-    denoise_fn(x_t (B, T, 262), t (B,) int64) returns either one x0 array (no classifier-free guidance;
-    then guidance_scale must be 1) or a pair (x0_cond, x0_uncond) which is combined with guidance_scale.
-    Returning the pair lets the caller run both halves as one batch of 2B (one onnxruntime call) and
-    split it. Deterministic for a given rng (see SamplingTask).
-    """
-    task = SamplingTask(shape, rng, steps, guidance_scale, spatial_guidance, sampler)
-    while not task.done:
-        task.advance(denoise_fn(*task.model_input()))
-    return task.x0

@@ -1,0 +1,14 @@
+"""The numpy diffusion core that training, evaluation and the service share.
+
+    schedule   the cosine noise schedule (alpha_bar over 1000 training steps)
+    solvers    DDIM and DPM-Solver++(2M): set_timesteps(n), then step(x0_pred, t, x_t) per model call
+    guidance   classifier-free guidance and explicit spatial guidance on the x0 prediction
+    loop       SamplingTask, one run as a state machine a batcher can interleave, and `sample`, the loop
+"""
+from model.diffusion.guidance import DEFAULT_GUIDANCE_SCALE, SpatialGuidance, classifier_free_guidance, joint_positions
+from model.diffusion.loop import SamplingTask, sample
+from model.diffusion.schedule import cosine_alphas_cumprod
+from model.diffusion.solvers import SOLVERS, DDIMSampler, DPMSolverPP, StepOutput
+
+__all__ = ["DEFAULT_GUIDANCE_SCALE", "SOLVERS", "DDIMSampler", "DPMSolverPP", "SamplingTask", "SpatialGuidance",
+           "StepOutput", "classifier_free_guidance", "cosine_alphas_cumprod", "joint_positions", "sample"]

@@ -1,0 +1,79 @@
+"""The sampling loop: a solver and the guidance composed into one run from pure noise (numpy only).
+The model is a callable that predicts x0 and knows nothing of sampling: training validates through a
+torch callable, the service through onnxruntime sessions.
+"""
+from __future__ import annotations
+
+import copy
+from typing import Callable
+
+import numpy as np
+
+from model.diffusion.guidance import DEFAULT_GUIDANCE_SCALE, SpatialGuidance, classifier_free_guidance
+from model.diffusion.solvers import DDIMSampler
+
+
+class SamplingTask:
+    """One sampling run as a state machine, so that a scheduler can interleave many and batch their model
+    calls: `model_input()` is the (x_t, t) of the next denoiser call, `advance(out)` takes its output
+    (one x0, or the pair (x0_cond, x0_uncond)) and takes the sampler step; `done` after the last one,
+    when `x0` is the result (B, T, 262), normalised features. `sample` is this loop with one caller.
+
+    The task owns its copy of the sampler's timesteps, so tasks with different step counts can share
+    one schedule. Deterministic for a given rng: it only draws the initial noise (eta 0).
+    """
+
+    def __init__(self, shape: tuple, rng: np.random.Generator, steps: int = 50,
+                 guidance_scale: float = DEFAULT_GUIDANCE_SCALE, spatial_guidance: SpatialGuidance | None = None,
+                 sampler: DDIMSampler | None = None):
+        self.sampler = copy.copy(sampler or DDIMSampler())
+        self.timesteps = [int(t) for t in self.sampler.set_timesteps(steps)]
+        self.guidance_scale, self.spatial_guidance = guidance_scale, spatial_guidance
+        self.x = rng.standard_normal(shape).astype(np.float32)
+        self.x0: np.ndarray | None = None
+        self.index = 0
+
+    @property
+    def done(self) -> bool:
+        return self.index == len(self.timesteps)
+
+    def model_input(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.x, np.full(len(self.x), self.timesteps[self.index], dtype=np.int64)
+
+    def advance(self, out) -> None:
+        t = self.timesteps[self.index]
+        if isinstance(out, tuple):
+            x0 = classifier_free_guidance(out[0], out[1], self.guidance_scale)
+        elif self.guidance_scale != 1.0:
+            raise ValueError("denoise_fn returned one prediction but guidance_scale != 1: return (cond, uncond)")
+        else:
+            x0 = out
+        noise = self.sampler.predicted_noise(x0, t, self.x)
+        if self.spatial_guidance is not None:
+            x0 = self.spatial_guidance(x0, self.sampler.posterior_variance(t))
+        self.x = self.sampler.step(x0, t, self.x, pred_noise=noise).prev_sample
+        self.x0 = x0
+        self.index += 1
+
+
+def sample(
+    denoise_fn: Callable,
+    shape: tuple,
+    rng: np.random.Generator,
+    steps: int = 50,
+    guidance_scale: float = DEFAULT_GUIDANCE_SCALE,
+    spatial_guidance: SpatialGuidance | None = None,
+    sampler: DDIMSampler | None = None,
+) -> np.ndarray:
+    """Run the sampler (DDIM unless given another) from pure noise and return the last x0 prediction
+    (B, T, 262), normalised features.
+
+    denoise_fn(x_t (B, T, 262), t (B,) int64) returns either one x0 array (no classifier-free guidance;
+    then guidance_scale must be 1) or a pair (x0_cond, x0_uncond) which is combined with guidance_scale.
+    Returning the pair lets the caller run both halves as one batch of 2B (one onnxruntime call) and
+    split it. Deterministic for a given rng (see SamplingTask).
+    """
+    task = SamplingTask(shape, rng, steps, guidance_scale, spatial_guidance, sampler)
+    while not task.done:
+        task.advance(denoise_fn(*task.model_input()))
+    return task.x0
