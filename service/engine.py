@@ -34,7 +34,7 @@ from model.features import (
 from model.skeleton import JOINT_NAMES, NUM_JOINTS
 from service.formats.bvh import write_bvh, write_bvh_zip
 from service.formats.glb import write_glb
-from service.formats.skeleton_fit import SkeletonFit, fit_skeleton, reach_targets
+from model.kinematics import SkeletonFit, fit_skeleton, reach_targets
 from model.diffusion import SOLVERS, SamplingTask, SpatialGuidance, joint_positions
 from service.schemas import MAX_SEED, Limits, MotionRequest, clip_frames, target_frame
 

@@ -13,7 +13,7 @@ from model.skeleton import (
 )
 from service.formats.bvh import matrix_to_euler_zyx, write_bvh, write_bvh_zip
 from service.formats.glb import matrix_to_quaternion, write_glb
-from service.formats.skeleton_fit import (
+from model.kinematics import (
     CHILDREN, TARGET_FADE, best_rotation, fit_skeleton, reach_targets, swing,
 )
 

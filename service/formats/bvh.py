@@ -13,7 +13,7 @@ import zipfile
 import numpy as np
 
 from model.skeleton import JOINT_INDEX, JOINT_NAMES, STANDARD_OFFSETS
-from service.formats.skeleton_fit import CHILDREN, fit_skeleton
+from model.kinematics import CHILDREN, fit_skeleton
 
 UNITS_PER_METRE = 100.0
 # End Site offsets of the leaves for a standard adult (metres): top of the head, hand tips, toe tips.

@@ -1,4 +1,5 @@
-"""Fit a rigid skeleton to generated joint positions (numpy only).
+"""Skeleton fit and inverse kinematics: a rigid skeleton fitted to generated joint positions, and IK that
+brings named joints onto targets (numpy only; the engine runs both before any output is encoded).
 
 The network predicts positions, so bone lengths wobble a little from frame to frame, while GLB and BVH
 need fixed bone offsets and per-frame rotations. The offsets keep the standard rest directions
