@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
+from model.diffusion import SOLVERS
 from model.evaluate import FULL, SERVED
 from model.probes import pass_count
 from service.engine import Engine
-from model.diffusion import SOLVERS
 from service.schemas import MotionRequest
 
 SETTINGS = [("ddim", 50), ("dpm++", 40), ("ddim", 25), ("dpm++", 25), ("ddim", 10), ("dpm++", 10)]
@@ -42,7 +42,10 @@ def figures(results: dict) -> dict:
 def spread(results: dict) -> dict:
     """Half the range of the 50-step run's seeds: a difference below it is noise."""
     single, pair = results["single"]["rows"][FULL], results["pair"]["rows"][FULL]
-    half = lambda row, metric: float(np.ptp(row[metric]["values"]) / 2)
+
+    def half(row, metric):
+        return float(np.ptp(row[metric]["values"]) / 2)
+
     return {"single R-prec top1": half(single, "r_precision_top1"), "single FID": half(single, "fid"),
             "pair R-prec top1": half(pair, "r_precision_top1"), "pair FID": half(pair, "fid")}
 

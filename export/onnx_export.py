@@ -29,11 +29,11 @@ import torch
 from onnx import TensorProto, helper, numpy_helper
 
 from export.bundle import GENERATION, INTERACTION, MANIFEST, TEXT_ENCODER, TOKENIZER, write_manifest
+from model.diffusion import DEFAULT_GUIDANCE_SCALE, DDIMSampler
 from model.probes import PROBES
 from model.skeleton import JOINT_NAMES, PARENTS, STANDARD_OFFSETS
 from model.text_encoder import SentenceEncoder
 from model.train import CHECKPOINTS, Run, load_run
-from model.diffusion import DEFAULT_GUIDANCE_SCALE, DDIMSampler
 
 OPSET = 17
 MAX_RELATIVE_ERROR = 1e-4  # denoisers, onnxruntime against torch on valid frames

@@ -27,7 +27,11 @@ from onnx import numpy_helper
 
 from export.bundle import GENERATION, INTERACTION, verify_bundle
 from export.onnx_export import (
-    GENERATION_INPUTS, INTERACTION_INPUTS, MAX_RELATIVE_ERROR, ExportError, denoiser_parity,
+    GENERATION_INPUTS,
+    INTERACTION_INPUTS,
+    MAX_RELATIVE_ERROR,
+    ExportError,
+    denoiser_parity,
 )
 from model.config import ModelConfig
 from model.network import GenerationModule, InteractionModule

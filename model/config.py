@@ -28,7 +28,7 @@ class ModelConfig:
             raise ValueError("d_model must be even and a multiple of n_heads")
 
     @classmethod
-    def cpu_default(cls) -> "ModelConfig":
+    def cpu_default(cls) -> ModelConfig:
         """The shipped model (the field defaults). A 2-person, 4-second request is 50 DDIM steps of the
         generation module for person 1 and 50 of the interaction module (K = 1) for person 2, each a
         batch of 2 (CFG) x 80 frames. Measured on 1 thread, torch / onnxruntime: generation module
@@ -40,7 +40,7 @@ class ModelConfig:
         return cls()
 
     @classmethod
-    def release(cls) -> "ModelConfig":
+    def release(cls) -> ModelConfig:
         """The FreeMotion release's size (CLIP ViT-L/14 text, 768-d; 300 frames at 30 fps).
 
         Its denoiser has 154.6M parameters: input Linear(262->1024), timestep MLP, text Linear(768->1024),
@@ -53,7 +53,7 @@ class ModelConfig:
         return cls(text_dim=768, d_model=1024, n_blocks=8, n_heads=8, ff_dim=2048, max_frames=300, fps=30)
 
     @classmethod
-    def tiny(cls) -> "ModelConfig":
+    def tiny(cls) -> ModelConfig:
         """For unit tests: every code path, in milliseconds."""
         return cls(text_dim=16, d_model=32, n_blocks=2, n_heads=2, ff_dim=64, dropout=0.0, max_frames=40)
 

@@ -89,7 +89,8 @@ class EvalConfig:
     def __post_init__(self):
         unknown = sorted(set(self.parts) - set(PARTS))
         if unknown or not self.parts:
-            raise ValueError(f"parts must be some of {', '.join(PARTS)}" + (f", not {', '.join(unknown)}" if unknown else ""))
+            raise ValueError(f"parts must be some of {', '.join(PARTS)}"
+                             + (f", not {', '.join(unknown)}" if unknown else ""))
         if self.clips < self.r_precision_batch:
             raise ValueError(f"clips ({self.clips}) must be at least one R-precision batch "
                              f"({self.r_precision_batch})")
@@ -232,7 +233,8 @@ def draw_targets(joints: list[np.ndarray], cfg: EvalConfig) -> list[tuple[str, n
     for i, motion in enumerate(joints):
         mask = np.zeros((len(motion), NUM_JOINTS), dtype=bool)
         if i % 2 == 0:
-            mask[np.unique(np.linspace(0, len(motion) - 1, min(len(motion), MAX_TARGETS)).round().astype(int)), 0] = True
+            frames = np.linspace(0, len(motion) - 1, min(len(motion), MAX_TARGETS)).round().astype(int)
+            mask[np.unique(frames), 0] = True
             drawn.append((TRAJECTORY, mask))
         else:
             rng = np.random.default_rng([HINT_STREAM, i])
@@ -324,8 +326,8 @@ def motion_kinds(server: Server, cfg: EvalConfig) -> list[dict]:
         requests = [server.request(prompt, frames, request_seed(CHECK_STREAM, p, s))
                     for p, prompt in enumerate(kind.prompts) for s in range(cfg.check_seeds)]
         values = [kind.measure(motion.joints[0], server.fps) for motion in server.serve(requests)]
-        rows.append(motion_check.kind_row(kind, values, motion_check.corpus_median(kind, server.fps),
-                                          server.engine.default_guidance if cfg.guidance_scale is None else cfg.guidance_scale))
+        guidance = server.engine.default_guidance if cfg.guidance_scale is None else cfg.guidance_scale
+        rows.append(motion_check.kind_row(kind, values, motion_check.corpus_median(kind, server.fps), guidance))
     return rows
 
 
@@ -342,7 +344,8 @@ def evaluate(corpus, bundle_dir, evaluator_path, cfg: EvalConfig = EvalConfig(),
     max_frames = server.engine.max_frames
     test = first_clips(corpus, cfg.split, {1: singles, 2: singles, 3: cfg.group_clips, 4: cfg.group_clips}, max_frames)
     reference = first_clips(corpus, cfg.reference_split, {1: cfg.clips, 2: cfg.clips}, max_frames)
-    text_vectors = sentence_embeddings(corpus, sorted({c.scene_text for clips in test.values() for c in clips}), encoder)
+    scene_texts = sorted({c.scene_text for clips in test.values() for c in clips})
+    text_vectors = sentence_embeddings(corpus, scene_texts, encoder)
     seeds = range(cfg.seeds)
     manifest = server.engine.manifest
     results = {"config": asdict(cfg), "bundle": {"path": str(Path(bundle_dir).resolve()),
@@ -395,9 +398,9 @@ COMPARED = {"r_precision_top1": 1, "fid": -1}
 
 def compare(results: dict, baseline: dict, baseline_name: str) -> dict:
     """The full model of `results` against that of `baseline` (an earlier `evaluate` result, such as the
-    shipped bundle's, shown as `baseline_name`): for each text-to-motion set both hold and each COMPARED metric, both intervals
-    and a verdict, "better" or "worse" where the 95 % intervals do not overlap and "within the spread"
-    where they do; the probe pass rates and motion goals met beside them. `comparable` is False when
+    shipped bundle's, shown as `baseline_name`): for each text-to-motion set both hold and each COMPARED
+    metric, both intervals and a verdict, "better" or "worse" where the 95 % intervals do not overlap and
+    "within the spread" where they do; the probe pass rates and motion goals met beside them. `comparable` is False when
     the Real rows differ: the two were scored with another evaluator or other clips, and their figures
     do not compare."""
     rows, comparable = [], True
@@ -425,9 +428,11 @@ def format_comparison(comparison: dict) -> str:
     """`compare`'s result as a markdown section."""
     rows = [[row["set"], T2M_COLUMNS[row["metric"]], metrics.format_interval(row["new"]["values"]),
              metrics.format_interval(row["baseline"]["values"]), row["verdict"]] for row in comparison["rows"]]
-    rows += [["-", name, f"{new[0]} of {new[1]} ({new[0] / new[1]:.0%})", f"{old[0]} of {old[1]} ({old[0] / old[1]:.0%})",
-              "-"] for name, (new, old) in comparison["counts"].items()]
-    text = f"### Against {comparison['baseline']}\n" + markdown_table(["set", "figure", "this bundle", "baseline", "verdict"], rows)
+    rows += [["-", name, f"{new[0]} of {new[1]} ({new[0] / new[1]:.0%})",
+              f"{old[0]} of {old[1]} ({old[0] / old[1]:.0%})", "-"]
+             for name, (new, old) in comparison["counts"].items()]
+    columns = ["set", "figure", "this bundle", "baseline", "verdict"]
+    text = f"### Against {comparison['baseline']}\n" + markdown_table(columns, rows)
     if not comparison["comparable"]:
         text += ("\n\nThe Real rows differ: the baseline was scored with another evaluator or other clips, "
                  "so these figures do not compare. Score both with the same evaluator.")
@@ -444,7 +449,8 @@ def format_report(results: dict) -> str:
     parts.append(f"### Bundle {bundle['path']} (generation.onnx {bundle['files']['generation.onnx']['sha256'][:12]})\n"
                  + markdown_table(["stage", "checkpoint", "steps", "minutes"], stages)
                  + f"\n\nServed through the engine: {cfg['steps'] or sampler['steps']} {sampler['solver']} steps, "
-                   f"guidance {sampler['guidance_scale'] if cfg['guidance_scale'] is None else cfg['guidance_scale']}, {n} seeds "
+                   f"guidance {sampler['guidance_scale'] if cfg['guidance_scale'] is None else cfg['guidance_scale']}, "
+                   f"{n} seeds "
                    f"(mean ±1.96 std/sqrt({n})).")
     if "motion" in results:
         parts.append("### Motion check\n" + motion_check.format_rows(results["motion"]))
@@ -476,7 +482,8 @@ def format_report(results: dict) -> str:
     for part, name in (("probes", FULL), ("probes_parallel", PARALLEL)):
         if part in results:
             parts.append(f"### Semantic probes ({name}, {cfg['probe_seconds']:g} s, {n} seeds)\n```\n"
-                         + format_probe_table(results[part]) + f"\n```\n{motion_check.probe_rates(results[part])} pass.")
+                         + format_probe_table(results[part])
+                         + f"\n```\n{motion_check.probe_rates(results[part])} pass.")
     if "comparison" in results:
         parts.append(format_comparison(results["comparison"]))
     seconds = results["seconds"]

@@ -47,7 +47,7 @@ class EvaluatorConfig:
     temperature: float = 0.07  # initial; learnt
 
     @classmethod
-    def tiny(cls) -> "EvaluatorConfig":
+    def tiny(cls) -> EvaluatorConfig:
         """For unit tests."""
         return cls(embed_dim=32, d_model=32, layers=1, heads=2, ff_dim=64, dropout=0.0)
 

@@ -8,11 +8,21 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+
 import numpy as np
 
 from model.skeleton import (
-    ANKLE_HEIGHT, FOOT_JOINTS, JOINT_INDEX, MIRROR, NUM_JOINTS, STANDARD_OFFSETS,
-    facing_direction, matrix_to_6d, rot_y, sixd_to_matrix, yaw_of_direction,
+    ANKLE_HEIGHT,
+    FOOT_JOINTS,
+    JOINT_INDEX,
+    MIRROR,
+    NUM_JOINTS,
+    STANDARD_OFFSETS,
+    facing_direction,
+    matrix_to_6d,
+    rot_y,
+    sixd_to_matrix,
+    yaw_of_direction,
 )
 
 # Frame rate of the corpus and of the model (cheaper training on 2 CPU cores than 30 fps; see README).

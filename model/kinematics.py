@@ -15,7 +15,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from model.skeleton import (
-    JOINT_INDEX, NUM_JOINTS, PARENTS, STANDARD_OFFSETS, axis_angle_to_matrix, bone_lengths, forward_kinematics,
+    JOINT_INDEX,
+    NUM_JOINTS,
+    PARENTS,
+    STANDARD_OFFSETS,
+    axis_angle_to_matrix,
+    bone_lengths,
+    forward_kinematics,
     matrix_to_axis_angle,
 )
 

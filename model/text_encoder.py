@@ -46,7 +46,7 @@ class BertConfig:
     layer_norm_eps: float
 
     @classmethod
-    def from_file(cls, path: Path) -> "BertConfig":
+    def from_file(cls, path: Path) -> BertConfig:
         config = json.loads(path.read_text())
         if config.get("hidden_act") != "gelu" or config.get("position_embedding_type", "absolute") != "absolute":
             raise ValueError(f"{path}: only exact-GELU BERT with absolute positions is implemented")
@@ -68,7 +68,10 @@ class BertLayer(nn.Module):
 
     def forward(self, x, key_mask):
         b, length, d = x.shape
-        heads = lambda proj: proj(x).view(b, length, self.num_heads, d // self.num_heads).transpose(1, 2)
+
+        def heads(proj):
+            return proj(x).view(b, length, self.num_heads, d // self.num_heads).transpose(1, 2)
+
         attended = F.scaled_dot_product_attention(heads(self.query), heads(self.key), heads(self.value),
                                                   attn_mask=key_mask[:, None, None, :])
         x = self.attn_norm(x + self.attn_out(attended.transpose(1, 2).reshape(b, length, d)))
@@ -146,7 +149,7 @@ class SentenceEncoder(nn.Module):
         self.tokenizer.enable_padding(pad_id=self.tokenizer.token_to_id("[PAD]"), pad_token="[PAD]")
 
     @classmethod
-    def from_package(cls) -> "SentenceEncoder":
+    def from_package(cls) -> SentenceEncoder:
         return cls(package_model_dir())
 
     @staticmethod

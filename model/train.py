@@ -43,16 +43,25 @@ from tqdm import tqdm
 
 from model import losses
 from model.config import ModelConfig
+from model.diffusion import DDIMSampler, sample
 from model.evaluator import sentence_embeddings
 from model.features import (
-    CONTACTS, DISPLACEMENTS, FEATURE_DIM, POSITIONS, ROTATIONS, denormalize, features_to_joints, load_stats,
-    mirror_text, normalize, recanonicalize_features,
+    CONTACTS,
+    DISPLACEMENTS,
+    FEATURE_DIM,
+    POSITIONS,
+    ROTATIONS,
+    denormalize,
+    features_to_joints,
+    load_stats,
+    mirror_text,
+    normalize,
+    recanonicalize_features,
 )
 from model.loaders.interhuman import iter_interhuman
 from model.metrics import foot_skating_ratio, spatial_control_errors
 from model.network import GenerationModule, InteractionModule
 from model.skeleton import FOOT_JOINTS, JOINT_INDEX, MIRROR, NUM_JOINTS, bone_lengths, matrix_to_6d
-from model.diffusion import DDIMSampler, sample
 
 STAGES = ("1", "2", "spatial")
 CHECKPOINTS = {"1": "stage1.pt", "2": "stage2.pt", "spatial": "spatial.pt"}

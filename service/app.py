@@ -39,8 +39,8 @@ from starlette.middleware.trustedhost import TrustedHostMiddleware
 from export.bundle import BundleError
 from service.admission import Admission
 from service.engine import Engine
-from service.routes import router
 from service.openapi import openapi_with_limits
+from service.routes import router
 from service.settings import Settings
 
 log = logging.getLogger("freemotion.service")

@@ -28,6 +28,7 @@ import sys
 import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
+from functools import partial
 from pathlib import Path
 
 import httpx
@@ -172,7 +173,7 @@ def measure_denoiser(engine: Engine, config: ModelConfig, frames: int, repeats: 
     rows = []
     for batch in (2, 32):
         feeds = generation_feeds(engine, batch, frames)
-        seconds = median_call_s(lambda: engine.denoisers.sessions[GENERATION_MODULE].run(None, feeds), repeats)
+        seconds = median_call_s(partial(engine.denoisers.sessions[GENERATION_MODULE].run, None, feeds), repeats)
         rows.append({"rows": batch, "ms": 1000 * seconds,
                      "gflops": batch * denoiser_flops(config, frames, None) / seconds / 1e9})
     return rows
@@ -202,7 +203,7 @@ def measure_session_variants(bundle, engine: Engine, frames: int, repeats: int) 
         for key, value in change.get("config", {}).items():
             options.add_session_config_entry(key, value)
         session = ort.InferenceSession(str(Path(bundle) / GENERATION), options, providers=["CPUExecutionProvider"])
-        timings = {batch: 1000 * median_call_s(lambda f=generation_feeds(engine, batch, frames): session.run(None, f),
+        timings = {batch: 1000 * median_call_s(partial(session.run, None, generation_feeds(engine, batch, frames)),
                                                repeats) for batch in (2, 32)}
         rows.append({"variant": name, "ms_2": timings[2], "ms_32": timings[32]})
     rows.append({"variant": "service, IO binding (inputs bound in place, output preallocated)",
@@ -235,9 +236,9 @@ def measure_torch_vs_onnxruntime(engine: Engine, config: ModelConfig, frames: in
         import torch
     except ImportError:
         return None
+    from model.diffusion import sample
     from model.network import GenerationModule
     from model.train import torch_denoiser
-    from model.diffusion import sample
 
     torch.set_num_threads(int(os.environ.get("FREEMOTION_THREADS", 2)))
     module = GenerationModule(config).eval()
@@ -251,7 +252,10 @@ def measure_torch_vs_onnxruntime(engine: Engine, config: ModelConfig, frames: in
                                                             "t": np.concatenate([t, t]), **feeds})[0]
         return x0[:1], x0[1:]
 
-    loop = lambda fn: median_call_s(lambda: sample(fn, shape, np.random.default_rng(2), steps=steps), repeats)
+
+    def loop(fn):
+        return median_call_s(lambda: sample(fn, shape, np.random.default_rng(2), steps=steps), repeats)
+
     onnx_s, torch_s = loop(onnx_fn), loop(torch_fn)
     return {"onnxruntime_s": onnx_s, "torch_s": torch_s, "ratio": torch_s / onnx_s, "steps": steps}
 
@@ -390,7 +394,8 @@ def format_report(r: dict) -> str:
               f"latency and load runs, {r['rss_soak_mb']:.1f} MB after {r['soak_requests']} more requests "
               f"({r['rss_soak_mb'] - r['rss_warm_mb']:+.1f} MB over them); start to ready: {r['ready_s']:.1f} s"]
     lines += ["", "| goal (issue 5, this machine) | wanted | measured | met |", "|---|---|---|---|"]
-    lines += [f"| {goal} | {wanted} | {measured} | {'yes' if met else 'no'} |" for goal, wanted, measured, met in goals(r)]
+    lines += [f"| {goal} | {wanted} | {measured} | {'yes' if met else 'no'} |"
+              for goal, wanted, measured, met in goals(r)]
     return "\n".join(lines)
 
 
@@ -414,7 +419,8 @@ def goals(r: dict) -> list[tuple[str, str, str, bool]]:
              f"{r['rss_soak_mb']:.0f} MB, {r['rss_soak_mb'] - r['rss_warm_mb']:+.1f} MB",
              r["rss_soak_mb"] <= 1024 and r["rss_soak_mb"] - r["rss_warm_mb"] < 0.05 * r["rss_warm_mb"])]
     if r["torch"]:
-        rows.insert(4, ("onnxruntime / torch eager", ">= 1.25", f"{r['torch']['ratio']:.2f}", r["torch"]["ratio"] >= 1.25))
+        ratio = r["torch"]["ratio"]
+        rows.insert(4, ("onnxruntime / torch eager", ">= 1.25", f"{ratio:.2f}", ratio >= 1.25))
     return rows
 
 

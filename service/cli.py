@@ -8,8 +8,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from model.features import MODEL_FPS  # numpy only: keeps the CLI torch-free
 from model.diffusion import DEFAULT_GUIDANCE_SCALE
+from model.features import MODEL_FPS  # numpy only: keeps the CLI torch-free
 
 
 # ---------------------------------------------------------------- corpus
@@ -84,8 +84,8 @@ def _add_train(subparsers) -> None:
     p.add_argument("--stage", choices=("1", "2", "spatial", "all"), default="all",
                    help="stage to train; all runs 1, 2, spatial in turn (default all)")
     p.add_argument("--steps", type=int, help="optimiser steps per stage (the cosine schedule's length)")
-    p.add_argument("--minutes", type=float, help="wall-clock budget per stage: stops and saves when spent (without --steps the cosine "
-                        "schedule spans it)")
+    p.add_argument("--minutes", type=float, help="wall-clock budget per stage: stops and saves when spent "
+                                                 "(without --steps the cosine schedule spans it)")
     p.add_argument("--batch", type=int, default=32, help="batch size (default 32)")
     p.add_argument("--crop", type=int, default=120, help="longest training window in frames (default 120)")
     p.add_argument("--config", choices=("cpu_default", "tiny"), default="cpu_default",
@@ -167,7 +167,7 @@ def _run_train(args) -> int:
         model_config = replace(MODEL_CONFIGS[args.config](), **sizes)
         results = train(args.corpus, args.out, stages, model_config, cfg, resume=args.resume, initial=initial)
     except (FileExistsError, FileNotFoundError, ValueError, BundleError, ExportError) as error:
-        raise SystemExit(f"freemotion train: {error}")
+        raise SystemExit(f"freemotion train: {error}") from None
     except KeyboardInterrupt:
         return 130  # the stage saved its checkpoint: --resume continues it
     for stage, val in results.items():
@@ -222,7 +222,7 @@ def _run_eval(args) -> int:
         try:
             baseline = json.loads(Path(args.against).read_text())
         except (OSError, ValueError) as error:
-            raise SystemExit(f"freemotion eval: --against {args.against}: {error}")
+            raise SystemExit(f"freemotion eval: --against {args.against}: {error}") from None
         if not isinstance(baseline, dict) or "config" not in baseline or "bundle" not in baseline:
             raise SystemExit(f"freemotion eval: --against {args.against} is not the JSON of a freemotion eval")
     try:
@@ -231,7 +231,7 @@ def _run_eval(args) -> int:
                                   parallel=args.parallel, threads=args.threads, parts=parts)
         results = evaluate.evaluate(args.corpus, args.bundle, args.evaluator, cfg)
     except (BundleError, FileNotFoundError, ValueError) as error:
-        raise SystemExit(f"freemotion eval: {error}")
+        raise SystemExit(f"freemotion eval: {error}") from None
     if baseline is not None:
         results["comparison"] = evaluate.compare(results, baseline, args.against)
     print(evaluate.format_report(results))
@@ -268,7 +268,7 @@ def _run_evaluator(args) -> int:
     try:
         train_evaluator(args.corpus, args.out, steps=args.steps, batch=args.batch, seed=args.seed, config=config)
     except (FileNotFoundError, ValueError) as error:
-        raise SystemExit(f"freemotion evaluator: {error}")
+        raise SystemExit(f"freemotion evaluator: {error}") from None
     return 0
 
 
@@ -299,7 +299,7 @@ def _run_export(args) -> int:
         export_bundle(args.run_dir, args.out, int8_text=args.int8_text,
                       sampler=ServedSampler(steps=args.steps, solver=args.solver, guidance_scale=args.guidance))
     except (ExportError, FileNotFoundError, ValueError) as error:
-        raise SystemExit(f"freemotion export: {error}")
+        raise SystemExit(f"freemotion export: {error}") from None
     return 0
 
 
@@ -401,7 +401,7 @@ def _run_generate(args) -> int:
     try:
         engine = Engine(settings.bundle, threads=settings.threads, separation=settings.separation)
     except BundleError as error:
-        raise SystemExit(f"freemotion generate: {error}")
+        raise SystemExit(f"freemotion generate: {error}") from None
     if errors := engine.limits(settings.max_persons, settings.max_steps).check(request):
         refuse(errors)
     motion = engine.generate(request)
@@ -434,7 +434,7 @@ def _run_guidance_report(args) -> int:
     try:
         guidance_report(args.bundle or settings.bundle, seeds=args.seeds, steps=args.steps, threads=settings.threads)
     except BundleError as error:
-        raise SystemExit(f"freemotion guidance-report: {error}")
+        raise SystemExit(f"freemotion guidance-report: {error}") from None
     return 0
 
 
@@ -462,12 +462,13 @@ def _run_motion_check(args) -> int:
     try:
         scales = tuple(float(s) for s in args.guidance.split(",") if s.strip()) or (None,)
     except ValueError:
-        raise SystemExit(f"freemotion motion-check: --guidance takes numbers separated by commas, not {args.guidance!r}")
+        raise SystemExit("freemotion motion-check: --guidance takes numbers separated by commas, "
+                         f"not {args.guidance!r}") from None
     try:
         motion_check(args.bundle or settings.bundle, seeds=args.seeds, guidance_scales=scales, steps=args.steps,
                      probes=not args.no_probes, threads=settings.threads)
     except BundleError as error:
-        raise SystemExit(f"freemotion motion-check: {error}")
+        raise SystemExit(f"freemotion motion-check: {error}") from None
     return 0
 
 
@@ -499,7 +500,7 @@ def _run_bench(args) -> int:
     try:
         from service.bench import format_report, run_admission_bench, run_bench
     except ImportError as error:  # its HTTP client comes with the dev extra
-        raise SystemExit(f"freemotion bench needs the dev extra (pip install -e '.[dev]'): {error}")
+        raise SystemExit(f"freemotion bench needs the dev extra (pip install -e '.[dev]'): {error}") from None
     if args.admission:
         run_admission_bench(args.bundle or Settings().bundle)
         return 0
@@ -507,7 +508,7 @@ def _run_bench(args) -> int:
         results = run_bench(args.bundle or Settings().bundle, repeats=args.repeats,
                             load_requests=args.load_requests, soak_requests=args.soak_requests)
     except BundleError as error:
-        raise SystemExit(f"freemotion bench: {error}")
+        raise SystemExit(f"freemotion bench: {error}") from None
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(f"# Serving benchmark\n\n`freemotion bench`, run on {datetime.date.today()}. Where the time goes "

@@ -5,9 +5,10 @@ from the interaction module conditioned on the finished persons 0..k-1 (their no
 of them). Person 0 is then moved rigidly to start at the origin facing +Z (the API's convention, which
 the model only approximates) unless the request has targets for them: then the targets place them.
 The network's joints are then fitted with a rigid skeleton (their bone lengths wobble a little) and the
-targets reached exactly on it, so JSON, GLB and BVH carry the same motion. Every model call runs the conditional and the unconditional (zero text) half of classifier-free
-guidance as one batch of 2. Explicit guidance (model.diffusion SpatialGuidance) pulls the person
-toward their targets and, for k >= 1, keeps their pelvis apart from the earlier persons' pelvises.
+targets reached exactly on it, so JSON, GLB and BVH carry the same motion. Every model call runs the
+conditional and the unconditional (zero text) half of classifier-free guidance as one batch of 2.
+Explicit guidance (model.diffusion SpatialGuidance) pulls the person toward their targets and, for
+k >= 1, keeps their pelvis apart from the earlier persons' pelvises.
 
 Deterministic: person k draws its noise from default_rng([seed, k]) and nothing else is random, so the
 same request and seed give the same motion; a missing seed is drawn and returned.
@@ -27,15 +28,20 @@ import onnxruntime as ort
 from tokenizers import Tokenizer
 
 from export.bundle import GENERATION, INTERACTION, TEXT_ENCODER, TOKENIZER, BundleError, verify_bundle
+from model.diffusion import SOLVERS, SamplingTask, SpatialGuidance, joint_positions
 from model.features import (
-    POSITIONS, denormalize, features_to_joints, features_to_rotations, first_frame_transform, normalize,
+    POSITIONS,
+    denormalize,
+    features_to_joints,
+    features_to_rotations,
+    first_frame_transform,
+    normalize,
     transform_features,
 )
+from model.kinematics import SkeletonFit, fit_skeleton, reach_targets
 from model.skeleton import JOINT_NAMES, NUM_JOINTS
 from service.formats.bvh import write_bvh, write_bvh_zip
 from service.formats.glb import write_glb
-from model.kinematics import SkeletonFit, fit_skeleton, reach_targets
-from model.diffusion import SOLVERS, SamplingTask, SpatialGuidance, joint_positions
 from service.schemas import MAX_SEED, Limits, MotionRequest, clip_frames, target_frame
 
 OUTPUT_DECIMALS = 5  # joints are returned to 0.01 mm: every format encodes these same numbers

@@ -18,8 +18,8 @@ pelvis and head heights), so the paths are plausible for any model trained on th
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -202,7 +202,8 @@ def format_report(results: dict) -> str:
              f"{'kind':<26}{'targets':>8}{'clips':>6}{'mean err':>10}{'max err':>9}"
              f"{'skating':>26}{'acceleration':>26}"]
     for r in results["targets"]:
-        skating = f"{r['skating_guided']:.3f} / {r['skating_free']:.3f} = {ratio(r['skating_guided'], r['skating_free'])}"
+        guided, free = r["skating_guided"], r["skating_free"]
+        skating = f"{guided:.3f} / {free:.3f} = {ratio(guided, free)}"
         accel = f"{r['accel_guided']:.2f} / {r['accel_free']:.2f} = {ratio(r['accel_guided'], r['accel_free'])}"
         lines.append(f"{r['kind']:<26}{r['targets']:>8}{r['clips']:>6}{r['mean_error']:>10.4f}{r['max_error']:>9.4f}"
                      f"{skating:>26}{accel:>26}")

@@ -15,8 +15,8 @@ trains on), for reference. With `probes`, the project's semantic probes (model/p
 from __future__ import annotations
 
 import statistics
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 

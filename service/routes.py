@@ -29,8 +29,16 @@ from service.engine import MEDIA_TYPES, Engine, Motion, encode
 from service.openapi import ERROR_RESPONSES, METRICS_RESPONSE, MOTION_RESPONSES
 from service.scheduler import Busy
 from service.schemas import (
-    DEFAULT_DURATION, FORMATS, MAX_GUIDANCE, MAX_TARGETS, MAX_TEXT_CHARS, MIN_DURATION, SCENE_HALF_WIDTH, SCENE_HEIGHT,
-    MotionRequest, MotionResponse,
+    DEFAULT_DURATION,
+    FORMATS,
+    MAX_GUIDANCE,
+    MAX_TARGETS,
+    MAX_TEXT_CHARS,
+    MIN_DURATION,
+    SCENE_HALF_WIDTH,
+    SCENE_HEIGHT,
+    MotionRequest,
+    MotionResponse,
 )
 
 log = logging.getLogger("freemotion.service")

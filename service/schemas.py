@@ -3,7 +3,8 @@
 Every rule of the request that needs nothing but the request is a validator here, so FastAPI answers a
 422 that names the field before the engine sees it. The rules that depend on the served model and the
 settings (max persons and steps, the clip length in frames) are `Limits.check`, which reports its
-violations in the same shape. Models are strict: "3" is not a number, true is not an integer (2.0 is the integer 2: JSON has one number type).
+violations in the same shape. Models are strict: "3" is not a number, true is not an integer (2.0 is the
+integer 2: JSON has one number type).
 """
 from __future__ import annotations
 
@@ -14,7 +15,14 @@ from dataclasses import dataclass
 from typing import Annotated, Literal
 
 from pydantic import (
-    BaseModel, BeforeValidator, ConfigDict, Field, StringConstraints, ValidationInfo, field_validator, model_validator,
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    StringConstraints,
+    ValidationInfo,
+    field_validator,
+    model_validator,
 )
 
 from model.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS

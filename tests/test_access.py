@@ -8,12 +8,11 @@ import time
 import httpx
 import pytest
 from fastapi.testclient import TestClient
+from test_scheduler import Server, eventually
 
 from service.app import create_app
 from service.cli import main
 from service.settings import DEFAULT_BUNDLE, Settings
-
-from test_scheduler import Server, eventually
 
 KEY, OTHER_KEY = "s3cret-key-for-tests", "another-key"
 LOCAL = "http://localhost"

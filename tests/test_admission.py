@@ -7,6 +7,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import httpx
 import pytest
+from test_scheduler import Server, eventually
 
 from service.admission import Admission, CostModel
 from service.bench import Server as ServerProcess
@@ -14,8 +15,6 @@ from service.engine import Engine
 from service.scheduler import QueueTimeout, Scheduler
 from service.schemas import MotionRequest
 from service.settings import DEFAULT_BUNDLE, Settings
-
-from test_scheduler import Server, eventually
 
 LIGHT = {"text": "a person waves", "duration": 2.0, "steps": 10}
 HEAVY = {"text": "people walk around", "persons": 4, "duration": 5.0, "steps": 40}

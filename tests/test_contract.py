@@ -10,7 +10,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from test_scheduler import Server
 
 MAX_EXAMPLES = 40  # per operation and phase: bounded, under a minute a run on 2 cores

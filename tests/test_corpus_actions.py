@@ -8,7 +8,12 @@ import pytest
 from model.corpus import actions, phrasing, rig
 from model.corpus.actions import SINGLE
 from model.skeleton import (
-    BONES, JOINT_INDEX, bone_lengths, facing_direction, rest_offsets, standing_pelvis_height,
+    BONES,
+    JOINT_INDEX,
+    bone_lengths,
+    facing_direction,
+    rest_offsets,
+    standing_pelvis_height,
 )
 
 FPS = 20

@@ -10,7 +10,12 @@ import pytest
 from PIL import Image
 
 from model.corpus.build import (
-    GENERATOR_VERSION, REGISTRIES, REGISTRY_SHARES, build_corpus, choose_kind, split_ids,
+    GENERATOR_VERSION,
+    REGISTRIES,
+    REGISTRY_SHARES,
+    build_corpus,
+    choose_kind,
+    split_ids,
 )
 from model.features import FEATURE_DIM, compute_stats, load_stats
 from model.loaders.interhuman import iter_interhuman, read_split

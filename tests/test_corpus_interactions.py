@@ -1,7 +1,7 @@
 """Two-person interactions and groups (model/corpus/interactions.py, groups.py, scene_text.py): valid
 human motion for every person, contacts that really meet, and text that is true of the facts."""
 import re
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
@@ -23,7 +23,7 @@ CHEST, HEAD = JOINT_INDEX["spine3"], JOINT_INDEX["head"]
 TOUCH = 0.05  # wrists closer than this are touching
 
 
-@lru_cache(maxsize=None)
+@cache
 def generate(name, seed):
     clip = SCENES[name](np.random.default_rng(seed), FPS)
     return clip, [person.joints() for person in clip.persons]
@@ -271,7 +271,8 @@ ROLE_WORDS = {
     ("follow", "leader"): r"ahead|leads|in front|follow", ("follow", "follower"): r"follow|behind",
     ("chase", "chaser"): r"chase|after|catch", ("chase", "fleer"): r"away|chased|flee",
     ("push", "pusher"): r"\b(pushes|shoves)\b", ("push", "pushed"): r"pushed|shoved|stagger|stumble",
-    ("punch_and_defend", "puncher"): r"punch|swing", ("punch_and_defend", "defender"): r"block|dodge|duck|lean|sway|defend|avoid",
+    ("punch_and_defend", "puncher"): r"punch|swing",
+    ("punch_and_defend", "defender"): r"block|dodge|duck|lean|sway|defend|avoid",
     ("hand_over", "giver"): r"hand|give|pass", ("hand_over", "receiver"): r"take|receive|accept",
     ("mirror_each_other", "mirror"): r"mirror|cop|imitat", ("stand_in_circle", "speaker"): r"talk|speak|explain",
     ("stand_in_circle", "listener"): r"listen|looking", ("wave_at_one", "waver"): r"wave",

@@ -145,7 +145,8 @@ def test_targets_are_a_trajectory_within_the_api_limit_or_sparse_keyframes():
     joints = [np.zeros((200, 22, 3)), np.zeros((30, 22, 3)), np.zeros((30, 22, 3))]
     drawn = ev.draw_targets(joints, CFG)
     kind, mask = drawn[0]
-    assert kind == ev.TRAJECTORY and mask[:, 0].sum() == MAX_TARGETS and mask[[0, -1], 0].all() and mask.sum() == MAX_TARGETS
+    assert kind == ev.TRAJECTORY and mask[:, 0].sum() == MAX_TARGETS and mask[[0, -1], 0].all()
+    assert mask.sum() == MAX_TARGETS
     (joint,) = np.flatnonzero(drawn[1][1].any(0))
     assert drawn[1][0] == ev.KEYFRAMES and joint in HINT_JOINTS and drawn[1][1].sum() == CFG.keyframes
     assert drawn[2][0] == ev.TRAJECTORY and drawn[2][1][:, 0].all()
@@ -183,7 +184,8 @@ def test_groups_probes_and_motion_check(results):
     for row in results["motion"]:
         assert row["served_min"] <= row["served_median"] <= row["served_max"] and row["guidance"] == 3.5
     walk = results["motion"][0]
-    assert 0.8 < walk["corpus_median"] < 2.0 and walk["met"] == (abs(walk["served_median"] / walk["corpus_median"] - 1) <= 0.2)
+    assert 0.8 < walk["corpus_median"] < 2.0
+    assert walk["met"] == (abs(walk["served_median"] / walk["corpus_median"] - 1) <= 0.2)
 
 
 def test_report_names_the_bundle_and_every_part(trained, results):
@@ -219,7 +221,8 @@ def test_cli_eval_passes_its_settings_writes_json_and_embeds(trained, results, m
     assert main(args + ["--seeds", "5", "--clips", "40", "--steps", "20", "--guidance", "2.5", "--no-parallel"]) == 0
     assert seen["bundle"] == str(bundle) and seen["evaluator"] == str(evaluator)
     cfg = seen["cfg"]
-    assert (cfg.seeds, cfg.clips, cfg.steps, cfg.guidance_scale, cfg.threads, cfg.parallel) == (5, 40, 20, 2.5, 2, False)
+    settings = (cfg.seeds, cfg.clips, cfg.steps, cfg.guidance_scale, cfg.threads, cfg.parallel)
+    assert settings == (5, 40, 20, 2.5, 2, False)
     assert json.loads(out.read_text()) == json.loads(json.dumps(results))
     assert "### Text-to-motion, two persons" in capsys.readouterr().out
     assert verify_bundle(bundle)["eval"] is None

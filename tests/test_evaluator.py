@@ -4,7 +4,12 @@ import torch
 
 from model.corpus.build import build_corpus
 from model.evaluator import (
-    TEXT_CACHE, Evaluator, EvaluatorConfig, contrastive_loss, load_evaluator, sentence_embeddings,
+    TEXT_CACHE,
+    Evaluator,
+    EvaluatorConfig,
+    contrastive_loss,
+    load_evaluator,
+    sentence_embeddings,
     train_evaluator,
 )
 from model.features import FEATURE_DIM

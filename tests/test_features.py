@@ -2,12 +2,32 @@ import numpy as np
 import pytest
 
 from model.features import (
-    CONTACTS, DISPLACEMENTS, FEATURE_DIM, FOOT_CLEARANCE, STD_FLOOR, canonicalize, compute_stats,
-    denormalize, features_to_joints, features_to_rotations, foot_contacts, load_stats, mirror,
-    mirror_text, motion_to_features, normalize, recanonicalize_features, save_stats,
+    CONTACTS,
+    DISPLACEMENTS,
+    FEATURE_DIM,
+    FOOT_CLEARANCE,
+    STD_FLOOR,
+    canonicalize,
+    compute_stats,
+    denormalize,
+    features_to_joints,
+    features_to_rotations,
+    foot_contacts,
+    load_stats,
+    mirror,
+    mirror_text,
+    motion_to_features,
+    normalize,
+    recanonicalize_features,
+    save_stats,
 )
 from model.skeleton import (
-    FOOT_JOINTS, JOINT_INDEX, axis_angle_to_matrix, facing_direction, forward_kinematics, rest_offsets,
+    FOOT_JOINTS,
+    JOINT_INDEX,
+    axis_angle_to_matrix,
+    facing_direction,
+    forward_kinematics,
+    rest_offsets,
     rot_y,
 )
 

@@ -4,20 +4,34 @@ import zipfile
 
 import numpy as np
 import pytest
+from readers import GlbReader, bvhio_world_positions, quaternion_to_matrix
 
 from model.corpus.build import clip_features, find_generator
 from model.features import MODEL_FPS, features_to_joints, features_to_rotations
+from model.kinematics import (
+    CHILDREN,
+    TARGET_FADE,
+    best_rotation,
+    fit_skeleton,
+    reach_targets,
+    swing,
+)
 from model.skeleton import (
-    BONES, JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS, STANDARD_OFFSETS, axis_angle_to_matrix, bone_lengths,
-    forward_kinematics, rot_x, rot_y, rot_z,
+    BONES,
+    JOINT_INDEX,
+    JOINT_NAMES,
+    NUM_JOINTS,
+    PARENTS,
+    STANDARD_OFFSETS,
+    axis_angle_to_matrix,
+    bone_lengths,
+    forward_kinematics,
+    rot_x,
+    rot_y,
+    rot_z,
 )
 from service.formats.bvh import matrix_to_euler_zyx, write_bvh, write_bvh_zip
 from service.formats.glb import matrix_to_quaternion, write_glb
-from model.kinematics import (
-    CHILDREN, TARGET_FADE, best_rotation, fit_skeleton, reach_targets, swing,
-)
-
-from readers import GlbReader, bvhio_world_positions, quaternion_to_matrix
 
 TOLERANCE = 0.02  # metres: the bar for every exported format
 FRAMES = 4 * MODEL_FPS  # the service's default 4 s

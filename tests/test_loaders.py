@@ -5,21 +5,49 @@ import numpy as np
 import pytest
 
 from model.features import (
-    CONTACTS, DISPLACEMENTS, FOOT_CLEARANCE, canonicalize, features_to_joints, features_to_rotations,
+    CONTACTS,
+    DISPLACEMENTS,
+    FOOT_CLEARANCE,
+    canonicalize,
+    features_to_joints,
+    features_to_rotations,
     motion_to_features,
 )
 from model.loaders import (
-    Z_UP_TO_Y_UP, resample_positions, resample_rotations, resampled_frame_count,
+    Z_UP_TO_Y_UP,
+    resample_positions,
+    resample_rotations,
+    resampled_frame_count,
 )
 from model.loaders.bvh import (
-    UNIT_CANDIDATES, bvh_forward_kinematics, import_bvh, infer_unit_scale, load_bvh, read_bvh,
-    rest_positions, starts_with_rest_pose,
+    UNIT_CANDIDATES,
+    bvh_forward_kinematics,
+    import_bvh,
+    infer_unit_scale,
+    load_bvh,
+    read_bvh,
+    rest_positions,
+    starts_with_rest_pose,
 )
 from model.loaders.interhuman import iter_interhuman, load_clip, read_split
 from model.skeleton import (
-    BONES, FOOT_JOINTS, JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS, STANDARD_OFFSETS,
-    axis_angle_to_matrix, bone_lengths, facing_direction, forward_kinematics, matrix_to_6d,
-    matrix_to_axis_angle, rest_offsets, rot_x, rot_y, rot_z,
+    BONES,
+    FOOT_JOINTS,
+    JOINT_INDEX,
+    JOINT_NAMES,
+    NUM_JOINTS,
+    PARENTS,
+    STANDARD_OFFSETS,
+    axis_angle_to_matrix,
+    bone_lengths,
+    facing_direction,
+    forward_kinematics,
+    matrix_to_6d,
+    matrix_to_axis_angle,
+    rest_offsets,
+    rot_x,
+    rot_y,
+    rot_z,
 )
 
 CMU = Path(__file__).resolve().parents[2] / "shared" / "data" / "cmu"

@@ -4,7 +4,14 @@ import torch
 
 from model.features import denormalize, features_to_joints, normalize
 from model.losses import (
-    LossWeights, body_shape, bone_length, foot_contact, geometric_sample_weight, interaction, pose, reconstruction,
+    LossWeights,
+    body_shape,
+    bone_length,
+    foot_contact,
+    geometric_sample_weight,
+    interaction,
+    pose,
+    reconstruction,
     velocity,
 )
 from model.skeleton import FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS, PARENTS, forward_kinematics, rot_y

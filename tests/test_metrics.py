@@ -2,8 +2,17 @@ import numpy as np
 import pytest
 
 from model.metrics import (
-    diversity, foot_skating_ratio, format_interval, frechet_distance, matching_distance, multimodality,
-    pairwise_distances, r_precision, root_proximity_fraction, spatial_control_errors, summarize,
+    diversity,
+    foot_skating_ratio,
+    format_interval,
+    frechet_distance,
+    matching_distance,
+    multimodality,
+    pairwise_distances,
+    r_precision,
+    root_proximity_fraction,
+    spatial_control_errors,
+    summarize,
 )
 from model.skeleton import JOINT_INDEX
 

@@ -23,7 +23,8 @@ def test_the_quantities_tell_the_corpus_kinds_apart():
 def test_a_still_figure_measures_zero():
     joints = np.zeros((40, 22, 3))
     joints[:, 15, 1] = 1.6  # the head above the wrists
-    assert net_speed(joints, 20) == pelvis_rise(joints, 20) == pelvis_drop(joints, 20) == wrist_over_head(joints, 20) == 0
+    measures = (net_speed, pelvis_rise, pelvis_drop, wrist_over_head)
+    assert [measure(joints, 20) for measure in measures] == [0, 0, 0, 0]
 
 
 def test_the_command_prints_every_kind_and_the_probes(capsys):

@@ -1,7 +1,7 @@
 """Every probe passes on corpus motion of the matching kind and fails on people standing still."""
 import itertools
 import re
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
@@ -14,7 +14,13 @@ from model.corpus.interactions import PAIRS
 from model.corpus.rig import Stance, Traits
 from model.features import features_to_joints
 from model.probes import (
-    PROBES, PROBES_BY_NAME, count_meetings, final_facing_change, format_probe_table, run_probes, top_speed,
+    PROBES,
+    PROBES_BY_NAME,
+    count_meetings,
+    final_facing_change,
+    format_probe_table,
+    run_probes,
+    top_speed,
     turned,
 )
 from model.skeleton import forward_kinematics, rot_y
@@ -77,7 +83,7 @@ SOURCES = {
 }
 
 
-@lru_cache(maxsize=None)
+@cache
 def ground_truth(name: str, seed: int) -> tuple[tuple[np.ndarray, ...], tuple[str, ...]]:
     """Joints (canonical frame, as the corpus writer stores them) and texts of the `seed`-th clip of the
     probe's kind whose facts and person count match the probe."""
@@ -98,7 +104,7 @@ def from_ground_truth(prompt, persons, seed):
     return list(joints)
 
 
-@lru_cache(maxsize=None)
+@cache
 def standing(seed: int) -> np.ndarray:
     return features_to_joints(clip_features(SINGLE["stand"](np.random.default_rng([99, seed]), FPS))[0])
 

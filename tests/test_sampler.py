@@ -3,16 +3,27 @@ import math
 import numpy as np
 import pytest
 
-from model.features import foot_contacts
-from model.skeleton import FOOT_JOINTS, JOINT_INDEX, PARENTS
 from model.diffusion import (
-    DDIMSampler, DPMSolverPP, SamplingTask, SpatialGuidance, classifier_free_guidance, cosine_alphas_cumprod,
-    joint_positions, sample,
+    DDIMSampler,
+    DPMSolverPP,
+    SamplingTask,
+    SpatialGuidance,
+    classifier_free_guidance,
+    cosine_alphas_cumprod,
+    joint_positions,
+    sample,
 )
 from model.diffusion.guidance import (
-    hold_planted, planted_stretches, reach_chains, reach_loss_and_grad, separation_loss_and_grad, smooth_in_time,
+    hold_planted,
+    planted_stretches,
+    reach_chains,
+    reach_loss_and_grad,
+    separation_loss_and_grad,
+    smooth_in_time,
     target_loss_and_grad,
 )
+from model.features import foot_contacts
+from model.skeleton import FOOT_JOINTS, JOINT_INDEX, PARENTS
 
 B, T, D = 4, 40, 262
 
@@ -250,7 +261,8 @@ def test_huber_target_loss_gradient_and_landing():
     for index in [(b, f, j, k) for k in range(3)] + [tuple(np.argwhere(mask)[1]) + (0,)]:
         step = np.zeros_like(positions)
         step[index] = 1e-6
-        assert (loss_fn(positions + step) - loss_fn(positions - step)).sum() / 2e-6 == pytest.approx(grad[index], abs=1e-5)
+        central = (loss_fn(positions + step) - loss_fn(positions - step)).sum() / 2e-6
+        assert central == pytest.approx(grad[index], abs=1e-5)
     # Within delta a descent step of delta lands on the target; farther out the step is delta long.
     moved = positions - delta * grad
     np.testing.assert_allclose(moved[b, f, j], targets[b, f, j], atol=1e-9)

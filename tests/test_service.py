@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from readers import GlbReader, bvhio_world_positions
 
 from export.bundle import GENERATION, MANIFEST, BundleError
 from model.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS, facing_direction
@@ -20,8 +21,6 @@ from service.cli import main
 from service.engine import Engine
 from service.schemas import MotionRequest, MotionResponse, visible_text_pattern
 from service.settings import DEFAULT_BUNDLE, Settings
-
-from readers import GlbReader, bvhio_world_positions
 
 REPO = Path(__file__).resolve().parents[1]
 TEXT = "two people shake hands"
@@ -166,7 +165,8 @@ def test_glb_and_bvh_reproduce_the_json_joints(client, tmp_path):
     with zipfile.ZipFile(io.BytesIO(post(client, {**body, "format": "bvh"}).content)) as archive:
         bvh = [archive.read(name).decode() for name in archive.namelist()]
     for k, joints in enumerate(served):
-        for name, rebuilt in (("glb", glb.skin_joints(k)), ("bvh", bvhio_world_positions(bvh[k], tmp_path / f"{k}.bvh"))):
+        rebuilt_by_format = (("glb", glb.skin_joints(k)), ("bvh", bvhio_world_positions(bvh[k], tmp_path / f"{k}.bvh")))
+        for name, rebuilt in rebuilt_by_format:
             error = np.linalg.norm(rebuilt - joints, axis=-1)
             assert rebuilt.shape == joints.shape and error.max() < FORMAT_TOLERANCE, (name, k, error.max())
 

@@ -10,15 +10,35 @@ import torch
 from model import losses
 from model.corpus.build import build_corpus
 from model.features import (
-    POSITIONS, features_to_joints, features_to_rotations, load_stats, mirror, mirror_text, motion_to_features,
+    POSITIONS,
+    features_to_joints,
+    features_to_rotations,
+    load_stats,
+    mirror,
+    mirror_text,
+    motion_to_features,
     normalize,
 )
 from model.network import GenerationModule, InteractionModule
 from model.skeleton import JOINT_INDEX
 from model.train import (
-    CHECKPOINTS, LOG_FILE, MODEL_CONFIGS, SCHEDULE, STAGE_LR, Example, ExampleDrawer, InitialWeights, Scene,
+    CHECKPOINTS,
+    LOG_FILE,
+    MODEL_CONFIGS,
+    SCHEDULE,
+    STAGE_LR,
+    Example,
+    ExampleDrawer,
+    InitialWeights,
+    Scene,
     TrainConfig,
-    condition_text, draw_hint_mask, draw_timesteps, load_checkpoint, load_training_data, make_batch, torch_denoiser,
+    condition_text,
+    draw_hint_mask,
+    draw_timesteps,
+    load_checkpoint,
+    load_training_data,
+    make_batch,
+    torch_denoiser,
     train,
 )
 

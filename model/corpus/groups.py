@@ -9,7 +9,15 @@ import numpy as np
 from model.corpus.actions import blend_arm, wave
 from model.corpus.clip import Clip
 from model.corpus.interactions import (
-    Route, add, clip_length, finish, random_turn, route_progress, route_walk, turn_word, walk_clip_length,
+    Route,
+    add,
+    clip_length,
+    finish,
+    random_turn,
+    route_progress,
+    route_walk,
+    turn_word,
+    walk_clip_length,
     walk_frames,
 )
 from model.corpus.rig import LEFT, OUTWARD, RIGHT, Body, Stance, Traits, forward_xz, left_xz, stand, window

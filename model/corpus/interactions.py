@@ -13,8 +13,27 @@ import numpy as np
 from model.corpus.actions import blend_arm, bow, wave
 from model.corpus.clip import Clip, PersonMotion
 from model.corpus.rig import (
-    FOREARM, LEFT, OUTWARD, RIGHT, SHOULDER, SIDES, TOE_HEIGHT, UPPER_ARM, WRIST, Body, Stance, Traits, concat,
-    forward_xz, left_xz, locomote, plant, pose, smoothstep, stand, window,
+    FOREARM,
+    LEFT,
+    OUTWARD,
+    RIGHT,
+    SHOULDER,
+    SIDES,
+    TOE_HEIGHT,
+    UPPER_ARM,
+    WRIST,
+    Body,
+    Stance,
+    Traits,
+    concat,
+    forward_xz,
+    left_xz,
+    locomote,
+    plant,
+    pose,
+    smoothstep,
+    stand,
+    window,
 )
 from model.corpus.scene_text import describe
 from model.skeleton import JOINT_INDEX, forward_kinematics, rest_offsets

@@ -43,8 +43,17 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from model.corpus.clip import PersonMotion
 from model.skeleton import (
-    ANKLE_HEIGHT, JOINT_INDEX, NUM_JOINTS, STANDARD_OFFSETS, axis_angle_to_matrix, forward_kinematics,
-    rest_offsets, rot_x, rot_y, rot_z, standing_pelvis_height,
+    ANKLE_HEIGHT,
+    JOINT_INDEX,
+    NUM_JOINTS,
+    STANDARD_OFFSETS,
+    axis_angle_to_matrix,
+    forward_kinematics,
+    rest_offsets,
+    rot_x,
+    rot_y,
+    rot_z,
+    standing_pelvis_height,
 )
 
 LEFT, RIGHT = 0, 1
@@ -239,7 +248,7 @@ class Traits:
     knee_splay: float = 0.05
 
     @classmethod
-    def sample(cls, rng: np.random.Generator, scale: float | None = None) -> "Traits":
+    def sample(cls, rng: np.random.Generator, scale: float | None = None) -> Traits:
         return cls(
             scale=float(rng.uniform(0.9, 1.1)) if scale is None else float(scale),
             cadence=float(rng.uniform(0.97, 1.03)),
@@ -265,7 +274,7 @@ class Stance:
     toe_yaw: np.ndarray
 
     @classmethod
-    def neutral(cls, xz, yaw: float, traits: Traits) -> "Stance":
+    def neutral(cls, xz, yaw: float, traits: Traits) -> Stance:
         xz = np.asarray(xz, dtype=np.float64)
         half = 0.5 * traits.scale * (traits.step_width - 0.02)
         toes = xz + OUTWARD[:, None] * half * left_xz(yaw) + traits.scale * TOE_AHEAD * forward_xz(yaw)
@@ -296,7 +305,7 @@ class Body:
         return int(self.yaw.shape[0])
 
     @classmethod
-    def blank(cls, frames: int, traits: Traits) -> "Body":
+    def blank(cls, frames: int, traits: Traits) -> Body:
         """Controls filled with zeros except relaxed arms hanging at the sides."""
         z = np.zeros
         wrist, pole = np.zeros((2, 3)), np.zeros((2, 3))
@@ -313,10 +322,10 @@ class Body:
     def _arrays(self):
         return [f.name for f in fields(self) if f.name != "scale"]
 
-    def copy(self) -> "Body":
+    def copy(self) -> Body:
         return replace(self, **{n: getattr(self, n).copy() for n in self._arrays()})
 
-    def slice(self, start: int, stop: int) -> "Body":
+    def slice(self, start: int, stop: int) -> Body:
         return replace(self, **{n: getattr(self, n)[start:stop].copy() for n in self._arrays()})
 
     def toes(self) -> np.ndarray:
@@ -529,7 +538,7 @@ class _Gait:
     fps: int
 
     @classmethod
-    def plan(cls, path, facing, fps: int, traits: Traits, phase: float) -> "_Gait":
+    def plan(cls, path, facing, fps: int, traits: Traits, phase: float) -> _Gait:
         s = traits.scale
         velocity = np.gradient(path, axis=0) * fps
         speed = np.linalg.norm(velocity, axis=-1)

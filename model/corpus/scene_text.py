@@ -557,7 +557,8 @@ def _wave_at_one(facts, rng, subjects):
 WRITERS = {
     "approach_each_other": _approach_each_other, "walk_side_by_side": _walk_side_by_side, "follow": _follow,
     "chase": _chase, "circle_each_other": _circle_each_other, "shake_hands": _shake_hands, "high_five": _high_five,
-    "hug": _hug, "push": _push, "punch_and_defend": _punch_and_defend, "hand_over": _hand_over, "bow_to_each_other": _bow_to_each_other,
+    "hug": _hug, "push": _push, "punch_and_defend": _punch_and_defend, "hand_over": _hand_over,
+    "bow_to_each_other": _bow_to_each_other,
     "wave_at_each_other": _wave_at_each_other, "dance_facing": _dance_facing, "mirror_each_other": _mirror_each_other,
     "walk_together": _walk_together, "stand_in_circle": _stand_in_circle, "walk_in_line": _walk_in_line,
     "wave_at_one": _wave_at_one,

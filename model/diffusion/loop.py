@@ -5,7 +5,7 @@ torch callable, the service through onnxruntime sessions.
 from __future__ import annotations
 
 import copy
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 

@@ -21,11 +21,23 @@ import numpy as np
 
 from model.features import canonicalize, motion_to_features
 from model.loaders import (
-    MODEL_FPS, Z_UP_TO_Y_UP, resample_positions, resample_rotations,
+    MODEL_FPS,
+    Z_UP_TO_Y_UP,
+    resample_positions,
+    resample_rotations,
 )
 from model.skeleton import (
-    BONES, JOINT_NAMES, MIRROR, NUM_JOINTS, PARENTS, STANDARD_OFFSETS, axis_angle_to_matrix,
-    bone_lengths, rot_x, rot_y, rot_z,
+    BONES,
+    JOINT_NAMES,
+    MIRROR,
+    NUM_JOINTS,
+    PARENTS,
+    STANDARD_OFFSETS,
+    axis_angle_to_matrix,
+    bone_lengths,
+    rot_x,
+    rot_y,
+    rot_z,
 )
 
 _AXIS_ROTATIONS = {"X": rot_x, "Y": rot_y, "Z": rot_z}

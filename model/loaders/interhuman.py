@@ -20,10 +20,17 @@ from pathlib import Path
 import numpy as np
 
 from model.features import (
-    FEATURE_DIM, canonicalize, features_to_joints, features_to_rotations, motion_to_features,
+    FEATURE_DIM,
+    canonicalize,
+    features_to_joints,
+    features_to_rotations,
+    motion_to_features,
 )
 from model.loaders import (
-    MODEL_FPS, Z_UP_TO_Y_UP, resample_positions, resample_rotations,
+    MODEL_FPS,
+    Z_UP_TO_Y_UP,
+    resample_positions,
+    resample_rotations,
 )
 from model.skeleton import NUM_JOINTS, sixd_to_matrix
 

@@ -12,8 +12,8 @@ import zipfile
 
 import numpy as np
 
-from model.skeleton import JOINT_INDEX, JOINT_NAMES, STANDARD_OFFSETS
 from model.kinematics import CHILDREN, fit_skeleton
+from model.skeleton import JOINT_INDEX, JOINT_NAMES, STANDARD_OFFSETS
 
 UNITS_PER_METRE = 100.0
 # End Site offsets of the leaves for a standard adult (metres): top of the head, hand tips, toe tips.

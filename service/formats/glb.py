@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pygltflib as gl
 
-from model.skeleton import BONES, JOINT_NAMES, NUM_JOINTS, forward_kinematics, matrix_to_axis_angle
 from model.kinematics import CHILDREN, fit_skeleton
+from model.skeleton import BONES, JOINT_NAMES, NUM_JOINTS, forward_kinematics, matrix_to_axis_angle
 
 PALETTE = ((0.85, 0.33, 0.24), (0.25, 0.5, 0.85), (0.3, 0.7, 0.35), (0.9, 0.7, 0.2),
            (0.6, 0.35, 0.75), (0.2, 0.7, 0.75), (0.85, 0.45, 0.65), (0.55, 0.55, 0.55))
