@@ -14,7 +14,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+from dataclasses import dataclass
 from pathlib import Path
+
+from model.diffusion import DEFAULT_GUIDANCE_SCALE, DEFAULT_STEPS
 
 FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
@@ -102,3 +105,12 @@ def embed_eval(bundle_dir, results: dict) -> dict:
                           "(other files or sampler defaults)")
     content = {key: value for key, value in manifest.items() if key not in ("files", "content_sha256")}
     return write_manifest(bundle_dir, dict(content, eval=results))
+
+
+@dataclass(frozen=True)
+class ServedSampler:
+    """The service's sampler defaults, written into the manifest at export; a request may override them."""
+
+    steps: int = DEFAULT_STEPS
+    solver: str = "ddim"  # a model.diffusion.SOLVERS name
+    guidance_scale: float = DEFAULT_GUIDANCE_SCALE

@@ -7,19 +7,19 @@ interaction module from spatial.pt, else stage2.pt (model.train.load_run).
 Every export is checked against torch before it is kept: the denoisers on random padded inputs
 (relative error <= 1e-4), the text encoder on a padded batch of user-worded prompts (cosine >= 0.999).
 
-The text encoder is 90 MB in float32, 87% of the bundle. onnxruntime's quantize_dynamic (int8 weights
-and activations) gives a worst cosine of only 0.95 on the prompts (0.987 per-channel), so the int8
-export here quantises the weights only: each 2-D weight (the MatMul weights and the embedding tables)
-is stored as int8 with one float32 scale per block of 32 entries along its 384-wide axis, and a
-Cast-Mul-Reshape in front restores float32, which onnxruntime constant-folds when it loads the model.
-Computation stays float32; 25.6 MB on disk (2.8 MB of it scales), worst cosine 0.9998 on the prompts.
+The text encoder in float32 is most of the bundle. onnxruntime's quantize_dynamic (int8 weights and
+activations) moves its embeddings too far from torch's, so the int8 export here quantises the weights
+only: each 2-D weight (the MatMul weights and the embedding tables) is stored as int8 with one float32
+scale per block of 32 entries along its 384-wide axis, and a Cast-Mul-Reshape in front restores
+float32, which onnxruntime constant-folds when it loads the model. Computation stays float32; the
+sizes and cosines are in docs/performance.md.
 """
 from __future__ import annotations
 
 import shutil
 import tempfile
 import warnings
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -28,8 +28,8 @@ import onnxruntime as ort
 import torch
 from onnx import TensorProto, helper, numpy_helper
 
-from export.bundle import GENERATION, INTERACTION, MANIFEST, TEXT_ENCODER, TOKENIZER, write_manifest
-from model.diffusion import DEFAULT_GUIDANCE_SCALE, DDIMSampler
+from export.bundle import GENERATION, INTERACTION, MANIFEST, TEXT_ENCODER, TOKENIZER, ServedSampler, write_manifest
+from model.diffusion import DDIMSampler
 from model.probes import PROBES
 from model.skeleton import JOINT_NAMES, PARENTS, STANDARD_OFFSETS
 from model.text_encoder import SentenceEncoder
@@ -234,15 +234,6 @@ def export_text_encoder(encoder: SentenceEncoder, out_dir: Path, int8: str) -> d
 
 
 # ---------------------------------------------------------------- the bundle
-@dataclass(frozen=True)
-class ServedSampler:
-    """The service's sampler defaults, which a request may override."""
-
-    steps: int = 50
-    solver: str = "ddim"  # a model.diffusion.SOLVERS name
-    guidance_scale: float = DEFAULT_GUIDANCE_SCALE
-
-
 def build_manifest(run: Run, text_record: dict, parity: dict, sampler: ServedSampler) -> dict:
     """The manifest without its file records; "eval" stays empty until `freemotion eval --embed` scores
     the bundle."""

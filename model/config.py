@@ -29,13 +29,10 @@ class ModelConfig:
 
     @classmethod
     def cpu_default(cls) -> ModelConfig:
-        """The shipped model (the field defaults). A 2-person, 4-second request is 50 DDIM steps of the
-        generation module for person 1 and 50 of the interaction module (K = 1) for person 2, each a
-        batch of 2 (CFG) x 80 frames. Measured on 1 thread, torch / onnxruntime: generation module
-        3.4 / 2.9 ms, interaction module 13.4 / 11.6 ms a call: 0.7-0.8 s a request on one core, so about
-        half a second on the service's two (compute bound: 52.39 GFLOP a request, exactly 52,391,116,800 by
-        request_flops; 108.4 / 415.5 MFLOP a row for the two modules). FF 4x would cost 25%
-        more a request, d = 160 40% more. Generation module: 0.94M parameters.
+        """The shipped model (the field defaults): sized so that a 2-person request, one sampling loop of
+        the generation module and one of the interaction module, each call a batch of 2 (classifier-free
+        guidance), answers in about half a second on the service's two cores. The cost of a request is
+        `request_flops`; the measured call times are in docs/performance.md.
         """
         return cls()
 

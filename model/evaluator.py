@@ -222,7 +222,6 @@ def train_evaluator(corpus_dir, out_path, steps: int = 1200, batch: int = 64, se
 
     The motion statistics are the corpus's stats.npz; the sentence embeddings are computed once and
     cached next to the corpus. AdamW with a linear warm-up over 5 % of the steps, then cosine decay.
-    The default config takes about 0.45 s a step of 64 clips on 2 free CPU cores: 1200 steps in ~9 min.
     Returns the history (also stored in the checkpoint): loss and elapsed seconds of every step, and
     the validation retrievals.
     """

@@ -112,7 +112,7 @@ def fit_skeleton(joints, rotation_hint=None) -> SkeletonFit:
     global_rot = _global_rotations(joints, offsets, hint)
     # The branching bones (pelvis to hips and spine, spine3 to neck and collars) take the person's mean
     # layout in their parent's frame: the standard directions would leave every frame off by their
-    # mismatch (up to ~5 cm at the collars of generated motion); then the tree is solved again.
+    # mismatch (centimetres at the collars of generated motion); then the tree is solved again.
     for j in BRANCHING:
         observed = joints[:, CHILDREN[j]] - joints[:, j, None]
         offsets[list(CHILDREN[j])] = np.einsum("tji,tkj->ki", global_rot[:, j], observed) / frames

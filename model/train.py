@@ -43,7 +43,7 @@ from tqdm import tqdm
 
 from model import losses
 from model.config import ModelConfig
-from model.diffusion import DDIMSampler, sample
+from model.diffusion import DEFAULT_GUIDANCE_SCALE, DDIMSampler, sample
 from model.evaluator import sentence_embeddings
 from model.features import (
     CONTACTS,
@@ -66,10 +66,9 @@ from model.skeleton import FOOT_JOINTS, JOINT_INDEX, MIRROR, NUM_JOINTS, bone_le
 STAGES = ("1", "2", "spatial")
 CHECKPOINTS = {"1": "stage1.pt", "2": "stage2.pt", "spatial": "spatial.pt"}
 LOG_FILE = "log.jsonl"
-TEXT_DIM = 384  # MiniLM: the tiny test config takes real sentence embeddings too
 MODEL_CONFIGS = {
     "cpu_default": ModelConfig.cpu_default,
-    "tiny": lambda: replace(ModelConfig.tiny(), text_dim=TEXT_DIM),
+    "tiny": lambda: replace(ModelConfig.tiny(), text_dim=ModelConfig.text_dim),  # real MiniLM embeddings too
 }
 # OmniControl's hint joints; other joints are hinted now and then too, so any joint can be asked for.
 HINT_JOINTS = tuple(JOINT_INDEX[name] for name in
@@ -106,7 +105,7 @@ class TrainConfig:
     val_batches: int = 4
     sample_prompts: int = 4
     sample_steps: int = 20
-    guidance_scale: float = 3.5
+    guidance_scale: float = DEFAULT_GUIDANCE_SCALE
     seed: int = 0
     threads: int = 2
 
@@ -146,7 +145,7 @@ class FeatureMirror:
     take the twin joint's with x negated, 6D rotations the twin joint's M R M (M = diag(-1, 1, 1): a sign
     per entry), contacts the twin foot joint's: exactly what features.mirror and motion_to_features give
     through joints and rotations. So training mirrors on the fly instead of holding a mirrored copy
-    of the corpus (a 20k-clip corpus is ~4 GB of float32 features)."""
+    of the corpus (the features of a full corpus run to gigabytes)."""
 
     def __init__(self, mean: np.ndarray, std: np.ndarray):
         flip = np.array([-1.0, 1.0, 1.0])

@@ -1,1 +1,2 @@
-"""The FreeMotion command line and, later, the torch-free inference service."""
+"""The torch-free inference service (HTTP app, validation, admission, batcher, output formats) and the
+`freemotion` command line."""

@@ -8,7 +8,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from model.diffusion import DEFAULT_GUIDANCE_SCALE
+from export.bundle import ServedSampler
+from model.diffusion import SOLVERS
 from model.features import MODEL_FPS  # numpy only: keeps the CLI torch-free
 
 
@@ -285,15 +286,18 @@ def _add_export(subparsers) -> None:
     p.add_argument("--int8-text", choices=("auto", "on", "off"), default="auto",
                    help="int8 text encoder weights: auto keeps them if their cosine to torch is >= 0.999, else "
                         "float32 (default); on fails instead; off exports float32")
-    p.add_argument("--steps", type=int, default=50, help="the service's default sampler steps (default 50)")
-    p.add_argument("--solver", choices=("ddim", "dpm++"), default="ddim", help="the service's sampler (default ddim)")
-    p.add_argument("--guidance", type=float, default=DEFAULT_GUIDANCE_SCALE,
-                   help=f"the service's classifier-free guidance scale (default {DEFAULT_GUIDANCE_SCALE:g})")
+    served = ServedSampler()
+    p.add_argument("--steps", type=int, default=served.steps,
+                   help=f"the service's default sampler steps (default {served.steps})")
+    p.add_argument("--solver", choices=tuple(SOLVERS), default=served.solver,
+                   help=f"the service's sampler (default {served.solver})")
+    p.add_argument("--guidance", type=float, default=served.guidance_scale,
+                   help=f"the service's classifier-free guidance scale (default {served.guidance_scale:g})")
     p.set_defaults(run=_run_export)
 
 
 def _run_export(args) -> int:
-    from export.onnx_export import ExportError, ServedSampler, export_bundle
+    from export.onnx_export import ExportError, export_bundle
 
     try:
         export_bundle(args.run_dir, args.out, int8_text=args.int8_text,

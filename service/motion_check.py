@@ -1,5 +1,5 @@
 """`freemotion motion-check`: does a bundle's motion do what the text says, at human speed? A proxy that
-answers in about a minute on 2 cores, through the service's own engine (what is measured is what is
+answers in minutes, through the service's own engine (what is measured is what is
 served).
 
 For each kind of motion (walk, run, jump, squat, wave) it generates, from prompts worded unlike the

@@ -8,7 +8,8 @@
 from model.diffusion.guidance import DEFAULT_GUIDANCE_SCALE, SpatialGuidance, classifier_free_guidance, joint_positions
 from model.diffusion.loop import SamplingTask, sample
 from model.diffusion.schedule import cosine_alphas_cumprod
-from model.diffusion.solvers import SOLVERS, DDIMSampler, DPMSolverPP, StepOutput
+from model.diffusion.solvers import DEFAULT_STEPS, SOLVERS, DDIMSampler, DPMSolverPP, StepOutput
 
-__all__ = ["DEFAULT_GUIDANCE_SCALE", "SOLVERS", "DDIMSampler", "DPMSolverPP", "SamplingTask", "SpatialGuidance",
-           "StepOutput", "classifier_free_guidance", "cosine_alphas_cumprod", "joint_positions", "sample"]
+__all__ = ["DEFAULT_GUIDANCE_SCALE", "DEFAULT_STEPS", "SOLVERS", "DDIMSampler", "DPMSolverPP", "SamplingTask",
+           "SpatialGuidance", "StepOutput", "classifier_free_guidance", "cosine_alphas_cumprod", "joint_positions",
+           "sample"]

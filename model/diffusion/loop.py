@@ -10,7 +10,7 @@ from collections.abc import Callable
 import numpy as np
 
 from model.diffusion.guidance import DEFAULT_GUIDANCE_SCALE, SpatialGuidance, classifier_free_guidance
-from model.diffusion.solvers import DDIMSampler
+from model.diffusion.solvers import DEFAULT_STEPS, DDIMSampler
 
 
 class SamplingTask:
@@ -23,7 +23,7 @@ class SamplingTask:
     one schedule. Deterministic for a given rng: it only draws the initial noise (eta 0).
     """
 
-    def __init__(self, shape: tuple, rng: np.random.Generator, steps: int = 50,
+    def __init__(self, shape: tuple, rng: np.random.Generator, steps: int = DEFAULT_STEPS,
                  guidance_scale: float = DEFAULT_GUIDANCE_SCALE, spatial_guidance: SpatialGuidance | None = None,
                  sampler: DDIMSampler | None = None):
         self.sampler = copy.copy(sampler or DDIMSampler())
@@ -60,7 +60,7 @@ def sample(
     denoise_fn: Callable,
     shape: tuple,
     rng: np.random.Generator,
-    steps: int = 50,
+    steps: int = DEFAULT_STEPS,
     guidance_scale: float = DEFAULT_GUIDANCE_SCALE,
     spatial_guidance: SpatialGuidance | None = None,
     sampler: DDIMSampler | None = None,

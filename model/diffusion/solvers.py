@@ -11,6 +11,7 @@ import numpy as np
 
 from model.diffusion.schedule import cosine_alphas_cumprod
 
+DEFAULT_STEPS = 50  # sampler steps where neither the request nor the bundle names a number
 
 class StepOutput(NamedTuple):
     prev_sample: np.ndarray
@@ -23,7 +24,7 @@ class DDIMSampler:
     def __init__(self, num_train_steps: int = 1000):
         self.num_train_steps = num_train_steps
         self.alphas_cumprod = cosine_alphas_cumprod(num_train_steps)
-        self.set_timesteps(50)
+        self.set_timesteps(DEFAULT_STEPS)
 
     def set_timesteps(self, num_steps: int) -> np.ndarray:
         if not 1 <= num_steps <= self.num_train_steps:
