@@ -8,7 +8,7 @@ import time
 import httpx
 import pytest
 from fastapi.testclient import TestClient
-from test_scheduler import Server, eventually
+from servers import eventually
 
 from service.app import create_app
 from service.cli import main
@@ -109,8 +109,8 @@ def test_keys_are_digests_and_hash_key_prints_one(capsys):
 
 
 # ---------------------------------------------------------------- connections of a real server
-def test_slow_header_connections_are_closed_after_the_header_timeout():
-    with Server(header_timeout=0.5) as server:
+def test_slow_header_connections_are_closed_after_the_header_timeout(live_server):
+    with live_server(header_timeout=0.5) as server:
         slow = [socket.create_connection(("127.0.0.1", server.port)) for _ in range(20)]
         for connection in slow:
             connection.sendall(b"GET /healthz HTTP/1.1\r\nHost: localhost\r\n")  # headers never finished
@@ -126,8 +126,8 @@ def test_slow_header_connections_are_closed_after_the_header_timeout():
             assert client.get("/healthz").status_code == 200
 
 
-def test_connections_past_the_limit_get_503():
-    with Server(max_connections=4) as server:
+def test_connections_past_the_limit_get_503(live_server):
+    with live_server(max_connections=4) as server:
         idle = [socket.create_connection(("127.0.0.1", server.port)) for _ in range(8)]
         try:
             time.sleep(0.3)
@@ -138,8 +138,8 @@ def test_connections_past_the_limit_get_503():
                 connection.close()
 
 
-def test_sigterm_lets_in_flight_requests_finish():
-    with Server(drain_timeout=30) as server, httpx.Client(base_url=server.url, timeout=60) as client:
+def test_sigterm_lets_in_flight_requests_finish(live_server):
+    with live_server(drain_timeout=30) as server, httpx.Client(base_url=server.url, timeout=60) as client:
         results = []
         worker = threading.Thread(target=lambda: results.append(
             client.post("/v1/motions", json={"text": "a person walks", "duration": 4.0, "steps": 100})))

@@ -7,7 +7,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import httpx
 import pytest
-from test_scheduler import Server, eventually
+from servers import eventually
 
 from service.admission import Admission, CostModel
 from service.bench import Server as ServerProcess
@@ -23,8 +23,8 @@ RESIDENT_LIMIT_MB = 1024  # docs/performance.md: the bound at the default limits
 
 
 @pytest.fixture(scope="module")
-def admission():
-    return Admission(Engine(DEFAULT_BUNDLE), Settings(bundle=DEFAULT_BUNDLE))
+def admission(shipped_engine, shipped_bundle):
+    return Admission(shipped_engine, Settings(bundle=shipped_bundle))
 
 
 def seconds(admission, **body) -> float:
@@ -63,8 +63,8 @@ def test_requests_go_to_the_lane_their_cost_calls_for(admission):
     assert lane is admission.heavy and estimate > admission.settings.light_seconds
 
 
-def test_a_request_too_large_for_the_server_is_refused_at_once():
-    with Server() as server, httpx.Client(base_url=server.url, timeout=60) as client:
+def test_a_request_too_large_for_the_server_is_refused_at_once(live_server):
+    with live_server() as server, httpx.Client(base_url=server.url, timeout=60) as client:
         started = time.monotonic()
         response = client.post("/v1/motions", json=TOO_LARGE)
         assert response.status_code == 422 and time.monotonic() - started < 2
@@ -73,10 +73,10 @@ def test_a_request_too_large_for_the_server_is_refused_at_once():
         assert server.admission.in_flight() == 0  # nothing was queued
 
 
-def test_light_requests_finish_while_heavy_ones_run():
+def test_light_requests_finish_while_heavy_ones_run(live_server):
     # Deadlines far past the heavy requests' cost on any machine: this test is about the lanes, and a
     # slow machine must not turn the heavy requests into refusals.
-    with Server(request_timeout=3600, queue_timeout=3600) as server, \
+    with live_server(request_timeout=3600, queue_timeout=3600) as server, \
             httpx.Client(base_url=server.url, timeout=3600) as client:
         with ThreadPoolExecutor(3) as pool:
             heavy = [pool.submit(client.post, "/v1/motions", json={**HEAVY, "seed": s}) for s in range(3)]
@@ -89,8 +89,8 @@ def test_light_requests_finish_while_heavy_ones_run():
             assert [f.result().status_code for f in heavy] == [200, 200, 200]
 
 
-def test_a_backlog_past_the_deadline_is_refused_with_retry_after():
-    with Server(queue_timeout=1.0, request_timeout=3600) as server, \
+def test_a_backlog_past_the_deadline_is_refused_with_retry_after(live_server):
+    with live_server(queue_timeout=1.0, request_timeout=3600) as server, \
             httpx.Client(base_url=server.url, timeout=3600) as client:
         estimate = server.admission.estimate(MotionRequest(**HEAVY))[1]
         assert estimate > 1.0  # so the second one would wait past queue_timeout
@@ -118,6 +118,7 @@ def test_a_request_that_waits_past_the_queue_deadline_fails():
         scheduler.stop()
 
 
+@pytest.mark.server
 def test_resident_memory_returns_after_a_large_job():
     with ServerProcess(DEFAULT_BUNDLE) as server, httpx.Client(base_url=server.url, timeout=300) as client:
         assert client.post("/v1/motions", json={**LIGHT, "seed": 0}).status_code == 200

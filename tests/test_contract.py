@@ -10,16 +10,15 @@ import sys
 from pathlib import Path
 
 import pytest
-from test_scheduler import Server
 
 MAX_EXAMPLES = 40  # per operation and phase: bounded, under a minute a run on 2 cores
 KEY = "contract-test-key"
 
 
 @pytest.mark.parametrize("keys", [False, True], ids=["open", "with-api-keys"])
-def test_schemathesis_finds_no_failure(keys, tmp_path):
+def test_schemathesis_finds_no_failure(keys, tmp_path, live_server):
     settings = {"api_keys": [hashlib.sha256(KEY.encode()).hexdigest()], "metrics_need_key": True} if keys else {}
-    with Server(max_persons=3, max_steps=3, max_batch=4, **settings) as server:
+    with live_server(max_persons=3, max_steps=3, max_batch=4, **settings) as server:
         env = {**os.environ, "SCHEMATHESIS_HOOKS": "contract_hooks",
                "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")])}
         done = subprocess.run(

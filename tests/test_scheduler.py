@@ -1,22 +1,17 @@
 """Step-level batching across requests (service/scheduler.py) on the shipped bundle, and the service's
 backpressure through a real server: 429 under a flood, 504 past the deadline, disconnects dropped."""
 import socket
-import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 
 import httpx
 import numpy as np
 import pytest
-import uvicorn
+from servers import eventually
 
 from service.admission import CostModel
-from service.app import create_app
-from service.engine import Engine
 from service.scheduler import QueueFull, Scheduler
 from service.schemas import MotionRequest, MotionResponse
-from service.server import uvicorn_config
-from service.settings import DEFAULT_BUNDLE, Settings
 
 REQUESTS = [  # different person counts, durations, step counts and targets: all batched together
     {"text": "two people shake hands", "persons": 2, "duration": 4, "seed": 1},
@@ -29,15 +24,10 @@ REQUESTS = [  # different person counts, durations, step counts and targets: all
 SLOW = {"text": "people walk around", "persons": 3, "duration": 10, "steps": 200, "seed": 5}
 
 
-@pytest.fixture(scope="module")
-def engine():
-    return Engine(DEFAULT_BUNDLE)
-
-
-def test_batched_and_unbatched_generation_give_the_same_motion(engine):
+def test_batched_and_unbatched_generation_give_the_same_motion(shipped_engine):
     requests = [MotionRequest(**body) for body in REQUESTS]
-    alone = [engine.generate(r) for r in requests]
-    scheduler = Scheduler(engine, max_batch=8, max_queue=8)
+    alone = [shipped_engine.generate(r) for r in requests]
+    scheduler = Scheduler(shipped_engine, max_batch=8, max_queue=8)
     tickets = [scheduler.submit(r) for r in requests]  # all waiting before the thread starts: one batch
     scheduler.start()
     try:
@@ -54,8 +44,8 @@ def test_batched_and_unbatched_generation_give_the_same_motion(engine):
         assert [t["error"] for t in one.targets] == pytest.approx([t["error"] for t in many.targets], abs=1e-3)
 
 
-def test_a_full_queue_refuses_at_once(engine):
-    scheduler = Scheduler(engine, max_batch=1, max_queue=2)  # not started: nothing leaves the queue
+def test_a_full_queue_refuses_at_once(shipped_engine):
+    scheduler = Scheduler(shipped_engine, max_batch=1, max_queue=2)  # not started: nothing leaves the queue
     request = MotionRequest(**REQUESTS[1])
     scheduler.submit(request), scheduler.submit(request)
     with pytest.raises(QueueFull) as refused:
@@ -65,55 +55,9 @@ def test_a_full_queue_refuses_at_once(engine):
 
 
 # ---------------------------------------------------------------- through a real server
-class Server:
-    """The app under uvicorn on a free loopback port, in a thread; `app` gives the test its scheduler."""
-
-    def __init__(self, **settings):
-        with socket.socket() as probe:
-            probe.bind(("127.0.0.1", 0))
-            self.port = probe.getsockname()[1]
-        self.settings = Settings(bundle=DEFAULT_BUNDLE, **settings)
-        self.app = create_app(self.settings)
-        self.server = uvicorn.Server(uvicorn_config(self.app, self.settings, "127.0.0.1", self.port,
-                                                    log_level="warning"))
-        self.thread = threading.Thread(target=self.server.run, daemon=True)
-
-    def __enter__(self):
-        self.thread.start()
-        deadline = time.monotonic() + 60
-        while not self.server.started:
-            assert time.monotonic() < deadline, "the server did not start"
-            time.sleep(0.05)
-        return self
-
-    def __exit__(self, *exc):
-        self.server.should_exit = True
-        self.thread.join(timeout=30)
-
-    @property
-    def url(self) -> str:
-        return f"http://127.0.0.1:{self.port}"
-
-    @property
-    def admission(self):
-        return self.app.state.admission
-
-    def wait_until_idle(self, seconds: float) -> bool:
-        return eventually(lambda: self.admission.in_flight() == 0, seconds)
-
-
-def eventually(condition, seconds: float) -> bool:
-    """Whether `condition()` holds within `seconds`: every wait in these tests has a deadline, so a
-    request that was refused or lost fails its test instead of hanging the suite."""
-    deadline = time.monotonic() + seconds
-    while not condition() and time.monotonic() < deadline:
-        time.sleep(0.02)
-    return condition()
-
-
-def test_a_flood_gets_429_with_retry_after_and_every_accepted_request_is_valid():
+def test_a_flood_gets_429_with_retry_after_and_every_accepted_request_is_valid(live_server):
     body = {"text": "a person jumps", "duration": 2, "steps": 10}
-    with Server(max_batch=1, max_queue=2) as server, httpx.Client(base_url=server.url, timeout=120) as client:
+    with live_server(max_batch=1, max_queue=2) as server, httpx.Client(base_url=server.url, timeout=120) as client:
         with ThreadPoolExecutor(12) as pool:
             responses = list(pool.map(lambda seed: client.post("/v1/motions", json={**body, "seed": seed}), range(12)))
         codes = [r.status_code for r in responses]
@@ -134,8 +78,8 @@ def underestimating(cost: CostModel, factor: float) -> CostModel:
                       for module, points in cost.points.items()})
 
 
-def test_the_deadline_answers_504_and_frees_the_slot():
-    with Server(request_timeout=0.5) as server, httpx.Client(base_url=server.url, timeout=120) as client:
+def test_the_deadline_answers_504_and_frees_the_slot(live_server):
+    with live_server(request_timeout=0.5) as server, httpx.Client(base_url=server.url, timeout=120) as client:
         # Admission would refuse SLOW at once (422): the deadline is the backstop where its estimate is wrong.
         for lane in (server.admission.light, server.admission.heavy):
             lane.cost = underestimating(lane.cost, 1e-3)
@@ -146,9 +90,9 @@ def test_the_deadline_answers_504_and_frees_the_slot():
         assert server.wait_until_idle(5)
 
 
-def test_a_client_that_disconnects_frees_its_capacity():
+def test_a_client_that_disconnects_frees_its_capacity(live_server):
     body = httpx.Request("POST", "/v1/motions", json=SLOW).content
-    with Server() as server:
+    with live_server() as server:
         with socket.create_connection(("127.0.0.1", server.port)) as connection:
             connection.sendall(b"POST /v1/motions HTTP/1.1\r\nHost: localhost\r\nContent-Type: application/json\r\n"
                                b"Content-Length: %d\r\n\r\n%s" % (len(body), body))

@@ -20,7 +20,7 @@ from service.app import create_app
 from service.cli import main
 from service.engine import Engine
 from service.schemas import MotionRequest, MotionResponse, visible_text_pattern
-from service.settings import DEFAULT_BUNDLE, Settings
+from service.settings import Settings
 
 REPO = Path(__file__).resolve().parents[1]
 TEXT = "two people shake hands"
@@ -30,14 +30,8 @@ LOCAL = "http://localhost"  # a Host the default allowed_hosts answers
 
 
 @pytest.fixture(scope="module")
-def bundle():
-    assert (DEFAULT_BUNDLE / MANIFEST).is_file(), f"the shipped bundle is missing from {DEFAULT_BUNDLE}"
-    return DEFAULT_BUNDLE
-
-
-@pytest.fixture(scope="module")
-def client(bundle):
-    with TestClient(create_app(Settings(bundle=bundle)), base_url=LOCAL) as client:
+def client(shipped_bundle):
+    with TestClient(create_app(Settings(bundle=shipped_bundle)), base_url=LOCAL) as client:
         yield client
 
 
@@ -114,10 +108,10 @@ def test_contact_targets_meet_with_the_pelvises_kept_apart(client, owner, mode):
     assert np.linalg.norm(joints_of(free, 0)[40, wrist] - joints_of(free, 1)[40, wrist]) > 5 * TARGET_TOLERANCE
 
 
-def test_separation_keeps_later_persons_off_earlier_roots(bundle):
+def test_separation_keeps_later_persons_off_earlier_roots(shipped_bundle):
     """The first seed whose scene crowds two pelvises within the 0.3 m radius without the separation
     term (which seeds do is the bundle's doing) has them apart with it."""
-    engines = {separation: Engine(bundle, threads=1, separation=separation) for separation in (False, True)}
+    engines = {separation: Engine(shipped_bundle, threads=1, separation=separation) for separation in (False, True)}
 
     def closest_pelvises(seed, separation):
         request = MotionRequest(text="three people stand in a group", persons=3, seed=seed, steps=10)
@@ -130,9 +124,9 @@ def test_separation_keeps_later_persons_off_earlier_roots(bundle):
     assert closest_pelvises(crowded, True) > max(free_distance + 0.1, 0.25)
 
 
-def test_separation_yields_where_the_request_places_the_pelvis(bundle):
+def test_separation_yields_where_the_request_places_the_pelvis(shipped_bundle):
     """A pelvis target near another person is the user's placement: separation must not fight it there."""
-    engine = Engine(bundle, threads=1)
+    engine = Engine(shipped_bundle, threads=1)
     frames, place = 10, [0.0, 0.9, 0.0]
     guidance = engine.guidance(engine.target_arrays([(3, JOINT_INDEX["pelvis"], place)], frames),
                                [np.zeros((frames, 22, 3))])
@@ -351,8 +345,8 @@ def test_the_server_stays_healthy_after_bad_input(client):
     assert post(client, {"text": "a person waves", "steps": 2, "duration": 1}).status_code == 200
 
 
-def test_an_internal_error_is_a_500_with_the_logged_request_id(bundle, caplog):
-    app = create_app(Settings(bundle=bundle))
+def test_an_internal_error_is_a_500_with_the_logged_request_id(shipped_bundle, caplog):
+    app = create_app(Settings(bundle=shipped_bundle))
     with TestClient(app, base_url=LOCAL, raise_server_exceptions=False) as client:
         def fail(calls):
             raise RuntimeError("the denoiser fell over")
@@ -369,8 +363,8 @@ def test_an_internal_error_is_a_500_with_the_logged_request_id(bundle, caplog):
 
 
 # ---------------------------------------------------------------- the other endpoints
-def test_readyz_is_503_until_the_bundle_is_loaded(bundle):
-    app = create_app(Settings(bundle=bundle))
+def test_readyz_is_503_until_the_bundle_is_loaded(shipped_bundle):
+    app = create_app(Settings(bundle=shipped_bundle))
     unstarted = TestClient(app, base_url=LOCAL)  # no `with`: the lifespan has not run
     assert unstarted.get("/healthz").status_code == 200
     assert unstarted.get("/readyz").status_code == 503
@@ -379,9 +373,9 @@ def test_readyz_is_503_until_the_bundle_is_loaded(bundle):
         assert started.get("/readyz").json() == {"status": "ready"}
 
 
-def test_capabilities(client, bundle):
+def test_capabilities(client, shipped_bundle):
     caps = client.get("/v1/capabilities").json()
-    manifest = json.loads((bundle / MANIFEST).read_text())
+    manifest = json.loads((shipped_bundle / MANIFEST).read_text())
     assert caps["fps"] == 20 and caps["joint_names"] == list(JOINT_NAMES) and caps["parents"] == list(PARENTS)
     assert caps["model"]["bundle_sha256"] == manifest["content_sha256"]
     assert caps["limits"]["max_persons"] == 8 and caps["limits"]["max_targets"] == 64
@@ -402,16 +396,16 @@ def absolute_paths(value) -> list[str]:
     return [value] if isinstance(value, str) and value.startswith("/") else []
 
 
-def test_settings_come_from_the_environment(bundle, monkeypatch):
-    monkeypatch.setenv("FREEMOTION_BUNDLE", str(bundle))
+def test_settings_come_from_the_environment(shipped_bundle, monkeypatch):
+    monkeypatch.setenv("FREEMOTION_BUNDLE", str(shipped_bundle))
     monkeypatch.setenv("FREEMOTION_MAX_PERSONS", "2")
     with TestClient(create_app(), base_url=LOCAL) as client:
         assert client.get("/v1/capabilities").json()["limits"]["max_persons"] == 2
         assert_names_the_field(post(client, {"text": "a", "persons": 3}), "persons", 422)
 
 
-def test_metrics_count_requests_latency_and_errors_per_app(bundle):
-    with TestClient(create_app(Settings(bundle=bundle)), base_url=LOCAL) as client:
+def test_metrics_count_requests_latency_and_errors_per_app(shipped_bundle):
+    with TestClient(create_app(Settings(bundle=shipped_bundle)), base_url=LOCAL) as client:
         post(client, {"text": "a person waves", "steps": 2, "duration": 1})
         post(client, {"text": ""})
         post(client, {"text": ""})
@@ -420,7 +414,7 @@ def test_metrics_count_requests_latency_and_errors_per_app(bundle):
         assert 'freemotion_requests_total{code="422",method="POST",route="/v1/motions"} 2.0' in text
         assert 'freemotion_errors_total{code="422"} 2.0' in text
         assert 'freemotion_request_seconds_count{route="/v1/motions"} 3.0' in text
-    with TestClient(create_app(Settings(bundle=bundle)), base_url=LOCAL) as fresh:  # its own registry
+    with TestClient(create_app(Settings(bundle=shipped_bundle)), base_url=LOCAL) as fresh:  # its own registry
         assert "freemotion_errors_total{" not in fresh.get("/metrics").text
 
 
@@ -435,8 +429,8 @@ def test_metrics_labels_come_from_fixed_sets(client):
     assert text.count("\n") - before < 40  # a few new series, not one per request
 
 
-def test_openapi_names_the_keys_where_the_server_wants_them(bundle):
-    settings = Settings(bundle=bundle, api_keys=["0" * 64])
+def test_openapi_names_the_keys_where_the_server_wants_them(shipped_bundle):
+    settings = Settings(bundle=shipped_bundle, api_keys=["0" * 64])
     with TestClient(create_app(settings), base_url=LOCAL) as client:
         schema = client.get("/openapi.json").json()
     motions = schema["paths"]["/v1/motions"]["post"]
@@ -497,8 +491,8 @@ print(len(response.content))
 
 
 @pytest.mark.parametrize("fmt", ["json", "glb"])
-def test_the_serving_process_never_imports_torch(bundle, fmt):
-    result = subprocess.run([sys.executable, "-c", TORCH_FREE, str(bundle), fmt], cwd=REPO, capture_output=True,
+def test_the_serving_process_never_imports_torch(shipped_bundle, fmt):
+    result = subprocess.run([sys.executable, "-c", TORCH_FREE, str(shipped_bundle), fmt], cwd=REPO, capture_output=True,
                             text=True, timeout=300)
     assert result.returncode == 0, result.stderr
     assert int(result.stdout) > 1000
@@ -513,16 +507,16 @@ def flipped_copy(bundle, tmp_path, name) -> Path:
 
 
 @pytest.mark.parametrize("name", [GENERATION, MANIFEST])
-def test_a_changed_bundle_file_stops_the_app_from_starting(bundle, tmp_path, name):
-    app = create_app(Settings(bundle=flipped_copy(bundle, tmp_path, name)))
+def test_a_changed_bundle_file_stops_the_app_from_starting(shipped_bundle, tmp_path, name):
+    app = create_app(Settings(bundle=flipped_copy(shipped_bundle, tmp_path, name)))
     with pytest.raises(BundleError, match=name):
         with TestClient(app, base_url=LOCAL):
             pass
 
 
 # ---------------------------------------------------------------- freemotion generate
-def test_cli_generate_writes_each_format(bundle, tmp_path, monkeypatch, capsys):
-    monkeypatch.setenv("FREEMOTION_BUNDLE", str(bundle))
+def test_cli_generate_writes_each_format(shipped_bundle, tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("FREEMOTION_BUNDLE", str(shipped_bundle))
     args = [TEXT, "--persons", "2", "--seed", "7", "--steps", "5", "--duration", "1"]
     assert main(["generate", *args, "--out", str(tmp_path / "scene.json")]) == 0
     scene = MotionResponse.model_validate_json((tmp_path / "scene.json").read_text())
@@ -533,20 +527,20 @@ def test_cli_generate_writes_each_format(bundle, tmp_path, monkeypatch, capsys):
     assert len(zipfile.ZipFile(tmp_path / "scene.zip").namelist()) == 2
     assert "seed 7" in capsys.readouterr().out
     # The same engine as the service: the same request gives the same motion.
-    with TestClient(create_app(Settings(bundle=bundle)), base_url=LOCAL) as client:
+    with TestClient(create_app(Settings(bundle=shipped_bundle)), base_url=LOCAL) as client:
         served = post(client, {"text": TEXT, "persons": 2, "seed": 7, "steps": 5, "duration": 1})
     assert without_timing(served) == json.dumps({k: v for k, v in json.loads(
         (tmp_path / "scene.json").read_text()).items() if k != "timing"})
 
 
-def test_cli_generate_refuses_bad_arguments_and_bad_bundles(bundle, tmp_path, monkeypatch):
-    monkeypatch.setenv("FREEMOTION_BUNDLE", str(bundle))
+def test_cli_generate_refuses_bad_arguments_and_bad_bundles(shipped_bundle, tmp_path, monkeypatch):
+    monkeypatch.setenv("FREEMOTION_BUNDLE", str(shipped_bundle))
     with pytest.raises(SystemExit, match="persons"):
         main(["generate", TEXT, "--persons", "0", "--out", str(tmp_path / "a.json")])
     with pytest.raises(SystemExit, match=r"\.zip"):
         main(["generate", TEXT, "--persons", "2", "--out", str(tmp_path / "a.bvh")])
     with pytest.raises(SystemExit, match="--out"):
         main(["generate", TEXT, "--out", str(tmp_path / "a.fbx")])
-    monkeypatch.setenv("FREEMOTION_BUNDLE", str(flipped_copy(bundle, tmp_path, GENERATION)))
+    monkeypatch.setenv("FREEMOTION_BUNDLE", str(flipped_copy(shipped_bundle, tmp_path, GENERATION)))
     with pytest.raises(SystemExit, match=GENERATION):
         main(["generate", TEXT, "--out", str(tmp_path / "a.json")])
