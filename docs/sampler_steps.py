@@ -51,7 +51,7 @@ def spread(results: dict) -> dict:
 
 
 def latency(engine: Engine, solver: str, steps: int) -> float:
-    engine.schedule = SOLVERS[solver]()
+    engine.pipeline.schedule = SOLVERS[solver]()
     times = []
     for seed in range(LATENCY_REPEATS):
         start = time.perf_counter()

@@ -45,12 +45,13 @@ import torch
 from model import metrics
 from model.evaluator import load_evaluator, sentence_embeddings
 from model.features import features_to_joints, motion_to_features
+from model.inference import Motion
 from model.loaders.interhuman import iter_interhuman
 from model.probes import PROBES, format_probe_table, pass_count, run_probes
 from model.skeleton import JOINT_NAMES, NUM_JOINTS
 from model.train import HINT_JOINTS
 from service import motion_check
-from service.engine import Engine, Motion
+from service.engine import Engine
 from service.schemas import MAX_SEED, MAX_TARGETS, SCENE_HEIGHT, MotionRequest, Target
 
 # Streams of np.random.default_rng([seed, STREAM, ...]): each part draws its own request seeds.

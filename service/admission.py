@@ -24,7 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 from prometheus_client import CollectorRegistry
 
-from service.engine import GENERATION_MODULE, INTERACTION_MODULE, Denoisers, Engine
+from model.inference import GENERATION_MODULE, INTERACTION_MODULE
+from service.engine import Denoisers, Engine
 from service.scheduler import Busy, Scheduler, SchedulerMetrics, Ticket
 from service.schemas import MotionRequest, clip_frames
 from service.settings import Settings
@@ -62,7 +63,7 @@ class CostModel:
             measured = []
             for others, frames in shapes:
                 cond = [np.zeros((frames, engine.feature_dim), np.float32)] * others
-                call = engine.person_feeds(text, frames, cond, None).with_step(
+                call = engine.pipeline.person_feeds(text, frames, cond, None).with_step(
                     np.zeros((1, frames, engine.feature_dim), np.float32), np.array([500], np.int64))
                 denoisers.run([call])  # warm-up: first runs allocate
                 seconds = []
@@ -142,6 +143,8 @@ class Admission:
         return self.heavy, self.heavy.cost.request_seconds(request, fps, steps)
 
     def submit(self, request: MotionRequest) -> Ticket:
+        """Refuse the request (TooCostly, Busy) or plan it, which embeds its texts in the calling thread,
+        and queue it in its lane."""
         lane, seconds = self.estimate(request)
         timeout = self.settings.request_timeout
         if seconds > timeout:
@@ -155,4 +158,4 @@ class Admission:
                        f"{backlog:.0f} s more and this one about {seconds:.0f} s, past this server's "
                        f"queue_timeout ({queue_timeout:g} s) or request_timeout ({timeout:g} s)",
                        retry_after=max(1, math.ceil(late)))
-        return lane.scheduler.submit(request, cost=seconds)
+        return lane.scheduler.submit(self.engine.plan(request), cost=seconds)

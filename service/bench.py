@@ -35,7 +35,8 @@ import httpx
 import numpy as np
 
 from model.config import ModelConfig, denoiser_flops, request_flops
-from service.engine import GENERATION_MODULE, Engine
+from model.inference import GENERATION_MODULE
+from service.engine import Engine
 from service.schemas import clip_frames
 
 DURATION = 4.0
@@ -264,7 +265,7 @@ def measure_breakdown(engine: Engine, repeats: int = 3) -> dict:
     """Where a 2-person 4-second request's time goes, in process: text encoding, the model calls, the
     rest of the loop (classifier-free guidance, sampler steps, separation guidance, skeleton fit), and
     the encoding of each output format, milliseconds: the request of median total time of `repeats`."""
-    from service.engine import encode
+    from service.formats.encoding import encode
     from service.schemas import MotionRequest
 
     model_s = 0.0

@@ -381,7 +381,8 @@ def _run_generate(args) -> int:
 
     from export.bundle import BundleError
     from service.app import validation_fields
-    from service.engine import Engine, encode
+    from service.engine import Engine
+    from service.formats.encoding import encode
     from service.schemas import MotionRequest
     from service.settings import Settings
 

@@ -41,7 +41,7 @@ WRISTS = (JOINT_INDEX["left_wrist"], RIGHT_WRIST)
 
 def mean_height(engine, joint: int) -> float:
     """The corpus's mean height of a joint, read from the bundle's feature statistics."""
-    return float(engine.mean[3 * joint + 1])
+    return float(engine.pipeline.mean[3 * joint + 1])
 
 
 def target(person: int, joint: int, frame: int, position) -> dict:

@@ -24,8 +24,10 @@ from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException
 
+from model.inference import Motion
 from service.admission import TooCostly
-from service.engine import MEDIA_TYPES, Engine, Motion, encode
+from service.engine import Engine
+from service.formats.encoding import MEDIA_TYPES, encode
 from service.openapi import ERROR_RESPONSES, METRICS_RESPONSE, MOTION_RESPONSES
 from service.scheduler import Busy
 from service.schemas import (
@@ -133,7 +135,7 @@ async def scheduled_motion(request: Request, body: MotionRequest) -> Motion:
     client that disconnects has its ticket cancelled (the scheduler drops it at its next tick)."""
     timeout = request.app.state.settings.request_timeout
     try:
-        ticket = request.app.state.admission.submit(body)
+        ticket = await run_in_threadpool(request.app.state.admission.submit, body)  # embeds the texts
     except TooCostly as refused:
         raise RequestValidationError([{"type": "too_costly", "loc": ("body",), "msg": str(refused),
                                        "input": None}]) from None
@@ -181,7 +183,7 @@ def capabilities(request: Request, engine: Engine = Depends(loaded_engine), _: s
     limits, manifest = request.app.state.limits, engine.manifest
     return {
         "model": {"name": "freemotion", "bundle_sha256": manifest["content_sha256"],
-                  "interaction_spatial_control": engine.hinted, "eval": without_paths(manifest.get("eval"))},
+                  "interaction_spatial_control": engine.pipeline.hinted, "eval": without_paths(manifest.get("eval"))},
         "fps": engine.fps,
         "limits": {"max_persons": limits.max_persons, "min_duration": MIN_DURATION,
                    "max_duration": limits.max_duration, "max_targets": MAX_TARGETS,
@@ -194,7 +196,7 @@ def capabilities(request: Request, engine: Engine = Depends(loaded_engine), _: s
         "parents": manifest["skeleton"]["parents"],
         "defaults": {"persons": 1, "duration": DEFAULT_DURATION, "steps": engine.default_steps,
                      "guidance": engine.default_guidance, "solver": engine.solver, "mode": "recursive",
-                     "format": "json", "separation": engine.separation},
+                     "format": "json", "separation": engine.pipeline.separation},
         "formats": list(FORMATS),
         "coordinates": "metres, Y up, right-handed; person 0 starts at the origin facing +Z (their left is +X)",
     }

@@ -2,7 +2,7 @@
 request's next model call together. The service has two such lanes, light and heavy
 (service/admission.py), each a Scheduler; this module knows nothing of costs.
 
-Each request is a Job (service/engine.py): a sampling task per person, person k starting when person
+Each request is a Job (model/inference.py): a sampling task per person, person k starting when person
 k-1 is done (or, mode "parallel", all persons in lockstep). Every tick the scheduler takes the next call
 of each active job, runs compatible ones as one onnxruntime batch (Denoisers.run: same module and number
 of conditioning persons, frames padded under the masks) and advances each job with the numpy sampler.
@@ -30,8 +30,8 @@ from dataclasses import dataclass, field
 
 from prometheus_client import CollectorRegistry, Gauge, Histogram
 
-from service.engine import Denoisers, Engine, Job, Motion, start_job
-from service.schemas import MotionRequest
+from model.inference import Job, Motion, Plan, start_job
+from service.engine import Denoisers, Engine
 
 log = logging.getLogger("freemotion.scheduler")
 TICK_BUCKETS = (0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0)
@@ -94,9 +94,9 @@ class SchedulerMetrics:
 
 @dataclass(eq=False)
 class Ticket:
-    """A submitted request: its future resolves to the Motion (or raises the job's error)."""
+    """A submitted request, planned: its future resolves to the Motion (or raises the job's error)."""
 
-    request: MotionRequest
+    plan: Plan
     cost: float = 0.0  # estimated seconds of compute alone (service/admission.py); 0 where nobody estimated
     future: Future = field(default_factory=Future)
     submitted: float = field(default_factory=time.perf_counter)
@@ -141,11 +141,12 @@ class Scheduler:
         for ticket in [*self._waiting, *self._active]:
             ticket.future.cancel()
 
-    def submit(self, request: MotionRequest, cost: float = 0.0) -> Ticket:
+    def submit(self, plan: Plan, cost: float = 0.0) -> Ticket:
+        """Queue a plan (its texts already embedded, so no tick waits for a text encoder)."""
         with self._changed:
             if len(self._waiting) >= self.max_queue:
                 raise QueueFull(len(self._waiting), self.retry_after())
-            ticket = Ticket(request, cost)
+            ticket = Ticket(plan, cost)
             self._waiting.append(ticket)
             self.queue_depth.set(len(self._waiting))
             self._changed.notify()
@@ -175,8 +176,8 @@ class Scheduler:
                     return
                 admitted = self._admit()
             start = time.perf_counter()
-            for ticket in admitted:  # text encoding and the first person's setup
-                self._guarded(ticket, lambda t: setattr(t, "job", start_job(self.engine, t.request)))
+            for ticket in admitted:  # the first person's setup
+                self._guarded(ticket, lambda t: setattr(t, "job", start_job(self.engine.pipeline, t.plan)))
             self._tick()
             self.tick_seconds.observe(time.perf_counter() - start)
 

@@ -107,8 +107,8 @@ def test_a_backlog_past_the_deadline_is_refused_with_retry_after(live_server):
 def test_a_request_that_waits_past_the_queue_deadline_fails():
     engine = Engine(DEFAULT_BUNDLE)
     scheduler = Scheduler(engine, max_batch=1, queue_timeout=0.2)
-    busy = scheduler.submit(MotionRequest(text="a", duration=4.0, steps=100))
-    waiting = scheduler.submit(MotionRequest(text="a", duration=1.0, steps=2))
+    busy = scheduler.submit(engine.plan(MotionRequest(text="a", duration=4.0, steps=100)))
+    waiting = scheduler.submit(engine.plan(MotionRequest(text="a", duration=1.0, steps=2)))
     scheduler.start()
     try:
         with pytest.raises(QueueTimeout, match="queue_timeout"):

@@ -229,7 +229,7 @@ def test_the_command_passes_its_choices(fp32_bundle):
 def test_the_exported_sampler_defaults_are_what_the_engine_serves(fp32_bundle, bundle):
     assert verify_bundle(fp32_bundle)["sampler"]["solver"] == "dpm++"
     engine = Engine(fp32_bundle, threads=1)
-    assert type(engine.schedule) is DPMSolverPP and engine.default_steps == 20
+    assert type(engine.pipeline.schedule) is DPMSolverPP and engine.default_steps == 20
     default = Engine(bundle["dir"], threads=1)
     assert type(default.schedule) is DDIMSampler and default.default_steps == 50
 

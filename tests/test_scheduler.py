@@ -28,7 +28,7 @@ def test_batched_and_unbatched_generation_give_the_same_motion(shipped_engine):
     requests = [MotionRequest(**body) for body in REQUESTS]
     alone = [shipped_engine.generate(r) for r in requests]
     scheduler = Scheduler(shipped_engine, max_batch=8, max_queue=8)
-    tickets = [scheduler.submit(r) for r in requests]  # all waiting before the thread starts: one batch
+    tickets = [scheduler.submit(shipped_engine.plan(r)) for r in requests]  # all wait for the thread: one batch
     scheduler.start()
     try:
         batched = [t.future.result(timeout=300) for t in tickets]
@@ -44,12 +44,29 @@ def test_batched_and_unbatched_generation_give_the_same_motion(shipped_engine):
         assert [t["error"] for t in one.targets] == pytest.approx([t["error"] for t in many.targets], abs=1e-3)
 
 
+def test_the_batcher_runs_plans_and_never_embeds_text(shipped_engine, monkeypatch):
+    """Texts are embedded when a request is planned, before it queues: no tick waits for the text encoder."""
+    plan = shipped_engine.plan(MotionRequest(**REQUESTS[0]))
+
+    def no_embedding(texts):
+        raise AssertionError(f"the batcher embedded {texts}")
+
+    monkeypatch.setattr(shipped_engine, "embed", no_embedding)
+    scheduler = Scheduler(shipped_engine, max_batch=2, max_queue=2).start()
+    try:
+        motion = scheduler.submit(plan).future.result(timeout=300)
+    finally:
+        scheduler.stop()
+    assert motion.id == plan.motion_id and motion.frames == plan.frames and motion.timing["text_ms"] == round(
+        plan.text_ms, 1)
+
+
 def test_a_full_queue_refuses_at_once(shipped_engine):
     scheduler = Scheduler(shipped_engine, max_batch=1, max_queue=2)  # not started: nothing leaves the queue
-    request = MotionRequest(**REQUESTS[1])
-    scheduler.submit(request), scheduler.submit(request)
+    plan = shipped_engine.plan(MotionRequest(**REQUESTS[1]))
+    scheduler.submit(plan), scheduler.submit(plan)
     with pytest.raises(QueueFull) as refused:
-        scheduler.submit(request)
+        scheduler.submit(plan)
     assert refused.value.retry_after >= 1 and "2 requests are already waiting" in str(refused.value)
     assert scheduler.in_flight() == 2
 

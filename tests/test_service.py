@@ -128,7 +128,7 @@ def test_separation_yields_where_the_request_places_the_pelvis(shipped_bundle):
     """A pelvis target near another person is the user's placement: separation must not fight it there."""
     engine = Engine(shipped_bundle, threads=1)
     frames, place = 10, [0.0, 0.9, 0.0]
-    guidance = engine.guidance(engine.target_arrays([(3, JOINT_INDEX["pelvis"], place)], frames),
+    guidance = engine.pipeline.guidance(engine.pipeline.target_arrays([(3, JOINT_INDEX["pelvis"], place)], frames),
                                [np.zeros((frames, 22, 3))])
     positions = np.zeros((1, frames, 22, 3))
     positions[..., 0, :] = place

@@ -1,0 +1,376 @@
+"""One inference path, shared by the service and the evaluation: a request's persons as sampling jobs
+over a denoiser (numpy only: no onnxruntime, torch or HTTP here).
+
+A Plan is a validated request in the model's units (frames, joint indices, embedded texts, a drawn
+seed). A Job turns it into one sampling task per person, in order: person 0 from the generation module,
+person k from the interaction module conditioned on the finished persons 0..k-1 (their normalised x0,
+any number of them). Person 0 is then moved rigidly to start at the origin facing +Z (the API's
+convention, which the model only approximates) unless the request has targets for them: then the
+targets place them. The network's joints are then fitted with a rigid skeleton (their bone lengths
+wobble a little) and the targets reached exactly on it, so every output format carries the same
+motion. Every model call runs the conditional and the unconditional (zero text) half of
+classifier-free guidance as one batch of 2. Explicit guidance (model.diffusion SpatialGuidance) pulls
+the person toward their targets and, for k >= 1, keeps their pelvis apart from the earlier persons'.
+
+Jobs never call a model themselves: `next_calls()` says what they need and `advance(outputs)` takes
+the answers, so a batcher can hold many jobs and run their calls together on any Denoiser (the
+service's onnxruntime sessions; `generate` is the loop with one caller).
+
+Deterministic: person k draws its noise from default_rng([seed, k]) and nothing else is random, so the
+same plan gives the same motion.
+"""
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Protocol
+
+import numpy as np
+
+from model.diffusion import DDIMSampler, SamplingTask, SpatialGuidance, joint_positions
+from model.features import (
+    POSITIONS,
+    denormalize,
+    features_to_joints,
+    features_to_rotations,
+    first_frame_transform,
+    normalize,
+    transform_features,
+)
+from model.kinematics import SkeletonFit, fit_skeleton, reach_targets
+from model.skeleton import JOINT_NAMES, NUM_JOINTS
+
+OUTPUT_DECIMALS = 5  # joints are returned to 0.01 mm: every format encodes these same numbers
+GENERATION_MODULE, INTERACTION_MODULE = "generation", "interaction"
+FRAME_AXIS = {"x_t": 1, "valid": 1, "cond": 2, "cond_valid": 2, "hint": 1, "hint_mask": 1}  # other inputs have none
+
+
+@dataclass(frozen=True)
+class ModelCall:
+    """One denoiser call of one person: a batch of 2 rows (conditional, unconditional) for `module`."""
+
+    module: str
+    feeds: dict[str, np.ndarray]
+
+    @property
+    def frames(self) -> int:
+        return self.feeds["valid"].shape[1]
+
+    @property
+    def batch_key(self) -> tuple[str, int]:
+        """Calls with the same key run as one batch: the same module and number of conditioning persons."""
+        return self.module, len(self.feeds["cond"][0]) if "cond" in self.feeds else 0
+
+    def with_step(self, x_t: np.ndarray, t: np.ndarray) -> ModelCall:
+        return ModelCall(self.module, {**self.feeds, "x_t": np.concatenate([x_t, x_t]), "t": np.concatenate([t, t])})
+
+    def padded(self, name: str, frames: int) -> np.ndarray:
+        """Input `name` with zeros (masks: False) appended up to `frames`."""
+        array = self.feeds[name]
+        if name not in FRAME_AXIS or array.shape[FRAME_AXIS[name]] == frames:
+            return array
+        widths = [(0, 0)] * array.ndim
+        widths[FRAME_AXIS[name]] = (0, frames - array.shape[FRAME_AXIS[name]])
+        return np.pad(array, widths)
+
+
+class Denoiser(Protocol):
+    def run(self, calls: list[ModelCall]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Each call's (x0_cond, x0_uncond), in the order of the calls."""
+
+
+@dataclass(frozen=True)
+class PlannedTarget:
+    """One target of the request: joint `joint` of `person` at `frame`, at `position` (metres) or on the
+    `contact` (person, joint); `echo` is the target as the request gave it, returned with its error."""
+
+    person: int
+    joint: int
+    frame: int
+    position: list[float] | None
+    contact: tuple[int, int] | None
+    echo: dict
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A validated request in the model's units; `text_ms` is the time its text embedding took."""
+
+    motion_id: str
+    seed: int
+    persons: int
+    frames: int
+    steps: int
+    guidance_scale: float
+    mode: str                        # "recursive" or "parallel"
+    texts: list[str]                 # per person, the individual text (the scene text where none was given)
+    vectors: list[np.ndarray]        # per person, the text conditioning
+    targets: tuple[PlannedTarget, ...]
+    text_ms: float
+
+
+@dataclass
+class Motion:
+    """What a job made of a plan; the service encodes it as JSON, GLB or BVH."""
+
+    id: str
+    seed: int
+    fps: int
+    texts: list[str]
+    joints: list[np.ndarray]         # per person (frames, 22, 3) float64 metres, a rigid skeleton's
+    rotations: list[np.ndarray]      # per person (frames, 21, 3, 3) its local rotations (GLB/BVH twists)
+    targets: list[dict]              # the request's targets with joint_name, resolved_frame and error (m)
+    timing: dict
+
+    @property
+    def frames(self) -> int:
+        return len(self.joints[0])
+
+
+@dataclass
+class Pipeline:
+    """The model side of generation, whatever runs the denoisers: the feature statistics, the solver
+    and the rules that make one person's model inputs and explicit guidance."""
+
+    mean: np.ndarray                 # (262,) float32 feature statistics
+    std: np.ndarray
+    fps: int
+    feature_dim: int
+    schedule: DDIMSampler            # the solver; each task steps its own copy
+    hinted: bool                     # the interaction module takes the targets as hints (trained on them)
+    separation: bool = True          # keep later persons' pelvises off the earlier ones'
+
+    @staticmethod
+    def target_arrays(targets: list[tuple], frames: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """(positions (1, T, 22, 3), mask (1, T, 22)) of one person's (frame, joint, position) targets, or
+        None without any."""
+        if not targets:
+            return None
+        positions, mask = np.zeros((1, frames, NUM_JOINTS, 3), np.float32), np.zeros((1, frames, NUM_JOINTS), bool)
+        for frame, joint, position in targets:
+            positions[0, frame, joint], mask[0, frame, joint] = position, True
+        return positions, mask
+
+    def person_feeds(self, text: np.ndarray, frames: int, others: list[np.ndarray], targets) -> ModelCall:
+        """The model inputs of one person that stay fixed over their sampling loop: the generation module
+        for the first, the interaction module given `others` (normalised (T, 262) each) after; every call
+        is a batch of 2, the conditional and the unconditional (zero text) half."""
+        feeds = {"text": np.stack([text, np.zeros_like(text)]).astype(np.float32),
+                 "valid": np.ones((2, frames), bool)}
+        if not others:
+            return ModelCall(GENERATION_MODULE, feeds)
+        cond = np.stack(others)[None].astype(np.float32)
+        hint = np.zeros((1, frames, 3 * NUM_JOINTS), np.float32)
+        hint_mask = np.zeros((1, frames, NUM_JOINTS), bool)  # all false: no hints
+        if targets is not None and self.hinted:
+            positions, hint_mask = targets
+            hint = normalize(positions.reshape(1, frames, -1), self.mean[POSITIONS], self.std[POSITIONS])
+            hint = (hint * np.repeat(hint_mask, 3, -1)).astype(np.float32)
+        feeds.update(cond=np.concatenate([cond, cond]), cond_valid=np.ones((2, len(others), frames), bool),
+                     hint=np.concatenate([hint, hint]), hint_mask=np.concatenate([hint_mask, hint_mask]))
+        return ModelCall(INTERACTION_MODULE, feeds)
+
+    def guidance(self, targets, others_joints: list[np.ndarray]) -> SpatialGuidance | None:
+        """Explicit guidance toward the targets and, on by default, apart from the earlier persons' roots.
+        Where the request places this person's pelvis the target wins: no separation on those frames."""
+        other_roots = None
+        if self.separation and others_joints:
+            other_roots = np.stack([j[:, 0, [0, 2]] for j in others_joints])[None]  # (1, P, T, 2)
+        if targets is None and other_roots is None:
+            return None
+        positions, mask = targets if targets is not None else (None, None)
+        separated_frames = None if mask is None else ~mask[:, :, 0]
+        return SpatialGuidance(self.mean, self.std, positions, mask, other_roots_xz=other_roots,
+                               frame_mask=separated_frames)
+
+
+class Job:
+    """One plan as a state machine over its model calls: `next_calls()` are the model calls of the job's
+    next step, `advance(outputs)` feeds their (x0_cond, x0_uncond) back; `motion()` once `done`.
+    `start_job` picks the mode's class.
+
+    This base class is the recursive mode (the paper's): person k's sampling task starts when person
+    k-1 is finished and is conditioned on persons 0..k-1."""
+
+    def __init__(self, pipeline: Pipeline, plan: Plan):
+        self.pipeline, self.plan = pipeline, plan
+        self.started, self.text_ms = time.perf_counter(), plan.text_ms
+        self.seed, self.frames, self.steps = plan.seed, plan.frames, plan.steps
+        # Per person, (frame, joint, position) targets; a contact (frame, joint, (person, joint)) belongs to
+        # the later of its two persons and is placed on the earlier one's joint (resolve_targets).
+        self.target_lists = [[] for _ in range(plan.persons)]
+        for target in plan.targets:
+            if target.contact is None:
+                self.target_lists[target.person].append((target.frame, target.joint, target.position))
+            else:
+                earlier, (later, joint) = sorted([(target.person, target.joint), target.contact])
+                self.target_lists[later].append((target.frame, joint, earlier))
+        self.resolved: list[list] = [[] for _ in range(plan.persons)]  # per person, positions only
+        self.targets: list = [None] * plan.persons  # per person, target_arrays of `resolved`
+        self.normalised, self.joints, self.rotations, self.persons_ms = [], [], [], []
+        self.start()
+
+    @property
+    def done(self) -> bool:
+        return len(self.joints) == self.plan.persons
+
+    @property
+    def progress(self) -> float:
+        """The fraction of the job's sampler steps taken, 0 to 1."""
+        return min(1.0, (len(self.joints) + self.current.index / self.steps) / self.plan.persons)
+
+    def task(self, k: int, others_joints: list[np.ndarray]) -> SamplingTask:
+        """Person k's sampling task: noise from default_rng([seed, k]), explicit guidance toward their
+        targets and apart from `others_joints`."""
+        pipeline = self.pipeline
+        return SamplingTask((1, self.frames, pipeline.feature_dim), np.random.default_rng([self.seed, k]),
+                            steps=self.steps, guidance_scale=self.plan.guidance_scale,
+                            spatial_guidance=pipeline.guidance(self.targets[k], others_joints),
+                            sampler=pipeline.schedule)
+
+    def resolve_targets(self, k: int, joints: list[np.ndarray]) -> None:
+        """Person k's targets as positions, each contact at its other person's joint in `joints` (per
+        person (T, 22, 3), the earlier persons at least; a contact with a person not in it is left out)."""
+        self.resolved[k] = [(f, j, p if not isinstance(p, tuple) else joints[p[0]][f, p[1]])
+                            for f, j, p in self.target_lists[k] if not isinstance(p, tuple) or p[0] < len(joints)]
+        self.targets[k] = self.pipeline.target_arrays(self.resolved[k], self.frames)
+
+    def start(self) -> None:
+        k = len(self.joints)
+        self.person_started = time.perf_counter()
+        self.resolve_targets(k, self.joints)
+        self.feeds = self.pipeline.person_feeds(self.plan.vectors[k], self.frames, self.normalised, self.targets[k])
+        self.current = self.task(k, self.joints)
+
+    def next_calls(self) -> list[ModelCall]:
+        return [self.feeds.with_step(*self.current.model_input())]
+
+    def advance(self, outputs: list) -> None:
+        self.current.advance(outputs[0])
+        if self.current.done:
+            k = len(self.joints)
+            fit, z = self.fitted(k, self.current.x0[0])
+            if k == 0 and self.targets[0] is None:  # the convention: person 0 starts at the origin facing +Z
+                transform = first_frame_transform(fit.joints()[0])
+                fit, z = self.moved(fit, z, transform)
+            self.keep(fit, z, 1000 * (time.perf_counter() - self.person_started))
+            if not self.done:
+                self.start()
+
+    def fitted(self, k: int, z: np.ndarray) -> tuple[SkeletonFit, np.ndarray]:
+        """Person k's rigid skeleton for their sampled features z, with their targets reached."""
+        features = denormalize(z, self.pipeline.mean, self.pipeline.std).astype(np.float64)
+        fit = fit_skeleton(features_to_joints(features), features_to_rotations(features))
+        return reach_targets(fit, self.resolved[k]), z
+
+    def moved(self, fit: SkeletonFit, z: np.ndarray, transform) -> tuple[SkeletonFit, np.ndarray]:
+        """The fit and its features under a rigid transform of the scene."""
+        pipeline = self.pipeline
+        fit = replace(fit, root=transform.points(fit.root), rotations=transform.apply(fit.root, fit.rotations)[1])
+        features = denormalize(z, pipeline.mean, pipeline.std).astype(np.float64)
+        return fit, normalize(transform_features(features, transform), pipeline.mean, pipeline.std).astype(np.float32)
+
+    def keep(self, fit: SkeletonFit, z: np.ndarray, ms: float) -> None:
+        self.normalised.append(z)
+        self.rotations.append(fit.rotations[:, 1:])
+        self.persons_ms.append(ms)
+        self.joints.append(np.round(fit.joints(), OUTPUT_DECIMALS))
+
+    def motion(self) -> Motion:
+        results = []
+        for target in self.plan.targets:
+            place = target.position if target.contact is None else \
+                self.joints[target.contact[0]][target.frame, target.contact[1]]
+            error = np.linalg.norm(self.joints[target.person][target.frame, target.joint] - place)
+            results.append({**target.echo, "joint_name": JOINT_NAMES[target.joint],
+                            "resolved_frame": target.frame, "error": round(float(error), OUTPUT_DECIMALS)})
+        timing = {"text_ms": round(self.text_ms, 1), "persons_ms": [round(ms, 1) for ms in self.persons_ms],
+                  "total_ms": round(self.text_ms + 1000 * (time.perf_counter() - self.started), 1)}
+        return Motion(self.plan.motion_id, self.seed, self.pipeline.fps, self.plan.texts, self.joints,
+                      self.rotations, results, timing)
+
+
+class ParallelJob(Job):
+    """mode "parallel" (beyond the paper, which names it future work): every person is denoised in
+    lockstep, one sampling loop whose every step is a batch of all persons. The first step runs the
+    generation module for each; after it, person k's interaction module is conditioned on the other
+    persons' x0 estimates of the previous step, the separation term keeps k's pelvis off theirs and
+    k's contacts are placed on their joints. Without position targets the whole scene is moved so
+    that person 0 starts at the origin facing +Z."""
+
+    def start(self) -> None:
+        for k in range(self.plan.persons):  # contacts join once there are estimates to place them on
+            self.resolve_targets(k, [])
+        self.in_contact = {k for k, targets in enumerate(self.target_lists)  # persons with contacts to place
+                           if any(isinstance(place, tuple) for *_, place in targets)}
+        self.tasks = [self.task(k, []) for k in range(self.plan.persons)]
+        self.estimates: list[np.ndarray] | None = None  # per person, the last x0 (T, 262)
+
+    @property
+    def progress(self) -> float:
+        return self.tasks[0].index / self.steps
+
+    def next_calls(self) -> list[ModelCall]:
+        calls = []
+        for k, task in enumerate(self.tasks):
+            others = [] if self.estimates is None or len(self.tasks) == 1 else \
+                [z for j, z in enumerate(self.estimates) if j != k]
+            feeds = self.pipeline.person_feeds(self.plan.vectors[k], self.frames, others, self.targets[k])
+            calls.append(feeds.with_step(*task.model_input()))
+        return calls
+
+    def advance(self, outputs: list) -> None:
+        pipeline = self.pipeline
+        if self.estimates is not None:
+            joints = [joint_positions(z, pipeline.mean, pipeline.std) for z in self.estimates]
+            for k, task in enumerate(self.tasks):
+                if k in self.in_contact:
+                    self.resolve_targets(k, joints)
+                elif not pipeline.separation:
+                    continue  # nothing in k's guidance depends on the estimates
+                others = [j for i, j in enumerate(joints) if i != k] if pipeline.separation else []
+                task.spatial_guidance = pipeline.guidance(self.targets[k], others)
+        for task, output in zip(self.tasks, outputs):
+            task.advance(output)
+        self.estimates = [task.x0[0] for task in self.tasks]
+        if not self.tasks[0].done:
+            return
+        fits, fitted_joints = [], []
+        for k, z in enumerate(self.estimates):  # contacts on the earlier persons' final skeletons
+            self.resolve_targets(k, fitted_joints)
+            fits.append(self.fitted(k, z))
+            fitted_joints.append(fits[-1][0].joints())
+        if all(t.contact is not None for t in self.plan.targets):  # contacts survive a move of the scene
+            transform = first_frame_transform(fits[0][0].joints()[0])
+            fits = [self.moved(fit, z, transform) for fit, z in fits]
+        loop_ms = 1000 * (time.perf_counter() - self.started)
+        for fit, z in fits:
+            self.keep(fit, z, loop_ms)  # one shared loop: every person's time is all of it
+
+
+def start_job(pipeline: Pipeline, plan: Plan) -> Job:
+    return (ParallelJob if plan.mode == "parallel" else Job)(pipeline, plan)
+
+
+def generate(run: Callable[[list[ModelCall]], list], starts: list[Callable[[], Job]], in_flight: int = 32) -> list:
+    """The motions of many jobs in this thread, `in_flight` at a time (each started when it enters), their
+    model calls batched together through `run` (a Denoiser's run) as the service's batcher batches them."""
+    motions: list = [None] * len(starts)
+    waiting, active = list(enumerate(starts))[::-1], []
+    while waiting or active:
+        while waiting and len(active) < in_flight:
+            index, start = waiting.pop()
+            active.append((index, start()))
+        calls = [job.next_calls() for _, job in active]
+        outputs = run([call for job_calls in calls for call in job_calls])
+        still = []
+        for (index, job), job_calls in zip(active, calls):
+            job.advance(outputs[:len(job_calls)])
+            outputs = outputs[len(job_calls):]
+            if job.done:
+                motions[index] = job.motion()
+            else:
+                still.append((index, job))
+        active = still
+    return motions

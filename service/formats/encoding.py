@@ -1,0 +1,32 @@
+"""A Motion in the format a request asked for: JSON, GLB, or BVH (a zip of one file per person)."""
+from __future__ import annotations
+
+import json
+
+from model.inference import Motion
+from service.formats.bvh import write_bvh, write_bvh_zip
+from service.formats.glb import write_glb
+
+MEDIA_TYPES = {"json": "application/json", "glb": "model/gltf-binary", "bvh": "text/plain", "zip": "application/zip"}
+
+
+def motion_json(motion: Motion, manifest: dict) -> dict:
+    skeleton = manifest["skeleton"]
+    return {"id": motion.id, "fps": motion.fps, "frames": motion.frames, "joint_names": skeleton["joint_names"],
+            "parents": skeleton["parents"], "seed": motion.seed,
+            "persons": [{"text": text, "joints": joints.tolist()} for text, joints in zip(motion.texts, motion.joints)],
+            "targets": motion.targets, "timing": motion.timing}
+
+
+def encode(motion: Motion, fmt: str, manifest: dict) -> tuple[bytes, str, str]:
+    """(bytes, media type, file name) of the motion in one of the request formats."""
+    if fmt == "json":
+        body = json.dumps(motion_json(motion, manifest), separators=(",", ":")).encode()
+        return body, MEDIA_TYPES["json"], f"{motion.id}.json"
+    if fmt == "glb":
+        data = write_glb(motion.joints, motion.fps, rotation_hints=motion.rotations)
+        return data, MEDIA_TYPES["glb"], f"{motion.id}.glb"
+    if len(motion.joints) == 1:
+        return (write_bvh(motion.joints[0], motion.fps, motion.rotations[0]).encode(), MEDIA_TYPES["bvh"],
+                f"{motion.id}.bvh")
+    return write_bvh_zip(motion.joints, motion.fps, motion.rotations), MEDIA_TYPES["zip"], f"{motion.id}.zip"
