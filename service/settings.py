@@ -1,43 +1,6 @@
 """Service settings, read from FREEMOTION_* environment variables (pydantic-settings). Lists are JSON,
-e.g. FREEMOTION_CORS_ORIGINS='["https://app.example"]'.
-
-The model and the requests it takes:
-    FREEMOTION_BUNDLE          model bundle directory (default: bundle/ at the repository root, the committed one)
-    FREEMOTION_MAX_PERSONS     most persons a request may ask for (default 8)
-    FREEMOTION_MAX_STEPS       most sampler steps a request may ask for (default 200)
-    FREEMOTION_MAX_BODY_BYTES  larger request bodies get 413 (default 256 KiB)
-    FREEMOTION_SEPARATION      keep the roots of different persons apart (default true)
-
-Admission and batching (service/admission.py):
-    FREEMOTION_THREADS         onnxruntime intra-op threads of the light lane's sessions (default 2, the cores)
-    FREEMOTION_HEAVY_THREADS   onnxruntime intra-op threads of the heavy lane's sessions (default 1)
-    FREEMOTION_LIGHT_SECONDS   requests whose estimated compute is at most this run in the light lane, the
-                               others in the heavy lane, so heavy work never holds light work up (default 2)
-    FREEMOTION_MAX_BATCH       requests denoised together in the light lane, their model calls batched (default 8;
-                               1: off)
-    FREEMOTION_HEAVY_MAX_BATCH the same in the heavy lane (default 1: one heavy request at a time, first come
-                               first served, so each finishes when the estimates of those before it say)
-    FREEMOTION_MAX_QUEUE       requests that may wait in a lane; past it 429 with Retry-After (default 32)
-    FREEMOTION_REQUEST_TIMEOUT seconds a request may take before 504, its slot freed; a request estimated to
-                               need longer is refused at once with 422, one that would finish later than it
-                               behind the lane's backlog with 503 and Retry-After (default 120)
-    FREEMOTION_QUEUE_TIMEOUT   seconds a request may wait for a slot before 503 (default 60)
-
-Access:
-    FREEMOTION_API_KEYS        sha256 hex digests of the accepted API keys (`freemotion hash-key`); empty: no
-                               keys needed. Keys come as `Authorization: Bearer KEY` or `X-API-Key: KEY`
-    FREEMOTION_KEY_MAX_CONCURRENT  motions one key may have in flight; past it 429 (default 4; 0: no limit)
-    FREEMOTION_METRICS_NEED_KEY    /metrics asks for a key too (default false; /healthz, /readyz never do)
-    FREEMOTION_CORS_ORIGINS    origins browsers may call the API from (default none)
-    FREEMOTION_ALLOWED_HOSTS   Host header values answered, a guard against DNS rebinding; "*" any, "*.example.com"
-                               a domain's hosts (default the loopback names: localhost, 127.0.0.1, [::1])
-
-Connections (`freemotion serve`):
-    FREEMOTION_HOST, FREEMOTION_PORT   where it listens (its --host/--port win)
-    FREEMOTION_HEADER_TIMEOUT  seconds a connection may take to send its request headers (default 10)
-    FREEMOTION_KEEP_ALIVE      seconds an idle keep-alive connection stays open (default 5)
-    FREEMOTION_MAX_CONNECTIONS connections and requests at once; past it 503 (default 256)
-    FREEMOTION_DRAIN_TIMEOUT   seconds in-flight requests may take to finish after SIGTERM (default 30)
+e.g. FREEMOTION_CORS_ORIGINS='["https://app.example"]'. Each field's description is the documentation:
+`settings_table()` renders them, and docs/settings.md is that table (a test keeps the two equal).
 """
 from __future__ import annotations
 
@@ -54,33 +17,45 @@ LOOPBACK_HOSTS = ["localhost", "127.0.0.1", "[::1]"]
 class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="FREEMOTION_", extra="ignore", frozen=True)
 
-    bundle: Path = DEFAULT_BUNDLE
-    max_persons: int = Field(8, ge=1)
-    max_steps: int = Field(200, ge=1, le=1000)  # the sampler's schedule has 1000 training steps
-    max_body_bytes: int = Field(256 * 1024, ge=1024)
-    separation: bool = True
+    bundle: Path = Field(DEFAULT_BUNDLE, description="model bundle directory")
+    max_persons: int = Field(8, ge=1, description="most persons a request may ask for")
+    max_steps: int = Field(200, ge=1, le=1000,  # the sampler's schedule has 1000 training steps
+                           description="most sampler steps a request may ask for")
+    max_body_bytes: int = Field(256 * 1024, ge=1024, description="larger request bodies get 413")
+    separation: bool = Field(True, description="keep the pelvises of different persons apart")
 
-    threads: int = Field(2, ge=1)
-    heavy_threads: int = Field(1, ge=1)
-    light_seconds: float = Field(2.0, gt=0)
-    max_batch: int = Field(8, ge=1, le=64)
-    heavy_max_batch: int = Field(1, ge=1, le=64)
-    max_queue: int = Field(32, ge=0)
-    request_timeout: float = Field(120.0, gt=0)
-    queue_timeout: float = Field(60.0, gt=0)
+    threads: int = Field(2, ge=1, description="onnxruntime intra-op threads of the light lane's sessions")
+    heavy_threads: int = Field(1, ge=1, description="onnxruntime intra-op threads of the heavy lane's sessions")
+    light_seconds: float = Field(2.0, gt=0, description=(
+        "requests whose estimated compute is at most this many seconds run in the light lane, the others in "
+        "the heavy lane, so heavy work never holds light work up"))
+    max_batch: int = Field(8, ge=1, le=64, description=(
+        "requests denoised together in the light lane, their model calls batched (1: off)"))
+    heavy_max_batch: int = Field(1, ge=1, le=64, description=(
+        "the same in the heavy lane (1: one heavy request at a time, first come first served, so each "
+        "finishes when the estimates of those before it say)"))
+    max_queue: int = Field(32, ge=0, description="requests that may wait in a lane; past it 429 with Retry-After")
+    request_timeout: float = Field(120.0, gt=0, description=(
+        "seconds a request may take before 504, its slot freed; a request estimated to need longer is refused "
+        "at once with 422, one that would finish later than it behind the lane's backlog with 503 and "
+        "Retry-After"))
+    queue_timeout: float = Field(60.0, gt=0, description="seconds a request may wait for a slot before 503")
 
-    api_keys: list[str] = []
-    key_max_concurrent: int = Field(4, ge=0)
-    metrics_need_key: bool = False
-    cors_origins: list[str] = []
-    allowed_hosts: list[str] = LOOPBACK_HOSTS
+    api_keys: list[str] = Field([], description=(
+        "sha256 hex digests of the accepted API keys (`freemotion hash-key`); empty: no keys needed. Keys come "
+        "as `Authorization: Bearer KEY` or `X-API-Key: KEY`"))
+    key_max_concurrent: int = Field(4, ge=0, description="motions one key may have in flight; past it 429 (0: none)")
+    metrics_need_key: bool = Field(False, description="/metrics asks for a key too (/healthz, /readyz never do)")
+    cors_origins: list[str] = Field([], description="origins browsers may call the API from")
+    allowed_hosts: list[str] = Field(LOOPBACK_HOSTS, description=(
+        "Host header values answered, a guard against DNS rebinding; \"*\" any, \"*.example.com\" a domain's hosts"))
 
-    host: str = "127.0.0.1"
-    port: int = Field(8000, ge=1, le=65535)
-    header_timeout: float = Field(10.0, gt=0)
-    keep_alive: int = Field(5, ge=1)
-    max_connections: int = Field(256, ge=1)
-    drain_timeout: int = Field(30, ge=0)
+    host: str = Field("127.0.0.1", description="where `freemotion serve` listens (its --host wins)")
+    port: int = Field(8000, ge=1, le=65535, description="the port it listens on (its --port wins)")
+    header_timeout: float = Field(10.0, gt=0, description="seconds a connection may take to send its request headers")
+    keep_alive: int = Field(5, ge=1, description="seconds an idle keep-alive connection stays open")
+    max_connections: int = Field(256, ge=1, description="connections and requests at once; past it 503")
+    drain_timeout: int = Field(30, ge=0, description="seconds in-flight requests may take to finish after SIGTERM")
 
     @field_validator("api_keys")
     @classmethod
@@ -91,3 +66,37 @@ class Settings(BaseSettings):
                 raise ValueError("api_keys holds sha256 hex digests of the keys, not the keys: "
                                  "`freemotion hash-key KEY` prints one")
         return digests
+
+
+SETTING_GROUPS = {
+    "The model and the requests it takes": ["bundle", "max_persons", "max_steps", "max_body_bytes", "separation"],
+    "Admission and batching (service/admission.py)": [
+        "threads", "heavy_threads", "light_seconds", "max_batch", "heavy_max_batch", "max_queue", "request_timeout",
+        "queue_timeout"],
+    "Access": ["api_keys", "key_max_concurrent", "metrics_need_key", "cors_origins", "allowed_hosts"],
+    "Connections (`freemotion serve`)": ["host", "port", "header_timeout", "keep_alive", "max_connections",
+                                         "drain_timeout"],
+}
+
+
+def settings_table() -> str:
+    """Markdown tables of every setting, its environment variable, default and description, by group."""
+    fields = Settings.model_fields
+    missing = set(fields) - {name for names in SETTING_GROUPS.values() for name in names}
+    if missing:
+        raise ValueError(f"settings in no group: {', '.join(sorted(missing))}")
+    parts = []
+    for group, names in SETTING_GROUPS.items():
+        rows = [f"| `FREEMOTION_{name.upper()}` | {shown_default(fields[name].default)} | {fields[name].description} |"
+                for name in names]
+        parts.append(f"## {group}\n\n| variable | default | meaning |\n|---|---|---|\n" + "\n".join(rows))
+    return "\n\n".join(parts) + "\n"
+
+
+def shown_default(value) -> str:
+    if isinstance(value, Path):  # the committed bundle, wherever the checkout is
+        return f"`{value.name}/` beside the source"
+    if isinstance(value, list):
+        return ", ".join(f"`{item}`" for item in value) if value else "none"
+    return f"`{str(value).lower() if isinstance(value, bool) else value}`"
+
