@@ -25,7 +25,7 @@ from model.skeleton import (
     yaw_of_direction,
 )
 
-# Frame rate of the corpus and of the model (cheaper training on 2 CPU cores than 30 fps; see README).
+# Frame rate of the corpus and of the model (cheaper training on 2 CPU cores than 30 fps; see docs/corpus.md).
 MODEL_FPS = 20
 FEATURE_DIM = 262
 POSITIONS = slice(0, 66)
