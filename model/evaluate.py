@@ -2,7 +2,7 @@
 (service.engine: its Job code and onnxruntime sessions, the skeleton fit, the separation term, the
 recentring and the targets reached on the fitted skeleton), so that every figure is of the motion users
 get. Requests are built from the corpus's held-out clips as a user would send them (the scene text and
-the per-person texts), and their model calls batched across requests as the service's scheduler does.
+the per-person texts), and their model calls batched across requests as the service's batcher does.
 Every part is repeated over seeds (each request's seed is drawn from the eval seed; test clips and
 targets stay fixed) and reported as mean +- 1.96 std / sqrt(n).
 

@@ -3,7 +3,7 @@ two lanes, so that heavy requests never hold light ones up.
 
 - CostModel: the seconds of one model call as a function of its module and size, measured on this
   machine at start-up (`calibrate`), and from it the compute of a whole request run alone.
-- Admission: a light lane and a heavy lane, each a Scheduler (service/scheduler.py) with its own
+- Admission: a light lane and a heavy lane, each a Batcher (service/batcher.py) with its own
   denoiser sessions and thread. Requests estimated at up to light_seconds go to the light lane, which
   keeps the full thread count and onnxruntime's memory arena; the others to the heavy lane, whose
   sessions use heavy_threads and no arena, and which hands freed memory back to the system whenever it
@@ -25,8 +25,8 @@ import numpy as np
 from prometheus_client import CollectorRegistry
 
 from model.inference import GENERATION_MODULE, INTERACTION_MODULE
+from service.batcher import Batcher, BatcherMetrics, Busy, Ticket
 from service.engine import Denoisers, Engine
-from service.scheduler import Busy, Scheduler, SchedulerMetrics, Ticket
 from service.schemas import MotionRequest, clip_frames
 from service.settings import Settings
 
@@ -107,9 +107,9 @@ class TooCostly(Exception):
 
 class Lane:
     def __init__(self, name: str, engine: Engine, denoisers: Denoisers, settings: Settings,
-                 metrics: SchedulerMetrics, max_batch: int, trim_when_idle: bool = False):
+                 metrics: BatcherMetrics, max_batch: int, trim_when_idle: bool = False):
         self.name = name
-        self.scheduler = Scheduler(engine, max_batch, settings.max_queue, metrics, denoisers,
+        self.batcher = Batcher(engine, max_batch, settings.max_queue, metrics, denoisers,
                                    settings.queue_timeout, lane=name, trim_when_idle=trim_when_idle)
         self.cost = CostModel.calibrate(engine, denoisers)
 
@@ -119,20 +119,20 @@ class Admission:
 
     def __init__(self, engine: Engine, settings: Settings, registry: CollectorRegistry | None = None):
         self.engine, self.settings = engine, settings
-        metrics = SchedulerMetrics(registry)
+        metrics = BatcherMetrics(registry)
         self.light = Lane("light", engine, engine.denoisers, settings, metrics, settings.max_batch)
         heavy = Denoisers(engine.bundle_dir, settings.heavy_threads, memory_arena=False)
         self.heavy = Lane("heavy", engine, heavy, settings, metrics, settings.heavy_max_batch, trim_when_idle=True)
 
     def start(self) -> Admission:
-        self.light.scheduler.start(), self.heavy.scheduler.start()
+        self.light.batcher.start(), self.heavy.batcher.start()
         return self
 
     def stop(self) -> None:
-        self.light.scheduler.stop(), self.heavy.scheduler.stop()
+        self.light.batcher.stop(), self.heavy.batcher.stop()
 
     def in_flight(self) -> int:
-        return self.light.scheduler.in_flight() + self.heavy.scheduler.in_flight()
+        return self.light.batcher.in_flight() + self.heavy.batcher.in_flight()
 
     def estimate(self, request: MotionRequest) -> tuple[Lane, float]:
         """The lane the request runs in and its estimated seconds of compute there."""
@@ -151,11 +151,11 @@ class Admission:
             raise TooCostly(f"this request needs about {seconds:.0f} s of computation on this server, more than "
                             f"its request_timeout ({timeout:g} s): ask for fewer persons, steps or seconds")
         # The backlog, run one after another, bounds the wait: batching only shortens it.
-        backlog, queue_timeout = lane.scheduler.backlog(), self.settings.queue_timeout
+        backlog, queue_timeout = lane.batcher.backlog(), self.settings.queue_timeout
         if backlog + seconds > timeout or backlog > queue_timeout:
             late = max(backlog + seconds - timeout, backlog - queue_timeout)
             raise Busy(f"the server is busy: the {lane.name} requests ahead of this one need about "
                        f"{backlog:.0f} s more and this one about {seconds:.0f} s, past this server's "
                        f"queue_timeout ({queue_timeout:g} s) or request_timeout ({timeout:g} s)",
                        retry_after=max(1, math.ceil(late)))
-        return lane.scheduler.submit(self.engine.plan(request), cost=seconds)
+        return lane.batcher.submit(self.engine.plan(request), cost=seconds)

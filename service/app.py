@@ -9,7 +9,7 @@ starts admission; the routes are service/routes.py, the request and response sch
 
 The layers, outside in: RequestGuard (request id, body limit, UTF-8, metrics), the Host guard, CORS, the
 HTTP routes (API keys, validation against the schema and the server's limits), admission (cost estimate,
-lane, refusal; service/admission.py) and the two lanes' schedulers, which see only validated requests.
+lane, refusal; service/admission.py) and the two lanes' batchers, which see only validated requests.
 
 Errors: every bad input is a 4xx whose message names the field and the rule (422 for a request that
 breaks the contract, 400 for a body that is not JSON in UTF-8, 413 for one over max_body_bytes, 415 for

@@ -47,7 +47,7 @@ def onnx_session(path: Path, threads: int, memory_arena: bool = True) -> ort.Inf
 
 
 class Denoisers:
-    """A bundle's two denoiser sessions, a model.inference.Denoiser: the model calls of one scheduler lane
+    """A bundle's two denoiser sessions, a model.inference.Denoiser: the model calls of one batcher lane
     (each lane has its own, so that two lanes run at once without sharing a thread pool)."""
 
     def __init__(self, bundle_dir: Path, threads: int, memory_arena: bool = True):
@@ -150,10 +150,10 @@ class Engine:
         return self.denoisers.run(calls)
 
     def generate(self, request: MotionRequest) -> Motion:
-        """The whole request in this thread (the scheduler batches many jobs)."""
+        """The whole request in this thread (the batcher batches many jobs)."""
         return self.generate_many([request])[0]
 
     def generate_many(self, requests: list[MotionRequest], in_flight: int = 32) -> list[Motion]:
         """Many requests in this thread, `in_flight` jobs at a time, their model calls batched as the
-        scheduler batches them (the CLI tools that measure a bundle use this)."""
+        batcher batches them (the CLI tools that measure a bundle use this)."""
         return generate(self.run, [partial(self.start_job, request) for request in requests], in_flight)

@@ -26,10 +26,10 @@ from starlette.exceptions import HTTPException
 
 from model.inference import Motion
 from service.admission import TooCostly
+from service.batcher import Busy
 from service.engine import Engine
 from service.formats.encoding import MEDIA_TYPES, encode
 from service.openapi import ERROR_RESPONSES, METRICS_RESPONSE, MOTION_RESPONSES
-from service.scheduler import Busy
 from service.schemas import (
     DEFAULT_DURATION,
     FORMATS,
@@ -132,7 +132,7 @@ async def create_motion(body: MotionRequest, request: Request, engine: Engine = 
 async def scheduled_motion(request: Request, body: MotionRequest) -> Motion:
     """The motion for the body, from the lane admission picks: refused at once (422 too large for this
     server, 503 busy, 429 queue full), 503 after queue_timeout without a slot, 504 past the deadline; a
-    client that disconnects has its ticket cancelled (the scheduler drops it at its next tick)."""
+    client that disconnects has its ticket cancelled (the batcher drops it at its next tick)."""
     timeout = request.app.state.settings.request_timeout
     try:
         ticket = await run_in_threadpool(request.app.state.admission.submit, body)  # embeds the texts

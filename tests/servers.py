@@ -12,7 +12,7 @@ from service.settings import DEFAULT_BUNDLE, Settings
 
 
 class Server:
-    """The app under uvicorn on a free loopback port, in a thread; `app` gives the test its scheduler."""
+    """The app under uvicorn on a free loopback port, in a thread; `app` gives the test its batcher."""
 
     def __init__(self, **settings):
         with socket.socket() as probe:

@@ -144,7 +144,7 @@ def test_sigterm_lets_in_flight_requests_finish(live_server):
         worker = threading.Thread(target=lambda: results.append(
             client.post("/v1/motions", json={"text": "a person walks", "duration": 4.0, "steps": 100})))
         worker.start()
-        assert eventually(lambda: server.admission.in_flight() > 0, 30), "the request never reached the scheduler"
+        assert eventually(lambda: server.admission.in_flight() > 0, 30), "the request never reached the batcher"
         server.server.should_exit = True  # what uvicorn's SIGTERM handler sets
         worker.join(60)
         assert results and results[0].status_code == 200

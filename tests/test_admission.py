@@ -10,9 +10,9 @@ import pytest
 from servers import eventually
 
 from service.admission import Admission, CostModel
+from service.batcher import Batcher, QueueTimeout
 from service.bench import Server as ServerProcess
 from service.engine import Engine
-from service.scheduler import QueueTimeout, Scheduler
 from service.schemas import MotionRequest
 from service.settings import DEFAULT_BUNDLE, Settings
 
@@ -80,12 +80,12 @@ def test_light_requests_finish_while_heavy_ones_run(live_server):
             httpx.Client(base_url=server.url, timeout=3600) as client:
         with ThreadPoolExecutor(3) as pool:
             heavy = [pool.submit(client.post, "/v1/motions", json={**HEAVY, "seed": s}) for s in range(3)]
-            assert eventually(lambda: server.admission.heavy.scheduler.in_flight() == 3, 60), \
+            assert eventually(lambda: server.admission.heavy.batcher.in_flight() == 3, 60), \
                 [f.result().text for f in heavy if f.done()]
             for seed in range(3):
                 light = client.post("/v1/motions", json={**LIGHT, "seed": seed})
                 assert light.status_code == 200 and len(light.json()["persons"]) == 1
-            assert server.admission.heavy.scheduler.in_flight() > 0  # the light ones overtook them
+            assert server.admission.heavy.batcher.in_flight() > 0  # the light ones overtook them
             assert [f.result().status_code for f in heavy] == [200, 200, 200]
 
 
@@ -96,8 +96,8 @@ def test_a_backlog_past_the_deadline_is_refused_with_retry_after(live_server):
         assert estimate > 1.0  # so the second one would wait past queue_timeout
         with ThreadPoolExecutor(1) as pool:
             first = pool.submit(client.post, "/v1/motions", json=HEAVY)
-            assert eventually(lambda: server.admission.heavy.scheduler.in_flight() > 0, 60), \
-                first.result().text if first.done() else "the first request never reached the scheduler"
+            assert eventually(lambda: server.admission.heavy.batcher.in_flight() > 0, 60), \
+                first.result().text if first.done() else "the first request never reached the batcher"
             response = client.post("/v1/motions", json={**HEAVY, "seed": 2})
             assert response.status_code == 503 and int(response.headers["retry-after"]) >= 1
             assert "busy" in response.json()["error"]["message"]
@@ -106,16 +106,16 @@ def test_a_backlog_past_the_deadline_is_refused_with_retry_after(live_server):
 
 def test_a_request_that_waits_past_the_queue_deadline_fails():
     engine = Engine(DEFAULT_BUNDLE)
-    scheduler = Scheduler(engine, max_batch=1, queue_timeout=0.2)
-    busy = scheduler.submit(engine.plan(MotionRequest(text="a", duration=4.0, steps=100)))
-    waiting = scheduler.submit(engine.plan(MotionRequest(text="a", duration=1.0, steps=2)))
-    scheduler.start()
+    batcher = Batcher(engine, max_batch=1, queue_timeout=0.2)
+    busy = batcher.submit(engine.plan(MotionRequest(text="a", duration=4.0, steps=100)))
+    waiting = batcher.submit(engine.plan(MotionRequest(text="a", duration=1.0, steps=2)))
+    batcher.start()
     try:
         with pytest.raises(QueueTimeout, match="queue_timeout"):
             waiting.future.result(timeout=60)
         assert busy.future.result(timeout=60).frames == 80  # the one in its slot finishes
     finally:
-        scheduler.stop()
+        batcher.stop()
 
 
 @pytest.mark.server

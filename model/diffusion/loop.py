@@ -14,7 +14,7 @@ from model.diffusion.solvers import DEFAULT_STEPS, DDIMSampler
 
 
 class SamplingTask:
-    """One sampling run as a state machine, so that a scheduler can interleave many and batch their model
+    """One sampling run as a state machine, so that a batcher can interleave many and batch their model
     calls: `model_input()` is the (x_t, t) of the next denoiser call, `advance(out)` takes its output
     (one x0, or the pair (x0_cond, x0_uncond)) and takes the sampler step; `done` after the last one,
     when `x0` is the result (B, T, 262), normalised features. `sample` is this loop with one caller.

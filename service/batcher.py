@@ -1,9 +1,9 @@
 """Step-level (continuous) batching: one thread owns a lane's denoiser sessions and runs every in-flight
 request's next model call together. The service has two such lanes, light and heavy
-(service/admission.py), each a Scheduler; this module knows nothing of costs.
+(service/admission.py), each a Batcher; this module knows nothing of costs.
 
 Each request is a Job (model/inference.py): a sampling task per person, person k starting when person
-k-1 is done (or, mode "parallel", all persons in lockstep). Every tick the scheduler takes the next call
+k-1 is done (or, mode "parallel", all persons in lockstep). Every tick the batcher takes the next call
 of each active job, runs compatible ones as one onnxruntime batch (Denoisers.run: same module and number
 of conditioning persons, frames padded under the masks) and advances each job with the numpy sampler.
 Waiting requests join at the next tick, up to max_batch active jobs; a job whose person finishes starts
@@ -33,7 +33,7 @@ from prometheus_client import CollectorRegistry, Gauge, Histogram
 from model.inference import Job, Motion, Plan, start_job
 from service.engine import Denoisers, Engine
 
-log = logging.getLogger("freemotion.scheduler")
+log = logging.getLogger("freemotion.batcher")
 TICK_BUCKETS = (0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0)
 WAIT_BUCKETS = (0.001, 0.01, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0)
 
@@ -76,8 +76,8 @@ class QueueTimeout(Busy):
                          f"queue_timeout); retry in {retry_after} s", retry_after)
 
 
-class SchedulerMetrics:
-    """One set per registry, a `lane` label per scheduler."""
+class BatcherMetrics:
+    """One set per registry, a `lane` label per batcher."""
 
     def __init__(self, registry: CollectorRegistry | None):
         lane = ["lane"]
@@ -86,7 +86,7 @@ class SchedulerMetrics:
         self.active = Gauge("freemotion_active_jobs", "requests being denoised", lane, registry=registry)
         self.batch_size = Histogram("freemotion_batch_size", "model calls run together per tick", lane,
                                     buckets=(1, 2, 3, 4, 6, 8, 12, 16, 24, 32), registry=registry)
-        self.tick = Histogram("freemotion_tick_seconds", "time of one scheduler tick", lane, buckets=TICK_BUCKETS,
+        self.tick = Histogram("freemotion_tick_seconds", "time of one batcher tick", lane, buckets=TICK_BUCKETS,
                               registry=registry)
         self.queue_wait = Histogram("freemotion_queue_wait_seconds", "time from submission to the first model call",
                                     lane, buckets=WAIT_BUCKETS, registry=registry)
@@ -107,29 +107,29 @@ class Ticket:
         return self.cost * (1.0 - (self.job.progress if self.job is not None else 0.0))
 
     def cancel(self) -> None:
-        """Give up on the request (deadline, disconnect): the scheduler drops it at its next tick."""
+        """Give up on the request (deadline, disconnect): the batcher drops it at its next tick."""
         self.future.cancel()
 
 
-class Scheduler:
+class Batcher:
     def __init__(self, engine: Engine, max_batch: int = 8, max_queue: int = 32,
-                 metrics: SchedulerMetrics | None = None, denoisers: Denoisers | None = None,
+                 metrics: BatcherMetrics | None = None, denoisers: Denoisers | None = None,
                  queue_timeout: float = float("inf"), lane: str = "light", trim_when_idle: bool = False):
         self.engine, self.max_batch, self.max_queue, self.queue_timeout = engine, max_batch, max_queue, queue_timeout
         self.trim_when_idle, self._ran_since_trim = trim_when_idle, False
         self.denoisers = denoisers or engine.denoisers
-        metrics = metrics or SchedulerMetrics(None)
+        metrics = metrics or BatcherMetrics(None)
         self.queue_depth, self.active_jobs, self.batch_size, self.tick_seconds, self.queue_wait = (
             metric.labels(lane) for metric in (metrics.queue_depth, metrics.active, metrics.batch_size, metrics.tick,
                                                metrics.queue_wait))
         self._changed = threading.Condition()
         self._waiting: deque[Ticket] = deque()
         self._active: list[Ticket] = []
-        self._job_seconds = 1.0  # running mean of a job's time in the scheduler, for Retry-After
+        self._job_seconds = 1.0  # running mean of a job's time in the batcher, for Retry-After
         self._stopping = False
-        self._thread = threading.Thread(target=self._run, name="freemotion-scheduler", daemon=True)
+        self._thread = threading.Thread(target=self._run, name="freemotion-batcher", daemon=True)
 
-    def start(self) -> Scheduler:
+    def start(self) -> Batcher:
         self._thread.start()
         return self
 
@@ -167,7 +167,7 @@ class Scheduler:
         with self._changed:
             return len(self._waiting) + len(self._active)
 
-    # ------------------------------------------------------------ the scheduler thread
+    # ------------------------------------------------------------ the batcher thread
     def _run(self) -> None:
         while True:
             with self._changed:
@@ -206,7 +206,7 @@ class Scheduler:
             self.batch_size.observe(sum(map(len, calls)))
             try:
                 outputs = self.denoisers.run([call for job_calls in calls for call in job_calls])
-            except Exception as error:  # a failed batch fails its requests, never the scheduler
+            except Exception as error:  # a failed batch fails its requests, never the batcher
                 log.exception("model batch failed")
                 for ticket in ready:
                     self._fail(ticket, error)
@@ -242,7 +242,7 @@ class Scheduler:
         try:
             work(ticket)
         except Exception as error:
-            log.exception("request failed in the scheduler")
+            log.exception("request failed in the batcher")
             self._fail(ticket, error)
 
     @staticmethod

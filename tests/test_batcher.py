@@ -1,4 +1,4 @@
-"""Step-level batching across requests (service/scheduler.py) on the shipped bundle, and the service's
+"""Step-level batching across requests (service/batcher.py) on the shipped bundle, and the service's
 backpressure through a real server: 429 under a flood, 504 past the deadline, disconnects dropped."""
 import socket
 import time
@@ -10,7 +10,7 @@ import pytest
 from servers import eventually
 
 from service.admission import CostModel
-from service.scheduler import QueueFull, Scheduler
+from service.batcher import Batcher, QueueFull
 from service.schemas import MotionRequest, MotionResponse
 
 REQUESTS = [  # different person counts, durations, step counts and targets: all batched together
@@ -27,14 +27,14 @@ SLOW = {"text": "people walk around", "persons": 3, "duration": 10, "steps": 200
 def test_batched_and_unbatched_generation_give_the_same_motion(shipped_engine):
     requests = [MotionRequest(**body) for body in REQUESTS]
     alone = [shipped_engine.generate(r) for r in requests]
-    scheduler = Scheduler(shipped_engine, max_batch=8, max_queue=8)
-    tickets = [scheduler.submit(shipped_engine.plan(r)) for r in requests]  # all wait for the thread: one batch
-    scheduler.start()
+    batcher = Batcher(shipped_engine, max_batch=8, max_queue=8)
+    tickets = [batcher.submit(shipped_engine.plan(r)) for r in requests]  # all wait for the thread: one batch
+    batcher.start()
     try:
         batched = [t.future.result(timeout=300) for t in tickets]
     finally:
-        scheduler.stop()
-    sizes = scheduler.batch_size.collect()[0].samples
+        batcher.stop()
+    sizes = batcher.batch_size.collect()[0].samples
     observed = {s.name: s.value for s in sizes if "le" not in s.labels}
     assert observed["freemotion_batch_size_sum"] / observed["freemotion_batch_size_count"] > 2  # really batched
     for one, many in zip(alone, batched):
@@ -52,23 +52,23 @@ def test_the_batcher_runs_plans_and_never_embeds_text(shipped_engine, monkeypatc
         raise AssertionError(f"the batcher embedded {texts}")
 
     monkeypatch.setattr(shipped_engine, "embed", no_embedding)
-    scheduler = Scheduler(shipped_engine, max_batch=2, max_queue=2).start()
+    batcher = Batcher(shipped_engine, max_batch=2, max_queue=2).start()
     try:
-        motion = scheduler.submit(plan).future.result(timeout=300)
+        motion = batcher.submit(plan).future.result(timeout=300)
     finally:
-        scheduler.stop()
+        batcher.stop()
     assert motion.id == plan.motion_id and motion.frames == plan.frames and motion.timing["text_ms"] == round(
         plan.text_ms, 1)
 
 
 def test_a_full_queue_refuses_at_once(shipped_engine):
-    scheduler = Scheduler(shipped_engine, max_batch=1, max_queue=2)  # not started: nothing leaves the queue
+    batcher = Batcher(shipped_engine, max_batch=1, max_queue=2)  # not started: nothing leaves the queue
     plan = shipped_engine.plan(MotionRequest(**REQUESTS[1]))
-    scheduler.submit(plan), scheduler.submit(plan)
+    batcher.submit(plan), batcher.submit(plan)
     with pytest.raises(QueueFull) as refused:
-        scheduler.submit(plan)
+        batcher.submit(plan)
     assert refused.value.retry_after >= 1 and "2 requests are already waiting" in str(refused.value)
-    assert scheduler.in_flight() == 2
+    assert batcher.in_flight() == 2
 
 
 # ---------------------------------------------------------------- through a real server
@@ -113,7 +113,7 @@ def test_a_client_that_disconnects_frees_its_capacity(live_server):
         with socket.create_connection(("127.0.0.1", server.port)) as connection:
             connection.sendall(b"POST /v1/motions HTTP/1.1\r\nHost: localhost\r\nContent-Type: application/json\r\n"
                                b"Content-Length: %d\r\n\r\n%s" % (len(body), body))
-            assert eventually(lambda: server.admission.in_flight() > 0, 30), "the request never reached the scheduler"
+            assert eventually(lambda: server.admission.in_flight() > 0, 30), "the request never reached the batcher"
         # The 3-person 10 s request at 200 steps takes far longer than this when it is not dropped.
         assert server.wait_until_idle(3)
         with httpx.Client(base_url=server.url, timeout=120) as client:
