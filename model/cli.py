@@ -1,0 +1,271 @@
+"""The model's commands of `freemotion`: corpus, preview, train, evaluator and eval. Each imports its
+implementation (torch, for training and evaluation) only when it runs.
+
+A subcommand is a pair: `_add_NAME(subparsers)` declares its arguments and sets `run=_run_NAME`.
+"""
+from __future__ import annotations
+
+from model.features import MODEL_FPS  # numpy only: keeps the command line torch-free
+
+
+# ---------------------------------------------------------------- corpus
+def _add_corpus(subparsers) -> None:
+    p = subparsers.add_parser("corpus", help="write the procedural training corpus",
+                              description="Write N procedural clips (1-4 people with text) in the InterHuman layout.")
+    p.add_argument("--out", required=True, help="output directory (new or empty)")
+    p.add_argument("--clips", type=int, required=True, help="number of clips")
+    p.add_argument("--seed", type=int, required=True, help="the corpus is a function of this seed")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--fps", type=int, default=MODEL_FPS, help=f"frame rate (default {MODEL_FPS})")
+    p.set_defaults(run=_run_corpus)
+
+
+def _run_corpus(args) -> int:
+    from model.corpus.build import build_corpus
+
+    meta = build_corpus(args.out, args.clips, args.seed, workers=args.workers, fps=args.fps)
+    print(f"wrote {meta['clips']} clips ({meta['frames']} frames, persons {meta['counts']['persons']}) "
+          f"to {args.out} in {meta['elapsed_seconds']:.1f} s")
+    return 0
+
+
+# ---------------------------------------------------------------- preview
+def _add_preview(subparsers) -> None:
+    p = subparsers.add_parser("preview", help="render a clip as stick figures (PNG strip or GIF)",
+                              description="Render a clip of any number of people to a PNG strip or an animated GIF.")
+    source = p.add_mutually_exclusive_group(required=True)
+    source.add_argument("--corpus", help="corpus directory (with --id)")
+    source.add_argument("--kind", help="generate a fresh clip of this kind (with --seed)")
+    source.add_argument("--npy", nargs="+", metavar="FILE", help="(T, 262) feature files, one per person")
+    source.add_argument("--motion", metavar="FILE", help="a JSON motion (POST /v1/motions, freemotion generate)")
+    p.add_argument("--id", help="clip id in --corpus")
+    p.add_argument("--seed", type=int, default=0, help="seed for --kind (default 0)")
+    p.add_argument("--text", default="", help="caption for --npy (--motion: default its texts)")
+    p.add_argument("--fps", type=int, default=MODEL_FPS, help=f"frame rate for --kind and --npy (default {MODEL_FPS})")
+    p.add_argument("--frames", type=int, default=6, help="frames side by side in a PNG (default 6)")
+    p.add_argument("--gif", action="store_true", help="write an animated GIF (also implied by a .gif --out)")
+    p.add_argument("--out", default="preview.png", help="output image (default preview.png)")
+    p.set_defaults(run=_run_preview)
+
+
+def _run_preview(args) -> int:
+    import numpy as np
+
+    from model import preview
+
+    if args.corpus:
+        if not args.id:
+            raise SystemExit("freemotion preview: --corpus needs --id")
+        scene = preview.scene_from_corpus(args.corpus, args.id)
+    elif args.kind:
+        scene = preview.scene_from_generator(args.kind, args.seed, args.fps)
+    elif args.motion:
+        scene = preview.scene_from_motion(args.motion, args.text)
+    else:
+        features = [np.load(path) for path in args.npy]
+        scene = preview.scene_from_features(features, args.text, [""] * len(features), args.fps)
+    path = preview.save_preview(scene, args.out, frames=args.frames, gif=args.gif or None)
+    print(f"wrote {path}")
+    return 0
+
+
+# ---------------------------------------------------------------- train
+def _add_train(subparsers) -> None:
+    p = subparsers.add_parser("train", help="train the denoisers (stage 1, stage 2, spatial control)",
+                              description="Train the generation module (stage 1), the interaction module (stage 2) "
+                                          "and its spatial control (spatial) on a corpus; checkpoints and log.jsonl "
+                                          "go to --out.")
+    p.add_argument("--corpus", required=True, help="corpus directory (InterHuman layout with stats.npz)")
+    p.add_argument("--out", required=True, help="run directory: stage1.pt, stage2.pt, spatial.pt, log.jsonl")
+    p.add_argument("--stage", choices=("1", "2", "spatial", "all"), default="all",
+                   help="stage to train; all runs 1, 2, spatial in turn (default all)")
+    p.add_argument("--steps", type=int, help="optimiser steps per stage (the cosine schedule's length)")
+    p.add_argument("--minutes", type=float, help="wall-clock budget per stage: stops and saves when spent "
+                                                 "(without --steps the cosine schedule spans it)")
+    p.add_argument("--batch", type=int, default=32, help="batch size (default 32)")
+    p.add_argument("--crop", type=int, default=120, help="longest training window in frames (default 120)")
+    p.add_argument("--config", choices=("cpu_default", "tiny"), default="cpu_default",
+                   help="network size (default cpu_default)")
+    p.add_argument("--seed", type=int, default=0, help="seed of initialisation and data order (default 0)")
+    p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    p.add_argument("--val-every", type=int, default=250, help="validation and checkpoint interval (default 250)")
+    p.add_argument("--lr", type=float, help="peak learning rate (default: each stage's own, model/train.py STAGE_LR)")
+    p.add_argument("--ema-decay", type=float, default=0.0,
+                   help="decay of an exponential moving average of the weights, which the checkpoints then serve "
+                        "(default 0: none)")
+    p.add_argument("--warmup", type=int, default=200, help="linear warm-up steps (default 200)")
+    p.add_argument("--lr-floor", type=float, default=0.0,
+                   help="the cosine schedule ends at this fraction of the peak learning rate (default 0)")
+    p.add_argument("--timestep-power", type=float, default=1.0,
+                   help="training timesteps t = 1000 u^p, u uniform: below 1 the noisier steps come up more often "
+                        "(default 1: uniform)")
+    p.add_argument("--loss-weight", action="append", default=[], metavar="TERM=WEIGHT",
+                   help="override one loss weight of model/losses.py LossWeights, e.g. velocity=3 (repeatable)")
+    p.add_argument("--d-model", type=int, help="transformer width (default: the --config's)")
+    p.add_argument("--blocks", type=int, help="transformer blocks (default: the --config's)")
+    p.add_argument("--ff-dim", type=int, help="feed-forward width (default: the --config's)")
+    p.add_argument("--text-gain", type=float, help="factor on the sentence embedding before the network's text "
+                                                   "linear (default: the --config's)")
+    p.add_argument("--init-from", metavar="BUNDLE",
+                   help="start stages 1 and 2 from the weights of this model bundle (e.g. bundle, the shipped one) "
+                        "instead of from scratch; the network size is the bundle's, the corpus must have the "
+                        "statistics it was trained with")
+    p.add_argument("--resume", action="store_true", help="continue from the checkpoints in --out")
+    p.set_defaults(run=_run_train)
+
+
+def _loss_weights(overrides: list[str]):
+    from dataclasses import fields, replace
+
+    from model.losses import LossWeights
+
+    names = {field.name for field in fields(LossWeights)}
+    values = {}
+    for item in overrides:
+        name, _, value = item.partition("=")
+        if name not in names:
+            raise SystemExit(f"freemotion train: --loss-weight {item!r}: the terms are {', '.join(sorted(names))}")
+        try:
+            values[name] = float(value)
+        except ValueError:
+            raise SystemExit(f"freemotion train: --loss-weight {item!r}: the weight must be a number") from None
+    return replace(LossWeights(), **values)
+
+
+def _run_train(args) -> int:
+    if args.steps is None and args.minutes is None:
+        raise SystemExit("freemotion train: give --steps or --minutes (per stage)")
+    import os
+
+    # Idle OpenMP threads sleep instead of spinning (read when torch loads): next to another torch
+    # process on 2 shared cores, spinning made a step 8x slower. OMP_WAIT_POLICY=ACTIVE overrides.
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    from dataclasses import replace
+
+    from export.bundle import BundleError
+    from export.onnx_export import ExportError
+    from export.onnx_weights import read_bundle
+    from model.train import MODEL_CONFIGS, STAGES, TrainConfig, train
+
+    cfg = TrainConfig(steps=args.steps, minutes=args.minutes, batch=args.batch, crop_frames=args.crop,
+                      seed=args.seed, threads=args.threads, val_every=args.val_every, lr=args.lr,
+                      ema_decay=args.ema_decay, warmup_steps=args.warmup, lr_floor=args.lr_floor,
+                      timestep_power=args.timestep_power, loss_weights=_loss_weights(args.loss_weight))
+    sizes = {name: value for name, value in (("d_model", args.d_model), ("n_blocks", args.blocks),
+                                             ("ff_dim", args.ff_dim), ("text_gain", args.text_gain))
+             if value is not None}
+    stages = STAGES if args.stage == "all" else (args.stage,)
+    if args.init_from and (sizes or args.config != "cpu_default"):
+        raise SystemExit("freemotion train: --init-from takes the bundle's network: leave out --config, --d-model, "
+                         "--blocks, --ff-dim and --text-gain")
+    try:
+        initial = read_bundle(args.init_from) if args.init_from else None
+        model_config = replace(MODEL_CONFIGS[args.config](), **sizes)
+        results = train(args.corpus, args.out, stages, model_config, cfg, resume=args.resume, initial=initial)
+    except (FileExistsError, FileNotFoundError, ValueError, BundleError, ExportError) as error:
+        raise SystemExit(f"freemotion train: {error}") from None
+    except KeyboardInterrupt:
+        return 130  # the stage saved its checkpoint: --resume continues it
+    for stage, val in results.items():
+        print(f"stage {stage}: val loss {val['loss']:.4f}" if val else f"stage {stage}: no validation data")
+    return 0
+
+
+# ---------------------------------------------------------------- eval
+def _add_eval(subparsers) -> None:
+    p = subparsers.add_parser("eval", help="evaluate a model bundle as served (text-to-motion, motion check, spatial "
+                                           "control, groups, probes)",
+                              description="Score the bundle in --bundle through the service's own engine on the "
+                                          "corpus's test split with the contrastive evaluator; prints markdown tables "
+                                          "and writes them as JSON.")
+    p.add_argument("--corpus", required=True, help="corpus directory (InterHuman layout; test and val splits)")
+    p.add_argument("--bundle", required=True, help="model bundle directory (freemotion export)")
+    p.add_argument("--evaluator", required=True, help="evaluator checkpoint (evaluator.pt)")
+    p.add_argument("--seeds", type=int, default=3, help="repeats over sampler seeds (default 3)")
+    p.add_argument("--clips", type=int, default=96, help="clips per text-to-motion test set (default 96)")
+    p.add_argument("--spatial-clips", type=int, default=32, help="clips per spatial-control set (default 32)")
+    p.add_argument("--group-clips", type=int, default=16, help="clips per group size, 3 and 4 persons (default 16)")
+    p.add_argument("--steps", type=int, help="sampler steps (default: the bundle's)")
+    p.add_argument("--guidance", type=float, help="classifier-free guidance scale (default: the bundle's)")
+    p.add_argument("--no-parallel", dest="parallel", action="store_false",
+                   help="leave out the rows of the service's parallel mode")
+    p.add_argument("--threads", type=int, default=2, help="onnxruntime and torch threads (default 2)")
+    p.add_argument("--parts", help="comma-separated parts to run, for a quick check: motion, single, pair, "
+                                   "spatial_single, spatial_pair, groups, probes (default all)")
+    p.add_argument("--out", default="eval.json", help="JSON results (default eval.json)")
+    p.add_argument("--embed", action="store_true",
+                   help="also write the results into the bundle's manifest (the eval record /v1/capabilities shows)")
+    p.add_argument("--against", metavar="EVAL_JSON",
+                   help="an earlier eval's JSON (e.g. of the shipped bundle, same evaluator): adds a table of which "
+                        "figures are better or worse beyond the seed spread")
+    p.set_defaults(run=_run_eval)
+
+
+def _run_eval(args) -> int:
+    import json
+    import os
+    from pathlib import Path
+
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as for train
+    from export.bundle import BundleError, embed_eval
+    from model import evaluate
+
+    parts = evaluate.PARTS if args.parts is None else tuple(p.strip() for p in args.parts.split(",") if p.strip())
+    if args.embed and set(parts) != set(evaluate.PARTS):
+        raise SystemExit("freemotion eval: --embed writes a whole evaluation into the bundle: leave out --parts")
+    baseline = None
+    if args.against is not None:  # read before the evaluation, which takes minutes
+        try:
+            baseline = json.loads(Path(args.against).read_text())
+        except (OSError, ValueError) as error:
+            raise SystemExit(f"freemotion eval: --against {args.against}: {error}") from None
+        if not isinstance(baseline, dict) or "config" not in baseline or "bundle" not in baseline:
+            raise SystemExit(f"freemotion eval: --against {args.against} is not the JSON of a freemotion eval")
+    try:
+        cfg = evaluate.EvalConfig(seeds=args.seeds, clips=args.clips, spatial_clips=args.spatial_clips,
+                                  group_clips=args.group_clips, steps=args.steps, guidance_scale=args.guidance,
+                                  parallel=args.parallel, threads=args.threads, parts=parts)
+        results = evaluate.evaluate(args.corpus, args.bundle, args.evaluator, cfg)
+    except (BundleError, FileNotFoundError, ValueError) as error:
+        raise SystemExit(f"freemotion eval: {error}") from None
+    if baseline is not None:
+        results["comparison"] = evaluate.compare(results, baseline, args.against)
+    print(evaluate.format_report(results))
+    Path(args.out).write_text(json.dumps(results, indent=1))
+    print(f"wrote {args.out}")
+    if args.embed:
+        embed_eval(args.bundle, {key: value for key, value in results.items() if key != "comparison"})
+        print(f"wrote the results into {Path(args.bundle) / 'manifest.json'}")
+    return 0
+
+
+# ---------------------------------------------------------------- evaluator
+def _add_evaluator(subparsers) -> None:
+    p = subparsers.add_parser("evaluator", help="train the contrastive text-motion evaluator that eval uses",
+                              description="Train the contrastive text-motion evaluator on the corpus's train split "
+                                          "(scene texts, 1-2 persons); validation retrieval is printed as it goes.")
+    p.add_argument("--corpus", required=True, help="corpus directory (InterHuman layout with stats.npz)")
+    p.add_argument("--out", required=True, help="evaluator checkpoint to write (e.g. runs/evaluator.pt)")
+    p.add_argument("--steps", type=int, default=1200, help="optimiser steps (default 1200)")
+    p.add_argument("--batch", type=int, default=64, help="clips per batch (default 64)")
+    p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    p.add_argument("--config", choices=("default", "tiny"), default="default", help="network size (default default)")
+    p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    p.set_defaults(run=_run_evaluator)
+
+
+def _run_evaluator(args) -> int:
+    import torch
+
+    from model.evaluator import EvaluatorConfig, train_evaluator
+
+    torch.set_num_threads(args.threads)
+    config = EvaluatorConfig.tiny() if args.config == "tiny" else EvaluatorConfig()
+    try:
+        train_evaluator(args.corpus, args.out, steps=args.steps, batch=args.batch, seed=args.seed, config=config)
+    except (FileNotFoundError, ValueError) as error:
+        raise SystemExit(f"freemotion evaluator: {error}") from None
+    return 0
+
+
+COMMANDS = (_add_corpus, _add_preview, _add_train, _add_evaluator, _add_eval)
