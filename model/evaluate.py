@@ -27,7 +27,7 @@ targets stay fixed) and reported as mean +- 1.96 std / sqrt(n).
 3. Groups: the first `group_clips` 3- and 4-person test clips served in both modes; the fraction of
    frames with two pelvises closer than 0.3 m, and the real clips'.
 4. The semantic probes (model/probes.py), `probe_seconds` long, in both modes.
-5. The motion check (service/motion_check.py): walk and run speed, jump rise, squat drop and wave
+5. The motion check (model/motion_goals.py): walk and run speed, jump rise, squat drop and wave
    height of prompts worded unlike the corpus, against the corpus's own.
 
 Clips longer than the bundle's max_frames are cut to it (the generated and the real motion alike).
@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from model import metrics
+from model import metrics, motion_goals
 from model.evaluator import load_evaluator, sentence_embeddings
 from model.features import features_to_joints, motion_to_features
 from model.inference import Motion
@@ -50,7 +50,6 @@ from model.loaders.interhuman import iter_interhuman
 from model.probes import PROBES, format_probe_table, pass_count, run_probes
 from model.skeleton import JOINT_NAMES, NUM_JOINTS
 from model.train import HINT_JOINTS
-from service import motion_check
 from service.engine import Engine
 from service.schemas import MAX_SEED, MAX_TARGETS, SCENE_HEIGHT, MotionRequest, Target
 
@@ -321,14 +320,14 @@ def probes(server: Server, seeds, cfg: EvalConfig, mode: str = "recursive") -> l
 # ---------------------------------------------------------------- 5. the motion check
 def motion_kinds(server: Server, cfg: EvalConfig) -> list[dict]:
     """motion_check's kinds at the evaluation's guidance scale, every seed's clip a fresh request seed."""
-    frames = round(motion_check.DURATION * server.fps)
+    frames = round(motion_goals.DURATION * server.fps)
     rows = []
-    for kind in motion_check.KINDS:
+    for kind in motion_goals.KINDS:
         requests = [server.request(prompt, frames, request_seed(CHECK_STREAM, p, s))
                     for p, prompt in enumerate(kind.prompts) for s in range(cfg.check_seeds)]
         values = [kind.measure(motion.joints[0], server.fps) for motion in server.serve(requests)]
         guidance = server.engine.default_guidance if cfg.guidance_scale is None else cfg.guidance_scale
-        rows.append(motion_check.kind_row(kind, values, motion_check.corpus_median(kind, server.fps), guidance))
+        rows.append(motion_goals.kind_row(kind, values, motion_goals.corpus_median(kind, server.fps), guidance))
     return rows
 
 
@@ -454,7 +453,7 @@ def format_report(results: dict) -> str:
                    f"{n} seeds "
                    f"(mean ±1.96 std/sqrt({n})).")
     if "motion" in results:
-        parts.append("### Motion check\n" + motion_check.format_rows(results["motion"]))
+        parts.append("### Motion check\n" + motion_goals.format_rows(results["motion"]))
     for part, title in (("single", "single person"), ("pair", "two persons")):
         if part not in results:
             continue
@@ -484,7 +483,7 @@ def format_report(results: dict) -> str:
         if part in results:
             parts.append(f"### Semantic probes ({name}, {cfg['probe_seconds']:g} s, {n} seeds)\n```\n"
                          + format_probe_table(results[part])
-                         + f"\n```\n{motion_check.probe_rates(results[part])} pass.")
+                         + f"\n```\n{motion_goals.probe_rates(results[part])} pass.")
     if "comparison" in results:
         parts.append(format_comparison(results["comparison"]))
     seconds = results["seconds"]

@@ -1,7 +1,8 @@
 """The `freemotion` command: one dispatcher over the commands of each package (model/cli.py: corpus,
-preview, train, evaluator, eval; export/cli.py: export; this module: serve, hash-key, generate and the
-bundle measurements). Each subcommand imports its implementation only when it runs, so the serving
-process never imports torch or the training code.
+preview, train, evaluator, eval; export/cli.py: export; this module: serve, hash-key and generate).
+The measurement tools are `python -m tools` (tools/cli.py), outside the package. Each subcommand
+imports its implementation only when it runs, so the serving process never imports torch or the
+training code.
 
 A subcommand is a pair: `_add_NAME(subparsers)` declares its arguments and sets `run=_run_NAME`.
 """
@@ -123,114 +124,8 @@ def _run_generate(args) -> int:
     return 0
 
 
-# ---------------------------------------------------------------- guidance-report
-def _add_guidance_report(subparsers) -> None:
-    p = subparsers.add_parser("guidance-report", help="measure explicit guidance on a bundle (errors, naturalness, "
-                                                      "handshake contact, latency)",
-                              description="Generate with the engine over seeds and prompts: target errors per kind "
-                                          "of target with foot skating and joint accelerations guided vs unguided, "
-                                          "a handshake with the separation term on and off, and the latency of 1-3 "
-                                          "person requests; prints the tables.")
-    p.add_argument("--bundle", help="model bundle directory (default FREEMOTION_BUNDLE or the committed bundle/)")
-    p.add_argument("--seeds", type=int, default=4, help="seeds per prompt (default 4)")
-    p.add_argument("--steps", type=int, help="sampler steps (default: the model's)")
-    p.set_defaults(run=_run_guidance_report)
-
-
-def _run_guidance_report(args) -> int:
-    from export.bundle import BundleError
-    from service.guidance_report import guidance_report
-    from service.settings import Settings
-
-    settings = Settings()
-    try:
-        guidance_report(args.bundle or settings.bundle, seeds=args.seeds, steps=args.steps, threads=settings.threads)
-    except BundleError as error:
-        raise SystemExit(f"freemotion guidance-report: {error}") from None
-    return 0
-
-
-# ---------------------------------------------------------------- motion-check
-def _add_motion_check(subparsers) -> None:
-    p = subparsers.add_parser("motion-check", help="does a bundle's motion do what the text says? speeds, heights, "
-                                                   "probes, in about a minute",
-                              description="Generate walk, run, jump, squat and wave prompts through the service's "
-                                          "engine and compare net speed, pelvis rise and drop and wrist height with "
-                                          "the corpus; then the semantic probes (service/motion_check.py).")
-    p.add_argument("--bundle", help="model bundle directory (default FREEMOTION_BUNDLE or the committed bundle/)")
-    p.add_argument("--seeds", type=int, default=3, help="seeds per prompt (default 3)")
-    p.add_argument("--guidance", default="", help="comma-separated guidance scales to compare (default: the model's)")
-    p.add_argument("--steps", type=int, help="sampler steps (default: the model's)")
-    p.add_argument("--no-probes", action="store_true", help="skip the semantic probes")
-    p.set_defaults(run=_run_motion_check)
-
-
-def _run_motion_check(args) -> int:
-    from export.bundle import BundleError
-    from service.motion_check import motion_check
-    from service.settings import Settings
-
-    settings = Settings()
-    try:
-        scales = tuple(float(s) for s in args.guidance.split(",") if s.strip()) or (None,)
-    except ValueError:
-        raise SystemExit("freemotion motion-check: --guidance takes numbers separated by commas, "
-                         f"not {args.guidance!r}") from None
-    try:
-        motion_check(args.bundle or settings.bundle, seeds=args.seeds, guidance_scales=scales, steps=args.steps,
-                     probes=not args.no_probes, threads=settings.threads)
-    except BundleError as error:
-        raise SystemExit(f"freemotion motion-check: {error}") from None
-    return 0
-
-
-# ---------------------------------------------------------------- bench
-def _add_bench(subparsers) -> None:
-    p = subparsers.add_parser("bench", help="benchmark the real server: latency, load with batching on/off, "
-                                            "torch vs onnxruntime, GFLOP/s vs peak, memory",
-                              description="Start `freemotion serve` on loopback and measure everything in one run "
-                                          "(service/bench.py); print the table and write it to --out.")
-    p.add_argument("--bundle", help="model bundle directory (default FREEMOTION_BUNDLE or the committed bundle/)")
-    p.add_argument("--out", default="docs/benchmarks.md", help="markdown file to write (default docs/benchmarks.md)")
-    p.add_argument("--repeats", type=int, default=5, help="requests per person count for latency (default 5)")
-    p.add_argument("--load-requests", type=int, default=32, help="requests per load level (default 32)")
-    p.add_argument("--soak-requests", type=int, default=2000, help="requests of the memory soak (default 2000)")
-    p.add_argument("--admission", action="store_true",
-                   help="only the admission run: light-request latency alone and with 8 heavy requests in flight, "
-                        "the refusal of a request too large for the server, resident memory around heavy jobs "
-                        "(printed, not written)")
-    p.set_defaults(run=_run_bench)
-
-
-def _run_bench(args) -> int:
-    import datetime
-    from pathlib import Path
-
-    from export.bundle import BundleError
-    from service.settings import Settings
-
-    try:
-        from service.bench import format_report, run_admission_bench, run_bench
-    except ImportError as error:  # its HTTP client comes with the dev extra
-        raise SystemExit(f"freemotion bench needs the dev extra (pip install -e '.[dev]'): {error}") from None
-    if args.admission:
-        run_admission_bench(args.bundle or Settings().bundle)
-        return 0
-    try:
-        results = run_bench(args.bundle or Settings().bundle, repeats=args.repeats,
-                            load_requests=args.load_requests, soak_requests=args.soak_requests)
-    except BundleError as error:
-        raise SystemExit(f"freemotion bench: {error}") from None
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(f"# Serving benchmark\n\n`freemotion bench`, run on {datetime.date.today()}. Where the time goes "
-                   f"and why the unmet goals are out of reach: [performance.md](performance.md).\n\n"
-                   f"{format_report(results)}\n")
-    print(f"wrote {out}")
-    return 0
-
 # ---------------------------------------------------------------- entry point
-COMMANDS = (_add_serve, _add_hash_key, _add_generate, _add_guidance_report, _add_motion_check, _add_bench)
+COMMANDS = (_add_serve, _add_hash_key, _add_generate)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -8,6 +8,9 @@ A test that takes `live_server` is marked `server`; one that takes test_packagin
 install from the package index) is marked `index`. `pytest -m "not index and not server"` is the quick
 run; the default runs everything, as CI does.
 """
+import sys
+from pathlib import Path
+
 import pytest
 from servers import Server
 
@@ -16,6 +19,8 @@ from service.engine import Engine
 from service.settings import DEFAULT_BUNDLE
 
 MARKING_FIXTURES = {"live_server": "server", "serving": "index"}
+# tools/ is run from a checkout, not installed: the tests that measure with it import it from here.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def pytest_collection_modifyitems(items):

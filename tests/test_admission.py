@@ -11,10 +11,10 @@ from servers import eventually
 
 from service.admission import Admission, CostModel
 from service.batcher import Batcher, QueueTimeout
-from service.bench import Server as ServerProcess
 from service.engine import Engine
 from service.schemas import MotionRequest
 from service.settings import DEFAULT_BUNDLE, Settings
+from tools.bench import Server as ServerProcess
 
 LIGHT = {"text": "a person waves", "duration": 2.0, "steps": 10}
 HEAVY = {"text": "people walk around", "persons": 4, "duration": 5.0, "steps": 40}

@@ -2,8 +2,8 @@
 measurement it promises is taken and lands in the table (the figures themselves go to docs/benchmarks.md)."""
 import pytest
 
-from service.bench import format_report, goals, run_bench
 from service.settings import DEFAULT_BUNDLE
+from tools.bench import format_report, goals, run_bench
 
 pytestmark = pytest.mark.server  # run_bench starts `freemotion serve` in a subprocess
 

@@ -1,11 +1,6 @@
 """Docs generated from the code stay equal to what the code generates now."""
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
-from settings_table import DOC, settings_doc  # noqa: E402
-
-from service.settings import Settings  # noqa: E402
+from service.settings import Settings
+from tools.settings_table import DOC, settings_doc
 
 
 def test_the_settings_doc_is_the_generated_table():

@@ -9,12 +9,12 @@ import torch
 from export.bundle import BundleError, embed_eval, verify_bundle
 from export.onnx_export import export_bundle
 from model import evaluate as ev
+from model import motion_goals
 from model.corpus.build import build_corpus
 from model.evaluator import EvaluatorConfig, load_evaluator, train_evaluator
 from model.metrics import frechet_distance
 from model.probes import PROBES
 from model.train import HINT_JOINTS, MODEL_CONFIGS, TrainConfig, train
-from service import motion_check
 from service.engine import Engine
 from service.schemas import MAX_TARGETS, MotionRequest
 
@@ -180,7 +180,7 @@ def test_groups_probes_and_motion_check(results):
     for part in ("probes", "probes_parallel"):
         assert [row["name"] for row in results[part]] == [p.name for p in PROBES]
         assert all(row["trials"] == CFG.seeds and 0 <= row["pass_rate"] <= 1 for row in results[part])
-    assert [row["kind"] for row in results["motion"]] == [kind.name for kind in motion_check.KINDS]
+    assert [row["kind"] for row in results["motion"]] == [kind.name for kind in motion_goals.KINDS]
     for row in results["motion"]:
         assert row["served_min"] <= row["served_median"] <= row["served_max"] and row["guidance"] == 3.5
     walk = results["motion"][0]

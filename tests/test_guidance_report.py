@@ -1,11 +1,11 @@
-"""`freemotion guidance-report` on the shipped bundle: every kind of target is met, and the report prints
+"""`python -m tools guidance-report` on the shipped bundle: every kind of target is met, and the report prints
 the naturalness, handshake and latency figures it promises."""
 import numpy as np
 import pytest
 
-from service.cli import main
-from service.guidance_report import HANDSHAKE_PROMPTS, HANDSHAKE_SETTINGS, TARGET_KINDS, guidance_report
 from service.settings import DEFAULT_BUNDLE
+from tools.cli import main
+from tools.guidance_report import HANDSHAKE_PROMPTS, HANDSHAKE_SETTINGS, TARGET_KINDS, guidance_report
 
 
 def test_report_measures_every_target_kind_on_the_shipped_bundle():
@@ -31,4 +31,4 @@ def test_report_measures_every_target_kind_on_the_shipped_bundle():
 def test_the_command_names_a_bad_bundle(tmp_path):
     with pytest.raises(SystemExit) as stopped:
         main(["guidance-report", "--bundle", str(tmp_path), "--seeds", "1"])
-    assert "freemotion guidance-report:" in str(stopped.value.code) and str(tmp_path) in str(stopped.value.code)
+    assert "python -m tools guidance-report:" in str(stopped.value.code) and str(tmp_path) in str(stopped.value.code)

@@ -1,14 +1,14 @@
-"""`freemotion motion-check` on the shipped bundle at a tiny size: every kind is measured on served and
+"""`python -m tools motion-check` on the shipped bundle at a tiny size: every kind is measured on served and
 corpus motion, the quantities mean what they say, and the table carries them."""
 import re
 
 import numpy as np
 import pytest
 
+from model.motion_goals import KINDS, net_speed, pelvis_drop, pelvis_rise, wrist_over_head
 from model.preview import scene_from_generator
-from service.cli import main
-from service.motion_check import KINDS, net_speed, pelvis_drop, pelvis_rise, wrist_over_head
 from service.settings import DEFAULT_BUNDLE
+from tools.cli import main
 
 
 def test_the_quantities_tell_the_corpus_kinds_apart():

@@ -1,4 +1,4 @@
-"""`freemotion guidance-report`: what explicit guidance buys and costs on a model bundle (torch-free).
+"""`python -m tools guidance-report`: what explicit guidance buys and costs on a model bundle (torch-free).
 
 Re-measures, on whatever bundle it is given, over seeds and a handful of prompts (some worded unlike
 any corpus template):

@@ -1,4 +1,4 @@
-"""`freemotion bench`: the serving benchmark. It starts the real server (`freemotion serve`, a subprocess
+"""`python -m tools bench`: the serving benchmark. It starts the real server (`freemotion serve`, a subprocess
 on loopback) and measures, in one run on this machine, so that every ratio compares like with like:
 
   latency      p50 / p95 of 1, 2, 3 and 5-person 4-second requests, default settings, one at a time,

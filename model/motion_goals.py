@@ -1,6 +1,5 @@
-"""`freemotion motion-check`: does a bundle's motion do what the text says, at human speed? A proxy that
-answers in minutes, through the service's own engine (what is measured is what is
-served).
+"""Motion goals: does a motion do what the text says, at human speed? The kinds of the motion check
+(`python -m tools motion-check`, and part of the evaluation), their prompts, measures and goals.
 
 For each kind of motion (walk, run, jump, squat, wave) it generates, from prompts worded unlike the
 corpus templates, over seeds and one or more guidance scales, and measures one quantity per clip:
@@ -10,7 +9,7 @@ corpus templates, over seeds and one or more guidance scales, and measures one q
   squat       pelvis drop: the clip's 90th-percentile pelvis height minus its lowest (m); goal >= 0.25
   wave        frames with a wrist above the head (fraction); goal: above the head on some frame
 The same quantities are measured on fresh corpus clips of the kind (the procedural generator the model
-trains on), for reference. With `probes`, the project's semantic probes (model/probes.py) too.
+trains on), for reference.
 """
 from __future__ import annotations
 
@@ -20,13 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from model.probes import PROBES, format_probe_table, pass_count, run_probes
+from model.probes import pass_count
 from model.skeleton import JOINT_INDEX
-from service.engine import Engine
-from service.schemas import MotionRequest
 
 DURATION = 4.0  # seconds, every clip
-PROBE_DURATION = 6.0  # the evaluation's probe length
 CORPUS_CLIPS = 12  # per kind
 PELVIS, HEAD = JOINT_INDEX["pelvis"], JOINT_INDEX["head"]
 WRISTS = (JOINT_INDEX["left_wrist"], JOINT_INDEX["right_wrist"])
@@ -99,29 +95,6 @@ def kind_row(kind: Kind, values: list[float], reference: float, guidance: float)
             "goal": kind.goal_text, "met": kind.goal(served, reference)}
 
 
-def motion_check(bundle, seeds: int = 3, guidance_scales: tuple[float | None, ...] = (None,),
-                 steps: int | None = None, probes: bool = True, threads: int = 2, print_fn=print) -> dict:
-    """The kinds' table (and the probes' pass rates) for `bundle`; returns the rows and prints them."""
-    engine = Engine(bundle, threads=threads)
-    rows = []
-    for kind in KINDS:
-        reference = corpus_median(kind, engine.fps)
-        for scale in guidance_scales:
-            requests = [MotionRequest(text=prompt, duration=DURATION, seed=seed, guidance=scale, steps=steps)
-                        for prompt in kind.prompts for seed in range(seeds)]
-            values = [kind.measure(motion.joints[0], engine.fps) for motion in engine.generate_many(requests)]
-            rows.append(kind_row(kind, values, reference, engine.default_guidance if scale is None else scale))
-    result = {"bundle": str(bundle), "seeds": seeds, "rows": rows}
-    if probes:
-        keys = [(probe.prompt, probe.persons, seed) for probe in PROBES for seed in range(seeds)]
-        motions = engine.generate_many([MotionRequest(text=prompt, persons=persons, duration=PROBE_DURATION,
-                                                      seed=seed, steps=steps) for prompt, persons, seed in keys])
-        drawn = {key: motion.joints for key, motion in zip(keys, motions)}
-        result["probes"] = run_probes(lambda prompt, persons, seed: drawn[prompt, persons, seed], range(seeds))
-    print_fn(format_motion_check(result))
-    return result
-
-
 def format_rows(rows: list[dict]) -> str:
     lines = ["| kind | quantity | guidance | served median (min-max) | corpus median | goal | met |",
              "|---|---|---|---|---|---|---|"]
@@ -129,15 +102,6 @@ def format_rows(rows: list[dict]) -> str:
         lines.append(f"| {r['kind']} | {r['quantity']} | {r['guidance']:g} | {r['served_median']:.2f} "
                      f"({r['served_min']:.2f}-{r['served_max']:.2f}) | {r['corpus_median']:.2f} | {r['goal']} | "
                      f"{'yes' if r['met'] else 'no'} |")
-    return "\n".join(lines)
-
-
-def format_motion_check(result: dict) -> str:
-    lines = [f"motion check of {result['bundle']}: {result['seeds']} seeds x 3 prompts per kind, {DURATION:g} s clips",
-             format_rows(result["rows"])]
-    if "probes" in result:
-        lines += ["", format_probe_table(result["probes"]),
-                  f"probes pass: {probe_rates(result['probes'])} (goal >= 80 % each)"]
     return "\n".join(lines)
 
 
