@@ -67,24 +67,25 @@ def test_cosine_schedule():
 
 def test_timesteps_are_evenly_spaced_and_descending():
     sampler = DDIMSampler()
-    assert list(sampler.set_timesteps(50)) == list(range(980, -1, -20))
-    assert list(sampler.set_timesteps(10)) == list(range(900, -1, -100))
+    assert list(sampler.timesteps(50)) == list(range(980, -1, -20))
+    assert list(sampler.timesteps(10)) == list(range(900, -1, -100))
+    with pytest.raises(ValueError, match="num_steps"):
+        sampler.timesteps(0)
 
 
 def test_ddim_step_matches_direct_formula():
     sampler = DDIMSampler()
-    sampler.set_timesteps(50)
     rng = np.random.default_rng(0)
     x0, x_t = rng.normal(size=(2, B, T, D)).astype(np.float32)
     ac = cosine_alphas_cumprod(1000)
     for t, t_prev in ((980, 960), (500, 480), (20, 0)):
         eps = (x_t - np.sqrt(ac[t]) * x0) / np.sqrt(1 - ac[t])
         expected = np.sqrt(ac[t_prev]) * x0 + np.sqrt(1 - ac[t_prev]) * eps
-        out = sampler.step(x0, t, x_t)
+        out = sampler.step(x0, t, t_prev, x_t)
         np.testing.assert_allclose(out.prev_sample, expected, rtol=1e-5, atol=1e-5)
-        assert out.prev_sample.dtype == np.float32
+        assert out.prev_sample.dtype == np.float32 and out.state is None
     # The last step goes to alpha_bar = 1: exactly the predicted x0.
-    np.testing.assert_array_equal(sampler.step(x0, 0, x_t).prev_sample, x0)
+    np.testing.assert_array_equal(sampler.step(x0, 0, -1, x_t).prev_sample, x0)
 
 
 def test_perfect_denoiser_stays_on_the_forward_process_and_ends_at_x0():
@@ -104,7 +105,7 @@ def test_perfect_denoiser_stays_on_the_forward_process_and_ends_at_x0():
     for t, x_t in seen:
         expected = sampler.add_noise(true_x0, eps, np.full(B, t))
         np.testing.assert_allclose(x_t, expected, atol=2e-4)
-    last = sampler.step(true_x0, seen[-1][0], seen[-1][1]).prev_sample
+    last = sampler.step(true_x0, seen[-1][0], -1, seen[-1][1]).prev_sample
     np.testing.assert_allclose(last, true_x0, atol=1e-6)
 
 
@@ -346,29 +347,27 @@ def test_dpm_solver_first_and_last_steps_are_ddim_and_the_rest_second_order():
     rng = np.random.default_rng(16)
     x0, x0_next, x_t, noise = rng.normal(size=(4, B, T, D)).astype(np.float32)
     ddim, dpm = DDIMSampler(), DPMSolverPP()
-    assert list(dpm.set_timesteps(10)) == list(ddim.set_timesteps(10))
-    assert dpm.posterior_variance(500) == ddim.posterior_variance(500) and dpm.posterior_variance(0) == 0
+    assert list(dpm.timesteps(10)) == list(ddim.timesteps(10))
+    assert dpm.posterior_variance(500, 400) == ddim.posterior_variance(500, 400)
+    assert dpm.posterior_variance(0, -1) == 0
     for pred_noise in (None, noise):  # with and without a noise estimate of its own (explicit guidance)
-        dpm.set_timesteps(10)
-        first = dpm.step(x0, 900, x_t, pred_noise)
-        np.testing.assert_array_equal(first.prev_sample, ddim.step(x0, 900, x_t, pred_noise).prev_sample)
-        assert first.prev_sample.dtype == np.float32
-    # The next step extrapolates x0 in lambda: DPM-Solver++(2M) written out from x_t.
-    dpm.set_timesteps(10)
-    dpm.step(x0, 900, x_t)
+        first = dpm.step(x0, 900, 800, x_t, pred_noise)
+        np.testing.assert_array_equal(first.prev_sample, ddim.step(x0, 900, 800, x_t, pred_noise).prev_sample)
+        assert first.prev_sample.dtype == np.float32 and first.state[0] == 900
+    # The next step, given the first's state, extrapolates x0 in lambda: DPM-Solver++(2M) from x_t.
+    state = dpm.step(x0, 900, 800, x_t).state
     ac = cosine_alphas_cumprod(1000)
     alpha, sigma = np.sqrt(ac), np.sqrt(1 - ac)
     lam = np.log(alpha / sigma)
     h, h_last = lam[700] - lam[800], lam[800] - lam[900]
     d = x0_next + h / (2 * h_last) * (x0_next - x0)
     expected = sigma[700] / sigma[800] * x_t - alpha[700] * np.expm1(-h) * d
-    second = dpm.step(x0_next, 800, x_t).prev_sample
+    second = dpm.step(x0_next, 800, 700, x_t, state=state).prev_sample
     np.testing.assert_allclose(second, expected, rtol=1e-4, atol=1e-4)
-    assert second.dtype == np.float32 and np.abs(second - ddim.step(x0_next, 800, x_t).prev_sample).max() > 0.01
-    # The last step (to alpha_bar 1, lambda infinite) is first order and lands on x0.
-    for t in range(700, -1, -100):
-        out = dpm.step(x0, t, x_t)
-    np.testing.assert_array_equal(out.prev_sample, x0)
+    assert second.dtype == np.float32
+    assert np.abs(second - ddim.step(x0_next, 800, 700, x_t).prev_sample).max() > 0.01
+    # The last step (to alpha_bar 1, lambda infinite) is first order and lands on x0, whatever the state.
+    np.testing.assert_array_equal(dpm.step(x0, 0, -1, x_t, state=state).prev_sample, x0)
 
 
 def test_dpm_solver_is_closer_to_the_ode_solution_than_ddim_in_few_steps():
@@ -378,8 +377,8 @@ def test_dpm_solver_is_closer_to_the_ode_solution_than_ddim_in_few_steps():
     reference = run(500)
     ddim_error = np.abs(run(10) - reference).mean()
     dpm_error = np.abs(run(10, DPMSolverPP()) - reference).mean()
-    # Measured 0.147 against 0.101 (ratio 0.69, the same on other seeds). Part of both errors is where the
-    # chains start: t=998 for the reference, t=900 for 10 steps; from t=900 exactly, 0.074 against 0.035.
+    # Part of both errors is where the chains start (t=998 for the reference, t=900 for 10 steps), so the
+    # margin is looser than the solvers' own difference.
     assert dpm_error < 0.8 * ddim_error
 
 
@@ -400,7 +399,7 @@ def test_dpm_solver_history_is_per_task():
                 task.advance(denoise(*task.model_input()))
     for task, x0 in zip(tasks, alone):
         np.testing.assert_array_equal(task.x0, x0)
-    assert shared.last is None
+    assert set(vars(shared)) == {"num_train_steps", "alphas_cumprod"}  # no state of any run
 
 
 def test_explicit_guidance_reduces_target_error_with_dpm_solver():

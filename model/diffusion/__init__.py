@@ -1,7 +1,7 @@
 """The numpy diffusion core that training, evaluation and the service share.
 
     schedule   the cosine noise schedule (alpha_bar over 1000 training steps)
-    solvers    DDIM and DPM-Solver++(2M): set_timesteps(n), then step(x0_pred, t, x_t) per model call
+    solvers    DDIM and DPM-Solver++(2M): timesteps(n), then step(x0_pred, t, t_prev, x_t, state) per call
     guidance   classifier-free guidance and explicit spatial guidance on the x0 prediction
     loop       SamplingTask, one run as a state machine a batcher can interleave, and `sample`, the loop
 """

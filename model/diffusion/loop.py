@@ -4,7 +4,6 @@ torch callable, the service through onnxruntime sessions.
 """
 from __future__ import annotations
 
-import copy
 from collections.abc import Callable
 
 import numpy as np
@@ -19,15 +18,17 @@ class SamplingTask:
     (one x0, or the pair (x0_cond, x0_uncond)) and takes the sampler step; `done` after the last one,
     when `x0` is the result (B, T, 262), normalised features. `sample` is this loop with one caller.
 
-    The task owns its copy of the sampler's timesteps, so tasks with different step counts can share
-    one schedule. Deterministic for a given rng: it only draws the initial noise (eta 0).
+    The task holds everything of its run (the timesteps, the solver's state between steps), so tasks
+    with different step counts share one solver. Deterministic for a given rng: it only draws the
+    initial noise (eta 0).
     """
 
     def __init__(self, shape: tuple, rng: np.random.Generator, steps: int = DEFAULT_STEPS,
                  guidance_scale: float = DEFAULT_GUIDANCE_SCALE, spatial_guidance: SpatialGuidance | None = None,
                  sampler: DDIMSampler | None = None):
-        self.sampler = copy.copy(sampler or DDIMSampler())
-        self.timesteps = [int(t) for t in self.sampler.set_timesteps(steps)]
+        self.sampler = sampler or DDIMSampler()
+        self.timesteps = [int(t) for t in self.sampler.timesteps(steps)]
+        self.solver_state = None
         self.guidance_scale, self.spatial_guidance = guidance_scale, spatial_guidance
         self.x = rng.standard_normal(shape).astype(np.float32)
         self.x0: np.ndarray | None = None
@@ -42,6 +43,7 @@ class SamplingTask:
 
     def advance(self, out) -> None:
         t = self.timesteps[self.index]
+        t_prev = self.timesteps[self.index + 1] if self.index + 1 < len(self.timesteps) else -1
         if isinstance(out, tuple):
             x0 = classifier_free_guidance(out[0], out[1], self.guidance_scale)
         elif self.guidance_scale != 1.0:
@@ -50,8 +52,9 @@ class SamplingTask:
             x0 = out
         noise = self.sampler.predicted_noise(x0, t, self.x)
         if self.spatial_guidance is not None:
-            x0 = self.spatial_guidance(x0, self.sampler.posterior_variance(t))
-        self.x = self.sampler.step(x0, t, self.x, pred_noise=noise).prev_sample
+            x0 = self.spatial_guidance(x0, self.sampler.posterior_variance(t, t_prev))
+        step = self.sampler.step(x0, t, t_prev, self.x, pred_noise=noise, state=self.solver_state)
+        self.x, self.solver_state = step.prev_sample, step.state
         self.x0 = x0
         self.index += 1
 
