@@ -88,8 +88,8 @@ def _run_generate(args) -> int:
     from pydantic import ValidationError
 
     from export.bundle import BundleError
-    from service.app import validation_fields
     from service.engine import Engine
+    from service.errors import validation_fields
     from service.formats.encoding import encode
     from service.schemas import MotionRequest
     from service.settings import Settings

@@ -1,0 +1,78 @@
+"""The error responses: every failure answers {"error": {"code", "message", "request_id", "fields"?}},
+the message naming the field and the rule; `install_error_handlers` maps validation errors (422, 400 for
+a body that is not JSON, 415 for one not sent as JSON), HTTP errors and internal failures (500, with the
+request id the log line of the traceback carries)."""
+from __future__ import annotations
+
+import json
+import logging
+from email.message import Message
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import Response
+from starlette.exceptions import HTTPException
+
+log = logging.getLogger("freemotion.service")
+REQUEST_ID_HEADER = "X-Request-ID"
+
+
+def error_body(status: int, message: str, request_id: str, fields: list | None = None) -> bytes:
+    body = {"error": {"code": status, "message": message, "request_id": request_id}}
+    if fields is not None:
+        body["error"]["fields"] = fields
+    return json.dumps(body).encode()
+
+
+def json_media_type(content_type: str | None) -> bool:
+    """What FastAPI parses as JSON: no Content-Type, application/json or application/*+json."""
+    if not content_type:
+        return True
+    message = Message()
+    message["content-type"] = content_type
+    subtype = message.get_content_subtype()
+    return message.get_content_maintype() == "application" and (subtype == "json" or subtype.endswith("+json"))
+
+
+def field_name(loc) -> str:
+    """("body", "targets", 0, "position") -> "targets[0].position"."""
+    name = ""
+    for part in loc[1:] if loc and loc[0] == "body" else loc:
+        name += f"[{part}]" if isinstance(part, int) else (f".{part}" if name else str(part))
+    return name or "body"
+
+
+def validation_fields(errors) -> list[dict]:
+    return [{"field": field_name(e["loc"]), "rule": e["msg"].removeprefix("Value error, "), "type": e["type"]}
+            for e in errors]
+
+
+def install_error_handlers(app: FastAPI) -> None:
+    def request_id(request: Request) -> str:
+        return request.state.request_id
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid_request(request: Request, error: RequestValidationError):
+        fields, status = validation_fields(error.errors()), 422
+        if any(f["type"] == "json_invalid" for f in fields):
+            status, fields = 400, [{"field": "body", "rule": "the body must be valid JSON (" + f["rule"] + ")",
+                                    "type": "json_invalid"} for f in fields if f["type"] == "json_invalid"]
+        elif not json_media_type(request.headers.get("content-type")):  # FastAPI then does not parse the body
+            status, fields = 415, [{"field": "body", "rule": "send the request as JSON (Content-Type: "
+                                    "application/json)", "type": "unsupported_media_type"}]
+        message = "; ".join(f"{f['field']}: {f['rule']}" for f in fields)
+        return Response(error_body(status, message, request_id(request), fields), status,
+                        media_type="application/json")
+
+    @app.exception_handler(HTTPException)
+    async def http_error(request: Request, error: HTTPException):
+        return Response(error_body(error.status_code, str(error.detail), request_id(request)), error.status_code,
+                        media_type="application/json", headers=error.headers)
+
+    @app.exception_handler(Exception)
+    async def internal_error(request: Request, error: Exception):
+        # Runs outside RequestGuard (Starlette's outermost middleware), so the id header is set here.
+        rid = request.scope.get("state", {}).get("request_id", "none")
+        log.error("request %s failed: %r", rid, error, exc_info=error)
+        return Response(error_body(500, f"internal error (request id {rid})", rid), 500,
+                        media_type="application/json", headers={REQUEST_ID_HEADER: rid})
