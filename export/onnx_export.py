@@ -29,11 +29,11 @@ import torch
 from onnx import TensorProto, helper, numpy_helper
 
 from export.bundle import GENERATION, INTERACTION, MANIFEST, TEXT_ENCODER, TOKENIZER, ServedSampler, write_manifest
+from model.checkpoints import CHECKPOINTS, Run, load_run
 from model.diffusion import DDIMSampler
 from model.probes import PROBES
 from model.skeleton import JOINT_NAMES, PARENTS, STANDARD_OFFSETS
 from model.text_encoder import SentenceEncoder
-from model.train import CHECKPOINTS, Run, load_run
 
 OPSET = 17
 MAX_RELATIVE_ERROR = 1e-4  # denoisers, onnxruntime against torch on valid frames

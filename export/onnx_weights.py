@@ -33,9 +33,9 @@ from export.onnx_export import (
     ExportError,
     denoiser_parity,
 )
+from model.checkpoints import InitialWeights
 from model.config import ModelConfig
 from model.network import GenerationModule, InteractionModule
-from model.train import InitialWeights
 
 
 def scope_path(node_name: str) -> list[str]:

@@ -42,6 +42,7 @@ import torch
 from tqdm import tqdm
 
 from model import losses
+from model.checkpoints import CHECKPOINTS, InitialWeights, load_checkpoint
 from model.config import ModelConfig
 from model.diffusion import DEFAULT_GUIDANCE_SCALE, DDIMSampler, sample
 from model.evaluator import sentence_embeddings
@@ -64,7 +65,6 @@ from model.network import GenerationModule, InteractionModule
 from model.skeleton import FOOT_JOINTS, JOINT_INDEX, MIRROR, NUM_JOINTS, bone_lengths, matrix_to_6d
 
 STAGES = ("1", "2", "spatial")
-CHECKPOINTS = {"1": "stage1.pt", "2": "stage2.pt", "spatial": "spatial.pt"}
 LOG_FILE = "log.jsonl"
 MODEL_CONFIGS = {
     "cpu_default": ModelConfig.cpu_default,
@@ -370,57 +370,6 @@ def loss_terms(model, batch: dict, mean: torch.Tensor, std: torch.Tensor, stage:
         terms.update(losses.interaction(pred_joints, target_joints, cond_joints, valid, batch["cond_valid"],
                                         geometric))
     return terms
-
-
-def load_checkpoint(path) -> dict:
-    return torch.load(path, map_location="cpu", weights_only=True)
-
-
-@dataclass
-class Run:
-    generation: GenerationModule
-    interaction: InteractionModule
-    hinted: bool                 # spatial.pt was found: its hint encoder is trained
-    config: ModelConfig
-    mean: np.ndarray
-    std: np.ndarray
-    checkpoints: dict            # stage -> file, step, elapsed, finished, init_from
-
-
-def load_run(run_dir) -> Run:
-    """The generation module of stage1.pt and the interaction module of spatial.pt, else stage2.pt."""
-    run_dir = Path(run_dir)
-    found = {stage: run_dir / name for stage, name in CHECKPOINTS.items() if (run_dir / name).exists()}
-    for stage in ("1", "2"):
-        if stage not in found:
-            raise FileNotFoundError(f"{run_dir / CHECKPOINTS[stage]} is missing: train stage {stage} first")
-    checkpoints = {stage: load_checkpoint(path) for stage, path in found.items()}
-    config = ModelConfig(**checkpoints["1"]["model_config"])
-    for stage, checkpoint in checkpoints.items():
-        if ModelConfig(**checkpoint["model_config"]) != config:
-            raise ValueError(f"{found[stage]} has another model config than {found['1']}")
-    generation = GenerationModule(config)
-    generation.load_state_dict(checkpoints["1"]["model"])
-    interaction = InteractionModule(GenerationModule(config))
-    interaction.load_state_dict(checkpoints["spatial" if "spatial" in found else "2"]["model"])
-    info = {stage: {"file": str(found[stage]), **{key: c[key] for key in ("step", "elapsed", "finished")},
-                    "init_from": c.get("init_from")} for stage, c in checkpoints.items()}
-    return Run(generation.eval(), interaction.eval(), "spatial" in found, config,
-               checkpoints["1"]["mean"].numpy(), checkpoints["1"]["std"].numpy(), info)
-
-
-@dataclass(frozen=True)
-class InitialWeights:
-    """Where stages 1 and 2 start instead of from scratch (export.onnx_weights.read_bundle reads them
-    from a bundle): the served modules' state dicts, the network and corpus statistics they were
-    trained with, and where they came from (recorded in the checkpoints)."""
-
-    config: ModelConfig
-    generation: dict
-    interaction: dict
-    mean: np.ndarray
-    std: np.ndarray
-    source: dict
 
 
 def build_model(stage: str, run_dir: Path, model_config: ModelConfig, initial: InitialWeights | None = None):

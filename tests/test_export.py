@@ -38,11 +38,12 @@ from export.onnx_export import (  # noqa: E402
     relative_error,
 )
 from export.onnx_weights import read_bundle, read_state_dict, scope_path  # noqa: E402
+from model.checkpoints import CHECKPOINTS  # noqa: E402
 from model.diffusion import DDIMSampler, DPMSolverPP  # noqa: E402
 from model.network import GenerationModule, InteractionModule  # noqa: E402
 from model.skeleton import JOINT_NAMES, PARENTS, STANDARD_OFFSETS  # noqa: E402
 from model.text_encoder import SentenceEncoder  # noqa: E402
-from model.train import CHECKPOINTS, MODEL_CONFIGS  # noqa: E402
+from model.train import MODEL_CONFIGS  # noqa: E402
 from service.cli import main  # noqa: E402
 from service.engine import Engine  # noqa: E402
 from service.settings import DEFAULT_BUNDLE  # noqa: E402
@@ -231,7 +232,7 @@ def test_the_exported_sampler_defaults_are_what_the_engine_serves(fp32_bundle, b
     engine = Engine(fp32_bundle, threads=1)
     assert type(engine.pipeline.schedule) is DPMSolverPP and engine.default_steps == 20
     default = Engine(bundle["dir"], threads=1)
-    assert type(default.schedule) is DDIMSampler and default.default_steps == 50
+    assert type(default.pipeline.schedule) is DDIMSampler and default.default_steps == 50
 
 
 def test_blockwise_int8_reconstructs_the_weight_within_half_a_step():

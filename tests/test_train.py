@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from model import losses
+from model.checkpoints import CHECKPOINTS, InitialWeights, load_checkpoint
 from model.corpus.build import build_corpus
 from model.features import (
     POSITIONS,
@@ -22,20 +23,17 @@ from model.features import (
 from model.network import GenerationModule, InteractionModule
 from model.skeleton import JOINT_INDEX
 from model.train import (
-    CHECKPOINTS,
     LOG_FILE,
     MODEL_CONFIGS,
     SCHEDULE,
     STAGE_LR,
     Example,
     ExampleDrawer,
-    InitialWeights,
     Scene,
     TrainConfig,
     condition_text,
     draw_hint_mask,
     draw_timesteps,
-    load_checkpoint,
     load_training_data,
     make_batch,
     torch_denoiser,
