@@ -1,8 +1,10 @@
 """`freemotion eval --bundle DIR`: the evaluation of a model bundle through the service's own engine
-(service.engine: its Job code and onnxruntime sessions, the skeleton fit, the separation term, the
-recentring and the targets reached on the fitted skeleton), so that every figure is of the motion users
-get. Requests are built from the corpus's held-out clips as a user would send them (the scene text and
-the per-person texts), and their model calls batched across requests as the service's batcher does.
+(its model.inference jobs on the bundle's onnxruntime sessions: the skeleton fit, the separation term,
+the recentring and the targets reached on the fitted skeleton), so that every figure is of the motion
+users get. The engine comes in from the command (a ServingEngine: this module imports nothing of the
+service). Requests are built from the corpus's held-out clips as a user would send them, JSON-like
+bodies with the scene text and the per-person texts, and their model calls batched across requests as
+the service's batcher does.
 Every part is repeated over seeds (each request's seed is drawn from the eval seed; test clips and
 targets stay fixed) and reported as mean +- 1.96 std / sqrt(n).
 
@@ -38,6 +40,7 @@ import time
 from collections import defaultdict
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -45,13 +48,11 @@ import torch
 from model import metrics, motion_goals
 from model.evaluator import load_evaluator, sentence_embeddings
 from model.features import features_to_joints, motion_to_features
-from model.inference import Motion
+from model.inference import MAX_SEED, MAX_TARGETS, SCENE_HEIGHT, Motion
 from model.loaders.interhuman import iter_interhuman
 from model.probes import PROBES, format_probe_table, pass_count, run_probes
 from model.skeleton import JOINT_NAMES, NUM_JOINTS
 from model.train import HINT_JOINTS
-from service.engine import Engine
-from service.schemas import MAX_SEED, MAX_TARGETS, SCENE_HEIGHT, MotionRequest, Target
 
 # Streams of np.random.default_rng([seed, STREAM, ...]): each part draws its own request seeds.
 ORDER_STREAM, TEXT_STREAM, SPATIAL_STREAM, GROUP_STREAM, PROBE_STREAM, HINT_STREAM, CHECK_STREAM = range(1, 8)
@@ -99,25 +100,37 @@ class EvalConfig:
 
 
 # ---------------------------------------------------------------- serving
-class Server:
-    """The bundle's engine with the evaluation's sampler settings: requests in, served motions out."""
+class ServingEngine(Protocol):
+    """What the evaluation needs of the service's engine (service.engine.Engine is one)."""
 
-    def __init__(self, bundle_dir, cfg: EvalConfig):
-        self.engine = Engine(bundle_dir, threads=cfg.threads)
-        self.cfg = cfg
+    bundle_dir: Path
+    fps: int
+    max_frames: int
+    default_guidance: float
+    manifest: dict
+
+    def generate_bodies(self, bodies: list[dict], in_flight: int) -> list[Motion]: ...
+
+
+class Server:
+    """The engine with the evaluation's sampler settings: request bodies in, served motions out."""
+
+    def __init__(self, engine: ServingEngine, cfg: EvalConfig):
+        self.engine, self.cfg = engine, cfg
 
     @property
     def fps(self) -> int:
         return self.engine.fps
 
     def request(self, text: str, frames: int, seed: int, persons: int = 1, person_texts: list[str] | None = None,
-                mode: str = "recursive", targets: list[Target] = ()) -> MotionRequest:
-        return MotionRequest(text=text, persons=persons, person_texts=person_texts, duration=frames / self.fps,
-                             seed=seed, steps=self.cfg.steps, guidance=self.cfg.guidance_scale, mode=mode,
-                             targets=list(targets))
+                mode: str = "recursive", targets: list[dict] = ()) -> dict:
+        """The body a user would POST for this clip."""
+        return {"text": text, "persons": persons, "person_texts": person_texts, "duration": frames / self.fps,
+                "seed": seed, "steps": self.cfg.steps, "guidance": self.cfg.guidance_scale, "mode": mode,
+                "targets": list(targets)}
 
-    def serve(self, requests: list[MotionRequest]) -> list[Motion]:
-        return self.engine.generate_many(requests, self.cfg.batch)
+    def serve(self, requests: list[dict]) -> list[Motion]:
+        return self.engine.generate_bodies(requests, self.cfg.batch)
 
     def features(self, motion: Motion) -> list[np.ndarray]:
         """Per person, the (T, 262) features of the served joints (the evaluator's input)."""
@@ -251,10 +264,10 @@ def scene_clamped(joints: np.ndarray) -> np.ndarray:
     return positions
 
 
-def targets_of(joints: np.ndarray, mask: np.ndarray, person: int) -> list[Target]:
+def targets_of(joints: np.ndarray, mask: np.ndarray, person: int) -> list[dict]:
     """The API's targets for the masked joints at their real positions."""
     positions = scene_clamped(joints)
-    return [Target(person=person, joint=JOINT_NAMES[j], frame=int(f), position=positions[f, j].tolist())
+    return [{"person": person, "joint": JOINT_NAMES[j], "frame": int(f), "position": positions[f, j].tolist()}
             for f, j in zip(*np.nonzero(mask))]
 
 
@@ -332,13 +345,15 @@ def motion_kinds(server: Server, cfg: EvalConfig) -> list[dict]:
 
 
 # ---------------------------------------------------------------- all of it
-def evaluate(corpus, bundle_dir, evaluator_path, cfg: EvalConfig = EvalConfig(), encoder=None, log=print) -> dict:
-    """The parts of the evaluation (module docstring) that cfg.parts names; returns a JSON-ready dict."""
+def evaluate(corpus, engine: ServingEngine, evaluator_path, cfg: EvalConfig = EvalConfig(), encoder=None,
+             log=print) -> dict:
+    """The parts of the evaluation (module docstring) that cfg.parts names, of the bundle `engine` serves
+    (made with cfg.threads); returns a JSON-ready dict."""
     start = time.perf_counter()
     torch.set_num_threads(cfg.threads)
     if not Path(evaluator_path).exists():
         raise FileNotFoundError(f"{evaluator_path} is missing: train the evaluator first")
-    server = Server(bundle_dir, cfg)
+    server = Server(engine, cfg)
     evaluator = load_evaluator(evaluator_path)
     singles = max(cfg.clips, cfg.spatial_clips)
     max_frames = server.engine.max_frames
@@ -348,7 +363,7 @@ def evaluate(corpus, bundle_dir, evaluator_path, cfg: EvalConfig = EvalConfig(),
     text_vectors = sentence_embeddings(corpus, scene_texts, encoder)
     seeds = range(cfg.seeds)
     manifest = server.engine.manifest
-    results = {"config": asdict(cfg), "bundle": {"path": str(Path(bundle_dir).resolve()),
+    results = {"config": asdict(cfg), "bundle": {"path": str(Path(engine.bundle_dir).resolve()),
                                                  "files": manifest["files"],
                                                  "training": manifest["training"], "sampler": manifest["sampler"]},
                "seconds": {}}

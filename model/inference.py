@@ -42,6 +42,11 @@ from model.kinematics import SkeletonFit, fit_skeleton, reach_targets
 from model.skeleton import JOINT_NAMES, NUM_JOINTS
 
 OUTPUT_DECIMALS = 5  # joints are returned to 0.01 mm: every format encodes these same numbers
+# What a plan may hold (the API states the same limits): seeds of numpy's generator, the targets of one
+# request, and the scene a target may lie in, metres (person 0 starts at the origin, the floor is y = 0).
+MAX_SEED = 2**32 - 1
+MAX_TARGETS = 64
+SCENE_HALF_WIDTH, SCENE_HEIGHT = 100.0, 3.0
 GENERATION_MODULE, INTERACTION_MODULE = "generation", "interaction"
 FRAME_AXIS = {"x_t": 1, "valid": 1, "cond": 2, "cond_valid": 2, "hint": 1, "hint_mask": 1}  # other inputs have none
 

@@ -1,5 +1,6 @@
 """The `freemotion` command: one dispatcher over the commands of each package (model/cli.py: corpus,
-preview, train, evaluator, eval; export/cli.py: export; this module: serve, hash-key and generate).
+preview, train, evaluator; export/cli.py: export; this module: eval, which scores a bundle through the
+engine, serve, hash-key and generate).
 The measurement tools are `python -m tools` (tools/cli.py), outside the package. Each subcommand
 imports its implementation only when it runs, so the serving process never imports torch or the
 training code.
@@ -124,8 +125,77 @@ def _run_generate(args) -> int:
     return 0
 
 
+# ---------------------------------------------------------------- eval
+def _add_eval(subparsers) -> None:
+    p = subparsers.add_parser("eval", help="evaluate a model bundle as served (text-to-motion, motion check, spatial "
+                                           "control, groups, probes)",
+                              description="Score the bundle in --bundle through the service's own engine on the "
+                                          "corpus's test split with the contrastive evaluator; prints markdown tables "
+                                          "and writes them as JSON.")
+    p.add_argument("--corpus", required=True, help="corpus directory (InterHuman layout; test and val splits)")
+    p.add_argument("--bundle", required=True, help="model bundle directory (freemotion export)")
+    p.add_argument("--evaluator", required=True, help="evaluator checkpoint (evaluator.pt)")
+    p.add_argument("--seeds", type=int, default=3, help="repeats over sampler seeds (default 3)")
+    p.add_argument("--clips", type=int, default=96, help="clips per text-to-motion test set (default 96)")
+    p.add_argument("--spatial-clips", type=int, default=32, help="clips per spatial-control set (default 32)")
+    p.add_argument("--group-clips", type=int, default=16, help="clips per group size, 3 and 4 persons (default 16)")
+    p.add_argument("--steps", type=int, help="sampler steps (default: the bundle's)")
+    p.add_argument("--guidance", type=float, help="classifier-free guidance scale (default: the bundle's)")
+    p.add_argument("--no-parallel", dest="parallel", action="store_false",
+                   help="leave out the rows of the service's parallel mode")
+    p.add_argument("--threads", type=int, default=2, help="onnxruntime and torch threads (default 2)")
+    p.add_argument("--parts", help="comma-separated parts to run, for a quick check: motion, single, pair, "
+                                   "spatial_single, spatial_pair, groups, probes (default all)")
+    p.add_argument("--out", default="eval.json", help="JSON results (default eval.json)")
+    p.add_argument("--embed", action="store_true",
+                   help="also write the results into the bundle's manifest (the eval record /v1/capabilities shows)")
+    p.add_argument("--against", metavar="EVAL_JSON",
+                   help="an earlier eval's JSON (e.g. of the shipped bundle, same evaluator): adds a table of which "
+                        "figures are better or worse beyond the seed spread")
+    p.set_defaults(run=_run_eval)
+
+
+def _run_eval(args) -> int:
+    import json
+    import os
+    from pathlib import Path
+
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as for train
+    from export.bundle import BundleError, embed_eval
+    from model import evaluate
+    from service.engine import Engine
+
+    parts = evaluate.PARTS if args.parts is None else tuple(p.strip() for p in args.parts.split(",") if p.strip())
+    if args.embed and set(parts) != set(evaluate.PARTS):
+        raise SystemExit("freemotion eval: --embed writes a whole evaluation into the bundle: leave out --parts")
+    baseline = None
+    if args.against is not None:  # read before the evaluation, which takes minutes
+        try:
+            baseline = json.loads(Path(args.against).read_text())
+        except (OSError, ValueError) as error:
+            raise SystemExit(f"freemotion eval: --against {args.against}: {error}") from None
+        if not isinstance(baseline, dict) or "config" not in baseline or "bundle" not in baseline:
+            raise SystemExit(f"freemotion eval: --against {args.against} is not the JSON of a freemotion eval")
+    try:
+        cfg = evaluate.EvalConfig(seeds=args.seeds, clips=args.clips, spatial_clips=args.spatial_clips,
+                                  group_clips=args.group_clips, steps=args.steps, guidance_scale=args.guidance,
+                                  parallel=args.parallel, threads=args.threads, parts=parts)
+        results = evaluate.evaluate(args.corpus, Engine(args.bundle, threads=cfg.threads), args.evaluator, cfg)
+    except (BundleError, FileNotFoundError, ValueError) as error:
+        raise SystemExit(f"freemotion eval: {error}") from None
+    if baseline is not None:
+        results["comparison"] = evaluate.compare(results, baseline, args.against)
+    print(evaluate.format_report(results))
+    Path(args.out).write_text(json.dumps(results, indent=1))
+    print(f"wrote {args.out}")
+    if args.embed:
+        embed_eval(args.bundle, {key: value for key, value in results.items() if key != "comparison"})
+        print(f"wrote the results into {Path(args.bundle) / 'manifest.json'}")
+    return 0
+
+
 # ---------------------------------------------------------------- entry point
-COMMANDS = (_add_serve, _add_hash_key, _add_generate)
+COMMANDS = (_add_eval, _add_serve, _add_hash_key, _add_generate)
 
 
 def build_parser() -> argparse.ArgumentParser:

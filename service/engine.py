@@ -153,6 +153,11 @@ class Engine:
         """The whole request in this thread (the batcher batches many jobs)."""
         return self.generate_many([request])[0]
 
+    def generate_bodies(self, bodies: list[dict], in_flight: int = 32) -> list[Motion]:
+        """generate_many of request bodies (JSON-like dicts, validated here as the API validates them): what
+        the evaluation sends, so that it needs nothing of the service but this engine."""
+        return self.generate_many([MotionRequest.model_validate(body) for body in bodies], in_flight)
+
     def generate_many(self, requests: list[MotionRequest], in_flight: int = 32) -> list[Motion]:
         """Many requests in this thread, `in_flight` jobs at a time, their model calls batched as the
         batcher batches them (the CLI tools that measure a bundle use this)."""

@@ -25,16 +25,13 @@ from pydantic import (
     model_validator,
 )
 
+from model.inference import MAX_SEED, MAX_TARGETS, SCENE_HALF_WIDTH, SCENE_HEIGHT
 from model.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS
 
 MAX_TEXT_CHARS = 500
-MAX_TARGETS = 64
 MIN_DURATION, MAX_DURATION, DEFAULT_DURATION = 0.5, 10.0, 4.0
 MAX_GUIDANCE = 20.0
-MAX_SEED = 2**32 - 1
 FORMATS = ("json", "glb", "bvh")
-# The scene a target may lie in, metres: person 0 starts at the origin, the floor is y = 0.
-SCENE_HALF_WIDTH, SCENE_HEIGHT = 100.0, 3.0
 
 INVISIBLE_CATEGORIES = ("Zs", "Zl", "Zp", "Cc", "Cf")  # spaces, controls, format characters (the zero-width ones)
 

@@ -1,10 +1,12 @@
 import json
 from collections import defaultdict
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from fastapi.testclient import TestClient
 
 from export.bundle import BundleError, embed_eval, verify_bundle
 from export.onnx_export import export_bundle
@@ -15,8 +17,10 @@ from model.evaluator import EvaluatorConfig, load_evaluator, train_evaluator
 from model.metrics import frechet_distance
 from model.probes import PROBES
 from model.train import HINT_JOINTS, MODEL_CONFIGS, TrainConfig, train
+from service.app import create_app
 from service.engine import Engine
 from service.schemas import MAX_TARGETS, MotionRequest
+from service.settings import Settings
 
 torch.set_num_threads(1)
 TINY = MODEL_CONFIGS["tiny"]()
@@ -66,7 +70,8 @@ def trained(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def results(trained):
-    return ev.evaluate(*trained, CFG, log=quiet)
+    corpus, bundle, evaluator = trained
+    return ev.evaluate(corpus, Engine(bundle, threads=CFG.threads), evaluator, CFG, log=quiet)
 
 
 def all_values(rows):
@@ -74,21 +79,28 @@ def all_values(rows):
 
 
 # ---------------------------------------------------------------- one inference path
-def test_the_eval_scores_exactly_what_the_engine_serves(trained):
-    """The eval's batched serving gives each request the motion the service's engine gives it alone."""
+def test_the_eval_scores_exactly_what_the_server_serves(trained):
+    """The eval's batched serving gives each request the motion the service's engine gives it alone, and
+    the HTTP server for the same body and seed."""
     _, bundle, _ = trained
-    server = ev.Server(bundle, CFG)
+    server = ev.Server(Engine(bundle, threads=CFG.threads), CFG)
     requests = [server.request("a person walks forward", 30, 7),
                 server.request("two people shake hands", 24, 8, persons=2, mode="parallel"),
-                server.request("a person jumps", 16, 9, targets=[ev.Target(person=0, joint="pelvis", frame=3,
+                server.request("a person jumps", 16, 9, targets=[dict(person=0, joint="pelvis", frame=3,
                                                                            position=[0.2, 0.9, 0.1])])]
     batched = server.serve(requests)
     engine = Engine(bundle, threads=1)
     for request, motion in zip(requests, batched):
-        alone = engine.generate(request)
-        assert motion.id == alone.id and len(motion.joints) == request.persons
+        alone = engine.generate(MotionRequest.model_validate(request))
+        assert motion.id == alone.id and len(motion.joints) == request["persons"]
         for ours, theirs in zip(motion.joints, alone.joints):
             np.testing.assert_allclose(ours, theirs, atol=1e-4)
+    with TestClient(create_app(Settings(bundle=bundle, threads=1)), base_url="http://localhost") as client:
+        for request, motion in zip(requests, batched):
+            served = client.post("/v1/motions", json=request).json()
+            assert served["id"] == motion.id
+            for person, ours in zip(served["persons"], motion.joints):
+                np.testing.assert_allclose(person["joints"], ours, atol=1e-4)
     features = server.features(batched[0])[0]
     assert features.shape == (30, TINY.feature_dim)
     np.testing.assert_allclose(features[:, :66].reshape(30, 22, 3), batched[0].joints[0], atol=1e-5)
@@ -153,9 +165,9 @@ def test_targets_are_a_trajectory_within_the_api_limit_or_sparse_keyframes():
     feet = np.zeros((2, 22, 3))
     feet[0, 10, 1] = -0.02  # a real foot a little under the floor: its target is on the floor
     targets = ev.targets_of(feet, np.eye(2, 22, 9, dtype=bool), person=1)
-    assert [(t.person, t.joint_index, t.frame) for t in targets] == [(1, 9, 0), (1, 10, 1)]
-    assert all(0 <= t.position[1] for t in targets)
-    MotionRequest(text="x", persons=2, duration=0.5, targets=targets)  # the API takes them
+    parsed = MotionRequest(text="x", persons=2, duration=0.5, targets=targets).targets  # the API takes them
+    assert [(t.person, t.joint_index, t.frame) for t in parsed] == [(1, 9, 0), (1, 10, 1)]
+    assert all(0 <= t.position[1] for t in parsed)
 
 
 def test_served_motion_reaches_its_targets(results):
@@ -219,7 +231,7 @@ def test_cli_eval_passes_its_settings_writes_json_and_embeds(trained, results, m
     out = tmp_path / "eval.json"
     args = ["eval", "--corpus", str(corpus), "--bundle", str(bundle), "--evaluator", str(evaluator), "--out", str(out)]
     assert main(args + ["--seeds", "5", "--clips", "40", "--steps", "20", "--guidance", "2.5", "--no-parallel"]) == 0
-    assert seen["bundle"] == str(bundle) and seen["evaluator"] == str(evaluator)
+    assert seen["bundle"].bundle_dir == Path(bundle) and seen["evaluator"] == str(evaluator)
     cfg = seen["cfg"]
     settings = (cfg.seeds, cfg.clips, cfg.steps, cfg.guidance_scale, cfg.threads, cfg.parallel)
     assert settings == (5, 40, 20, 2.5, 2, False)
@@ -234,7 +246,9 @@ def test_cli_eval_passes_its_settings_writes_json_and_embeds(trained, results, m
 
 
 def test_parts_run_alone_and_report_only_themselves(trained):
-    partial = ev.evaluate(*trained, replace(CFG, parts=("motion", "probes"), parallel=False), log=quiet)
+    corpus, bundle, evaluator = trained
+    partial = ev.evaluate(corpus, Engine(bundle, threads=CFG.threads), evaluator,
+                          replace(CFG, parts=("motion", "probes"), parallel=False), log=quiet)
     assert set(partial["seconds"]) == {"motion", "probes", "total"}
     assert "single" not in partial and "groups" not in partial and "probes_parallel" not in partial
     report = ev.format_report(partial)
