@@ -1,6 +1,8 @@
 """Export of a trained checkpoint to the onnxruntime model bundle the service loads, and back.
 
-bundle.py: the bundle's layout, manifest and verify_bundle (no torch: the service imports it);
+bundle.py: the bundle contract: layout, manifest, verify_bundle and the typed sampler defaults (no
+torch: the service imports it);
 onnx_export.py: `freemotion export` (torch), the checkpoints to ONNX, checked against torch;
-onnx_weights.py: a bundle's denoisers read back into torch modules (`freemotion train --init-from`).
+onnx_weights.py: a bundle's denoisers read back into torch modules (`freemotion train --init-from`);
+cli.py: the export command.
 """

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-MAX_EXAMPLES = 40  # per operation and phase: bounded, under a minute a run on 2 cores
+MAX_EXAMPLES = 40  # per operation and phase: bounded, so a run stays short
 KEY = "contract-test-key"
 
 

@@ -44,7 +44,7 @@ LATENCY_PERSONS = (1, 2, 3, 5)
 CLIENTS = (1, 4, 16)
 BATCHING = {"on": 16, "off": 1}  # max_batch of the server under test
 SOAK_REQUESTS = 2000
-SOAK_BODY = {"text": "a person nods", "duration": 0.5, "steps": 2}  # small, so 2,000 take about a minute
+SOAK_BODY = {"text": "a person nods", "duration": 0.5, "steps": 2}  # small, so the soak measures memory, not compute
 
 
 class Server:

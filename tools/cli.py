@@ -39,7 +39,7 @@ def _run_guidance_report(args) -> int:
 # ---------------------------------------------------------------- motion-check
 def _add_motion_check(subparsers) -> None:
     p = subparsers.add_parser("motion-check", help="does a bundle's motion do what the text says? speeds, heights, "
-                                                   "probes, in about a minute",
+                                                   "probes, in minutes",
                               description="Generate walk, run, jump, squat and wave prompts through the service's "
                                           "engine and compare net speed, pelvis rise and drop and wrist height with "
                                           "the corpus; then the semantic probes (tools/motion_check.py).")

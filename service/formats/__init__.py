@@ -1,1 +1,2 @@
-"""Motion file formats of the service: GLB (glTF 2.0 binary) and BVH, both fitted to the joint positions."""
+"""Motion file formats of the service: JSON, GLB (glTF 2.0 binary) and BVH (encoding.py picks one), GLB and
+BVH carrying the rotations of the fitted skeleton (model/kinematics.py)."""
