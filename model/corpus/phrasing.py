@@ -38,14 +38,10 @@ _SHE = ("her", "her", "herself")
 ADULTS = tuple(Subject(noun, *pronouns) for noun, pronouns in (
     ("a person", _THEY), ("someone", _THEY), ("a man", _HE), ("a woman", _SHE), ("the person", _THEY),
     ("the man", _HE), ("the woman", _SHE), ("a guy", _HE), ("a lady", _SHE), ("an individual", _THEY),
-    ("somebody", _THEY), ("a human", _THEY), ("a young man", _HE), ("a young woman", _SHE),
-    ("an old man", _HE), ("an elderly woman", _SHE), ("an athlete", _THEY), ("a performer", _THEY),
-    ("an actor", _THEY), ("a character", _THEY), ("a figure", _THEY), ("a teenager", _THEY),
-    ("a gentleman", _HE), ("a girl in a dress", _SHE), ("a man in a jacket", _HE), ("the guy", _HE),
+    ("somebody", _THEY), ("a human", _THEY),
 ))
 CHILDREN = tuple(Subject(noun, *pronouns) for noun, pronouns in (
     ("a child", _THEY), ("a kid", _THEY), ("a boy", _HE), ("a girl", _SHE), ("a young person", _THEY),
-    ("a little boy", _HE), ("a little girl", _SHE), ("a small child", _THEY),
 ))
 NUMBERS = ("zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten")
 
@@ -89,9 +85,9 @@ def _choose(rng, options):
 
 # ---------------------------------------------------------------- predicates per action
 PACE_WORDS = {
-    "slow": ("slowly", "at a slow pace", "unhurriedly", "leisurely", "in no hurry", "at a gentle pace"),
-    "normal": ("", "", "", "at a normal pace", "steadily", "at an ordinary pace", "at a comfortable pace"),
-    "fast": ("quickly", "briskly", "fast", "at a fast pace", "hurriedly", "with quick steps", "in a rush"),
+    "slow": ("slowly", "at a slow pace", "unhurriedly"),
+    "normal": ("", "", "at a normal pace", "steadily"),
+    "fast": ("quickly", "briskly", "fast", "at a fast pace"),
 }
 SPIN_WORDS = {"left": ("to the left", "counterclockwise"), "right": ("to the right", "clockwise")}
 
@@ -107,10 +103,6 @@ def _walk(f, subj, rng):
             f"circles {way} on foot {pace}",
             f"walks in a {way} loop {pace}",
             f"walks a circle, going {way}",
-            f"goes round in a {way} circle on foot",
-            f"paces around in a circle, moving {way}",
-            f"strolls in a {way} circle",
-            f"makes a full circle on foot, {way}",
         ))
     if "turn" in f:
         side = f["turn"]
@@ -122,17 +114,11 @@ def _walk(f, subj, rng):
             f"walks and veers to the {side}",
             f"makes a {side} turn while walking",
             f"walks ahead, bending {pace} to the {side}",
-            f"strolls forward and bears {side}",
-            f"walks on and swings round to the {side}",
-            f"heads forward, then bends round to the {side}",
-            f"walks along a path that bends to the {side}",
         ))
     direction = f["direction"]
     if direction == "forward":
-        extra = {"slow": ["strolls forward", "walks forward at a leisurely pace", "ambles ahead",
-                          "saunters forward", "wanders ahead slowly"],
-                 "fast": ["walks briskly forward", "walks forward in a hurry", "marches forward quickly",
-                          "strides ahead fast", "hurries forward on foot"]}
+        extra = {"slow": ["strolls forward", "walks forward at a leisurely pace"],
+                 "fast": ["walks briskly forward", "walks forward in a hurry"]}
         return _choose(rng, [
             f"walks forward {pace}",
             f"walks straight ahead {pace}",
@@ -140,14 +126,7 @@ def _walk(f, subj, rng):
             f"walks ahead {pace}",
             f"moves forward at a walk {pace}",
             f"takes a few steps forward {pace}",
-            f"steps forward {pace}",
-            f"sets off forward on foot {pace}",
-            f"goes forward, walking {pace}",
-            f"paces forward {pace}",
-            f"treads ahead {pace}",
-            f"proceeds ahead on foot {pace}",
-            f"is taking a walk forward {pace}",
-        ] + extra.get(f["pace"], ["walks forward", "strides forward", "marches ahead"]))
+        ] + extra.get(f["pace"], ["walks forward"]))
     if direction == "backward":
         return _choose(rng, (
             f"walks backward {pace}",
@@ -157,11 +136,6 @@ def _walk(f, subj, rng):
             "moves backward with small steps",
             f"walks in reverse {pace}",
             f"takes a few steps backward {pace}",
-            f"retreats, stepping backward {pace}",
-            f"backs away, walking backwards {pace}",
-            f"moves backwards on foot {pace}",
-            f"steps back several times, going backward {pace}",
-            f"walks backward without turning around {pace}",
         ))
     return _choose(rng, (
         f"walks sideways to the {direction} {pace}",
@@ -170,11 +144,6 @@ def _walk(f, subj, rng):
         f"moves to the {direction} with side steps",
         f"shuffles sideways to the {direction}",
         f"walks to the {direction} sideways {pace}",
-        f"side-steps toward the {direction} {pace}",
-        f"steps to the {direction}, one side step after another",
-        f"moves sideways to the {direction} on foot",
-        f"crosses to the {direction} with sideways steps",
-        f"slides to the {direction} with small side steps",
     ))
 
 
@@ -187,12 +156,6 @@ def _jog(f, subj, rng):
         "goes for a jog",
         "runs forward at a jog",
         "jogs along",
-        "trots forward",
-        "runs slowly ahead",
-        "jogs forward lightly",
-        "does a light jog forward",
-        "is out jogging",
-        "runs at an easy, slow pace",
     ))
 
 
@@ -204,19 +167,9 @@ def _run(f, subj, rng):
         "runs ahead",
         "breaks into a run forward",
         "runs forward quickly" if f["speed"] > 3.3 else "runs forward steadily",
-        "runs",
-        "is running",
-        "races forward",
-        "rushes ahead at a run",
-        "takes off running",
-        "runs straight forward",
-        "goes for a run",
-        "hurries forward, running",
-        "charges forward at a run",
     ]
     if f["speed"] > 3.5:
-        options += ["sprints forward", "dashes ahead", "runs as fast as possible", "bolts forward",
-                    "races ahead at full speed"]
+        options += ["sprints forward", "dashes ahead"]
     return _choose(rng, options)
 
 
@@ -230,11 +183,6 @@ def _jump(f, subj, rng):
             f"jumps ahead {times(n)} with both feet",
             f"makes {counted(n, 'jump')} forward",
             f"jumps forward with both feet {times(n)}",
-            f"hops forward {times(n)}",
-            f"bounds forward {times(n)}",
-            f"springs forward {times(n)}",
-            f"jumps a little way forward {times(n)}",
-            f"does {counted(n, 'long jump')}",
         ))
     return _choose(rng, (
         f"jumps in place {times(n)}",
@@ -243,13 +191,6 @@ def _jump(f, subj, rng):
         f"jumps on the spot {times(n)}",
         f"leaps straight up {times(n)}",
         f"jumps up and down {times(n)}" if n > 1 else "jumps straight up once",
-        f"hops in place {times(n)}",
-        f"hops {times(n)}",
-        f"springs up into the air {times(n)}",
-        f"bounces up {times(n)}",
-        f"leaps into the air {times(n)}",
-        f"jumps high {times(n)}",
-        f"does {counted(n, 'vertical jump')}",
     ))
 
 
@@ -262,13 +203,6 @@ def _squat(f, subj, rng):
         f"performs {counted(n, 'squat')}",
         f"bends {pos} knees into a squat {times(n)}",
         f"does {counted(n, 'squat')} with {pos} arms stretched forward",
-        f"drops into a squat {times(n)}",
-        f"bends {pos} knees deeply and comes back up, {times(n)}",
-        f"does {counted(n, 'deep knee bend')}",
-        f"squats low and rises {times(n)}",
-        f"goes down into a squat and back up {times(n)}",
-        f"does squat exercises, {counted(n, 'rep')}",
-        f"sinks into a deep squat {times(n)}",
     ))
 
 
@@ -280,10 +214,6 @@ def _crouch(f, subj, rng):
             "gets down into a crouch and gets back up",
             "ducks down into a crouch before standing up",
             "crouches for a moment, then stands up",
-            "bends low into a crouch and straightens up again",
-            "hunkers down briefly, then stands",
-            "drops into a low crouch and comes back up",
-            "crouches close to the ground, then rises",
         ))
     return _choose(rng, (
         "crouches down",
@@ -291,10 +221,6 @@ def _crouch(f, subj, rng):
         "gets down into a crouch",
         f"lowers {subj.reflexive} into a crouch",
         "ducks down and stays crouched",
-        "hunkers down",
-        "bends down low and stays low",
-        "crouches close to the ground",
-        "drops into a crouch and holds it",
     ))
 
 
@@ -308,11 +234,6 @@ def _wave(f, subj, rng):
             f"waves hello with {hands}",
             f"waves both arms {times(n)}",
             f"lifts {hands} and waves them",
-            "waves both arms over the head",
-            f"gives a big wave with {hands}",
-            f"waves goodbye with {hands}",
-            "waves enthusiastically with both arms",
-            f"raises {hands} high and waves",
         ))
     return _choose(rng, (
         f"waves {hands} {times(n)}",
@@ -321,12 +242,6 @@ def _wave(f, subj, rng):
         f"waves hello with {hands}",
         f"gives a wave with {hands}",
         f"lifts {hands} and waves it {times(n)}",
-        f"waves goodbye with {hands}",
-        f"gives a friendly wave with {hands}",
-        f"waves hi with {hands}",
-        f"waves using {hands}",
-        f"holds up {hands} and waves",
-        f"waves {hands} in the air",
     ))
 
 
@@ -339,10 +254,6 @@ def _clap(f, subj, rng):
         f"applauds, clapping {times(n)}",
         f"brings {pos} hands together {times(n)}",
         f"claps {pos} hands together {times(n)}",
-        f"applauds with {counted(n, 'clap')}",
-        f"claps {times(n)} in front of {pos} chest",
-        f"slaps {pos} palms together {times(n)}",
-        f"gives a short applause, clapping {times(n)}",
     ))
 
 
@@ -355,10 +266,6 @@ def _punch(f, subj, rng):
             f"punches {times(n)}, switching hands",
             f"throws {counted(n, 'punch')} with both fists",
             f"boxes, punching with both fists {times(n)}",
-            f"hits forward with both fists {times(n)}",
-            f"strikes the air with left and right punches, {times(n)}",
-            "shadowboxes, punching with both hands",
-            f"throws {counted(n, 'jab')} with both fists in turn",
         ))
     return _choose(rng, (
         f"punches with {hand_words(hand, subj)} {times(n)}",
@@ -366,10 +273,6 @@ def _punch(f, subj, rng):
         f"punches forward with {hand_words(hand, subj, 'fist')} {times(n)}",
         f"jabs with {hand_words(hand, subj)} {times(n)}",
         f"throws {counted(n, 'punch')} with {hand_words(hand, subj, 'arm')}",
-        f"strikes forward with {hand_words(hand, subj, 'fist')} {times(n)}",
-        f"hits the air with {hand_words(hand, subj, 'fist')} {times(n)}",
-        f"throws {counted(n, 'jab')} with {hand_words(hand, subj)}",
-        f"punches the air with {hand_words(hand, subj)} {times(n)}",
     ))
 
 
@@ -382,11 +285,6 @@ def _kick(f, subj, rng):
         f"does {counted(n, 'front kick')} with {leg}",
         f"kicks forward with the {foot} foot {times(n)}",
         f"throws {counted(n, 'kick')} with {leg}",
-        f"kicks the air with {hand_words(foot, subj, 'foot')} {times(n)}",
-        f"swings {leg} up in a kick {times(n)}",
-        f"kicks out with {leg} {times(n)}",
-        f"does {counted(n, 'kick')} using {leg}",
-        f"lifts {leg} and kicks {times(n)}",
     ))
 
 
@@ -399,10 +297,6 @@ def _raise_hands(f, subj, rng):
             "puts both hands up in the air",
             f"raises {pos} arms up high",
             "throws both hands up",
-            "reaches both arms up toward the sky",
-            f"lifts both hands high over {pos} head",
-            "holds both arms straight up",
-            "puts both arms up as if cheering",
         ))
     hands, arm = hand_words(hand, subj), hand_words(hand, subj, "arm")
     return _choose(rng, (
@@ -411,10 +305,6 @@ def _raise_hands(f, subj, rng):
         f"puts {hands} up in the air",
         f"raises {arm} above {pos} head",
         f"holds {hands} up high",
-        f"reaches up with {hands}",
-        f"lifts {hands} over {pos} head",
-        f"sticks {hands} up",
-        f"puts {arm} straight up",
     ))
 
 
@@ -426,15 +316,11 @@ def _bow(f, subj, rng):
             "bends forward slightly in a bow",
             "makes a slight bow",
             f"bows {subj.possessive} head and shoulders a little",
-            "nods forward in a small bow",
-            "leans forward a little in a polite bow",
         ))
     if f["angle"] > 0.85:
         return _choose(rng, ("bows deeply", "takes a deep bow", "bends forward in a deep bow", "bows low",
-                             "makes a deep bow", "bends far forward at the waist in a bow",
-                             "bows down low at the waist"))
-    return _choose(rng, ("bows", "takes a bow", "bows forward", "bends forward to bow", "bows politely",
-                         "bends at the waist in a bow", "bows in greeting", "bows to someone"))
+                             "makes a deep bow"))
+    return _choose(rng, ("bows", "takes a bow", "bows forward", "bends forward to bow", "bows politely"))
 
 
 def _turn(f, subj, rng):
@@ -447,11 +333,6 @@ def _turn(f, subj, rng):
         f"does an about-face to the {side}",
         f"turns 180 degrees to the {side}",
         f"turns back around to the {side}",
-        f"turns to face backward, turning {side}",
-        f"rotates to the {side} to face the opposite direction",
-        f"turns {side} until facing behind",
-        f"swivels around to the {side}",
-        "turns around to look behind",
     ))
 
 
@@ -465,12 +346,6 @@ def _spin(f, subj, rng):
         f"does {counted(n, 'spin')} {way}",
         f"spins around {clock}, {times(n)}",
         f"twirls around {way} {times(n)}",
-        f"rotates in place {times(n)} {way}",
-        f"spins in place {way}, {counted(n, 'full turn')}",
-        f"whirls around {clock} {times(n)}",
-        f"turns all the way around {times(n)}, going {clock}",
-        f"does {counted(n, 'full rotation')} {way}",
-        f"pivots {times(n)} all the way around {way}",
     ))
 
 
@@ -485,8 +360,6 @@ def _stretch(f, subj, rng):
             f"stretches {pos} arms up and bends to the {first} and the {other}",
             f"leans to the {first} and the {other} to stretch",
             f"raises {pos} arms and stretches sideways, first to the {first}",
-            f"bends sideways to the {first}, then to the {other}, stretching",
-            f"warms up by leaning {first} and then {other}",
         ))
     if f["style"] == "arms_out":
         return _choose(rng, (
@@ -495,8 +368,6 @@ def _stretch(f, subj, rng):
             f"stretches with {pos} arms held out",
             f"opens {pos} arms wide in a stretch",
             "extends both arms out sideways",
-            f"holds {pos} arms straight out to the sides",
-            "stretches out both arms like wings",
         ))
     return _choose(rng, (
         f"stretches {pos} arms above {pos} head",
@@ -504,8 +375,6 @@ def _stretch(f, subj, rng):
         "stretches, raising both arms overhead",
         "does an overhead stretch",
         f"lifts {pos} arms up to stretch",
-        "reaches for the sky in a stretch",
-        f"warms up by stretching {pos} arms overhead",
     ))
 
 
@@ -517,14 +386,9 @@ def _stand(f, subj, rng):
             "stands in place and glances around",
             "looks around while standing",
             "stands there looking left and right",
-            "stands and glances about",
-            "looks around the room while standing",
-            "stays in place, turning the head to look around",
         ))
     return _choose(rng, ("stands still", "stands in place", "is standing idle", "stands quietly",
-                         "waits, standing still", "stays standing in one spot", "just stands there",
-                         "remains standing without moving", "idles in place", "stands and waits",
-                         "stands motionless"))
+                         "waits, standing still", "stays standing in one spot"))
 
 
 PREDICATES = {"walk": _walk, "jog": _jog, "run": _run, "jump": _jump, "squat": _squat, "crouch": _crouch,

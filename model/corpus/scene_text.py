@@ -30,8 +30,7 @@ def _subjects(rng, count: int) -> list[Subject]:
 
 def _pair(rng, subjects: list[Subject]) -> str:
     """A plural subject for two people; "a man and a woman" only when their own texts agree."""
-    options = ["two people", "a pair of people", "two persons", "a couple of people", "two friends",
-               "two individuals", "a duo", "two companions"]
+    options = ["two people", "a pair of people", "two persons", "a couple of people", "two friends"]
     nouns = {s.noun.split()[-1] for s in subjects}
     if nouns == {"man", "woman"}:
         options.append("a man and a woman")
