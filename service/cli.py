@@ -198,17 +198,19 @@ def _run_eval(args) -> int:
 COMMANDS = (_add_eval, _add_serve, _add_hash_key, _add_generate)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="freemotion", description="FreeMotion: number-free text-to-motion.")
+def dispatch(prog: str, description: str, commands, argv: list[str] | None = None) -> int:
+    """Parse argv against the commands (each an _add_NAME) and run the one it names."""
+    parser = argparse.ArgumentParser(prog=prog, description=description)
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (*model_cli.COMMANDS, *export_cli.COMMANDS, *COMMANDS):
+    for add in commands:
         add(subparsers)
-    return parser
+    args = parser.parse_args(argv)
+    return args.run(args)
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    return args.run(args)
+    return dispatch("freemotion", "FreeMotion: number-free text-to-motion.",
+                    (*model_cli.COMMANDS, *export_cli.COMMANDS, *COMMANDS), argv)
 
 
 if __name__ == "__main__":

@@ -5,8 +5,9 @@ A subcommand is a pair: `_add_NAME(subparsers)` declares its arguments and sets 
 """
 from __future__ import annotations
 
-import argparse
 import sys
+
+from service.cli import dispatch
 
 
 # ---------------------------------------------------------------- guidance-report
@@ -120,17 +121,8 @@ def _run_bench(args) -> int:
 COMMANDS = (_add_guidance_report, _add_motion_check, _add_bench)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m tools", description="FreeMotion's measurement tools.")
-    subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in COMMANDS:
-        add(subparsers)
-    return parser
-
-
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    return args.run(args)
+    return dispatch("python -m tools", "FreeMotion's measurement tools.", COMMANDS, argv)
 
 
 if __name__ == "__main__":
