@@ -110,7 +110,7 @@ class Lane:
                  metrics: BatcherMetrics, max_batch: int, trim_when_idle: bool = False):
         self.name = name
         self.batcher = Batcher(engine, max_batch, settings.max_queue, metrics, denoisers,
-                                   settings.queue_timeout, lane=name, trim_when_idle=trim_when_idle)
+                               settings.queue_timeout, lane=name, trim_when_idle=trim_when_idle)
         self.cost = CostModel.calibrate(engine, denoisers)
 
 
