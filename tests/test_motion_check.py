@@ -5,10 +5,12 @@ import re
 import numpy as np
 import pytest
 
+from model.corpus.build import draw_clip
 from model.motion_goals import KINDS, net_speed, pelvis_drop, pelvis_rise, wrist_over_head
 from model.preview import scene_from_generator
 from service.settings import DEFAULT_BUNDLE
 from tools.cli import main
+from tools.motion_check import UNSEEN, motion_check
 
 
 def test_the_quantities_tell_the_corpus_kinds_apart():
@@ -43,3 +45,24 @@ def test_the_command_prints_every_kind_and_the_probes(capsys):
 def test_bad_guidance_is_refused():
     with pytest.raises(SystemExit, match="--guidance"):
         main(["motion-check", "--guidance", "high"])
+
+
+def test_unseen_wording_uses_verbs_the_corpus_never_writes():
+    """The held-out prompts stay held out: each has a pair of words the generator's texts never write."""
+    def pairs(text):
+        words = re.findall(r"[a-z]+", text.lower())
+        return set(zip(words, words[1:]))
+
+    written = set().union(*(pairs(text) for i in range(400) for clip in [draw_clip(0, i, 20)]
+                            for text in [clip.scene_text, *clip.person_texts]))
+    for kind in KINDS:
+        prompts = UNSEEN[kind.name]
+        assert len(prompts) == 3 and not set(prompts) & set(kind.prompts)
+        for prompt in prompts:
+            assert pairs(prompt) - written, prompt
+
+
+def test_the_command_measures_the_unseen_wording(capsys):
+    result = motion_check(DEFAULT_BUNDLE, seeds=1, steps=2, probes=False, unseen_wording=True, print_fn=print)
+    assert [row["kind"] for row in result["rows"]] == [kind.name for kind in KINDS]
+    assert "probes" not in result and "| walk |" in capsys.readouterr().out

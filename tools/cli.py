@@ -49,6 +49,8 @@ def _add_motion_check(subparsers) -> None:
     p.add_argument("--guidance", default="", help="comma-separated guidance scales to compare (default: the model's)")
     p.add_argument("--steps", type=int, help="sampler steps (default: the model's)")
     p.add_argument("--no-probes", action="store_true", help="skip the semantic probes")
+    p.add_argument("--unseen-wording", action="store_true",
+                   help="word the kinds with verbs the corpus never uses (tools/motion_check.py UNSEEN)")
     p.set_defaults(run=_run_motion_check)
 
 
@@ -65,7 +67,7 @@ def _run_motion_check(args) -> int:
                          f"not {args.guidance!r}") from None
     try:
         motion_check(args.bundle or settings.bundle, seeds=args.seeds, guidance_scales=scales, steps=args.steps,
-                     probes=not args.no_probes, threads=settings.threads)
+                     probes=not args.no_probes, threads=settings.threads, unseen_wording=args.unseen_wording)
     except BundleError as error:
         raise SystemExit(f"python -m tools motion-check: {error}") from None
     return 0
