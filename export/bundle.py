@@ -7,6 +7,8 @@ imports this to check a bundle before it loads it).
                         -> x0 (B, T, 262)
     interaction.onnx    the same inputs and cond (B, K, T, 262), cond_valid (B, K, T) bool, hint (B, T, 66),
                         hint_mask (B, T, 22) bool -> x0; K >= 0; an all-false hint_mask is "no hints"
+    text_bank.npz       optional: texts (N,) and their float16 embeddings (N, 384) of training texts, the bank
+                        of model.text_grounding; listed where the manifest has a "text_grounding" record
     manifest.json       everything else the service needs (see export.onnx_export.build_manifest), with the
                         sha256 and size of each file above and the sha256 of its own content
 """
@@ -18,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from model.diffusion import DEFAULT_GUIDANCE_SCALE, DEFAULT_STEPS
+from model.text_grounding import TextBank
 
 FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
@@ -26,6 +29,7 @@ TOKENIZER = "tokenizer.json"
 GENERATION = "generation.onnx"
 INTERACTION = "interaction.onnx"
 FILES = (TEXT_ENCODER, TOKENIZER, GENERATION, INTERACTION)
+TEXT_BANK = "text_bank.npz"
 
 
 class BundleError(Exception):
@@ -51,12 +55,17 @@ def content_sha256(manifest: dict) -> str:
     return hashlib.sha256(json.dumps(content, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
+def bundle_files(manifest: dict) -> tuple[str, ...]:
+    """The files a bundle with this manifest consists of."""
+    return FILES + ((TEXT_BANK,) if manifest.get("text_grounding") else ())
+
+
 def write_manifest(bundle_dir, manifest: dict) -> dict:
-    """Add the records of every file of FILES (already written) and the content hash, write manifest.json.
-    Returns the manifest as written."""
+    """Add the records of every file of the bundle (already written) and the content hash, write
+    manifest.json. Returns the manifest as written."""
     bundle_dir = Path(bundle_dir)
     manifest = dict(manifest, format_version=FORMAT_VERSION,
-                    files={name: file_record(bundle_dir / name) for name in FILES})
+                    files={name: file_record(bundle_dir / name) for name in bundle_files(manifest)})
     manifest = json.loads(json.dumps(manifest))  # numbers and lists exactly as a reader will parse them
     manifest["content_sha256"] = content_sha256(manifest)
     (bundle_dir / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
@@ -82,7 +91,7 @@ def verify_bundle(bundle_dir) -> dict:
     if manifest.get("format_version") != FORMAT_VERSION:
         raise BundleError(f"{path}: format version {manifest.get('format_version')}, "
                           f"this code reads {FORMAT_VERSION}")
-    for name in FILES:
+    for name in bundle_files(manifest):
         record, file = manifest["files"].get(name), bundle_dir / name
         if record is None:
             raise BundleError(f"{path} does not list {name}")
@@ -103,8 +112,22 @@ def embed_eval(bundle_dir, results: dict) -> dict:
     if (measured.get("files"), measured.get("sampler")) != (manifest["files"], manifest["sampler"]):
         raise BundleError(f"these results were measured on another bundle than {bundle_dir} "
                           "(other files or sampler defaults)")
-    content = {key: value for key, value in manifest.items() if key not in ("files", "content_sha256")}
-    return write_manifest(bundle_dir, dict(content, eval=results))
+    return write_manifest(bundle_dir, dict(manifest_content(manifest), eval=results))
+
+
+def manifest_content(manifest: dict) -> dict:
+    """The manifest without what write_manifest adds (the file records and the content hash)."""
+    return {key: value for key, value in manifest.items() if key not in ("files", "content_sha256")}
+
+
+def add_text_bank(bundle_dir, bank: TextBank, source: dict) -> dict:
+    """Write `bank` into the bundle and name it in the manifest's "text_grounding" record (with `source`,
+    where its texts came from). The eval record is cleared: its figures were measured without this bank."""
+    bundle_dir = Path(bundle_dir)
+    manifest = verify_bundle(bundle_dir)
+    bank.save(bundle_dir / TEXT_BANK)
+    record = {"file": TEXT_BANK, "texts": len(bank), "neighbours": bank.neighbours, "source": source}
+    return write_manifest(bundle_dir, dict(manifest_content(manifest), text_grounding=record, eval=None))
 
 
 @dataclass(frozen=True)

@@ -40,4 +40,53 @@ def _run_export(args) -> int:
     return 0
 
 
-COMMANDS = (_add_export,)
+# ---------------------------------------------------------------- text-bank
+def _add_text_bank(subparsers) -> None:
+    p = subparsers.add_parser("text-bank", help="give a bundle the bank of training texts it grounds requests in",
+                              description="Write text_bank.npz into --bundle: medoids of the sentence embeddings of "
+                                          "the training texts of --corpus (the train split, and its mirrored texts), "
+                                          "and name it in the manifest. The service then conditions on the mean of a "
+                                          "request text's nearest bank texts (model.text_grounding). Clears the "
+                                          "bundle's eval record: run `freemotion eval --embed` again.")
+    p.add_argument("--bundle", required=True, help="bundle directory (from `freemotion export`)")
+    p.add_argument("--corpus", required=True, help="the corpus the bundle was trained on")
+    p.add_argument("--size", type=int, default=8192, help="most texts in the bank (default 8192)")
+    p.add_argument("--neighbours", type=int, default=2,
+                   help="bank texts averaged for a request text (default 2)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the k-means that picks the texts (default 0)")
+    p.set_defaults(run=_run_text_bank)
+
+
+def _run_text_bank(args) -> int:
+    import json
+    from pathlib import Path
+
+    import numpy as np
+
+    from export.bundle import TEXT_BANK, BundleError, add_text_bank
+    from model.evaluator import sentence_embeddings
+    from model.features import mirror_text
+    from model.loaders.interhuman import split_texts
+    from model.text_grounding import build_text_bank
+
+    corpus = Path(args.corpus)
+    texts = split_texts(corpus, "train")
+    if not texts:
+        raise SystemExit(f"freemotion text-bank: {corpus} has no train split texts")
+    texts = sorted(set(texts) | {mirror_text(text) for text in texts})  # training reads both
+    embeddings = sentence_embeddings(corpus, texts)
+    try:
+        bank = build_text_bank(texts, np.stack([embeddings[t] for t in texts]), args.size, args.neighbours,
+                               args.seed)
+        meta = json.loads((corpus / "meta.json").read_text()) if (corpus / "meta.json").is_file() else {}
+        source = {"split": "train", "texts": len(texts), "kmeans_seed": args.seed,
+                  "corpus": {key: meta.get(key) for key in ("generator_version", "seed", "clips")}}
+        manifest = add_text_bank(args.bundle, bank, source)
+    except (BundleError, ValueError) as error:
+        raise SystemExit(f"freemotion text-bank: {error}") from None
+    print(f"{args.bundle}: {len(bank)} of {len(texts)} training texts, "
+          f"{manifest['files'][TEXT_BANK]['size'] / 1e6:.1f} MB")
+    return 0
+
+
+COMMANDS = (_add_export, _add_text_bank)

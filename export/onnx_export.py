@@ -28,7 +28,16 @@ import onnxruntime as ort
 import torch
 from onnx import TensorProto, helper, numpy_helper
 
-from export.bundle import GENERATION, INTERACTION, MANIFEST, TEXT_ENCODER, TOKENIZER, ServedSampler, write_manifest
+from export.bundle import (
+    GENERATION,
+    INTERACTION,
+    MANIFEST,
+    TEXT_BANK,
+    TEXT_ENCODER,
+    TOKENIZER,
+    ServedSampler,
+    write_manifest,
+)
 from model.checkpoints import CHECKPOINTS, Run, load_run
 from model.diffusion import DDIMSampler
 from model.probes import PROBES
@@ -268,6 +277,7 @@ def export_bundle(run_dir, out_dir, int8_text: str = "auto", seed: int = 0, log=
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / MANIFEST).unlink(missing_ok=True)  # an export that fails half-way leaves no bundle behind
+    (out_dir / TEXT_BANK).unlink(missing_ok=True)  # another run's bank; `freemotion text-bank` adds this one's
     parity = export_denoisers(run, out_dir, np.random.default_rng(seed))
     for name, error in parity.items():
         log(f"{name}: relative error {error:.1e} against torch")

@@ -111,6 +111,7 @@ class Plan:
     mode: str                        # "recursive" or "parallel"
     texts: list[str]                 # per person, the individual text (the scene text where none was given)
     vectors: list[np.ndarray]        # per person, the text conditioning
+    grounded_in: list[tuple[str, ...]]  # per person, the training texts it was taken from (none: the words)
     targets: tuple[PlannedTarget, ...]
     text_ms: float
 
@@ -123,6 +124,7 @@ class Motion:
     seed: int
     fps: int
     texts: list[str]
+    grounded_in: list[tuple[str, ...]]
     joints: list[np.ndarray]         # per person (frames, 22, 3) float64 metres, a rigid skeleton's
     rotations: list[np.ndarray]      # per person (frames, 21, 3, 3) its local rotations (GLB/BVH twists)
     targets: list[dict]              # the request's targets with joint_name, resolved_frame and error (m)
@@ -292,7 +294,8 @@ class Job:
                             "resolved_frame": target.frame, "error": round(float(error), OUTPUT_DECIMALS)})
         timing = {"text_ms": round(self.text_ms, 1), "persons_ms": [round(ms, 1) for ms in self.persons_ms],
                   "total_ms": round(self.text_ms + 1000 * (time.perf_counter() - self.started), 1)}
-        return Motion(self.plan.motion_id, self.seed, self.pipeline.fps, self.plan.texts, self.joints,
+        return Motion(self.plan.motion_id, self.seed, self.pipeline.fps, self.plan.texts, self.plan.grounded_in,
+                      self.joints,
                       self.rotations, results, timing)
 
 

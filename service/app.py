@@ -49,7 +49,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         try:
-            engine = Engine(settings.bundle, threads=settings.threads, separation=settings.separation)
+            engine = Engine(settings.bundle, threads=settings.threads, separation=settings.separation,
+                            grounding=settings.text_grounding)
         except BundleError as error:
             log.error("refusing to start: %s", error)
             raise

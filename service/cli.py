@@ -113,7 +113,8 @@ def _run_generate(args) -> int:
         refuse(error.errors())
     settings = Settings()
     try:
-        engine = Engine(settings.bundle, threads=settings.threads, separation=settings.separation)
+        engine = Engine(settings.bundle, threads=settings.threads, separation=settings.separation,
+                            grounding=settings.text_grounding)
     except BundleError as error:
         raise SystemExit(f"freemotion generate: {error}") from None
     if errors := engine.limits(settings.max_persons, settings.max_steps).check(request):

@@ -1,5 +1,6 @@
 """The service's runtime: a verified model bundle in onnxruntime (the text encoder and the two denoiser
-sessions), which plans validated requests and runs them as model.inference jobs.
+sessions, and the text bank where the bundle has one), which plans validated requests and runs them as
+model.inference jobs.
 
 No torch anywhere on this path (tests/test_service.py imports it with torch made unimportable).
 """
@@ -16,7 +17,7 @@ import numpy as np
 import onnxruntime as ort
 from tokenizers import Tokenizer
 
-from export.bundle import GENERATION, INTERACTION, TEXT_ENCODER, TOKENIZER, BundleError, verify_bundle
+from export.bundle import GENERATION, INTERACTION, TEXT_BANK, TEXT_ENCODER, TOKENIZER, BundleError, verify_bundle
 from model.diffusion import SOLVERS
 from model.inference import (
     GENERATION_MODULE,
@@ -30,6 +31,7 @@ from model.inference import (
     generate,
     start_job,
 )
+from model.text_grounding import Grounding, TextBank
 from service.schemas import MAX_SEED, Limits, MotionRequest, clip_frames, target_frame
 
 
@@ -73,7 +75,10 @@ class Denoisers:
 
 
 class Engine:
-    def __init__(self, bundle_dir, threads: int = 2, separation: bool = True):
+    """grounding: condition on the bundle's training texts nearest a request's texts (model.text_grounding),
+    where the bundle has a text bank; False conditions on the request's own embeddings."""
+
+    def __init__(self, bundle_dir, threads: int = 2, separation: bool = True, grounding: bool = True):
         self.bundle_dir = bundle_dir = Path(bundle_dir)
         self.manifest = verify_bundle(bundle_dir)  # raises BundleError naming the bad file
         config = self.manifest["model_config"]
@@ -92,6 +97,12 @@ class Engine:
         self.tokenizer = Tokenizer.from_file(str(bundle_dir / TOKENIZER))
         self.text_encoder = onnx_session(bundle_dir / TEXT_ENCODER, threads)
         self.denoisers = Denoisers(bundle_dir, threads)
+        record = self.manifest.get("text_grounding")
+        self.text_bank = TextBank.load(bundle_dir / TEXT_BANK, int(record["neighbours"])) if record and grounding \
+            else None
+        # Engine settings that change the motion away from the bundle's own, so that motion ids tell them apart.
+        self.variant = {**({"separation": False} if not separation else {}),
+                        **({"grounding": False} if record and not grounding else {})}
 
     @property
     def fps(self) -> int:
@@ -112,17 +123,23 @@ class Engine:
         mask = np.array([e.attention_mask for e in encodings], dtype=np.int64)
         return self.text_encoder.run(None, {"input_ids": ids, "attention_mask": mask})[0]
 
-    def conditioning(self, request: MotionRequest) -> tuple[list[str], list[np.ndarray]]:
-        """Per person, their text and (enc(person text) + enc(scene text)) / 2 (the manifest's rule)."""
+    def conditioning(self, request: MotionRequest) -> tuple[list[str], list[np.ndarray], list[tuple[str, ...]]]:
+        """Per person, their text, (enc(person text) + enc(scene text)) / 2 (the manifest's rule) with each
+        embedding grounded in the text bank where there is one, and the bank texts it was grounded in."""
         texts = request.person_texts or [request.text] * request.persons
         unique = list(dict.fromkeys([request.text, *texts]))
-        vectors = dict(zip(unique, self.embed(unique)))
-        return texts, [(vectors[t] + vectors[request.text]) / 2 for t in texts]
+        embedded = self.embed(unique)
+        groundings = self.text_bank.ground(unique, embedded) if self.text_bank is not None \
+            else [Grounding(vector, ()) for vector in embedded]
+        by_text = dict(zip(unique, groundings))
+        scene = by_text[request.text]
+        return (texts, [(by_text[t].vector + scene.vector) / 2 for t in texts],
+                [tuple(dict.fromkeys(by_text[t].neighbours + scene.neighbours)) for t in texts])
 
     def motion_id(self, request: MotionRequest, seed: int) -> str:
         """Names the motion, not the call: the model, the request (its format aside) and the seed."""
-        key = json.dumps([self.manifest["content_sha256"], request.model_dump(exclude={"format", "seed"}), seed],
-                         sort_keys=True)
+        key = [self.manifest["content_sha256"], request.model_dump(exclude={"format", "seed"}), seed]
+        key = json.dumps(key + [self.variant] if self.variant else key, sort_keys=True)
         return hashlib.sha256(key.encode()).hexdigest()[:16]
 
     def plan(self, request: MotionRequest) -> Plan:
@@ -131,7 +148,7 @@ class Engine:
         started = time.perf_counter()
         seed = request.seed if request.seed is not None else secrets.randbelow(MAX_SEED + 1)
         frames = clip_frames(request.duration, self.fps)
-        texts, vectors = self.conditioning(request)
+        texts, vectors, grounded_in = self.conditioning(request)
         text_ms = 1000 * (time.perf_counter() - started)
         targets = tuple(PlannedTarget(
             person=t.person, joint=t.joint_index, frame=target_frame(t, self.fps, frames), position=t.position,
@@ -140,7 +157,8 @@ class Engine:
         return Plan(motion_id=self.motion_id(request, seed), seed=seed, persons=request.persons, frames=frames,
                     steps=request.steps or self.default_steps,
                     guidance_scale=request.guidance if request.guidance is not None else self.default_guidance,
-                    mode=request.mode, texts=texts, vectors=vectors, targets=targets, text_ms=text_ms)
+                    mode=request.mode, texts=texts, vectors=vectors, grounded_in=grounded_in, targets=targets,
+                    text_ms=text_ms)
 
     # ------------------------------------------------------------ running plans
     def start_job(self, request: MotionRequest) -> Job:

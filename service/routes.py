@@ -196,7 +196,8 @@ def capabilities(request: Request, engine: Engine = Depends(loaded_engine), _: s
         "parents": manifest["skeleton"]["parents"],
         "defaults": {"persons": 1, "duration": DEFAULT_DURATION, "steps": engine.default_steps,
                      "guidance": engine.default_guidance, "solver": engine.solver, "mode": "recursive",
-                     "format": "json", "separation": engine.pipeline.separation},
+                     "format": "json", "separation": engine.pipeline.separation,
+                     "text_grounding": engine.text_bank is not None},
         "formats": list(FORMATS),
         "coordinates": "metres, Y up, right-handed; person 0 starts at the origin facing +Z (their left is +X)",
     }

@@ -267,6 +267,9 @@ class Limits:
 # ---------------------------------------------------------------- response (documents the JSON format)
 class PersonOut(BaseModel):
     text: str
+    grounded_in: list[str] = Field(description=(
+        "the model's training texts this person's motion was conditioned on in place of the words (text "
+        "grounding: the nearest ones, keeping sides, counts and directions); empty: the words themselves"))
     joints: list[list[list[float]]] = Field(description="frames x 22 x 3, metres")
 
 

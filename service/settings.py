@@ -23,6 +23,10 @@ class Settings(BaseSettings):
                            description="most sampler steps a request may ask for")
     max_body_bytes: int = Field(256 * 1024, ge=1024, description="larger request bodies get 413")
     separation: bool = Field(True, description="keep the pelvises of different persons apart")
+    text_grounding: bool = Field(True, description=(
+        "condition on the bundle's training texts nearest each request text, where the bundle has a text bank "
+        "(a wording the model never saw then still gets its motion); false conditions on the texts' own "
+        "embeddings"))
 
     threads: int = Field(2, ge=1, description="onnxruntime intra-op threads of the light lane's sessions")
     heavy_threads: int = Field(1, ge=1, description="onnxruntime intra-op threads of the heavy lane's sessions")
@@ -69,7 +73,8 @@ class Settings(BaseSettings):
 
 
 SETTING_GROUPS = {
-    "The model and the requests it takes": ["bundle", "max_persons", "max_steps", "max_body_bytes", "separation"],
+    "The model and the requests it takes": ["bundle", "max_persons", "max_steps", "max_body_bytes", "separation",
+                                             "text_grounding"],
     "Admission and batching (service/admission.py)": [
         "threads", "heavy_threads", "light_seconds", "max_batch", "heavy_max_batch", "max_queue", "request_timeout",
         "queue_timeout"],

@@ -136,3 +136,16 @@ def iter_interhuman(root, split: str = "train", fps: float = MODEL_FPS) -> Itera
     """The clips of one split, one at a time (InterHuman is ~7.8k clips: no need to hold them all)."""
     for clip_id in read_split(root, split):
         yield load_clip(root, clip_id, fps)
+
+
+def split_texts(root, split: str = "train") -> list[str]:
+    """Every scene and person text of the clips of one split, each once, sorted (read without the motions)."""
+    root = Path(root)
+    texts = set()
+    for clip_id in read_split(root, split):
+        texts.update(read_lines(root / "annots" / f"{clip_id}.txt"))
+        k = 1
+        while (path := root / "separate_annots" / f"text{k}" / f"{clip_id}.txt").is_file():
+            texts.update(read_lines(path))
+            k += 1
+    return sorted(texts)

@@ -14,7 +14,8 @@ def motion_json(motion: Motion, manifest: dict) -> dict:
     skeleton = manifest["skeleton"]
     return {"id": motion.id, "fps": motion.fps, "frames": motion.frames, "joint_names": skeleton["joint_names"],
             "parents": skeleton["parents"], "seed": motion.seed,
-            "persons": [{"text": text, "joints": joints.tolist()} for text, joints in zip(motion.texts, motion.joints)],
+            "persons": [{"text": text, "grounded_in": list(grounded_in), "joints": joints.tolist()}
+                        for text, grounded_in, joints in zip(motion.texts, motion.grounded_in, motion.joints)],
             "targets": motion.targets, "timing": motion.timing}
 
 
