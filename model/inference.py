@@ -295,8 +295,7 @@ class Job:
         timing = {"text_ms": round(self.text_ms, 1), "persons_ms": [round(ms, 1) for ms in self.persons_ms],
                   "total_ms": round(self.text_ms + 1000 * (time.perf_counter() - self.started), 1)}
         return Motion(self.plan.motion_id, self.seed, self.pipeline.fps, self.plan.texts, self.plan.grounded_in,
-                      self.joints,
-                      self.rotations, results, timing)
+                      self.joints, self.rotations, results, timing)
 
 
 class ParallelJob(Job):

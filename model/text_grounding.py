@@ -70,6 +70,8 @@ class Grounding:
 
 
 class TextBank:
+    """Training texts and their unit embeddings; `neighbours` of them ground a request text."""
+
     def __init__(self, texts: list[str], vectors: np.ndarray, neighbours: int):
         if len(texts) != len(vectors) or len(texts) == 0:
             raise ValueError(f"a text bank needs one vector a text, and at least one: {len(texts)} texts, "

@@ -98,11 +98,14 @@ class Engine:
         self.text_encoder = onnx_session(bundle_dir / TEXT_ENCODER, threads)
         self.denoisers = Denoisers(bundle_dir, threads)
         record = self.manifest.get("text_grounding")
-        self.text_bank = TextBank.load(bundle_dir / TEXT_BANK, int(record["neighbours"])) if record and grounding \
-            else None
-        # Engine settings that change the motion away from the bundle's own, so that motion ids tell them apart.
-        self.variant = {**({"separation": False} if not separation else {}),
-                        **({"grounding": False} if record and not grounding else {})}
+        self.text_bank = None
+        if record and grounding:
+            self.text_bank = TextBank.load(bundle_dir / TEXT_BANK, int(record["neighbours"]))
+        self.variant = {}  # settings that move the motion off the bundle's own: motion ids tell them apart
+        if not separation:
+            self.variant["separation"] = False
+        if record and not grounding:
+            self.variant["grounding"] = False
 
     @property
     def fps(self) -> int:
