@@ -30,7 +30,8 @@ targets stay fixed) and reported as mean +- 1.96 std / sqrt(n).
    frames with two pelvises closer than 0.3 m, and the real clips'.
 4. The semantic probes (model/probes.py), `probe_seconds` long, in both modes.
 5. The motion check (model/motion_goals.py): walk and run speed, jump rise, squat drop and wave
-   height of prompts worded unlike the corpus, against the corpus's own.
+   height of prompts worded unlike the corpus, against the corpus's own ("motion"); and the same kinds
+   worded in verbs the corpus never uses ("unseen": how far the text conditioning generalises).
 
 Clips longer than the bundle's max_frames are cut to it (the generated and the real motion alike).
 """
@@ -55,7 +56,8 @@ from model.skeleton import JOINT_NAMES, NUM_JOINTS
 from model.train import HINT_JOINTS
 
 # Streams of np.random.default_rng([seed, STREAM, ...]): each part draws its own request seeds.
-ORDER_STREAM, TEXT_STREAM, SPATIAL_STREAM, GROUP_STREAM, PROBE_STREAM, HINT_STREAM, CHECK_STREAM = range(1, 8)
+(ORDER_STREAM, TEXT_STREAM, SPATIAL_STREAM, GROUP_STREAM, PROBE_STREAM, HINT_STREAM, CHECK_STREAM,
+ UNSEEN_STREAM) = range(1, 9)
 TRAJECTORY, KEYFRAMES = "pelvis trajectory", "keyframes"
 REAL, GENERATION_ONLY, FULL, PARALLEL = "Real", "generation module only", "full model", "full model, parallel mode"
 SERVED = "served"
@@ -63,7 +65,7 @@ MODES = {FULL: "recursive", PARALLEL: "parallel"}
 
 
 # The evaluation's parts, in the order they run (`parts` picks some for a quick check).
-PARTS = ("motion", "single", "pair", "spatial_single", "spatial_pair", "groups", "probes")
+PARTS = ("motion", "unseen", "single", "pair", "spatial_single", "spatial_pair", "groups", "probes")
 
 
 @dataclass(frozen=True)
@@ -331,12 +333,12 @@ def probes(server: Server, seeds, cfg: EvalConfig, mode: str = "recursive") -> l
 
 
 # ---------------------------------------------------------------- 5. the motion check
-def motion_kinds(server: Server, cfg: EvalConfig) -> list[dict]:
+def motion_kinds(server: Server, cfg: EvalConfig, kinds=motion_goals.KINDS, stream: int = CHECK_STREAM) -> list[dict]:
     """motion_check's kinds at the evaluation's guidance scale, every seed's clip a fresh request seed."""
     frames = round(motion_goals.DURATION * server.fps)
     rows = []
-    for kind in motion_goals.KINDS:
-        requests = [server.request(prompt, frames, request_seed(CHECK_STREAM, p, s))
+    for kind in kinds:
+        requests = [server.request(prompt, frames, request_seed(stream, p, s))
                     for p, prompt in enumerate(kind.prompts) for s in range(cfg.check_seeds)]
         values = [kind.measure(motion.joints[0], server.fps) for motion in server.serve(requests)]
         guidance = server.engine.default_guidance if cfg.guidance_scale is None else cfg.guidance_scale
@@ -377,6 +379,7 @@ def evaluate(corpus, engine: ServingEngine, evaluator_path, cfg: EvalConfig = Ev
         log(f"{part}: {results['seconds'][part]:.1f} s")
 
     timed("motion", motion_kinds, server, cfg)
+    timed("unseen", motion_kinds, server, cfg, motion_goals.UNSEEN_KINDS, UNSEEN_STREAM)
     timed("single", text_to_motion, server, evaluator, text_vectors, test[1][:cfg.clips], reference[1], seeds, cfg)
     timed("pair", text_to_motion, server, evaluator, text_vectors, test[2][:cfg.clips], reference[2], seeds, cfg)
     timed("spatial_single", spatial_control, server, test[1][:cfg.spatial_clips], 0, seeds, cfg)
@@ -433,9 +436,9 @@ def compare(results: dict, baseline: dict, baseline_name: str) -> dict:
     counts = {}
     if "probes" in results and "probes" in baseline:
         counts["probes passed"] = [list(pass_count(res["probes"])) for res in (results, baseline)]
-    if "motion" in results and "motion" in baseline:
-        counts["motion goals met"] = [[sum(r["met"] for r in res["motion"]), len(res["motion"])]
-                                      for res in (results, baseline)]
+    for part, name in (("motion", "motion goals met"), ("unseen", "unseen-wording goals met")):
+        if part in results and part in baseline:
+            counts[name] = [[sum(r["met"] for r in res[part]), len(res[part])] for res in (results, baseline)]
     return {"baseline": baseline_name, "comparable": comparable, "rows": rows, "counts": counts}
 
 
@@ -469,6 +472,8 @@ def format_report(results: dict) -> str:
                    f"(mean ±1.96 std/sqrt({n})).")
     if "motion" in results:
         parts.append("### Motion check\n" + motion_goals.format_rows(results["motion"]))
+    if "unseen" in results:
+        parts.append("### Motion check, verbs the corpus never uses\n" + motion_goals.format_rows(results["unseen"]))
     for part, title in (("single", "single person"), ("pair", "two persons")):
         if part not in results:
             continue

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import statistics
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -78,6 +78,20 @@ KINDS = (
                           "a girl greets a friend with a wave"),
          "wrist above head (frames)", wrist_over_head, lambda served, corpus: served > 0, "above the head"),
 )
+
+# The kinds worded with verbs the corpus never uses (checked on the generator's texts of 2026-12-21, and
+# on the wider wording of commit 70286ab): how far the text conditioning generalises beyond the training
+# vocabulary. Keep these words out of the corpus, or the check stops measuring generalisation.
+UNSEEN_WORDING = {
+    "walk": ("a man trudges forward", "someone plods ahead", "a person scurries forward"),
+    "run": ("a woman zooms forward on foot", "someone scampers ahead at top speed", "a man hurtles forward"),
+    "jump": ("a kid pops up off the floor", "the man vaults straight up", "someone launches upward off the ground"),
+    "squat": ("a woman dips down low and comes up", "the man gets low by bending his legs",
+              "someone lowers the hips toward the floor and rises"),
+    "wave": ("a girl hails a friend with her hand up high", "someone salutes a friend, hand up over the head",
+             "a man signals to a friend with a raised hand"),
+}
+UNSEEN_KINDS = tuple(replace(kind, prompts=UNSEEN_WORDING[kind.name]) for kind in KINDS)
 
 
 def corpus_median(kind: Kind, fps: int, clips: int = CORPUS_CLIPS) -> float:

@@ -145,8 +145,8 @@ def _add_eval(subparsers) -> None:
     p.add_argument("--no-parallel", dest="parallel", action="store_false",
                    help="leave out the rows of the service's parallel mode")
     p.add_argument("--threads", type=int, default=2, help="onnxruntime and torch threads (default 2)")
-    p.add_argument("--parts", help="comma-separated parts to run, for a quick check: motion, single, pair, "
-                                   "spatial_single, spatial_pair, groups, probes (default all)")
+    p.add_argument("--parts", help="comma-separated parts to run, for a quick check: motion, unseen, single, "
+                                   "pair, spatial_single, spatial_pair, groups, probes (default all)")
     p.add_argument("--out", default="eval.json", help="JSON results (default eval.json)")
     p.add_argument("--embed", action="store_true",
                    help="also write the results into the bundle's manifest (the eval record /v1/capabilities shows)")

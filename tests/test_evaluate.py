@@ -198,6 +198,11 @@ def test_groups_probes_and_motion_check(results):
     walk = results["motion"][0]
     assert 0.8 < walk["corpus_median"] < 2.0
     assert walk["met"] == (abs(walk["served_median"] / walk["corpus_median"] - 1) <= 0.2)
+    # The same kinds in other verbs: other requests (their own seed stream), the same corpus reference.
+    unseen = results["unseen"]
+    assert [row["kind"] for row in unseen] == [kind.name for kind in motion_goals.KINDS]
+    assert [row["corpus_median"] for row in unseen] == [row["corpus_median"] for row in results["motion"]]
+    assert [row["served_median"] for row in unseen] != [row["served_median"] for row in results["motion"]]
 
 
 def test_report_names_the_bundle_and_every_part(trained, results):
@@ -207,8 +212,9 @@ def test_report_names_the_bundle_and_every_part(trained, results):
     assert {stage: info["step"] for stage, info in results["bundle"]["training"].items()} == \
         {"1": FAST.steps, "2": FAST.steps, "spatial": FAST.steps}
     report = ev.format_report(results)
-    for title in ("Bundle", "Motion check", "Text-to-motion, single person", "Text-to-motion, two persons",
-                  "Spatial control, single person", "Groups", "Semantic probes", "single-person", "Wall time"):
+    for title in ("Bundle", "Motion check", "verbs the corpus never uses", "Text-to-motion, single person",
+                  "Text-to-motion, two persons", "Spatial control, single person", "Groups", "Semantic probes",
+                  "single-person", "Wall time"):
         assert title in report
     assert "10 ddim steps, guidance 3.5" in report
     assert all(p.name in report for p in PROBES)
@@ -252,7 +258,7 @@ def test_parts_run_alone_and_report_only_themselves(trained):
     assert set(partial["seconds"]) == {"motion", "probes", "total"}
     assert "single" not in partial and "groups" not in partial and "probes_parallel" not in partial
     report = ev.format_report(partial)
-    assert "### Motion check" in report and "### Semantic probes" in report
+    assert "### Motion check" in report and "### Semantic probes" in report and "never uses" not in report
     assert "Text-to-motion" not in report and "Groups" not in report and "Spatial control" not in report
     with pytest.raises(ValueError, match="parts must be some of"):
         replace(CFG, parts=("single", "speed"))
@@ -296,6 +302,7 @@ def test_compare_calls_only_gaps_beyond_both_intervals(results):
     same = ev.compare(results, results, "same")
     assert same["comparable"] and {r["set"] for r in same["rows"]} == {"single", "pair"}
     assert {r["verdict"] for r in same["rows"]} == {"within the spread"}
+    assert same["counts"]["unseen-wording goals met"] == [[sum(r["met"] for r in results["unseen"]), 5]] * 2
     passed, trials = same["counts"]["probes passed"][0]
     assert same["counts"]["probes passed"] == [[passed, trials]] * 2 and 0 <= passed <= trials
     worse_fid = shifted(results, "single", "fid", ev.FULL, 10.0)   # the baseline's FID far higher

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from model.corpus.build import draw_clip
-from model.motion_goals import KINDS, net_speed, pelvis_drop, pelvis_rise, wrist_over_head
+from model.motion_goals import KINDS, UNSEEN_WORDING, net_speed, pelvis_drop, pelvis_rise, wrist_over_head
 from model.preview import scene_from_generator
 from service.settings import DEFAULT_BUNDLE
 from tools.cli import main
-from tools.motion_check import UNSEEN, motion_check
+from tools.motion_check import motion_check
 
 
 def test_the_quantities_tell_the_corpus_kinds_apart():
@@ -56,7 +56,7 @@ def test_unseen_wording_uses_verbs_the_corpus_never_writes():
     written = set().union(*(pairs(text) for i in range(400) for clip in [draw_clip(0, i, 20)]
                             for text in [clip.scene_text, *clip.person_texts]))
     for kind in KINDS:
-        prompts = UNSEEN[kind.name]
+        prompts = UNSEEN_WORDING[kind.name]
         assert len(prompts) == 3 and not set(prompts) & set(kind.prompts)
         for prompt in prompts:
             assert pairs(prompt) - written, prompt

@@ -4,35 +4,21 @@ through the service's own engine (what is measured is what is served), and the s
 """
 from __future__ import annotations
 
-from dataclasses import replace
-
-from model.motion_goals import DURATION, KINDS, corpus_median, format_rows, kind_row, probe_rates
+from model.motion_goals import DURATION, KINDS, UNSEEN_KINDS, corpus_median, format_rows, kind_row, probe_rates
 from model.probes import PROBES, format_probe_table, run_probes
 from service.engine import Engine
 from service.schemas import MotionRequest
 
 PROBE_DURATION = 6.0  # the evaluation's probe length
-# The kinds worded with verbs the corpus never uses (checked on the generator's texts of 2026-12-21, and
-# on the wider wording of commit 70286ab): how far the text conditioning generalises beyond the training
-# vocabulary. Keep these words out of the corpus, or the check stops measuring generalisation.
-UNSEEN = {
-    "walk": ("a man trudges forward", "someone plods ahead", "a person scurries forward"),
-    "run": ("a woman zooms forward on foot", "someone scampers ahead at top speed", "a man hurtles forward"),
-    "jump": ("a kid pops up off the floor", "the man vaults straight up", "someone launches upward off the ground"),
-    "squat": ("a woman dips down low and comes up", "the man gets low by bending his legs",
-              "someone lowers the hips toward the floor and rises"),
-    "wave": ("a girl hails a friend with her hand up high", "someone salutes a friend, hand up over the head",
-             "a man signals to a friend with a raised hand"),
-}
 
 
 def motion_check(bundle, seeds: int = 3, guidance_scales: tuple[float | None, ...] = (None,),
                  steps: int | None = None, probes: bool = True, threads: int = 2, unseen_wording: bool = False,
                  print_fn=print) -> dict:
     """The kinds' table (and the probes' pass rates) for `bundle`; returns the rows and prints them.
-    unseen_wording: the kinds' prompts are UNSEEN's instead."""
+    unseen_wording: the kinds worded as model.motion_goals.UNSEEN_WORDING instead."""
     engine = Engine(bundle, threads=threads)
-    kinds = [replace(kind, prompts=UNSEEN[kind.name]) for kind in KINDS] if unseen_wording else KINDS
+    kinds = UNSEEN_KINDS if unseen_wording else KINDS
     rows = []
     for kind in kinds:
         reference = corpus_median(kind, engine.fps)
