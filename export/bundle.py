@@ -126,7 +126,8 @@ def add_text_bank(bundle_dir, bank: TextBank, source: dict) -> dict:
     bundle_dir = Path(bundle_dir)
     manifest = verify_bundle(bundle_dir)
     bank.save(bundle_dir / TEXT_BANK)
-    record = {"file": TEXT_BANK, "texts": len(bank), "neighbours": bank.neighbours, "source": source}
+    record = {"file": TEXT_BANK, "texts": len(bank), "neighbours": bank.neighbours,
+              "min_similarity": bank.min_similarity, "source": source}
     return write_manifest(bundle_dir, dict(manifest_content(manifest), text_grounding=record, eval=None))
 
 

@@ -53,6 +53,9 @@ def _add_text_bank(subparsers) -> None:
     p.add_argument("--size", type=int, default=8192, help="most texts in the bank (default 8192)")
     p.add_argument("--neighbours", type=int, default=2,
                    help="bank texts averaged for a request text (default 2)")
+    p.add_argument("--min-similarity", type=float, default=0.5,
+                   help="a request text whose nearest bank text is less similar than this (cosine) keeps its own "
+                        "embedding (default 0.5)")
     p.add_argument("--seed", type=int, default=0, help="seed of the k-means that picks the texts (default 0)")
     p.set_defaults(run=_run_text_bank)
 
@@ -77,7 +80,7 @@ def _run_text_bank(args) -> int:
     embeddings = sentence_embeddings(corpus, texts)
     try:
         bank = build_text_bank(texts, np.stack([embeddings[t] for t in texts]), args.size, args.neighbours,
-                               args.seed)
+                               args.min_similarity, args.seed)
         meta = json.loads((corpus / "meta.json").read_text()) if (corpus / "meta.json").is_file() else {}
         source = {"split": "train", "texts": len(texts), "kmeans_seed": args.seed,
                   "corpus": {key: meta.get(key) for key in ("generator_version", "seed", "clips")}}

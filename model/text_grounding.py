@@ -6,6 +6,10 @@ sentences ("walks slowly", "jumps up") carry the motion. So the bundle carries a
 embeddings (a sample of them: k-means medoids, real sentences, not centroids) and the service conditions
 on the mean of a text's nearest bank entries instead of its own embedding.
 
+A text too far from every training sentence (its nearest one below `min_similarity`, cosine) is not
+about anything the model learnt; borrowing that sentence would make up an action, so such a text keeps
+its own embedding, and the caller sees that nothing grounded it.
+
 Some words must survive this: a request for the left hand must not borrow a right-hand sentence. Each
 PROTECTED class (sides, counts, directions) that a request names restricts the neighbours to the bank
 texts that name exactly the same words of that class; a text no bank entry matches keeps its own
@@ -70,9 +74,10 @@ class Grounding:
 
 
 class TextBank:
-    """Training texts and their unit embeddings; `neighbours` of them ground a request text."""
+    """Training texts and their unit embeddings; `neighbours` of them ground a request text whose nearest
+    one is at least `min_similarity` away (cosine)."""
 
-    def __init__(self, texts: list[str], vectors: np.ndarray, neighbours: int):
+    def __init__(self, texts: list[str], vectors: np.ndarray, neighbours: int, min_similarity: float = 0.0):
         if len(texts) != len(vectors) or len(texts) == 0:
             raise ValueError(f"a text bank needs one vector a text, and at least one: {len(texts)} texts, "
                              f"{len(vectors)} vectors")
@@ -83,6 +88,7 @@ class TextBank:
         self.texts = list(texts)
         self.vectors = _unit(np.asarray(vectors, dtype=np.float32))
         self.neighbours = neighbours
+        self.min_similarity = min_similarity
         self._masks = np.array([_masks(text) for text in self.texts], dtype=np.int64)  # (len, classes)
         self._by_dimension = np.ascontiguousarray(self.vectors.T)  # queries @ it: one BLAS call
 
@@ -103,7 +109,7 @@ class TextBank:
         grounded = []
         for text, vector, scores in zip(texts, vectors, similarity):
             allowed = self.allowed(text)
-            if not allowed.any():
+            if not allowed.any() or scores.max() < self.min_similarity:
                 grounded.append(Grounding(vector, ()))
                 continue
             scores = np.where(allowed, scores, -np.inf)
@@ -123,15 +129,16 @@ class TextBank:
 
     # ------------------------------------------------------------ the bundle's file
     def save(self, path) -> None:
-        """The texts as UTF-8 lines and their vectors in float16 (the neighbour count is the manifest's)."""
+        """The texts as UTF-8 lines and their vectors in float16 (the neighbour count and similarity floor
+        are the manifest's)."""
         lines = np.frombuffer("\n".join(self.texts).encode(), dtype=np.uint8)
         np.savez(path, texts=lines, vectors=self.vectors.astype(np.float16))
 
     @classmethod
-    def load(cls, path: Path, neighbours: int) -> TextBank:
+    def load(cls, path: Path, neighbours: int, min_similarity: float = 0.0) -> TextBank:
         with np.load(path, allow_pickle=False) as stored:
             texts = stored["texts"].tobytes().decode().split("\n")
-            return cls(texts, stored["vectors"].astype(np.float32), neighbours)
+            return cls(texts, stored["vectors"].astype(np.float32), neighbours, min_similarity)
 
 
 def medoids(vectors: np.ndarray, size: int, seed: int = 0, iterations: int = 15) -> np.ndarray:
@@ -155,7 +162,8 @@ def medoids(vectors: np.ndarray, size: int, seed: int = 0, iterations: int = 15)
     return np.array(sorted(chosen.values()))
 
 
-def build_text_bank(texts: list[str], vectors: np.ndarray, size: int, neighbours: int, seed: int = 0) -> TextBank:
+def build_text_bank(texts: list[str], vectors: np.ndarray, size: int, neighbours: int, min_similarity: float = 0.0,
+                    seed: int = 0) -> TextBank:
     """A bank of about `size` of `texts` and their embeddings: the medoids of each group of texts that
     name the same protected words, a group's share of `size` in proportion to its texts and at least
     one, so that every combination of sides, counts and directions in the texts stays in the bank."""
@@ -168,4 +176,4 @@ def build_text_bank(texts: list[str], vectors: np.ndarray, size: int, neighbours
         share = max(1, round(size * len(members) / len(texts)))
         keep += [members[i] for i in medoids(vectors[members], share, seed)]
     keep.sort()
-    return TextBank([texts[i] for i in keep], vectors[keep], neighbours)
+    return TextBank([texts[i] for i in keep], vectors[keep], neighbours, min_similarity)

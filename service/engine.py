@@ -100,7 +100,8 @@ class Engine:
         record = self.manifest.get("text_grounding")
         self.text_bank = None
         if record and grounding:
-            self.text_bank = TextBank.load(bundle_dir / TEXT_BANK, int(record["neighbours"]))
+            self.text_bank = TextBank.load(bundle_dir / TEXT_BANK, int(record["neighbours"]),
+                                           float(record.get("min_similarity", 0.0)))
         self.variant = {}  # settings that move the motion off the bundle's own: motion ids tell them apart
         if not separation:
             self.variant["separation"] = False

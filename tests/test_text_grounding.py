@@ -77,10 +77,20 @@ def test_a_text_no_bank_entry_matches_keeps_its_own_embedding(bank):
     np.testing.assert_array_equal(grounded.vector, vector)
 
 
+def test_a_text_far_from_every_bank_text_keeps_its_own_embedding(bank):
+    far = TextBank(bank.texts, bank.vectors, neighbours=2, min_similarity=0.5)
+    vector = unit(0.3, 0.3, 0.3, 1)  # cosine 0.29 to the nearest bank text
+    [grounded] = far.ground(["the quarterly report is due"], [vector])
+    assert grounded.neighbours == ()
+    np.testing.assert_array_equal(grounded.vector, vector)
+    [near] = far.ground(["a man trudges"], [unit(0.1, 1, 0.05)])
+    assert near.neighbours == ("a person walks forward slowly", "a person walks forward")
+
+
 def test_bank_file_round_trips_in_float16(bank, tmp_path):
     bank.save(tmp_path / TEXT_BANK)
-    loaded = TextBank.load(tmp_path / TEXT_BANK, neighbours=3)
-    assert loaded.texts == bank.texts and loaded.neighbours == 3
+    loaded = TextBank.load(tmp_path / TEXT_BANK, neighbours=3, min_similarity=0.4)
+    assert loaded.texts == bank.texts and (loaded.neighbours, loaded.min_similarity) == (3, 0.4)
     np.testing.assert_allclose(loaded.vectors, bank.vectors, atol=1e-3)
 
 
@@ -127,7 +137,7 @@ def grounded_bundle(shipped_bundle, shipped_engine, tmp_path_factory):
 def test_add_text_bank_lists_the_file_and_clears_the_eval(grounded_bundle):
     manifest = verify_bundle(grounded_bundle)
     assert TEXT_BANK in manifest["files"] and manifest["eval"] is None
-    assert manifest["text_grounding"] == {"file": TEXT_BANK, "texts": 5, "neighbours": 1,
+    assert manifest["text_grounding"] == {"file": TEXT_BANK, "texts": 5, "neighbours": 1, "min_similarity": 0.0,
                                           "source": {"test": "five sentences"}}
 
 
@@ -199,7 +209,7 @@ def test_text_bank_command_banks_the_train_texts_and_their_mirrors(shipped_bundl
     bank = TextBank.load(bundle / TEXT_BANK, 3)
     assert sorted(bank.texts) == ["A man waves with his left hand.", "A man waves with his right hand.",
                                   "One offers a hand.", "The other takes it.", "Two people shake hands."]
-    assert manifest["text_grounding"]["neighbours"] == 3
+    assert (manifest["text_grounding"]["neighbours"], manifest["text_grounding"]["min_similarity"]) == (3, 0.5)
     assert manifest["text_grounding"]["source"]["corpus"] == {"generator_version": "test", "seed": 5, "clips": 3}
     assert "5 of 5 training texts" in capsys.readouterr().out
     verify_bundle(bundle)
