@@ -83,7 +83,7 @@ class EvalConfig:
     mm_generations: int = 4
     keyframes: int = 5
     probe_seconds: float = 6.0   # 120 frames: the longest training window
-    check_seeds: int = 3         # the motion check's seeds per prompt
+    check_seeds: int = 10        # the motion checks' seeds per prompt: with fewer, a median near a goal flips
     threads: int = 2
     split: str = "test"
     reference_split: str = "val"
