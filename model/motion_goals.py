@@ -13,6 +13,7 @@ trains on), for reference.
 """
 from __future__ import annotations
 
+import functools
 import statistics
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -95,10 +96,16 @@ UNSEEN_KINDS = tuple(replace(kind, prompts=UNSEEN_WORDING[kind.name]) for kind i
 
 
 def corpus_median(kind: Kind, fps: int, clips: int = CORPUS_CLIPS) -> float:
-    """The kind's quantity on fresh clips of the corpus generator (numpy only), their median."""
+    """The kind's quantity on fresh clips of the corpus generator (numpy only), their median; a kind
+    worded otherwise (UNSEEN_KINDS) shares its reference, so it is drawn once."""
+    return _generator_median(kind.corpus_kind, kind.measure, fps, clips)
+
+
+@functools.cache
+def _generator_median(corpus_kind: str, measure: Callable[[np.ndarray, int], float], fps: int, clips: int) -> float:
     from model.preview import scene_from_generator
 
-    return statistics.median(kind.measure(scene_from_generator(kind.corpus_kind, seed, fps).joints[0], fps)
+    return statistics.median(measure(scene_from_generator(corpus_kind, seed, fps).joints[0], fps)
                              for seed in range(clips))
 
 
