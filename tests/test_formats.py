@@ -1,5 +1,7 @@
 """GLB and BVH export on real corpus motion, read back by independent readers (pygltflib, bvhio)."""
 import io
+import re
+import stat
 import zipfile
 
 import numpy as np
@@ -203,10 +205,15 @@ def test_glb_reproduces_the_joints(handshake, noisy_handshake):
     reader = GlbReader(data)
     gltf = reader.gltf
     assert len(gltf.skins) == len(gltf.meshes) == 2 and len(gltf.animations) == 1
+    # One node a person at the scene's root, holding that person's skeleton and body.
+    assert [gltf.nodes[n].name for n in gltf.scenes[0].nodes] == ["person_1", "person_2"]
     for person, (skin, joints) in enumerate(zip(gltf.skins, noisy_handshake)):
-        assert [gltf.nodes[n].name.split(":")[-1] for n in skin.joints] == list(JOINT_NAMES)
+        person_node = gltf.scenes[0].nodes[person]
+        mesh_node = next(n for n, node in enumerate(gltf.nodes) if node.skin == person)
+        assert set(gltf.nodes[person_node].children) == {skin.joints[0], mesh_node}
+        assert [gltf.nodes[n].name for n in skin.joints] == [f"person_{person + 1}_{name}" for name in JOINT_NAMES]
         for j, node in enumerate(skin.joints):  # the joint hierarchy is ours
-            assert reader.parent.get(node) == (skin.joints[PARENTS[j]] if j else None)
+            assert reader.parent.get(node) == (skin.joints[PARENTS[j]] if j else person_node)
         times, _ = reader.tracks[skin.joints[0], "translation"]
         np.testing.assert_allclose(times, np.arange(FRAMES) / MODEL_FPS, atol=1e-6)
         error = joint_errors(reader.skin_joints(person), joints)
@@ -216,20 +223,28 @@ def test_glb_reproduces_the_joints(handshake, noisy_handshake):
         inverse_bind = reader.array(skin.inverseBindMatrices).reshape(-1, 4, 4).transpose(0, 2, 1)
         rest = np.array([reader.world(n) for n in skin.joints])
         np.testing.assert_allclose(inverse_bind @ rest, np.broadcast_to(np.eye(4), rest.shape), atol=1e-5)
-        # Mesh: linear blend skinning puts each bone's octahedron tips on its two joints every frame.
-        mesh_node = next(n for n in gltf.nodes if n.skin == person)
-        primitive = gltf.meshes[mesh_node.mesh].primitives[0]
+        # Mesh: 8 faces a bone, each with its outward unit normal on its three vertices.
+        primitive = gltf.meshes[gltf.nodes[mesh_node].mesh].primitives[0]
         vertices = reader.array(primitive.attributes.POSITION)
+        normals = reader.array(primitive.attributes.NORMAL)
         owners = reader.array(primitive.attributes.JOINTS_0)[:, 0].astype(int)
         np.testing.assert_array_equal(reader.array(primitive.attributes.WEIGHTS_0)[:, 0], 1.0)
-        triangles = reader.array(primitive.indices).astype(int).reshape(-1, 3)
-        assert triangles.max() < len(vertices) and len(triangles) >= 8 * len(BONES)
+        assert primitive.indices is None and len(vertices) == 24 * len(BONES)
+        np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-6)
+        faces, face_normals = vertices.reshape(-1, 3, 3), normals[::3]
+        np.testing.assert_array_equal(normals.reshape(-1, 3, 3), np.repeat(face_normals[:, None], 3, 1))
+        for b, (parent, child) in enumerate(BONES):
+            centre = (rest[parent, :3, 3] + rest[child, :3, 3]) / 2
+            bone_faces = slice(8 * b, 8 * b + 8)
+            outward = faces[bone_faces].mean(1) - centre
+            assert (np.einsum("fi,fi->f", face_normals[bone_faces], outward) > 0).all()
+        # Linear blend skinning puts each bone's octahedron tips on its two joints every frame.
         for f in (0, FRAMES // 2, FRAMES - 1):
             skinning = np.array([reader.world(n, f) for n in skin.joints]) @ inverse_bind
             skinned = np.einsum("vij,vj->vi", skinning[owners], np.c_[vertices, np.ones(len(vertices))])[:, :3]
             for b, (parent, child) in enumerate(BONES):
-                tips = skinned[6 * b: 6 * b + 2]
-                assert owners[6 * b] == parent
+                tips = skinned[[24 * b + 5, 24 * b + 2]]  # the pair's parent tip and child tip
+                assert (owners[24 * b: 24 * b + 24] == parent).all()
                 assert joint_errors(tips, joints[f, [parent, child]]).max() < TOLERANCE
 
 
@@ -238,7 +253,16 @@ def test_glb_is_deterministic_and_sized(handshake):
     first, again = write_glb(persons, MODEL_FPS), write_glb(persons, MODEL_FPS)
     assert first == again and len(first) < 200_000
     assert write_glb(persons[:1], MODEL_FPS, names=["alice"]) != first
-    assert GlbReader(write_glb(persons[:1], MODEL_FPS, names=["alice"])).gltf.nodes[0].name == "alice:pelvis"
+    names = [node.name for node in GlbReader(write_glb(persons[:1], MODEL_FPS, names=["alice"])).gltf.nodes]
+    assert names[:2] == ["alice", "alice_pelvis"] and names[-1] == "alice_body"
+
+
+def test_glb_node_names_survive_three_js(handshake):
+    """three.js's PropertyBinding.sanitizeNodeName drops these characters and turns spaces into "_"; a
+    name it changes is one getObjectByName no longer finds."""
+    persons = [j for j, _ in handshake] * 2
+    for node in GlbReader(write_glb(persons, MODEL_FPS)).gltf.nodes:
+        assert re.fullmatch(r"[A-Za-z0-9_]+", node.name), node.name
 
 
 # ---------------------------------------------------------------- BVH
@@ -266,6 +290,10 @@ def test_bvh_zip_holds_one_file_per_person(noisy_handshake, tmp_path):
     with zipfile.ZipFile(io.BytesIO(data)) as archive:
         assert archive.namelist() == ["person_1.bvh", "person_2.bvh"]
         texts = [archive.read(name).decode() for name in archive.namelist()]
+        # The Unix mode that unzip gives the unpacked files: ordinary files everyone may read.
+        modes = [info.external_attr >> 16 for info in archive.infolist()]
+        assert all(info.create_system == 3 for info in archive.infolist())
+    assert all(stat.S_ISREG(mode) and stat.S_IMODE(mode) == 0o644 for mode in modes), list(map(oct, modes))
     for k, (text, joints) in enumerate(zip(texts, noisy_handshake)):
         error = joint_errors(bvhio_world_positions(text, tmp_path / f"p{k}.bvh"), joints)
         assert error.max() < TOLERANCE

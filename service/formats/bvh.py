@@ -8,6 +8,7 @@ Yrotation Xrotation, i.e. local = Rz @ Ry @ Rx (intrinsic, in the order listed),
 from __future__ import annotations
 
 import io
+import stat
 import zipfile
 
 import numpy as np
@@ -16,6 +17,7 @@ from model.kinematics import CHILDREN, fit_skeleton
 from model.skeleton import JOINT_INDEX, JOINT_NAMES, STANDARD_OFFSETS
 
 UNITS_PER_METRE = 100.0
+UNIX = 3  # the zip format's code of the system whose file modes external_attr holds
 # End Site offsets of the leaves for a standard adult (metres): top of the head, hand tips, toe tips.
 END_SITES = {"head": (0.0, 0.14, 0.0), "left_wrist": (0.09, 0.0, 0.0), "right_wrist": (-0.09, 0.0, 0.0),
              "left_foot": (0.0, 0.0, 0.06), "right_foot": (0.0, 0.0, 0.06)}
@@ -88,7 +90,9 @@ def write_bvh_zip(persons, fps: float, rotation_hints=None, names=None) -> bytes
     buffer = io.BytesIO()
     with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:
         for joints, hint, name in zip(persons, hints, names):
-            # A fixed timestamp keeps the archive byte-identical for identical motion.
+            # A fixed timestamp keeps the archive byte-identical for identical motion; the files unpack
+            # as ordinary readable files (rw-r--r--), not the owner-only mode zipfile gives by default.
             info = zipfile.ZipInfo(f"{name}.bvh", date_time=(2024, 1, 1, 0, 0, 0))
+            info.create_system, info.external_attr = UNIX, (stat.S_IFREG | 0o644) << 16
             archive.writestr(info, write_bvh(joints, fps, hint), compress_type=zipfile.ZIP_DEFLATED)
     return buffer.getvalue()

@@ -1,10 +1,14 @@
 """glTF 2.0 binary (GLB) export: a skinned skeleton per person and one animation, via pygltflib.
 
 glTF shares our conventions (metres, Y up, right-handed, +Z forward), so no axis change is needed.
-Per person: 22 joint nodes whose rest translations are the fitted bone offsets (rest rotations are the
-T-pose, identity), a skin over them with inverse bind matrices of that rest pose, and a mesh of one
-octahedron per bone, rigidly skinned to the bone's parent joint so any viewer shows the body. The
-animation drives the pelvis translation and every joint rotation (LINEAR, times = frame / fps).
+Per person: a node named after the person (person_1, ...) holding that person's skeleton and body, so
+importers that group skins by their common parent (Blender's) make one armature a person. Under it, 22
+joint nodes whose rest translations are the fitted bone offsets (rest rotations are the T-pose,
+identity), a skin over them with inverse bind matrices of that rest pose, and a mesh of one octahedron
+per bone with flat normals, rigidly skinned to the bone's parent joint so any viewer shows the body.
+Node names join the person and the joint with "_" (person_1_pelvis): three.js strips ":" "." "/" "[" "]"
+from names, so only letters, digits and "_" survive every common loader. The animation drives the
+pelvis translation and every joint rotation (LINEAR, times = frame / fps).
 """
 from __future__ import annotations
 
@@ -18,8 +22,7 @@ PALETTE = ((0.85, 0.33, 0.24), (0.25, 0.5, 0.85), (0.3, 0.7, 0.35), (0.9, 0.7, 0
            (0.6, 0.35, 0.75), (0.2, 0.7, 0.75), (0.85, 0.45, 0.65), (0.55, 0.55, 0.55))
 RING_AT = 0.25  # where along the bone the octahedron is widest
 RING_RADIUS = (0.12, 0.01, 0.04)  # fraction of the bone length, clipped to [min, max] metres
-_COMPONENTS = {np.dtype(np.float32): gl.FLOAT, np.dtype(np.uint16): gl.UNSIGNED_SHORT,
-               np.dtype(np.uint8): gl.UNSIGNED_BYTE}
+_COMPONENTS = {np.dtype(np.float32): gl.FLOAT, np.dtype(np.uint8): gl.UNSIGNED_BYTE}
 _TYPES = {1: gl.SCALAR, 3: gl.VEC3, 4: gl.VEC4, 16: gl.MAT4}
 
 
@@ -66,8 +69,10 @@ class _Binary:
 
 
 def bone_octahedra(rest_positions):
-    """Vertices (21*6, 3), triangles (21*8, 3) and the joint skinning each vertex (the bone's parent)."""
-    vertices, triangles, owners = [], [], []
+    """Triangles of one octahedron per bone, unindexed so each face has its own normal: vertices
+    (21*8*3, 3), their outward face normals, and the joint skinning each vertex (the bone's parent).
+    The bone's triangles come in pairs (ring, ring, child tip), (ring, ring, parent tip)."""
+    vertices, owners = [], []
     low, high = RING_RADIUS[1:]
     for parent, child in BONES:
         start, end = rest_positions[parent], rest_positions[child]
@@ -79,44 +84,49 @@ def bone_octahedra(rest_positions):
         radius = np.clip(RING_RADIUS[0] * length, low, high)
         ring = [start + RING_AT * (end - start) + radius * (np.cos(a) * side + np.sin(a) * up)
                 for a in np.arange(4) * np.pi / 2]
-        first = len(vertices)
-        vertices += [start, end] + ring
         for i in range(4):  # counter-clockwise seen from outside
-            a, b = first + 2 + i, first + 2 + (i + 1) % 4
-            triangles += [(a, b, first + 1), (b, a, first)]
-        owners += [parent] * 6
-    return np.array(vertices), np.array(triangles), np.array(owners)
+            a, b = ring[i], ring[(i + 1) % 4]
+            vertices += [a, b, end, b, a, start]
+        owners += [parent] * 24
+    vertices = np.array(vertices)
+    corners = vertices.reshape(-1, 3, 3)
+    normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    normals /= np.linalg.norm(normals, axis=-1, keepdims=True)
+    return vertices, np.repeat(normals, 3, axis=0), np.array(owners)
 
 
 def _add_skinned_skeleton(gltf: gl.GLTF2, binary: _Binary, fit, name: str, color) -> int:
-    """Joint nodes in the T-pose (pelvis where it starts), their skin and the bone mesh; returns the
-    pelvis node, whose 22 joints follow it in JOINT_NAMES order."""
+    """The person's node, and under it the joint nodes in the T-pose (pelvis where it starts), their
+    skin and the bone mesh; returns the pelvis node, whose 22 joints follow it in JOINT_NAMES order."""
+    person = len(gltf.nodes)
+    gltf.nodes.append(gl.Node(name=name))
     first = len(gltf.nodes)
     bind = forward_kinematics(np.broadcast_to(np.eye(3), (NUM_JOINTS, 3, 3)), fit.root[0], fit.offsets)[0]
     for j in range(NUM_JOINTS):
         gltf.nodes.append(gl.Node(
-            name=f"{name}:{JOINT_NAMES[j]}", children=[first + c for c in CHILDREN[j]],
+            name=f"{name}_{JOINT_NAMES[j]}", children=[first + c for c in CHILDREN[j]],
             translation=(bind[0] if j == 0 else fit.offsets[j]).tolist(), rotation=[0.0, 0.0, 0.0, 1.0]))
     inverse_bind = np.tile(np.eye(4), (NUM_JOINTS, 1, 1))
     inverse_bind[:, :3, 3] = -bind  # bind rotations are identity
     gltf.skins.append(gl.Skin(
         name=name, joints=list(range(first, first + NUM_JOINTS)), skeleton=first,
         inverseBindMatrices=binary.accessor(np.swapaxes(inverse_bind, 1, 2).reshape(-1, 16).astype(np.float32))))
-    vertices, triangles, owners = bone_octahedra(bind)
+    vertices, normals, owners = bone_octahedra(bind)
     weights = np.zeros((len(vertices), 4), np.float32)
     weights[:, 0] = 1.0
     gltf.materials.append(gl.Material(name=name, doubleSided=True, pbrMetallicRoughness=gl.PbrMetallicRoughness(
         baseColorFactor=[*color, 1.0], metallicFactor=0.0, roughnessFactor=0.8)))
     attributes = gl.Attributes(
         POSITION=binary.accessor(vertices.astype(np.float32), gl.ARRAY_BUFFER, bounds=True),
+        NORMAL=binary.accessor(normals.astype(np.float32), gl.ARRAY_BUFFER),
         JOINTS_0=binary.accessor(np.pad(owners[:, None], ((0, 0), (0, 3))).astype(np.uint8), gl.ARRAY_BUFFER),
         WEIGHTS_0=binary.accessor(weights, gl.ARRAY_BUFFER))
-    indices = binary.accessor(triangles.reshape(-1).astype(np.uint16), gl.ELEMENT_ARRAY_BUFFER)
     gltf.meshes.append(gl.Mesh(name=name, primitives=[
-        gl.Primitive(attributes=attributes, indices=indices, material=len(gltf.materials) - 1)]))
-    # glTF ignores the transform of a skinned mesh's node; it sits at the scene root beside the skeleton.
-    gltf.nodes.append(gl.Node(name=f"{name}:body", mesh=len(gltf.meshes) - 1, skin=len(gltf.skins) - 1))
-    gltf.scenes[0].nodes += [first, len(gltf.nodes) - 1]
+        gl.Primitive(attributes=attributes, material=len(gltf.materials) - 1)]))
+    # glTF ignores the transform of a skinned mesh's node; the person's node has none, so nothing is lost.
+    gltf.nodes.append(gl.Node(name=f"{name}_body", mesh=len(gltf.meshes) - 1, skin=len(gltf.skins) - 1))
+    gltf.nodes[person].children = [first, len(gltf.nodes) - 1]
+    gltf.scenes[0].nodes.append(person)
     return first
 
 
@@ -134,8 +144,8 @@ def _add_tracks(animation: gl.Animation, binary: _Binary, fit, pelvis_node: int,
 
 def write_glb(persons, fps: float, names=None, rotation_hints=None) -> bytes:
     """persons: list of (T, 22, 3) joints (metres); names: one per person (default person_1, ...), used
-    as node name prefixes ("person_1:pelvis"); rotation_hints: optional list of (T, 21, 3, 3) predicted
-    local rotations (see fit_skeleton)."""
+    as the person nodes' names and the joint nodes' prefixes ("person_1_pelvis"); rotation_hints:
+    optional list of (T, 21, 3, 3) predicted local rotations (see fit_skeleton)."""
     names = list(names or [f"person_{i + 1}" for i in range(len(persons))])
     hints = list(rotation_hints or [None] * len(persons))
     gltf = gl.GLTF2(asset=gl.Asset(generator="FreeMotion"), scene=0, scenes=[gl.Scene(name="scene", nodes=[])])
