@@ -216,16 +216,29 @@ class Job:
         self.resolved: list[list] = [[] for _ in range(plan.persons)]  # per person, positions only
         self.targets: list = [None] * plan.persons  # per person, target_arrays of `resolved`
         self.normalised, self.joints, self.rotations, self.persons_ms = [], [], [], []
+        self.steps_taken = 0
         self.start()
 
     @property
     def done(self) -> bool:
         return len(self.joints) == self.plan.persons
 
+    # Progress is counted in model steps taken, one counter, so that a reader in another thread (the
+    # service's progress reports) never sees it go back while advance() moves to the next person.
     @property
     def progress(self) -> float:
         """The fraction of the job's sampler steps taken, 0 to 1."""
-        return min(1.0, (len(self.joints) + self.current.index / self.steps) / self.plan.persons)
+        return self.steps_taken / (self.steps * self.plan.persons)
+
+    @property
+    def sampling(self) -> list[int]:
+        """The persons being sampled now (0-based)."""
+        return [] if self.steps_taken == self.steps * self.plan.persons else [self.steps_taken // self.steps]
+
+    @property
+    def step(self) -> int:
+        """The sampler steps the persons being sampled have taken."""
+        return self.steps_taken % self.steps
 
     def task(self, k: int, others_joints: list[np.ndarray]) -> SamplingTask:
         """Person k's sampling task: noise from default_rng([seed, k]), explicit guidance toward their
@@ -255,6 +268,7 @@ class Job:
 
     def advance(self, outputs: list) -> None:
         self.current.advance(outputs[0])
+        self.steps_taken += 1
         if self.current.done:
             k = len(self.joints)
             fit, z = self.fitted(k, self.current.x0[0])
@@ -317,6 +331,14 @@ class ParallelJob(Job):
     @property
     def progress(self) -> float:
         return self.tasks[0].index / self.steps
+
+    @property
+    def sampling(self) -> list[int]:
+        return [] if self.done else list(range(self.plan.persons))
+
+    @property
+    def step(self) -> int:
+        return self.tasks[0].index
 
     def next_calls(self) -> list[ModelCall]:
         calls = []

@@ -1,11 +1,14 @@
 """The REST service: `create_app(settings)` builds a FastAPI app whose lifespan loads the engine and
 starts admission; the routes are service/routes.py, the request and response schemas service/schemas.py.
 
-    POST /v1/motions       text, person count and joint targets in; JSON, GLB or BVH motion out
+    POST /v1/motions       text, person count and joint targets in; JSON, GLB or BVH motion out (with
+                           Accept: text/event-stream, progress events first)
+    /v1/jobs               the same as a job to poll: POST, GET /v1/jobs/{id}, .../result, DELETE
     GET  /v1/capabilities  model, fps, limits, skeleton, defaults, formats
     GET  /healthz          liveness;  GET /readyz: 503 until the bundle is loaded
     GET  /metrics          Prometheus text: requests, latency, errors by status code, lanes
     GET  /docs             the OpenAPI contract in Swagger UI, its assets served from this process
+    GET  /viewer/          the web viewer (service/static: a form, progress, three.js playback); / redirects
 
 The layers, outside in: RequestGuard (request id, body limit, UTF-8, metrics), the Host guard, CORS, the
 HTTP routes (API keys, validation against the schema and the server's limits), admission (cost estimate,
@@ -22,8 +25,11 @@ from __future__ import annotations
 
 import logging
 from contextlib import asynccontextmanager
+from pathlib import Path
 
 from fastapi import FastAPI
+from fastapi.responses import RedirectResponse
+from fastapi.staticfiles import StaticFiles
 from fastapi_offline import FastAPIOffline
 from prometheus_client import CollectorRegistry
 from starlette.middleware.cors import CORSMiddleware
@@ -33,12 +39,15 @@ from export.bundle import BundleError
 from service.admission import Admission
 from service.engine import Engine
 from service.errors import REQUEST_ID_HEADER, install_error_handlers
+from service.job_routes import router as job_router
+from service.jobs import JobStore
 from service.middleware import Metrics, RequestGuard
 from service.openapi import openapi_with_limits
 from service.routes import router
 from service.settings import Settings
 
 log = logging.getLogger("freemotion.service")
+STATIC = Path(__file__).resolve().parent / "static"
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -62,13 +71,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         yield
         app.state.engine = None
         app.state.admission.stop()
+        app.state.jobs.cancel_all()
 
     app = FastAPIOffline(title="FreeMotion", version="0.1.0", lifespan=lifespan,
                          description="Number-free text-to-motion: text, a person count and joint targets in; "
                                      "motion of every person out as JSON joints, GLB or BVH.")
     app.state.engine, app.state.admission, app.state.settings, app.state.registry = None, None, settings, registry
     app.state.key_in_flight = {}  # per API key digest, its motions in flight
-    app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST"],
+    app.state.jobs = JobStore(settings.max_jobs, settings.job_ttl, settings.request_timeout)
+    app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST", "DELETE"],
                        allow_headers=["Authorization", "X-API-Key", "Content-Type", "Accept", REQUEST_ID_HEADER],
                        expose_headers=[REQUEST_ID_HEADER, "Retry-After", "Content-Disposition"])
     app.add_middleware(TrustedHostMiddleware, allowed_hosts=settings.allowed_hosts, www_redirect=False)
@@ -76,5 +87,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     install_error_handlers(app)
 
     app.include_router(router)
+    app.include_router(job_router)
+    app.mount("/viewer", StaticFiles(directory=STATIC, html=True), name="viewer")
+    app.add_api_route("/", lambda: RedirectResponse("/viewer/"), include_in_schema=False)
     app.openapi = lambda: openapi_with_limits(app, settings)
     return app

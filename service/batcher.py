@@ -101,6 +101,11 @@ class Ticket:
     future: Future = field(default_factory=Future)
     submitted: float = field(default_factory=time.perf_counter)
     job: Job | None = None
+    lane: Batcher | None = None
+
+    def position(self) -> int | None:
+        """Its place among the requests waiting in its lane (1: next in), None once it runs."""
+        return self.lane.position(self) if self.lane is not None else None
 
     @property
     def remaining_cost(self) -> float:
@@ -146,7 +151,7 @@ class Batcher:
         with self._changed:
             if len(self._waiting) >= self.max_queue:
                 raise QueueFull(len(self._waiting), self.retry_after())
-            ticket = Ticket(plan, cost)
+            ticket = Ticket(plan, cost, lane=self)
             self._waiting.append(ticket)
             self.queue_depth.set(len(self._waiting))
             self._changed.notify()
@@ -156,6 +161,10 @@ class Batcher:
         """Seconds until a slot is likely free: the rounds of max_batch jobs ahead times a job's mean time."""
         rounds = math.ceil((len(self._waiting) + len(self._active)) / self.max_batch)
         return max(1, math.ceil(rounds * self._job_seconds))
+
+    def position(self, ticket: Ticket) -> int | None:
+        with self._changed:
+            return next((i + 1 for i, waiting in enumerate(self._waiting) if waiting is ticket), None)
 
     def backlog(self) -> float:
         """Estimated seconds of compute still ahead for the requests in this lane, run one after another."""

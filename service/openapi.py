@@ -27,7 +27,9 @@ ERRORS = {
     413: "the body is larger than max_body_bytes; the connection is closed",
     415: "the body is not sent as JSON (Content-Type: application/json)",
     422: "the request breaks a rule of the contract or this server's limits; `fields` names each field and rule",
-    429: "this server's queue, or this API key's concurrent motions, are full",
+    404: "no such job: it never existed, was deleted, belongs to another API key, or its result expired",
+    409: "the job has not finished yet; retry after Retry-After",
+    429: "this server's queue, its job store, or this API key's concurrent motions, are full",
     500: "an internal failure; the message carries the request id that the server's log also has",
     503: "the model is not loaded yet, or the server is too busy to finish this request within request_timeout",
     504: "the motion took longer than request_timeout",
@@ -36,7 +38,7 @@ ERRORS = {
 
 def error_responses(*codes: int) -> dict:
     return {code: {"model": ErrorBody, "description": ERRORS[code], **({"headers": RETRY_AFTER}
-                                                                        if code in (429, 503) else {})}
+                                                                        if code in (409, 429, 503) else {})}
             for code in codes}
 
 
@@ -45,6 +47,14 @@ MOTION_RESPONSES = {
     200: {"content": {"model/gltf-binary": {}, "text/plain": {}, "application/zip": {}},
           "description": "JSON (the schema below), a GLB file, a BVH file or a zip of one BVH per person"},
     **error_responses(400, 401, 403, 413, 415, 422, 429, 500, 503, 504),
+}
+MOTION_RESPONSES[200]["content"]["text/event-stream"] = {}
+MOTION_RESPONSES[200]["description"] += "; with Accept: text/event-stream, progress events and then the motion"
+JOB_RESPONSES = error_responses(401, 403, 404, 500, 503)
+JOB_RESULT_RESPONSES = {
+    200: {"content": {"application/json": {}, "model/gltf-binary": {}, "text/plain": {}, "application/zip": {}},
+          "description": "the finished job's motion, in its format"},
+    **error_responses(401, 403, 404, 409, 500, 503, 504),
 }
 METRICS_RESPONSE = {
     200: {"content": {"text/plain": {"schema": {"type": "string"}}},

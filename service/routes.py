@@ -1,34 +1,26 @@
-"""The HTTP routes (an APIRouter); what they need lives in app.state, set by service/app.py's create_app
-and its lifespan: the engine (None until the bundle is loaded), admission, the request limits, the
-settings and the app's own metrics registry.
-
-API keys: with settings.api_keys set, /v1/* (and /metrics where metrics_need_key) want a key as
-`Authorization: Bearer KEY` or `X-API-Key: KEY`: none is 401, a wrong one 403. The key's sha256 is
-compared with every configured digest in constant time. Each key may have key_max_concurrent motions in
-flight; past that 429.
+"""The HTTP routes of motions, capabilities, health and metrics (an APIRouter); the jobs API and the
+progress stream are service/job_routes.py, what both share service/dependencies.py. What they need lives
+in app.state, set by service/app.py's create_app and its lifespan: the engine (None until the bundle is
+loaded), admission, the request limits, the job store, the settings and the app's own metrics registry.
 """
 from __future__ import annotations
 
 import asyncio
-import hashlib
-import hmac
 import logging
-from contextlib import contextmanager
 from pathlib import PurePosixPath, PureWindowsPath
 
-from fastapi import APIRouter, Depends, Request, Security
-from fastapi.exceptions import RequestValidationError
+from fastapi import APIRouter, Depends, Request
 from fastapi.responses import JSONResponse, Response
-from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException
 
 from model.inference import Motion
-from service.admission import TooCostly
-from service.batcher import Busy
+from service.batcher import Busy, Ticket
+from service.dependencies import api_key, busy_error, checked, loaded_engine, metrics_key, submitted, take_key_slot
 from service.engine import Engine
-from service.formats.encoding import MEDIA_TYPES, encode
+from service.formats.encoding import encode
+from service.job_routes import EVENT_STREAM, motion_stream
 from service.openapi import ERROR_RESPONSES, METRICS_RESPONSE, MOTION_RESPONSES
 from service.schemas import (
     DEFAULT_DURATION,
@@ -52,76 +44,22 @@ class ClientGone(Exception):
     pass
 
 
-def loaded_engine(request: Request) -> Engine:
-    engine = request.app.state.engine
-    if engine is None:
-        raise HTTPException(503, "the model bundle is not loaded yet")
-    return engine
-
-
-bearer = HTTPBearer(auto_error=False, description="an API key, where the server has api_keys set")
-api_key_header = APIKeyHeader(name="X-API-Key", auto_error=False,
-                              description="an API key, where the server has api_keys set")
-
-
-def api_key(request: Request, credentials: HTTPAuthorizationCredentials | None = Security(bearer),
-            header_key: str | None = Security(api_key_header)) -> str | None:
-    """The digest of the request's valid key; None where the server wants none."""
-    digests = request.app.state.settings.api_keys
-    if not digests:
-        return None
-    key = header_key or (credentials.credentials if credentials else None)
-    if not key:
-        raise HTTPException(401, "an API key is needed: send it as 'Authorization: Bearer KEY' or 'X-API-Key: KEY'",
-                            headers={"WWW-Authenticate": "Bearer"})
-    digest = hashlib.sha256(key.encode()).hexdigest()
-    # Every digest is compared, each in constant time, so the time tells nothing of which or how much matched.
-    matched = [hmac.compare_digest(digest, known) for known in digests]
-    if not any(matched):
-        raise HTTPException(403, "the API key is not valid for this server")
-    return digest
-
-
-def metrics_key(request: Request, credentials: HTTPAuthorizationCredentials | None = Security(bearer),
-                header_key: str | None = Security(api_key_header)) -> None:
-    if request.app.state.settings.metrics_need_key:
-        api_key(request, credentials, header_key)
-
-
-@contextmanager
-def key_slot(request: Request, digest: str | None):
-    """Holds one of the key's key_max_concurrent motion slots while the motion is made."""
-    limit, in_flight = request.app.state.settings.key_max_concurrent, request.app.state.key_in_flight
-    if digest is None or limit == 0:
-        yield
-        return
-    if in_flight.get(digest, 0) >= limit:
-        raise HTTPException(429, f"this API key already has {limit} motions in flight (this server's "
-                                 "key_max_concurrent); retry when one is done", headers={"Retry-After": "1"})
-    in_flight[digest] = in_flight.get(digest, 0) + 1
-    try:
-        yield
-    finally:
-        in_flight[digest] -= 1
-        if not in_flight[digest]:
-            del in_flight[digest]
-
-
 @router.post("/v1/motions", response_model=MotionResponse, responses=MOTION_RESPONSES)
 async def create_motion(body: MotionRequest, request: Request, engine: Engine = Depends(loaded_engine),
                         digest: str | None = Depends(api_key)):
-    errors = request.app.state.limits.check(body)
-    if errors:
-        raise RequestValidationError(errors)
-    fmt = body.format
-    if "format" not in body.model_fields_set and MEDIA_TYPES["glb"] in request.headers.get("accept", ""):
-        fmt = "glb"
+    """The motion, as the body's format; with `Accept: text/event-stream`, server-sent events of its
+    progress and then the motion (service/job_routes.py)."""
+    fmt = checked(request, body)
+    if EVENT_STREAM in request.headers.get("accept", ""):
+        return await motion_stream(request, body, fmt, digest)
+    release = take_key_slot(request, digest)
     try:
-        with key_slot(request, digest):
-            motion = await scheduled_motion(request, body)
+        motion = await awaited_motion(request, await submitted(request, body))
     except ClientGone:
         log.info("client went away: request dropped")
         return Response(status_code=499)  # nobody reads it; the status is for the access log
+    finally:
+        release()
     data, media_type, filename = await run_in_threadpool(encode, motion, fmt, engine.manifest)
     log.info("motion %s: %d persons, %d frames, %s, %.0f ms", motion.id, len(motion.joints), motion.frames,
              fmt, motion.timing["total_ms"])
@@ -129,18 +67,10 @@ async def create_motion(body: MotionRequest, request: Request, engine: Engine = 
     return Response(data, media_type=media_type, headers=headers)
 
 
-async def scheduled_motion(request: Request, body: MotionRequest) -> Motion:
-    """The motion for the body, from the lane admission picks: refused at once (422 too large for this
-    server, 503 busy, 429 queue full), 503 after queue_timeout without a slot, 504 past the deadline; a
-    client that disconnects has its ticket cancelled (the batcher drops it at its next tick)."""
+async def awaited_motion(request: Request, ticket: Ticket) -> Motion:
+    """The ticket's motion: 503 after queue_timeout without a slot, 504 past the deadline; a client that
+    disconnects has its ticket cancelled (the batcher drops it at its next tick)."""
     timeout = request.app.state.settings.request_timeout
-    try:
-        ticket = await run_in_threadpool(request.app.state.admission.submit, body)  # embeds the texts
-    except TooCostly as refused:
-        raise RequestValidationError([{"type": "too_costly", "loc": ("body",), "msg": str(refused),
-                                       "input": None}]) from None
-    except Busy as busy:
-        raise busy_error(busy) from None
     waiter = asyncio.wrap_future(ticket.future)
     deadline = asyncio.get_running_loop().time() + timeout
     try:
@@ -159,10 +89,6 @@ async def scheduled_motion(request: Request, body: MotionRequest) -> Motion:
         return waiter.result()
     except Busy as busy:  # waited past queue_timeout
         raise busy_error(busy) from None
-
-
-def busy_error(busy: Busy) -> HTTPException:
-    return HTTPException(busy.status, str(busy), headers={"Retry-After": str(busy.retry_after)})
 
 
 def without_paths(value):

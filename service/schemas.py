@@ -298,6 +298,20 @@ class MotionResponse(BaseModel):
     timing: Timing
 
 
+class JobStatus(BaseModel):
+    id: str
+    status: Literal["queued", "running", "done", "failed", "cancelled"]
+    format: Literal["json", "glb", "bvh"]
+    progress: dict = Field(description=(
+        "queued: {position} (1 = next); running: {persons (being sampled, 0-based), persons_total, step, steps, "
+        "fraction}; empty once it ended"))
+    url: str = Field(description="this status")
+    expires_in: float | None = Field(description="seconds until the ended job is forgotten; null while it runs")
+    result_url: str | None = Field(None, description="when done: the motion in the job's format")
+    result: MotionResponse | None = Field(None, description="when done, for format json: the motion")
+    error: dict | None = Field(None, description="when failed: {code, message}, the HTTP error its request got")
+
+
 class ErrorField(BaseModel):
     field: str = Field(description="the offending field, e.g. targets[0].position; body for the whole body")
     rule: str = Field(description="the rule it breaks")

@@ -44,6 +44,10 @@ class Settings(BaseSettings):
         "at once with 422, one that would finish later than it behind the lane's backlog with 503 and "
         "Retry-After"))
     queue_timeout: float = Field(60.0, gt=0, description="seconds a request may wait for a slot before 503")
+    max_jobs: int = Field(256, ge=1, description=(
+        "jobs held at once (POST /v1/jobs and progress streams), queued, running or finished; when full the oldest "
+        "finished one is dropped, and with none finished a new job gets 429"))
+    job_ttl: float = Field(600.0, gt=0, description="seconds a finished job's result is kept for GET /v1/jobs/{id}")
 
     api_keys: list[str] = Field([], description=(
         "sha256 hex digests of the accepted API keys (`freemotion hash-key`); empty: no keys needed. Keys come "
@@ -77,7 +81,7 @@ SETTING_GROUPS = {
                                              "text_grounding"],
     "Admission and batching (service/admission.py)": [
         "threads", "heavy_threads", "light_seconds", "max_batch", "heavy_max_batch", "max_queue", "request_timeout",
-        "queue_timeout"],
+        "queue_timeout", "max_jobs", "job_ttl"],
     "Access": ["api_keys", "key_max_concurrent", "metrics_need_key", "cors_origins", "allowed_hosts"],
     "Connections (`freemotion serve`)": ["host", "port", "header_timeout", "keep_alive", "max_connections",
                                          "drain_timeout"],

@@ -1,7 +1,8 @@
 """schemathesis hooks for tests/test_contract.py (loaded through SCHEMATHESIS_HOOKS).
 
-Two rules of POST /v1/motions compare a target with the duration, which JSON Schema cannot say: a
-target's frame lies below duration x fps and its time at most the duration. The contract states them
+Two rules of POST /v1/motions (and of POST /v1/jobs, which takes the same body) compare a target with
+the duration, which JSON Schema cannot say: a target's frame lies below duration x fps and its time at
+most the duration. The contract states them
 in words; here a generated body that the schema allows is brought inside them, so that schemathesis
 tests what the schema promises (and a schema-valid body it sends is one the server must accept).
 Values the schema itself forbids are left as they are, so negative cases stay negative.
@@ -14,7 +15,7 @@ FPS, DEFAULT_DURATION, MAX_DURATION = 20, 4.0, 10.0
 @schemathesis.hook
 def before_call(context, case, kwargs):
     """Every phase's request passes here (a map_body hook misses the coverage phase)."""
-    if case.operation.path == "/v1/motions" and isinstance(case.body, dict):
+    if case.operation.path in ("/v1/motions", "/v1/jobs") and isinstance(case.body, dict):
         within_the_clip(case.body)
 
 

@@ -78,6 +78,12 @@ def test_cors_answers_allowed_origins_only(keyed):
     simple = client.post("/v1/motions", json=QUICK, headers={"Origin": "https://app.example", "X-API-Key": KEY})
     assert simple.headers["access-control-allow-origin"] == "https://app.example"
     assert "x-request-id" in simple.headers["access-control-expose-headers"].lower()
+    # A browser frontend may cancel its jobs, and only with its key.
+    cancel = client.options("/v1/jobs/some-id", headers={"Origin": "https://app.example",
+                                                         "Access-Control-Request-Method": "DELETE",
+                                                         "Access-Control-Request-Headers": "x-api-key"})
+    assert cancel.status_code == 200 and "DELETE" in cancel.headers["access-control-allow-methods"]
+    assert client.delete("/v1/jobs/some-id", headers={"Origin": "https://app.example"}).status_code == 401
 
 
 def test_no_cors_by_default_and_only_loopback_hosts():

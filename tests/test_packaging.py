@@ -260,6 +260,12 @@ def test_the_server_starts_from_the_install_and_generates(serving):
         assert len(motion["persons"]) == 2
         assert all(len(person["joints"]) == motion["frames"] for person in motion["persons"])
 
+        # The viewer and the three.js files its page imports come from the installed package.
+        for path in ("/viewer/", "/viewer/viewer.js", "/viewer/vendor/three/build/three.module.js",
+                     "/viewer/vendor/three/build/three.core.js", "/viewer/vendor/three/LICENSE",
+                     "/viewer/vendor/three/examples/jsm/loaders/GLTFLoader.js"):
+            assert status_of(base + path)[0] == 200, path
+
         check = run(healthcheck, env, cwd=serving["root"], timeout=30)
         assert check.returncode == 0, check.stderr
     finally:

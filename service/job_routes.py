@@ -1,0 +1,172 @@
+"""Long requests: the progress stream and the jobs API, over the job store (service/jobs.py).
+
+    POST   /v1/motions (Accept: text/event-stream)  server-sent events, then the motion
+    POST   /v1/jobs                 202 with the job's id and URL: the motion is made in the background
+    GET    /v1/jobs/{id}            its status and progress; when done, the motion (JSON) or its URL
+    GET    /v1/jobs/{id}/result     the motion in the job's format (JSON, GLB, BVH or a zip of BVH)
+    DELETE /v1/jobs/{id}            cancel it and forget it
+
+The stream's events (sse-starlette; `event:` names the kind, `data:` is JSON): `accepted` {id, status_url}
+first; `queued` {position} while the request waits for a slot (1: next); `person` {persons, persons_total}
+when a person's sampling starts (all persons at once in parallel mode); `step` {persons, step, steps,
+fraction} as the sampler goes; then `result`, the motion's JSON body for format json, or {id, url,
+media_type, filename} to fetch a GLB or BVH from; or `error` {error: {code, message, request_id}}. A
+client that disconnects cancels the work, as with a plain request. Refusals (422, 429, 503) come before
+the stream opens, as ordinary HTTP errors.
+"""
+from __future__ import annotations
+
+import asyncio
+import json
+
+from fastapi import APIRouter, Depends, Request
+from fastapi.responses import JSONResponse, Response
+from sse_starlette import EventSourceResponse, ServerSentEvent
+from starlette.concurrency import run_in_threadpool
+from starlette.exceptions import HTTPException
+
+from service.batcher import Busy
+from service.dependencies import api_key, busy_error, checked, loaded_engine, submitted, take_key_slot
+from service.engine import Engine
+from service.formats.encoding import encode, motion_json
+from service.jobs import DONE, FAILED, StoredJob
+from service.openapi import JOB_RESPONSES, JOB_RESULT_RESPONSES, MOTION_RESPONSES, error_responses
+from service.schemas import JobStatus, MotionRequest
+
+router = APIRouter()
+EVENT_STREAM = "text/event-stream"
+PROGRESS_POLL = 0.05  # seconds between looks at a running job's progress
+PING_SECONDS = 15  # a comment line this often keeps proxies from closing a quiet stream
+
+
+async def submitted_job(request: Request, body: MotionRequest, fmt: str, digest: str | None) -> StoredJob:
+    """The body as a stored job, refused before any work where the store or the key's slots are full."""
+    store = request.app.state.jobs
+    try:
+        store.make_room()
+        release = take_key_slot(request, digest)
+    except Busy as busy:
+        raise busy_error(busy) from None
+    try:
+        ticket = await submitted(request, body)
+    except BaseException:
+        release()
+        raise
+    try:
+        return store.add(ticket, fmt, digest, release)
+    except Busy as busy:  # filled by other requests while this one was planned
+        ticket.cancel()
+        release()
+        raise busy_error(busy) from None
+
+
+async def motion_stream(request: Request, body: MotionRequest, fmt: str, digest: str | None) -> EventSourceResponse:
+    job = await submitted_job(request, body, fmt, digest)
+    return EventSourceResponse(progress_events(request, job), ping=PING_SECONDS)
+
+
+async def progress_events(request: Request, job: StoredJob):
+    store = request.app.state.jobs
+    try:
+        yield event("accepted", {"id": job.id, "status_url": f"/v1/jobs/{job.id}"})
+        last_queued = last_persons = last_step = None
+        while not job.finished.is_set():
+            progress = job.progress()
+            if "position" in progress and progress["position"] != last_queued:
+                last_queued = progress["position"]
+                yield event("queued", progress)
+            if "persons" in progress:
+                if progress["persons"] != last_persons:
+                    last_persons = progress["persons"]
+                    yield event("person", {key: progress[key] for key in ("persons", "persons_total")})
+                if progress["step"] != last_step:
+                    last_step = progress["step"]
+                    yield event("step", {key: progress[key] for key in ("persons", "step", "steps", "fraction")})
+            try:
+                await asyncio.wait_for(job.finished.wait(), PROGRESS_POLL)
+            except TimeoutError:
+                pass
+        if job.status == DONE:
+            yield event("result", await result_event(request, job))
+        else:
+            failure = job.failure
+            yield event("error", {"error": {"code": failure.status if failure else 499, "request_id":
+                                            request.state.request_id,
+                                            "message": failure.message if failure else "the job was cancelled"}})
+    finally:
+        if not job.finished.is_set():  # the client went away (sse-starlette cancels this generator)
+            store.cancel(job)
+
+
+def event(kind: str, data: dict) -> ServerSentEvent:
+    return ServerSentEvent(json.dumps(data, separators=(",", ":")), event=kind)
+
+
+async def result_event(request: Request, job: StoredJob) -> dict:
+    if job.format == "json":
+        return motion_json(job.motion, request.app.state.engine.manifest)
+    _, media_type, filename = await encoded(request, job)
+    return {"id": job.id, "url": f"/v1/jobs/{job.id}/result", "media_type": media_type, "filename": filename}
+
+
+async def encoded(request: Request, job: StoredJob) -> tuple[bytes, str, str]:
+    if job.encoded is None:
+        job.encoded = await run_in_threadpool(encode, job.motion, job.format, request.app.state.engine.manifest)
+    return job.encoded
+
+
+def found(request: Request, job_id: str, digest: str | None) -> StoredJob:
+    job = request.app.state.jobs.get(job_id, digest)
+    if job is None:
+        raise HTTPException(404, f"no job {job_id!r} on this server: it never existed, was deleted, or its result "
+                                 "expired")
+    return job
+
+
+def status_body(request: Request, job: StoredJob) -> dict:
+    body = {"id": job.id, "status": job.status, "format": job.format, "progress": job.progress(),
+            "url": f"/v1/jobs/{job.id}", "expires_in": request.app.state.jobs.expires_in(job)}
+    if job.status == DONE:
+        body["result_url"] = f"/v1/jobs/{job.id}/result"
+        if job.format == "json":
+            body["result"] = motion_json(job.motion, request.app.state.engine.manifest)
+    if job.status == FAILED:
+        body["error"] = {"code": job.failure.status, "message": job.failure.message}
+    return body
+
+
+@router.post("/v1/jobs", status_code=202, response_model=JobStatus, responses={
+    202: {"description": "accepted: poll the job's URL (also in the Location header)"},
+    **{code: response for code, response in MOTION_RESPONSES.items() if code not in (200, 504)}})
+async def create_job(body: MotionRequest, request: Request, _: Engine = Depends(loaded_engine),
+                     digest: str | None = Depends(api_key)):
+    job = await submitted_job(request, body, checked(request, body), digest)
+    return JSONResponse(status_body(request, job), 202, headers={"Location": f"/v1/jobs/{job.id}"})
+
+
+@router.get("/v1/jobs/{job_id}", response_model=JobStatus, responses=JOB_RESPONSES)
+def job_status(job_id: str, request: Request, _: Engine = Depends(loaded_engine),
+               digest: str | None = Depends(api_key)):
+    return JSONResponse(status_body(request, found(request, job_id, digest)))
+
+
+@router.get("/v1/jobs/{job_id}/result", response_class=Response, responses=JOB_RESULT_RESPONSES)
+async def job_result(job_id: str, request: Request, _: Engine = Depends(loaded_engine),
+                     digest: str | None = Depends(api_key)):
+    job = found(request, job_id, digest)
+    if job.status == FAILED:
+        raise HTTPException(job.failure.status, job.failure.message)
+    if job.status != DONE:
+        raise HTTPException(409, f"job {job.id} is {job.status}: its result is not ready", headers={"Retry-After": "1"})
+    data, media_type, filename = await encoded(request, job)
+    headers = {} if job.format == "json" else {"Content-Disposition": f'attachment; filename="{filename}"'}
+    return Response(data, media_type=media_type, headers=headers)
+
+
+@router.delete("/v1/jobs/{job_id}", status_code=204, response_class=Response,
+               responses={204: {"description": "cancelled (or, if it had ended, forgotten)"},
+                          **error_responses(401, 403, 404, 500, 503)})
+def delete_job(job_id: str, request: Request, _: Engine = Depends(loaded_engine),
+               digest: str | None = Depends(api_key)):
+    request.app.state.jobs.cancel(found(request, job_id, digest))
+    return Response(status_code=204)

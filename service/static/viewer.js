@@ -1,0 +1,268 @@
+// The service's own viewer: a request form, its progress from the server-sent events of POST /v1/motions,
+// and the returned GLB played with three.js (orbit controls, a timeline, downloads). Same origin as the
+// API, so it needs no CORS. document.body.dataset.state says where it is (idle, generating, playing,
+// error), for people reading the page and for tests.
+import * as THREE from "three";
+import { OrbitControls } from "three/addons/controls/OrbitControls.js";
+import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
+
+const PELVIS_HEIGHT = 0.93; // metres: a standing adult's pelvis, the height a floor click's target gets
+const $ = (id) => document.getElementById(id);
+const canvas = $("scene");
+const renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
+renderer.setPixelRatio(window.devicePixelRatio);
+const scene = new THREE.Scene();
+scene.background = new THREE.Color(0xdfe3e8);
+const camera = new THREE.PerspectiveCamera(45, 1, 0.05, 100);
+camera.position.set(3.5, 2.6, 5.5);
+const controls = new OrbitControls(camera, canvas);
+controls.target.set(0, 0.9, 1);
+controls.update();
+scene.add(new THREE.HemisphereLight(0xffffff, 0x667788, 2.0));
+const sun = new THREE.DirectionalLight(0xffffff, 1.5);
+sun.position.set(3, 6, 4);
+scene.add(sun);
+scene.add(new THREE.GridHelper(10, 20, 0x888888, 0xbbbbbb));
+const floor = new THREE.Mesh(new THREE.PlaneGeometry(20, 20).rotateX(-Math.PI / 2),
+                             new THREE.MeshBasicMaterial({ visible: false }));
+scene.add(floor);
+const markers = new THREE.Group();
+scene.add(markers);
+
+const timer = new THREE.Timer();
+timer.connect(document); // no jump after the tab was hidden
+let motion = null; // {root, mixer, action, glb, body}
+let playing = true;
+
+// The API key, where the server wants one, on every call.
+function headers(extra = {}) {
+  const key = $("api-key").value.trim();
+  return key ? { ...extra, "X-API-Key": key } : extra;
+}
+
+function setState(state, message, isError = false) {
+  document.body.dataset.state = state;
+  $("status").textContent = message;
+  $("status").classList.toggle("error", isError);
+}
+
+function resize() {
+  const { clientWidth: width, clientHeight: height } = canvas;
+  if (canvas.width !== Math.floor(width * renderer.getPixelRatio()) ||
+      canvas.height !== Math.floor(height * renderer.getPixelRatio())) {
+    renderer.setSize(width, height, false);
+    camera.aspect = width / Math.max(height, 1);
+    camera.updateProjectionMatrix();
+  }
+}
+
+renderer.setAnimationLoop((timestamp) => {
+  resize();
+  timer.update(timestamp);
+  const delta = timer.getDelta();
+  if (motion && playing) {
+    motion.mixer.update(delta);
+    $("time").value = motion.action.time;
+    $("clock").value = `${motion.action.time.toFixed(2)} s`;
+  }
+  controls.update();
+  renderer.render(scene, camera);
+});
+
+function requestBody(format) {
+  let targets;
+  try {
+    targets = JSON.parse($("targets").value || "[]");
+  } catch (error) {
+    throw new Error(`Targets are not valid JSON: ${error.message}`);
+  }
+  const seedText = $("seed").value.trim();
+  return {
+    text: $("text").value,
+    persons: Number($("persons").value),
+    duration: Number($("duration").value),
+    // The page draws the seed where none is given, so the downloads in other formats are the same motion.
+    seed: seedText === "" ? Math.floor(Math.random() * 2 ** 31) : Number(seedText),
+    targets,
+    format,
+  };
+}
+
+async function errorMessage(response) {
+  try {
+    const { error } = await response.json();
+    const fields = (error.fields || []).map((f) => `${f.field}: ${f.rule}`).join("\n");
+    return `${error.code}: ${fields || error.message}`;
+  } catch {
+    return `${response.status} ${response.statusText}`;
+  }
+}
+
+// Server-sent events from a fetch body: blocks split by a blank line, "event:" and "data:" fields.
+async function* serverSentEvents(response) {
+  const reader = response.body.pipeThrough(new TextDecoderStream()).getReader();
+  let buffer = "";
+  for (;;) {
+    const { value, done } = await reader.read();
+    if (done) return;
+    buffer += value.replace(/\r\n?/g, "\n");
+    let end;
+    while ((end = buffer.indexOf("\n\n")) >= 0) {
+      const block = buffer.slice(0, end);
+      buffer = buffer.slice(end + 2);
+      let kind = "message";
+      const data = [];
+      for (const line of block.split("\n")) {
+        if (line.startsWith("event:")) kind = line.slice(6).trim();
+        else if (line.startsWith("data:")) data.push(line.slice(5).replace(/^ /, ""));
+      }
+      if (data.length) yield { kind, data: JSON.parse(data.join("\n")) };
+    }
+  }
+}
+
+async function generate(event) {
+  event.preventDefault();
+  let body;
+  try {
+    body = requestBody("glb");
+  } catch (error) {
+    setState("error", error.message, true);
+    return;
+  }
+  $("generate").disabled = true;
+  $("progress").value = 0;
+  setState("generating", `Sending (seed ${body.seed})…`);
+  try {
+    const response = await fetch("/v1/motions", {
+      method: "POST",
+      headers: headers({ "Content-Type": "application/json", Accept: "text/event-stream" }),
+      body: JSON.stringify(body),
+    });
+    if (!response.ok) throw new Error(await errorMessage(response));
+    for await (const { kind, data } of serverSentEvents(response)) {
+      if (kind === "queued") setState("generating", `Queued: ${data.position} ahead of you or next.`);
+      else if (kind === "person") {
+        const who = data.persons.length > 1 ? `all ${data.persons_total} persons` :
+          `person ${data.persons[0] + 1} of ${data.persons_total}`;
+        setState("generating", `Making ${who}…`);
+      } else if (kind === "step") $("progress").value = data.fraction;
+      else if (kind === "error") throw new Error(`${data.error.code}: ${data.error.message}`);
+      else if (kind === "result") {
+        const glb = await fetch(data.url, { headers: headers() });
+        if (!glb.ok) throw new Error(await errorMessage(glb));
+        await show(await glb.arrayBuffer(), body);
+        $("progress").value = 1;
+        setState("playing", `Seed ${body.seed}: ${body.persons} person(s), ${body.duration} s.`);
+      }
+    }
+  } catch (error) {
+    setState("error", error.message, true);
+  } finally {
+    $("generate").disabled = false;
+  }
+}
+
+function show(glb, body) {
+  return new Promise((resolve, reject) => {
+    new GLTFLoader().parse(glb, "", (gltf) => {
+      if (motion) scene.remove(motion.root);
+      const mixer = new THREE.AnimationMixer(gltf.scene);
+      const action = mixer.clipAction(gltf.animations[0]);
+      action.play();
+      motion = { root: gltf.scene, mixer, action, glb, body };
+      scene.add(gltf.scene);
+      $("time").max = gltf.animations[0].duration;
+      for (const id of ["time", "play", "download-glb", "download-bvh", "download-json"]) $(id).disabled = false;
+      playing = true;
+      $("play").textContent = "Pause";
+      resolve();
+    }, reject);
+  });
+}
+
+function save(blob, filename) {
+  const link = document.createElement("a");
+  link.href = URL.createObjectURL(blob);
+  link.download = filename;
+  link.click();
+  setTimeout(() => URL.revokeObjectURL(link.href), 1000);
+}
+
+async function download(format) {
+  if (format === "glb") {
+    save(new Blob([motion.glb], { type: "model/gltf-binary" }), "motion.glb");
+    return;
+  }
+  const response = await fetch("/v1/motions", {
+    method: "POST",
+    headers: headers({ "Content-Type": "application/json" }),
+    body: JSON.stringify({ ...motion.body, format }),
+  });
+  if (!response.ok) {
+    setState("error", await errorMessage(response), true);
+    return;
+  }
+  const named = /filename="([^"]+)"/.exec(response.headers.get("content-disposition") || "");
+  save(await response.blob(), named ? named[1] : `motion.${format}`);
+}
+
+// A click on the floor (not an orbit drag) adds a pelvis target there, at the timeline's time.
+let pressedAt = null;
+canvas.addEventListener("pointerdown", (e) => { pressedAt = [e.clientX, e.clientY]; });
+canvas.addEventListener("pointerup", (e) => {
+  if (!$("pick").checked || !pressedAt || Math.hypot(e.clientX - pressedAt[0], e.clientY - pressedAt[1]) > 4) return;
+  const rect = canvas.getBoundingClientRect();
+  const pointer = new THREE.Vector2(((e.clientX - rect.left) / rect.width) * 2 - 1,
+                                    -((e.clientY - rect.top) / rect.height) * 2 + 1);
+  const raycaster = new THREE.Raycaster();
+  raycaster.setFromCamera(pointer, camera);
+  const [hit] = raycaster.intersectObject(floor);
+  if (!hit) return;
+  let targets;
+  try {
+    targets = JSON.parse($("targets").value || "[]");
+  } catch (error) {
+    setState("error", `Targets are not valid JSON: ${error.message}`, true);
+    return;
+  }
+  const duration = Number($("duration").value);
+  const time = motion ? Math.min(Number($("time").value), duration) : duration;
+  const round = (v) => Math.round(v * 100) / 100;
+  targets.push({ person: Number($("target-person").value), joint: "pelvis", time: round(time),
+                 position: [round(hit.point.x), PELVIS_HEIGHT, round(hit.point.z)] });
+  $("targets").value = JSON.stringify(targets, null, 1);
+  const marker = new THREE.Mesh(new THREE.SphereGeometry(0.05), new THREE.MeshBasicMaterial({ color: 0xff00aa }));
+  marker.position.set(hit.point.x, 0.02, hit.point.z);
+  markers.add(marker);
+});
+
+$("request").addEventListener("submit", generate);
+$("play").addEventListener("click", () => {
+  playing = !playing;
+  $("play").textContent = playing ? "Pause" : "Play";
+});
+$("time").addEventListener("input", () => {
+  playing = false;
+  $("play").textContent = "Play";
+  motion.action.time = Number($("time").value);
+  motion.mixer.update(0);
+  $("clock").value = `${motion.action.time.toFixed(2)} s`;
+});
+$("targets").addEventListener("change", () => markers.clear());
+for (const format of ["glb", "bvh", "json"]) $(`download-${format}`).addEventListener("click", () => download(format));
+
+async function loadCapabilities() {
+  const response = await fetch("/v1/capabilities", { headers: headers() });
+  if (!response.ok) {
+    setState("error", `The service answers ${await errorMessage(response)}`, true);
+    return;
+  }
+  const { limits } = await response.json();
+  $("persons").max = limits.max_persons;
+  $("duration").max = limits.max_duration;
+  setState("idle", `Ready: up to ${limits.max_persons} persons, ${limits.max_duration} s.`);
+}
+
+$("api-key").addEventListener("change", loadCapabilities);
+loadCapabilities();

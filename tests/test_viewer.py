@@ -1,0 +1,102 @@
+"""The web viewer in a real browser: Debian's Chromium driven by Playwright (its pip package, with
+executable_path; Playwright's own browser download cannot work offline). Skipped where Chromium is absent;
+.ci/run installs it."""
+import io
+import json
+import shutil
+import zipfile
+
+import numpy as np
+import pytest
+from PIL import Image
+
+CHROMIUM = shutil.which("chromium")
+pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (Debian: apt-get install chromium)")
+# Headless and offline: WebGL on the CPU (SwiftShader), and none of Chromium's own calls home.
+FLAGS = ["--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"]
+SEED = 7
+
+
+@pytest.fixture
+def page(live_server):
+    sync_api = pytest.importorskip("playwright.sync_api")
+    with live_server(max_persons=3) as server, sync_api.sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
+        page = browser.new_page(viewport={"width": 1100, "height": 700}, accept_downloads=True)
+        page.messages = []
+        page.on("console", lambda message: page.messages.append((message.type, message.text)))
+        page.on("pageerror", lambda error: page.messages.append(("pageerror", str(error))))
+        page.goto(server.url + "/")  # redirects to /viewer/
+        page.wait_for_selector("body[data-state=idle]", timeout=30_000)
+        yield page
+        browser.close()
+
+
+def figure_pixels(png: bytes) -> tuple[int, int]:
+    """Pixels of the first person's colour (red-orange) and the second's (blue) in a screenshot: the
+    background is grey, the grid grey, the form grey and white."""
+    rgb = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    return int(((r - g > 50) & (r - b > 50)).sum()), int(((b - r > 50) & (b - g > 15)).sum())
+
+
+def test_the_viewer_generates_shows_the_figures_and_downloads(page, tmp_path):
+    empty = figure_pixels(page.locator("#scene").screenshot())
+    assert empty == (0, 0)  # only the floor grid before a motion
+    page.fill("#seed", str(SEED))
+    with page.expect_request(lambda request: request.url.endswith("/v1/motions")) as sent:
+        page.click("#generate")
+    assert sent.value.headers["accept"] == "text/event-stream"
+    page.wait_for_selector("body[data-state=playing]", timeout=60_000)
+    assert page.locator("#progress").evaluate("bar => bar.value") == 1
+    page.wait_for_timeout(500)  # a few frames of the animation
+    shot = page.locator("#scene").screenshot()
+    (tmp_path / "viewer.png").write_bytes(shot)
+    first, second = figure_pixels(shot)
+    assert first > 300 and second > 300, (first, second, tmp_path / "viewer.png")
+    # The timeline moves the figures: two times, two pictures.
+    page.locator("#time").evaluate("range => { range.value = 0.1; range.dispatchEvent(new Event('input')); }")
+    early = page.locator("#scene").screenshot()
+    page.locator("#time").evaluate("range => { range.value = 3.5; range.dispatchEvent(new Event('input')); }")
+    assert page.locator("#scene").screenshot() != early
+
+    with page.expect_download() as glb:
+        page.click("#download-glb")
+    assert glb.value.path().read_bytes()[:4] == b"glTF"
+    with page.expect_download() as bvh:
+        page.click("#download-bvh")
+    with zipfile.ZipFile(bvh.value.path()) as archive:
+        assert archive.namelist() == ["person_1.bvh", "person_2.bvh"]
+    with page.expect_download() as motion_json:
+        page.click("#download-json")
+    assert json.loads(motion_json.value.path().read_text())["seed"] == SEED
+    errors = [message for message in page.messages if message[0] in ("error", "pageerror")]
+    assert not errors, errors
+
+
+def test_a_floor_click_adds_a_pelvis_target_that_the_request_carries(page):
+    page.fill("#persons", "1")
+    page.check("#pick")
+    box = page.locator("#scene").bounding_box()
+    page.mouse.click(box["x"] + box["width"] * 0.5, box["y"] + box["height"] * 0.75)
+    (target,) = json.loads(page.input_value("#targets"))
+    assert target["person"] == 0 and target["joint"] == "pelvis" and target["time"] == 4
+    x, y, z = target["position"]
+    assert abs(x) < 3 and 0 < z < 8 and y > 0.8  # on the floor in front of the camera, at pelvis height
+    with page.expect_request(lambda request: request.url.endswith("/v1/motions")) as sent:
+        page.click("#generate")
+    assert json.loads(sent.value.post_data)["targets"] == [target]
+    page.wait_for_selector("body[data-state=playing]", timeout=60_000)
+
+
+def test_a_bad_request_shows_the_servers_reason(page):
+    page.fill("#persons", "9")  # over this server's max_persons
+    page.evaluate("document.getElementById('persons').removeAttribute('max')")
+    page.click("#generate")
+    page.wait_for_selector("body[data-state=error]", timeout=30_000)
+    assert "persons" in page.text_content("#status")
+    page.fill("#persons", "1")
+    page.fill("#targets", "[not json")
+    page.click("#generate")
+    assert "not valid JSON" in page.text_content("#status")
