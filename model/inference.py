@@ -28,6 +28,7 @@ from typing import Protocol
 
 import numpy as np
 
+from model.clip_shaping import closing_pose, shaped
 from model.diffusion import DDIMSampler, SamplingTask, SpatialGuidance, joint_positions
 from model.features import (
     POSITIONS,
@@ -114,6 +115,8 @@ class Plan:
     grounded_in: list[tuple[str, ...]]  # per person, the training texts it was taken from (none: the words)
     targets: tuple[PlannedTarget, ...]
     text_ms: float
+    loop: bool = False               # the clip's end leads back into its start (model/clip_shaping.py)
+    in_place: bool = False           # the pelvis's horizontal travel taken out
 
 
 @dataclass
@@ -129,6 +132,8 @@ class Motion:
     rotations: list[np.ndarray]      # per person (frames, 21, 3, 3) its local rotations (GLB/BVH twists)
     targets: list[dict]              # the request's targets with joint_name, resolved_frame and error (m)
     timing: dict
+    closing: list[tuple[np.ndarray, np.ndarray]]  # per person the pose at the clip's end instant: joints
+                                                  # (22, 3) and local rotations (21, 3, 3); the GLB's last key
 
     @property
     def frames(self) -> int:
@@ -215,7 +220,7 @@ class Job:
                 self.target_lists[later].append((target.frame, joint, earlier))
         self.resolved: list[list] = [[] for _ in range(plan.persons)]  # per person, positions only
         self.targets: list = [None] * plan.persons  # per person, target_arrays of `resolved`
-        self.normalised, self.joints, self.rotations, self.persons_ms = [], [], [], []
+        self.normalised, self.joints, self.fits, self.persons_ms = [], [], [], []
         self.steps_taken = 0
         self.start()
 
@@ -294,22 +299,31 @@ class Job:
 
     def keep(self, fit: SkeletonFit, z: np.ndarray, ms: float) -> None:
         self.normalised.append(z)
-        self.rotations.append(fit.rotations[:, 1:])
+        self.fits.append(fit)
         self.persons_ms.append(ms)
         self.joints.append(np.round(fit.joints(), OUTPUT_DECIMALS))
 
     def motion(self) -> Motion:
+        """The finished persons, shaped as the plan asks (in place, looped; after sampling, so that
+        later persons were conditioned on the motion as sampled), and the targets measured on them."""
+        plan, joints, fits, closing = self.plan, self.joints, self.fits, []
+        if plan.loop or plan.in_place:
+            fits, closing = zip(*(shaped(fit, self.pipeline.fps, plan.loop, plan.in_place) for fit in self.fits))
+            joints = [np.round(fit.joints(), OUTPUT_DECIMALS) for fit in fits]
+        else:
+            closing = [closing_pose(fit, loop=False, still=False) for fit in fits]
         results = []
-        for target in self.plan.targets:
-            place = target.position if target.contact is None else \
-                self.joints[target.contact[0]][target.frame, target.contact[1]]
-            error = np.linalg.norm(self.joints[target.person][target.frame, target.joint] - place)
+        for target in plan.targets:
+            place = target.position if target.contact is None else joints[target.contact[0]][target.frame,
+                                                                                               target.contact[1]]
+            error = np.linalg.norm(joints[target.person][target.frame, target.joint] - place)
             results.append({**target.echo, "joint_name": JOINT_NAMES[target.joint],
                             "resolved_frame": target.frame, "error": round(float(error), OUTPUT_DECIMALS)})
         timing = {"text_ms": round(self.text_ms, 1), "persons_ms": [round(ms, 1) for ms in self.persons_ms],
                   "total_ms": round(self.text_ms + 1000 * (time.perf_counter() - self.started), 1)}
-        return Motion(self.plan.motion_id, self.seed, self.pipeline.fps, self.plan.texts, self.plan.grounded_in,
-                      self.joints, self.rotations, results, timing)
+        return Motion(plan.motion_id, self.seed, self.pipeline.fps, plan.texts, plan.grounded_in, list(joints),
+                      [fit.rotations[:, 1:] for fit in fits], results, timing,
+                      [(np.round(end.joints()[0], OUTPUT_DECIMALS), end.rotations[0, 1:]) for end in closing])
 
 
 class ParallelJob(Job):

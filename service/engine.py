@@ -34,6 +34,7 @@ from model.inference import (
 from model.text_grounding import Grounding, TextBank
 from service.schemas import MAX_SEED, Limits, MotionRequest, clip_frames, target_frame
 
+CLIP_SHAPE = ("loop", "in_place")  # request options that reshape the sampled clip (model/clip_shaping.py)
 
 def onnx_session(path: Path, threads: int, memory_arena: bool = True) -> ort.InferenceSession:
     """memory_arena False: every run allocates and frees its own buffers, so memory goes back after a
@@ -142,8 +143,11 @@ class Engine:
 
     def motion_id(self, request: MotionRequest, seed: int) -> str:
         """Names the motion, not the call: the model, the request (its format aside) and the seed."""
-        key = [self.manifest["content_sha256"], request.model_dump(exclude={"format", "seed"}), seed]
-        key = json.dumps(key + [self.variant] if self.variant else key, sort_keys=True)
+        # The clip's shape joins the key only where it is asked for, so the ids of plain requests stay.
+        key = [self.manifest["content_sha256"], request.model_dump(exclude={"format", "seed", *CLIP_SHAPE}), seed]
+        shape = {name: getattr(request, name) for name in CLIP_SHAPE if getattr(request, name)}
+        key += [variant for variant in (self.variant, shape) if variant]
+        key = json.dumps(key, sort_keys=True)
         return hashlib.sha256(key.encode()).hexdigest()[:16]
 
     def plan(self, request: MotionRequest) -> Plan:
@@ -162,7 +166,7 @@ class Engine:
                     steps=request.steps or self.default_steps,
                     guidance_scale=request.guidance if request.guidance is not None else self.default_guidance,
                     mode=request.mode, texts=texts, vectors=vectors, grounded_in=grounded_in, targets=targets,
-                    text_ms=text_ms)
+                    text_ms=text_ms, loop=request.loop, in_place=request.in_place)
 
     # ------------------------------------------------------------ running plans
     def start_job(self, request: MotionRequest) -> Job:

@@ -188,6 +188,12 @@ class MotionRequest(BaseModel):
         "recursive", description="recursive: person k made after and given persons 0..k-1 (the paper's); "
                                  "parallel: all persons in one lockstep loop, each given the others' current estimates")
     format: Literal["json", "glb", "bvh"] = "json"
+    loop: bool = Field(False, description=(
+        "the clip loops: its end is blended into its start, so that the frame after the last would be the "
+        "first (the GLB's key at exactly the duration is the first pose); heading and travel go on as sampled"))
+    in_place: bool = Field(False, description=(
+        "the pelvis's horizontal travel is taken out (its sway kept), for engines that move the character "
+        "themselves; false keeps the root motion"))
 
     @field_validator("text")
     @classmethod

@@ -159,10 +159,16 @@ def test_glb_and_bvh_reproduce_the_json_joints(client, tmp_path):
     with zipfile.ZipFile(io.BytesIO(post(client, {**body, "format": "bvh"}).content)) as archive:
         bvh = [archive.read(name).decode() for name in archive.namelist()]
     for k, joints in enumerate(served):
-        rebuilt_by_format = (("glb", glb.skin_joints(k)), ("bvh", bvhio_world_positions(bvh[k], tmp_path / f"{k}.bvh")))
+        # The GLB has one key more: the pose at exactly the duration, so its animation lasts 4 s, not 3.95.
+        times = glb.tracks[glb.gltf.skins[k].joints[0], "translation"][0]
+        np.testing.assert_allclose(times, np.arange(len(joints) + 1) / 20, atol=1e-6)
+        assert times[-1] == pytest.approx(4.0)
+        rebuilt_by_format = (("glb", glb.skin_joints(k)[:-1]),
+                             ("bvh", bvhio_world_positions(bvh[k], tmp_path / f"{k}.bvh")))
         for name, rebuilt in rebuilt_by_format:
             error = np.linalg.norm(rebuilt - joints, axis=-1)
             assert rebuilt.shape == joints.shape and error.max() < FORMAT_TOLERANCE, (name, k, error.max())
+        assert "Frames: 80" in bvh[k] and "Frame Time: 0.0500000" in bvh[k]  # 80 frames of 1/20 s: the 4 s asked
 
 
 def test_parallel_mode_makes_every_person_in_one_loop(client):

@@ -25,7 +25,7 @@ def encode(motion: Motion, fmt: str, manifest: dict) -> tuple[bytes, str, str]:
         body = json.dumps(motion_json(motion, manifest), separators=(",", ":")).encode()
         return body, MEDIA_TYPES["json"], f"{motion.id}.json"
     if fmt == "glb":
-        data = write_glb(motion.joints, motion.fps, rotation_hints=motion.rotations)
+        data = write_glb(motion.joints, motion.fps, rotation_hints=motion.rotations, closing=motion.closing)
         return data, MEDIA_TYPES["glb"], f"{motion.id}.glb"
     if len(motion.joints) == 1:
         return (write_bvh(motion.joints[0], motion.fps, motion.rotations[0]).encode(), MEDIA_TYPES["bvh"],

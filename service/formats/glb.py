@@ -142,12 +142,17 @@ def _add_tracks(animation: gl.Animation, binary: _Binary, fit, pelvis_node: int,
             sampler=len(animation.samplers) - 1, target=gl.AnimationChannelTarget(node=node, path=path)))
 
 
-def write_glb(persons, fps: float, names=None, rotation_hints=None) -> bytes:
+def write_glb(persons, fps: float, names=None, rotation_hints=None, closing=None) -> bytes:
     """persons: list of (T, 22, 3) joints (metres); names: one per person (default person_1, ...), used
     as the person nodes' names and the joint nodes' prefixes ("person_1_pelvis"); rotation_hints:
-    optional list of (T, 21, 3, 3) predicted local rotations (see fit_skeleton)."""
+    optional list of (T, 21, 3, 3) predicted local rotations (see fit_skeleton); closing: optional list
+    of each person's pose at the clip's end instant, (joints (22, 3), local rotations (21, 3, 3)): the
+    animation's last key, at T / fps, so that it lasts the clip's whole duration."""
     names = list(names or [f"person_{i + 1}" for i in range(len(persons))])
     hints = list(rotation_hints or [None] * len(persons))
+    if closing is not None:
+        persons = [np.concatenate([joints, end[None]]) for joints, (end, _) in zip(persons, closing)]
+        hints = [None if hint is None else np.concatenate([hint, end[None]]) for hint, (_, end) in zip(hints, closing)]
     gltf = gl.GLTF2(asset=gl.Asset(generator="FreeMotion"), scene=0, scenes=[gl.Scene(name="scene", nodes=[])])
     binary = _Binary(gltf)
     animation = gl.Animation(name="motion")

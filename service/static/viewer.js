@@ -84,6 +84,8 @@ function requestBody(format) {
     // The page draws the seed where none is given, so the downloads in other formats are the same motion.
     seed: seedText === "" ? Math.floor(Math.random() * 2 ** 31) : Number(seedText),
     targets,
+    loop: $("loop").checked,
+    in_place: $("in-place").checked,
     format,
   };
 }
