@@ -79,6 +79,9 @@ def _add_generate(subparsers) -> None:
     p.add_argument("--seed", type=int, help="seed (drawn and printed when absent)")
     p.add_argument("--steps", type=int, help="sampler steps (default: the model's)")
     p.add_argument("--guidance", type=float, help="classifier-free guidance scale (default: the model's)")
+    p.add_argument("--loop", action="store_true", default=None, help="make the clip loop (its end meets its start)")
+    p.add_argument("--in-place", action="store_true", default=None, help="take the pelvis's horizontal travel out")
+    p.add_argument("--rig", choices=["smpl", "mixamo"], help="joint names: the model's (default) or Mixamo's")
     p.add_argument("--out", required=True, help="output file: .json, .glb, .bvh (one person) or .zip (BVH per person)")
     p.set_defaults(run=_run_generate)
 
@@ -101,8 +104,8 @@ def _run_generate(args) -> int:
         raise SystemExit(f"freemotion generate: --out must end in one of {', '.join(FORMAT_OF_SUFFIX)}")
     if fmt == "bvh" and (out.suffix.lower() == ".zip") != (args.persons > 1):
         raise SystemExit("freemotion generate: BVH is one .bvh file for one person, a .zip for more")
-    fields = {key: value for key in ("text", "persons", "person_texts", "duration", "seed", "steps", "guidance")
-              if (value := getattr(args, key)) is not None}
+    fields = {key: value for key in ("text", "persons", "person_texts", "duration", "seed", "steps", "guidance", "loop",
+                                     "in_place", "rig") if (value := getattr(args, key)) is not None}
     def refuse(errors):
         rules = "; ".join(f"{f['field']}: {f['rule']}" for f in validation_fields(errors))
         raise SystemExit(f"freemotion generate: {rules}")
@@ -120,7 +123,7 @@ def _run_generate(args) -> int:
     if errors := engine.limits(settings.max_persons, settings.max_steps).check(request):
         refuse(errors)
     motion = engine.generate(request)
-    out.write_bytes(encode(motion, fmt, engine.manifest)[0])
+    out.write_bytes(encode(motion, fmt, engine.manifest, request.rig)[0])
     print(f"wrote {out}: {len(motion.joints)} persons, {motion.frames} frames at {motion.fps} fps, seed {motion.seed}, "
           f"{motion.timing['total_ms'] / 1000:.2f} s")
     return 0

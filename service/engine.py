@@ -142,9 +142,10 @@ class Engine:
                 [tuple(dict.fromkeys(by_text[t].neighbours + scene.neighbours)) for t in texts])
 
     def motion_id(self, request: MotionRequest, seed: int) -> str:
-        """Names the motion, not the call: the model, the request (its format aside) and the seed."""
+        """Names the motion, not the call: the model, the request (its format and rig aside) and the seed."""
         # The clip's shape joins the key only where it is asked for, so the ids of plain requests stay.
-        key = [self.manifest["content_sha256"], request.model_dump(exclude={"format", "seed", *CLIP_SHAPE}), seed]
+        key = [self.manifest["content_sha256"], request.model_dump(exclude={"format", "rig", "seed", *CLIP_SHAPE}),
+               seed]
         shape = {name: getattr(request, name) for name in CLIP_SHAPE if getattr(request, name)}
         key += [variant for variant in (self.variant, shape) if variant]
         key = json.dumps(key, sort_keys=True)

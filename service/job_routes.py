@@ -53,7 +53,7 @@ async def submitted_job(request: Request, body: MotionRequest, fmt: str, digest:
         release()
         raise
     try:
-        return store.add(ticket, fmt, digest, release)
+        return store.add(ticket, fmt, body.rig, digest, release)
     except Busy as busy:  # filled by other requests while this one was planned
         ticket.cancel()
         release()
@@ -104,14 +104,15 @@ def event(kind: str, data: dict) -> ServerSentEvent:
 
 async def result_event(request: Request, job: StoredJob) -> dict:
     if job.format == "json":
-        return motion_json(job.motion, request.app.state.engine.manifest)
+        return motion_json(job.motion, request.app.state.engine.manifest, job.rig)
     _, media_type, filename = await encoded(request, job)
     return {"id": job.id, "url": f"/v1/jobs/{job.id}/result", "media_type": media_type, "filename": filename}
 
 
 async def encoded(request: Request, job: StoredJob) -> tuple[bytes, str, str]:
     if job.encoded is None:
-        job.encoded = await run_in_threadpool(encode, job.motion, job.format, request.app.state.engine.manifest)
+        job.encoded = await run_in_threadpool(encode, job.motion, job.format, request.app.state.engine.manifest,
+                                              job.rig)
     return job.encoded
 
 
@@ -129,7 +130,7 @@ def status_body(request: Request, job: StoredJob) -> dict:
     if job.status == DONE:
         body["result_url"] = f"/v1/jobs/{job.id}/result"
         if job.format == "json":
-            body["result"] = motion_json(job.motion, request.app.state.engine.manifest)
+            body["result"] = motion_json(job.motion, request.app.state.engine.manifest, job.rig)
     if job.status == FAILED:
         body["error"] = {"code": job.failure.status, "message": job.failure.message}
     return body

@@ -46,6 +46,7 @@ class StoredJob:
     id: str
     ticket: Ticket
     format: str
+    rig: str
     owner: str | None  # the API key's digest, None where the server wants no keys
     created: float = field(default_factory=time.time)
     ended: float | None = None
@@ -97,10 +98,10 @@ class JobStore:
             raise StoreFull(len(self.jobs), retry_after=max(1, round(self.timeout / 10)))
         del self.jobs[min(finished, key=lambda j: j.ended).id]
 
-    def add(self, ticket: Ticket, fmt: str, owner: str | None, release: Callable[[], None]) -> StoredJob:
+    def add(self, ticket: Ticket, fmt: str, rig: str, owner: str | None, release: Callable[[], None]) -> StoredJob:
         """Hold a submitted ticket as a job; `release` runs once when it ends (the API key's slot)."""
         self.make_room()
-        job = StoredJob(secrets.token_hex(12), ticket, fmt, owner)
+        job = StoredJob(secrets.token_hex(12), ticket, fmt, rig, owner)
         self.jobs[job.id] = job
         asyncio.get_running_loop().create_task(self.watch(job, release))
         return job

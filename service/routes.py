@@ -20,6 +20,7 @@ from service.batcher import Busy, Ticket
 from service.dependencies import api_key, busy_error, checked, loaded_engine, metrics_key, submitted, take_key_slot
 from service.engine import Engine
 from service.formats.encoding import encode
+from service.formats.rigs import RIGS
 from service.job_routes import EVENT_STREAM, motion_stream
 from service.openapi import ERROR_RESPONSES, METRICS_RESPONSE, MOTION_RESPONSES
 from service.schemas import (
@@ -60,7 +61,7 @@ async def create_motion(body: MotionRequest, request: Request, engine: Engine = 
         return Response(status_code=499)  # nobody reads it; the status is for the access log
     finally:
         release()
-    data, media_type, filename = await run_in_threadpool(encode, motion, fmt, engine.manifest)
+    data, media_type, filename = await run_in_threadpool(encode, motion, fmt, engine.manifest, body.rig)
     log.info("motion %s: %d persons, %d frames, %s, %.0f ms", motion.id, len(motion.joints), motion.frames,
              fmt, motion.timing["total_ms"])
     headers = {} if fmt == "json" else {"Content-Disposition": f'attachment; filename="{filename}"'}
@@ -125,6 +126,7 @@ def capabilities(request: Request, engine: Engine = Depends(loaded_engine), _: s
                      "format": "json", "separation": engine.pipeline.separation,
                      "text_grounding": engine.text_bank is not None},
         "formats": list(FORMATS),
+        "rigs": {name: list(names) for name, names in RIGS.items()},
         "coordinates": "metres, Y up, right-handed; person 0 starts at the origin facing +Z (their left is +X)",
     }
 

@@ -191,6 +191,9 @@ class MotionRequest(BaseModel):
     loop: bool = Field(False, description=(
         "the clip loops: its end is blended into its start, so that the frame after the last would be the "
         "first (the GLB's key at exactly the duration is the first pose); heading and travel go on as sampled"))
+    rig: Literal["smpl", "mixamo"] = Field("smpl", description=(
+        "the skeleton's joint names in every format: smpl (the model's own: pelvis, left_hip, ...) or mixamo "
+        "(mixamorig:Hips, mixamorig:LeftUpLeg, ...: Adobe Mixamo's names of the same 22 joints, same T-pose rest)"))
     in_place: bool = Field(False, description=(
         "the pelvis's horizontal travel is taken out (its sway kept), for engines that move the character "
         "themselves; false keeps the root motion"))

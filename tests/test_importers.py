@@ -13,6 +13,7 @@ from model.features import MODEL_FPS
 from model.skeleton import JOINT_NAMES
 from service.formats.bvh import write_bvh
 from service.formats.glb import write_glb
+from service.formats.rigs import RIGS
 
 BLENDER = shutil.which("blender")
 pytestmark = pytest.mark.skipif(BLENDER is None, reason="Blender is not installed (Debian: apt-get install blender "
@@ -61,3 +62,16 @@ def test_blender_imports_the_bvh(handshake, tmp_path):
     imported = imported_joints(armature)
     assert imported.shape == joints.shape
     assert joint_errors(imported, joints).max() < TOLERANCE
+
+
+def test_blender_finds_the_mixamo_bones(handshake, tmp_path):
+    """The mixamo rig: Blender's importers name the bones as Mixamo does, one armature a person."""
+    persons, hints = [joints for joints, _ in handshake], [r for _, r in handshake]
+    glb = blender_import("glb", write_glb(persons, MODEL_FPS, rotation_hints=hints, joint_names=RIGS["mixamo"]),
+                         tmp_path)
+    assert [a["name"] for a in glb["armatures"]] == ["person_1", "person_2"]
+    bvh = blender_import("bvh", write_bvh(persons[0], MODEL_FPS, hints[0], RIGS["mixamo"]).encode(), tmp_path)
+    for armature, joints in [*zip(glb["armatures"], persons), (bvh["armatures"][0], persons[0])]:
+        assert sorted(armature["bones"]) == sorted(RIGS["mixamo"]) and "mixamorig:Hips" in armature["bones"]
+        order = [armature["bones"].index(name) for name in RIGS["mixamo"]]
+        assert joint_errors(np.array(armature["positions"])[:, order], joints).max() < TOLERANCE

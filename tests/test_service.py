@@ -171,6 +171,21 @@ def test_glb_and_bvh_reproduce_the_json_joints(client, tmp_path):
         assert "Frames: 80" in bvh[k] and "Frame Time: 0.0500000" in bvh[k]  # 80 frames of 1/20 s: the 4 s asked
 
 
+def test_the_mixamo_rig_names_the_joints_in_every_format(client):
+    body = {"text": TEXT, "persons": 2, "seed": 4, "steps": 5, "duration": 1}
+    own, mixamo = post(client, body).json(), post(client, {**body, "rig": "mixamo"}).json()
+    assert mixamo["joint_names"][:3] == ["mixamorig:Hips", "mixamorig:LeftUpLeg", "mixamorig:RightUpLeg"]
+    assert mixamo["id"] == own["id"] and mixamo["persons"] == own["persons"]  # the same motion, renamed
+    assert client.get("/v1/capabilities").json()["rigs"]["mixamo"] == mixamo["joint_names"]
+    glb = GlbReader(post(client, {**body, "rig": "mixamo", "format": "glb"}).content).gltf
+    for person, skin in enumerate(glb.skins):
+        assert [glb.nodes[n].name for n in skin.joints] == mixamo["joint_names"]
+        assert glb.nodes[glb.scenes[0].nodes[person]].name == f"person_{person + 1}"
+    with zipfile.ZipFile(io.BytesIO(post(client, {**body, "rig": "mixamo", "format": "bvh"}).content)) as archive:
+        text = archive.read("person_2.bvh").decode()
+    assert "ROOT mixamorig:Hips" in text and "JOINT mixamorig:RightHand" in text and "pelvis" not in text
+
+
 def test_parallel_mode_makes_every_person_in_one_loop(client):
     body = {"text": "three people stand in a circle and talk", "persons": 3, "seed": 8, "mode": "parallel",
             "duration": 3}

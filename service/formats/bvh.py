@@ -34,14 +34,14 @@ def matrix_to_euler_zyx(matrix) -> np.ndarray:
     return np.stack([z, y, x], -1)
 
 
-def _hierarchy(offsets, end_sites) -> list[str]:
+def _hierarchy(offsets, end_sites, joint_names) -> list[str]:
     lines = []
 
     def joint(j: int, depth: int) -> None:
         pad = "  " * depth
         keyword = "ROOT" if depth == 0 else "JOINT"
         channels = "6 Xposition Yposition Zposition" if depth == 0 else "3"
-        lines.extend([f"{pad}{keyword} {JOINT_NAMES[j]}", f"{pad}{{",
+        lines.extend([f"{pad}{keyword} {joint_names[j]}", f"{pad}{{",
                       f"{pad}  OFFSET {_numbers(offsets[j])}",
                       f"{pad}  CHANNELS {channels} Zrotation Yrotation Xrotation"])
         for child in CHILDREN[j]:
@@ -66,9 +66,10 @@ def _depth_first(j: int = 0):
         yield from _depth_first(child)
 
 
-def write_bvh(joints, fps: float, rotation_hint=None) -> str:
+def write_bvh(joints, fps: float, rotation_hint=None, joint_names=JOINT_NAMES) -> str:
     """(T, 22, 3) joints of one person (metres) -> BVH text whose forward kinematics reproduces them.
-    rotation_hint: optional (T, 21, 3, 3) predicted local rotations (see fit_skeleton)."""
+    rotation_hint: optional (T, 21, 3, 3) predicted local rotations (see fit_skeleton); joint_names: the
+    rig's names of the 22 joints (service/formats/rigs.py)."""
     fit = fit_skeleton(joints, rotation_hint)
     size = np.linalg.norm(fit.offsets, axis=-1).sum() / np.linalg.norm(STANDARD_OFFSETS, axis=-1).sum()
     end_sites = {JOINT_INDEX[name]: np.array(site) * size * UNITS_PER_METRE for name, site in END_SITES.items()}
@@ -77,13 +78,13 @@ def write_bvh(joints, fps: float, rotation_hint=None) -> str:
     # Unwrapped along time, so tools interpolating the angles never swing the long way round.
     angles = np.degrees(np.unwrap(matrix_to_euler_zyx(fit.rotations), axis=0))
     rows = np.concatenate([fit.root * UNITS_PER_METRE, angles[:, list(_depth_first())].reshape(len(angles), -1)], -1)
-    lines = ["HIERARCHY", *_hierarchy(offsets, end_sites), "MOTION", f"Frames: {len(rows)}",
+    lines = ["HIERARCHY", *_hierarchy(offsets, end_sites, joint_names), "MOTION", f"Frames: {len(rows)}",
              f"Frame Time: {1.0 / fps:.7f}"]
     lines += [_numbers(row) for row in rows]
     return "\n".join(lines) + "\n"
 
 
-def write_bvh_zip(persons, fps: float, rotation_hints=None, names=None) -> bytes:
+def write_bvh_zip(persons, fps: float, rotation_hints=None, names=None, joint_names=JOINT_NAMES) -> bytes:
     """A zip holding one BVH per person, named person_1.bvh, person_2.bvh, ... (or names[i] + .bvh)."""
     names = list(names or [f"person_{i + 1}" for i in range(len(persons))])
     hints = list(rotation_hints or [None] * len(persons))
@@ -94,5 +95,5 @@ def write_bvh_zip(persons, fps: float, rotation_hints=None, names=None) -> bytes
             # as ordinary readable files (rw-r--r--), not the owner-only mode zipfile gives by default.
             info = zipfile.ZipInfo(f"{name}.bvh", date_time=(2024, 1, 1, 0, 0, 0))
             info.create_system, info.external_attr = UNIX, (stat.S_IFREG | 0o644) << 16
-            archive.writestr(info, write_bvh(joints, fps, hint), compress_type=zipfile.ZIP_DEFLATED)
+            archive.writestr(info, write_bvh(joints, fps, hint, joint_names), compress_type=zipfile.ZIP_DEFLATED)
     return buffer.getvalue()

@@ -6,28 +6,34 @@ import json
 from model.inference import Motion
 from service.formats.bvh import write_bvh, write_bvh_zip
 from service.formats.glb import write_glb
+from service.formats.rigs import RIGS
 
 MEDIA_TYPES = {"json": "application/json", "glb": "model/gltf-binary", "bvh": "text/plain", "zip": "application/zip"}
 
 
-def motion_json(motion: Motion, manifest: dict) -> dict:
+def motion_json(motion: Motion, manifest: dict, rig: str = "smpl") -> dict:
     skeleton = manifest["skeleton"]
-    return {"id": motion.id, "fps": motion.fps, "frames": motion.frames, "joint_names": skeleton["joint_names"],
+    names = skeleton["joint_names"] if rig == "smpl" else list(RIGS[rig])
+    return {"id": motion.id, "fps": motion.fps, "frames": motion.frames, "joint_names": names,
             "parents": skeleton["parents"], "seed": motion.seed,
             "persons": [{"text": text, "grounded_in": list(grounded_in), "joints": joints.tolist()}
                         for text, grounded_in, joints in zip(motion.texts, motion.grounded_in, motion.joints)],
             "targets": motion.targets, "timing": motion.timing}
 
 
-def encode(motion: Motion, fmt: str, manifest: dict) -> tuple[bytes, str, str]:
-    """(bytes, media type, file name) of the motion in one of the request formats."""
+def encode(motion: Motion, fmt: str, manifest: dict, rig: str = "smpl") -> tuple[bytes, str, str]:
+    """(bytes, media type, file name) of the motion in one of the request formats, its skeleton's
+    joints named as the rig names them (service/formats/rigs.py)."""
+    names = RIGS[rig]
     if fmt == "json":
-        body = json.dumps(motion_json(motion, manifest), separators=(",", ":")).encode()
+        body = json.dumps(motion_json(motion, manifest, rig), separators=(",", ":")).encode()
         return body, MEDIA_TYPES["json"], f"{motion.id}.json"
     if fmt == "glb":
-        data = write_glb(motion.joints, motion.fps, rotation_hints=motion.rotations, closing=motion.closing)
+        data = write_glb(motion.joints, motion.fps, rotation_hints=motion.rotations, closing=motion.closing,
+                         joint_names=None if rig == "smpl" else names)
         return data, MEDIA_TYPES["glb"], f"{motion.id}.glb"
     if len(motion.joints) == 1:
-        return (write_bvh(motion.joints[0], motion.fps, motion.rotations[0]).encode(), MEDIA_TYPES["bvh"],
+        return (write_bvh(motion.joints[0], motion.fps, motion.rotations[0], names).encode(), MEDIA_TYPES["bvh"],
                 f"{motion.id}.bvh")
-    return write_bvh_zip(motion.joints, motion.fps, motion.rotations), MEDIA_TYPES["zip"], f"{motion.id}.zip"
+    return (write_bvh_zip(motion.joints, motion.fps, motion.rotations, joint_names=names), MEDIA_TYPES["zip"],
+            f"{motion.id}.zip")

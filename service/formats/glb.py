@@ -95,7 +95,7 @@ def bone_octahedra(rest_positions):
     return vertices, np.repeat(normals, 3, axis=0), np.array(owners)
 
 
-def _add_skinned_skeleton(gltf: gl.GLTF2, binary: _Binary, fit, name: str, color) -> int:
+def _add_skinned_skeleton(gltf: gl.GLTF2, binary: _Binary, fit, name: str, color, joint_names) -> int:
     """The person's node, and under it the joint nodes in the T-pose (pelvis where it starts), their
     skin and the bone mesh; returns the pelvis node, whose 22 joints follow it in JOINT_NAMES order."""
     person = len(gltf.nodes)
@@ -104,7 +104,8 @@ def _add_skinned_skeleton(gltf: gl.GLTF2, binary: _Binary, fit, name: str, color
     bind = forward_kinematics(np.broadcast_to(np.eye(3), (NUM_JOINTS, 3, 3)), fit.root[0], fit.offsets)[0]
     for j in range(NUM_JOINTS):
         gltf.nodes.append(gl.Node(
-            name=f"{name}_{JOINT_NAMES[j]}", children=[first + c for c in CHILDREN[j]],
+            name=f"{name}_{JOINT_NAMES[j]}" if joint_names is None else joint_names[j],
+            children=[first + c for c in CHILDREN[j]],
             translation=(bind[0] if j == 0 else fit.offsets[j]).tolist(), rotation=[0.0, 0.0, 0.0, 1.0]))
     inverse_bind = np.tile(np.eye(4), (NUM_JOINTS, 1, 1))
     inverse_bind[:, :3, 3] = -bind  # bind rotations are identity
@@ -142,12 +143,14 @@ def _add_tracks(animation: gl.Animation, binary: _Binary, fit, pelvis_node: int,
             sampler=len(animation.samplers) - 1, target=gl.AnimationChannelTarget(node=node, path=path)))
 
 
-def write_glb(persons, fps: float, names=None, rotation_hints=None, closing=None) -> bytes:
+def write_glb(persons, fps: float, names=None, rotation_hints=None, closing=None, joint_names=None) -> bytes:
     """persons: list of (T, 22, 3) joints (metres); names: one per person (default person_1, ...), used
     as the person nodes' names and the joint nodes' prefixes ("person_1_pelvis"); rotation_hints:
     optional list of (T, 21, 3, 3) predicted local rotations (see fit_skeleton); closing: optional list
     of each person's pose at the clip's end instant, (joints (22, 3), local rotations (21, 3, 3)): the
-    animation's last key, at T / fps, so that it lasts the clip's whole duration."""
+    animation's last key, at T / fps, so that it lasts the clip's whole duration. joint_names: a game
+    rig's names of the 22 joints (service/formats/rigs.py), which name the joint nodes as they are, each
+    person's under their own node; the model's own names are prefixed with the person's."""
     names = list(names or [f"person_{i + 1}" for i in range(len(persons))])
     hints = list(rotation_hints or [None] * len(persons))
     if closing is not None:
@@ -159,7 +162,7 @@ def write_glb(persons, fps: float, names=None, rotation_hints=None, closing=None
     times = {}  # one time accessor per clip length
     for index, (joints, name, hint) in enumerate(zip(persons, names, hints)):
         fit = fit_skeleton(joints, hint)
-        pelvis_node = _add_skinned_skeleton(gltf, binary, fit, name, PALETTE[index % len(PALETTE)])
+        pelvis_node = _add_skinned_skeleton(gltf, binary, fit, name, PALETTE[index % len(PALETTE)], joint_names)
         frames = len(fit.root)
         if frames not in times:
             times[frames] = binary.accessor((np.arange(frames) / fps).astype(np.float32), bounds=True)

@@ -86,6 +86,7 @@ function requestBody(format) {
     targets,
     loop: $("loop").checked,
     in_place: $("in-place").checked,
+    rig: $("rig").value,
     format,
   };
 }
