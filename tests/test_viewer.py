@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from model.skeleton import JOINT_NAMES
+
 CHROMIUM = shutil.which("chromium")
 pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (Debian: apt-get install chromium)")
 # Headless and offline: WebGL on the CPU (SwiftShader), and none of Chromium's own calls home.
@@ -100,3 +102,22 @@ def test_a_bad_request_shows_the_servers_reason(page):
     page.fill("#targets", "[not json")
     page.click("#generate")
     assert "not valid JSON" in page.text_content("#status")
+
+
+def test_three_js_finds_every_joint_by_its_documented_name(page):
+    """three.js r187's own GLTFLoader, in the page, on a two-person GLB of the service: each joint node
+    keeps its name (three.js strips ':' '.' '/' '[' ']' from names, which ours do not have)."""
+    found = page.evaluate("""async () => {
+        const { GLTFLoader } = await import("three/addons/loaders/GLTFLoader.js");
+        const response = await fetch("/v1/motions", {method: "POST", headers: {"Content-Type": "application/json"},
+            body: JSON.stringify({text: "two people shake hands", persons: 2, steps: 5, format: "glb"})});
+        const gltf = await new GLTFLoader().parseAsync(await response.arrayBuffer(), "");
+        const names = [];
+        gltf.scene.traverse((node) => { if (node.isBone) names.push(node.name); });
+        const wrist = gltf.scene.getObjectByName("person_2_right_wrist");
+        return {names, wrist: wrist ? wrist.type : null, duration: gltf.animations[0].duration,
+                persons: gltf.scene.children.map((node) => node.name)};
+    }""")
+    assert sorted(found["names"]) == sorted(f"person_{k}_{name}" for k in (1, 2) for name in JOINT_NAMES)
+    assert found["wrist"] == "Bone" and found["persons"] == ["person_1", "person_2"]
+    assert found["duration"] == pytest.approx(4.0)
