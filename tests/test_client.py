@@ -8,11 +8,19 @@ import zipfile
 import httpx
 import pytest
 from readers import GlbReader
+from servers import Server
 
 from service.client import AsyncClient, Client, Event, ServiceError
 from service.schemas import MotionResponse
 
 KEY = "client-test-key"
+pytestmark = pytest.mark.server
+
+
+@pytest.fixture(scope="module")
+def server():
+    with Server(max_persons=2) as server:
+        yield server
 
 
 class CountingTransport(httpx.HTTPTransport):
@@ -28,8 +36,8 @@ class CountingTransport(httpx.HTTPTransport):
         return response
 
 
-def test_the_sync_client_generates_saves_streams_and_runs_jobs(live_server, tmp_path):
-    with live_server(max_persons=3) as server, Client(server.url) as client:
+def test_the_sync_client_generates_saves_streams_and_runs_jobs(server, tmp_path):
+    with Client(server.url) as client:
         assert client.capabilities()["fps"] == 20
         motion = client.generate("two people shake hands", persons=2, seed=4, steps=10)
         assert isinstance(motion, MotionResponse) and len(motion.persons) == 2 and motion.seed == 4
@@ -63,8 +71,8 @@ def test_the_sync_client_generates_saves_streams_and_runs_jobs(live_server, tmp_
         assert gone.value.status == 404 and gone.value.request_id
 
 
-def test_errors_name_the_status_and_the_fields(live_server):
-    with live_server(max_persons=2) as server, Client(server.url) as client:
+def test_errors_name_the_status_and_the_fields(server):
+    with Client(server.url) as client:
         with pytest.raises(ServiceError) as refused:
             client.generate("a crowd", persons=3)
         assert refused.value.status == 422 and refused.value.fields[0]["field"] == "persons"
@@ -72,7 +80,7 @@ def test_errors_name_the_status_and_the_fields(live_server):
         Client("http://127.0.0.1:9").generate("a person walks", duration=-1)
 
 
-def test_the_async_client_makes_many_motions_at_once(live_server):
+def test_the_async_client_makes_many_motions_at_once(server):
     async def backend(url: str) -> list[MotionResponse]:
         async with AsyncClient(url) as client:
             stream = [event async for event in client.stream("a person waves", seed=9, steps=10)]
@@ -80,8 +88,7 @@ def test_the_async_client_makes_many_motions_at_once(live_server):
             return await asyncio.gather(*(client.generate("a person waves", seed=seed, steps=10)
                                           for seed in range(8))), stream[-1].data
 
-    with live_server(max_batch=8) as server:
-        motions, streamed = asyncio.run(backend(server.url))
+    motions, streamed = asyncio.run(backend(server.url))
     assert [m.seed for m in motions] == list(range(8)) and len({m.id for m in motions}) == 8
     assert isinstance(streamed, MotionResponse) and streamed.seed == 9
 

@@ -6,7 +6,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 LOCUSTFILE = Path(__file__).resolve().parents[1] / "tools" / "locustfile.py"
+pytestmark = pytest.mark.slow  # `pytest -m slow` runs it, as .ci/run does after the default suite
 
 
 def test_a_30_second_locust_run_fails_only_with_429(live_server, tmp_path):

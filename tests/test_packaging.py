@@ -133,8 +133,10 @@ def test_the_readme_and_ci_install_through_the_locks():
     test_cmd = next(block for block in blocks if "pytest" in block)
     assert "--require-hashes -r requirements/serve.txt" in serve_cmd and "--no-deps -e ." in serve_cmd
     assert "--require-hashes -r requirements/dev.txt" in test_cmd and "--no-deps -e ." in test_cmd
-    ci = (REPO / ".ci" / "run").read_text()
-    assert re.sub(r"--no-input --progress-bar off ", "", ci.strip().splitlines()[-1]) == test_cmd
+    ci = [re.sub(r"--no-input --progress-bar off ", "", line)
+          for line in (REPO / ".ci" / "run").read_text().splitlines()]
+    slow_run = ".venv/bin/python -m pytest -q -m slow"  # the tests the default run leaves out, named in the README
+    assert ci[-2:] == [test_cmd, slow_run] and f"`{slow_run}`" in readme
     assert "--require-hashes" in INSTALL_SCRIPT.read_text()
 
 

@@ -1,6 +1,6 @@
 """The web viewer in a real browser: Debian's Chromium driven by Playwright (its pip package, with
 executable_path; Playwright's own browser download cannot work offline). Skipped where Chromium is absent;
-.ci/run installs it."""
+.ci/run installs it. Marked slow: `pytest -m slow` runs it, as .ci/run does after the default suite."""
 import io
 import json
 import shutil
@@ -9,30 +9,40 @@ import zipfile
 import numpy as np
 import pytest
 from PIL import Image
+from servers import Server
 
 from model.skeleton import JOINT_NAMES
 
 CHROMIUM = shutil.which("chromium")
-pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (Debian: apt-get install chromium)")
+pytestmark = [pytest.mark.slow, pytest.mark.server, pytest.mark.skipif(
+    CHROMIUM is None, reason="Chromium is not installed (Debian: apt-get install chromium)")]
 # Headless and offline: WebGL on the CPU (SwiftShader), and none of Chromium's own calls home.
 FLAGS = ["--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
          "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"]
 SEED = 7
 
 
-@pytest.fixture
-def page(live_server):
+@pytest.fixture(scope="module")
+def browser():
+    """One server and one Chromium for the module's tests, a fresh page each."""
     sync_api = pytest.importorskip("playwright.sync_api")
-    with live_server(max_persons=3) as server, sync_api.sync_playwright() as playwright:
+    with Server(max_persons=3) as server, sync_api.sync_playwright() as playwright:
         browser = playwright.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
-        page = browser.new_page(viewport={"width": 1100, "height": 700}, accept_downloads=True)
-        page.messages = []
-        page.on("console", lambda message: page.messages.append((message.type, message.text)))
-        page.on("pageerror", lambda error: page.messages.append(("pageerror", str(error))))
-        page.goto(server.url + "/")  # redirects to /viewer/
-        page.wait_for_selector("body[data-state=idle]", timeout=30_000)
-        yield page
+        browser.server_url = server.url
+        yield browser
         browser.close()
+
+
+@pytest.fixture
+def page(browser):
+    page = browser.new_page(viewport={"width": 1100, "height": 700}, accept_downloads=True)
+    page.messages = []
+    page.on("console", lambda message: page.messages.append((message.type, message.text)))
+    page.on("pageerror", lambda error: page.messages.append(("pageerror", str(error))))
+    page.goto(browser.server_url + "/")  # redirects to /viewer/
+    page.wait_for_selector("body[data-state=idle]", timeout=30_000)
+    yield page
+    page.close()
 
 
 def figure_pixels(png: bytes) -> tuple[int, int]:
