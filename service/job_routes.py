@@ -76,7 +76,7 @@ async def progress_events(request: Request, job: StoredJob):
                 last_queued = progress["position"]
                 yield event("queued", progress)
             if "persons" in progress:
-                if progress["persons"] != last_persons:
+                if progress["persons"] and progress["persons"] != last_persons:  # [] once the last step is taken
                     last_persons = progress["persons"]
                     yield event("person", {key: progress[key] for key in ("persons", "persons_total")})
                 if progress["step"] != last_step:

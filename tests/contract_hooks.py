@@ -2,10 +2,10 @@
 
 Two rules of POST /v1/motions (and of POST /v1/jobs, which takes the same body) compare a target with
 the duration, which JSON Schema cannot say: a target's frame lies below duration x fps and its time at
-most the duration. The contract states them
-in words; here a generated body that the schema allows is brought inside them, so that schemathesis
-tests what the schema promises (and a schema-valid body it sends is one the server must accept).
-Values the schema itself forbids are left as they are, so negative cases stay negative.
+most the duration. The contract states them in words; here a generated body that the schema allows is
+brought inside them, so that schemathesis tests what the schema promises (and a schema-valid body it
+sends is one the server must accept). Values the schema itself forbids are left as they are, so
+negative cases stay negative. A body without steps gets the fewest, to keep every request cheap.
 """
 import schemathesis
 
@@ -17,6 +17,15 @@ def before_call(context, case, kwargs):
     """Every phase's request passes here (a map_body hook misses the coverage phase)."""
     if case.operation.path in ("/v1/motions", "/v1/jobs") and isinstance(case.body, dict):
         within_the_clip(case.body)
+        cheap(case.body)
+
+
+def cheap(body: dict) -> dict:
+    """A body without steps runs the model's default (tens of steps) however small the server's max_steps:
+    give it the fewest, so every generated request stays cheap (test_service covers the default)."""
+    if "steps" not in body:
+        body["steps"] = 1
+    return body
 
 
 def within_the_clip(body: dict) -> dict:

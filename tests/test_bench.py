@@ -8,6 +8,7 @@ from tools.bench import format_report, goals, run_bench
 pytestmark = pytest.mark.server  # run_bench starts `freemotion serve` in a subprocess
 
 
+@pytest.mark.slow  # the whole benchmark, tens of seconds: `pytest -m slow` (and .ci/run) runs it
 def test_bench_measures_everything_in_one_run():
     printed = []
     r = run_bench(DEFAULT_BUNDLE, repeats=1, load_requests=2, soak_requests=10, person_counts=(1, 2),

@@ -8,6 +8,7 @@ from tools.cli import main
 from tools.guidance_report import HANDSHAKE_PROMPTS, HANDSHAKE_SETTINGS, TARGET_KINDS, guidance_report
 
 
+@pytest.mark.slow  # the whole report, tens of seconds: `pytest -m slow` (and .ci/run) runs it
 def test_report_measures_every_target_kind_on_the_shipped_bundle():
     printed = []
     results = guidance_report(DEFAULT_BUNDLE, seeds=1, steps=20, latency_repeats=1, print_fn=printed.append)
