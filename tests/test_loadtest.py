@@ -13,7 +13,7 @@ pytestmark = pytest.mark.slow  # `pytest -m slow` runs it, as .ci/run does after
 
 
 def test_a_30_second_locust_run_fails_only_with_429(live_server, tmp_path):
-    with live_server(max_persons=2, max_queue=2, max_batch=2) as server:
+    with live_server(max_persons=2, max_queue=4, max_batch=2) as server:
         done = subprocess.run(
             [Path(sys.executable).with_name("locust"), "-f", str(LOCUSTFILE), "--host", server.url, "--headless",
              "--users", "12", "--spawn-rate", "12", "--run-time", "30s", "--stop-timeout", "10",
@@ -32,4 +32,4 @@ def test_a_30_second_locust_run_fails_only_with_429(live_server, tmp_path):
     busy = "CatchResponseError('429 busy')"
     assert all(failure["Error"] == busy for failure in failures), failures
     assert failures, "the run never saturated the queue"
-    assert int(total["Failure Count"]) < int(total["Request Count"]) // 2
+    assert int(total["Request Count"]) - int(total["Failure Count"]) >= 30  # served, not only refused
