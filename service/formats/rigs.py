@@ -7,14 +7,8 @@ pose is the same T-pose either way: Y up, facing +Z, arms along +X and -X, every
 identity, bone offsets those fitted to the person. three.js drops ":" from node names, so it shows
 these bones as "mixamorigHips" and so on, as it does for any Mixamo file.
 """
+from model.loaders.bvh import MIXAMO
 from model.skeleton import JOINT_NAMES
 
-MIXAMO_BONES = {
-    "pelvis": "Hips", "left_hip": "LeftUpLeg", "right_hip": "RightUpLeg", "spine1": "Spine",
-    "left_knee": "LeftLeg", "right_knee": "RightLeg", "spine2": "Spine1", "left_ankle": "LeftFoot",
-    "right_ankle": "RightFoot", "spine3": "Spine2", "left_foot": "LeftToeBase", "right_foot": "RightToeBase",
-    "neck": "Neck", "left_collar": "LeftShoulder", "right_collar": "RightShoulder", "head": "Head",
-    "left_shoulder": "LeftArm", "right_shoulder": "RightArm", "left_elbow": "LeftForeArm",
-    "right_elbow": "RightForeArm", "left_wrist": "LeftHand", "right_wrist": "RightHand",
-}
-RIGS = {"smpl": tuple(JOINT_NAMES), "mixamo": tuple(f"mixamorig:{MIXAMO_BONES[name]}" for name in JOINT_NAMES)}
+# The names the BVH loader reads Mixamo files by (model/loaders/bvh.py), with Mixamo's own prefix.
+RIGS = {"smpl": tuple(JOINT_NAMES), "mixamo": tuple(f"mixamorig:{MIXAMO[name].joint}" for name in JOINT_NAMES)}
