@@ -1,0 +1,59 @@
+"""The Kubernetes manifests (deploy/kubernetes) against what they deploy: the image's port and user (the
+Dockerfile), the probes' routes (the app), and every environment variable a real setting with a valid
+value."""
+from pathlib import Path
+
+import yaml
+from fastapi.testclient import TestClient
+
+from service.app import create_app
+from service.settings import DEFAULT_BUNDLE, Settings
+
+REPO = Path(__file__).resolve().parents[1]
+MANIFESTS = REPO / "deploy" / "kubernetes"
+
+
+def documents() -> dict:
+    found = {}
+    for path in sorted(MANIFESTS.glob("*.yaml")):
+        for document in yaml.safe_load_all(path.read_text()):
+            found[document["kind"]] = document
+    return found
+
+
+def test_the_deployment_runs_the_image_as_the_dockerfile_builds_it(monkeypatch):
+    manifests = documents()
+    assert set(manifests) == {"Deployment", "Service", "HorizontalPodAutoscaler"}
+    pod = manifests["Deployment"]["spec"]["template"]["spec"]
+    (container,) = pod["containers"]
+    dockerfile = (REPO / "Dockerfile").read_text()
+    assert f"EXPOSE {container['ports'][0]['containerPort']}" in dockerfile
+    assert f"--uid {pod['securityContext']['runAsUser']}" in dockerfile
+    env = {item["name"]: item["value"] for item in container["env"]}
+    fields = {f"FREEMOTION_{name.upper()}": name for name in Settings.model_fields}
+    assert set(env) <= set(fields), set(env) - set(fields)
+    for name, value in env.items():  # read as the container reads them
+        monkeypatch.setenv(name, value)
+    settings = Settings()
+    assert settings.allowed_hosts == ["*"]
+    assert pod["terminationGracePeriodSeconds"] > settings.drain_timeout  # in-flight motions drain first
+    assert float(container["resources"]["requests"]["cpu"]) == settings.threads  # a thread per core
+    assert manifests["Service"]["spec"]["selector"] == manifests["Deployment"]["spec"]["selector"]["matchLabels"]
+
+
+def test_the_probes_ask_the_routes_that_answer_them():
+    (container,) = documents()["Deployment"]["spec"]["template"]["spec"]["containers"]
+    probes = [container[probe]["httpGet"]["path"] for probe in ("readinessProbe", "livenessProbe", "startupProbe")]
+    assert probes == ["/readyz", "/healthz", "/readyz"]  # ready: the bundle is loaded and verified (503 before)
+    with TestClient(create_app(Settings(bundle=DEFAULT_BUNDLE, allowed_hosts=["*"])),
+                    base_url="http://freemotion.default.svc") as client:
+        assert all(client.get(path).status_code == 200 for path in probes)
+
+
+def test_the_autoscaler_scales_the_deployment():
+    manifests = documents()
+    autoscaler = manifests["HorizontalPodAutoscaler"]["spec"]
+    assert autoscaler["scaleTargetRef"]["name"] == manifests["Deployment"]["metadata"]["name"]
+    assert 1 <= autoscaler["minReplicas"] <= manifests["Deployment"]["spec"]["replicas"] <= autoscaler["maxReplicas"]
+    (metric,) = autoscaler["metrics"]
+    assert metric["resource"]["name"] == "cpu" and 0 < metric["resource"]["target"]["averageUtilization"] < 100
