@@ -69,16 +69,17 @@ async def progress_events(request: Request, job: StoredJob):
     store = request.app.state.jobs
     try:
         yield event("accepted", {"id": job.id, "status_url": f"/v1/jobs/{job.id}"})
-        last_queued = last_persons = last_step = None
+        last_queued = last_step = None
+        announced = 0  # persons whose start has been sent
         while not job.finished.is_set():
             progress = job.progress()
             if "position" in progress and progress["position"] != last_queued:
                 last_queued = progress["position"]
                 yield event("queued", progress)
-            if "persons" in progress:
-                if progress["persons"] and progress["persons"] != last_persons:  # [] once the last step is taken
-                    last_persons = progress["persons"]
-                    yield event("person", {key: progress[key] for key in ("persons", "persons_total")})
+            if progress.get("persons"):  # [] once the last step is taken
+                for started in person_events(job, max(progress["persons"]) + 1, announced):
+                    yield started
+                announced = max(announced, max(progress["persons"]) + 1)
                 if progress["step"] != last_step:
                     last_step = progress["step"]
                     yield event("step", {key: progress[key] for key in ("persons", "step", "steps", "fraction")})
@@ -87,6 +88,8 @@ async def progress_events(request: Request, job: StoredJob):
             except TimeoutError:
                 pass
         if job.status == DONE:
+            for started in person_events(job, job.ticket.plan.persons, announced):  # a person too quick to see
+                yield started
             yield event("result", await result_event(request, job))
         else:
             failure = job.failure
@@ -96,6 +99,18 @@ async def progress_events(request: Request, job: StoredJob):
     finally:
         if not job.finished.is_set():  # the client went away (sse-starlette cancels this generator)
             store.cancel(job)
+
+
+def person_events(job: StoredJob, started: int, announced: int) -> list[ServerSentEvent]:
+    """The `person` events of persons up to `started` not yet sent: progress is looked at every
+    PROGRESS_POLL, and a short person may start and end between two looks. Every person starts at once
+    in parallel mode: one event for all."""
+    total = job.ticket.plan.persons
+    if started <= announced:
+        return []
+    if job.ticket.plan.mode == "parallel" and total > 1:
+        return [event("person", {"persons": list(range(total)), "persons_total": total})]
+    return [event("person", {"persons": [k], "persons_total": total}) for k in range(announced, started)]
 
 
 def event(kind: str, data: dict) -> ServerSentEvent:

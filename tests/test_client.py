@@ -97,7 +97,7 @@ def test_a_429_is_retried_after_the_seconds_the_server_asks(live_server):
     digest = hashlib.sha256(KEY.encode()).hexdigest()
     with live_server(api_keys=[digest], key_max_concurrent=1, max_persons=3) as server:
         transport = CountingTransport()
-        with Client(server.url, api_key=KEY, retries=10, transport=transport) as client:
+        with Client(server.url, api_key=KEY, retries=30, transport=transport) as client:
             busy = client.submit("three people dance", persons=3, steps=120)  # holds the key's one slot
             motion = client.generate("a person walks", seed=1, steps=5)
             assert client.job(busy.id).status == "done" and motion.seed == 1

@@ -53,6 +53,13 @@ def test_the_stream_reports_each_person_and_step_then_the_motion(client):
     assert status["status"] == "done" and status["result"]["id"] == plain["id"]
 
 
+@pytest.mark.parametrize("mode", ["recursive", "parallel"])
+def test_every_persons_start_is_sent_even_when_quicker_than_a_look(client, mode):
+    stream = events(client, {"text": "three people dance", "persons": 3, "steps": 1, "duration": 1, "mode": mode})
+    persons = [data["persons"] for kind, data in stream if kind == "person"]
+    assert persons == ([[0], [1], [2]] if mode == "recursive" else [[0, 1, 2]]) and stream[-1][0] == "result"
+
+
 def test_a_streamed_glb_is_fetched_from_the_link(client):
     body = {"text": "a person jumps", "seed": 2, "steps": 10, "format": "glb"}
     kind, link = events(client, body)[-1]
