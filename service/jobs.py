@@ -48,13 +48,13 @@ class StoredJob:
     format: str
     rig: str
     owner: str | None  # the API key's digest, None where the server wants no keys
-    created: float = field(default_factory=time.time)
     ended: float | None = None
     motion: Motion | None = None
     failure: Failure | None = None
     cancelled: bool = False
     encoded: tuple[bytes, str, str] | None = None  # (data, media type, file name), made on the first fetch
     finished: asyncio.Event = field(default_factory=asyncio.Event)
+    watcher: asyncio.Task | None = None  # held here: the event loop keeps only weak references to tasks
 
     @property
     def status(self) -> str:
@@ -103,7 +103,7 @@ class JobStore:
         self.make_room()
         job = StoredJob(secrets.token_hex(12), ticket, fmt, rig, owner)
         self.jobs[job.id] = job
-        asyncio.get_running_loop().create_task(self.watch(job, release))
+        job.watcher = asyncio.get_running_loop().create_task(self.watch(job, release))
         return job
 
     async def watch(self, job: StoredJob, release: Callable[[], None]) -> None:
