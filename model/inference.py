@@ -306,7 +306,7 @@ class Job:
     def motion(self) -> Motion:
         """The finished persons, shaped as the plan asks (in place, looped; after sampling, so that
         later persons were conditioned on the motion as sampled), and the targets measured on them."""
-        plan, joints, fits, closing = self.plan, self.joints, self.fits, []
+        plan, joints, fits = self.plan, self.joints, self.fits
         if plan.loop or plan.in_place:
             fits, closing = zip(*(shaped(fit, self.pipeline.fps, plan.loop, plan.in_place) for fit in self.fits))
             joints = [np.round(fit.joints(), OUTPUT_DECIMALS) for fit in fits]
