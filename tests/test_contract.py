@@ -15,7 +15,8 @@ MAX_EXAMPLES = 40  # per operation and phase: bounded, so a run stays short
 KEY = "contract-test-key"
 
 
-@pytest.mark.parametrize("keys", [False, pytest.param(True, marks=pytest.mark.slow)], ids=["open", "with-api-keys"])
+@pytest.mark.slow  # a minute or two of fuzzing: `pytest -m slow` (and .ci/run) runs it
+@pytest.mark.parametrize("keys", [False, True], ids=["open", "with-api-keys"])
 def test_schemathesis_finds_no_failure(keys, tmp_path, live_server):
     settings = {"api_keys": [hashlib.sha256(KEY.encode()).hexdigest()], "metrics_need_key": True} if keys else {}
     with live_server(max_persons=3, max_steps=3, max_batch=4, **settings) as server:
