@@ -28,7 +28,7 @@ from starlette.exceptions import HTTPException
 from service.batcher import Busy
 from service.dependencies import api_key, busy_error, checked, loaded_engine, submitted, take_key_slot
 from service.engine import Engine
-from service.formats.encoding import encode, motion_json
+from service.formats.encoding import download_headers, encode, motion_json
 from service.jobs import DONE, FAILED, StoredJob
 from service.openapi import JOB_RESPONSES, JOB_RESULT_RESPONSES, MOTION_RESPONSES, error_responses
 from service.schemas import JobStatus, MotionRequest
@@ -175,8 +175,7 @@ async def job_result(job_id: str, request: Request, _: Engine = Depends(loaded_e
     if job.status != DONE:
         raise HTTPException(409, f"job {job.id} is {job.status}: its result is not ready", headers={"Retry-After": "1"})
     data, media_type, filename = await encoded(request, job)
-    headers = {} if job.format == "json" else {"Content-Disposition": f'attachment; filename="{filename}"'}
-    return Response(data, media_type=media_type, headers=headers)
+    return Response(data, media_type=media_type, headers=download_headers(job.format, filename))
 
 
 @router.delete("/v1/jobs/{job_id}", status_code=204, response_class=Response,

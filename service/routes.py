@@ -19,7 +19,7 @@ from model.inference import Motion
 from service.batcher import Busy, Ticket
 from service.dependencies import api_key, busy_error, checked, loaded_engine, metrics_key, submitted, take_key_slot
 from service.engine import Engine
-from service.formats.encoding import encode
+from service.formats.encoding import download_headers, encode
 from service.formats.rigs import RIGS
 from service.job_routes import EVENT_STREAM, motion_stream
 from service.openapi import ERROR_RESPONSES, METRICS_RESPONSE, MOTION_RESPONSES
@@ -64,8 +64,7 @@ async def create_motion(body: MotionRequest, request: Request, engine: Engine = 
     data, media_type, filename = await run_in_threadpool(encode, motion, fmt, engine.manifest, body.rig)
     log.info("motion %s: %d persons, %d frames, %s, %.0f ms", motion.id, len(motion.joints), motion.frames,
              fmt, motion.timing["total_ms"])
-    headers = {} if fmt == "json" else {"Content-Disposition": f'attachment; filename="{filename}"'}
-    return Response(data, media_type=media_type, headers=headers)
+    return Response(data, media_type=media_type, headers=download_headers(fmt, filename))
 
 
 async def awaited_motion(request: Request, ticket: Ticket) -> Motion:

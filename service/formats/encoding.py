@@ -37,3 +37,8 @@ def encode(motion: Motion, fmt: str, manifest: dict, rig: str = "smpl") -> tuple
                 f"{motion.id}.bvh")
     return (write_bvh_zip(motion.joints, motion.fps, motion.rotations, joint_names=names), MEDIA_TYPES["zip"],
             f"{motion.id}.zip")
+
+
+def download_headers(fmt: str, filename: str) -> dict:
+    """JSON answers inline; a file format is an attachment with its name."""
+    return {} if fmt == "json" else {"Content-Disposition": f'attachment; filename="{filename}"'}
