@@ -6,7 +6,8 @@
 #   sh requirements/refresh.sh            # needs the package index; uses a throw-away venv for pip-tools
 #
 # serve.txt  the base dependencies (what `freemotion serve` and the Docker image need; no torch)
-# dev.txt    the base dependencies with the train and dev extras (what the test suite needs)
+# ray.txt    the base dependencies with the ray extra (`freemotion serve --ray`, a Ray cluster's image)
+# dev.txt    the base dependencies with the train and dev extras (what the test suite needs; dev takes ray)
 # torch resolves to the machine's local CPU build (torch==2.13.0+cpu, found through pip's find-links), so
 # run this on a machine of the project's kind.
 set -eu
@@ -20,4 +21,6 @@ compile() {
         --output-file "$@" pyproject.toml
 }
 compile requirements/serve.txt
+[ -f requirements/ray.txt ] || cp requirements/serve.txt requirements/ray.txt  # a new lock starts from serve's pins
+compile requirements/ray.txt --extra ray
 compile requirements/dev.txt --extra train --extra dev

@@ -23,6 +23,9 @@ def _add_serve(subparsers) -> None:
                                           "FREEMOTION_BUNDLE picks the bundle, default the committed bundle/).")
     p.add_argument("--host", help="interface to listen on (default FREEMOTION_HOST or 127.0.0.1)")
     p.add_argument("--port", type=int, help="port (default FREEMOTION_PORT or 8000)")
+    p.add_argument("--ray", action="store_true",
+                   help="serve on Ray Serve: replicas of the service behind Ray's proxy, on a local Ray instance or "
+                        "the cluster FREEMOTION_RAY_ADDRESS names (needs the ray extra: pip install freemotion[ray])")
     p.set_defaults(run=_run_serve)
 
 
@@ -37,9 +40,30 @@ def _run_serve(args) -> int:
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     settings = Settings()
+    if args.ray:
+        return _run_ray(settings, args)
     server = uvicorn.Server(uvicorn_config(create_app(settings), settings, args.host, args.port))
     server.run()
     return 0 if server.started else 1
+
+
+def _run_ray(settings, args) -> int:
+    import signal
+
+    try:
+        from service import ray_app
+    except ImportError as error:
+        raise SystemExit(f"freemotion serve --ray needs Ray Serve ({error}): pip install 'freemotion[ray]'") from None
+
+    def interrupt(signum, frame):  # SIGTERM takes the application down as Ctrl-C does
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, interrupt)
+    try:
+        ray_app.run(settings, args.host, args.port)
+    except KeyboardInterrupt:
+        pass
+    return 0
 
 
 # ---------------------------------------------------------------- hash-key

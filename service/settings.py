@@ -7,7 +7,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 DEFAULT_BUNDLE = Path(__file__).resolve().parents[1] / "bundle"
@@ -65,6 +65,21 @@ class Settings(BaseSettings):
     max_connections: int = Field(256, ge=1, description="connections and requests at once; past it 503")
     drain_timeout: int = Field(30, ge=0, description="seconds in-flight requests may take to finish after SIGTERM")
 
+    ray_address: str | None = Field(None, description=(
+        "the Ray cluster `freemotion serve --ray` joins (\"auto\": the one this node belongs to, or a ray:// "
+        "address); none: a local Ray instance on this machine"))
+    ray_min_replicas: int = Field(1, ge=1, description=(
+        "replicas of the service under Ray Serve, each with its own model sessions and batcher"))
+    ray_max_replicas: int = Field(1, ge=1, description=(
+        "more than ray_min_replicas: Ray Serve autoscales between the two on ongoing requests"))
+    ray_target_ongoing_requests: float = Field(4.0, gt=0, description=(
+        "the ongoing requests a replica should have; the autoscaler adds replicas above it and removes them below"))
+    ray_max_ongoing_requests: int = Field(16, ge=1, description=(
+        "requests Ray Serve sends one replica at once; the rest wait in Ray's queue"))
+    ray_max_queued_requests: int = Field(64, ge=1, description=(
+        "requests that may wait in Ray's queue for a replica; past it 429 with Retry-After"))
+    ray_retry_after: float = Field(1.0, gt=0, description="the Retry-After seconds of Ray's 429")
+
     @field_validator("api_keys")
     @classmethod
     def key_digests(cls, keys: list[str]) -> list[str]:
@@ -74,6 +89,13 @@ class Settings(BaseSettings):
                 raise ValueError("api_keys holds sha256 hex digests of the keys, not the keys: "
                                  "`freemotion hash-key KEY` prints one")
         return digests
+
+    @model_validator(mode="after")
+    def replica_range(self) -> Settings:
+        if self.ray_max_replicas < self.ray_min_replicas:
+            raise ValueError(f"ray_max_replicas ({self.ray_max_replicas}) is below ray_min_replicas "
+                             f"({self.ray_min_replicas})")
+        return self
 
 
 SETTING_GROUPS = {
@@ -85,6 +107,9 @@ SETTING_GROUPS = {
     "Access": ["api_keys", "key_max_concurrent", "metrics_need_key", "cors_origins", "allowed_hosts"],
     "Connections (`freemotion serve`)": ["host", "port", "header_timeout", "keep_alive", "max_connections",
                                          "drain_timeout"],
+    "Ray Serve (`freemotion serve --ray`, service/ray_app.py; threads is each replica's CPUs)": [
+        "ray_address", "ray_min_replicas", "ray_max_replicas", "ray_target_ongoing_requests",
+        "ray_max_ongoing_requests", "ray_max_queued_requests", "ray_retry_after"],
 }
 
 

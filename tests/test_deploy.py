@@ -57,3 +57,29 @@ def test_the_autoscaler_scales_the_deployment():
     assert 1 <= autoscaler["minReplicas"] <= manifests["Deployment"]["spec"]["replicas"] <= autoscaler["maxReplicas"]
     (metric,) = autoscaler["metrics"]
     assert metric["resource"]["name"] == "cpu" and 0 < metric["resource"]["target"]["averageUtilization"] < 100
+
+
+def test_the_ray_config_deploys_the_app_with_its_settings():
+    from ray.serve.schema import ServeDeploySchema
+
+    from service import ray_app
+
+    config = ServeDeploySchema(**yaml.safe_load((REPO / "deploy" / "ray" / "serve.yaml").read_text()))
+    (application,) = config.applications
+    module, builder = application.import_path.split(":")
+    assert (module, builder) == (ray_app.__name__, ray_app.build.__name__)
+    settings = Settings(**application.args)  # as build() reads them
+    options = ray_app.deployment_options(settings)
+    scaling = options["autoscaling_config"]
+    assert (scaling.min_replicas, scaling.max_replicas) == (settings.ray_min_replicas, settings.ray_max_replicas)
+    assert scaling.target_ongoing_requests == settings.ray_target_ongoing_requests
+    assert "num_replicas" not in options and options["ray_actor_options"] == {"num_cpus": settings.threads}
+    assert options["backpressure_config"].status_code == 429  # as the server's own queue refuses
+    assert options["backpressure_config"].retry_after_s == settings.ray_retry_after
+
+
+def test_equal_replica_bounds_are_a_fixed_count():
+    from service.ray_app import deployment_options
+
+    options = deployment_options(Settings(ray_min_replicas=3, ray_max_replicas=3))
+    assert options["num_replicas"] == 3 and "autoscaling_config" not in options

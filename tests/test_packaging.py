@@ -119,11 +119,13 @@ def test_every_dependency_has_an_upper_bound_and_a_hashed_pin():
     extras = [spec for group in project["optional-dependencies"].values() for spec in group]
     for spec in base + extras:
         assert re.search(r"<|==", spec), f"{spec}: no upper bound"
-    serve, dev = locked(REPO / "requirements" / "serve.txt"), locked(REPO / "requirements" / "dev.txt")
+    serve, ray, dev = (locked(REPO / "requirements" / f"{lock}.txt") for lock in ("serve", "ray", "dev"))
     name_of = lambda spec: re.split(r"[<>=!~ \[]", spec, maxsplit=1)[0].lower()  # noqa: E731
     assert {name_of(spec) for spec in base} <= set(serve)
+    assert {name_of(spec) for spec in base + project["optional-dependencies"]["ray"]} <= set(ray)
     assert {name_of(spec) for spec in base + extras} <= set(dev)
-    assert "torch" not in serve and all(hashes for hashes in (*serve.values(), *dev.values()))
+    assert "torch" not in serve | ray and all(hashes for hashes in (*serve.values(), *ray.values(), *dev.values()))
+    assert all(ray[name] == serve[name] for name in serve if name in ray)  # the serving pins, whichever lock
 
 
 def test_the_readme_and_ci_install_through_the_locks():

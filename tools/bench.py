@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import os
 import platform
+import signal
 import socket
 import subprocess
 import sys
@@ -48,9 +49,10 @@ SOAK_BODY = {"text": "a person nods", "duration": 0.5, "steps": 2}  # small, so 
 
 
 class Server:
-    """`freemotion serve` in a subprocess on a free loopback port, with FREEMOTION_* overrides."""
+    """`freemotion serve` in a subprocess on a free loopback port, with FREEMOTION_* overrides; `ray`: the
+    same on Ray Serve (`--ray`, a local Ray instance), ready once every one of its replicas answers."""
 
-    def __init__(self, bundle, **settings):
+    def __init__(self, bundle, ray: bool = False, **settings):
         with socket.socket() as probe:
             probe.bind(("127.0.0.1", 0))
             self.port = probe.getsockname()[1]
@@ -58,22 +60,39 @@ class Server:
                **{f"FREEMOTION_{k.upper()}": str(v) for k, v in settings.items()}}
         started = time.perf_counter()
         # The server's log goes to a file: an undrained pipe fills after a few hundred requests' log
-        # lines and then blocks the server's event loop on its next write.
+        # lines and then blocks the server's event loop on its next write. Its own session, so that
+        # close() reaches every process it started (Ray's among them).
         self.log = tempfile.TemporaryFile()
-        self.process = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--port", str(self.port)],
-                                        env=env, stdout=subprocess.DEVNULL, stderr=self.log)
+        self.process = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--port", str(self.port)]
+                                        + ["--ray"] * ray, env=env, stdout=subprocess.DEVNULL, stderr=self.log,
+                                        start_new_session=True)
         self.url = f"http://127.0.0.1:{self.port}"
-        while True:
-            if self.process.poll() is not None:
-                self.log.seek(0)
-                raise RuntimeError(f"the server exited: {self.log.read().decode()[-2000:]}")
-            try:
-                if httpx.get(f"{self.url}/readyz", timeout=1).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
+        replicas = int(settings.get("ray_min_replicas", 1)) if ray else 0
+        while not self.answering(replicas):
+            if self.process.poll() is not None or time.perf_counter() - started > 300:
+                self.close()
+                raise RuntimeError(f"the server did not start: {self.log_tail()}")
             time.sleep(0.05)
         self.ready_s = time.perf_counter() - started
+
+    def answering(self, replicas: int) -> bool:
+        """Whether /readyz answers 200 and, under Ray, from `replicas` different replicas (X-Replica)."""
+        seen = set()
+        for _ in range(max(1, 4 * replicas)):
+            try:
+                response = httpx.get(f"{self.url}/readyz", timeout=1)
+            except httpx.TransportError:
+                return False
+            if response.status_code != 200:
+                return False
+            seen.add(response.headers.get("x-replica"))
+            if len(seen) >= replicas:
+                return True
+        return False
+
+    def log_tail(self, chars: int = 2000) -> str:
+        self.log.seek(0)
+        return self.log.read().decode(errors="replace")[-chars:]
 
     def rss_mb(self) -> float:
         for line in Path(f"/proc/{self.process.pid}/status").read_text().splitlines():
@@ -86,8 +105,12 @@ class Server:
         try:
             self.process.wait(timeout=30)
         except subprocess.TimeoutExpired:
-            self.process.kill()
-            self.process.wait()
+            pass
+        try:
+            os.killpg(self.process.pid, signal.SIGKILL)  # whatever of its session is left
+        except ProcessLookupError:
+            pass
+        self.process.wait()
         self.log.close()
 
     def __enter__(self):
@@ -477,3 +500,26 @@ def format_admission_report(r: dict) -> str:
         f"{1000 * r['too_large']['seconds']:.0f} ms |",
         f"| resident memory | {r['rss_start_mb']:.0f} MB warm, {r['rss_peak_mb']:.0f} MB with the heavy jobs, "
         f"{r['rss_after_heavy_mb']:.0f} MB right after, {r['rss_settled_mb']:.0f} MB 2 s later |"])
+
+
+# ---------------------------------------------------------------- Ray Serve: the overhead of replicas
+RAY_LAYOUTS = {"one process, 2 threads": {"threads": 2},
+               "Ray Serve, 2 replicas x 1 thread": {"ray": True, "ray_min_replicas": 2, "ray_max_replicas": 2,
+                                                    "threads": 1}}
+
+
+def run_ray_bench(bundle, clients: int = 16, requests: int = 96, print_fn=print) -> dict:
+    """Throughput and latency of 1-person 4 s requests at `clients` concurrent clients, one after another
+    on the same machine: the one-process server against the Ray Serve deployment of as many CPUs."""
+    rows = {}
+    for name, settings in RAY_LAYOUTS.items():
+        print_fn(f"{name} ...")
+        with Server(bundle, max_queue=64, ray_max_ongoing_requests=clients, **settings) as server:
+            rows[name] = {**measure_load(server, clients, requests), "ready_s": server.ready_s}
+    base = rows["one process, 2 threads"]["throughput"]
+    lines = [f"{clients} clients, {requests} requests of 1 person, 4 s", "",
+             "| layout | req/s | p50 (s) | p95 (s) | / one process | start to ready (s) |", "|---|---|---|---|---|---|"]
+    lines += [f"| {name} | {row['throughput']:.2f} | {row['p50_s']:.2f} | {row['p95_s']:.2f} | "
+              f"{row['throughput'] / base:.2f} | {row['ready_s']:.1f} |" for name, row in rows.items()]
+    print_fn("\n".join(lines))
+    return rows

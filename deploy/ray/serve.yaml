@@ -1,0 +1,19 @@
+# The service on a Ray cluster (service/ray_app.py): `serve deploy deploy/ray/serve.yaml` on a running
+# cluster, or `serve run deploy/ray/serve.yaml` to try it on one machine. Every node's image has the
+# package installed from requirements/ray.txt (pip install --require-hashes -r requirements/ray.txt, then
+# pip install --no-deps .). The args are settings (service/settings.py, docs/settings.md) and win over the
+# nodes' FREEMOTION_* variables.
+proxy_location: EveryNode
+http_options:
+  host: 0.0.0.0
+  port: 8000
+applications:
+  - name: freemotion
+    route_prefix: /
+    import_path: service.ray_app:build
+    args:
+      ray_min_replicas: 2
+      ray_max_replicas: 16
+      ray_target_ongoing_requests: 4
+      threads: 1
+      allowed_hosts: ["*"]
