@@ -131,6 +131,20 @@ def add_text_bank(bundle_dir, bank: TextBank, source: dict) -> dict:
     return write_manifest(bundle_dir, dict(manifest_content(manifest), text_grounding=record, eval=None))
 
 
+def set_guidance_interval(bundle_dir, interval: tuple[int, int] | None) -> dict:
+    """Serve the bundle with classifier-free guidance only at timesteps low <= t <= high (None: at every
+    step), written into its manifest's sampler record. The eval record is cleared: its figures were
+    measured with the old sampler."""
+    manifest = verify_bundle(bundle_dir)
+    sampler = {key: value for key, value in manifest["sampler"].items() if key != "guidance_interval"}
+    if interval is not None:
+        low, high = interval
+        if not 0 <= low <= high < sampler["num_train_steps"]:
+            raise ValueError(f"a guidance interval is 0 <= low <= high < {sampler['num_train_steps']}, not {interval}")
+        sampler["guidance_interval"] = [int(low), int(high)]
+    return write_manifest(bundle_dir, dict(manifest_content(manifest), sampler=sampler, eval=None))
+
+
 @dataclass(frozen=True)
 class ServedSampler:
     """The service's sampler defaults, written into the manifest at export; a request may override them."""

@@ -92,4 +92,30 @@ def _run_text_bank(args) -> int:
     return 0
 
 
-COMMANDS = (_add_export, _add_text_bank)
+# ---------------------------------------------------------------- guidance-interval
+def _add_guidance_interval(subparsers) -> None:
+    p = subparsers.add_parser("guidance-interval", help="set the timesteps a bundle is served with guidance at",
+                              description="Serve --bundle with classifier-free guidance only at timesteps LOW <= t <= "
+                                          "HIGH (of the schedule's training steps, 0 the cleanest): the other steps "
+                                          "run the conditional model row alone, half the rows. Clears the bundle's "
+                                          "eval record: run `freemotion eval --embed` again.")
+    p.add_argument("--bundle", required=True, help="bundle directory (from `freemotion export`)")
+    p.add_argument("interval", help="LOW,HIGH, e.g. 400,999; or `all` to guide every step again")
+    p.set_defaults(run=_run_guidance_interval)
+
+
+def _run_guidance_interval(args) -> int:
+    from export.bundle import BundleError, set_guidance_interval
+
+    try:
+        interval = None if args.interval == "all" else tuple(int(bound) for bound in args.interval.split(","))
+        if interval is not None and len(interval) != 2:
+            raise ValueError(f"the interval is LOW,HIGH, not {args.interval}")
+        manifest = set_guidance_interval(args.bundle, interval)
+    except (BundleError, ValueError) as error:
+        raise SystemExit(f"freemotion guidance-interval: {error}") from None
+    print(f"{args.bundle}: guidance at {manifest['sampler'].get('guidance_interval', 'every step')}")
+    return 0
+
+
+COMMANDS = (_add_export, _add_text_bank, _add_guidance_interval)

@@ -8,8 +8,9 @@ any number of them). Person 0 is then moved rigidly to start at the origin facin
 convention, which the model only approximates) unless the request has targets for them: then the
 targets place them. The network's joints are then fitted with a rigid skeleton (their bone lengths
 wobble a little) and the targets reached exactly on it, so every output format carries the same
-motion. Every model call runs the conditional and the unconditional (zero text) half of
-classifier-free guidance as one batch of 2. Explicit guidance (model.diffusion SpatialGuidance) pulls
+motion. A guided model call runs the conditional and the unconditional (zero text) half of
+classifier-free guidance as one batch of 2; a step outside the sampler's guidance interval runs the
+conditional row alone. Explicit guidance (model.diffusion SpatialGuidance) pulls
 the person toward their targets and, for k >= 1, keeps their pelvis apart from the earlier persons'.
 
 Jobs never call a model themselves: `next_calls()` says what they need and `advance(outputs)` takes
@@ -54,7 +55,8 @@ FRAME_AXIS = {"x_t": 1, "valid": 1, "cond": 2, "cond_valid": 2, "hint": 1, "hint
 
 @dataclass(frozen=True)
 class ModelCall:
-    """One denoiser call of one person: a batch of 2 rows (conditional, unconditional) for `module`."""
+    """One denoiser call of one person for `module`: a batch of 2 rows (conditional, unconditional), or
+    the conditional row alone where the step is not guided."""
 
     module: str
     feeds: dict[str, np.ndarray]
@@ -68,8 +70,16 @@ class ModelCall:
         """Calls with the same key run as one batch: the same module and number of conditioning persons."""
         return self.module, len(self.feeds["cond"][0]) if "cond" in self.feeds else 0
 
-    def with_step(self, x_t: np.ndarray, t: np.ndarray) -> ModelCall:
-        return ModelCall(self.module, {**self.feeds, "x_t": np.concatenate([x_t, x_t]), "t": np.concatenate([t, t])})
+    @property
+    def rows(self) -> int:
+        return len(self.feeds["valid"])
+
+    def with_step(self, x_t: np.ndarray, t: np.ndarray, guided: bool = True) -> ModelCall:
+        """This person's call at one step (the feeds hold both rows): both, or the conditional one alone."""
+        if guided:
+            return ModelCall(self.module, {**self.feeds, "x_t": np.concatenate([x_t, x_t]),
+                                           "t": np.concatenate([t, t])})
+        return ModelCall(self.module, {**{name: array[:1] for name, array in self.feeds.items()}, "x_t": x_t, "t": t})
 
     def padded(self, name: str, frames: int) -> np.ndarray:
         """Input `name` with zeros (masks: False) appended up to `frames`."""
@@ -82,8 +92,8 @@ class ModelCall:
 
 
 class Denoiser(Protocol):
-    def run(self, calls: list[ModelCall]) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Each call's (x0_cond, x0_uncond), in the order of the calls."""
+    def run(self, calls: list[ModelCall]) -> list:
+        """Each call's (x0_cond, x0_uncond), or x0_cond of a 1-row call, in the order of the calls."""
 
 
 @dataclass(frozen=True)
@@ -152,6 +162,7 @@ class Pipeline:
     schedule: DDIMSampler            # the solver; each task steps its own copy
     hinted: bool                     # the interaction module takes the targets as hints (trained on them)
     separation: bool = True          # keep later persons' pelvises off the earlier ones'
+    guidance_interval: tuple[int, int] | None = None  # timesteps of classifier-free guidance (None: all)
 
     @staticmethod
     def target_arrays(targets: list[tuple], frames: int) -> tuple[np.ndarray, np.ndarray] | None:
@@ -252,7 +263,7 @@ class Job:
         return SamplingTask((1, self.frames, pipeline.feature_dim), np.random.default_rng([self.seed, k]),
                             steps=self.steps, guidance_scale=self.plan.guidance_scale,
                             spatial_guidance=pipeline.guidance(self.targets[k], others_joints),
-                            sampler=pipeline.schedule)
+                            sampler=pipeline.schedule, guidance_interval=pipeline.guidance_interval)
 
     def resolve_targets(self, k: int, joints: list[np.ndarray]) -> None:
         """Person k's targets as positions, each contact at its other person's joint in `joints` (per
@@ -269,7 +280,7 @@ class Job:
         self.current = self.task(k, self.joints)
 
     def next_calls(self) -> list[ModelCall]:
-        return [self.feeds.with_step(*self.current.model_input())]
+        return [self.feeds.with_step(*self.current.model_input(), guided=self.current.guided)]
 
     def advance(self, outputs: list) -> None:
         self.current.advance(outputs[0])
@@ -360,7 +371,7 @@ class ParallelJob(Job):
             others = [] if self.estimates is None or len(self.tasks) == 1 else \
                 [z for j, z in enumerate(self.estimates) if j != k]
             feeds = self.pipeline.person_feeds(self.plan.vectors[k], self.frames, others, self.targets[k])
-            calls.append(feeds.with_step(*task.model_input()))
+            calls.append(feeds.with_step(*task.model_input(), guided=task.guided))
         return calls
 
     def advance(self, outputs: list) -> None:

@@ -57,9 +57,10 @@ class Denoisers:
         self.sessions = {GENERATION_MODULE: onnx_session(bundle_dir / GENERATION, threads, memory_arena),
                          INTERACTION_MODULE: onnx_session(bundle_dir / INTERACTION, threads, memory_arena)}
 
-    def run(self, calls: list[ModelCall]) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Each call's (x0_cond, x0_uncond), running compatible calls (same module and number of
-        conditioning persons) as one onnxruntime batch, frames padded to the longest with the masks off."""
+    def run(self, calls: list[ModelCall]) -> list:
+        """Each call's (x0_cond, x0_uncond), or x0_cond of a 1-row call, running compatible calls (same
+        module and number of conditioning persons) as one onnxruntime batch, frames padded to the longest
+        with the masks off."""
         results: list = [None] * len(calls)
         groups: dict[tuple, list[int]] = {}
         for i, call in enumerate(calls):
@@ -69,10 +70,18 @@ class Denoisers:
             feeds = {name: np.concatenate([calls[i].padded(name, longest) for i in members])
                      for name in calls[members[0]].feeds}
             x0 = self.sessions[module].run(None, feeds)[0]
-            for row, i in enumerate(members):
-                pair = x0[2 * row:2 * row + 2, :calls[i].frames]
-                results[i] = (pair[:1], pair[1:])
+            row = 0
+            for i in members:
+                rows = x0[row:row + calls[i].rows, :calls[i].frames]
+                results[i] = (rows[:1], rows[1:]) if calls[i].rows == 2 else rows
+                row += calls[i].rows
         return results
+
+
+def guidance_interval(sampler: dict) -> tuple[int, int] | None:
+    """The manifest's interval of guided timesteps; bundles exported before it guide every step."""
+    interval = sampler.get("guidance_interval")
+    return None if interval is None else (int(interval[0]), int(interval[1]))
 
 
 class Engine:
@@ -94,7 +103,7 @@ class Engine:
             schedule=SOLVERS[self.solver](int(sampler["num_train_steps"])),
             # The interaction module trained with hints (spatial.pt) also takes the targets as input.
             hinted=bool(self.manifest["denoisers"]["interaction"]["spatial_control"]),
-            separation=separation)
+            separation=separation, guidance_interval=guidance_interval(sampler))
         self.tokenizer = Tokenizer.from_file(str(bundle_dir / TOKENIZER))
         self.text_encoder = onnx_session(bundle_dir / TEXT_ENCODER, threads)
         self.denoisers = Denoisers(bundle_dir, threads)
@@ -173,7 +182,7 @@ class Engine:
     def start_job(self, request: MotionRequest) -> Job:
         return start_job(self.pipeline, self.plan(request))
 
-    def run(self, calls: list[ModelCall]) -> list[tuple[np.ndarray, np.ndarray]]:
+    def run(self, calls: list[ModelCall]) -> list:
         return self.denoisers.run(calls)
 
     def generate(self, request: MotionRequest) -> Motion:

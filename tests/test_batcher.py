@@ -1,8 +1,10 @@
 """Step-level batching across requests (service/batcher.py) on the shipped bundle, and the service's
 backpressure through a real server: 429 under a flood, 504 past the deadline, disconnects dropped."""
+import copy
 import socket
 import time
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 
 import httpx
 import numpy as np
@@ -22,6 +24,28 @@ REQUESTS = [  # different person counts, durations, step counts and targets: all
     {"text": "two people walk side by side", "persons": 2, "duration": 2, "seed": 6, "mode": "parallel"},
 ]
 SLOW = {"text": "people walk around", "persons": 3, "duration": 10, "steps": 200, "seed": 5}
+
+
+def test_guided_and_unguided_rows_batch_together(shipped_engine):
+    """A guidance interval makes 1-row calls beside 2-row ones (and a request at guidance 1 makes only
+    1-row calls); in one batch each call still gets its own rows back."""
+    engine = copy.copy(shipped_engine)
+    engine.pipeline = replace(shipped_engine.pipeline, guidance_interval=(400, 1000))
+    bodies = [{**REQUESTS[0], "steps": 10}, {**REQUESTS[1], "steps": 10, "guidance": 1.0},
+              {**REQUESTS[3], "steps": 10}, {**REQUESTS[4], "steps": 10}]
+    rows = []
+    run = engine.denoisers.run
+    engine.run = lambda calls: rows.append([call.rows for call in calls]) or run(calls)
+    alone = [engine.generate(MotionRequest(**body)) for body in bodies]
+    assert {1, 2} <= {n for batch in rows for n in batch}
+    rows.clear()
+    together = engine.generate_many([MotionRequest(**body) for body in bodies])
+    assert any(set(batch) == {1, 2} for batch in rows)  # mixed in one call
+    for one, many in zip(alone, together):
+        for a, b in zip(one.joints, many.joints):
+            assert np.abs(a - b).max() < 1e-3
+    unguided = shipped_engine.generate(MotionRequest(**bodies[0]))
+    assert np.abs(unguided.joints[1] - alone[0].joints[1]).max() > 1e-3  # the interval changes the motion
 
 
 def test_batched_and_unbatched_generation_give_the_same_motion(shipped_engine):

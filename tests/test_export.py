@@ -351,3 +351,24 @@ def test_the_bundle_runs_without_torch(bundle, run, encoder, tmp_path):
         second = run["interaction"](x_t, t, text, valid, torch.from_numpy(outputs["first"])[:, None], valid[:, None])
     assert relative_error(outputs["first"], first.numpy(), valid.numpy()) <= MAX_RELATIVE_ERROR
     assert relative_error(outputs["second"], second.numpy(), valid.numpy()) <= MAX_RELATIVE_ERROR
+
+
+def test_a_guidance_interval_is_served_from_the_manifest(tmp_path):
+    from service.cli import main
+    from service.engine import Engine
+    from service.schemas import MotionRequest
+
+    copy = tmp_path / "bundle"
+    shutil.copytree(DEFAULT_BUNDLE, copy)
+    assert main(["guidance-interval", "--bundle", str(copy), "400,999"]) == 0
+    manifest = verify_bundle(copy)  # still a whole bundle, its hash renewed
+    assert manifest["sampler"]["guidance_interval"] == [400, 999] and manifest["eval"] is None
+    engine, shipped = Engine(copy), Engine(DEFAULT_BUNDLE)
+    assert engine.pipeline.guidance_interval == (400, 999) and shipped.pipeline.guidance_interval is None
+    request = MotionRequest(text="a person jumps", duration=1.0, steps=10, seed=2)
+    assert engine.motion_id(request, 2) != shipped.motion_id(request, 2)  # another sampler, another motion
+    for bad in ("999,400", "0,1000", "400", "low,high"):
+        with pytest.raises(SystemExit, match="guidance-interval"):
+            main(["guidance-interval", "--bundle", str(copy), bad])
+    assert main(["guidance-interval", "--bundle", str(copy), "all"]) == 0
+    assert "guidance_interval" not in verify_bundle(copy)["sampler"] and Engine(copy).pipeline.guidance_interval is None

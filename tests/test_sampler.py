@@ -137,6 +137,31 @@ def test_classifier_free_guidance_formula_and_pairing():
         sample(combined, (B, T, D), np.random.default_rng(5), steps=10, guidance_scale=3.5)
 
 
+def test_a_guidance_interval_guides_only_its_timesteps():
+    denoise = smooth_gaussian_denoiser()
+    pair = lambda x, t: (denoise(x, t), 0.5 * denoise(x, t))
+    task = SamplingTask((B, T, D), np.random.default_rng(5), steps=10, guidance_scale=3.5,
+                        guidance_interval=(300, 800))
+    guided = []
+    while not task.done:
+        guided.append(task.guided)
+        x_t, t = task.model_input()
+        task.advance(pair(x_t, t) if task.guided else denoise(x_t, t))  # one row where it is not guided
+    assert guided == [300 <= t <= 800 for t in task.timesteps] and 0 < sum(guided) < len(guided)
+
+    # Outside the interval the conditional prediction is used alone, whatever else the caller returns.
+    def guided_in(low, high):
+        def combined(x, t):
+            return classifier_free_guidance(*pair(x, t), 3.5) if low <= t[0] <= high else denoise(x, t)
+        return combined
+
+    a = sample(pair, (B, T, D), np.random.default_rng(5), steps=10, guidance_scale=3.5, guidance_interval=(300, 800))
+    b = sample(guided_in(300, 800), (B, T, D), np.random.default_rng(5), steps=10, guidance_scale=1.0)
+    np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
+    assert np.abs(a - sample(pair, (B, T, D), np.random.default_rng(5), steps=10, guidance_scale=3.5)).max() > 1e-3
+    assert not SamplingTask((B, T, D), np.random.default_rng(5), guidance_scale=1.0).guided  # nothing to guide
+
+
 def test_sampling_is_deterministic_for_a_seed():
     denoise = smooth_gaussian_denoiser()
     run = lambda seed: sample(denoise, (B, T, D), np.random.default_rng(seed), steps=10, guidance_scale=1.0)

@@ -18,6 +18,12 @@ class SamplingTask:
     (one x0, or the pair (x0_cond, x0_uncond)) and takes the sampler step; `done` after the last one,
     when `x0` is the result (B, T, 262), normalised features. `sample` is this loop with one caller.
 
+    guidance_interval (low, high): classifier-free guidance only at timesteps low <= t <= high, the
+    conditional prediction alone elsewhere (None: every step). `guided` says whether the next call needs
+    the unconditional half: a step outside the interval needs one model row instead of two. Guidance
+    pays in the middle of the schedule; at low noise the text has already decided the motion
+    (Kynkaanniemi et al. 2024, "Applying guidance in a limited interval").
+
     The task holds everything of its run (the timesteps, the solver's state between steps), so tasks
     with different step counts share one solver. Deterministic for a given rng: it only draws the
     initial noise (eta 0).
@@ -25,8 +31,9 @@ class SamplingTask:
 
     def __init__(self, shape: tuple, rng: np.random.Generator, steps: int = DEFAULT_STEPS,
                  guidance_scale: float = DEFAULT_GUIDANCE_SCALE, spatial_guidance: SpatialGuidance | None = None,
-                 sampler: DDIMSampler | None = None):
+                 sampler: DDIMSampler | None = None, guidance_interval: tuple[int, int] | None = None):
         self.sampler = sampler or DDIMSampler()
+        self.guidance_interval = guidance_interval
         self.timesteps = [int(t) for t in self.sampler.timesteps(steps)]
         self.solver_state = None
         self.guidance_scale, self.spatial_guidance = guidance_scale, spatial_guidance
@@ -38,16 +45,27 @@ class SamplingTask:
     def done(self) -> bool:
         return self.index == len(self.timesteps)
 
+    @property
+    def guided(self) -> bool:
+        """Whether the next step combines a conditional and an unconditional prediction."""
+        if self.guidance_scale == 1.0:
+            return False
+        if self.guidance_interval is None:
+            return True
+        low, high = self.guidance_interval
+        return low <= self.timesteps[self.index] <= high
+
     def model_input(self) -> tuple[np.ndarray, np.ndarray]:
         return self.x, np.full(len(self.x), self.timesteps[self.index], dtype=np.int64)
 
     def advance(self, out) -> None:
         t = self.timesteps[self.index]
         t_prev = self.timesteps[self.index + 1] if self.index + 1 < len(self.timesteps) else -1
+        guided = self.guided
         if isinstance(out, tuple):
-            x0 = classifier_free_guidance(out[0], out[1], self.guidance_scale)
-        elif self.guidance_scale != 1.0:
-            raise ValueError("denoise_fn returned one prediction but guidance_scale != 1: return (cond, uncond)")
+            x0 = classifier_free_guidance(out[0], out[1], self.guidance_scale) if guided else out[0]
+        elif guided:
+            raise ValueError("denoise_fn returned one prediction for a guided step: return (cond, uncond)")
         else:
             x0 = out
         noise = self.sampler.predicted_noise(x0, t, self.x)
@@ -67,6 +85,7 @@ def sample(
     guidance_scale: float = DEFAULT_GUIDANCE_SCALE,
     spatial_guidance: SpatialGuidance | None = None,
     sampler: DDIMSampler | None = None,
+    guidance_interval: tuple[int, int] | None = None,
 ) -> np.ndarray:
     """Run the sampler (DDIM unless given another) from pure noise and return the last x0 prediction
     (B, T, 262), normalised features.
@@ -74,9 +93,10 @@ def sample(
     denoise_fn(x_t (B, T, 262), t (B,) int64) returns either one x0 array (no classifier-free guidance;
     then guidance_scale must be 1) or a pair (x0_cond, x0_uncond) which is combined with guidance_scale.
     Returning the pair lets the caller run both halves as one batch of 2B (one onnxruntime call) and
-    split it. Deterministic for a given rng (see SamplingTask).
+    split it; on a step outside guidance_interval only the first is used. Deterministic for a given rng
+    (see SamplingTask).
     """
-    task = SamplingTask(shape, rng, steps, guidance_scale, spatial_guidance, sampler)
+    task = SamplingTask(shape, rng, steps, guidance_scale, spatial_guidance, sampler, guidance_interval)
     while not task.done:
         task.advance(denoise_fn(*task.model_input()))
     return task.x0
