@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from prometheus_client import CollectorRegistry
@@ -45,38 +45,48 @@ def tokens(module: str, others: int, frames: int) -> int:
 class CostModel:
     """Per module, measured (tokens, seconds) of one 2-row call, ascending by tokens; between points the
     time is interpolated log-log (a power law), past the last it grows with the last segment's power (at
-    least linearly), below the first (or with a single point) proportionally."""
+    least linearly), below the first (or with a single point) proportionally. `one_row`: per module, a
+    1-row call's time as a fraction of the 2-row call's (a step without classifier-free guidance);
+    missing, a 1-row call is costed as a 2-row one."""
 
     points: dict[str, tuple[tuple[int, float], ...]]
+    one_row: dict[str, float] = field(default_factory=dict)
 
     @classmethod
     def calibrate(cls, engine: Engine, denoisers: Denoisers, repeats: int = 3) -> CostModel:
         """Time a few calls of each module on these sessions: the shortest and the longest clip, and
-        for the interaction module one and three conditioning persons at the longest. Each the fastest
-        of `repeats` after a warm-up: slower runs are the machine's noise, not the call's cost."""
+        for the interaction module one and three conditioning persons at the longest; and a 1-row call
+        at each module's smallest size. Each the fastest of `repeats` after a warm-up: slower runs are
+        the machine's noise, not the call's cost."""
         longest, shortest = engine.max_frames, min(engine.max_frames, 2 * engine.fps)
         sizes = {GENERATION_MODULE: [(0, shortest), (0, longest)],
                  INTERACTION_MODULE: [(1, shortest), (1, longest), (3, longest)]}
         text = np.zeros(engine.manifest["model_config"]["text_dim"], np.float32)
-        points = {}
+
+        def fastest(call) -> float:
+            denoisers.run([call])  # warm-up: first runs allocate
+            seconds = []
+            for _ in range(repeats):
+                start = time.perf_counter()
+                denoisers.run([call])
+                seconds.append(time.perf_counter() - start)
+            return min(seconds)
+
+        points, one_row = {}, {}
         for module, shapes in sizes.items():
             measured = []
             for others, frames in shapes:
                 cond = [np.zeros((frames, engine.feature_dim), np.float32)] * others
-                call = engine.pipeline.person_feeds(text, frames, cond, None).with_step(
-                    np.zeros((1, frames, engine.feature_dim), np.float32), np.array([500], np.int64))
-                denoisers.run([call])  # warm-up: first runs allocate
-                seconds = []
-                for _ in range(repeats):
-                    start = time.perf_counter()
-                    denoisers.run([call])
-                    seconds.append(time.perf_counter() - start)
-                measured.append((tokens(module, others, frames), min(seconds)))
+                feeds = engine.pipeline.person_feeds(text, frames, cond, None)
+                step = (np.zeros((1, frames, engine.feature_dim), np.float32), np.array([500], np.int64))
+                measured.append((tokens(module, others, frames), fastest(feeds.with_step(*step))))
+                if module not in one_row:  # at the module's smallest size, where fixed costs weigh most
+                    one_row[module] = min(1.0, fastest(feeds.with_step(*step, guided=False)) / measured[-1][1])
             by_size = {}  # a model whose shortest clip is its longest measures one size twice
             for n, seconds_taken in measured:
                 by_size[n] = max(seconds_taken, by_size.get(n, 0.0))
             points[module] = tuple(sorted(by_size.items()))
-        return cls(points)
+        return cls(points, one_row)
 
     def call_seconds(self, module: str, others: int, frames: int) -> float:
         n, points = tokens(module, others, frames), self.points[module]
@@ -90,15 +100,19 @@ class CostModel:
         power = max(1.0, math.log(tb / ta) / math.log(nb / na))
         return tb * (n / nb) ** power
 
-    def request_seconds(self, request: MotionRequest, fps: int, default_steps: int) -> float:
-        """Compute of the whole request alone: every person's model calls at every step, and the margin."""
+    def request_seconds(self, request: MotionRequest, fps: int, default_steps: int,
+                        guided_steps: int | None = None) -> float:
+        """Compute of the whole request alone: every person's model calls at every step, and the margin.
+        guided_steps: how many steps run both rows of classifier-free guidance (None: all of them)."""
         frames, steps, persons = clip_frames(request.duration, fps), request.steps or default_steps, request.persons
+        guided = steps if guided_steps is None else guided_steps
         if request.mode == "parallel" and persons > 1:
-            per_step = persons * self.call_seconds(INTERACTION_MODULE, persons - 1, frames)
+            calls = [(INTERACTION_MODULE, persons - 1)] * persons
         else:
-            per_step = self.call_seconds(GENERATION_MODULE, 0, frames) + sum(
-                self.call_seconds(INTERACTION_MODULE, k, frames) for k in range(1, persons))
-        return NUMPY_MARGIN * steps * per_step + PER_PERSON_SECONDS * persons
+            calls = [(GENERATION_MODULE, 0)] + [(INTERACTION_MODULE, k) for k in range(1, persons)]
+        seconds = sum(self.call_seconds(module, others, frames)
+                      * (guided + (steps - guided) * self.one_row.get(module, 1.0)) for module, others in calls)
+        return NUMPY_MARGIN * seconds + PER_PERSON_SECONDS * persons
 
 
 class TooCostly(Exception):
@@ -136,11 +150,11 @@ class Admission:
 
     def estimate(self, request: MotionRequest) -> tuple[Lane, float]:
         """The lane the request runs in and its estimated seconds of compute there."""
-        fps, steps = self.engine.fps, self.engine.default_steps
-        light = self.light.cost.request_seconds(request, fps, steps)
+        fps, steps, guided = self.engine.fps, self.engine.default_steps, self.engine.guided_steps(request)
+        light = self.light.cost.request_seconds(request, fps, steps, guided)
         if light <= self.settings.light_seconds:
             return self.light, light
-        return self.heavy, self.heavy.cost.request_seconds(request, fps, steps)
+        return self.heavy, self.heavy.cost.request_seconds(request, fps, steps, guided)
 
     def submit(self, request: MotionRequest) -> Ticket:
         """Refuse the request (TooCostly, Busy) or plan it, which embeds its texts in the calling thread,

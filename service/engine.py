@@ -18,7 +18,7 @@ import onnxruntime as ort
 from tokenizers import Tokenizer
 
 from export.bundle import GENERATION, INTERACTION, TEXT_BANK, TEXT_ENCODER, TOKENIZER, BundleError, verify_bundle
-from model.diffusion import SOLVERS
+from model.diffusion import SOLVERS, is_guided
 from model.inference import (
     GENERATION_MODULE,
     INTERACTION_MODULE,
@@ -177,6 +177,14 @@ class Engine:
                     guidance_scale=request.guidance if request.guidance is not None else self.default_guidance,
                     mode=request.mode, texts=texts, vectors=vectors, grounded_in=grounded_in, targets=targets,
                     text_ms=text_ms, loop=request.loop, in_place=request.in_place)
+
+    def guided_steps(self, request: MotionRequest) -> int:
+        """How many of the request's sampler steps run classifier-free guidance (two model rows a call;
+        the others one)."""
+        steps = request.steps or self.default_steps
+        scale = request.guidance if request.guidance is not None else self.default_guidance
+        return sum(is_guided(int(t), scale, self.pipeline.guidance_interval)
+                   for t in self.pipeline.schedule.timesteps(steps))
 
     # ------------------------------------------------------------ running plans
     def start_job(self, request: MotionRequest) -> Job:

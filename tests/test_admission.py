@@ -2,8 +2,10 @@
 refusals before any work, two lanes so light requests finish while heavy ones run, the queue deadline,
 and memory that returns after a large job. The latency figures themselves come from
 `freemotion bench --admission` (docs/benchmarks.md)."""
+import copy
 import time
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 
 import httpx
 import pytest
@@ -128,3 +130,19 @@ def test_resident_memory_returns_after_a_large_job():
         time.sleep(1.0)
         after = server.rss_mb()
     assert after < RESIDENT_LIMIT_MB and after < warm + 100, (warm, after)
+
+
+def test_unguided_steps_are_costed_as_the_single_rows_they_run(admission):
+    cost = admission.light.cost
+    assert set(cost.one_row) == set(cost.points) and all(0 < r <= 1 for r in cost.one_row.values())
+    request, fps, steps = MotionRequest(text="a", persons=2), admission.engine.fps, admission.engine.default_steps
+    every_step = cost.request_seconds(request, fps, steps)
+    assert cost.request_seconds(request, fps, steps, guided_steps=steps) == every_step
+    assert cost.request_seconds(request, fps, steps, guided_steps=10) < every_step
+    flat = CostModel(cost.points)  # no 1-row measure: costed as guided
+    assert flat.request_seconds(request, fps, steps, guided_steps=0) == pytest.approx(every_step)
+    # The engine counts the guided steps from the bundle's interval and the request's scale.
+    engine = copy.copy(admission.engine)
+    engine.pipeline = replace(admission.engine.pipeline, guidance_interval=(600, 999))
+    assert admission.engine.guided_steps(request) == steps and engine.guided_steps(request) == steps * 2 // 5
+    assert engine.guided_steps(MotionRequest(text="a", guidance=1.0)) == 0

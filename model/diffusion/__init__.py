@@ -6,10 +6,10 @@
     loop       SamplingTask, one run as a state machine a batcher can interleave, and `sample`, the loop
 """
 from model.diffusion.guidance import DEFAULT_GUIDANCE_SCALE, SpatialGuidance, classifier_free_guidance, joint_positions
-from model.diffusion.loop import SamplingTask, sample
+from model.diffusion.loop import SamplingTask, is_guided, sample
 from model.diffusion.schedule import cosine_alphas_cumprod
 from model.diffusion.solvers import DEFAULT_STEPS, SOLVERS, DDIMSampler, DPMSolverPP, StepOutput
 
 __all__ = ["DEFAULT_GUIDANCE_SCALE", "DEFAULT_STEPS", "SOLVERS", "DDIMSampler", "DPMSolverPP", "SamplingTask",
            "SpatialGuidance", "StepOutput", "classifier_free_guidance", "cosine_alphas_cumprod", "joint_positions",
-           "sample"]
+           "is_guided", "sample"]

@@ -12,6 +12,13 @@ from model.diffusion.guidance import DEFAULT_GUIDANCE_SCALE, SpatialGuidance, cl
 from model.diffusion.solvers import DEFAULT_STEPS, DDIMSampler
 
 
+def is_guided(t: int, guidance_scale: float, guidance_interval: tuple[int, int] | None) -> bool:
+    """Whether the step at timestep t combines a conditional and an unconditional prediction."""
+    if guidance_scale == 1.0:
+        return False
+    return guidance_interval is None or guidance_interval[0] <= t <= guidance_interval[1]
+
+
 class SamplingTask:
     """One sampling run as a state machine, so that a batcher can interleave many and batch their model
     calls: `model_input()` is the (x_t, t) of the next denoiser call, `advance(out)` takes its output
@@ -48,12 +55,7 @@ class SamplingTask:
     @property
     def guided(self) -> bool:
         """Whether the next step combines a conditional and an unconditional prediction."""
-        if self.guidance_scale == 1.0:
-            return False
-        if self.guidance_interval is None:
-            return True
-        low, high = self.guidance_interval
-        return low <= self.timesteps[self.index] <= high
+        return is_guided(self.timesteps[self.index], self.guidance_scale, self.guidance_interval)
 
     def model_input(self) -> tuple[np.ndarray, np.ndarray]:
         return self.x, np.full(len(self.x), self.timesteps[self.index], dtype=np.int64)
