@@ -33,3 +33,33 @@ def test_bench_measures_everything_in_one_run():
     assert printed[-1] == format_report(r) and "resident memory" in printed[-1]
     assert [row[0] for row in goals(r)][:2] == ["2-person p50", "throughput at 2 clients / compute limit"]
     assert all(row[3] in (True, False) for row in goals(r)) and "| goal (issue 5" in printed[-1]
+
+
+@pytest.mark.slow
+def test_a_lever_is_measured_against_its_baseline_in_one_run(tmp_path):
+    import shutil
+
+    from service.cli import main
+    from tools.bench import run_against_bench
+
+    lever = tmp_path / "bundle"
+    shutil.copytree(DEFAULT_BUNDLE, lever)
+    main(["guidance-interval", "--bundle", str(lever), "800,999"])
+    printed = []
+    rows = run_against_bench(lever, DEFAULT_BUNDLE, repeats=1, clients=2, requests=2, print_fn=printed.append)
+    for name in ("baseline", "this"):
+        assert [row["persons"] for row in rows[name]["latency"]] == [1, 2, 3]
+        assert all(row["p50_s"] > 0 and "parallel_p50_s" not in row for row in rows[name]["latency"])
+        assert rows[name]["load"]["clients"] == 2 and rows[name]["load"]["throughput"] > 0
+    assert "| 2-person p50 (s) |" in printed[-1] and "| 2 clients (req/s) |" in printed[-1]
+
+
+@pytest.mark.slow
+def test_one_process_is_measured_against_ray_replicas():
+    from tools.bench import RAY_LAYOUTS, run_ray_bench
+
+    printed = []
+    rows = run_ray_bench(DEFAULT_BUNDLE, clients=2, requests=4, print_fn=printed.append)
+    assert list(rows) == list(RAY_LAYOUTS)
+    assert all(row["throughput"] > 0 and row["ready_s"] > 0 for row in rows.values())
+    assert "| Ray Serve, 2 replicas x 1 thread |" in printed[-1]

@@ -137,7 +137,7 @@ def percentiles(times) -> tuple[float, float]:
 
 
 # ---------------------------------------------------------------- measurements
-def measure_latency(server: Server, repeats: int, person_counts=LATENCY_PERSONS) -> list[dict]:
+def measure_latency(server: Server, repeats: int, person_counts=LATENCY_PERSONS, parallel: bool = True) -> list[dict]:
     rows = []
     with httpx.Client(base_url=server.url, timeout=600) as client:
         timed_post(client, body(1, 0))  # warm-up
@@ -145,9 +145,9 @@ def measure_latency(server: Server, repeats: int, person_counts=LATENCY_PERSONS)
             times = [timed_post(client, body(persons, seed)) for seed in range(repeats)]
             p50, p95 = percentiles(times)
             row = {"persons": persons, "p50_s": p50, "p95_s": p95, "requests": repeats}
-            if persons > 1:
-                parallel = [timed_post(client, {**body(persons, seed), "mode": "parallel"}) for seed in range(repeats)]
-                row["parallel_p50_s"], row["parallel_p95_s"] = percentiles(parallel)
+            if persons > 1 and parallel:
+                times = [timed_post(client, {**body(persons, seed), "mode": "parallel"}) for seed in range(repeats)]
+                row["parallel_p50_s"], row["parallel_p95_s"] = percentiles(times)
             rows.append(row)
     return rows
 
@@ -521,5 +521,29 @@ def run_ray_bench(bundle, clients: int = 16, requests: int = 96, print_fn=print)
              "| layout | req/s | p50 (s) | p95 (s) | / one process | start to ready (s) |", "|---|---|---|---|---|---|"]
     lines += [f"| {name} | {row['throughput']:.2f} | {row['p50_s']:.2f} | {row['p95_s']:.2f} | "
               f"{row['throughput'] / base:.2f} | {row['ready_s']:.1f} |" for name, row in rows.items()]
+    print_fn("\n".join(lines))
+    return rows
+
+
+# ---------------------------------------------------------------- a lever: one bundle against another
+def run_against_bench(bundle, baseline, repeats: int = 7, clients: int = 16, requests: int = 64,
+                      print_fn=print) -> dict:
+    """The serving goals' figures of `bundle` and of `baseline` (e.g. the shipped one), one server after
+    the other in one run: p50 of 1, 2 and 3-person 4 s requests one at a time, and the throughput of
+    1-person requests from `clients` concurrent clients."""
+    rows = {}
+    for name, path in (("baseline", baseline), ("this", bundle)):
+        print_fn(f"{path} ...")
+        with Server(path, max_queue=64) as server:
+            rows[name] = {"latency": measure_latency(server, repeats, (1, 2, 3), parallel=False),
+                          "load": measure_load(server, clients, requests)}
+    base, this = rows["baseline"], rows["this"]
+    lines = [f"{bundle} against {baseline}: p50 of {repeats} requests, {clients} clients x {requests} requests", "",
+             "| figure | baseline | this | this / baseline |", "|---|---|---|---|"]
+    for a, b in zip(base["latency"], this["latency"]):
+        lines.append(f"| {a['persons']}-person p50 (s) | {a['p50_s']:.3f} | {b['p50_s']:.3f} | "
+                     f"{b['p50_s'] / a['p50_s']:.2f} |")
+    lines.append(f"| {clients} clients (req/s) | {base['load']['throughput']:.2f} | {this['load']['throughput']:.2f} | "
+                 f"{this['load']['throughput'] / base['load']['throughput']:.2f} |")
     print_fn("\n".join(lines))
     return rows

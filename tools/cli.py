@@ -88,6 +88,9 @@ def _add_bench(subparsers) -> None:
                    help="only the admission run: light-request latency alone and with 8 heavy requests in flight, "
                         "the refusal of a request too large for the server, resident memory around heavy jobs "
                         "(printed, not written)")
+    p.add_argument("--against", metavar="BUNDLE",
+                   help="only a lever's figures: latency of 1-3 persons and throughput at 16 clients of --bundle "
+                        "against BUNDLE (e.g. the shipped one), in one run (printed, not written)")
     p.add_argument("--ray", action="store_true",
                    help="only the Ray Serve run: throughput at 16 clients of one process against 2 replicas x 1 "
                         "thread on Ray Serve (printed, not written; needs the ray extra)")
@@ -102,7 +105,7 @@ def _run_bench(args) -> int:
     from service.settings import Settings
 
     try:
-        from tools.bench import format_report, run_admission_bench, run_bench, run_ray_bench
+        from tools.bench import format_report, run_admission_bench, run_against_bench, run_bench, run_ray_bench
     except ImportError as error:  # its HTTP client comes with the dev extra
         raise SystemExit(f"python -m tools bench needs the dev extra (pip install -e '.[dev]'): {error}") from None
     if args.admission:
@@ -110,6 +113,9 @@ def _run_bench(args) -> int:
         return 0
     if args.ray:
         run_ray_bench(args.bundle or Settings().bundle)
+        return 0
+    if args.against:
+        run_against_bench(args.bundle or Settings().bundle, args.against)
         return 0
     try:
         results = run_bench(args.bundle or Settings().bundle, repeats=args.repeats,
