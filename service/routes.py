@@ -122,6 +122,8 @@ def capabilities(request: Request, engine: Engine = Depends(loaded_engine), _: s
         "parents": manifest["skeleton"]["parents"],
         "defaults": {"persons": 1, "duration": DEFAULT_DURATION, "steps": engine.default_steps,
                      "guidance": engine.default_guidance, "solver": engine.solver, "mode": "recursive",
+                     # timesteps (of num_train_steps) that run classifier-free guidance; null: every step
+                     "guidance_interval": engine.pipeline.guidance_interval,
                      "format": "json", "separation": engine.pipeline.separation,
                      "text_grounding": engine.text_bank is not None},
         "formats": list(FORMATS),
