@@ -46,11 +46,11 @@ def test_a_lever_is_measured_against_its_baseline_in_one_run(tmp_path):
     shutil.copytree(DEFAULT_BUNDLE, lever)
     main(["guidance-interval", "--bundle", str(lever), "800,999"])
     printed = []
-    rows = run_against_bench(lever, DEFAULT_BUNDLE, repeats=1, clients=2, requests=2, print_fn=printed.append)
+    rows = run_against_bench(lever, DEFAULT_BUNDLE, repeats=2, clients=2, requests=2, rounds=1,
+                             print_fn=printed.append)
     for name in ("baseline", "this"):
-        assert [row["persons"] for row in rows[name]["latency"]] == [1, 2, 3]
-        assert all(row["p50_s"] > 0 and "parallel_p50_s" not in row for row in rows[name]["latency"])
-        assert rows[name]["load"]["clients"] == 2 and rows[name]["load"]["throughput"] > 0
+        assert sorted(rows[name]["latency"]) == [1, 2, 3] and all(s > 0 for s in rows[name]["latency"].values())
+        assert rows[name]["throughput"] > 0
     assert "| 2-person p50 (s) |" in printed[-1] and "| 2 clients (req/s) |" in printed[-1]
 
 

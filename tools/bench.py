@@ -526,24 +526,42 @@ def run_ray_bench(bundle, clients: int = 16, requests: int = 96, print_fn=print)
 
 
 # ---------------------------------------------------------------- a lever: one bundle against another
-def run_against_bench(bundle, baseline, repeats: int = 7, clients: int = 16, requests: int = 64,
+def run_against_bench(bundle, baseline, repeats: int = 7, clients: int = 16, requests: int = 64, rounds: int = 2,
                       print_fn=print) -> dict:
-    """The serving goals' figures of `bundle` and of `baseline` (e.g. the shipped one), one server after
-    the other in one run: p50 of 1, 2 and 3-person 4 s requests one at a time, and the throughput of
-    1-person requests from `clients` concurrent clients."""
-    rows = {}
-    for name, path in (("baseline", baseline), ("this", bundle)):
-        print_fn(f"{path} ...")
-        with Server(path, max_queue=64) as server:
-            rows[name] = {"latency": measure_latency(server, repeats, (1, 2, 3), parallel=False),
-                          "load": measure_load(server, clients, requests)}
+    """The serving goals' figures of `bundle` and of `baseline` (e.g. the shipped one), both servers up at
+    once and measured in turns, so that the machine's drift falls on both alike: p50 of 1, 2 and
+    3-person 4 s requests one at a time (each seed on one server, then the other, the order swapped
+    every seed), and the throughput of 1-person requests from `clients` concurrent clients (each server
+    `rounds` times in turn; the mean)."""
+    names = ("baseline", "this")
+    with Server(baseline, max_queue=64) as base_server, Server(bundle, max_queue=64) as this_server:
+        servers = dict(zip(names, (base_server, this_server)))
+        latency = {name: {} for name in names}
+        clients_of = {name: httpx.Client(base_url=server.url, timeout=600) for name, server in servers.items()}
+        try:
+            for client in clients_of.values():
+                timed_post(client, body(1, 0))  # warm-up
+            for persons in (1, 2, 3):
+                for seed in range(repeats):
+                    for name in names if seed % 2 == 0 else names[::-1]:
+                        latency[name].setdefault(persons, []).append(timed_post(clients_of[name], body(persons, seed)))
+        finally:
+            for client in clients_of.values():
+                client.close()
+        load = {name: [] for name in names}
+        for _ in range(rounds):
+            for name in names:
+                load[name].append(measure_load(servers[name], clients, requests)["throughput"])
+    rows = {name: {"latency": {persons: float(np.median(times)) for persons, times in latency[name].items()},
+                   "throughput": float(np.mean(load[name]))} for name in names}
     base, this = rows["baseline"], rows["this"]
-    lines = [f"{bundle} against {baseline}: p50 of {repeats} requests, {clients} clients x {requests} requests", "",
+    lines = [f"{bundle} against {baseline}: p50 of {repeats} requests each, in turns; {clients} clients x {requests} "
+             f"requests, {rounds} rounds in turns", "",
              "| figure | baseline | this | this / baseline |", "|---|---|---|---|"]
-    for a, b in zip(base["latency"], this["latency"]):
-        lines.append(f"| {a['persons']}-person p50 (s) | {a['p50_s']:.3f} | {b['p50_s']:.3f} | "
-                     f"{b['p50_s'] / a['p50_s']:.2f} |")
-    lines.append(f"| {clients} clients (req/s) | {base['load']['throughput']:.2f} | {this['load']['throughput']:.2f} | "
-                 f"{this['load']['throughput'] / base['load']['throughput']:.2f} |")
+    for persons, seconds in base["latency"].items():
+        lines.append(f"| {persons}-person p50 (s) | {seconds:.3f} | {this['latency'][persons]:.3f} | "
+                     f"{this['latency'][persons] / seconds:.2f} |")
+    lines.append(f"| {clients} clients (req/s) | {base['throughput']:.2f} | {this['throughput']:.2f} | "
+                 f"{this['throughput'] / base['throughput']:.2f} |")
     print_fn("\n".join(lines))
     return rows
