@@ -143,6 +143,8 @@ def test_unguided_steps_are_costed_as_the_single_rows_they_run(admission):
     assert flat.request_seconds(request, fps, steps, guided_steps=0) == pytest.approx(every_step)
     # The engine counts the guided steps from the bundle's interval and the request's scale.
     engine = copy.copy(admission.engine)
+    engine.pipeline = replace(admission.engine.pipeline, guidance_interval=None)
+    assert engine.guided_steps(request) == steps
     engine.pipeline = replace(admission.engine.pipeline, guidance_interval=(600, 999))
-    assert admission.engine.guided_steps(request) == steps and engine.guided_steps(request) == steps * 2 // 5
+    assert engine.guided_steps(request) == steps * 2 // 5  # DDIM 50: timesteps 980, 960, ... 0
     assert engine.guided_steps(MotionRequest(text="a", guidance=1.0)) == 0

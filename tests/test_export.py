@@ -364,7 +364,7 @@ def test_a_guidance_interval_is_served_from_the_manifest(tmp_path):
     manifest = verify_bundle(copy)  # still a whole bundle, its hash renewed
     assert manifest["sampler"]["guidance_interval"] == [400, 999] and manifest["eval"] is None
     engine, shipped = Engine(copy), Engine(DEFAULT_BUNDLE)
-    assert engine.pipeline.guidance_interval == (400, 999) and shipped.pipeline.guidance_interval is None
+    assert engine.pipeline.guidance_interval == (400, 999) != shipped.pipeline.guidance_interval
     request = MotionRequest(text="a person jumps", duration=1.0, steps=10, seed=2)
     assert engine.motion_id(request, 2) != shipped.motion_id(request, 2)  # another sampler, another motion
     for bad in ("999,400", "0,1000", "400", "low,high"):
