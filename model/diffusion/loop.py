@@ -27,9 +27,9 @@ class SamplingTask:
 
     guidance_interval (low, high): classifier-free guidance only at timesteps low <= t <= high, the
     conditional prediction alone elsewhere (None: every step). `guided` says whether the next call needs
-    the unconditional half: a step outside the interval needs one model row instead of two. Guidance
-    pays in the middle of the schedule; at low noise the text has already decided the motion
-    (Kynkaanniemi et al. 2024, "Applying guidance in a limited interval").
+    the unconditional half: a step outside the interval needs one model row instead of two. (After
+    Kynkaanniemi et al. 2024, "Applying guidance in a limited interval". Which interval pays depends on
+    the model: the bundle's manifest names its own, chosen by evaluation.)
 
     The task holds everything of its run (the timesteps, the solver's state between steps), so tasks
     with different step counts share one solver. Deterministic for a given rng: it only draws the
@@ -92,8 +92,9 @@ def sample(
     """Run the sampler (DDIM unless given another) from pure noise and return the last x0 prediction
     (B, T, 262), normalised features.
 
-    denoise_fn(x_t (B, T, 262), t (B,) int64) returns either one x0 array (no classifier-free guidance;
-    then guidance_scale must be 1) or a pair (x0_cond, x0_uncond) which is combined with guidance_scale.
+    denoise_fn(x_t (B, T, 262), t (B,) int64) returns either one x0 array (allowed where the step is
+    not guided: guidance_scale 1, or t outside guidance_interval) or a pair (x0_cond, x0_uncond) which
+    is combined with guidance_scale.
     Returning the pair lets the caller run both halves as one batch of 2B (one onnxruntime call) and
     split it; on a step outside guidance_interval only the first is used. Deterministic for a given rng
     (see SamplingTask).
