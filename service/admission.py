@@ -81,7 +81,10 @@ class CostModel:
                 step = (np.zeros((1, frames, engine.feature_dim), np.float32), np.array([500], np.int64))
                 measured.append((tokens(module, others, frames), fastest(feeds.with_step(*step))))
                 if module not in one_row:  # at the module's smallest size, where fixed costs weigh most
-                    one_row[module] = min(1.0, fastest(feeds.with_step(*step, guided=False)) / measured[-1][1])
+                    one_row[module] = fastest(feeds.with_step(*step, guided=False)) / measured[-1][1]
+            # Rows are independent: a 2-row call costs at most two 1-row calls and at least one, so a
+            # fraction outside [0.5, 1] is the machine's noise in one of the two timings.
+            one_row[module] = min(1.0, max(0.5, one_row[module]))
             by_size = {}  # a model whose shortest clip is its longest measures one size twice
             for n, seconds_taken in measured:
                 by_size[n] = max(seconds_taken, by_size.get(n, 0.0))

@@ -26,7 +26,9 @@ RESIDENT_LIMIT_MB = 1024  # docs/performance.md: the bound at the default limits
 
 @pytest.fixture(scope="module")
 def admission(shipped_engine, shipped_bundle):
-    return Admission(shipped_engine, Settings(bundle=shipped_bundle))
+    # light_seconds far from both LIGHT's and HEAVY's estimates, which move with this machine's speed at
+    # calibration (and HEAVY's with the bundle's guidance interval).
+    return Admission(shipped_engine, Settings(bundle=shipped_bundle, light_seconds=0.5))
 
 
 def seconds(admission, **body) -> float:
@@ -66,7 +68,9 @@ def test_requests_go_to_the_lane_their_cost_calls_for(admission):
 
 
 def test_a_request_too_large_for_the_server_is_refused_at_once(live_server):
-    with live_server() as server, httpx.Client(base_url=server.url, timeout=60) as client:
+    # A timeout far below TOO_LARGE's estimate (minutes on any machine), so that the refusal does not
+    # depend on how fast this machine was at calibration.
+    with live_server(request_timeout=20) as server, httpx.Client(base_url=server.url, timeout=60) as client:
         started = time.monotonic()
         response = client.post("/v1/motions", json=TOO_LARGE)
         assert response.status_code == 422 and time.monotonic() - started < 2
@@ -78,8 +82,11 @@ def test_a_request_too_large_for_the_server_is_refused_at_once(live_server):
 def test_light_requests_finish_while_heavy_ones_run(live_server):
     # Deadlines far past the heavy requests' cost on any machine: this test is about the lanes, and a
     # slow machine must not turn the heavy requests into refusals.
-    with live_server(request_timeout=3600, queue_timeout=3600) as server, \
+    # light_seconds well between the two sizes' estimates, whatever the machine's speed.
+    with live_server(request_timeout=3600, queue_timeout=3600, light_seconds=0.5) as server, \
             httpx.Client(base_url=server.url, timeout=3600) as client:
+        lanes = [server.admission.estimate(MotionRequest(**body))[0] for body in (LIGHT, HEAVY)]
+        assert lanes == [server.admission.light, server.admission.heavy], [lane.name for lane in lanes]
         with ThreadPoolExecutor(3) as pool:
             heavy = [pool.submit(client.post, "/v1/motions", json={**HEAVY, "seed": s}) for s in range(3)]
             assert eventually(lambda: server.admission.heavy.batcher.in_flight() == 3, 60), \
@@ -92,10 +99,10 @@ def test_light_requests_finish_while_heavy_ones_run(live_server):
 
 
 def test_a_backlog_past_the_deadline_is_refused_with_retry_after(live_server):
-    with live_server(queue_timeout=1.0, request_timeout=3600) as server, \
+    with live_server(queue_timeout=1.0, request_timeout=3600, light_seconds=0.5) as server, \
             httpx.Client(base_url=server.url, timeout=3600) as client:
-        estimate = server.admission.estimate(MotionRequest(**HEAVY))[1]
-        assert estimate > 1.0  # so the second one would wait past queue_timeout
+        lane, estimate = server.admission.estimate(MotionRequest(**HEAVY))
+        assert lane is server.admission.heavy and estimate > 1.0  # so the second one would wait past queue_timeout
         with ThreadPoolExecutor(1) as pool:
             first = pool.submit(client.post, "/v1/motions", json=HEAVY)
             assert eventually(lambda: server.admission.heavy.batcher.in_flight() > 0, 60), \
@@ -122,7 +129,10 @@ def test_a_request_that_waits_past_the_queue_deadline_fails():
 
 @pytest.mark.server
 def test_resident_memory_returns_after_a_large_job():
-    with ServerProcess(DEFAULT_BUNDLE) as server, httpx.Client(base_url=server.url, timeout=300) as client:
+    # The large job in the heavy lane (no arena) whatever this machine's speed: its 4 steps, none of them
+    # guided at the bundle's interval, may be estimated under the default light_seconds.
+    with ServerProcess(DEFAULT_BUNDLE, light_seconds=0.5) as server, \
+            httpx.Client(base_url=server.url, timeout=300) as client:
         assert client.post("/v1/motions", json={**LIGHT, "seed": 0}).status_code == 200
         warm = server.rss_mb()
         large = client.post("/v1/motions", json={**TOO_LARGE, "steps": 4, "seed": 1})
@@ -134,7 +144,7 @@ def test_resident_memory_returns_after_a_large_job():
 
 def test_unguided_steps_are_costed_as_the_single_rows_they_run(admission):
     cost = admission.light.cost
-    assert set(cost.one_row) == set(cost.points) and all(0 < r <= 1 for r in cost.one_row.values())
+    assert set(cost.one_row) == set(cost.points) and all(0.5 <= r <= 1 for r in cost.one_row.values())
     request, fps, steps = MotionRequest(text="a", persons=2), admission.engine.fps, admission.engine.default_steps
     every_step = cost.request_seconds(request, fps, steps)
     assert cost.request_seconds(request, fps, steps, guided_steps=steps) == every_step
