@@ -137,7 +137,7 @@ def percentiles(times) -> tuple[float, float]:
 
 
 # ---------------------------------------------------------------- measurements
-def measure_latency(server: Server, repeats: int, person_counts=LATENCY_PERSONS, parallel: bool = True) -> list[dict]:
+def measure_latency(server: Server, repeats: int, person_counts=LATENCY_PERSONS) -> list[dict]:
     rows = []
     with httpx.Client(base_url=server.url, timeout=600) as client:
         timed_post(client, body(1, 0))  # warm-up
@@ -145,9 +145,9 @@ def measure_latency(server: Server, repeats: int, person_counts=LATENCY_PERSONS,
             times = [timed_post(client, body(persons, seed)) for seed in range(repeats)]
             p50, p95 = percentiles(times)
             row = {"persons": persons, "p50_s": p50, "p95_s": p95, "requests": repeats}
-            if persons > 1 and parallel:
-                times = [timed_post(client, {**body(persons, seed), "mode": "parallel"}) for seed in range(repeats)]
-                row["parallel_p50_s"], row["parallel_p95_s"] = percentiles(times)
+            if persons > 1:
+                parallel = [timed_post(client, {**body(persons, seed), "mode": "parallel"}) for seed in range(repeats)]
+                row["parallel_p50_s"], row["parallel_p95_s"] = percentiles(parallel)
             rows.append(row)
     return rows
 
