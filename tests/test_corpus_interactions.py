@@ -279,6 +279,11 @@ ROLE_WORDS = {
     ("hug", "hugger"): r"hug|embrace|arms around", ("shake_hands", "greeter"): r"shake|handshake",
     ("high_five", "greeter"): r"high five|high-five", ("dance_facing", "dancer"): r"danc|bounce",
     ("bow_to_each_other", "bower"): r"bow", ("wave_at_each_other", "waver"): r"wave",
+    ("help_up", "helper"): r"pull|help", ("help_up", "sitter"): r"sit|floor|ground",
+    ("pass_object", "giver"): r"toss|lob|throw", ("pass_object", "receiver"): r"catch",
+    ("lead_by_hand", "leader"): r"lead|ahead|pull", ("lead_by_hand", "follower"): r"follow|led|behind",
+    ("wrestle", "wrestler"): r"wrestl|grappl|grip|grab", ("ring_dance", "dancer"): r"hand",
+    ("dance_hand_in_hand", "dancer"): r"hand", ("carry_together", "carrier"): r"carr|hold",
 }
 
 
@@ -304,6 +309,8 @@ def allowed_sides(name, facts, k):
         return {"right"} if k is None or facts["styles"][k] == "fist pumping" else set()
     if name == "mirror_each_other":
         return {"left", "right"} if k is None else set().union(*map(side_words, facts["moves"][k]))
+    if name in ("help_up", "dance_hand_in_hand", "pass_object", "lead_by_hand"):  # held hands: the partner's too
+        return turn | (set(facts["hands"]) - {"both"})
     return turn
 
 

@@ -706,6 +706,12 @@ def _single(name: str):
         tail = 0.0 if name in LOCOMOTION and rng.random() < 0.7 else float(rng.uniform(0.0, 0.6))
         if facts.get("stand_up") is False:  # the clip ends crouched: nothing may follow
             tail = 0.0
+        if facts.get("holding") in ("before", "throughout"):  # holds an object from the start: the idle
+            lead = 0.0  # arms of a lead-in would have to drop it
+        if facts.get("holding") in ("after", "throughout"):  # holds an object at the end
+            tail = 0.0
+        if facts.get("start") == "seated":  # the clip begins seated: a standing lead-in cannot precede it
+            lead = 0.0
         return _clip(actor, name, [(name, facts)], lead, tail)
     return generate
 

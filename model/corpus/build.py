@@ -30,7 +30,7 @@ from model.corpus.interactions import PAIRS
 from model.features import FEATURE_DIM, MODEL_FPS, canonicalize, compute_stats, motion_to_features, save_stats
 from model.skeleton import JOINT_NAMES, PARENTS
 
-GENERATOR_VERSION = "1"  # bump whenever a generator changes what a seed produces
+GENERATOR_VERSION = "2"  # bump whenever a generator changes what a seed produces
 REGISTRIES = {"single": SINGLE, "pairs": PAIRS, "groups": GROUPS}
 # Share of clips drawn from each registry (groups pick 3 or 4 persons themselves); within a registry
 # every kind is equally likely.

@@ -20,6 +20,7 @@ from model.corpus.interactions import (
     walk_clip_length,
     walk_frames,
 )
+from model.corpus.partners import ring_dance
 from model.corpus.rig import LEFT, OUTWARD, RIGHT, Body, Stance, Traits, forward_xz, left_xz, stand, window
 
 
@@ -154,4 +155,5 @@ GROUPS = {
     "stand_in_circle": stand_in_circle,
     "walk_in_line": walk_in_line,
     "wave_at_one": wave_at_one,
+    "ring_dance": ring_dance,
 }

@@ -29,6 +29,8 @@ Body: the controls, every array has T rows (edit them freely, then call pose):
     elbow_pole (T,2,3) chest-frame direction the elbow points to (two-bone arm IK hint).
     wrist_world (T,2,3), reach (T,2): world wrist targets and their blend weight over `wrist` (0..1);
                        with reach 1 the wrist lands exactly on wrist_world when it is within arm's reach.
+    collar (T,2)       collar bone elevation [left, right] (radians) on top of the one a raised hand brings
+                       (a shrug lifts the shoulders).
 
 Helpers: arm_pose (shoulder flexion/abduction and elbow angles -> chest-frame wrist target and pole),
 ankle_from_toe (foot placement from the toe joint), two_bone_ik, keyframes, window, smoothstep, min_jerk,
@@ -299,6 +301,7 @@ class Body:
     elbow_pole: np.ndarray
     wrist_world: np.ndarray
     reach: np.ndarray
+    collar: np.ndarray
 
     @property
     def frames(self) -> int:
@@ -316,7 +319,7 @@ class Body:
             spine=z((frames, 3)), neck=z((frames, 3)), ankle=z((frames, 2, 3)), foot_yaw=z((frames, 2)),
             foot_pitch=z((frames, 2)), knee_splay=np.full((frames, 2), traits.knee_splay),
             wrist=np.repeat(wrist[None], frames, 0), elbow_pole=np.repeat(pole[None], frames, 0),
-            wrist_world=z((frames, 2, 3)), reach=z((frames, 2)),
+            wrist_world=z((frames, 2, 3)), reach=z((frames, 2)), collar=z((frames, 2)),
         )
 
     def _arrays(self):
@@ -409,7 +412,7 @@ def pose(body: Body) -> tuple[np.ndarray, np.ndarray]:
         # Raising a hand above the shoulder lifts the collar bone too.
         height = (np.swapaxes(chest_rot, -1, -2) @ (target - chest_pos)[..., None])[:, 1, 0] / s
         shrug = SHRUG * smoothstep((height - SHOULDER_REST[side, 1] - 0.1) / 0.35)
-        collar_local = rot_z(OUTWARD[side] * shrug)
+        collar_local = rot_z(OUTWARD[side] * (shrug + body.collar[:, side]))
         collar_global = chest_rot @ collar_local
         shoulder = positions[:, COLLAR[side]] + (collar_global @ offsets[SHOULDER[side]][:, None])[..., 0]
         pole = (chest_rot @ body.elbow_pole[:, side][..., None])[..., 0]

@@ -553,6 +553,178 @@ def _wave_at_one(facts, rng, subjects):
     return scene.format(o=others, a=answer), texts
 
 
+# ---------------------------------------------------------------- partners holding on (model/corpus/partners.py)
+def _help_up(facts, rng, subjects):
+    using = _choose(rng, ("", " by both hands" if facts["hands"][0] == "both" else " by the hand"))
+    scene = _two(rng, facts["roles"], "helper", (
+        "{a} helps {b} up off the floor" + using, "{a} pulls {b}, who is sitting on the floor, up to standing",
+        "{b} sits on the ground and {a} helps them stand up", "{a} walks over and pulls {b} up from the floor" + using,
+        "{b} is sitting on the floor until {a} takes their hand and pulls them to their feet",
+        "{a} gives {b} a hand and pulls them up off the ground"))
+    texts = []
+    for s, role, hand in zip(subjects, facts["roles"], facts["hands"]):
+        own, other = hand_words(hand, s), _partner(rng, s)
+        if role == "helper":
+            text = _choose(rng, (
+                f"walks up to {other} sitting on the floor, holds out {own} and pulls them up",
+                f"walks over, bends down and pulls {other} up to standing with {own}",
+                f"helps {other} get up off the floor, pulling with {own}",
+                f"reaches down with {own} and helps {other} up from the ground",
+                f"comes over to {other} on the floor and pulls them to their feet"))
+        else:
+            text = _choose(rng, (
+                f"sits on the floor, takes {other}'s hand with {own} and gets pulled up to standing",
+                f"is sitting on the ground, reaches up with {own} and stands up with help",
+                f"gets up off the floor holding on to {other} with {own}",
+                f"sits on the floor until {other} pulls {s.objective} up by {own}",
+                f"is helped up from the ground by {other}, holding on with {own}"))
+        texts.append(sentence(s, text))
+    return scene, texts
+
+
+def _dance_hand_in_hand(facts, rng, subjects):
+    move, n, way = facts["move"], facts["count"], facts["direction"]
+    both = facts["hands"][0] == "both"
+    holding = _choose(rng, ("holding both hands", "hand in hand with both hands", "with both hands joined")) if both \
+        else _choose(rng, ("holding hands", "holding one hand", "hand in hand"))
+    doing = {
+        "sway": _choose(rng, (f"sway from side to side {times(n)}", "sway side to side to the music",
+                              f"rock from side to side {times(n)} together")),
+        "step": _choose(rng, ("step side to side together", f"step to one side and back {times(n)}",
+                              "take steps side to side in time")),
+        "turn": _choose(rng, (f"turn around together {way}", f"go round each other {way}",
+                              f"circle {way} together")),
+    }[move]
+    scene = _choose(rng, ("{p} face each other {h} and {d}", "{p} dance {h} and {d}",
+                          "{p} stand face to face {h} and {d}", "facing each other {h}, {p} {d}",
+                          "{p} {d}, dancing {h}"))
+    texts = []
+    for s, hand, partner_hand in zip(subjects, facts["hands"], facts["hands"][::-1]):
+        other = _partner(rng, s)
+        grip = f"holding both of {other}'s hands" if both else \
+            f"holding {other}'s {partner_hand} hand in {s.possessive} {hand} hand"
+        single = {
+            "sway": _choose(rng, (f"sways from side to side {times(n)}", "sways side to side to the music")),
+            "step": _choose(rng, ("steps side to side", f"steps to one side and back {times(n)}")),
+            "turn": _choose(rng, (f"turns around {way} with {other}", f"goes round {way} with {other}")),
+        }[move]
+        texts.append(sentence(s, _choose(rng, (
+            f"dances facing {other}, {grip}, and {single}", f"{single} {grip}", f"faces {other}, {grip}, and {single}",
+            f"{single} while {grip}", f"dances {grip} and {single}"))))
+    return scene.format(p=_pair(rng, subjects), h=holding, d=doing), texts
+
+
+def _carry_together(facts, rng, subjects):
+    thing = facts["object"]
+    stop = " and then stop" if facts["stops"] else ""
+    scene = _choose(rng, (
+        f"{{p}} carry a {thing} between them{stop}",
+        f"{{p}} carry a {thing} together, one of them walking backward{stop}",
+        f"{{p}} hold the ends of a {thing} and carry it along{stop}", f"{{p}} move a {thing} together{stop}",
+        f"{{p}} lift a {thing} by its ends and walk with it{stop}"))
+    texts = []
+    for s, backward in zip(subjects, facts["backward"]):
+        other = _partner(rng, s)
+        stop = " and stops" if facts["stops"] else ""
+        if backward:
+            text = _choose(rng, (
+                f"walks backward holding one end of a {thing} while {other} holds the other{stop}",
+                f"carries a {thing} with {other}, walking backward{stop}",
+                f"holds a {thing} in both hands and steps backward, guiding it{stop}",
+                f"walks backward carrying one end of a {thing}{stop}"))
+        else:
+            text = _choose(rng, (
+                f"walks forward holding one end of a {thing} while {other} holds the other{stop}",
+                f"carries a {thing} with {other}, walking forward{stop}",
+                f"holds the back end of a {thing} in both hands and walks forward{stop}",
+                f"helps {other} carry a {thing}, walking forward{stop}"))
+        texts.append(sentence(s, text))
+    return scene.format(p=_pair(rng, subjects)), texts
+
+
+def _pass_object(facts, rng, subjects):
+    underhand = facts["style"] == "underhand"
+    verb = _choose(rng, ("tosses", "lobs")) if underhand else "throws"
+    thing = _choose(rng, ("a ball", "something", "an object", "a small item", "a bottle"))
+    scene = _two(rng, facts["roles"], "giver", (
+        f"{{a}} {verb} {thing} to {{b}}, who catches it", f"{{b}} catches {thing} that {{a}} {verb} over",
+        f"{{a}} {verb} {thing} over to {{b}}", f"{{a}} {verb} {thing} and {{b}} catches it with both hands",
+        f"{{b}} raises both hands and catches {thing} from {{a}}"))
+    texts = []
+    for s, role, hand in zip(subjects, facts["roles"], facts["hands"]):
+        other = _partner(rng, s)
+        how = "underhand" if underhand else "overhand"
+        if role == "giver":
+            own = hand_words(hand, s)
+            text = _choose(rng, (
+                f"{verb} {thing} to {other} with {own}", f"{verb} {thing} {how} to {other}",
+                f"swings {own} and {verb} {thing} to {other}", f"{verb} {thing} {how} with {own}",
+                f"passes {thing} to {other}, throwing it {how}"))
+        else:
+            text = _choose(rng, (
+                f"catches {thing} {other} throws, with both hands", f"raises both hands and catches {thing}",
+                f"catches {thing} from {other} and holds it", f"reaches up and catches what {other} throws",
+                f"catches {thing} thrown by {other} and brings it to {s.possessive} chest"))
+        texts.append(sentence(s, text))
+    return scene, texts
+
+
+def _wrestle(facts, rng, subjects):
+    way = facts["direction"]
+    scene = _choose(rng, (
+        "{p} wrestle, gripping each other by the shoulders", f"{{p}} grapple, pushing and circling {way}",
+        "{p} wrestle each other, hands on each other's shoulders", f"{{p}} push against each other and turn {way}",
+        "{p} grapple at close range, shoving back and forth"))
+    texts = []
+    for s in subjects:
+        other = _partner(rng, s)
+        texts.append(sentence(s, _choose(rng, (
+            f"wrestles with {other}, both hands on their shoulders", f"grapples with {other}, circling {way}",
+            f"grabs {other} by the shoulders and pushes back and forth", f"crouches and wrestles {other}",
+            f"grips {other}'s shoulders and shoves, moving around {way}"))))
+    return scene.format(p=_pair(rng, subjects)), texts
+
+
+def _lead_by_hand(facts, rng, subjects):
+    ending = _turn_words(rng, facts["turn"], facts["stops"], plural=False)
+    leader = facts["hands"][facts["roles"].index("leader")]
+    scene = _two(rng, facts["roles"], "leader", (
+        "{a} leads {b} by the hand", "{a} walks ahead holding {b}'s hand, leading the way",
+        "{b} is led by the hand by {a}", "{a} pulls {b} along by the hand",
+        "{b} follows {a}, holding hands"))
+    scene += _turn_words(rng, facts["turn"], facts["stops"])
+    texts = []
+    for s, role, hand in zip(subjects, facts["roles"], facts["hands"]):
+        other, own = _partner(rng, s), hand_words(hand, s)
+        if role == "leader":
+            text = _choose(rng, (
+                f"leads {other} by the hand, walking ahead", f"walks ahead holding {other}'s hand in {own}",
+                f"reaches back with {own} and leads {other} along", f"pulls {other} along by the hand",
+                f"walks in front, leading {other} with {own}"))
+        else:
+            text = _choose(rng, (
+                f"is led by the hand by {other}, walking behind", f"follows {other}, holding their {leader} hand",
+                f"walks behind {other} holding hands, with {own} reached forward", f"follows {other} by the hand",
+                f"holds on to {other} with {own} and follows"))
+        texts.append(sentence(s, text + ending))
+    return scene, texts
+
+
+def _ring_dance(facts, rng, subjects):
+    way = facts["direction"]
+    scene = _choose(rng, (
+        "{g} hold hands in a circle and move around {w}", "{g} join hands in a ring and side-step {w}",
+        "{g} stand in a circle holding hands and circle {w}", "holding hands in a ring, {g} step around {w}",
+        "{g} make a circle hand in hand and go around {w}"))
+    texts = []
+    for s in subjects:
+        texts.append(sentence(s, _choose(rng, (
+            f"holds hands with the people on both sides and steps {way} around the circle",
+            f"side-steps {way} in a ring, holding hands", f"holds hands in a circle and moves around {way}",
+            f"joins hands with two others and circles {way}", f"goes around {way} in a ring of people holding hands"))))
+    return scene.format(g=_group(rng, len(subjects)), w=way), texts
+
+
 WRITERS = {
     "approach_each_other": _approach_each_other, "walk_side_by_side": _walk_side_by_side, "follow": _follow,
     "chase": _chase, "circle_each_other": _circle_each_other, "shake_hands": _shake_hands, "high_five": _high_five,
@@ -561,6 +733,8 @@ WRITERS = {
     "wave_at_each_other": _wave_at_each_other, "dance_facing": _dance_facing, "mirror_each_other": _mirror_each_other,
     "walk_together": _walk_together, "stand_in_circle": _stand_in_circle, "walk_in_line": _walk_in_line,
     "wave_at_one": _wave_at_one,
+    "help_up": _help_up, "dance_hand_in_hand": _dance_hand_in_hand, "carry_together": _carry_together,
+    "pass_object": _pass_object, "wrestle": _wrestle, "lead_by_hand": _lead_by_hand, "ring_dance": _ring_dance,
 }
 
 
