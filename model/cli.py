@@ -106,10 +106,13 @@ def _add_train(subparsers) -> None:
     p.add_argument("--ff-dim", type=int, help="feed-forward width (default: the --config's)")
     p.add_argument("--text-gain", type=float, help="factor on the sentence embedding before the network's text "
                                                    "linear (default: the --config's)")
+    p.add_argument("--partner-frames", action="store_true",
+                   help="the interaction module also reads the others' features of each frame directly "
+                        "(model/config.py partner_frames; allowed with --init-from: the new layer starts at zero)")
     p.add_argument("--init-from", metavar="BUNDLE",
                    help="start stages 1 and 2 from the weights of this model bundle (e.g. bundle, the shipped one) "
-                        "instead of from scratch; the network size is the bundle's, the corpus must have the "
-                        "statistics it was trained with")
+                        "instead of from scratch; the network size is the bundle's (--partner-frames may be "
+                        "added), and its feature statistics normalise the corpus, which may be a wider one")
     p.add_argument("--resume", action="store_true", help="continue from the checkpoints in --out")
     p.set_defaults(run=_run_train)
 
@@ -160,7 +163,8 @@ def _run_train(args) -> int:
                          "--blocks, --ff-dim and --text-gain")
     try:
         initial = read_bundle(args.init_from) if args.init_from else None
-        model_config = replace(MODEL_CONFIGS[args.config](), **sizes)
+        network = initial.config if initial is not None else MODEL_CONFIGS[args.config]()
+        model_config = replace(network, **sizes, **({"partner_frames": True} if args.partner_frames else {}))
         results = train(args.corpus, args.out, stages, model_config, cfg, resume=args.resume, initial=initial)
     except (FileExistsError, FileNotFoundError, ValueError, BundleError, ExportError) as error:
         raise SystemExit(f"freemotion train: {error}") from None

@@ -22,6 +22,8 @@ class ModelConfig:
     person_mask_prob: float = 0.1   # masking module: chance to hide a conditioning person in training
     text_gain: float = 1.0          # the unit-norm sentence embedding is multiplied by this before its linear:
                                     # its entries are small, so a gain makes text a larger share of the condition
+    partner_frames: bool = False    # the interaction module adds to each target frame the others' features of
+                                    # that same frame (model/network.py InteractionModule); bundles before it lack it
 
     def __post_init__(self):
         if self.d_model % self.n_heads or self.d_model % 2:
@@ -91,7 +93,8 @@ def denoiser_flops(cfg: ModelConfig, frames: int, others: int | None) -> int:
     hint_encoder = linear(4 * cfg.hint_joints, d, frames) + 3 * linear(d, d, frames)
     interactive_block = self_attention(frames) + self_attention(tokens) + feed_forward(tokens)
     injection = linear(d, d, frames)
-    control_branch = (condition + linear(cfg.feature_dim, d, tokens) + hint_encoder
+    partner = linear(cfg.feature_dim, d, others * frames) if cfg.partner_frames else 0
+    control_branch = (condition + linear(cfg.feature_dim, d, tokens) + hint_encoder + partner
                       + cfg.n_blocks * (interactive_block + injection))
     return control_branch + generation
 

@@ -34,6 +34,7 @@ class LossWeights:
     pose: float = 0.0            # off in the shipped recipe: see pose()
     distance_map: float = 3.0    # stage 2 only
     joint_affinity: float = 3.0  # stage 2 only
+    reach: float = 0.0           # stage 2 only; not in the release: see interaction()
 
     def total(self, terms: dict[str, torch.Tensor]) -> torch.Tensor:
         """Weighted sum of the terms computed, keyed by loss name."""
@@ -149,7 +150,10 @@ def interaction(pred_joints, target_joints, cond_joints, valid, cond_valid, samp
 
     distance_map: MSE of the target-to-other joint distances, on the pairs the prediction puts
     within NEAR (where interaction happens); joint_affinity: the predicted distance squared, on the
-    pairs that touch (within TOUCH) in the ground truth.
+    pairs that touch (within TOUCH) in the ground truth; reach: the distance map's error on the pairs
+    the ground truth puts within NEAR, which also reaches the pairs the prediction keeps far apart (the
+    distance map gives those no gradient, so a model that has not yet brought two hands together is
+    never told to).
     cond_joints (B, K, T, J, 3), cond_valid (B, K, T): frames count where both persons are real.
     """
     pred, true = _distances(pred_joints, cond_joints), _distances(target_joints, cond_joints)
@@ -157,4 +161,5 @@ def interaction(pred_joints, target_joints, cond_joints, valid, cond_valid, samp
     return {
         "distance_map": _masked_mean((pred - true).square(), weights * (pred < NEAR)),
         "joint_affinity": _masked_mean(pred.square(), weights * (true < TOUCH)),
+        "reach": _masked_mean((pred - true).square(), weights * (true < NEAR)),
     }

@@ -203,7 +203,13 @@ class InteractionModule(nn.Module):
     """Denoises one person given K >= 0 others (clean, normalised motions of the same T frames) and
     optional joint-position hints. Freezes the generation module it is given; K = 0 with hints is the
     spatial-control stage. Zero-initialised injections and hint encoder: at the start of stage 2 its
-    output is exactly the generation module's."""
+    output is exactly the generation module's.
+
+    With cfg.partner_frames, each target token also gets the others' features of its own frame (one
+    zero-initialised Linear, averaged over the others present). Joint attention has to learn to find
+    the same frame among all the others' tokens before it can place a hand on a partner's hand; this
+    path hands it over directly, and since target and others share the feature normalisation, a
+    linear map of the sum already reads where the partner's joints are relative to the target's."""
 
     def __init__(self, generation: GenerationModule):
         super().__init__()
@@ -214,6 +220,7 @@ class InteractionModule(nn.Module):
         self.injections = nn.ModuleList([zero_init(nn.Linear(cfg.d_model, cfg.d_model))
                                          for _ in range(cfg.n_blocks)])
         self.hint_encoder = HintEncoder(cfg)
+        self.partner = zero_init(nn.Linear(cfg.feature_dim, cfg.d_model)) if cfg.partner_frames else None
         for p in self.trainable_parameters():  # the copies of an already frozen module must train
             p.requires_grad_(True)
         self.generation = generation.requires_grad_(False)
@@ -221,8 +228,8 @@ class InteractionModule(nn.Module):
 
     def trainable_parameters(self) -> list[nn.Parameter]:
         """Stage 2 and the spatial stage: control branch, injections, hint encoder."""
-        modules = (self.embed, self.blocks, self.injections, self.hint_encoder)
-        return [p for module in modules for p in module.parameters()]
+        modules = (self.embed, self.blocks, self.injections, self.hint_encoder, self.partner)
+        return [p for module in modules if module is not None for p in module.parameters()]
 
     def train(self, mode: bool = True):
         super().train(mode)
@@ -237,6 +244,11 @@ class InteractionModule(nn.Module):
         keep = torch.rand(cond_valid.shape[:2], device=cond_valid.device) >= self.cfg.person_mask_prob
         return cond_valid & keep[..., None]
 
+    def partner_view(self, cond, present):
+        """(B, T, d): per frame, the mean of the present others' features of that frame through `partner`."""
+        weight = present.to(cond.dtype)[..., None]  # (B, K, T, 1)
+        return (self.partner(cond) * weight).sum(1) / weight.sum(1).clamp_min(1.0)
+
     def forward(self, x_t, t, text, valid, cond, cond_valid, hint=None, hint_mask=None):
         """cond (B, K, T, feature_dim), cond_valid (B, K, T) bool; hint (B, T, 3 J), hint_mask (B, T, J)."""
         frames = x_t.shape[1]
@@ -244,9 +256,12 @@ class InteractionModule(nn.Module):
         target = self.embed.tokens(x_t)
         if hint is not None:
             target = target + self.hint_encoder(hint, hint_mask)
+        present = self.drop_persons(cond_valid)
+        if self.partner is not None:
+            target = target + self.partner_view(cond, present)
         # The others as one unordered set: same embedding, no person index, any K.
         others = self.embed.tokens(cond).flatten(1, 2)
-        keys_valid = torch.cat([valid, self.drop_persons(cond_valid).flatten(1)], 1)
+        keys_valid = torch.cat([valid, present.flatten(1)], 1)
         target_bias, joint_bias = key_bias(valid, target.dtype), key_bias(keys_valid, target.dtype)
 
         h = torch.cat([target, others], 1)

@@ -602,9 +602,11 @@ def train_stage(stage: str, data: TrainingData, run_dir: Path, model_config: Mod
     return val
 
 
-def load_training_data(corpus, model_config: ModelConfig, cfg: TrainConfig, encoder=None) -> TrainingData:
-    """Train and val scenes, the embeddings of their texts (and mirrored texts) and the corpus statistics."""
-    mean, std = load_stats(Path(corpus) / "stats.npz")
+def load_training_data(corpus, model_config: ModelConfig, cfg: TrainConfig, encoder=None,
+                       stats: tuple[np.ndarray, np.ndarray] | None = None) -> TrainingData:
+    """Train and val scenes, the embeddings of their texts (and mirrored texts), normalised with `stats`
+    (mean, std), by default the corpus's own."""
+    mean, std = stats if stats is not None else load_stats(Path(corpus) / "stats.npz")
     train = load_scenes(corpus, "train", mean, std, model_config.fps)
     val = load_scenes(corpus, "val", mean, std, model_config.fps)
     table = TextTable(corpus, train + val, cfg.mirror, encoder)
@@ -617,23 +619,25 @@ def load_training_data(corpus, model_config: ModelConfig, cfg: TrainConfig, enco
 def train(corpus, run_dir, stages=STAGES, model_config: ModelConfig | None = None,
           cfg: TrainConfig | None = None, resume: bool = False, encoder=None, clock=time.perf_counter,
           progress: bool = True, initial: InitialWeights | None = None) -> dict:
-    """Run `stages` in order into `run_dir`, from scratch or from `initial` (whose network the run takes,
-    and whose corpus statistics the corpus must have: the weights are only meaningful in the features
-    they were trained on). `clock` is the wall clock the minutes budget reads (a parameter so a test can
-    stop a stage at a chosen step). Returns the last val loss of each stage."""
-    model_config = initial.config if initial is not None else model_config or ModelConfig.cpu_default()
+    """Run `stages` in order into `run_dir`, from scratch or from `initial`: its network (which the run may
+    extend by partner_frames only) and its feature statistics, which normalise the corpus in place of
+    the corpus's own, because the weights are only meaningful in the features they were trained on (so a
+    run from a bundle may train on a wider corpus than the bundle's). `clock` is the wall clock the
+    minutes budget reads (a parameter so a test can stop a stage at a chosen step). Returns the last val
+    loss of each stage."""
+    model_config = model_config or (initial.config if initial is not None else ModelConfig.cpu_default())
+    if initial is not None and replace(model_config, partner_frames=initial.config.partner_frames) != initial.config:
+        raise ValueError(f"{initial.source['bundle']} holds the network {asdict(initial.config)}: a run from it "
+                         f"may add partner_frames only, not {asdict(model_config)}")
     cfg = cfg or TrainConfig(steps=1000)
     cfg = replace(cfg, crop_frames=min(cfg.crop_frames, model_config.max_frames))
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(cfg.threads)
     start = time.perf_counter()
-    data = load_training_data(corpus, model_config, cfg, encoder)
+    data = load_training_data(corpus, model_config, cfg, encoder,
+                              stats=None if initial is None else (initial.mean, initial.std))
     print(f"loaded {len(data.train)} train and {len(data.val)} val clips, {len(data.texts.index)} texts "
           f"in {time.perf_counter() - start:.1f} s")
-    if initial is not None and not (np.allclose(data.mean, initial.mean, rtol=1e-5, atol=1e-6)
-                                    and np.allclose(data.std, initial.std, rtol=1e-5, atol=1e-6)):
-        raise ValueError(f"{initial.source['bundle']} was trained on a corpus with other feature statistics than "
-                         f"{corpus}: continue it on the corpus it was trained on")
     return {stage: train_stage(stage, data, run_dir, model_config, cfg, resume, clock, progress, initial)
             for stage in stages}

@@ -33,7 +33,9 @@ from export.onnx_export import (  # noqa: E402
     MIN_TEXT_COSINE,
     ExportError,
     blockwise_int8,
+    denoiser_parity,
     export_bundle,
+    onnx_export,
     random_denoiser_inputs,
     relative_error,
 )
@@ -163,6 +165,25 @@ def test_the_shipped_bundle_reads_back_for_training_to_go_on():
     """`freemotion train --init-from bundle`: the shipped denoisers match onnxruntime once read back."""
     initial = read_bundle(DEFAULT_BUNDLE)
     assert initial.config.d_model > 0 and "head.weight" in initial.generation
+
+
+def test_an_interaction_module_with_partner_frames_exports_and_reads_back(tmp_path):
+    """The same-frame path of the others (config partner_frames) goes through ONNX at K = 0..3 and reads
+    back into the module it came from, so a run may add it to a bundle and continue from its export."""
+    cfg = replace(TINY, partner_frames=True)
+    module = InteractionModule(GenerationModule(cfg))
+    with torch.no_grad():
+        for p in module.parameters():
+            p.add_(torch.randn_like(p) * 0.05)
+    module.eval()
+    rng = np.random.default_rng(0)
+    example = random_denoiser_inputs(cfg, 2, 13, 2, rng)
+    path = tmp_path / INTERACTION
+    onnx_export(module, tuple(torch.from_numpy(example[key]) for key in INTERACTION_INPUTS), path,
+                INTERACTION_INPUTS, "x0")
+    assert denoiser_parity(module, path, INTERACTION_INPUTS, [(3, 13, k) for k in range(4)], rng) <= MAX_RELATIVE_ERROR
+    state = read_state_dict(InteractionModule(GenerationModule(cfg)), path)
+    torch.testing.assert_close(state["partner.weight"], module.partner.weight.detach())
 
 
 def test_scope_paths_follow_the_module_tree():

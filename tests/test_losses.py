@@ -161,6 +161,18 @@ def test_distance_map_counts_pairs_the_prediction_puts_near():
     assert interaction(mixed, target, cond, valid, cond_valid)["distance_map"].item() == pytest.approx(0.04)
 
 
+def test_reach_counts_the_pairs_the_ground_truth_puts_near_however_far_the_prediction():
+    frames = 4
+    cond = point_person(1, frames, 0.5)[:, None]
+    target = point_person(1, frames, 0.2)  # true distance 0.3: near
+    valid, cond_valid = all_valid(frames=frames), torch.ones(1, 1, frames, dtype=torch.bool)
+    far = interaction(point_person(1, frames, -0.7), target, cond, valid, cond_valid)  # predicted 1.2 m away
+    assert far["distance_map"].item() == 0.0  # the distance map does not see it
+    assert far["reach"].item() == pytest.approx((1.2 - 0.3) ** 2)
+    apart = interaction(point_person(1, frames, -0.7), point_person(1, frames, -0.6), cond, valid, cond_valid)
+    assert apart["reach"].item() == 0.0  # 1.1 m apart in the ground truth: not an interaction
+
+
 def test_joint_affinity_pulls_joints_that_touch_in_the_ground_truth():
     frames = 3
     cond = point_person(1, frames, 0.5)[:, None]

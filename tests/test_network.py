@@ -203,6 +203,29 @@ def test_stage_two_trains_only_control_branch_injections_and_hints():
     assert all(p.grad.abs().sum() > 0 for p in interaction.trainable_parameters())
 
 
+def test_partner_frames_start_closed_and_read_each_frame_of_the_others_present():
+    """The same-frame path starts at zero (stage 2 still begins exactly at the generation module) and
+    trains; what it adds to target frame f is the mean over the others present of their frame f."""
+    cfg = dataclasses.replace(CFG, partner_frames=True)
+    generation = trained_generation(cfg)
+    interaction = InteractionModule(generation).eval()
+    batch = inputs(2)
+    assert torch.equal(interaction(**batch), generation(**generation_inputs(batch)))
+    assert {id(p) for p in interaction.partner.parameters()} <= {id(p) for p in interaction.trainable_parameters()}
+    torch.nn.init.normal_(interaction.partner.weight)
+    cond, present = batch["cond"], torch.ones_like(batch["cond_valid"])
+    present[:, 1, :3] = False  # the second other is absent on the first 3 frames
+    view = interaction.partner_view(cond, present)
+    both = (interaction.partner(cond[:, 0]) + interaction.partner(cond[:, 1])) / 2
+    torch.testing.assert_close(view[:, 3:], both[:, 3:])
+    torch.testing.assert_close(view[:, :3], interaction.partner(cond[:, 0, :3]))
+    moved = cond.clone()
+    moved[:, :, 5] += 1.0
+    changed = (interaction.partner_view(moved, present) - view).abs().sum(-1)
+    assert changed[:, 5].min() > 0 and changed[:, [f for f in range(T) if f != 5]].max() == 0
+    assert InteractionModule(trained_generation()).partner is None  # off by default, as earlier bundles are
+
+
 def test_hints_act_only_on_hinted_frames_input():
     interaction = trained_interaction()
     batch = inputs(0)
@@ -267,6 +290,7 @@ def one_row(cfg, k, frames, device="cpu"):
 
 
 @pytest.mark.parametrize("cfg, frames, device", [(CFG, T, "cpu"), (NON_SQUARE, T, "cpu"),
+                                                 (dataclasses.replace(NON_SQUARE, partner_frames=True), T, "cpu"),
                                                  # the shipped size: shapes only, so full size is free
                                                  (ModelConfig.cpu_default(), 80, "meta")])
 def test_denoiser_flops_match_torch_flop_counter(cfg, frames, device):

@@ -320,12 +320,28 @@ def test_stages_1_and_2_start_from_initial_weights(corpus, tmp_path):
     assert load_checkpoint(scratch / CHECKPOINTS["1"])["init_from"] is None
 
 
-def test_initial_weights_need_the_corpus_they_were_trained_on(corpus, tmp_path):
+def test_a_run_from_initial_weights_keeps_their_feature_statistics(corpus, tmp_path):
+    """The weights are only meaningful in the features they were trained on: a corpus with other
+    statistics (a wider one) is normalised with the initial weights' statistics, which the checkpoint
+    (and so the exported bundle) keeps."""
     initial = initial_weights(corpus)
-    moved = replace(initial, mean=initial.mean + 0.01)
-    with pytest.raises(ValueError, match="other feature statistics"):
-        train(corpus, tmp_path, stages=("1",), cfg=replace(FAST, steps=2), progress=False, initial=moved)
-    assert not (tmp_path / CHECKPOINTS["1"]).exists()
+    moved = replace(initial, mean=initial.mean + 0.01, std=initial.std * 1.5)
+    train(corpus, tmp_path, stages=("1",), cfg=replace(FAST, steps=2), progress=False, initial=moved)
+    checkpoint = load_checkpoint(tmp_path / CHECKPOINTS["1"])
+    np.testing.assert_allclose(np.asarray(checkpoint["mean"]), moved.mean)
+    np.testing.assert_allclose(np.asarray(checkpoint["std"]), moved.std)
+
+
+def test_a_run_from_initial_weights_may_add_partner_frames_only(corpus, tmp_path):
+    initial = initial_weights(corpus)
+    with pytest.raises(ValueError, match="partner_frames only"):
+        train(corpus, tmp_path, stages=("1",), model_config=replace(TINY, d_model=64), cfg=replace(FAST, steps=2),
+              progress=False, initial=initial)
+    train(corpus, tmp_path, stages=("1", "2"), model_config=replace(TINY, partner_frames=True),
+          cfg=replace(FAST, steps=2, lr=0.0), progress=False, initial=initial)
+    stage2 = load_checkpoint(tmp_path / CHECKPOINTS["2"])
+    assert stage2["model_config"]["partner_frames"]
+    assert not stage2["model"]["partner.weight"].any()  # zero-initialised, and nothing moved at lr 0
 
 
 def test_cli_train_runs_a_stage_and_refuses_an_open_ended_run(corpus, tmp_path):
