@@ -8,7 +8,8 @@ imports this to check a bundle before it loads it).
     interaction.onnx    the same inputs and cond (B, K, T, 262), cond_valid (B, K, T) bool, hint (B, T, 66),
                         hint_mask (B, T, 22) bool -> x0; K >= 0; an all-false hint_mask is "no hints"
     text_bank.npz       optional: texts (N,) and their float16 embeddings (N, 384) of training texts, the bank
-                        of model.text_grounding; listed where the manifest has a "text_grounding" record
+                        of model.text_grounding, and their contacts (model.contacts.contact_table) where
+                        measured; listed where the manifest has a "text_grounding" record
     manifest.json       everything else the service needs (see export.onnx_export.build_manifest), with the
                         sha256 and size of each file above and the sha256 of its own content
 """
@@ -19,6 +20,9 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
+from model.contacts import CONTACT_DISTANCE, CONTACT_FRAMES, MIN_SUPPORT
 from model.diffusion import DEFAULT_GUIDANCE_SCALE, DEFAULT_STEPS
 from model.text_grounding import TextBank
 
@@ -122,13 +126,26 @@ def manifest_content(manifest: dict) -> dict:
 
 def add_text_bank(bundle_dir, bank: TextBank, source: dict) -> dict:
     """Write `bank` into the bundle and name it in the manifest's "text_grounding" record (with `source`,
-    where its texts came from). The eval record is cleared: its figures were measured without this bank."""
+    where its texts came from, and the rule its contacts were measured by). The eval record is cleared,
+    its figures measured without this bank, unless the bundle's bank had the same texts and vectors:
+    then only the contacts are new, and the record (which names the files it measured) stays."""
     bundle_dir = Path(bundle_dir)
     manifest = verify_bundle(bundle_dir)
+    record = manifest.get("text_grounding")
+    same_texts = False
+    if record:
+        old = TextBank.load(bundle_dir / TEXT_BANK, bank.neighbours, bank.min_similarity)
+        same_texts = old.texts == bank.texts and np.array_equal(old.vectors.astype(np.float16),
+                                                                 bank.vectors.astype(np.float16))
     bank.save(bundle_dir / TEXT_BANK)
     record = {"file": TEXT_BANK, "texts": len(bank), "neighbours": bank.neighbours,
               "min_similarity": bank.min_similarity, "source": source}
-    return write_manifest(bundle_dir, dict(manifest_content(manifest), text_grounding=record, eval=None))
+    if bank.contacts is not None:
+        record["contacts"] = {"texts": sum(1 for contacts in bank.contacts if contacts),
+                              "rows": sum(len(contacts) for contacts in bank.contacts),
+                              "distance": CONTACT_DISTANCE, "frames": CONTACT_FRAMES, "min_support": MIN_SUPPORT}
+    kept = manifest.get("eval") if same_texts else None
+    return write_manifest(bundle_dir, dict(manifest_content(manifest), text_grounding=record, eval=kept))
 
 
 def set_guidance_interval(bundle_dir, interval: tuple[int, int] | None) -> dict:

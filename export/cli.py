@@ -45,9 +45,11 @@ def _add_text_bank(subparsers) -> None:
     p = subparsers.add_parser("text-bank", help="give a bundle the bank of training texts it grounds requests in",
                               description="Write text_bank.npz into --bundle: medoids of the sentence embeddings of "
                                           "the training texts of --corpus (the train split, and its mirrored texts), "
-                                          "and name it in the manifest. The service then conditions on the mean of a "
-                                          "request text's nearest bank texts (model.text_grounding). Clears the "
-                                          "bundle's eval record: run `freemotion eval --embed` again.")
+                                          "each with the contacts measured in its clips (model.contacts), and name it "
+                                          "in the manifest. The service then conditions on the mean of a request "
+                                          "text's nearest bank texts (model.text_grounding) and plans their contacts. "
+                                          "Clears the bundle's eval record unless the bank's texts and vectors stay "
+                                          "as they were: then run `freemotion eval --embed` again.")
     p.add_argument("--bundle", required=True, help="bundle directory (from `freemotion export`)")
     p.add_argument("--corpus", required=True, help="the corpus the bundle was trained on")
     p.add_argument("--size", type=int, default=8192, help="most texts in the bank (default 8192)")
@@ -57,6 +59,9 @@ def _add_text_bank(subparsers) -> None:
                    help="a request text whose nearest bank text is less similar than this (cosine) keeps its own "
                         "embedding (default 0.5)")
     p.add_argument("--seed", type=int, default=0, help="seed of the k-means that picks the texts (default 0)")
+    p.add_argument("--contacts-only", action="store_true",
+                   help="keep the bundle's bank (its texts and vectors, and so its eval record) and only measure "
+                        "their contacts in --corpus; needs no text encoder")
     p.set_defaults(run=_run_text_bank)
 
 
@@ -66,13 +71,29 @@ def _run_text_bank(args) -> int:
 
     import numpy as np
 
-    from export.bundle import TEXT_BANK, BundleError, add_text_bank
-    from model.evaluator import sentence_embeddings
+    from export.bundle import TEXT_BANK, BundleError, add_text_bank, verify_bundle
+    from model.contacts import corpus_contacts
     from model.features import mirror_text
     from model.loaders.interhuman import split_texts
-    from model.text_grounding import build_text_bank
+    from model.text_grounding import TextBank, build_text_bank, with_contacts
 
     corpus = Path(args.corpus)
+    if args.contacts_only:
+        try:
+            record = verify_bundle(args.bundle).get("text_grounding")
+            if not record:
+                raise BundleError(f"{args.bundle} has no text bank to measure contacts for")
+            bank = TextBank.load(Path(args.bundle) / TEXT_BANK, int(record["neighbours"]),
+                                 float(record["min_similarity"]))
+            manifest = add_text_bank(args.bundle, with_contacts(bank, corpus_contacts(corpus, "train")),
+                                     record["source"])
+        except (BundleError, ValueError) as error:
+            raise SystemExit(f"freemotion text-bank: {error}") from None
+        print(f"{args.bundle}: {manifest['text_grounding']['contacts']['texts']} of {len(bank)} bank texts with "
+              f"contacts, eval record {'kept' if manifest['eval'] else 'cleared'}")
+        return 0
+    from model.evaluator import sentence_embeddings  # the text encoder: the train extra
+
     texts = split_texts(corpus, "train")
     if not texts:
         raise SystemExit(f"freemotion text-bank: {corpus} has no train split texts")
@@ -80,7 +101,7 @@ def _run_text_bank(args) -> int:
     embeddings = sentence_embeddings(corpus, texts)
     try:
         bank = build_text_bank(texts, np.stack([embeddings[t] for t in texts]), args.size, args.neighbours,
-                               args.min_similarity, args.seed)
+                               args.min_similarity, args.seed, corpus_contacts(corpus, "train"))
         meta = json.loads((corpus / "meta.json").read_text()) if (corpus / "meta.json").is_file() else {}
         source = {"split": "train", "texts": len(texts), "kmeans_seed": args.seed,
                   "corpus": {key: meta.get(key) for key in ("generator_version", "seed", "clips")}}
@@ -88,7 +109,9 @@ def _run_text_bank(args) -> int:
     except (BundleError, ValueError) as error:
         raise SystemExit(f"freemotion text-bank: {error}") from None
     print(f"{args.bundle}: {len(bank)} of {len(texts)} training texts, "
-          f"{manifest['files'][TEXT_BANK]['size'] / 1e6:.1f} MB")
+          f"{manifest['text_grounding']['contacts']['texts']} with contacts, "
+          f"{manifest['files'][TEXT_BANK]['size'] / 1e6:.1f} MB, "
+          f"eval record {'kept' if manifest['eval'] else 'cleared'}")
     return 0
 
 

@@ -335,12 +335,12 @@ def probes(server: Server, seeds, cfg: EvalConfig, mode: str = "recursive") -> l
 # ---------------------------------------------------------------- 5. the motion check
 def motion_kinds(server: Server, cfg: EvalConfig, kinds=motion_goals.KINDS, stream: int = CHECK_STREAM) -> list[dict]:
     """motion_check's kinds at the evaluation's guidance scale, every seed's clip a fresh request seed."""
-    frames = round(motion_goals.DURATION * server.fps)
     rows = []
     for kind in kinds:
-        requests = [server.request(prompt, frames, request_seed(stream, p, s))
+        frames = round(kind.duration * server.fps)
+        requests = [server.request(prompt, frames, request_seed(stream, p, s), kind.persons)
                     for p, prompt in enumerate(kind.prompts) for s in range(cfg.check_seeds)]
-        values = [kind.measure(motion.joints[0], server.fps) for motion in server.serve(requests)]
+        values = [kind.measure(kind.measured(motion.joints), server.fps) for motion in server.serve(requests)]
         guidance = server.engine.default_guidance if cfg.guidance_scale is None else cfg.guidance_scale
         rows.append(motion_goals.kind_row(kind, values, motion_goals.corpus_median(kind, server.fps), guidance))
     return rows

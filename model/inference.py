@@ -7,11 +7,12 @@ person k from the interaction module conditioned on the finished persons 0..k-1 
 any number of them). Person 0 is then moved rigidly to start at the origin facing +Z (the API's
 convention, which the model only approximates) unless the request has targets for them: then the
 targets place them. The network's joints are then fitted with a rigid skeleton (their bone lengths
-wobble a little) and the targets reached exactly on it, so every output format carries the same
-motion. A guided model call runs the conditional and the unconditional (zero text) half of
-classifier-free guidance as one batch of 2; a step outside the sampler's guidance interval runs the
-conditional row alone. Explicit guidance (model.diffusion SpatialGuidance) pulls
-the person toward their targets and, for k >= 1, keeps their pelvis apart from the earlier persons'.
+wobble a little), its feet planted where the model's own contact channels say (model/foot_locking.py)
+and the targets reached exactly on it, so every output format carries the same motion. A guided
+model call runs the conditional and the unconditional (zero text) half of classifier-free guidance
+as one batch of 2; a step outside the sampler's guidance interval runs the conditional row alone.
+Explicit guidance (model.diffusion SpatialGuidance) pulls the person toward their targets and, for
+k >= 1, keeps their pelvis apart from the earlier persons'.
 
 Jobs never call a model themselves: `next_calls()` says what they need and `advance(outputs)` takes
 the answers, so a batcher can hold many jobs and run their calls together on any Denoiser (the
@@ -24,14 +25,16 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
 
 from model.clip_shaping import closing_pose, shaped
+from model.contacts import PlannedContact, contact_outcome
 from model.diffusion import DDIMSampler, SamplingTask, SpatialGuidance, joint_positions
 from model.features import (
+    CONTACTS,
     POSITIONS,
     denormalize,
     features_to_joints,
@@ -40,7 +43,8 @@ from model.features import (
     normalize,
     transform_features,
 )
-from model.kinematics import SkeletonFit, fit_skeleton, reach_targets
+from model.foot_locking import lock_feet
+from model.kinematics import BODY_FADE, SkeletonFit, fit_skeleton, reach_targets
 from model.skeleton import JOINT_NAMES, NUM_JOINTS
 
 OUTPUT_DECIMALS = 5  # joints are returned to 0.01 mm: every format encodes these same numbers
@@ -127,6 +131,7 @@ class Plan:
     text_ms: float
     loop: bool = False               # the clip's end leads back into its start (model/clip_shaping.py)
     in_place: bool = False           # the pelvis's horizontal travel taken out
+    contacts: tuple[PlannedContact, ...] = ()  # planned from the text (model/contacts.py): targets and bands
 
 
 @dataclass
@@ -144,6 +149,7 @@ class Motion:
     timing: dict
     closing: list[tuple[np.ndarray, np.ndarray]]  # per person the pose at the clip's end instant: joints
                                                   # (22, 3) and local rotations (21, 3, 3); the GLB's last key
+    contacts: list[dict] = field(default_factory=list)  # the plan's contacts, each with its error and distance (m)
 
     @property
     def frames(self) -> int:
@@ -162,6 +168,7 @@ class Pipeline:
     schedule: DDIMSampler            # the solver; each task steps its own copy
     hinted: bool                     # the interaction module takes the targets as hints (trained on them)
     separation: bool = True          # keep later persons' pelvises off the earlier ones'
+    foot_locking: bool = True        # plant the feet where the model's contact channels say (model/foot_locking.py)
     guidance_interval: tuple[int, int] | None = None  # timesteps of classifier-free guidance (None: all)
 
     @staticmethod
@@ -194,18 +201,20 @@ class Pipeline:
                      hint=np.concatenate([hint, hint]), hint_mask=np.concatenate([hint_mask, hint_mask]))
         return ModelCall(INTERACTION_MODULE, feeds)
 
-    def guidance(self, targets, others_joints: list[np.ndarray]) -> SpatialGuidance | None:
-        """Explicit guidance toward the targets and, on by default, apart from the earlier persons' roots.
-        Where the request places this person's pelvis the target wins: no separation on those frames."""
+    def guidance(self, targets, others_joints: list[np.ndarray], bands=None) -> SpatialGuidance | None:
+        """Explicit guidance toward the targets, within the distance `bands` (roots, low, high: Job.bands)
+        and, on by default, apart from the earlier persons' roots. Where the request places this person's
+        pelvis the target wins: no separation on those frames."""
         other_roots = None
         if self.separation and others_joints:
             other_roots = np.stack([j[:, 0, [0, 2]] for j in others_joints])[None]  # (1, P, T, 2)
-        if targets is None and other_roots is None:
+        if targets is None and other_roots is None and bands is None:
             return None
         positions, mask = targets if targets is not None else (None, None)
         separated_frames = None if mask is None else ~mask[:, :, 0]
+        band_roots, low, high = bands if bands is not None else (None, None, None)
         return SpatialGuidance(self.mean, self.std, positions, mask, other_roots_xz=other_roots,
-                               frame_mask=separated_frames)
+                               frame_mask=separated_frames, band_roots_xz=band_roots, band_low=low, band_high=high)
 
 
 class Job:
@@ -229,8 +238,19 @@ class Job:
             else:
                 earlier, (later, joint) = sorted([(target.person, target.joint), target.contact])
                 self.target_lists[later].append((target.frame, joint, earlier))
+        # Planned contacts join as contacts; apart from persons, each keeps its pelvis distance band, per
+        # later person (earlier person, first frame, last frame, low, high).
+        self.band_lists = [[] for _ in range(plan.persons)]
+        for contact in plan.contacts:
+            for frame in contact.frames:
+                self.target_lists[contact.person_b].append((frame, contact.joint_b,
+                                                            (contact.person_a, contact.joint_a)))
+            if contact.person_a != contact.person_b:
+                self.band_lists[contact.person_b].append((contact.person_a, contact.frames[0], contact.frames[-1],
+                                                          contact.low, contact.high))
         self.resolved: list[list] = [[] for _ in range(plan.persons)]  # per person, positions only
         self.targets: list = [None] * plan.persons  # per person, target_arrays of `resolved`
+        self.apart: list = [None] * plan.persons  # per person, reach_targets' `apart` of their bands
         self.normalised, self.joints, self.fits, self.persons_ms = [], [], [], []
         self.steps_taken = 0
         self.start()
@@ -262,8 +282,26 @@ class Job:
         pipeline = self.pipeline
         return SamplingTask((1, self.frames, pipeline.feature_dim), np.random.default_rng([self.seed, k]),
                             steps=self.steps, guidance_scale=self.plan.guidance_scale,
-                            spatial_guidance=pipeline.guidance(self.targets[k], others_joints),
+                            spatial_guidance=pipeline.guidance(self.targets[k], others_joints,
+                                                               self.bands(k, others_joints)),
                             sampler=pipeline.schedule, guidance_interval=pipeline.guidance_interval)
+
+    def bands(self, k: int, joints: list[np.ndarray], widen: int = 0):
+        """Person k's distance bands to the persons in `joints` as SpatialGuidance's (roots (1, Q, T, 2),
+        low, high (1, Q, T)), each `widen` frames longer either side, or None without any."""
+        bands = [band for band in self.band_lists[k] if band[0] < len(joints)]
+        if not bands:
+            return None
+        low, high = np.zeros((1, len(bands), self.frames)), np.full((1, len(bands), self.frames), np.inf)
+        for q, (_, first, last, band_low, band_high) in enumerate(bands):
+            span = slice(max(0, first - widen), last + widen + 1)
+            low[0, q, span], high[0, q, span] = band_low, band_high
+        return np.stack([joints[other][:, 0, [0, 2]] for other, *_ in bands])[None], low, high
+
+    def own_contacts(self, k: int, fit: SkeletonFit) -> list[tuple]:
+        """Person k's contacts with their own joints (a clap's hands), placed where the fit has them."""
+        joints = fit.joints()
+        return [(f, j, joints[f, p[1]]) for f, j, p in self.target_lists[k] if isinstance(p, tuple) and p[0] == k]
 
     def resolve_targets(self, k: int, joints: list[np.ndarray]) -> None:
         """Person k's targets as positions, each contact at its other person's joint in `joints` (per
@@ -271,6 +309,8 @@ class Job:
         self.resolved[k] = [(f, j, p if not isinstance(p, tuple) else joints[p[0]][f, p[1]])
                             for f, j, p in self.target_lists[k] if not isinstance(p, tuple) or p[0] < len(joints)]
         self.targets[k] = self.pipeline.target_arrays(self.resolved[k], self.frames)
+        bands = self.bands(k, joints, BODY_FADE)  # the final IK keeps the least distances where it moves the body
+        self.apart[k] = None if bands is None else (bands[0][0], bands[1][0])
 
     def start(self) -> None:
         k = len(self.joints)
@@ -296,10 +336,14 @@ class Job:
                 self.start()
 
     def fitted(self, k: int, z: np.ndarray) -> tuple[SkeletonFit, np.ndarray]:
-        """Person k's rigid skeleton for their sampled features z, with their targets reached."""
-        features = denormalize(z, self.pipeline.mean, self.pipeline.std).astype(np.float64)
+        """Person k's rigid skeleton for their sampled features z, their feet planted on the stances of
+        its contact channels (where the pipeline locks feet), with their targets reached."""
+        pipeline = self.pipeline
+        features = denormalize(z, pipeline.mean, pipeline.std).astype(np.float64)
         fit = fit_skeleton(features_to_joints(features), features_to_rotations(features))
-        return reach_targets(fit, self.resolved[k]), z
+        if pipeline.foot_locking:
+            fit = lock_feet(fit, features[:, CONTACTS], pipeline.fps, self.resolved[k])
+        return reach_targets(fit, self.resolved[k] + self.own_contacts(k, fit), apart=self.apart[k]), z
 
     def moved(self, fit: SkeletonFit, z: np.ndarray, transform) -> tuple[SkeletonFit, np.ndarray]:
         """The fit and its features under a rigid transform of the scene."""
@@ -334,7 +378,8 @@ class Job:
                   "total_ms": round(self.text_ms + 1000 * (time.perf_counter() - self.started), 1)}
         return Motion(plan.motion_id, self.seed, self.pipeline.fps, plan.texts, plan.grounded_in, list(joints),
                       [fit.rotations[:, 1:] for fit in fits], results, timing,
-                      [(np.round(end.joints()[0], OUTPUT_DECIMALS), end.rotations[0, 1:]) for end in closing])
+                      [(np.round(end.joints()[0], OUTPUT_DECIMALS), end.rotations[0, 1:]) for end in closing],
+                      [contact_outcome(contact, joints) for contact in plan.contacts])
 
 
 class ParallelJob(Job):
@@ -381,10 +426,10 @@ class ParallelJob(Job):
             for k, task in enumerate(self.tasks):
                 if k in self.in_contact:
                     self.resolve_targets(k, joints)
-                elif not pipeline.separation:
+                elif not pipeline.separation and not self.band_lists[k]:
                     continue  # nothing in k's guidance depends on the estimates
                 others = [j for i, j in enumerate(joints) if i != k] if pipeline.separation else []
-                task.spatial_guidance = pipeline.guidance(self.targets[k], others)
+                task.spatial_guidance = pipeline.guidance(self.targets[k], others, self.bands(k, joints))
         for task, output in zip(self.tasks, outputs):
             task.advance(output)
         self.estimates = [task.x0[0] for task in self.tasks]

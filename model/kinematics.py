@@ -172,6 +172,15 @@ def _solve_ik(pose, root, offsets, joint: int, position) -> None:
         pose[a] = global_rot[PARENTS[a]].T @ turn @ global_rot[a]
 
 
+def place_ankle(pose, root, offsets, ankle: int, position, orientation) -> None:
+    """In place on one frame's pose: two-bone leg IK (knee bent, hip swung) bringing the ankle to
+    position as far as the leg reaches, then the ankle's global rotation set to orientation, so the
+    foot below it lies as asked whatever the leg did."""
+    _solve_ik(pose, root, offsets, ankle, position)
+    global_now = forward_kinematics(pose, root, offsets)[1]
+    pose[ankle] = global_now[PARENTS[ankle]].T @ orientation
+
+
 def _move_body(rotations, root, offsets, frames, shifts) -> None:
     """In place: translate the body by shifts[i] at frames[i] with each ankle kept where it was by
     two-bone leg IK, as far as the leg reaches, and its global rotation kept so the foot stays flat
@@ -180,9 +189,7 @@ def _move_body(rotations, root, offsets, frames, shifts) -> None:
         before, global_before = forward_kinematics(rotations[f], root[f], offsets)
         root[f] += shift
         for ankle in ANKLES:
-            _solve_ik(rotations[f], root[f], offsets, ankle, before[ankle])
-            global_now = forward_kinematics(rotations[f], root[f], offsets)[1]
-            rotations[f, ankle] = global_now[PARENTS[ankle]].T @ global_before[ankle]
+            place_ankle(rotations[f], root[f], offsets, ankle, before[ankle], global_before[ankle])
 
 
 def _faded(frame: int, fade: int, frames: int) -> tuple[range, list[float]]:
@@ -191,7 +198,21 @@ def _faded(frame: int, fade: int, frames: int) -> tuple[range, list[float]]:
     return span, [1.0 - abs(f - frame) / (fade + 1) for f in span]
 
 
-def reach_targets(fit: SkeletonFit, targets, passes: int = 4) -> SkeletonFit:
+def _kept_apart(shift, root, apart, frame: int) -> np.ndarray:
+    """The share of a body shift that keeps the pelvis xz at least apart[1][q, frame] from each
+    apart[0][q, frame] (other persons' pelvis xz, (Q, T, 2)): the largest t in [0, 1] of t * shift
+    that crosses none of those circles (none of it toward a pelvis it is already too close to)."""
+    share = 1.0
+    for other, low in zip(apart[0][:, frame], apart[1][:, frame]):
+        gap, step = root[[0, 2]] - other, shift[[0, 2]]
+        a, b, c = step @ step, 2 * gap @ step, gap @ gap - low * low
+        if a < 1e-18 or low <= 0 or np.linalg.norm(gap + step) >= low:
+            continue
+        share = min(share, 0.0 if c <= 0 else max(0.0, (-b - np.sqrt(max(b * b - 4 * a * c, 0.0))) / (2 * a)))
+    return share * shift
+
+
+def reach_targets(fit: SkeletonFit, targets, passes: int = 4, apart=None) -> SkeletonFit:
     """The fit with every target (frame, joint, position) reached: the pelvis by moving the root, any
     other joint by IK over its IK_CHAIN nearest ancestors (_solve_ik) and, where that chain cannot
     reach, by moving the body the rest of the way with the feet kept planted (_move_body), except on
@@ -202,6 +223,9 @@ def reach_targets(fit: SkeletonFit, targets, passes: int = 4) -> SkeletonFit:
     removes. Each correction fades out linearly over TARGET_FADE frames either side (BODY_FADE where
     the body moves; fewer where another target of the person is closer), so nothing pops; the passes
     settle targets that share bones.
+
+    apart: (other pelvises xz (Q, T, 2), least distances (Q, T)): moving the body for a target brings
+    the pelvis no closer to those than that (a contact's planned distance wins over reaching it).
     """
     rotations, root = fit.rotations.copy(), fit.root.copy()
     frames = len(root)
@@ -225,5 +249,7 @@ def reach_targets(fit: SkeletonFit, targets, passes: int = 4) -> SkeletonFit:
             miss = position - forward_kinematics(rotations[frame], root[frame], fit.offsets)[0][joint]
             if frame not in pinned and np.linalg.norm(miss) > REACH_TOLERANCE:  # slower than a limb's turn
                 body_span, body_weights = _faded(frame, min(BODY_FADE, nearest - 1), frames)
-                _move_body(rotations, root, fit.offsets, body_span, [w * miss for w in body_weights])
+                shifts = [w * miss if apart is None else _kept_apart(w * miss, root[f], apart, f)
+                          for f, w in zip(body_span, body_weights)]
+                _move_body(rotations, root, fit.offsets, body_span, shifts)
     return SkeletonFit(offsets=fit.offsets, rotations=rotations, root=root)

@@ -2,8 +2,8 @@
 
 Embedding metrics take the evaluator's (N, D) text and motion embeddings, row i of one matching row i of
 the other: R-precision, FID, MM Dist, Diversity, MModality (InterGen/T2M conventions). Joint metrics take
-(T, 22, 3) joint positions in metres at the model frame rate: spatial-control errors, foot skating and
-the root proximity of groups. `summarize` turns repeats into mean +- 1.96 std / sqrt(n).
+(T, 22, 3) joint positions in metres at the model frame rate: spatial-control errors, foot skating, stance
+onsets and the root proximity of groups. `summarize` turns repeats into mean +- 1.96 std / sqrt(n).
 """
 from __future__ import annotations
 
@@ -144,6 +144,23 @@ def foot_skating_ratio(joints, fps: float = MODEL_FPS) -> float:
         grounded_total += int(grounded.sum())
         skating_total += int(np.sum(grounded & (speed > SKATING_SPEED)))
     return skating_total / grounded_total if grounded_total else 0.0
+
+
+STANCE_HEIGHT = 0.08  # m: a foot (toe) joint this low ...
+STANCE_SPEED = 0.25  # m/s: ... and horizontally this slow stands on the floor
+FEET = (JOINT_INDEX["left_foot"], JOINT_INDEX["right_foot"])
+
+
+def stance_onsets_per_second(joints, fps: float = MODEL_FPS) -> float:
+    """Stance onsets a second of one (T, 22, 3) clip, both feet together: an onset is a foot (toe) joint
+    coming to stand, below STANCE_HEIGHT and slower than STANCE_SPEED over a step after a step that was
+    not. A walk sets each foot down about once a stride; a foot that flickers between standing and
+    sliding counts every time it comes back."""
+    feet = np.asarray(joints, dtype=np.float64)[:, FEET]
+    speed = np.linalg.norm(np.diff(feet[..., [0, 2]], axis=0), axis=-1) * fps
+    standing = (speed < STANCE_SPEED) & (feet[1:, :, 1] < STANCE_HEIGHT)  # (T - 1, 2) steps
+    onsets = np.sum(standing[1:] & ~standing[:-1])
+    return float(onsets * fps / (len(feet) - 1))
 
 
 PROXIMITY = 0.3  # m between two pelvises: closer than this, two bodies interpenetrate

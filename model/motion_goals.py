@@ -47,6 +47,7 @@ CHEST = JOINT_INDEX["spine3"]
 NECK = JOINT_INDEX["neck"]
 ANKLES = (JOINT_INDEX["left_ankle"], JOINT_INDEX["right_ankle"])
 TOUCH = 0.05  # m: two joints of different persons this close are in contact
+TOUCH_GOAL = 0.1  # m: a served interaction's joints meet when they come this close (issue 24's goal)
 MOVING = 0.3  # m/s of the pelvis: walking, not standing
 TOES = (JOINT_INDEX["left_foot"], JOINT_INDEX["right_foot"])
 KNEES, HIPS = (JOINT_INDEX["left_knee"], JOINT_INDEX["right_knee"]), (JOINT_INDEX["left_hip"], JOINT_INDEX["right_hip"])
@@ -80,6 +81,16 @@ def _closest(joints: np.ndarray, mine, theirs) -> np.ndarray:
     gaps = np.linalg.norm(a[:, None, :, :, None] - b[None, :, :, None], axis=-1).min(axis=(-1, -2))  # (P, P, T)
     gaps[np.arange(len(joints)), np.arange(len(joints))] = np.inf
     return gaps.min(axis=1)
+
+
+def closest_hands(joints: np.ndarray, fps: int) -> float:
+    """The least distance between a wrist of one person and a wrist of another over the clip (m)."""
+    return float(_closest(joints, WRISTS, WRISTS).min())
+
+
+def hand_to_chest(joints: np.ndarray, fps: int) -> float:
+    """The least distance from a wrist of one person to another's chest joint (spine3) over the clip (m)."""
+    return float(_closest(joints, WRISTS, (CHEST,)).min())
 
 
 def hands_held(joints: np.ndarray, fps: int) -> float:
@@ -362,6 +373,23 @@ KINDS = (
     Kind("wave", "wave", ("a person waves with the right hand", "someone waves hello over their head",
                           "a girl greets a friend with a wave"),
          "wrist above head (frames)", wrist_over_head, lambda served, corpus: served > 0, "above the head"),
+    Kind("shake_hands", "shake_hands", ("two colleagues greet each other with a firm handshake",
+                                        "two people clasp hands in greeting",
+                                        "a pair of strangers seal the deal by shaking hands"),
+         "closest hands (m)", closest_hands, lambda served, corpus: served <= TOUCH_GOAL, "<= 0.1 m", persons=2),
+    Kind("high_five", "high_five", ("two friends slap hands up high", "teammates celebrate by smacking palms overhead",
+                                    "two kids give each other a high five after scoring"),
+         "closest hands (m)", closest_hands, lambda served, corpus: served <= TOUCH_GOAL, "<= 0.1 m", persons=2),
+    Kind("hug", "hug", ("two people embrace warmly", "old friends wrap their arms around each other",
+                        "a mother and her son hug tightly"),
+         "hand to partner's chest (m)", hand_to_chest, lambda served, corpus: served <= 0.2, "<= 0.2 m", persons=2),
+    Kind("push", "push", ("a man shoves his friend away", "one person pushes the other backwards",
+                          "an angry woman thrusts her palms into a man's chest"),
+         "hand to partner's chest (m)", hand_to_chest, lambda served, corpus: served <= 0.25, "<= 0.25 m",
+         persons=2),
+    Kind("hand_over", "hand_over", ("a man passes a cup to his friend", "one person gives the other a book",
+                                    "a waiter hands a plate to a guest"),
+         "closest hands (m)", closest_hands, lambda served, corpus: served <= TOUCH_GOAL, "<= 0.1 m", persons=2),
     Kind("help_up", "help_up", ("a person on the ground is hauled upright by a friend gripping a hand",
                                 "someone seated low gets yanked to their feet by another",
                                 "one person assists a fallen friend in rising by the hand"),
@@ -503,6 +531,16 @@ UNSEEN_WORDING = {
               "someone lowers the hips toward the floor and rises"),
     "wave": ("a girl hails a friend with her hand up high", "someone salutes a friend, hand up over the head",
              "a man signals to a friend with a raised hand"),
+    "shake_hands": ("two diplomats grip palms to close an agreement", "a coach and a player pump hands after the match",
+                    "two neighbours exchange a handclasp"),
+    "high_five": ("two players swat palms together above their heads", "a pair of buddies clap palms high in triumph",
+                  "two sprinters celebrate with an overhead palm slap"),
+    "hug": ("two siblings squeeze each other in a tight clinch", "reunited friends cling to one another",
+            "two teammates share a bear hug"),
+    "push": ("a bully jostles a boy hard in the chest", "a player barges an opponent away with both palms",
+             "someone rams both hands into another's torso"),
+    "hand_over": ("a courier delivers a parcel into a client's hands",
+                  "a girl offers her brother a toy and he takes it", "a clerk slides a ticket into a traveller's palm"),
     "help_up": ("a woman hoists her seated pal off the carpet", "a man heaves a squatting buddy upright",
                 "somebody tugs a seated friend onto their feet"),
     "dance_hand_in_hand": ("two people twirl with palms pressed together", "a duo boogies clutching fingers",

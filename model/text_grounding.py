@@ -14,6 +14,9 @@ Some words must survive this: a request for the left hand must not borrow a righ
 PROTECTED class (sides, counts, directions) that a request names restricts the neighbours to the bank
 texts that name exactly the same words of that class; a text no bank entry matches keeps its own
 embedding. numpy only: export builds the bank, the service reads it.
+
+The bank may also carry each text's contacts, measured in the corpus clips of that text
+(model/contacts.py), which the service plans for a request grounded in it.
 """
 from __future__ import annotations
 
@@ -22,6 +25,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from model.contacts import Contact, consensus, contact_table, table_contacts
 
 _NUMBERS = ("one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten")
 _ADVERBS = {"one": "once", "two": "twice", "three": "thrice"}
@@ -39,7 +44,9 @@ def _repetitions() -> dict[str, str]:
 # Per class, each canonical word and the pattern (on the lower-cased text) that names it. Counts are
 # repetitions only: "the two" and "three people" count persons, which the request's persons field carries.
 PROTECTED: dict[str, dict[str, str]] = {
-    "side": {"left": r"\bleft\b", "right": r"\bright\b"},
+    # "both hands" is a side too: a request for both arms must not borrow a one-arm sentence.
+    "side": {"left": r"\bleft\b", "right": r"\bright\b",
+             "both": r"\bboth (?:hands|arms|feet|legs|fists|palms)\b"},
     "count": _repetitions(),
     "direction": {"forward": r"\bforwards?\b", "backward": r"\bbackwards?\b", "sideways": r"\bsideways\b",
                   "clockwise": r"(?<!counter)(?<!counter-)(?<!anti)(?<!anti-)\bclockwise\b",
@@ -75,9 +82,11 @@ class Grounding:
 
 class TextBank:
     """Training texts and their unit embeddings; `neighbours` of them ground a request text whose nearest
-    one is at least `min_similarity` away (cosine)."""
+    one is at least `min_similarity` away (cosine). `contacts`: per text, the contacts of its corpus clips
+    (None: the bank has none)."""
 
-    def __init__(self, texts: list[str], vectors: np.ndarray, neighbours: int, min_similarity: float = 0.0):
+    def __init__(self, texts: list[str], vectors: np.ndarray, neighbours: int, min_similarity: float = 0.0,
+                 contacts: list[tuple[Contact, ...]] | None = None):
         if len(texts) != len(vectors) or len(texts) == 0:
             raise ValueError(f"a text bank needs one vector a text, and at least one: {len(texts)} texts, "
                              f"{len(vectors)} vectors")
@@ -89,6 +98,10 @@ class TextBank:
         self.vectors = _unit(np.asarray(vectors, dtype=np.float32))
         self.neighbours = neighbours
         self.min_similarity = min_similarity
+        if contacts is not None and len(contacts) != len(texts):
+            raise ValueError(f"a text bank's contacts are one entry a text: {len(contacts)} for {len(texts)} texts")
+        self.contacts = None if contacts is None else [tuple(c) for c in contacts]
+        self._index = {text: i for i, text in enumerate(self.texts)}
         self._masks = np.array([_masks(text) for text in self.texts], dtype=np.int64)  # (len, classes)
         self._by_dimension = np.ascontiguousarray(self.vectors.T)  # queries @ it: one BLAS call
 
@@ -121,6 +134,10 @@ class TextBank:
             grounded.append(Grounding(mean.astype(np.float32), tuple(self.texts[i] for i in nearest)))
         return grounded
 
+    def contacts_of(self, texts) -> list[tuple[Contact, ...]]:
+        """The contacts of each of these bank texts (none where the bank carries no contacts)."""
+        return [() if self.contacts is None else self.contacts[self._index[text]] for text in texts]
+
     def _nearest(self, scores: np.ndarray) -> np.ndarray:
         """The indices of the `neighbours` highest finite scores, highest first (ties: the lower index)."""
         count = min(self.neighbours, int(np.isfinite(scores).sum()))
@@ -129,16 +146,19 @@ class TextBank:
 
     # ------------------------------------------------------------ the bundle's file
     def save(self, path) -> None:
-        """The texts as UTF-8 lines and their vectors in float16 (the neighbour count and similarity floor
+        """The texts as UTF-8 lines, their vectors in float16 and their contacts as a table
+        (model.contacts.contact_table) where the bank has them (the neighbour count and similarity floor
         are the manifest's)."""
         lines = np.frombuffer("\n".join(self.texts).encode(), dtype=np.uint8)
-        np.savez(path, texts=lines, vectors=self.vectors.astype(np.float16))
+        extra = {} if self.contacts is None else {"contacts": contact_table(self.contacts)}
+        np.savez(path, texts=lines, vectors=self.vectors.astype(np.float16), **extra)
 
     @classmethod
     def load(cls, path: Path, neighbours: int, min_similarity: float = 0.0) -> TextBank:
         with np.load(path, allow_pickle=False) as stored:
             texts = stored["texts"].tobytes().decode().split("\n")
-            return cls(texts, stored["vectors"].astype(np.float32), neighbours, min_similarity)
+            contacts = table_contacts(stored["contacts"], len(texts)) if "contacts" in stored.files else None
+            return cls(texts, stored["vectors"].astype(np.float32), neighbours, min_similarity, contacts)
 
 
 def medoids(vectors: np.ndarray, size: int, seed: int = 0, iterations: int = 15) -> np.ndarray:
@@ -163,10 +183,12 @@ def medoids(vectors: np.ndarray, size: int, seed: int = 0, iterations: int = 15)
 
 
 def build_text_bank(texts: list[str], vectors: np.ndarray, size: int, neighbours: int, min_similarity: float = 0.0,
-                    seed: int = 0) -> TextBank:
+                    seed: int = 0, clip_contacts: dict[str, list[list[Contact]]] | None = None) -> TextBank:
     """A bank of about `size` of `texts` and their embeddings: the medoids of each group of texts that
     name the same protected words, a group's share of `size` in proportion to its texts and at least
-    one, so that every combination of sides, counts and directions in the texts stays in the bank."""
+    one, so that every combination of sides, counts and directions in the texts stays in the bank.
+    clip_contacts: per text, the contacts of each of its clips (model.contacts.corpus_contacts); each
+    bank text then carries their consensus."""
     vectors = np.asarray(vectors, dtype=np.float32)
     groups: dict[tuple[int, ...], list[int]] = {}
     for i, text in enumerate(texts):
@@ -176,4 +198,12 @@ def build_text_bank(texts: list[str], vectors: np.ndarray, size: int, neighbours
         share = max(1, round(size * len(members) / len(texts)))
         keep += [members[i] for i in medoids(vectors[members], share, seed)]
     keep.sort()
-    return TextBank([texts[i] for i in keep], vectors[keep], neighbours, min_similarity)
+    bank = TextBank([texts[i] for i in keep], vectors[keep], neighbours, min_similarity)
+    return bank if clip_contacts is None else with_contacts(bank, clip_contacts)
+
+
+def with_contacts(bank: TextBank, clip_contacts: dict[str, list[list[Contact]]]) -> TextBank:
+    """The bank, its texts and vectors as they are, each text carrying the consensus of the contacts of
+    its clips (clip_contacts: per text, each clip's, model.contacts.corpus_contacts)."""
+    return TextBank(bank.texts, bank.vectors, bank.neighbours, bank.min_similarity,
+                    [consensus(clip_contacts.get(text, [])) for text in bank.texts])

@@ -59,7 +59,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI):
         try:
             engine = Engine(settings.bundle, threads=settings.threads, separation=settings.separation,
-                            grounding=settings.text_grounding)
+                            grounding=settings.text_grounding, foot_locking=settings.foot_locking)
         except BundleError as error:
             log.error("refusing to start: %s", error)
             raise

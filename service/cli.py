@@ -141,7 +141,7 @@ def _run_generate(args) -> int:
     settings = Settings()
     try:
         engine = Engine(settings.bundle, threads=settings.threads, separation=settings.separation,
-                            grounding=settings.text_grounding)
+                            grounding=settings.text_grounding, foot_locking=settings.foot_locking)
     except BundleError as error:
         raise SystemExit(f"freemotion generate: {error}") from None
     if errors := engine.limits(settings.max_persons, settings.max_steps).check(request):

@@ -118,7 +118,8 @@ class Client:
         return self.request("GET", "/v1/capabilities").json()
 
     def generate(self, text: str, **options) -> MotionResponse:
-        """The motion as JSON (options: persons, person_texts, duration, seed, steps, guidance, targets, mode)."""
+        """The motion as JSON (options: persons, person_texts, duration, seed, steps, guidance, targets, mode,
+        contacts)."""
         body = motion_request(text, **options, format="json")
         return MotionResponse.model_validate(self.request("POST", "/v1/motions", json=body).json())
 

@@ -18,6 +18,7 @@ import onnxruntime as ort
 from tokenizers import Tokenizer
 
 from export.bundle import GENERATION, INTERACTION, TEXT_BANK, TEXT_ENCODER, TOKENIZER, BundleError, verify_bundle
+from model.contacts import plan_contacts
 from model.diffusion import SOLVERS, is_guided
 from model.inference import (
     GENERATION_MODULE,
@@ -88,7 +89,8 @@ class Engine:
     """grounding: condition on the bundle's training texts nearest a request's texts (model.text_grounding),
     where the bundle has a text bank; False conditions on the request's own embeddings."""
 
-    def __init__(self, bundle_dir, threads: int = 2, separation: bool = True, grounding: bool = True):
+    def __init__(self, bundle_dir, threads: int = 2, separation: bool = True, grounding: bool = True,
+                 foot_locking: bool = True):
         self.bundle_dir = bundle_dir = Path(bundle_dir)
         self.manifest = verify_bundle(bundle_dir)  # raises BundleError naming the bad file
         config = self.manifest["model_config"]
@@ -103,7 +105,7 @@ class Engine:
             schedule=SOLVERS[self.solver](int(sampler["num_train_steps"])),
             # The interaction module trained with hints (spatial.pt) also takes the targets as input.
             hinted=bool(self.manifest["denoisers"]["interaction"]["spatial_control"]),
-            separation=separation, guidance_interval=guidance_interval(sampler))
+            separation=separation, foot_locking=foot_locking, guidance_interval=guidance_interval(sampler))
         self.tokenizer = Tokenizer.from_file(str(bundle_dir / TOKENIZER))
         self.text_encoder = onnx_session(bundle_dir / TEXT_ENCODER, threads)
         self.denoisers = Denoisers(bundle_dir, threads)
@@ -117,6 +119,8 @@ class Engine:
             self.variant["separation"] = False
         if record and not grounding:
             self.variant["grounding"] = False
+        if not foot_locking:
+            self.variant["foot_locking"] = False
 
     @property
     def fps(self) -> int:
@@ -137,9 +141,11 @@ class Engine:
         mask = np.array([e.attention_mask for e in encodings], dtype=np.int64)
         return self.text_encoder.run(None, {"input_ids": ids, "attention_mask": mask})[0]
 
-    def conditioning(self, request: MotionRequest) -> tuple[list[str], list[np.ndarray], list[tuple[str, ...]]]:
+    def conditioning(self, request: MotionRequest) -> tuple[list[str], list[np.ndarray], list[tuple[str, ...]],
+                                                            tuple[str, ...]]:
         """Per person, their text, (enc(person text) + enc(scene text)) / 2 (the manifest's rule) with each
-        embedding grounded in the text bank where there is one, and the bank texts it was grounded in."""
+        embedding grounded in the text bank where there is one, and the bank texts it was grounded in; and
+        the bank texts the scene text was grounded in."""
         texts = request.person_texts or [request.text] * request.persons
         unique = list(dict.fromkeys([request.text, *texts]))
         embedded = self.embed(unique)
@@ -148,7 +154,14 @@ class Engine:
         by_text = dict(zip(unique, groundings))
         scene = by_text[request.text]
         return (texts, [(by_text[t].vector + scene.vector) / 2 for t in texts],
-                [tuple(dict.fromkeys(by_text[t].neighbours + scene.neighbours)) for t in texts])
+                [tuple(dict.fromkeys(by_text[t].neighbours + scene.neighbours)) for t in texts], scene.neighbours)
+
+    def planned_contacts(self, request: MotionRequest, scene_texts: tuple[str, ...], frames: int):
+        """The contacts of the bank texts the scene text grounds in (model.contacts.plan_contacts), unless
+        the request turns planning off or brings targets of its own."""
+        if request.contacts == "none" or request.targets or self.text_bank is None:
+            return ()
+        return tuple(plan_contacts(self.text_bank.contacts_of(scene_texts), request.persons, frames, self.fps))
 
     def motion_id(self, request: MotionRequest, seed: int) -> str:
         """Names the motion, not the call: the model, the request (its format and rig aside) and the seed."""
@@ -166,7 +179,7 @@ class Engine:
         started = time.perf_counter()
         seed = request.seed if request.seed is not None else secrets.randbelow(MAX_SEED + 1)
         frames = clip_frames(request.duration, self.fps)
-        texts, vectors, grounded_in = self.conditioning(request)
+        texts, vectors, grounded_in, scene_texts = self.conditioning(request)
         text_ms = 1000 * (time.perf_counter() - started)
         targets = tuple(PlannedTarget(
             person=t.person, joint=t.joint_index, frame=target_frame(t, self.fps, frames), position=t.position,
@@ -176,7 +189,8 @@ class Engine:
                     steps=request.steps or self.default_steps,
                     guidance_scale=request.guidance if request.guidance is not None else self.default_guidance,
                     mode=request.mode, texts=texts, vectors=vectors, grounded_in=grounded_in, targets=targets,
-                    text_ms=text_ms, loop=request.loop, in_place=request.in_place)
+                    text_ms=text_ms, loop=request.loop, in_place=request.in_place,
+                    contacts=self.planned_contacts(request, scene_texts, frames))
 
     def guided_steps(self, request: MotionRequest) -> int:
         """How many of the request's sampler steps run classifier-free guidance (two model rows a call;

@@ -125,7 +125,9 @@ def capabilities(request: Request, engine: Engine = Depends(loaded_engine), _: s
                      # timesteps (of num_train_steps) that run classifier-free guidance; null: every step
                      "guidance_interval": engine.pipeline.guidance_interval,
                      "format": "json", "separation": engine.pipeline.separation,
-                     "text_grounding": engine.text_bank is not None},
+                     "text_grounding": engine.text_bank is not None,
+                     # "auto" plans contacts where the bundle's text bank carries them (model/contacts.py)
+                     "contacts": "auto" if engine.text_bank is not None and engine.text_bank.contacts else "none"},
         "formats": list(FORMATS),
         "rigs": {name: list(names) for name, names in RIGS.items()},
         "coordinates": "metres, Y up, right-handed; person 0 starts at the origin facing +Z (their left is +X)",

@@ -197,6 +197,10 @@ class MotionRequest(BaseModel):
     in_place: bool = Field(False, description=(
         "the pelvis's horizontal travel is taken out (its sway kept), for engines that move the character "
         "themselves; false keeps the root motion"))
+    contacts: Literal["auto", "none"] = Field("auto", description=(
+        "auto: the joints that touch in the training clips of the texts the scene text grounds in (a "
+        "handshake's hands, a clap's) are made to meet, the persons kept as far apart as in those clips; "
+        "none: no planned contacts. A request with targets plans none"))
 
     @field_validator("text")
     @classmethod
@@ -289,6 +293,18 @@ class TargetOut(Target):
                                      "contact joint), metres")
 
 
+class ContactOut(BaseModel):
+    person: int = Field(description="the person whose joint was brought to the contact (the later of the two)")
+    joint: str
+    contact: dict = Field(description="{person, joint}: the joint it meets")
+    frames: list[int] = Field(description="[first, last] frame of the planned contact")
+    frame: int = Field(description="the frame of the contact where its joints come closest")
+    error: float = Field(description="distance of the two joints at that frame, metres")
+    pelvis_distance: float = Field(description="horizontal distance of the two persons' pelvises at that frame, metres")
+    planned_pelvis_distance: float | None = Field(description=(
+        "the pelvis distance of the training clips the contact was planned from; null within one person"))
+
+
 class Timing(BaseModel):
     text_ms: float
     persons_ms: list[float]
@@ -304,6 +320,8 @@ class MotionResponse(BaseModel):
     seed: int
     persons: list[PersonOut]
     targets: list[TargetOut]
+    contacts: list[ContactOut] = Field(default_factory=list, description=(
+        "the contacts planned from the text (request option contacts), each measured on the motion"))
     timing: Timing
 
 

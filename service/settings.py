@@ -23,6 +23,10 @@ class Settings(BaseSettings):
                            description="most sampler steps a request may ask for")
     max_body_bytes: int = Field(256 * 1024, ge=1024, description="larger request bodies get 413")
     separation: bool = Field(True, description="keep the pelvises of different persons apart")
+    foot_locking: bool = Field(True, description=(
+        "plant each person's feet where the model's own foot-contact channels say they stand, so a standing foot "
+        "does not slide (model/foot_locking.py; bone lengths kept, targets still reached); false leaves the feet "
+        "as the model made them"))
     text_grounding: bool = Field(True, description=(
         "condition on the bundle's training texts nearest each request text, where the bundle has a text bank "
         "(a wording the model never saw then still gets its motion); false conditions on the texts' own "
@@ -100,7 +104,7 @@ class Settings(BaseSettings):
 
 SETTING_GROUPS = {
     "The model and the requests it takes": ["bundle", "max_persons", "max_steps", "max_body_bytes", "separation",
-                                             "text_grounding"],
+                                             "foot_locking", "text_grounding"],
     "Admission and batching (service/admission.py)": [
         "threads", "heavy_threads", "light_seconds", "max_batch", "heavy_max_batch", "max_queue", "request_timeout",
         "queue_timeout", "max_jobs", "job_ttl"],

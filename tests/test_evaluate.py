@@ -302,7 +302,8 @@ def test_compare_calls_only_gaps_beyond_both_intervals(results):
     same = ev.compare(results, results, "same")
     assert same["comparable"] and {r["set"] for r in same["rows"]} == {"single", "pair"}
     assert {r["verdict"] for r in same["rows"]} == {"within the spread"}
-    assert same["counts"]["unseen-wording goals met"] == [[sum(r["met"] for r in results["unseen"]), 5]] * 2
+    met = sum(r["met"] for r in results["unseen"])
+    assert same["counts"]["unseen-wording goals met"] == [[met, len(motion_goals.KINDS)]] * 2
     passed, trials = same["counts"]["probes passed"][0]
     assert same["counts"]["probes passed"] == [[passed, trials]] * 2 and 0 <= passed <= trials
     worse_fid = shifted(results, "single", "fid", ev.FULL, 10.0)   # the baseline's FID far higher

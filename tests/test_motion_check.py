@@ -6,7 +6,15 @@ import numpy as np
 import pytest
 
 from model.corpus.build import draw_clip
-from model.motion_goals import KINDS, UNSEEN_WORDING, net_speed, pelvis_drop, pelvis_rise, wrist_over_head
+from model.motion_goals import (
+    KINDS,
+    UNSEEN_WORDING,
+    corpus_median,
+    net_speed,
+    pelvis_drop,
+    pelvis_rise,
+    wrist_over_head,
+)
 from model.preview import scene_from_generator
 from service.settings import DEFAULT_BUNDLE
 from tools.cli import main
@@ -20,6 +28,13 @@ def test_the_quantities_tell_the_corpus_kinds_apart():
     assert net_speed(stand, 20) < 0.2 and pelvis_rise(stand, 20) < 0.05 and pelvis_drop(stand, 20) < 0.05
     assert pelvis_rise(jump, 20) > 0.12 and pelvis_drop(squat, 20) > 0.25
     assert wrist_over_head(wave, 20) > 0 and wrist_over_head(stand, 20) == 0
+
+
+@pytest.mark.parametrize("kind", KINDS, ids=lambda kind: kind.name)
+def test_the_corpus_meets_every_goal_it_sets(kind):
+    """A goal the corpus's own clips miss would measure the measure, not the model."""
+    reference = corpus_median(kind, 20)
+    assert kind.goal(reference, reference), (kind.name, reference)
 
 
 def test_a_still_figure_measures_zero():
@@ -36,8 +51,9 @@ def test_the_command_prints_every_kind_and_the_probes(capsys):
     for kind in KINDS:
         rows = [line for line in printed.splitlines() if line.startswith(f"| {kind.name} |")]
         assert len(rows) == 2, kind.name  # one per guidance scale
-        served, corpus = rows[0].split(" | ")[3:5]
-        assert float(served.split()[0]) >= 0 and float(corpus) > 0
+        served, corpus, met = (rows[0].split(" | ")[i] for i in (3, 4, 6))
+        # Some quantities are signed margins (a fall's, negative when missed); the corpus meets its goal.
+        assert np.isfinite(float(served.split()[0])) and np.isfinite(float(corpus)) and met.strip(" |") in ("yes", "no")
     (rates,) = [line for line in printed.splitlines() if line.startswith("probes pass: ")]
     assert re.fullmatch(r"probes pass: single-person [\d.]+%, multi-person [\d.]+% \(goal >= 80 % each\)", rates)
 

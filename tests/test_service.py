@@ -104,7 +104,7 @@ def test_contact_targets_meet_with_the_pelvises_kept_apart(client, owner, mode):
     pelvises = np.linalg.norm(first[:, 0, [0, 2]] - second[:, 0, [0, 2]], axis=-1)
     assert pelvises.min() > 0.25  # the collision radius is 0.3 m: hands meet at arm's length
     np.testing.assert_allclose(first[0, 0, [0, 2]], 0.0, atol=1e-4)  # contacts leave person 0 at the origin
-    free = post(client, {"text": TEXT, "persons": 2, "seed": 3, "mode": mode})
+    free = post(client, {"text": TEXT, "persons": 2, "seed": 3, "mode": mode, "contacts": "none"})
     assert np.linalg.norm(joints_of(free, 0)[40, wrist] - joints_of(free, 1)[40, wrist]) > 5 * TARGET_TOLERANCE
 
 

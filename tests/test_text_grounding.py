@@ -8,7 +8,8 @@ import pytest
 from fastapi.testclient import TestClient
 
 from export.bundle import MANIFEST, TEXT_BANK, BundleError, add_text_bank, verify_bundle
-from model.features import mirror_text
+from model.corpus.build import clip_features, find_generator
+from model.features import MODEL_FPS, mirror_text
 from model.text_grounding import TextBank, build_text_bank, medoids, protected_words
 from service.app import create_app
 from service.cli import main
@@ -38,6 +39,8 @@ def unit(*axes) -> np.ndarray:
     ("spins counter-clockwise", set(), set(), {"counterclockwise"}),
     ("turns anticlockwise, then clockwise", set(), set(), {"counterclockwise", "clockwise"}),
     ("a man walks in a circle", set(), set(), set()),
+    ("a person raises both arms above his head", {"both"}, set(), set()),
+    ("both of them wave with the left hand", {"left"}, set(), set()),  # both persons: not a side
 ])
 def test_protected_words_name_sides_repetitions_and_directions(text, side, count, direction):
     assert protected_words(text) == {"side": side, "count": count, "direction": direction}
@@ -179,7 +182,8 @@ def test_responses_name_the_texts_a_person_was_grounded_in(grounded_bundle):
 
 # ---------------------------------------------------------------- the text-bank command
 def write_corpus(root, rng):
-    """A corpus layout with texts only (the command reads no motions) and cached embeddings of them."""
+    """A corpus layout with cached embeddings of its texts, and generated motions (a handshake for the
+    handshake clip, whose contacts the command measures)."""
     splits = {"train": ["000", "001"], "test": ["002"]}
     texts = {"000": (["A man waves with his left hand."], ["A man waves with his left hand."]),
              "001": (["Two people shake hands."], ["One offers a hand.", "The other takes it."]),
@@ -198,6 +202,10 @@ def write_corpus(root, rng):
     np.savez(root / "text_embeddings.npz", texts=np.array(every),
              embeddings=rng.normal(size=(len(every), DIM)).astype(np.float32))
     (root / "meta.json").write_text(json.dumps({"generator_version": "test", "seed": 5, "clips": 3}))
+    for clip, kind in (("000", "wave"), ("001", "shake_hands"), ("002", "wave")):
+        for k, features in enumerate(clip_features(find_generator(kind)(np.random.default_rng(0), MODEL_FPS)), 1):
+            (root / "motions_processed" / f"person{k}").mkdir(parents=True, exist_ok=True)
+            np.save(root / "motions_processed" / f"person{k}" / f"{clip}.npy", features)
 
 
 def test_text_bank_command_banks_the_train_texts_and_their_mirrors(shipped_bundle, tmp_path, capsys):
@@ -212,6 +220,8 @@ def test_text_bank_command_banks_the_train_texts_and_their_mirrors(shipped_bundl
     assert (manifest["text_grounding"]["neighbours"], manifest["text_grounding"]["min_similarity"]) == (3, 0.5)
     assert manifest["text_grounding"]["source"]["corpus"] == {"generator_version": "test", "seed": 5, "clips": 3}
     assert "5 of 5 training texts" in capsys.readouterr().out
+    handshake = bank.contacts_of(["Two people shake hands."])[0]
+    assert [c.person_b for c in handshake] == [1] and bank.contacts_of(["A man waves with his left hand."]) == [()]
     verify_bundle(bundle)
 
 

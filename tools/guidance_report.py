@@ -117,8 +117,10 @@ def mean_acceleration(joints: np.ndarray, fps: float) -> float:
 
 
 def generate(engine, text: str, persons: int, seed: int, steps: int | None, targets=(), mode: str = "recursive"):
+    """One motion with these targets only: no contacts planned from the text, so that "none" is the model
+    alone."""
     return engine.generate(MotionRequest(text=text, persons=persons, duration=DURATION, seed=seed, steps=steps,
-                                         targets=list(targets), mode=mode))
+                                         targets=list(targets), mode=mode, contacts="none"))
 
 
 def measure_kind(engine, kind: TargetKind, seeds: int, steps: int | None) -> dict:

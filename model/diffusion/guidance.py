@@ -67,6 +67,27 @@ def separation_loss_and_grad(positions, other_roots_xz, radius, frame_mask=None)
     return loss, grad
 
 
+def distance_band_loss_and_grad(positions, band_roots_xz, low, high, delta: float = 0.0):
+    """Hinge sum over frames and other persons of how far the pelvis xz distance d lies outside [low, high]:
+    (low - d) where closer, (d - high) where further (InterControl's joint-distance constraints, on the
+    pelvises: the distance two persons keep during a contact).
+
+    band_roots_xz (B, Q, T, 2): the other persons' pelvis xz (metres); low, high (B, Q, T): the band per
+    frame (0 and inf where free). delta > 0: within delta outside the band the gradient shrinks in
+    proportion (as target_loss_and_grad's Huber loss), so a descent step of delta lands on the band's
+    edge instead of jumping across the band. Returns loss (B,), dL/dp (nonzero on pelvis x, z only).
+    """
+    offset = positions[:, None, :, 0, [0, 2]] - band_roots_xz  # (B, Q, T, 2)
+    dist = np.linalg.norm(offset, axis=-1)
+    outside = np.maximum(low - dist, 0.0) + np.maximum(dist - high, 0.0)
+    loss = outside.sum(axis=(1, 2))
+    strength = np.minimum(outside / delta, 1.0) if delta > 0 else (outside > 0).astype(float)
+    sign = np.where(dist > high, strength, -strength)  # in along the offset when far, out when close
+    grad = np.zeros_like(positions)
+    grad[..., 0, [0, 2]] = (sign[..., None] * offset / np.maximum(dist, 1e-9)[..., None]).sum(axis=1)
+    return loss, grad
+
+
 def reach_chains(joints_turned: int) -> tuple[np.ndarray, np.ndarray]:
     """Per joint j, the base of the chain that can bring it to a target by turning its `joints_turned`
     nearest non-root ancestors (the root itself when it has fewer), and (22, 21) 0/1 of the bones
@@ -151,7 +172,8 @@ def hold_planted(move, labels) -> np.ndarray:
 
 @dataclass
 class SpatialGuidance:
-    """Gradient steps on the predicted x0 toward joint targets and away from other persons' roots.
+    """Gradient steps on the predicted x0 toward joint targets, away from other persons' roots and within
+    distance bands of them.
 
     Called on the (classifier-free guided) x0 after every model call; `sample` then takes the DDIM step
     with the model's own noise estimate, so the correction enters x_{t-k} as signal and the network
@@ -174,6 +196,9 @@ class SpatialGuidance:
     mask: np.ndarray | None = None  # (B, T, 22) bool
     other_roots_xz: np.ndarray | None = None  # (B, P, T, 2) metres
     frame_mask: np.ndarray | None = None  # (B, T) bool, valid frames of the person being generated
+    band_roots_xz: np.ndarray | None = None  # (B, Q, T, 2) metres: pelvises this one keeps a distance band to
+    band_low: np.ndarray | None = None  # (B, Q, T) metres, 0 where free
+    band_high: np.ndarray | None = None  # (B, Q, T) metres, inf where free
     radius: float = 0.3  # metres; the evaluation counts roots closer than 0.3 m as a collision
     separation_weight: float = 1.0
     scale: float = 2.0
@@ -205,6 +230,9 @@ class SpatialGuidance:
         if self.other_roots_xz is not None:
             terms.append((self.separation_weight, separation_loss_and_grad(
                 positions, self.other_roots_xz, self.radius, self.frame_mask)))
+        if self.band_roots_xz is not None:
+            terms.append((1.0, distance_band_loss_and_grad(positions, self.band_roots_xz, self.band_low,
+                                                           self.band_high, delta)))
         for weight, (term_loss, term_grad) in terms:
             loss, grad = loss + weight * term_loss, grad + weight * term_grad
         return loss, grad
@@ -220,6 +248,12 @@ class SpatialGuidance:
             active = np.any(body[..., :1, :] != 0, -1)  # separation and reach frames
             if self.mask is not None:
                 active |= self.mask[..., :1]  # a pelvis on its target keeps it: a move of 0 there
+            if self.band_roots_xz is not None:
+                # Every banded frame conditions the body's move, a move of 0 where the distance is in its
+                # band: which frames those are then never flips with a rounding-level change of the x0
+                # (the move's support would, and the smooth move with it: batching then changed motion).
+                banded = (self.band_low > 0) | np.isfinite(self.band_high)  # (B, Q, T)
+                active |= banded.any(axis=1)[..., None]
             out[..., :1, [0, 2]] = smooth_in_time(body[..., :1, [0, 2]], active, self.body_seconds * self.fps,
                                                   self.body_constant)
         else:

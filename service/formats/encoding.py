@@ -18,7 +18,7 @@ def motion_json(motion: Motion, manifest: dict, rig: str = "smpl") -> dict:
             "parents": skeleton["parents"], "seed": motion.seed,
             "persons": [{"text": text, "grounded_in": list(grounded_in), "joints": joints.tolist()}
                         for text, grounded_in, joints in zip(motion.texts, motion.grounded_in, motion.joints)],
-            "targets": motion.targets, "timing": motion.timing}
+            "targets": motion.targets, "contacts": motion.contacts, "timing": motion.timing}
 
 
 def encode(motion: Motion, fmt: str, manifest: dict, rig: str = "smpl") -> tuple[bytes, str, str]:

@@ -1,0 +1,88 @@
+"""Contacts measured in corpus motion and planned for requests from the text bank (model/contacts.py,
+service/engine.py): a handshake's hands meet with the persons kept an arm's length apart."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from model.contacts import MIN_SUPPORT, consensus, measure_contacts
+from model.corpus.interactions import shake_hands
+from model.skeleton import JOINT_INDEX
+from service.app import create_app
+from service.settings import Settings
+
+HANDSHAKE = "two colleagues greet each other with a firm handshake"  # no corpus template says "firm"
+MEET = 0.1  # metres: joints this close touch
+ARM_LENGTH_APART = 0.5  # metres: the least pelvis distance of a handshake
+WRISTS = {JOINT_INDEX["left_wrist"], JOINT_INDEX["right_wrist"]}
+
+
+def handshake_clip(seed: int):
+    return shake_hands(np.random.default_rng(seed), 20)
+
+
+def test_a_generated_handshake_measures_one_wrist_contact_at_its_grip():
+    clip = handshake_clip(0)
+    contacts = measure_contacts([p.joints() for p in clip.persons])
+    hand = JOINT_INDEX[f"{clip.facts['hand']}_wrist"]
+    between = [c for c in contacts if c.person_a != c.person_b]
+    assert [(c.person_a, c.joint_a, c.person_b, c.joint_b) for c in between] == [(0, hand, 1, hand)]
+    contact = between[0]
+    grip_start, grip_end = np.array(clip.facts["contact"]) / clip.persons[0].frames
+    assert contact.start <= grip_start + 0.05 and contact.end >= grip_end - 0.05  # the grip, as a clip fraction
+    assert 0.5 < contact.pelvis_distance < 0.9 and contact.joint_distance < MEET
+
+
+def test_consensus_keeps_what_most_clips_show_and_mirrors_sides():
+    clips = [measure_contacts([p.joints() for p in handshake_clip(seed).persons]) for seed in range(3)]
+    agreed = consensus(clips)
+    assert agreed and all(c.support >= MIN_SUPPORT for c in agreed)
+    mirrored = agreed[0].mirrored()
+    assert {mirrored.joint_a, mirrored.joint_b} <= WRISTS and mirrored.joint_a != agreed[0].joint_a
+
+
+def planned(engine, body):
+    return engine.generate_bodies([{"persons": 2, "seed": 0, **body}])[0]
+
+
+def test_the_bundle_plans_and_meets_a_handshake_in_held_out_wording(shipped_engine):
+    motion = planned(shipped_engine, {"text": HANDSHAKE})
+    assert motion.contacts, "the shipped bank plans no contact for a handshake"
+    for contact in motion.contacts:
+        assert {JOINT_INDEX[contact["joint"]], JOINT_INDEX[contact["contact"]["joint"]]} <= WRISTS
+        assert contact["error"] < MEET and contact["pelvis_distance"] >= ARM_LENGTH_APART
+        frame, a = contact["frame"], motion.joints[0]
+        b = motion.joints[1]
+        measured = np.linalg.norm(a[frame, 0, [0, 2]] - b[frame, 0, [0, 2]])
+        assert measured == pytest.approx(contact["pelvis_distance"], abs=1e-4)
+
+
+def test_none_and_own_targets_plan_nothing(shipped_engine):
+    assert planned(shipped_engine, {"text": HANDSHAKE, "contacts": "none"}).contacts == []
+    own = {"person": 1, "joint": "pelvis", "time": 1.0, "position": [0.0, 0.9, 1.5]}
+    assert planned(shipped_engine, {"text": HANDSHAKE, "targets": [own]}).contacts == []
+
+
+def test_a_clap_plans_a_contact_within_one_person(shipped_engine):
+    motion = shipped_engine.generate_bodies([{"text": "a girl claps her hands", "seed": 0}])[0]
+    assert motion.contacts and all(c["person"] == c["contact"]["person"] == 0 for c in motion.contacts)
+    assert motion.contacts[0]["error"] < MEET
+
+
+def test_three_persons_touch_only_where_the_scene_text_says(shipped_engine):
+    motion = shipped_engine.generate_bodies([{"text": HANDSHAKE, "persons": 3, "seed": 0}])[0]
+    pairs = {(c["contact"]["person"], c["person"]) for c in motion.contacts}
+    assert pairs == {(0, 1)}  # a two-person text: the third stands apart
+
+
+def test_the_api_lists_planned_contacts_and_refuses_a_bad_value(shipped_bundle):
+    with TestClient(create_app(Settings(bundle=shipped_bundle)), base_url="http://localhost") as client:
+        body = {"text": HANDSHAKE, "persons": 2, "seed": 0, "duration": 2}
+        scene = client.post("/v1/motions", json=body).json()
+        assert scene["contacts"]
+        assert {"error", "pelvis_distance", "planned_pelvis_distance"} <= set(scene["contacts"][0])
+        assert client.post("/v1/motions", json={**body, "contacts": "none"}).json()["contacts"] == []
+        refused = client.post("/v1/motions", json={**body, "contacts": "sometimes"})
+        assert refused.status_code == 422 and refused.json()["error"]["fields"][0]["field"] == "contacts"
+        assert client.get("/v1/capabilities").json()["defaults"]["contacts"] == "auto"
