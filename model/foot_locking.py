@@ -157,8 +157,10 @@ def lock_feet(fit: SkeletonFit, contacts, fps: float, targets=()) -> SkeletonFit
         needed = needed_drop(joints[:, hip], position, length)
         drop = np.maximum(drop, np.where(weight == 1, needed, 0.0).clip(max=MAX_DROP))
     drop = smooth_drop(drop, blend)
-    for f in np.flatnonzero((np.max(weights, axis=0) > 0) | (drop > 0)):
-        root[f, 1] -= drop[f]
-        for ankle, position, orientation in goals:
-            place_ankle(rotations[f], root[f], fit.offsets, ankle, position[f], orientation[f])
+    locked = np.flatnonzero((np.max(weights, axis=0) > 0) | (drop > 0))
+    root[locked, 1] -= drop[locked]
+    poses = rotations[locked]
+    for ankle, position, orientation in goals:
+        place_ankle(poses, root[locked], fit.offsets, ankle, position[locked], orientation[locked])
+    rotations[locked] = poses
     return SkeletonFit(offsets=fit.offsets, rotations=rotations, root=root)

@@ -140,62 +140,66 @@ def ancestors(joint: int) -> list[int]:
     return chain
 
 
-def _bend(pose, root, offsets, joint: int, position) -> None:
+def _bend(poses, roots, offsets, joint: int, positions) -> None:
     """Two-bone IK's first half, in place: turn the joint's parent (the elbow of a wrist) in the plane
     of the limb until the joint is as far from its grandparent as the target is (within reach), so
-    that the grandparent's swing then lands on the target. Plain CCD crawls on a nearly straight limb."""
+    that the grandparent's swing then lands on the target. Plain CCD crawls on a nearly straight limb.
+    poses (N, 22, 3, 3), roots (N, 3), positions (N, 3): N independent frames at once."""
     parent, grand = PARENTS[joint], PARENTS[PARENTS[joint]]
-    positions, global_rot = forward_kinematics(pose, root, offsets)
-    upper, lower = positions[parent] - positions[grand], positions[joint] - positions[parent]
-    a, b = np.linalg.norm(upper), np.linalg.norm(lower)
-    reach = np.clip(np.linalg.norm(position - positions[grand]), abs(a - b) + 1e-6, a + b - 1e-6)
-    inner = np.arccos(np.clip(np.dot(-upper, lower) / (a * b), -1.0, 1.0))
+    joints, global_rot = forward_kinematics(poses, roots, offsets)
+    upper, lower = joints[:, parent] - joints[:, grand], joints[:, joint] - joints[:, parent]
+    toward = positions - joints[:, grand]
+    a, b = np.linalg.norm(upper, axis=-1), np.linalg.norm(lower, axis=-1)
+    reach = np.clip(np.linalg.norm(toward, axis=-1), np.abs(a - b) + 1e-6, a + b - 1e-6)
+    inner = np.arccos(np.clip(np.sum(-upper * lower, -1) / (a * b), -1.0, 1.0))
     wanted = np.arccos(np.clip((a * a + b * b - reach * reach) / (2 * a * b), -1.0, 1.0))
     axis = np.cross(upper, lower)
-    if np.linalg.norm(axis) < 1e-9:  # straight: bend toward the target
-        axis = np.cross(upper, position - positions[grand])
-    if np.linalg.norm(axis) < 1e-9:
-        return
-    turn = axis_angle_to_matrix(axis / np.linalg.norm(axis) * (inner - wanted))
-    pose[parent] = global_rot[PARENTS[parent]].T @ turn @ global_rot[parent]
+    straight = np.linalg.norm(axis, axis=-1) < 1e-9  # a straight limb bends toward the target
+    axis = np.where(straight[:, None], np.cross(upper, toward), axis)
+    length = np.linalg.norm(axis, axis=-1)
+    angle = np.where(length < 1e-9, 0.0, inner - wanted)  # straight toward the target: no plane to bend in
+    turn = axis_angle_to_matrix(axis / np.maximum(length, 1e-12)[:, None] * angle[:, None])
+    poses[:, parent] = np.swapaxes(global_rot[:, PARENTS[parent]], -1, -2) @ turn @ global_rot[:, parent]
 
 
-def _solve_ik(pose, root, offsets, joint: int, position) -> None:
-    """In place on one frame's pose: bring the joint toward position by turning its IK_CHAIN nearest
-    ancestors (the parent bends the limb to the target's distance, the ones above swing it onto it)."""
+def _solve_ik(poses, roots, offsets, joint: int, positions) -> None:
+    """In place on N frames' poses (N, 22, 3, 3) with roots (N, 3): bring the joint toward positions
+    (N, 3) by turning its IK_CHAIN nearest ancestors (the parent bends the limb to the target's
+    distance, the ones above swing it onto it)."""
     chain = ancestors(joint)[:IK_CHAIN]
     if len(chain) >= 2:
-        _bend(pose, root, offsets, joint, position)
+        _bend(poses, roots, offsets, joint, positions)
     for a in chain[1:] if len(chain) >= 2 else chain:
-        positions, global_rot = forward_kinematics(pose, root, offsets)
-        turn = swing(positions[joint] - positions[a], position - positions[a])
-        pose[a] = global_rot[PARENTS[a]].T @ turn @ global_rot[a]
+        joints, global_rot = forward_kinematics(poses, roots, offsets)
+        turn = swing(joints[:, joint] - joints[:, a], positions - joints[:, a])
+        poses[:, a] = np.swapaxes(global_rot[:, PARENTS[a]], -1, -2) @ turn @ global_rot[:, a]
 
 
-def place_ankle(pose, root, offsets, ankle: int, position, orientation) -> None:
-    """In place on one frame's pose: two-bone leg IK (knee bent, hip swung) bringing the ankle to
-    position as far as the leg reaches, then the ankle's global rotation set to orientation, so the
-    foot below it lies as asked whatever the leg did."""
-    _solve_ik(pose, root, offsets, ankle, position)
-    global_now = forward_kinematics(pose, root, offsets)[1]
-    pose[ankle] = global_now[PARENTS[ankle]].T @ orientation
+def place_ankle(poses, roots, offsets, ankle: int, positions, orientations) -> None:
+    """In place on N frames' poses (N, 22, 3, 3) with roots (N, 3): two-bone leg IK (knee bent, hip
+    swung) bringing the ankle to positions (N, 3) as far as the leg reaches, then the ankle's global
+    rotation set to orientations (N, 3, 3), so the foot below it lies as asked whatever the leg did."""
+    _solve_ik(poses, roots, offsets, ankle, positions)
+    global_now = forward_kinematics(poses, roots, offsets)[1]
+    poses[:, ankle] = np.swapaxes(global_now[:, PARENTS[ankle]], -1, -2) @ orientations
 
 
 def _move_body(rotations, root, offsets, frames, shifts) -> None:
-    """In place: translate the body by shifts[i] at frames[i] with each ankle kept where it was by
-    two-bone leg IK, as far as the leg reaches, and its global rotation kept so the foot stays flat
-    (a body lowered bends its knees; one raised past straight legs leaves the ground)."""
-    for f, shift in zip(frames, shifts):
-        before, global_before = forward_kinematics(rotations[f], root[f], offsets)
-        root[f] += shift
-        for ankle in ANKLES:
-            place_ankle(rotations[f], root[f], offsets, ankle, before[ankle], global_before[ankle])
+    """In place: translate the body by shifts (N, 3) at the N distinct frames with each ankle kept
+    where it was by two-bone leg IK, as far as the leg reaches, and its global rotation kept so the
+    foot stays flat (a body lowered bends its knees; one raised past straight legs leaves the ground)."""
+    poses = rotations[frames]
+    before, global_before = forward_kinematics(poses, root[frames], offsets)
+    root[frames] += shifts
+    for ankle in ANKLES:
+        place_ankle(poses, root[frames], offsets, ankle, before[:, ankle], global_before[:, ankle])
+    rotations[frames] = poses
 
 
-def _faded(frame: int, fade: int, frames: int) -> tuple[range, list[float]]:
+def _faded(frame: int, fade: int, frames: int) -> tuple[np.ndarray, np.ndarray]:
     """The frames within `fade` of `frame` and their linear weights (1 at the frame)."""
-    span = range(max(0, frame - fade), min(frames, frame + fade + 1))
-    return span, [1.0 - abs(f - frame) / (fade + 1) for f in span]
+    span = np.arange(max(0, frame - fade), min(frames, frame + fade + 1))
+    return span, 1.0 - np.abs(span - frame) / (fade + 1)
 
 
 def _kept_apart(shift, root, apart, frame: int) -> np.ndarray:
@@ -236,20 +240,18 @@ def reach_targets(fit: SkeletonFit, targets, passes: int = 4, apart=None) -> Ske
             nearest = min([abs(frame - f) for f, _, _ in targets if f != frame], default=TARGET_FADE + 1)
             span, weights = _faded(frame, min(TARGET_FADE, nearest - 1), frames)
             if joint == 0:
-                shift = position - root[frame]
-                for f, w in zip(span, weights):
-                    root[f] += w * shift
+                root[span] += weights[:, None] * (position - root[frame])
                 continue
-            pose = rotations[frame].copy()
-            _solve_ik(pose, root[frame], fit.offsets, joint, position)
+            pose = rotations[[frame]]  # a copy, the IK's batch of one frame
+            _solve_ik(pose, root[[frame]], fit.offsets, joint, position[None])
             for a in ancestors(joint)[:IK_CHAIN]:
-                change = matrix_to_axis_angle(pose[a] @ rotations[frame, a].T)
-                for f, w in zip(span, weights):
-                    rotations[f, a] = axis_angle_to_matrix(w * change) @ rotations[f, a]
+                change = matrix_to_axis_angle(pose[0, a] @ rotations[frame, a].T)
+                rotations[span, a] = axis_angle_to_matrix(weights[:, None] * change) @ rotations[span, a]
             miss = position - forward_kinematics(rotations[frame], root[frame], fit.offsets)[0][joint]
             if frame not in pinned and np.linalg.norm(miss) > REACH_TOLERANCE:  # slower than a limb's turn
                 body_span, body_weights = _faded(frame, min(BODY_FADE, nearest - 1), frames)
-                shifts = [w * miss if apart is None else _kept_apart(w * miss, root[f], apart, f)
-                          for f, w in zip(body_span, body_weights)]
+                shifts = body_weights[:, None] * miss
+                if apart is not None:
+                    shifts = np.array([_kept_apart(shift, root[f], apart, f) for f, shift in zip(body_span, shifts)])
                 _move_body(rotations, root, fit.offsets, body_span, shifts)
     return SkeletonFit(offsets=fit.offsets, rotations=rotations, root=root)
