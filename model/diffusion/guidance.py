@@ -4,11 +4,12 @@ separation from other persons) with analytic gradients on the position features 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
 from model.features import MODEL_FPS, POSITIONS, foot_contacts
-from model.skeleton import FOOT_JOINTS, NUM_JOINTS, PARENTS, bone_lengths
+from model.skeleton import BONES, FOOT_JOINTS, NUM_JOINTS, PARENTS
 
 DEFAULT_GUIDANCE_SCALE = 3.5
 
@@ -39,15 +40,21 @@ def target_loss_and_grad(positions, targets, mask, delta: float = 0.0):
     its gradient (p - target) / delta, so a descent step of delta lands it on the target instead of
     oscillating one step around it.
     positions, targets (B, T, 22, 3) metres; mask (B, T, 22) bool. Returns loss (B,), dL/dp.
+    Computed on the controlled entries alone: a mask is sparse.
     """
-    diff = (positions - targets) * mask[..., None]
+    b, t, j = np.nonzero(mask)
+    diff = positions[b, t, j] - targets[b, t, j]
     dist = np.linalg.norm(diff, axis=-1)
-    unit = diff / np.maximum(dist, 1e-9)[..., None]  # subgradient 0 on a joint that sits on its target
+    unit = diff / np.maximum(dist, 1e-9)[:, None]  # subgradient 0 on a joint that sits on its target
     if delta <= 0:
-        return dist.sum(axis=(1, 2)), unit
-    near = dist < delta
-    loss = np.where(near, dist**2 / (2 * delta), dist - delta / 2)
-    return loss.sum(axis=(1, 2)), np.where(near[..., None], diff / delta, unit)
+        loss, slope = dist, unit
+    else:
+        near = dist < delta
+        loss = np.where(near, dist**2 / (2 * delta), dist - delta / 2)
+        slope = np.where(near[:, None], diff / delta, unit)
+    grad = np.zeros(positions.shape, np.result_type(positions, targets))
+    grad[b, t, j] = slope
+    return np.bincount(b, loss, minlength=len(positions)), grad
 
 
 def separation_loss_and_grad(positions, other_roots_xz, radius, frame_mask=None):
@@ -88,10 +95,11 @@ def distance_band_loss_and_grad(positions, band_roots_xz, low, high, delta: floa
     return loss, grad
 
 
+@lru_cache
 def reach_chains(joints_turned: int) -> tuple[np.ndarray, np.ndarray]:
     """Per joint j, the base of the chain that can bring it to a target by turning its `joints_turned`
     nearest non-root ancestors (the root itself when it has fewer), and (22, 21) 0/1 of the bones
-    (BONES order: bone i ends at joint i + 1) between that base and j."""
+    (BONES order: bone i ends at joint i + 1) between that base and j. Cached: read-only arrays."""
     bases, bones = np.zeros(NUM_JOINTS, dtype=int), np.zeros((NUM_JOINTS, NUM_JOINTS - 1))
     for joint in range(1, NUM_JOINTS):
         link = joint
@@ -101,6 +109,8 @@ def reach_chains(joints_turned: int) -> tuple[np.ndarray, np.ndarray]:
             if link == 0:
                 break
         bases[joint] = link
+    bases.setflags(write=False)
+    bones.setflags(write=False)
     return bases, bones
 
 
@@ -114,15 +124,20 @@ def reach_loss_and_grad(positions, targets, mask, joints_turned: int = 2, margin
     reaches for, carry_body moving the base with it; it does not levitate).
     """
     bases, bones = reach_chains(joints_turned)
-    reach = np.median(bone_lengths(positions), axis=1) @ bones.T - margin  # (B, 22)
-    offset = targets - positions[:, :, bases]  # (B, T, 22, 3) from each joint's base
+    b, t, j = np.nonzero(mask)
+    b, t, j = b[j != 0], t[j != 0], j[j != 0]
+    chained = bones[np.unique(j)].any(axis=0)  # the bones of the controlled joints' chains
+    parents, children = np.array(BONES)[chained].T
+    lengths = np.linalg.norm(positions[:, :, children] - positions[:, :, parents], axis=-1)  # (B, T, bones)
+    reach = np.median(lengths, axis=1) @ bones[:, chained].T - margin  # (B, 22)
+    offset = targets[b, t, j] - positions[b, t, bases[j]]  # (N, 3) from each controlled joint's base
     dist = np.linalg.norm(offset, axis=-1)
-    out = mask & (dist > reach[:, None, :])
-    out[..., 0] = False
-    loss = np.where(out, dist - reach[:, None, :], 0.0).sum(axis=(1, 2))
+    excess = dist - reach[b, j]
+    out = excess > 0
     grad = np.zeros_like(positions)
-    grad[..., 0, [0, 2]] = -(out[..., None] * offset / np.maximum(dist, 1e-9)[..., None]).sum(axis=2)[..., [0, 2]]
-    return loss, grad
+    pull = offset[out, ::2] / np.maximum(dist[out], 1e-9)[:, None]
+    np.add.at(grad[..., 0, ::2], (b[out], t[out]), -pull)  # pelvis x, z
+    return np.bincount(b[out], excess[out], minlength=len(positions)), grad
 
 
 def smooth_in_time(move, active, sigma: float, constant: float = 0.0, ridge: float = 1e-2):
@@ -135,14 +150,24 @@ def smooth_in_time(move, active, sigma: float, constant: float = 0.0, ridge: flo
     shift of the whole clip). On the active frames it is K (K + ridge)^-1 of the move, a contraction,
     so gradient steps through it still descend.
     """
-    frames = np.arange(move.shape[1])
-    kernel = np.exp(-0.5 * ((frames[:, None] - frames[None]) / sigma) ** 2) + constant
     smooth = np.zeros_like(move)
     for b, j in zip(*np.nonzero(active.any(axis=1))):
         on = np.flatnonzero(active[b, :, j])
-        weights = np.linalg.solve(kernel[np.ix_(on, on)] + ridge * (1 + constant) * np.eye(len(on)), move[b, on, j])
-        smooth[b, :, j] = kernel[:, on] @ weights
+        smooth[b, :, j] = gaussian_process_mean(move.shape[1], tuple(on), sigma, constant, ridge) @ move[b, on, j]
     return smooth
+
+
+@lru_cache(maxsize=64)
+def gaussian_process_mean(frames: int, on: tuple[int, ...], sigma: float, constant: float, ridge: float):
+    """smooth_in_time's (frames, len(on)) map from the moves at the active frames `on` to the trajectory
+    change, kernel[:, on] (kernel[on, on] + ridge)^-1. Cached (read-only): guidance conditions on the
+    same frames over its iterations and steps."""
+    frame = np.arange(frames)
+    kernel = np.exp(-0.5 * ((frame[:, None] - frame[None]) / sigma) ** 2) + constant
+    conditioned = kernel[np.ix_(on, on)] + ridge * (1 + constant) * np.eye(len(on))
+    mean = np.linalg.solve(conditioned, kernel[on, :]).T  # the kernel is symmetric
+    mean.setflags(write=False)
+    return mean
 
 
 def planted_stretches(positions, fps: float) -> np.ndarray:
@@ -159,14 +184,13 @@ def planted_stretches(positions, fps: float) -> np.ndarray:
 def hold_planted(move, labels) -> np.ndarray:
     """move (B, T, 22, 3) with each planted stretch's foot joint moving by its mean xz move over the
     stretch: a correction may shift a planted foot, never slide it."""
-    feet = move[:, :, FOOT_JOINTS][..., [0, 2]]  # (B, T, 4, 2)
+    feet = move[:, :, FOOT_JOINTS, ::2]  # (B, T, 4, 2): x, z
     flat = labels.ravel()
     counts = np.maximum(np.bincount(flat), 1)
     means = np.stack([np.bincount(flat, weights=feet[..., k].ravel()) / counts for k in range(2)], -1)
     held = np.where((flat > 0)[:, None], means[flat], feet.reshape(-1, 2)).reshape(feet.shape)
     out = move.copy()
-    for k, axis in enumerate((0, 2)):
-        out[:, :, FOOT_JOINTS, axis] = held[..., k]
+    out[:, :, FOOT_JOINTS, ::2] = held
     return out
 
 
