@@ -92,14 +92,14 @@ def then(body: Body, block) -> Body:
 
 
 # ---------------------------------------------------------------- arm blending
-def _mirror(left_side, side: int) -> np.ndarray:
+def mirror_arm(left_side, side: int) -> np.ndarray:
     """A chest-frame vector given for the left arm, for `side` (x is outward for the left arm)."""
     v = np.array(left_side, dtype=np.float64)
     v[..., 0] *= OUTWARD[side]
     return v
 
 
-def _slerp(a, b, w):
+def slerp_arc(a, b, w):
     """Wrist targets moved from a to b (T, 3) around the shoulder: directions by slerp, lengths by lerp,
     so a raised arm sweeps out and up instead of folding through the shoulder."""
     la, lb = np.linalg.norm(a, axis=-1, keepdims=True), np.linalg.norm(b, axis=-1, keepdims=True)
@@ -119,11 +119,11 @@ def blend_arm(body: Body, side: int, weight, wrist, pole, via=None) -> None:
     target = np.broadcast_to(wrist, body.wrist[:, side].shape)
     start = body.wrist[:, side].copy()
     if via is None:
-        body.wrist[:, side] = _slerp(start, target, weight)
+        body.wrist[:, side] = slerp_arc(start, target, weight)
     else:
         via = np.broadcast_to(via, target.shape)
-        first = _slerp(start, via, np.clip(2 * weight, 0, 1))
-        second = _slerp(via, target, np.clip(2 * weight - 1, 0, 1))
+        first = slerp_arc(start, via, np.clip(2 * weight, 0, 1))
+        second = slerp_arc(via, target, np.clip(2 * weight - 1, 0, 1))
         body.wrist[:, side] = np.where(weight[:, None] < 0.5, first, second)
     pole = np.broadcast_to(pole, target.shape)
     body.elbow_pole[:, side] = lerp(body.elbow_pole[:, side], pole, weight[:, None])
@@ -142,7 +142,7 @@ def wave(body: Body, t0: float, t1: float, fps: int, rng, hand: str = "right", r
     forearm = np.stack([np.sin(swing), np.cos(swing), np.full_like(swing, 0.25)], -1)
     wrist = elbow + FOREARM * forearm / np.linalg.norm(forearm, axis=-1, keepdims=True)
     for side in HANDS[hand]:
-        blend_arm(body, side, weight, _mirror(wrist, side), _mirror([1.0, -0.3, 0.0], side))
+        blend_arm(body, side, weight, mirror_arm(wrist, side), mirror_arm([1.0, -0.3, 0.0], side))
 
 
 def clap(body: Body, t0: float, t1: float, fps: int, rng, reps: int = 4) -> None:
@@ -159,7 +159,7 @@ def clap(body: Body, t0: float, t1: float, fps: int, rng, reps: int = 4) -> None
     for side in (LEFT, RIGHT):
         x = -SHOULDER_REST[LEFT, 0] + gap / 2  # the chest's midline, from the shoulder
         wrist = np.stack([x, np.full_like(gap, height), np.full_like(gap, ahead)], -1)
-        blend_arm(body, side, weight, _mirror(wrist, side), _mirror([1.0, -0.6, -0.4], side))
+        blend_arm(body, side, weight, mirror_arm(wrist, side), mirror_arm([1.0, -0.6, -0.4], side))
 
 
 def punch(body: Body, t0: float, t1: float, fps: int, rng, hand: str = "right", reps: int = 2) -> None:
@@ -180,8 +180,8 @@ def punch(body: Body, t0: float, t1: float, fps: int, rng, hand: str = "right", 
     guard, strike = np.array([-0.09, -0.02, 0.21]), np.array([-0.15, 0.0, 0.475])
     for side in (LEFT, RIGHT):
         e = extension[:, side, None]
-        blend_arm(body, side, weight, _mirror(guard + (strike - guard) * e, side),
-                  _mirror(np.array([0.3, -1.0, 0.0]) + np.array([0.5, 0.5, -0.5]) * e, side))
+        blend_arm(body, side, weight, mirror_arm(guard + (strike - guard) * e, side),
+                  mirror_arm(np.array([0.3, -1.0, 0.0]) + np.array([0.5, 0.5, -0.5]) * e, side))
     # The punching shoulder drives forward: a right punch turns the chest to the left.
     body.spine[:, 2] += weight * 0.3 * (extension[:, RIGHT] - extension[:, LEFT])
 
@@ -191,8 +191,8 @@ def raise_hands(body: Body, t0: float, t1: float, fps: int, rng, hand: str = "bo
     weight = window(body.frames, t0, t1, rng.uniform(0.45, 0.8) * fps)
     up = np.array([rng.uniform(0.02, 0.12), 0.47, rng.uniform(0.0, 0.1)])
     for side in HANDS[hand]:
-        blend_arm(body, side, weight, _mirror(up, side), _mirror([1.0, 0.2, -0.4], side),
-                  via=_mirror([0.3, 0.0, 0.4], side))
+        blend_arm(body, side, weight, mirror_arm(up, side), mirror_arm([1.0, 0.2, -0.4], side),
+                  via=mirror_arm([0.3, 0.0, 0.4], side))
     body.neck[:, 0] -= weight * rng.uniform(0.0, 0.2)  # glance up at the hands
 
 
@@ -205,7 +205,7 @@ def bow(body: Body, t0: float, t1: float, fps: int, rng, angle: float = 0.6) -> 
     # The hips move back to keep the weight over the feet.
     body.pelvis[:, [0, 2]] -= (weight * 0.12 * angle * body.scale)[:, None] * forward_xz(body.yaw)
     for side in (LEFT, RIGHT):
-        blend_arm(body, side, weight, *(_mirror(v, side) for v in arm_pose(LEFT, 0.2, 0.05, 0.15)))
+        blend_arm(body, side, weight, *(mirror_arm(v, side) for v in arm_pose(LEFT, 0.2, 0.05, 0.15)))
 
 
 def stretch(body: Body, t0: float, t1: float, fps: int, rng, style: str = "overhead",
@@ -219,8 +219,8 @@ def stretch(body: Body, t0: float, t1: float, fps: int, rng, style: str = "overh
     else:
         wrist, pole, via = np.array([-0.13, 0.47, 0.03]), np.array([1.0, 0.0, -0.3]), np.array([0.3, 0.0, 0.4])
     for side in (LEFT, RIGHT):
-        blend_arm(body, side, weight, _mirror(wrist, side), _mirror(pole, side),
-                  via=None if via is None else _mirror(via, side))
+        blend_arm(body, side, weight, mirror_arm(wrist, side), mirror_arm(pole, side),
+                  via=None if via is None else mirror_arm(via, side))
     body.spine[:, 0] -= weight * rng.uniform(0.04, 0.1)  # chest opens
     body.neck[:, 0] -= weight * rng.uniform(0.05, 0.2)
     if style == "side":
@@ -307,7 +307,7 @@ def spin(actor: Actor, stance: Stance, angle: float, turn_seconds: float) -> Bod
     return body
 
 
-def _hermite(t, duration, p0, v0, p1, v1):
+def hermite(t, duration, p0, v0, p1, v1):
     """Cubic from (p0, v0) to (p1, v1) over `duration`, at times t in [0, duration]."""
     x = np.clip(t / duration, 0.0, 1.0)
     return ((2 * x ** 3 - 3 * x ** 2 + 1) * p0 + (x ** 3 - 2 * x ** 2 + x) * duration * v0
@@ -346,9 +346,9 @@ def _one_jump(actor: Actor, stance: Stance, distance: float, height: float, sing
     y = np.select(
         [t < prep, t < take_off, t < touch_down, t < touch_down + land],
         [upright - dip * min_jerk(t / prep),
-         _hermite(t - prep, push, upright - dip, 0.0, launch, v0),
+         hermite(t - prep, push, upright - dip, 0.0, launch, v0),
          launch + v0 * (t - take_off) - 0.5 * GRAVITY * (t - take_off) ** 2,
-         _hermite(t - touch_down, land, launch, -v0, upright - absorb, 0.0)],
+         hermite(t - touch_down, land, launch, -v0, upright - absorb, 0.0)],
         upright - absorb * (1.0 - min_jerk((t - touch_down - land) / recover)))
     # Forward travel: speeds up during the push, coasts in the air, brakes on landing.
     speed = smoothstep((t - prep) / push) * (1.0 - smoothstep((t - touch_down) / land))
@@ -386,7 +386,7 @@ def _one_jump(actor: Actor, stance: Stance, distance: float, height: float, sing
     return body
 
 
-def _lower(actor: Actor, stance: Stance, amount, depth: float, back: float, lean: float, arms) -> Body:
+def lower_body(actor: Actor, stance: Stance, amount, depth: float, back: float, lean: float, arms) -> Body:
     """A stand whose pelvis sinks `depth` m times amount(t) (0..1) with the hips going `back` m and the
     torso leaning forward by `lean`; arms(amount) -> (flex, abduct, elbow) of the arms."""
     traits, s = actor.traits, actor.traits.scale
@@ -418,7 +418,7 @@ def squat(actor: Actor, stance: Stance, reps: int = 2, depth: float = 0.38) -> B
     def arms(a):
         return lerp(0.05, 1.45, a), lerp(traits.arm_abduct, 0.1, a), lerp(traits.elbow, 0.1, a)
 
-    return _lower(actor, stance, amount, depth, back=0.14, lean=0.55, arms=arms)
+    return lower_body(actor, stance, amount, depth, back=0.14, lean=0.55, arms=arms)
 
 
 def crouch(actor: Actor, stance: Stance, hold: float = 1.5, stand_up: bool = True) -> Body:
@@ -434,7 +434,7 @@ def crouch(actor: Actor, stance: Stance, hold: float = 1.5, stand_up: bool = Tru
     def arms(a):
         return lerp(0.05, 0.7, a), lerp(traits.arm_abduct, 0.2, a), lerp(traits.elbow, 0.9, a)
 
-    return _lower(actor, stance, amount, rng.uniform(0.38, 0.46), back=0.12, lean=0.75, arms=arms)
+    return lower_body(actor, stance, amount, rng.uniform(0.38, 0.46), back=0.12, lean=0.75, arms=arms)
 
 
 def kick(actor: Actor, stance: Stance, foot: str = "right", reps: int = 1) -> Body:
@@ -698,7 +698,7 @@ def _clip(actor: Actor, kind: str, steps: list[tuple[str, dict]], lead: float, t
                 fps=actor.fps, facts=facts)
 
 
-def _single(name: str):
+def single_kind(name: str):
     def generate(rng: np.random.Generator, fps: int) -> Clip:
         actor = Actor(Traits.sample(rng), fps, rng)
         facts = ACTIONS[name][0](actor, 8.8)
@@ -723,5 +723,5 @@ def _sequence(rng: np.random.Generator, fps: int) -> Clip:
     return _clip(actor, "sequence", steps, lead=float(rng.uniform(0.0, 0.3)), tail=float(rng.uniform(0.0, 0.3)))
 
 
-SINGLE = {name: _single(name) for name in ACTIONS}
+SINGLE = {name: single_kind(name) for name in ACTIONS}
 SINGLE["sequence"] = _sequence

@@ -29,15 +29,15 @@ from model.corpus.actions import (
     SINGLE,
     TURN_SIGN,
     Actor,
-    _hermite,
-    _mirror,
-    _single,
     blend_arm,
+    hermite,
+    mirror_arm,
+    single_kind,
     turn_in_place,
     walk,
 )
 from model.corpus.interactions import groove
-from model.corpus.phrasing import _choose, counted, hand_words, times
+from model.corpus.phrasing import choose, counted, hand_words, times
 from model.corpus.rig import (
     GRAVITY,
     HIP,
@@ -51,7 +51,6 @@ from model.corpus.rig import (
     TOE_HEIGHT,
     Body,
     Stance,
-    _at,
     ankle_from_toe,
     arm_pose,
     forward_xz,
@@ -59,6 +58,7 @@ from model.corpus.rig import (
     left_xz,
     lerp,
     min_jerk,
+    sample_at,
     smoothstep,
     stand,
     window,
@@ -109,14 +109,14 @@ def bounce(t, flights, upright: float, launch: float, prep: float, recover: floa
     y = np.full(len(t), upright)
     first = flights[0][0]
     part = (t >= first - prep) & (t < first)
-    y[part] = _hermite(t[part] - first + prep, prep, upright, 0.0, launch, speeds[0])
+    y[part] = hermite(t[part] - first + prep, prep, upright, 0.0, launch, speeds[0])
     for k, ((off, land), v) in enumerate(zip(flights, speeds)):
         air = (t >= off) & (t < land)
         y[air] = launch + v * (t[air] - off) - 0.5 * GRAVITY * (t[air] - off) ** 2
         following = flights[k + 1][0] if k + 1 < len(flights) else land + recover
         ground = (t >= land) & (t < following)
         end_height, end_speed = (launch, speeds[k + 1]) if k + 1 < len(flights) else (upright, 0.0)
-        y[ground] = _hermite(t[ground] - land, following - land, launch, -v, end_height, end_speed)
+        y[ground] = hermite(t[ground] - land, following - land, launch, -v, end_height, end_speed)
     return y
 
 
@@ -128,7 +128,8 @@ def take_off_height(scale: float, push: float) -> float:
 
 def retime(body: Body, source) -> Body:
     """The body's controls at fractional source frames `source` (linear between frames)."""
-    return replace(body, **{f.name: _at(getattr(body, f.name), source) for f in fields(body) if f.name != "scale"})
+    return replace(body, **{f.name: sample_at(getattr(body, f.name), source)
+                            for f in fields(body) if f.name != "scale"})
 
 
 def _mean_filter(x, frames: int) -> np.ndarray:
@@ -362,8 +363,8 @@ def dance(actor: Actor, stance: Stance, style: str, tempo: float, beats: int, fi
             body.foot_yaw[:, foot], body.foot_pitch[:, foot] = yaw, 0.3 * on
     if style == "disco":
         up = (0.5 - 0.5 * np.cos(np.pi * (np.arange(T) - start) / beat))[:, None]
-        blend_arm(body, side, on, _mirror(lerp(DISCO_DOWN, DISCO_UP, up), side), _mirror([1.0, -0.5, -0.5], side))
-        blend_arm(body, 1 - side, on, _mirror(HAND_ON_HIP, 1 - side), _mirror([1.0, 0.0, -0.6], 1 - side))
+        blend_arm(body, side, on, mirror_arm(lerp(DISCO_DOWN, DISCO_UP, up), side), mirror_arm([1.0, -0.5, -0.5], side))
+        blend_arm(body, 1 - side, on, mirror_arm(HAND_ON_HIP, 1 - side), mirror_arm([1.0, 0.0, -0.6], 1 - side))
     return body
 
 
@@ -441,7 +442,7 @@ def _build_turn(actor, stance, facts, from_rest, to_rest):
 # ---------------------------------------------------------------- texts
 def _sneak_text(f, subj, rng):
     pos = subj.possessive
-    return _choose(rng, (
+    return choose(rng, (
         "sneaks forward",
         "sneaks ahead, crouched low",
         "walks forward in a crouch",
@@ -459,7 +460,7 @@ def _sneak_text(f, subj, rng):
 
 def _limp_text(f, subj, rng):
     leg, pos = f["leg"], subj.possessive
-    return _choose(rng, (
+    return choose(rng, (
         f"limps forward on {pos} {leg} leg",
         f"limps, favouring {pos} {leg} leg",
         f"walks with a limp on the {leg} leg",
@@ -475,7 +476,7 @@ def _limp_text(f, subj, rng):
 
 def _skip_text(f, subj, rng):
     n, first, pos = f["skips"], f["first"], subj.possessive
-    return _choose(rng, (
+    return choose(rng, (
         "skips forward",
         "skips ahead",
         f"skips forward {times(n)}",
@@ -493,14 +494,14 @@ def _skip_text(f, subj, rng):
 def _hop_text(f, subj, rng):
     n, leg, pos = f["reps"], f["leg"], subj.possessive
     if f["distance"] > 0:
-        return _choose(rng, (
+        return choose(rng, (
             f"hops forward on {pos} {leg} leg {times(n)}",
             f"hops ahead {times(n)} on the {leg} foot",
             f"hops forward {times(n)} on one leg, the {leg} one",
             f"does {counted(n, 'hop')} forward on {pos} {leg} foot",
             f"hops forward on {hand_words(leg, subj, 'foot')}, {times(n)}",
         ))
-    return _choose(rng, (
+    return choose(rng, (
         f"hops on {pos} {leg} leg {times(n)}",
         f"hops {times(n)} on {pos} {leg} foot",
         f"hops on one leg, the {leg} one, {times(n)}",
@@ -533,7 +534,7 @@ def _dance_text(f, subj, rng):
                       f"bounces to the music, pumping {pos} fist", "dances on the spot pumping a fist",
                       f"dances {beat}, fist pumping"),
     }
-    return _choose(rng, options[style])
+    return choose(rng, options[style])
 
 
 def _turn_text(f, subj, rng):
@@ -548,7 +549,7 @@ def _turn_text(f, subj, rng):
         135: [f"turns most of the way around to the {side}", f"turns sharply to the {side}",
               f"turns {side}, well past a quarter turn"],
     }[angle]
-    return _choose(rng, options)
+    return choose(rng, options)
 
 
 # ---------------------------------------------------------------- registration
@@ -562,6 +563,6 @@ GAITS = {
 }
 ACTIONS.update(GAITS)
 LOCOMOTION.update({"sneak", "limp"})
-SINGLE.update({name: _single(name) for name in GAITS})
+SINGLE.update({name: single_kind(name) for name in GAITS})
 phrasing.PREDICATES.update({"sneak": _sneak_text, "limp": _limp_text, "skip": _skip_text, "hop": _hop_text,
                             "dance": _dance_text, "turn_by": _turn_text})

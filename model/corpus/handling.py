@@ -25,17 +25,17 @@ from model.corpus.actions import (
     HANDS,
     SINGLE,
     Actor,
-    _hermite,
-    _lower,
-    _mirror,
-    _single,
-    _slerp,
     blend_arm,
+    hermite,
     idle,
+    lower_body,
+    mirror_arm,
+    single_kind,
+    slerp_arc,
     then,
     walk,
 )
-from model.corpus.phrasing import _choose, counted, hand_words, times
+from model.corpus.phrasing import choose, counted, hand_words, times
 from model.corpus.rig import (
     GRAVITY,
     HIP,
@@ -73,7 +73,7 @@ HOLD_POLE = np.array([0.6, -1.0, -0.3])  # elbows down and out behind a held obj
 def _box_grip(side: int, width: float, height: float, ahead: float) -> np.ndarray:
     """Chest-frame wrist target holding a box `width` wide in both hands, `height` below / `ahead` of the
     shoulder."""
-    return _mirror([MIDLINE + width / 2, height, ahead], side)
+    return mirror_arm([MIDLINE + width / 2, height, ahead], side)
 
 
 def _arc_keys(t, times, points) -> np.ndarray:
@@ -82,7 +82,7 @@ def _arc_keys(t, times, points) -> np.ndarray:
     points = np.asarray(points, dtype=np.float64)
     i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
     w = min_jerk((t - np.asarray(times)[i]) / np.maximum(np.diff(times)[i], 1e-9))
-    return _slerp(points[i], points[i + 1], w)
+    return slerp_arc(points[i], points[i + 1], w)
 
 
 # ---------------------------------------------------------------- picking up and putting down
@@ -103,7 +103,7 @@ def _floor_grip(stance: Stance, side: int, hand: str, facts: dict, scale: float)
 def _held(side: int, hand: str, facts: dict):
     """Chest-frame wrist target and elbow pole of the hand(s) holding the object at waist height."""
     if hand == "both":
-        return _box_grip(side, facts["width"], -0.36, 0.3), _mirror(HOLD_POLE, side)
+        return _box_grip(side, facts["width"], -0.36, 0.3), mirror_arm(HOLD_POLE, side)
     return arm_pose(side, 0.4, 0.15, 1.25)
 
 
@@ -124,7 +124,7 @@ def _to_the_floor(actor: Actor, stance: Stance, facts: dict, lifting: bool) -> B
     def arms(a):  # a free hand goes to the knee as the torso bends
         return lerp(0.05, 0.9, a), np.full_like(a, traits.arm_abduct), lerp(traits.elbow, 1.2, a)
 
-    body = _lower(actor, stance, amount, rng.uniform(low, high), back, rng.uniform(lean_low, lean_high), arms)
+    body = lower_body(actor, stance, amount, rng.uniform(low, high), back, rng.uniform(lean_low, lean_high), arms)
     if facts["hand"] != "both":  # the free hand rests on its thigh just above the knee
         free = 1 - SIDES.index(facts["hand"])
         joints = body.person().joints()
@@ -184,10 +184,10 @@ def throw(actor: Actor, stance: Stance, hand: str) -> Body:
     cocked, follow = release - whip, release + rng.uniform(0.25, 0.35)
     start, end = max(cocked - rng.uniform(0.5, 0.7), 0.0), follow + rng.uniform(0.4, 0.6)
     keys = [start, cocked, release, follow, end]
-    path = _arc_keys(t, keys, [_mirror(p, side) for p in ([0.12, -0.42, -0.18], [0.22, 0.18, -0.22],
+    path = _arc_keys(t, keys, [mirror_arm(p, side) for p in ([0.12, -0.42, -0.18], [0.22, 0.18, -0.22],
                                                           [0.02, 0.26, 0.44], [-0.22, -0.3, 0.3],
                                                           [-0.22, -0.3, 0.3])])
-    pole = keyframes(t, keys, [_mirror(p, side) for p in ([0.3, -1.0, -0.3], [1.0, -0.3, -0.6], [1.0, 0.0, 0.0],
+    pole = keyframes(t, keys, [mirror_arm(p, side) for p in ([0.3, -1.0, -0.3], [1.0, -0.3, -0.6], [1.0, 0.0, 0.0],
                                                           [0.5, -1.0, 0.0], [0.5, -1.0, 0.0])])
     weight = keyframes(t, [start, 0.5 * (start + cocked), follow, end], [0, 1, 1, 0])
     blend_arm(body, side, weight, path, pole)
@@ -230,8 +230,8 @@ def catch(actor: Actor, stance: Stance, high: bool) -> Body:
     weight = keyframes(t, times[:2], [0, 1])
     give = keyframes(t, times[2:], [0, 1])
     for side in (LEFT, RIGHT):
-        wrist = _mirror(lerp(out[0], out[1], give[:, None]), side)
-        blend_arm(body, side, weight, wrist, _mirror(HOLD_POLE, side))
+        wrist = mirror_arm(lerp(out[0], out[1], give[:, None]), side)
+        blend_arm(body, side, weight, wrist, mirror_arm(HOLD_POLE, side))
     body.pelvis[:, 1] -= traits.scale * rng.uniform(0.03, 0.06) * np.sin(np.pi * give)
     body.spine[:, 0] += 0.1 * weight - 0.08 * np.sin(np.pi * give)
     body.neck[:, 0] += (-0.25 if high else 0.1) * weight
@@ -256,7 +256,7 @@ def carry(actor: Actor, stance: Stance, seconds: float, speed: float, width: flo
     body = walk(actor, stance, seconds, speed)
     height, ahead = rng.uniform(-0.4, -0.22), rng.uniform(0.3, 0.38)
     for side in (LEFT, RIGHT):
-        blend_arm(body, side, np.ones(body.frames), _box_grip(side, width, height, ahead), _mirror(HOLD_POLE, side))
+        blend_arm(body, side, np.ones(body.frames), _box_grip(side, width, height, ahead), mirror_arm(HOLD_POLE, side))
     body.spine[:, 0] -= rng.uniform(0.03, 0.08)
     body.spine[:, 2] *= 0.4  # the held box keeps the chest from swinging with the arms
     return body
@@ -286,7 +286,7 @@ def shove(actor: Actor, stance: Stance, seconds: float, speed: float, direction:
         (rng.uniform(-0.3, -0.2), rng.uniform(0.38, 0.44))
     width = rng.uniform(0.3, 0.45)
     for side in (LEFT, RIGHT):
-        blend_arm(body, side, on, _box_grip(side, width, height, ahead), _mirror([0.5, -1.0, -0.2], side))
+        blend_arm(body, side, on, _box_grip(side, width, height, ahead), mirror_arm([0.5, -1.0, -0.2], side))
     lean = rng.uniform(0.2, 0.35) if pushing else -rng.uniform(0.12, 0.22)
     body.spine[:, 0] += on * lean
     body.pelvis_tilt[:, 0] += on * 0.4 * lean
@@ -331,7 +331,7 @@ def hops(actor: Actor, stance: Stance, landings, height: float) -> tuple[Body, n
     launch = launch_ankle + s * (0.97 * (THIGH + SHIN) - STANDARD_OFFSETS[HIP[LEFT], 1])
     dip = rng.uniform(0.06, 0.1) * s
     # Pelvis height: dip and drive up, ballistic flights, springing contacts between them, settle.
-    y = _hermite(t, prep, upright, 0.0, launch, v0) - dip * np.sin(np.pi * np.clip(t / prep, 0, 1)) ** 2
+    y = hermite(t, prep, upright, 0.0, launch, v0) - dip * np.sin(np.pi * np.clip(t / prep, 0, 1)) ** 2
     feet = [(stance.toes, stance.toe_yaw)] + list(landings)
     toes, yaws = np.repeat(stance.toes[None], T, 0), np.repeat(stance.toe_yaw[None], T, 0)
     airborne = np.zeros(T, dtype=bool)
@@ -342,11 +342,11 @@ def hops(actor: Actor, stance: Stance, landings, height: float) -> tuple[Body, n
         last = k == len(lands) - 1
         on = t >= land
         if last:
-            ground = _hermite(t - land, contact, launch, -v0, upright - dip, 0.0)
+            ground = hermite(t - land, contact, launch, -v0, upright - dip, 0.0)
             ground = np.where(t - land < contact, ground,
                               upright - dip * (1 - min_jerk((t - land - contact) / settle)))
         else:
-            ground = _hermite(t - land, contact, launch, -v0, launch, v0)
+            ground = hermite(t - land, contact, launch, -v0, launch, v0)
         y = np.where(on & ((t < land + contact) | last), ground, y)
         across = min_jerk((t - take_off) / flight)[:, None, None]
         moving = (t >= take_off)[:, None, None]
@@ -382,8 +382,8 @@ def jumping_jacks(actor: Actor, stance: Stance, reps: int) -> Body:
     spread = keyframes(t, np.r_[lands[0] - 0.45, lands + 0.1], np.r_[0.0, np.tile([1.0, 0.0], reps)])
     up = np.array([rng.uniform(0.03, 0.1), 0.47, rng.uniform(0.0, 0.08)])
     for side in (LEFT, RIGHT):
-        blend_arm(body, side, spread, _mirror(up, side), _mirror([1.0, 0.2, -0.4], side),
-                  via=_mirror([0.52, 0.0, 0.05], side))
+        blend_arm(body, side, spread, mirror_arm(up, side), mirror_arm([1.0, 0.2, -0.4], side),
+                  via=mirror_arm([0.52, 0.0, 0.05], side))
     return body
 
 
@@ -407,8 +407,8 @@ def cheer(actor: Actor, stance: Stance, seconds: float, style: str, jumps: int) 
         else:
             sway = np.sin(beat / 2)
             wrist = np.stack([0.22 + 0.12 * sway * OUTWARD[side], np.full(T, 0.44), np.full(T, 0.08)], -1)
-        blend_arm(body, side, weight, _mirror(wrist, side), _mirror([1.0, 0.0, -0.4], side),
-                  via=_mirror([0.4, 0.0, 0.3], side))
+        blend_arm(body, side, weight, mirror_arm(wrist, side), mirror_arm([1.0, 0.0, -0.4], side),
+                  via=mirror_arm([0.4, 0.0, 0.3], side))
     body.neck[:, 0] -= weight * rng.uniform(0.1, 0.25)  # chin up
     return body
 
@@ -450,7 +450,7 @@ def point(body: Body, t0: float, t1: float, fps: int, rng, hand: str = "right", 
         wrist, pole = [0.48, aim, rng.uniform(0.0, 0.12)], [0.0, -1.0, -0.4]
         body.neck[:, 2] += weight * OUTWARD[side] * rng.uniform(0.5, 0.8)
         body.spine[:, 2] += weight * OUTWARD[side] * rng.uniform(0.05, 0.15)
-    blend_arm(body, side, weight, _mirror(wrist, side), _mirror(pole, side))
+    blend_arm(body, side, weight, mirror_arm(wrist, side), mirror_arm(pole, side))
 
 
 SALUTE_WRIST = np.array([-0.06, 0.14, 0.13])  # right wrist at the brow, elbow out (left-arm axes, mirrored)
@@ -461,7 +461,7 @@ def salute(body: Body, t0: float, t1: float, fps: int, rng) -> None:
     comes down; the left arm hangs straight."""
     weight = window(body.frames, t0, t1, rng.uniform(0.3, 0.45) * fps)
     wrist = SALUTE_WRIST + np.array([0.0, rng.uniform(-0.02, 0.02), rng.uniform(-0.02, 0.02)])
-    blend_arm(body, RIGHT, weight, _mirror(wrist, RIGHT), _mirror([1.0, -0.1, 0.2], RIGHT))
+    blend_arm(body, RIGHT, weight, mirror_arm(wrist, RIGHT), mirror_arm([1.0, -0.1, 0.2], RIGHT))
     blend_arm(body, LEFT, weight, *arm_pose(LEFT, 0.0, 0.03, 0.05))
     body.spine[:, 0] -= weight * 0.04  # chest up
     body.neck[:, :2] *= 1.0 - weight[:, None]  # eyes front
@@ -555,13 +555,13 @@ def _pick_up(f, subj, rng):
     hands = "both hands" if f["hand"] == "both" else hand_words(f["hand"], subj)
     bend = "squats down" if f["style"] == "squat" else "bends down"
     if f["action"] == "put_down":
-        return _choose(rng, (
+        return choose(rng, (
             f"puts down {a} with {hands}", f"{bend} and puts {a} on the floor",
             f"sets {a} down on the floor with {hands}", f"lowers {a} to the ground with {hands}",
             f"{bend} to set {a} on the floor, then stands up", f"places {a} on the ground in front of {subj.objective}",
             f"puts {a} down on the floor, holding it with {hands}", f"{bend} to leave {a} on the ground",
         ))
-    return _choose(rng, (
+    return choose(rng, (
         f"picks up {a} with {hands}", f"{bend} and picks up {a}", f"lifts {a} off the floor with {hands}",
         f"{bend} to pick {a} up from the floor", f"picks {a} up off the ground and holds it",
         f"reaches down with {hands} and picks up {a}", f"takes {a} from the floor with {hands}",
@@ -572,7 +572,7 @@ def _pick_up(f, subj, rng):
 
 def _throw(f, subj, rng):
     a, hand, arm = f"a {f['object']}", hand_words(f["hand"], subj), hand_words(f["hand"], subj, "arm")
-    return _choose(rng, (
+    return choose(rng, (
         f"throws {a} with {hand}", f"throws {a} overhand with {hand}", f"winds up and throws with {arm}",
         f"throws {a} forward with {hand}", f"tosses {a} overhand using {arm}",
         f"steps forward and throws {a} with {hand}", f"throws {a} far ahead with {arm}",
@@ -583,7 +583,7 @@ def _throw(f, subj, rng):
 def _catch(f, subj, rng):
     a, pos = f"a {f['object']}", subj.possessive
     where = f"above {pos} head" if f["high"] else f"in front of {pos} chest"
-    return _choose(rng, (
+    return choose(rng, (
         f"catches {a} with both hands", f"catches {a} {where}", f"raises both hands and catches {a}",
         f"puts {pos} hands up and catches {a} {where}", f"catches {a} and holds on to it",
         f"catches {a} with both hands {where}", f"holds up {pos} hands to catch {a}",
@@ -593,7 +593,7 @@ def _catch(f, subj, rng):
 
 def _carry(f, subj, rng):
     a, pos = f"a {f['object']}", subj.possessive
-    return _choose(rng, (
+    return choose(rng, (
         f"carries {a} while walking forward", f"walks forward carrying {a}", f"walks ahead holding {a} in both hands",
         f"carries {a} in front of {subj.reflexive}", f"walks forward with {a} in {pos} arms",
         f"holds {a} with both hands and walks forward", f"is carrying {a} forward with both hands",
@@ -604,13 +604,13 @@ def _carry(f, subj, rng):
 def _shove(f, subj, rng):
     a, pos = f"a heavy {f['object']}", subj.possessive
     if f["direction"] == "forward":
-        return _choose(rng, (
+        return choose(rng, (
             f"pushes {a} forward", f"pushes {a} forward with both hands", f"leans in and pushes {a} ahead",
             f"slowly pushes {a} forward, stepping after it", "pushes something heavy forward with both hands",
             f"puts both hands on {a} and pushes it forward", f"walks forward slowly, pushing {a}",
             f"leans {pos} weight into {a} and pushes it forward",
         ))
-    return _choose(rng, (
+    return choose(rng, (
         f"pulls {a} backward", f"pulls {a} with both hands, walking backward",
         f"leans back and pulls {a} toward {subj.reflexive}", f"pulls {a} along backward with both hands",
         "pulls something heavy backward with both hands", f"walks backward slowly, pulling {a}",
@@ -620,7 +620,7 @@ def _shove(f, subj, rng):
 
 def _jumping_jacks(f, subj, rng):
     n, pos = f["reps"], subj.possessive
-    return _choose(rng, (
+    return choose(rng, (
         f"does {counted(n, 'jumping jack')}", f"performs {counted(n, 'jumping jack')}",
         f"does jumping jacks {times(n)}", f"jumps {pos} feet apart and together {times(n)}, arms over {pos} head",
         f"does {counted(n, 'jumping jack')} in a row",
@@ -634,12 +634,12 @@ def _cheer(f, subj, rng):
     arms, arms_ing = ((f"pumps {pos} fists in the air", f"pumping {pos} fists") if f["style"] == "pump" else
                       (f"waves both arms over {pos} head", f"waving {pos} arms over {pos} head"))
     if n:
-        return _choose(rng, (
+        return choose(rng, (
             f"cheers and jumps {times(n)}", f"{arms} and jumps {times(n)}",
             f"jumps {times(n)} with both arms up, cheering", f"cheers with {pos} arms raised, jumping {times(n)}",
             f"celebrates, jumping {times(n)} with {pos} arms in the air", f"jumps for joy {times(n)}",
         ))
-    return _choose(rng, (
+    return choose(rng, (
         "cheers with both arms up", arms, f"cheers, {arms_ing}",
         f"celebrates with {pos} arms in the air", "raises both arms and cheers",
         f"cheers happily with {pos} hands over {pos} head", "celebrates, arms raised high",
@@ -649,13 +649,13 @@ def _cheer(f, subj, rng):
 def _point(f, subj, rng):
     hand, arm, pos = hand_words(f["hand"], subj), hand_words(f["hand"], subj, "arm"), subj.possessive
     if f["direction"] == "forward":
-        return _choose(rng, (
+        return choose(rng, (
             f"points forward with {hand}", f"points straight ahead with {arm}", f"holds out {arm}, pointing forward",
             f"points ahead with {pos} {f['hand']} index finger", f"raises {arm} and points forward",
             f"points at something in front of {subj.objective} with {hand}",
         ))
     way = f["direction"]
-    return _choose(rng, (
+    return choose(rng, (
         f"points to the {way} with {hand}", f"points {way} with {arm}", f"holds {arm} out to the {way}, pointing",
         f"looks and points to the {way} with {hand}", f"raises {arm} to point to the {way}",
         f"points at something to {pos} {way} with {hand}",
@@ -664,7 +664,7 @@ def _point(f, subj, rng):
 
 def _salute(f, subj, rng):
     hand, pos = hand_words("right", subj), subj.possessive
-    return _choose(rng, (
+    return choose(rng, (
         "salutes", f"salutes with {hand}", "gives a military salute", f"stands straight and salutes with {hand}",
         f"raises {hand} to {pos} brow in a salute", "salutes and then lowers the hand",
         f"brings {hand} up to {pos} forehead to salute", "stands at attention and salutes",
@@ -674,11 +674,11 @@ def _salute(f, subj, rng):
 def _shrug(f, subj, rng):
     n, pos = f["reps"], subj.possessive
     if n == 1:
-        return _choose(rng, (
+        return choose(rng, (
             "shrugs", f"shrugs {pos} shoulders", "gives a shrug", f"shrugs once with {pos} palms up",
             f"lifts {pos} shoulders in a shrug", "shrugs as if to say no idea",
         ))
-    return _choose(rng, (
+    return choose(rng, (
         f"shrugs {times(n)}", f"shrugs {pos} shoulders {times(n)}", f"gives {counted(n, 'shrug')}",
         f"shrugs {times(n)} with {pos} palms up", f"lifts {pos} shoulders {times(n)}",
     ))
@@ -689,14 +689,14 @@ def _look_around(f, subj, rng):
     other = "right" if first == "left" else "left"
     pos = subj.possessive
     if f["behind"]:
-        return _choose(rng, (
+        return choose(rng, (
             f"looks behind {subj.reflexive} over the {first} shoulder, then over the {other}",
             f"turns to look back to the {first} and then to the {other}",
             f"looks around behind {subj.reflexive}, first to the {first}",
             f"twists round to look behind, {first} side first, then {other}",
             f"looks back over {pos} {first} shoulder and then {pos} {other} shoulder",
         ))
-    return _choose(rng, (
+    return choose(rng, (
         f"looks to the {first} and then to the {other}", f"turns {pos} head to the {first}, then to the {other}",
         f"looks around, first {first} then {other}", f"stands and looks {first} and {other}",
         f"turns to look {first}, then {other}", f"looks {first} and then {other} while standing",
@@ -708,5 +708,5 @@ PREDICATES = {"pick_up": _pick_up, "put_down": _pick_up, "throw": _throw, "catch
               "point": _point, "salute": _salute, "shrug": _shrug, "look_around": _look_around}
 
 ACTIONS.update(HANDLING)
-SINGLE.update({name: _single(name) for name in HANDLING})
+SINGLE.update({name: single_kind(name) for name in HANDLING})
 phrasing.PREDICATES.update(PREDICATES)

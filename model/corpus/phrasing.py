@@ -79,7 +79,7 @@ def sentence(subject: Subject | str, predicate: str) -> str:
     return text[0].upper() + text[1:] + "."
 
 
-def _choose(rng, options):
+def choose(rng, options):
     return options[int(rng.integers(len(options)))]
 
 
@@ -93,10 +93,10 @@ SPIN_WORDS = {"left": ("to the left", "counterclockwise"), "right": ("to the rig
 
 
 def _walk(f, subj, rng):
-    pace = _choose(rng, PACE_WORDS[f.get("pace", "normal")])
+    pace = choose(rng, PACE_WORDS[f.get("pace", "normal")])
     if "circle" in f:
         way = f["circle"]
-        return _choose(rng, (
+        return choose(rng, (
             f"walks in a circle {way} {pace}",
             f"walks {way} in a circle {pace}",
             f"walks around in a {way} circle",
@@ -106,7 +106,7 @@ def _walk(f, subj, rng):
         ))
     if "turn" in f:
         side = f["turn"]
-        return _choose(rng, (
+        return choose(rng, (
             f"walks forward and turns {side}",
             f"walks {pace} while turning to the {side}",
             f"walks, curving to the {side}",
@@ -119,7 +119,7 @@ def _walk(f, subj, rng):
     if direction == "forward":
         extra = {"slow": ["strolls forward", "walks forward at a leisurely pace"],
                  "fast": ["walks briskly forward", "walks forward in a hurry"]}
-        return _choose(rng, [
+        return choose(rng, [
             f"walks forward {pace}",
             f"walks straight ahead {pace}",
             f"is walking forward {pace}",
@@ -128,7 +128,7 @@ def _walk(f, subj, rng):
             f"takes a few steps forward {pace}",
         ] + extra.get(f["pace"], ["walks forward"]))
     if direction == "backward":
-        return _choose(rng, (
+        return choose(rng, (
             f"walks backward {pace}",
             f"walks backwards {pace}",
             f"steps backward {pace}",
@@ -137,7 +137,7 @@ def _walk(f, subj, rng):
             f"walks in reverse {pace}",
             f"takes a few steps backward {pace}",
         ))
-    return _choose(rng, (
+    return choose(rng, (
         f"walks sideways to the {direction} {pace}",
         f"sidesteps to the {direction}",
         f"steps sideways to the {direction} {pace}",
@@ -148,7 +148,7 @@ def _walk(f, subj, rng):
 
 
 def _jog(f, subj, rng):
-    return _choose(rng, (
+    return choose(rng, (
         "jogs forward",
         "is jogging forward",
         "jogs straight ahead",
@@ -170,13 +170,13 @@ def _run(f, subj, rng):
     ]
     if f["speed"] > 3.5:
         options += ["sprints forward", "dashes ahead"]
-    return _choose(rng, options)
+    return choose(rng, options)
 
 
 def _jump(f, subj, rng):
     n = f["reps"]
     if f["direction"] == "forward":
-        return _choose(rng, (
+        return choose(rng, (
             f"jumps forward {times(n)}",
             f"leaps forward {times(n)}",
             f"does {counted(n, 'forward jump')}",
@@ -184,7 +184,7 @@ def _jump(f, subj, rng):
             f"makes {counted(n, 'jump')} forward",
             f"jumps forward with both feet {times(n)}",
         ))
-    return _choose(rng, (
+    return choose(rng, (
         f"jumps in place {times(n)}",
         f"jumps up {times(n)}",
         f"does {counted(n, 'jump')} in place",
@@ -196,7 +196,7 @@ def _jump(f, subj, rng):
 
 def _squat(f, subj, rng):
     n, pos = f["reps"], subj.possessive
-    return _choose(rng, (
+    return choose(rng, (
         f"squats {times(n)}",
         f"does {counted(n, 'squat')}",
         f"squats down and stands back up {times(n)}",
@@ -208,14 +208,14 @@ def _squat(f, subj, rng):
 
 def _crouch(f, subj, rng):
     if f["stand_up"]:
-        return _choose(rng, (
+        return choose(rng, (
             "crouches down and then stands back up",
             "crouches low, then rises again",
             "gets down into a crouch and gets back up",
             "ducks down into a crouch before standing up",
             "crouches for a moment, then stands up",
         ))
-    return _choose(rng, (
+    return choose(rng, (
         "crouches down",
         "crouches low and stays there",
         "gets down into a crouch",
@@ -227,7 +227,7 @@ def _crouch(f, subj, rng):
 def _wave(f, subj, rng):
     n, hands = f["reps"], hand_words(f["hand"], subj)
     if f["hand"] == "both":
-        return _choose(rng, (
+        return choose(rng, (
             f"waves {hands} {times(n)}",
             f"waves with {hands}",
             "raises both hands and waves",
@@ -235,7 +235,7 @@ def _wave(f, subj, rng):
             f"waves both arms {times(n)}",
             f"lifts {hands} and waves them",
         ))
-    return _choose(rng, (
+    return choose(rng, (
         f"waves {hands} {times(n)}",
         f"waves with {hands}",
         f"raises {hands} and waves",
@@ -247,7 +247,7 @@ def _wave(f, subj, rng):
 
 def _clap(f, subj, rng):
     n, pos = f["reps"], subj.possessive
-    return _choose(rng, (
+    return choose(rng, (
         f"claps {times(n)}",
         f"claps {pos} hands {times(n)}",
         f"gives {counted(n, 'clap')}",
@@ -260,14 +260,14 @@ def _clap(f, subj, rng):
 def _punch(f, subj, rng):
     hand, n = f["hand"], f["reps"]
     if hand == "both":
-        return _choose(rng, (
+        return choose(rng, (
             "punches with both hands, alternating",
             f"throws {counted(n, 'punch')}, alternating left and right",
             f"punches {times(n)}, switching hands",
             f"throws {counted(n, 'punch')} with both fists",
             f"boxes, punching with both fists {times(n)}",
         ))
-    return _choose(rng, (
+    return choose(rng, (
         f"punches with {hand_words(hand, subj)} {times(n)}",
         f"throws {counted(n, hand + ' punch')}",
         f"punches forward with {hand_words(hand, subj, 'fist')} {times(n)}",
@@ -279,7 +279,7 @@ def _punch(f, subj, rng):
 def _kick(f, subj, rng):
     foot, n = f["foot"], f["reps"]
     leg = hand_words(foot, subj, "leg")
-    return _choose(rng, (
+    return choose(rng, (
         f"kicks with {hand_words(foot, subj, 'foot')} {times(n)}",
         f"kicks {leg} forward {times(n)}",
         f"does {counted(n, 'front kick')} with {leg}",
@@ -291,7 +291,7 @@ def _kick(f, subj, rng):
 def _raise_hands(f, subj, rng):
     hand, pos = f["hand"], subj.possessive
     if hand == "both":
-        return _choose(rng, (
+        return choose(rng, (
             "raises both hands",
             f"lifts both arms above {pos} head",
             "puts both hands up in the air",
@@ -299,7 +299,7 @@ def _raise_hands(f, subj, rng):
             "throws both hands up",
         ))
     hands, arm = hand_words(hand, subj), hand_words(hand, subj, "arm")
-    return _choose(rng, (
+    return choose(rng, (
         f"raises {hands}",
         f"lifts {arm} up",
         f"puts {hands} up in the air",
@@ -310,7 +310,7 @@ def _raise_hands(f, subj, rng):
 
 def _bow(f, subj, rng):
     if f["angle"] < 0.55:
-        return _choose(rng, (
+        return choose(rng, (
             "bows slightly",
             "gives a small bow",
             "bends forward slightly in a bow",
@@ -318,14 +318,14 @@ def _bow(f, subj, rng):
             f"bows {subj.possessive} head and shoulders a little",
         ))
     if f["angle"] > 0.85:
-        return _choose(rng, ("bows deeply", "takes a deep bow", "bends forward in a deep bow", "bows low",
+        return choose(rng, ("bows deeply", "takes a deep bow", "bends forward in a deep bow", "bows low",
                              "makes a deep bow"))
-    return _choose(rng, ("bows", "takes a bow", "bows forward", "bends forward to bow", "bows politely"))
+    return choose(rng, ("bows", "takes a bow", "bows forward", "bends forward to bow", "bows politely"))
 
 
 def _turn(f, subj, rng):
     side = f["direction"]
-    return _choose(rng, (
+    return choose(rng, (
         f"turns around to the {side}",
         "turns around",
         f"turns to face the other way, turning {side}",
@@ -339,7 +339,7 @@ def _turn(f, subj, rng):
 def _spin(f, subj, rng):
     n = f["turns"]
     way, clock = SPIN_WORDS[f["direction"]]
-    return _choose(rng, (
+    return choose(rng, (
         f"spins around {times(n)} {way}",
         f"spins {clock} {times(n)}",
         f"turns {counted(n, 'full circle')} {way}",
@@ -354,7 +354,7 @@ def _stretch(f, subj, rng):
     if f["style"] == "side":
         first = f["first"]
         other = "right" if first == "left" else "left"
-        return _choose(rng, (
+        return choose(rng, (
             f"stretches to the {first} and then to the {other}",
             f"does a side stretch, leaning {first} then {other}",
             f"stretches {pos} arms up and bends to the {first} and the {other}",
@@ -362,14 +362,14 @@ def _stretch(f, subj, rng):
             f"raises {pos} arms and stretches sideways, first to the {first}",
         ))
     if f["style"] == "arms_out":
-        return _choose(rng, (
+        return choose(rng, (
             f"stretches {pos} arms out to the sides",
             f"spreads {pos} arms wide and stretches",
             f"stretches with {pos} arms held out",
             f"opens {pos} arms wide in a stretch",
             "extends both arms out sideways",
         ))
-    return _choose(rng, (
+    return choose(rng, (
         f"stretches {pos} arms above {pos} head",
         "reaches up high and stretches",
         "stretches, raising both arms overhead",
@@ -380,14 +380,14 @@ def _stretch(f, subj, rng):
 
 def _stand(f, subj, rng):
     if f["look_around"]:
-        return _choose(rng, (
+        return choose(rng, (
             "stands and looks around",
             "stands still, looking around",
             "stands in place and glances around",
             "looks around while standing",
             "stands there looking left and right",
         ))
-    return _choose(rng, ("stands still", "stands in place", "is standing idle", "stands quietly",
+    return choose(rng, ("stands still", "stands in place", "is standing idle", "stands quietly",
                          "waits, standing still", "stays standing in one spot"))
 
 
@@ -400,7 +400,7 @@ def predicate(facts: dict, subject: Subject, rng) -> str:
     """What the person does, as a third person singular verb phrase."""
     if facts["action"] == "sequence":
         first, second = (predicate(step, subject, rng) for step in facts["steps"])
-        return _choose(rng, (f"{first}, then {second}", f"{first} and then {second}",
+        return choose(rng, (f"{first}, then {second}", f"{first} and then {second}",
                              f"first {first}, then {second}", f"{first}, and after that {second}"))
     return " ".join(PREDICATES[facts["action"]](facts, subject, rng).split())
 

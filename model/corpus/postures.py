@@ -25,8 +25,8 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from model.corpus import phrasing
-from model.corpus.actions import ACTIONS, SINGLE, Actor, _single, then, walk
-from model.corpus.phrasing import _choose
+from model.corpus.actions import ACTIONS, SINGLE, Actor, single_kind, then, walk
+from model.corpus.phrasing import choose
 from model.corpus.rig import (
     HIP,
     KNEE_SLACK,
@@ -715,7 +715,7 @@ POSTURES = {
 # ---------------------------------------------------------------- texts
 def _sit_chair_text(f, subj, rng):
     pos, refl = subj.possessive, subj.reflexive
-    return _choose(rng, (
+    return choose(rng, (
         "sits down on a chair", "sits down in a chair", f"lowers {refl} onto a chair", "sits down on a seat",
         "sits on a chair", f"bends {pos} knees and sits down on a chair", "sits down and stays seated",
         f"sits down on a chair, resting {pos} hands on {pos} thighs", "sits down as if on a chair",
@@ -725,14 +725,14 @@ def _sit_chair_text(f, subj, rng):
 
 def _stand_up_text(f, subj, rng):
     pos = subj.possessive
-    rise = _choose(rng, (
+    rise = choose(rng, (
         "stands up from a chair", "gets up from a chair", f"rises from {pos} seat", "stands up from sitting",
         "gets up out of a chair", "leans forward and stands up from a chair", "stands up from a seated position",
         "gets up from sitting on a chair",
     ))
     if not f["walk_on"]:
         return rise
-    return rise + _choose(rng, (" and walks forward", " and walks away", " and then walks ahead",
+    return rise + choose(rng, (" and walks forward", " and walks away", " and then walks ahead",
                                 ", then takes a few steps forward", " and walks off"))
 
 
@@ -740,20 +740,20 @@ def _back_up(f, rng):
     """The end of a text whose person may get up again: said only when they do."""
     if not f["stand_up"]:
         return ""
-    return _choose(rng, (", then stands back up", " and gets back up", " before getting up again",
+    return choose(rng, (", then stands back up", " and gets back up", " before getting up again",
                          " and then stands up again", ", then rises to standing"))
 
 
 def _sit_floor_text(f, subj, rng):
     pos, refl = subj.possessive, subj.reflexive
     if f["style"] == "cross_legged":
-        sit = _choose(rng, (
+        sit = choose(rng, (
             "sits down cross-legged on the floor", f"sits on the floor with {pos} legs crossed",
             f"lowers {refl} to the floor and crosses {pos} legs", "sits cross-legged on the ground",
             "gets down and sits cross-legged", "sits down on the ground with crossed legs",
         ))
     else:
-        sit = _choose(rng, (
+        sit = choose(rng, (
             f"sits down on the floor with {pos} legs stretched out", "sits on the ground, legs straight out in front",
             f"sits down on the floor and stretches {pos} legs out",
             f"lowers {refl} to the ground and sits with {pos} legs extended",
@@ -764,7 +764,7 @@ def _sit_floor_text(f, subj, rng):
 
 def _lie_down_text(f, subj, rng):
     pos, refl = subj.possessive, subj.reflexive
-    return _choose(rng, (
+    return choose(rng, (
         f"lies down on {pos} back", "lies down on the floor", "lies down flat on the ground",
         f"gets down and lies on {pos} back", f"lowers {refl} to the floor and lies down",
         "lies down on the ground facing up", "sits down and then lies back on the floor",
@@ -775,12 +775,12 @@ def _lie_down_text(f, subj, rng):
 def _kneel_text(f, subj, rng):
     pos, refl, knee = subj.possessive, subj.reflexive, f["knee"]
     if knee == "both":
-        down = _choose(rng, (
+        down = choose(rng, (
             "kneels down on both knees", f"gets down on {pos} knees", "kneels down on the floor",
             "goes down on both knees", f"drops to {pos} knees", "kneels on both knees",
         ))
     else:
-        down = _choose(rng, (
+        down = choose(rng, (
             f"kneels down on {pos} {knee} knee", f"goes down on {pos} {knee} knee", f"drops to {pos} {knee} knee",
             f"kneels on one knee, the {knee} one", f"gets down on {pos} {knee} knee",
             f"lowers {refl} onto {pos} {knee} knee", f"steps back and kneels on {pos} {knee} knee",
@@ -790,7 +790,7 @@ def _kneel_text(f, subj, rng):
 
 def _crawl_text(f, subj, rng):
     pos = subj.possessive
-    return _choose(rng, (
+    return choose(rng, (
         f"crawls forward on {pos} hands and knees", "gets down on all fours and crawls forward", "crawls forward",
         "crawls ahead on all fours", f"drops to {pos} hands and knees and crawls ahead",
         "crawls forward along the floor", "gets down and crawls forward on hands and knees",
@@ -801,13 +801,13 @@ def _crawl_text(f, subj, rng):
 def _fall_text(f, subj, rng):
     pos = subj.possessive
     if f["direction"] == "forward":
-        return _choose(rng, (
+        return choose(rng, (
             "falls forward and gets back up", f"falls forward onto {pos} hands and knees, then gets up",
             "falls down forward, then stands up again", f"topples forward to the floor and gets back on {pos} feet",
             f"falls forward onto {pos} knees and gets up again",
             f"loses {pos} balance, falls forward and stands back up",
         ))
-    return _choose(rng, (
+    return choose(rng, (
         "falls backward and gets back up", "falls backward onto the floor, then stands up again",
         f"loses {pos} balance and falls backward, then gets up",
         f"topples backward to the ground and gets back on {pos} feet", "falls over backward and stands up again",
@@ -817,7 +817,7 @@ def _fall_text(f, subj, rng):
 
 def _stumble_text(f, subj, rng):
     pos, refl = subj.possessive, subj.reflexive
-    return _choose(rng, (
+    return choose(rng, (
         "stumbles while walking and keeps going", f"trips while walking, catches {refl} and walks on",
         f"walks forward, stumbles, and regains {pos} balance", "stumbles forward, then keeps walking",
         "walks and trips but does not fall", f"catches {pos} balance after tripping while walking",
@@ -827,7 +827,7 @@ def _stumble_text(f, subj, rng):
 
 
 ACTIONS.update(POSTURES)
-SINGLE.update({name: _single(name) for name in POSTURES})
+SINGLE.update({name: single_kind(name) for name in POSTURES})
 phrasing.PREDICATES.update({"sit_chair": _sit_chair_text, "stand_up": _stand_up_text, "sit_floor": _sit_floor_text,
                             "lie_down": _lie_down_text, "kneel": _kneel_text, "crawl": _crawl_text,
                             "fall": _fall_text, "stumble": _stumble_text})

@@ -501,7 +501,7 @@ MAX_TURN_PER_STEP = 0.9  # radians: turning faster takes quicker steps
 MAX_SIDE_STEP = 0.3  # metres (scale 1): stepping sideways faster takes quicker steps
 
 
-def _at(series: np.ndarray, t) -> np.ndarray:
+def sample_at(series: np.ndarray, t) -> np.ndarray:
     """series (T, ...) at fractional frames t, linear inside and linearly extrapolated outside."""
     t = np.asarray(t, dtype=np.float64)
     i0 = np.clip(np.floor(t).astype(int), 0, len(series) - 2)
@@ -607,15 +607,16 @@ def _step_foot(body: Body, gait: _Gait, traits: Traits, side: int, start: Stance
     ks = np.arange(k_frame.min() - 1, k_frame.max() + 3)
     # Stance share fixed per step (so stance and swing stay continuous), the one at lift-off time: a
     # runner speeding up pushes off sooner.
-    step_duty = _at(gait.duty, gait.time_of(ks + offset + 0.25))
+    step_duty = sample_at(gait.duty, gait.time_of(ks + offset + 0.25))
     for _ in range(2):
-        step_duty = _at(gait.duty, gait.time_of(ks + offset + step_duty))
+        step_duty = sample_at(gait.duty, gait.time_of(ks + offset + step_duty))
     t_mid = gait.time_of(ks + offset + PLANT_AT * step_duty)
-    ref = _at(gait.facing, t_mid)
+    ref = sample_at(gait.facing, t_mid)
     # Moving sideways the feet step apart and close up again: widening the stance by the sideways travel
     # of one step keeps the closing foot from crossing the other.
-    width = s * lerp(traits.step_width, 0.07, _at(run, t_mid)) + _at(gait.sideways / gait.steps_per_s, t_mid)
-    toes = (_at(gait.path, t_mid) + (0.5 * OUTWARD[side] * width)[:, None] * left_xz(ref)
+    width = (s * lerp(traits.step_width, 0.07, sample_at(run, t_mid))
+             + sample_at(gait.sideways / gait.steps_per_s, t_mid))
+    toes = (sample_at(gait.path, t_mid) + (0.5 * OUTWARD[side] * width)[:, None] * left_xz(ref)
             + s * TOE_AHEAD * forward_xz(ref))
     toe_yaw = ref + OUTWARD[side] * traits.toe_out
     step = k_frame - ks[0]
@@ -625,9 +626,9 @@ def _step_foot(body: Body, gait: _Gait, traits: Traits, side: int, start: Stance
     hips = hip_positions(body)[:, side]
 
     def planted(step, t):
-        face = _at(gait.facing, t)
-        yaw = toe_yaw[step] + _at(gait.pivot, t) * (face - ref[step])
-        pitch = stance_pitch(toes[step], yaw, _at(gait.path, t), face, s, _at(hips, t))
+        face = sample_at(gait.facing, t)
+        yaw = toe_yaw[step] + sample_at(gait.pivot, t) * (face - ref[step])
+        pitch = stance_pitch(toes[step], yaw, sample_at(gait.path, t), face, s, sample_at(hips, t))
         return ankle_from_toe(_xyz(toes[step], s * TOE_HEIGHT), yaw, pitch, s), yaw, pitch
 
     ankle, yaw, pitch = planted(step, np.arange(len(u), dtype=np.float64))
