@@ -8,8 +8,10 @@ imports this to check a bundle before it loads it).
     interaction.onnx    the same inputs and cond (B, K, T, 262), cond_valid (B, K, T) bool, hint (B, T, 66),
                         hint_mask (B, T, 22) bool -> x0; K >= 0; an all-false hint_mask is "no hints"
     text_bank.npz       optional: texts (N,) and their float16 embeddings (N, 384) of training texts, the bank
-                        of model.text_grounding, and their contacts (model.contacts.contact_table) where
-                        measured; listed where the manifest has a "text_grounding" record
+                        of model.text_grounding; listed where the manifest has a "text_grounding" record
+    contacts.npz        optional: the contacts measured for the bank's texts (model.contacts.save_contacts),
+                        which the service plans; listed where that record has "contacts". A file of its own:
+                        measuring the contacts again rewrites it, not the bank
     manifest.json       everything else the service needs (see export.onnx_export.build_manifest), with the
                         sha256 and size of each file above and the sha256 of its own content
 """
@@ -22,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from model.contacts import CONTACT_DISTANCE, CONTACT_FRAMES, MIN_SUPPORT
+from model.contacts import CONTACT_DISTANCE, CONTACT_FRAMES, MIN_SUPPORT, TORSO_CONTACT_DISTANCE, save_contacts
 from model.diffusion import DEFAULT_GUIDANCE_SCALE, DEFAULT_STEPS
 from model.text_grounding import TextBank
 
@@ -34,6 +36,7 @@ GENERATION = "generation.onnx"
 INTERACTION = "interaction.onnx"
 FILES = (TEXT_ENCODER, TOKENIZER, GENERATION, INTERACTION)
 TEXT_BANK = "text_bank.npz"
+CONTACTS = "contacts.npz"
 
 
 class BundleError(Exception):
@@ -61,7 +64,8 @@ def content_sha256(manifest: dict) -> str:
 
 def bundle_files(manifest: dict) -> tuple[str, ...]:
     """The files a bundle with this manifest consists of."""
-    return FILES + ((TEXT_BANK,) if manifest.get("text_grounding") else ())
+    record = manifest.get("text_grounding") or {}
+    return FILES + ((TEXT_BANK,) if record else ()) + ((CONTACTS,) if record.get("contacts") else ())
 
 
 def write_manifest(bundle_dir, manifest: dict) -> dict:
@@ -124,26 +128,45 @@ def manifest_content(manifest: dict) -> dict:
     return {key: value for key, value in manifest.items() if key not in ("files", "content_sha256")}
 
 
+def load_text_bank(bundle_dir, manifest: dict) -> TextBank | None:
+    """The bundle's text bank with its contacts where it has them; None without a bank."""
+    record = manifest.get("text_grounding")
+    if not record:
+        return None
+    bundle_dir = Path(bundle_dir)
+    return TextBank.load(bundle_dir / TEXT_BANK, int(record["neighbours"]), float(record.get("min_similarity", 0.0)),
+                         bundle_dir / CONTACTS if record.get("contacts") else None)
+
+
+def _write_contacts(bundle_dir: Path, bank: TextBank) -> dict | None:
+    """The bank's contacts as the bundle's contacts file, and their part of the "text_grounding" record
+    (with the rule they were measured by); None, and no file, for a bank without contacts."""
+    if bank.contacts is None:
+        (bundle_dir / CONTACTS).unlink(missing_ok=True)
+        return None
+    save_contacts(bundle_dir / CONTACTS, bank.contacts)
+    return {"file": CONTACTS, "texts": sum(1 for contacts in bank.contacts if contacts),
+            "rows": sum(len(contacts) for contacts in bank.contacts), "distance": CONTACT_DISTANCE,
+            "torso_distance": TORSO_CONTACT_DISTANCE, "frames": CONTACT_FRAMES, "min_support": MIN_SUPPORT}
+
+
 def add_text_bank(bundle_dir, bank: TextBank, source: dict) -> dict:
-    """Write `bank` into the bundle and name it in the manifest's "text_grounding" record (with `source`,
-    where its texts came from, and the rule its contacts were measured by). The eval record is cleared,
-    its figures measured without this bank, unless the bundle's bank had the same texts and vectors:
-    then only the contacts are new, and the record (which names the files it measured) stays."""
+    """Write `bank` and its contacts into the bundle and name them in the manifest's "text_grounding"
+    record (with `source`, where its texts came from). The eval record is cleared, its figures measured
+    without this bank, unless the bundle's bank had the same texts and vectors: then the bank's file is
+    left as it is, only the contacts are new, and the record (which names the files it measured) stays."""
     bundle_dir = Path(bundle_dir)
     manifest = verify_bundle(bundle_dir)
-    record = manifest.get("text_grounding")
-    same_texts = False
-    if record:
-        old = TextBank.load(bundle_dir / TEXT_BANK, bank.neighbours, bank.min_similarity)
-        same_texts = old.texts == bank.texts and np.array_equal(old.vectors.astype(np.float16),
-                                                                 bank.vectors.astype(np.float16))
-    bank.save(bundle_dir / TEXT_BANK)
+    old = load_text_bank(bundle_dir, manifest)
+    same_texts = old is not None and old.texts == bank.texts and \
+        np.array_equal(old.vectors.astype(np.float16), bank.vectors.astype(np.float16))
+    if not same_texts:
+        bank.save(bundle_dir / TEXT_BANK)
     record = {"file": TEXT_BANK, "texts": len(bank), "neighbours": bank.neighbours,
               "min_similarity": bank.min_similarity, "source": source}
-    if bank.contacts is not None:
-        record["contacts"] = {"texts": sum(1 for contacts in bank.contacts if contacts),
-                              "rows": sum(len(contacts) for contacts in bank.contacts),
-                              "distance": CONTACT_DISTANCE, "frames": CONTACT_FRAMES, "min_support": MIN_SUPPORT}
+    contacts = _write_contacts(bundle_dir, bank)
+    if contacts is not None:
+        record["contacts"] = contacts
     kept = manifest.get("eval") if same_texts else None
     return write_manifest(bundle_dir, dict(manifest_content(manifest), text_grounding=record, eval=kept))
 

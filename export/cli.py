@@ -45,8 +45,9 @@ def _add_text_bank(subparsers) -> None:
     p = subparsers.add_parser("text-bank", help="give a bundle the bank of training texts it grounds requests in",
                               description="Write text_bank.npz into --bundle: medoids of the sentence embeddings of "
                                           "the training texts of --corpus (the train split, and its mirrored texts), "
-                                          "each with the contacts measured in its clips (model.contacts), and name it "
-                                          "in the manifest. The service then conditions on the mean of a request "
+                                          "and contacts.npz: the contacts measured in each one's clips "
+                                          "(model.contacts); name both in the manifest. The service then conditions "
+                                          "on the mean of a request "
                                           "text's nearest bank texts (model.text_grounding) and plans their contacts. "
                                           "Clears the bundle's eval record unless the bank's texts and vectors stay "
                                           "as they were: then run `freemotion eval --embed` again.")
@@ -60,8 +61,8 @@ def _add_text_bank(subparsers) -> None:
                         "embedding (default 0.5)")
     p.add_argument("--seed", type=int, default=0, help="seed of the k-means that picks the texts (default 0)")
     p.add_argument("--contacts-only", action="store_true",
-                   help="keep the bundle's bank (its texts and vectors, and so its eval record) and only measure "
-                        "their contacts in --corpus; needs no text encoder")
+                   help="keep the bundle's bank (its file, and so its eval record) and only measure its texts' "
+                        "contacts in --corpus, rewriting contacts.npz; needs no text encoder")
     p.set_defaults(run=_run_text_bank)
 
 
@@ -71,22 +72,21 @@ def _run_text_bank(args) -> int:
 
     import numpy as np
 
-    from export.bundle import TEXT_BANK, BundleError, add_text_bank, verify_bundle
+    from export.bundle import TEXT_BANK, BundleError, add_text_bank, load_text_bank, verify_bundle
     from model.contacts import corpus_contacts
     from model.features import mirror_text
     from model.loaders.interhuman import split_texts
-    from model.text_grounding import TextBank, build_text_bank, with_contacts
+    from model.text_grounding import build_text_bank, with_contacts
 
     corpus = Path(args.corpus)
     if args.contacts_only:
         try:
-            record = verify_bundle(args.bundle).get("text_grounding")
-            if not record:
+            manifest = verify_bundle(args.bundle)
+            bank = load_text_bank(args.bundle, manifest)
+            if bank is None:
                 raise BundleError(f"{args.bundle} has no text bank to measure contacts for")
-            bank = TextBank.load(Path(args.bundle) / TEXT_BANK, int(record["neighbours"]),
-                                 float(record["min_similarity"]))
             manifest = add_text_bank(args.bundle, with_contacts(bank, corpus_contacts(corpus, "train")),
-                                     record["source"])
+                                     manifest["text_grounding"]["source"])
         except (BundleError, ValueError) as error:
             raise SystemExit(f"freemotion text-bank: {error}") from None
         print(f"{args.bundle}: {manifest['text_grounding']['contacts']['texts']} of {len(bank)} bank texts with "

@@ -29,6 +29,7 @@ import torch
 from onnx import TensorProto, helper, numpy_helper
 
 from export.bundle import (
+    CONTACTS,
     GENERATION,
     INTERACTION,
     MANIFEST,
@@ -277,7 +278,8 @@ def export_bundle(run_dir, out_dir, int8_text: str = "auto", seed: int = 0, log=
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / MANIFEST).unlink(missing_ok=True)  # an export that fails half-way leaves no bundle behind
-    (out_dir / TEXT_BANK).unlink(missing_ok=True)  # another run's bank; `freemotion text-bank` adds this one's
+    for name in (TEXT_BANK, CONTACTS):  # another run's bank and contacts; `freemotion text-bank` adds this one's
+        (out_dir / name).unlink(missing_ok=True)
     parity = export_denoisers(run, out_dir, np.random.default_rng(seed))
     for name, error in parity.items():
         log(f"{name}: relative error {error:.1e} against torch")

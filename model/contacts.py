@@ -4,13 +4,23 @@ stand meanwhile (numpy only: the text-bank command measures the corpus, the serv
 A contact is a pair of joints within CONTACT_DISTANCE of each other for at least CONTACT_FRAMES frames
 in a row: between two persons (a handshake's wrists, a hugging wrist on the partner's back), or within
 one person for joints that the rest pose holds far apart (a clap's wrists; never the neighbours of a
-chain, which are always close). Its timing is a fraction of the clip, so that it carries over to a
-request of another length, and the persons' horizontal pelvis distance during it is kept: reaching
-for a contact must not pull two bodies into each other.
+chain, which are always close). A hand on the partner's torso (a push's hands on the chest) stops at the
+torso's front, further from the spine's joints than CONTACT_DISTANCE: between two persons whose joints
+meet nowhere, a wrist makes a contact at a distance with the partner's torso joint it stays within
+TORSO_CONTACT_DISTANCE of longest, and keeps its offset, where the hand sits relative to that joint in
+the partner's body frame, so that planning puts the hand on the torso's front and not inside it. Its
+timing is a fraction of the clip, so that it carries over to a request of another length, and the
+persons' horizontal pelvis distance during it is kept: reaching for a contact must not pull two bodies
+into each other.
 
 Each text of the text bank gets the consensus of the contacts of the corpus clips it stands for
 (`consensus`): those found in at least MIN_SUPPORT of the clips, with the median timing and distances.
 A mirrored text gets the mirrored contacts (left and right joints swapped).
+
+The service places a later person on the earlier persons' motion, which it knows, and which of two persons
+reaches for the other is mostly not in a text ("someone pushes another person"): so a contact at a
+distance is kept as the later person's hand on the earlier person's torso, whichever of the two reached in
+the clip, and the texts of both orders agree on it.
 """
 from __future__ import annotations
 
@@ -21,7 +31,15 @@ import numpy as np
 
 from model.features import features_to_joints, mirror_text
 from model.loaders.interhuman import iter_interhuman
-from model.skeleton import JOINT_NAMES, MIRROR, NUM_JOINTS, STANDARD_OFFSETS, forward_kinematics
+from model.skeleton import (
+    JOINT_INDEX,
+    JOINT_NAMES,
+    MIRROR,
+    NUM_JOINTS,
+    STANDARD_OFFSETS,
+    facing_direction,
+    forward_kinematics,
+)
 
 CONTACT_DISTANCE = 0.1  # metres between joint centres: a hand on a back sits this far from the spine joint
 CONTACT_FRAMES = 3  # consecutive frames: a joint passing by another is not a contact
@@ -29,8 +47,14 @@ MIN_SUPPORT = 0.5  # the share of a text's clips that must show a contact for th
 # Within one person, only joints at least this far apart in the rest pose can touch (the hands, a hand
 # and the head or a knee): a chain's neighbours are always within CONTACT_DISTANCE of each other.
 SELF_CONTACT_REST_DISTANCE = 0.3
+# A hand on the front of a torso is the torso's depth from the spine's joints: this covers a push's hands
+# on the chest, and stays short of a fist held up in front of the face or chest (a punch's guard).
+TORSO_CONTACT_DISTANCE = 0.22
+HANDS = tuple(JOINT_INDEX[name] for name in ("left_wrist", "right_wrist"))
+TORSO = tuple(JOINT_INDEX[name] for name in ("pelvis", "spine1", "spine2", "spine3", "neck"))
+NO_OFFSET = (0.0, 0.0, 0.0)
 TABLE_COLUMNS = ("text", "person_a", "joint_a", "person_b", "joint_b", "start", "end", "joint_distance",
-                 "pelvis_distance", "support")
+                 "pelvis_distance", "support", "offset_x", "offset_y", "offset_z")
 
 
 def _rest_distances() -> np.ndarray:
@@ -41,12 +65,30 @@ def _rest_distances() -> np.ndarray:
 SELF_PAIRS = np.triu(_rest_distances() >= SELF_CONTACT_REST_DISTANCE, 1)  # (22, 22) joint pairs that may touch
 
 
+def body_axes(joints: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) a person's body frame from their joints (..., 22, 3): rows left, up and forward (their
+    facing, model.skeleton.facing_direction), world unit vectors."""
+    forward = facing_direction(joints)
+    up = np.broadcast_to(np.array([0.0, 1.0, 0.0]), forward.shape)
+    return np.stack([np.cross(up, forward), up, forward], axis=-2)
+
+
+def contact_point(joints: np.ndarray, joint: int, offset: tuple[float, float, float]) -> np.ndarray:
+    """Where a contact on `joint` of a person with joints (..., 22, 3) lands: the joint itself, or moved
+    by `offset` in their body frame (body_axes) for a contact at a distance."""
+    if not any(offset):
+        return joints[..., joint, :]
+    return joints[..., joint, :] + np.asarray(offset) @ body_axes(joints)
+
+
 @dataclass(frozen=True)
 class Contact:
     """Joint `joint_a` of person `person_a` touches joint `joint_b` of person `person_b` (person_a <=
     person_b; equal: within one person) from `start` to `end`, fractions of the clip; the joints are
     `joint_distance` apart then (metres, median), and the pelvises `pelvis_distance` horizontally (0
-    within one person). `support`: the share of clips that show it (1 for one clip)."""
+    within one person). `support`: the share of clips that show it (1 for one clip). `offset`: for a
+    contact at a distance, where joint_b (a hand) sits relative to joint_a (a torso joint) in person_a's
+    body frame (body_axes: left, up, forward; metres, median); zero where the joints meet."""
 
     person_a: int
     joint_a: int
@@ -57,6 +99,7 @@ class Contact:
     joint_distance: float
     pelvis_distance: float
     support: float = 1.0
+    offset: tuple[float, float, float] = NO_OFFSET
 
     @property
     def key(self) -> tuple[int, int, int, int]:
@@ -67,7 +110,8 @@ class Contact:
         a, b = int(MIRROR[self.joint_a]), int(MIRROR[self.joint_b])
         if self.person_a == self.person_b and a > b:
             a, b = b, a
-        return replace(self, joint_a=a, joint_b=b)
+        x, y, z = self.offset
+        return replace(self, joint_a=a, joint_b=b, offset=(-x, y, z) if x else self.offset)
 
 
 def _longest_run(flags: np.ndarray) -> tuple[int, int]:
@@ -81,9 +125,29 @@ def _longest_run(flags: np.ndarray) -> tuple[int, int]:
     return int(starts[longest]), int(ends[longest])
 
 
+def torso_contact(toucher: np.ndarray, hand: int, partner: np.ndarray, pelvis: np.ndarray):
+    """A hand's contact at a distance with a partner's torso, persons' joints (T, 22, 3): the TORSO joint
+    it stays within TORSO_CONTACT_DISTANCE of longest (then nearest), if for CONTACT_FRAMES frames, as
+    (torso joint, first, end, median distance, median pelvis distance, median offset of the hand in the
+    partner's body frame); None without one."""
+    distance = np.linalg.norm(toucher[:, hand, None] - partner[:, TORSO], axis=-1)  # (T, torso joints)
+    runs = [_longest_run(distance[:, i] < TORSO_CONTACT_DISTANCE) for i in range(len(TORSO))]
+    best = max(range(len(TORSO)), key=lambda i: (runs[i][1] - runs[i][0],
+                                                 -np.median(distance[slice(*runs[i]), i]) if runs[i][1] else 0))
+    first, end = runs[best]
+    if end - first < CONTACT_FRAMES:
+        return None
+    span, joint = slice(first, end), TORSO[best]
+    local = np.einsum("tij,tj->ti", body_axes(partner[span]), toucher[span, hand] - partner[span, joint])
+    return (joint, first, end, float(np.median(distance[span, best])), float(np.median(pelvis[span])),
+            tuple(float(v) for v in np.median(local, axis=0)))
+
+
 def measure_contacts(joints: list[np.ndarray]) -> list[Contact]:
     """The contacts of one clip, persons' joints (T, 22, 3) each in one frame: per pair of joints, its
-    longest stretch within CONTACT_DISTANCE if it lasts CONTACT_FRAMES frames."""
+    longest stretch within CONTACT_DISTANCE if it lasts CONTACT_FRAMES frames; and for two persons whose
+    joints meet nowhere, each hand's torso_contact with the other, kept as the later person's hand on the
+    earlier person's torso (the module's docstring says why)."""
     frames = len(joints[0])
     contacts = []
     for a in range(len(joints)):
@@ -100,6 +164,20 @@ def measure_contacts(joints: list[np.ndarray]) -> list[Contact]:
                 contacts.append(Contact(a, int(joint_a), b, int(joint_b), first / frames, end / frames,
                                         float(np.median(distance[first:end, joint_a, joint_b])),
                                         float(np.median(pelvis[first:end]))))
+            if a == b or any((c.person_a, c.person_b) == (a, b) for c in contacts):
+                continue  # bodies whose joints meet (a hug) are held by those contacts
+            at_distance: dict[tuple, Contact] = {}
+            for toucher, partner in ((a, b), (b, a)):
+                for hand in HANDS:
+                    found = torso_contact(joints[toucher], hand, joints[partner], pelvis)
+                    if found is not None:
+                        joint, first, end, joint_distance, pelvis_distance, offset = found
+                        contact = Contact(a, joint, b, hand, first / frames, end / frames, joint_distance,
+                                          pelvis_distance, offset=offset)
+                        kept = at_distance.get(contact.key)
+                        if kept is None or kept.end - kept.start < contact.end - contact.start:
+                            at_distance[contact.key] = contact  # both persons' hands: the longer one
+            contacts += at_distance.values()
     return contacts
 
 
@@ -116,17 +194,16 @@ def consensus(clips: list[list[Contact]], min_support: float = MIN_SUPPORT) -> l
     for key, contacts in sorted(found.items()):
         support = len(contacts) / len(clips)
         if support >= min_support:
-            columns = np.array([(c.start, c.end, c.joint_distance, c.pelvis_distance) for c in contacts])
-            start, end, joint_distance, pelvis_distance = np.median(columns, axis=0)
-            agreed.append(Contact(*key, float(start), float(end), float(joint_distance), float(pelvis_distance),
-                                  support))
+            columns = np.array([(c.start, c.end, c.joint_distance, c.pelvis_distance, *c.offset) for c in contacts])
+            start, end, joint_distance, pelvis_distance, *offset = (float(v) for v in np.median(columns, axis=0))
+            agreed.append(Contact(*key, start, end, joint_distance, pelvis_distance, support, tuple(offset)))
     return agreed
 
 
 def contact_table(per_text: list[list[Contact]]) -> np.ndarray:
     """(rows, TABLE_COLUMNS) float32: every text's contacts, the text's index in the first column."""
     rows = [(i, c.person_a, c.joint_a, c.person_b, c.joint_b, c.start, c.end, c.joint_distance, c.pelvis_distance,
-             c.support) for i, contacts in enumerate(per_text) for c in contacts]
+             c.support, *c.offset) for i, contacts in enumerate(per_text) for c in contacts]
     return np.array(rows, dtype=np.float32).reshape(-1, len(TABLE_COLUMNS))
 
 
@@ -135,8 +212,24 @@ def table_contacts(table: np.ndarray, texts: int) -> list[tuple[Contact, ...]]:
     per_text: list[list[Contact]] = [[] for _ in range(texts)]
     for row in np.asarray(table, dtype=np.float64):
         text, person_a, joint_a, person_b, joint_b = (int(v) for v in row[:5])
-        per_text[text].append(Contact(person_a, joint_a, person_b, joint_b, *(float(v) for v in row[5:])))
+        start, end, joint_distance, pelvis_distance, support, *offset = (float(v) for v in row[5:])
+        per_text[text].append(Contact(person_a, joint_a, person_b, joint_b, start, end, joint_distance,
+                                      pelvis_distance, support, tuple(offset)))
     return [tuple(contacts) for contacts in per_text]
+
+
+def save_contacts(path, per_text: list[tuple[Contact, ...]]) -> None:
+    """The contacts of a text bank's texts as the bundle's contacts file: contact_table, each row's
+    text an index into the bank's texts."""
+    np.savez(path, contacts=contact_table(per_text), texts=np.int64(len(per_text)))
+
+
+def load_contacts(path, texts: int) -> list[tuple[Contact, ...]]:
+    """save_contacts read back for a bank of `texts` texts; refuses a file written for another bank."""
+    with np.load(path, allow_pickle=False) as stored:
+        if int(stored["texts"]) != texts:
+            raise ValueError(f"{path} holds the contacts of {int(stored['texts'])} texts, the bank has {texts}")
+        return table_contacts(stored["contacts"], texts)
 
 
 def corpus_contacts(root, split: str = "train") -> dict[str, list[list[Contact]]]:
@@ -162,8 +255,9 @@ TARGET_SPACING = 0.25  # seconds between the contact targets of one stretch
 @dataclass(frozen=True)
 class PlannedContact:
     """Joint `joint_b` of person `person_b` meets joint `joint_a` of person `person_a` (person_a <=
-    person_b) at each of `frames`, their pelvises `low` to `high` apart horizontally meanwhile (persons
-    apart; within one person no band)."""
+    person_b), moved by `offset` in person_a's body frame (contact_point; zero where the joints meet), at
+    each of `frames`, their pelvises `low` to `high` apart horizontally meanwhile (persons apart; within
+    one person no band)."""
 
     person_a: int
     joint_a: int
@@ -173,6 +267,7 @@ class PlannedContact:
     pelvis_distance: float  # the corpus's, the middle of the band
     low: float
     high: float
+    offset: tuple[float, float, float] = NO_OFFSET
 
 
 def plan_contacts(texts_contacts: list[tuple[Contact, ...]], persons: int, frames: int,
@@ -195,16 +290,17 @@ def plan_contacts(texts_contacts: list[tuple[Contact, ...]], persons: int, frame
         low, high = (0.0, np.inf) if c.person_a == c.person_b else \
             (max(0.0, c.pelvis_distance - DISTANCE_TOLERANCE), c.pelvis_distance + DISTANCE_TOLERANCE)
         planned.append(PlannedContact(c.person_a, c.joint_a, c.person_b, c.joint_b, tuple(picked),
-                                      c.pelvis_distance, low, high))
+                                      c.pelvis_distance, low, high, c.offset))
     return sorted(planned, key=lambda p: (p.person_a, p.person_b, p.frames[0], p.joint_a, p.joint_b))
 
 
 def contact_outcome(contact: PlannedContact, joints: list[np.ndarray]) -> dict:
     """A planned contact as the response lists it, measured on the persons' final joints (T, 22, 3):
-    at the contact's frame where its joints come closest, their distance (`error`) and the persons'
-    horizontal pelvis distance, beside the planned one (null within one person)."""
+    at the contact's frame where joint_b comes closest to its planned point (contact_point), that distance
+    (`error`) and the persons' horizontal pelvis distance, beside the planned one (null within one person)."""
     a, b = joints[contact.person_a], joints[contact.person_b]
-    gaps = [float(np.linalg.norm(b[f, contact.joint_b] - a[f, contact.joint_a])) for f in contact.frames]
+    gaps = [float(np.linalg.norm(b[f, contact.joint_b] - contact_point(a[f], contact.joint_a, contact.offset)))
+            for f in contact.frames]
     closest = contact.frames[int(np.argmin(gaps))]
     within = contact.person_a == contact.person_b
     return {"person": contact.person_b, "joint": JOINT_NAMES[contact.joint_b],

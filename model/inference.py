@@ -31,7 +31,7 @@ from typing import Protocol
 import numpy as np
 
 from model.clip_shaping import closing_pose, shaped
-from model.contacts import PlannedContact, contact_outcome
+from model.contacts import NO_OFFSET, PlannedContact, contact_outcome, contact_point
 from model.diffusion import DDIMSampler, SamplingTask, SpatialGuidance, joint_positions
 from model.features import (
     CONTACTS,
@@ -229,22 +229,23 @@ class Job:
         self.pipeline, self.plan = pipeline, plan
         self.started, self.text_ms = time.perf_counter(), plan.text_ms
         self.seed, self.frames, self.steps = plan.seed, plan.frames, plan.steps
-        # Per person, (frame, joint, position) targets; a contact (frame, joint, (person, joint)) belongs to
-        # the later of its two persons and is placed on the earlier one's joint (resolve_targets).
+        # Per person, (frame, joint, position) targets; a contact (frame, joint, (person, joint, offset))
+        # belongs to the later of its two persons and is placed on the earlier one's joint, moved by the
+        # offset in their body frame (resolve_targets; model.contacts.contact_point).
         self.target_lists = [[] for _ in range(plan.persons)]
         for target in plan.targets:
             if target.contact is None:
                 self.target_lists[target.person].append((target.frame, target.joint, target.position))
             else:
                 earlier, (later, joint) = sorted([(target.person, target.joint), target.contact])
-                self.target_lists[later].append((target.frame, joint, earlier))
+                self.target_lists[later].append((target.frame, joint, (*earlier, NO_OFFSET)))
         # Planned contacts join as contacts; apart from persons, each keeps its pelvis distance band, per
         # later person (earlier person, first frame, last frame, low, high).
         self.band_lists = [[] for _ in range(plan.persons)]
         for contact in plan.contacts:
             for frame in contact.frames:
                 self.target_lists[contact.person_b].append((frame, contact.joint_b,
-                                                            (contact.person_a, contact.joint_a)))
+                                                            (contact.person_a, contact.joint_a, contact.offset)))
             if contact.person_a != contact.person_b:
                 self.band_lists[contact.person_b].append((contact.person_a, contact.frames[0], contact.frames[-1],
                                                           contact.low, contact.high))
@@ -305,8 +306,9 @@ class Job:
 
     def resolve_targets(self, k: int, joints: list[np.ndarray]) -> None:
         """Person k's targets as positions, each contact at its other person's joint in `joints` (per
-        person (T, 22, 3), the earlier persons at least; a contact with a person not in it is left out)."""
-        self.resolved[k] = [(f, j, p if not isinstance(p, tuple) else joints[p[0]][f, p[1]])
+        person (T, 22, 3), the earlier persons at least; a contact with a person not in it is left out),
+        moved by its offset."""
+        self.resolved[k] = [(f, j, p if not isinstance(p, tuple) else contact_point(joints[p[0]][f], p[1], p[2]))
                             for f, j, p in self.target_lists[k] if not isinstance(p, tuple) or p[0] < len(joints)]
         self.targets[k] = self.pipeline.target_arrays(self.resolved[k], self.frames)
         bands = self.bands(k, joints, BODY_FADE)  # the final IK keeps the least distances where it moves the body

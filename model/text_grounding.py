@@ -16,7 +16,8 @@ texts that name exactly the same words of that class; a text no bank entry match
 embedding. numpy only: export builds the bank, the service reads it.
 
 The bank may also carry each text's contacts, measured in the corpus clips of that text
-(model/contacts.py), which the service plans for a request grounded in it.
+(model/contacts.py), which the service plans for a request grounded in it; they are a file of their own
+(model.contacts.save_contacts), so that measuring them again leaves the bank's file as it is.
 """
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from model.contacts import Contact, consensus, contact_table, table_contacts
+from model.contacts import Contact, consensus, load_contacts
 
 _NUMBERS = ("one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten")
 _ADVERBS = {"one": "once", "two": "twice", "three": "thrice"}
@@ -146,19 +147,20 @@ class TextBank:
 
     # ------------------------------------------------------------ the bundle's file
     def save(self, path) -> None:
-        """The texts as UTF-8 lines, their vectors in float16 and their contacts as a table
-        (model.contacts.contact_table) where the bank has them (the neighbour count and similarity floor
-        are the manifest's)."""
+        """The texts as UTF-8 lines and their vectors in float16 (the neighbour count and similarity floor
+        are the manifest's; the contacts a file of their own, model.contacts.save_contacts)."""
         lines = np.frombuffer("\n".join(self.texts).encode(), dtype=np.uint8)
-        extra = {} if self.contacts is None else {"contacts": contact_table(self.contacts)}
-        np.savez(path, texts=lines, vectors=self.vectors.astype(np.float16), **extra)
+        np.savez(path, texts=lines, vectors=self.vectors.astype(np.float16))
 
     @classmethod
-    def load(cls, path: Path, neighbours: int, min_similarity: float = 0.0) -> TextBank:
+    def load(cls, path: Path, neighbours: int, min_similarity: float = 0.0, contacts_path: Path | None = None
+             ) -> TextBank:
+        """The bank saved at `path`, with the contacts saved at `contacts_path` (None: without contacts)."""
         with np.load(path, allow_pickle=False) as stored:
             texts = stored["texts"].tobytes().decode().split("\n")
-            contacts = table_contacts(stored["contacts"], len(texts)) if "contacts" in stored.files else None
-            return cls(texts, stored["vectors"].astype(np.float32), neighbours, min_similarity, contacts)
+            vectors = stored["vectors"].astype(np.float32)
+        contacts = None if contacts_path is None else load_contacts(contacts_path, len(texts))
+        return cls(texts, vectors, neighbours, min_similarity, contacts)
 
 
 def medoids(vectors: np.ndarray, size: int, seed: int = 0, iterations: int = 15) -> np.ndarray:

@@ -1,5 +1,5 @@
 """The service's runtime: a verified model bundle in onnxruntime (the text encoder and the two denoiser
-sessions, and the text bank where the bundle has one), which plans validated requests and runs them as
+sessions, and the text bank and its contacts where the bundle has them), which plans validated requests and runs them as
 model.inference jobs.
 
 No torch anywhere on this path (tests/test_service.py imports it with torch made unimportable).
@@ -17,7 +17,7 @@ import numpy as np
 import onnxruntime as ort
 from tokenizers import Tokenizer
 
-from export.bundle import GENERATION, INTERACTION, TEXT_BANK, TEXT_ENCODER, TOKENIZER, BundleError, verify_bundle
+from export.bundle import GENERATION, INTERACTION, TEXT_ENCODER, TOKENIZER, BundleError, load_text_bank, verify_bundle
 from model.contacts import plan_contacts
 from model.diffusion import SOLVERS, is_guided
 from model.inference import (
@@ -32,7 +32,7 @@ from model.inference import (
     generate,
     start_job,
 )
-from model.text_grounding import Grounding, TextBank
+from model.text_grounding import Grounding
 from service.schemas import MAX_SEED, Limits, MotionRequest, clip_frames, target_frame
 
 CLIP_SHAPE = ("loop", "in_place")  # request options that reshape the sampled clip (model/clip_shaping.py)
@@ -110,10 +110,7 @@ class Engine:
         self.text_encoder = onnx_session(bundle_dir / TEXT_ENCODER, threads)
         self.denoisers = Denoisers(bundle_dir, threads)
         record = self.manifest.get("text_grounding")
-        self.text_bank = None
-        if record and grounding:
-            self.text_bank = TextBank.load(bundle_dir / TEXT_BANK, int(record["neighbours"]),
-                                           float(record.get("min_similarity", 0.0)))
+        self.text_bank = load_text_bank(bundle_dir, self.manifest) if grounding else None
         self.variant = {}  # settings that move the motion off the bundle's own: motion ids tell them apart
         if not separation:
             self.variant["separation"] = False

@@ -298,8 +298,10 @@ class ContactOut(BaseModel):
     joint: str
     contact: dict = Field(description="{person, joint}: the joint it meets")
     frames: list[int] = Field(description="[first, last] frame of the planned contact")
-    frame: int = Field(description="the frame of the contact where its joints come closest")
-    error: float = Field(description="distance of the two joints at that frame, metres")
+    frame: int = Field(description="the frame of the contact where the joint comes closest to its planned point")
+    error: float = Field(description=(
+        "distance of the joint from its planned point at that frame, metres: the other joint, or for a hand on a "
+        "torso that joint moved by the corpus's offset in the other person's body frame (the torso's front)"))
     pelvis_distance: float = Field(description="horizontal distance of the two persons' pelvises at that frame, metres")
     planned_pelvis_distance: float | None = Field(description=(
         "the pelvis distance of the training clips the contact was planned from; null within one person"))

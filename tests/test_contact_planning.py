@@ -1,21 +1,36 @@
 """Contacts measured in corpus motion and planned for requests from the text bank (model/contacts.py,
-service/engine.py): a handshake's hands meet with the persons kept an arm's length apart."""
+service/engine.py): a handshake's hands meet with the persons kept an arm's length apart, a push's hands
+land on the front of the partner's chest; the contacts are a bundle file of their own."""
 from __future__ import annotations
+
+import shutil
 
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from model.contacts import MIN_SUPPORT, consensus, measure_contacts
-from model.corpus.interactions import shake_hands
+from export.bundle import CONTACTS, BundleError, manifest_content, verify_bundle, write_manifest
+from model.contacts import (
+    DISTANCE_TOLERANCE,
+    MIN_SUPPORT,
+    TORSO,
+    TORSO_CONTACT_DISTANCE,
+    consensus,
+    contact_point,
+    measure_contacts,
+)
+from model.corpus.interactions import push, shake_hands
 from model.skeleton import JOINT_INDEX
 from service.app import create_app
+from service.engine import Engine
 from service.settings import Settings
 
 HANDSHAKE = "two colleagues greet each other with a firm handshake"  # no corpus template says "firm"
 MEET = 0.1  # metres: joints this close touch
 ARM_LENGTH_APART = 0.5  # metres: the least pelvis distance of a handshake
 WRISTS = {JOINT_INDEX["left_wrist"], JOINT_INDEX["right_wrist"]}
+CHEST = JOINT_INDEX["spine3"]
+PUSHES = ("a man shoves his friend away", "one person pushes the other backwards")  # held-out wordings
 
 
 def handshake_clip(seed: int):
@@ -42,6 +57,25 @@ def test_consensus_keeps_what_most_clips_show_and_mirrors_sides():
     assert {mirrored.joint_a, mirrored.joint_b} <= WRISTS and mirrored.joint_a != agreed[0].joint_a
 
 
+def test_a_generated_push_measures_both_hands_on_the_front_of_the_chest():
+    clip = push(np.random.default_rng(0), 20)
+    joints = [p.joints() for p in clip.persons]
+    pusher = clip.facts["roles"].index("pusher")
+    contacts = measure_contacts(joints)
+    # Stored as the later person's hands on the earlier one's chest, whoever pushed in the clip.
+    assert sorted((c.person_a, c.joint_a, c.person_b, c.joint_b) for c in contacts) == \
+        sorted((0, CHEST, 1, hand) for hand in WRISTS)
+    for contact in contacts:
+        assert MEET < contact.joint_distance < TORSO_CONTACT_DISTANCE  # not touching the joint: on the chest
+        assert contact.offset[2] > MEET  # in front of the chest, in the pushed person's body frame
+        first, end = int(contact.start * clip.persons[0].frames), int(np.ceil(contact.end * clip.persons[0].frames))
+        hand = joints[pusher][first:end, contact.joint_b]
+        placed = contact_point(joints[1 - pusher][first:end], CHEST, contact.offset)
+        assert np.linalg.norm(placed - hand, axis=-1).max() < 0.03
+        mirrored = contact.mirrored()
+        assert mirrored.joint_b != contact.joint_b and mirrored.offset[0] == -contact.offset[0]
+
+
 def planned(engine, body):
     return engine.generate_bodies([{"persons": 2, "seed": 0, **body}])[0]
 
@@ -56,6 +90,39 @@ def test_the_bundle_plans_and_meets_a_handshake_in_held_out_wording(shipped_engi
         b = motion.joints[1]
         measured = np.linalg.norm(a[frame, 0, [0, 2]] - b[frame, 0, [0, 2]])
         assert measured == pytest.approx(contact["pelvis_distance"], abs=1e-4)
+
+
+@pytest.mark.parametrize("text", PUSHES)
+def test_the_bundle_plans_a_push_s_hands_onto_the_chest_front(shipped_engine, text):
+    motion = planned(shipped_engine, {"text": text, "duration": 4})
+    on_torso = [c for c in motion.contacts
+                if JOINT_INDEX[c["joint"]] in WRISTS and JOINT_INDEX[c["contact"]["joint"]] in TORSO]
+    assert on_torso, f"the shipped bank plans no hand on the torso for {text!r}: {motion.contacts}"
+    for contact in on_torso:
+        hand = motion.joints[contact["person"]][contact["frame"], JOINT_INDEX[contact["joint"]]]
+        torso = motion.joints[contact["contact"]["person"]][contact["frame"], JOINT_INDEX[contact["contact"]["joint"]]]
+        assert contact["error"] < MEET and np.linalg.norm(hand - torso) > MEET  # on the chest, not inside it
+        assert abs(contact["pelvis_distance"] - contact["planned_pelvis_distance"]) <= DISTANCE_TOLERANCE + 0.02
+
+
+def test_a_changed_contacts_file_is_refused(shipped_bundle, tmp_path):
+    bundle = tmp_path / "bundle"
+    shutil.copytree(shipped_bundle, bundle)
+    with open(bundle / CONTACTS, "ab") as f:
+        f.write(b"\0")
+    with pytest.raises(BundleError, match=CONTACTS):
+        verify_bundle(bundle)
+
+
+def test_a_bundle_without_contacts_plans_nothing(shipped_bundle, tmp_path):
+    bundle = tmp_path / "bundle"
+    shutil.copytree(shipped_bundle, bundle)
+    manifest = verify_bundle(bundle)
+    record = {key: value for key, value in manifest["text_grounding"].items() if key != "contacts"}
+    write_manifest(bundle, dict(manifest_content(manifest), text_grounding=record))
+    (bundle / CONTACTS).unlink()
+    motion = planned(Engine(bundle), {"text": HANDSHAKE, "steps": 4, "duration": 2})
+    assert motion.contacts == [] and motion.grounded_in[0]  # still grounded in the bank, nothing planned
 
 
 def test_none_and_own_targets_plan_nothing(shipped_engine):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from export.bundle import MANIFEST, TEXT_BANK, BundleError, add_text_bank, verify_bundle
+from export.bundle import CONTACTS, MANIFEST, TEXT_BANK, BundleError, add_text_bank, load_text_bank, verify_bundle
 from model.corpus.build import clip_features, find_generator
 from model.features import MODEL_FPS, mirror_text
 from model.text_grounding import TextBank, build_text_bank, medoids, protected_words
@@ -214,7 +214,7 @@ def test_text_bank_command_banks_the_train_texts_and_their_mirrors(shipped_bundl
     shutil.copytree(shipped_bundle, bundle)
     assert main(["text-bank", "--bundle", str(bundle), "--corpus", str(corpus), "--neighbours", "3"]) == 0
     manifest = json.loads((bundle / MANIFEST).read_text())
-    bank = TextBank.load(bundle / TEXT_BANK, 3)
+    bank = load_text_bank(bundle, manifest)
     assert sorted(bank.texts) == ["A man waves with his left hand.", "A man waves with his right hand.",
                                   "One offers a hand.", "The other takes it.", "Two people shake hands."]
     assert (manifest["text_grounding"]["neighbours"], manifest["text_grounding"]["min_similarity"]) == (3, 0.5)
@@ -222,7 +222,22 @@ def test_text_bank_command_banks_the_train_texts_and_their_mirrors(shipped_bundl
     assert "5 of 5 training texts" in capsys.readouterr().out
     handshake = bank.contacts_of(["Two people shake hands."])[0]
     assert [c.person_b for c in handshake] == [1] and bank.contacts_of(["A man waves with his left hand."]) == [()]
-    verify_bundle(bundle)
+    assert {TEXT_BANK, CONTACTS} <= set(verify_bundle(bundle)["files"])
+
+
+def test_text_bank_contacts_only_rewrites_the_contacts_file_alone(shipped_bundle, tmp_path):
+    corpus, bundle = tmp_path / "corpus", tmp_path / "bundle"
+    write_corpus(corpus, np.random.default_rng(0))
+    shutil.copytree(shipped_bundle, bundle)
+    bank_bytes = (bundle / TEXT_BANK).read_bytes()
+    assert main(["text-bank", "--bundle", str(bundle), "--corpus", str(corpus), "--contacts-only"]) == 0
+    assert (bundle / TEXT_BANK).read_bytes() == bank_bytes
+    manifest = verify_bundle(bundle)
+    bank = load_text_bank(bundle, manifest)
+    # Measured again in this corpus, whose only contacts are its handshake clip's.
+    handshake = {"Two people shake hands.", "One offers a hand.", "The other takes it."}
+    assert {text for text, contacts in zip(bank.texts, bank.contacts) if contacts} == handshake & set(bank.texts)
+    assert manifest["eval"] == json.loads((shipped_bundle / MANIFEST).read_text())["eval"]
 
 
 def test_text_bank_command_rejects_a_corpus_without_train_texts(shipped_bundle, tmp_path):
