@@ -300,9 +300,15 @@ class Job:
         return np.stack([joints[other][:, 0, [0, 2]] for other, *_ in bands])[None], low, high
 
     def own_contacts(self, k: int, fit: SkeletonFit) -> list[tuple]:
-        """Person k's contacts with their own joints (a clap's hands), placed where the fit has them."""
+        """Person k's contacts with their own joints (a clap's hands): both joints to their midpoint in
+        the fit, so that each limb goes half the way (one limb alone may not reach across the body)."""
         joints = fit.joints()
-        return [(f, j, joints[f, p[1]]) for f, j, p in self.target_lists[k] if isinstance(p, tuple) and p[0] == k]
+        targets = []
+        for f, j, p in self.target_lists[k]:
+            if isinstance(p, tuple) and p[0] == k:
+                middle = (joints[f, j] + joints[f, p[1]]) / 2
+                targets += [(f, j, middle), (f, p[1], middle)]
+        return targets
 
     def resolve_targets(self, k: int, joints: list[np.ndarray]) -> None:
         """Person k's targets as positions, each contact at its other person's joint in `joints` (per
