@@ -116,13 +116,15 @@ def test_a_backlog_past_the_deadline_is_refused_with_retry_after(live_server):
 def test_a_request_that_waits_past_the_queue_deadline_fails():
     engine = Engine(DEFAULT_BUNDLE)
     batcher = Batcher(engine, max_batch=1, queue_timeout=0.2)
-    busy = batcher.submit(engine.plan(MotionRequest(text="a", duration=4.0, steps=100)))
+    # The busy request holds the one slot far longer than the queue deadline on any machine (a 4 s,
+    # 100-step one came within it once the fit got faster).
+    busy = batcher.submit(engine.plan(MotionRequest(text="a", duration=10.0, steps=200)))
     waiting = batcher.submit(engine.plan(MotionRequest(text="a", duration=1.0, steps=2)))
     batcher.start()
     try:
         with pytest.raises(QueueTimeout, match="queue_timeout"):
             waiting.future.result(timeout=60)
-        assert busy.future.result(timeout=60).frames == 80  # the one in its slot finishes
+        assert busy.future.result(timeout=60).frames == 200  # the one in its slot finishes
     finally:
         batcher.stop()
 
