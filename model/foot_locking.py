@@ -3,8 +3,11 @@ model/inference.py runs it on every person after the skeleton fit, before the ta
 
 A diffusion model's feet slide a little while they should stand, and the contact channels it predicts
 flicker at the edges of a step. After footskate cleanup (Kovar, Schreiner and Gleicher, 2002):
-  1. stances: per leg, the frames where its ankle or foot channel says contact, debounced (gaps too
-     short for a step filled, blips too short for one dropped) and kept where the foot is near the floor;
+  1. stances: per leg, the frames where its ankle or foot channel says contact and the foot is not
+     swinging (its ankle or toe slower than STANCE_SPEED over the floor: a channel left on through a step
+     would hold the foot while the body moves on), debounced (gaps too short for a step filled, blips
+     too short for one dropped), and kept where the foot is near the floor and stays within
+     STANCE_SLIDE of its place;
   2. a place per stance: the foot turned and pitched as the stance's foot on average, its middle where
      the stance's ankle and toe were on average, its lowest point on the floor (planted_foot); where
      only the foot (toe) channel says contact, the heel rises as the model lifts it, the foot pivoting
@@ -43,6 +46,9 @@ CONTACT_THRESHOLD = 0.5  # the channels are {0, 1} labels the model predicts; ab
 MAX_GAP = 0.1  # seconds: a contact gap this short is filled (no foot lifts off and lands again in it)
 MIN_STANCE = 0.15  # seconds: shorter contact is a blip, not a step
 STANCE_HEIGHT = 0.1  # m: a stance whose toe joint never comes this low is no footstep (the foot stays up)
+STANCE_SPEED = 2.0  # m/s: a foot moving faster over the floor is swinging, whatever its channels say
+STANCE_SLIDE = 0.75  # m: a stance whose foot strays further from its mean place is no footstep (a channel
+                    # left on while the foot moves on): locking it would pull the leg that far
 BLEND = 0.15  # seconds before and after a stance over which its lock blends in and out
 REACH = 0.995  # of the leg's length: a planted ankle further from its hip lowers the pelvis
 MAX_DROP = 0.05  # m: the pelvis comes down at most this far for a planted leg
@@ -133,10 +139,14 @@ def lock_feet(fit: SkeletonFit, contacts, fps: float, targets=()) -> SkeletonFit
     for leg, channels in LEGS:
         hip, knee, ankle, foot = leg
         weight, place = np.zeros(frames), joints[:, ankle].copy()
+        total, weighted = np.zeros(frames), np.zeros((frames, 3))  # the stances' places, by their weights
         orientation = global_rot[:, ankle].copy()
         heel_up = eased(~contacts[:, channels[0]], blend)  # the toe alone in contact: the heel rises
-        for start, stop in stances(contacts[:, list(channels)].any(-1), fps):
-            if joints[start:stop, foot, 1].min() > STANCE_HEIGHT:
+        still = np.linalg.norm(np.gradient(joints[:, [ankle, foot]][..., [0, 2]], axis=0), axis=-1).min(-1) * fps
+        middle_xz = joints[:, [ankle, foot]][..., [0, 2]].mean(1)
+        for start, stop in stances(contacts[:, list(channels)].any(-1) & (still < STANCE_SPEED), fps):
+            slide = np.linalg.norm(middle_xz[start:stop] - middle_xz[start:stop].mean(0), axis=-1).max()
+            if joints[start:stop, foot, 1].min() > STANCE_HEIGHT or slide > STANCE_SLIDE:
                 continue
             flat_ankle, flat = planted_foot(joints[start:stop], fit.offsets, leg)
             # The toe stays where the flat foot has it; the foot pivots about it as far as the heel is up.
@@ -145,8 +155,12 @@ def lock_feet(fit: SkeletonFit, contacts, fps: float, targets=()) -> SkeletonFit
             turn = axis_angle_to_matrix(heel_up[nearest, None] * pitch) @ flat
             position = flat_ankle + flat @ fit.offsets[foot] - turn @ fit.offsets[foot]
             stance = stance_weight(start, stop, frames, blend)
-            nearer = stance > weight  # where two stances' blends meet, the nearer one holds the foot
-            weight[nearer], place[nearer], orientation[nearer] = stance[nearer], position[nearer], turn[nearer]
+            total += stance
+            weighted += stance[:, None] * position
+            nearer = stance > weight  # where two stances' blends meet, the nearer one turns the foot
+            weight[nearer], orientation[nearer] = stance[nearer], turn[nearer]
+        held = total > 0  # where two stances' blends meet, the foot goes from one place to the other
+        place[held] = weighted[held] / total[held, None]
         weight *= released_weight(frames, [int(f) for f, j, *_ in targets if j in leg[1:]], blend)
         # The goal: the lock's place and foot, weighted against the foot where the fit has it.
         position = joints[:, ankle] + weight[:, None] * (place - joints[:, ankle])

@@ -66,6 +66,16 @@ def test_the_lock_eases_in_and_out(sliding_walk):
     assert np.linalg.norm(np.diff(correction, axis=0), axis=-1).max() < 0.75 * largest
 
 
+def test_a_contact_channel_left_on_through_the_steps_holds_no_foot_back(sliding_walk):
+    # A model's channels may say contact for the whole clip: the feet are held only while they stand, and
+    # no foot is held at a stance's average place while the body walks metres away from it.
+    fit, contacts, sliding = sliding_walk
+    always = np.ones_like(contacts)
+    before, after = sliding.joints(), lock_feet(sliding, always, FPS).joints()
+    assert travel(before[:, 0, [0, 2]]) > 2.0  # the walk goes metres
+    assert np.linalg.norm(after[:, FEET] - before[:, FEET], axis=-1).max() < 0.3
+
+
 def test_targets_are_still_reached(shipped_engine):
     request = MotionRequest.model_validate({"text": "a person walks forward", "duration": 4.0, "seed": 0, "targets": [
         {"person": 0, "joint": "left_foot", "time": 1.0, "position": [0.1, 0.03, 0.8]},
