@@ -100,6 +100,10 @@ class Transform:
             rotations[..., 0, :, :] = rot_y(self.yaw) @ rotations[..., 0, :, :]
         return self.points(joints), rotations
 
+    def inverse(self) -> Transform:
+        """The map back: p -> rot_y(-yaw) @ p + offset, written in this class's form."""
+        return Transform(yaw=-self.yaw, offset=-(rot_y(self.yaw) @ self.offset))
+
 
 def canonicalize(persons, floor: float | None = None):
     """Put a scene into person 1's frame: one rigid transform for everybody, so placement is kept.

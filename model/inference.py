@@ -32,10 +32,11 @@ import numpy as np
 
 from model.clip_shaping import closing_pose, shaped
 from model.contacts import NO_OFFSET, PlannedContact, contact_outcome, contact_point
-from model.diffusion import DDIMSampler, SamplingTask, SpatialGuidance, joint_positions
+from model.diffusion import DDIMSampler, KnownFrames, SamplingTask, SpatialGuidance, fade_out, joint_positions
 from model.features import (
     CONTACTS,
     POSITIONS,
+    Transform,
     denormalize,
     features_to_joints,
     features_to_rotations,
@@ -46,6 +47,7 @@ from model.features import (
 from model.foot_locking import lock_feet
 from model.kinematics import BODY_FADE, SkeletonFit, fit_skeleton, reach_targets
 from model.skeleton import JOINT_NAMES, NUM_JOINTS
+from model.timeline import OVERLAP_SECONDS, Segment, Window, layout, segment_starts
 
 OUTPUT_DECIMALS = 5  # joints are returned to 0.01 mm: every format encodes these same numbers
 # What a plan may hold (the API states the same limits): seeds of numpy's generator, the targets of one
@@ -132,6 +134,10 @@ class Plan:
     loop: bool = False               # the clip's end leads back into its start (model/clip_shaping.py)
     in_place: bool = False           # the pelvis's horizontal travel taken out
     contacts: tuple[PlannedContact, ...] = ()  # planned from the text (model/contacts.py): targets and bands
+    # A timeline (model/timeline.py): its segments in order, their frames adding up to `frames`; texts,
+    # vectors and grounded_in above are the first segment's. Empty: one segment of those.
+    segments: tuple[Segment, ...] = ()
+    max_window: int = 0              # the model's longest window in frames; a longer plan is made in windows
 
 
 @dataclass
@@ -150,6 +156,7 @@ class Motion:
     closing: list[tuple[np.ndarray, np.ndarray]]  # per person the pose at the clip's end instant: joints
                                                   # (22, 3) and local rotations (21, 3, 3); the GLB's last key
     contacts: list[dict] = field(default_factory=list)  # the plan's contacts, each with its error and distance (m)
+    segments: list[dict] = field(default_factory=list)  # the timeline: per segment its first frame, frames, texts
 
     @property
     def frames(self) -> int:
@@ -170,6 +177,11 @@ class Pipeline:
     separation: bool = True          # keep later persons' pelvises off the earlier ones'
     foot_locking: bool = True        # plant the feet where the model's contact channels say (model/foot_locking.py)
     guidance_interval: tuple[int, int] | None = None  # timesteps of classifier-free guidance (None: all)
+
+    def transformed(self, z: np.ndarray, transform: Transform) -> np.ndarray:
+        """Normalised features (T, 262) under a rigid transform of the scene."""
+        features = denormalize(z, self.mean, self.std).astype(np.float64)
+        return normalize(transform_features(features, transform), self.mean, self.std).astype(np.float32)
 
     @staticmethod
     def target_arrays(targets: list[tuple], frames: int) -> tuple[np.ndarray, np.ndarray] | None:
@@ -217,6 +229,11 @@ class Pipeline:
                                frame_mask=separated_frames, band_roots_xz=band_roots, band_low=low, band_high=high)
 
 
+def within(targets: list[tuple], first: int, frames: int) -> list[tuple]:
+    """The (frame, joint, place) targets on frames [first, first + frames), their frames counted from first."""
+    return [(f - first, j, p) for f, j, p in targets if first <= f < first + frames]
+
+
 class Job:
     """One plan as a state machine over its model calls: `next_calls()` are the model calls of the job's
     next step, `advance(outputs)` feeds their (x0_cond, x0_uncond) back; `motion()` once `done`.
@@ -224,6 +241,9 @@ class Job:
 
     This base class is the recursive mode (the paper's): person k's sampling task starts when person
     k-1 is finished and is conditioned on persons 0..k-1."""
+
+    window, window_count = 0, 1  # the window being made, of how many (a TimelineJob has several)
+    chunks: tuple[Chunk, ...] = ()  # a TimelineJob's frames made so far; none here: the motion comes at once
 
     def __init__(self, pipeline: Pipeline, plan: Plan):
         self.pipeline, self.plan = pipeline, plan
@@ -277,15 +297,24 @@ class Job:
         """The sampler steps the persons being sampled have taken."""
         return self.steps_taken % self.steps
 
+    def noise(self, k: int) -> np.random.Generator:
+        """Where person k's initial noise comes from."""
+        return np.random.default_rng([self.seed, k])
+
+    def known_frames(self, k: int) -> KnownFrames | None:
+        """Frames of person k that are given before sampling (none here; a timeline's windows have them)."""
+        return None
+
     def task(self, k: int, others_joints: list[np.ndarray]) -> SamplingTask:
-        """Person k's sampling task: noise from default_rng([seed, k]), explicit guidance toward their
-        targets and apart from `others_joints`."""
+        """Person k's sampling task: their noise, explicit guidance toward their targets and apart from
+        `others_joints`, and their known frames."""
         pipeline = self.pipeline
-        return SamplingTask((1, self.frames, pipeline.feature_dim), np.random.default_rng([self.seed, k]),
+        return SamplingTask((1, self.frames, pipeline.feature_dim), self.noise(k),
                             steps=self.steps, guidance_scale=self.plan.guidance_scale,
                             spatial_guidance=pipeline.guidance(self.targets[k], others_joints,
                                                                self.bands(k, others_joints)),
-                            sampler=pipeline.schedule, guidance_interval=pipeline.guidance_interval)
+                            sampler=pipeline.schedule, guidance_interval=pipeline.guidance_interval,
+                            known=self.known_frames(k))
 
     def bands(self, k: int, joints: list[np.ndarray], widen: int = 0):
         """Person k's distance bands to the persons in `joints` as SpatialGuidance's (roots (1, Q, T, 2),
@@ -299,12 +328,13 @@ class Job:
             low[0, q, span], high[0, q, span] = band_low, band_high
         return np.stack([joints[other][:, 0, [0, 2]] for other, *_ in bands])[None], low, high
 
-    def own_contacts(self, k: int, fit: SkeletonFit) -> list[tuple]:
-        """Person k's contacts with their own joints (a clap's hands): both joints to their midpoint in
-        the fit, so that each limb goes half the way (one limb alone may not reach across the body)."""
+    def own_contacts(self, k: int, fit: SkeletonFit, first: int = 0) -> list[tuple]:
+        """Person k's contacts with their own joints (a clap's hands) within the fit's frames (from the
+        clip's frame `first`, numbered from it): both joints to their midpoint in the fit, so that each
+        limb goes half the way (one limb alone may not reach across the body)."""
         joints = fit.joints()
         targets = []
-        for f, j, p in self.target_lists[k]:
+        for f, j, p in within(self.target_lists[k], first, len(joints)):
             if isinstance(p, tuple) and p[0] == k:
                 middle = (joints[f, j] + joints[f, p[1]]) / 2
                 targets += [(f, j, middle), (f, p[1], middle)]
@@ -334,31 +364,35 @@ class Job:
         self.current.advance(outputs[0])
         self.steps_taken += 1
         if self.current.done:
-            k = len(self.joints)
-            fit, z = self.fitted(k, self.current.x0[0])
-            if k == 0 and self.targets[0] is None:  # the convention: person 0 starts at the origin facing +Z
-                transform = first_frame_transform(fit.joints()[0])
-                fit, z = self.moved(fit, z, transform)
-            self.keep(fit, z, 1000 * (time.perf_counter() - self.person_started))
+            self.settle(len(self.joints), self.current.x0[0])
             if not self.done:
                 self.start()
 
-    def fitted(self, k: int, z: np.ndarray) -> tuple[SkeletonFit, np.ndarray]:
-        """Person k's rigid skeleton for their sampled features z, their feet planted on the stances of
-        its contact channels (where the pipeline locks feet), with their targets reached."""
+    def settle(self, k: int, z: np.ndarray) -> None:
+        """Person k's sampled features z made their final motion (fitted, placed) and kept."""
+        fit, z = self.fitted(k, z)
+        if k == 0 and self.targets[0] is None:  # the convention: person 0 starts at the origin facing +Z
+            transform = first_frame_transform(fit.joints()[0])
+            fit, z = self.moved(fit, z, transform)
+        self.keep(fit, z, 1000 * (time.perf_counter() - self.person_started))
+
+    def fitted(self, k: int, z: np.ndarray, first: int = 0) -> tuple[SkeletonFit, np.ndarray]:
+        """Person k's rigid skeleton for their sampled features z (the clip's frames from `first`), their
+        feet planted on the stances of its contact channels (where the pipeline locks feet), with their
+        targets on those frames reached."""
         pipeline = self.pipeline
         features = denormalize(z, pipeline.mean, pipeline.std).astype(np.float64)
         fit = fit_skeleton(features_to_joints(features), features_to_rotations(features))
+        targets = within(self.resolved[k], first, len(z))
         if pipeline.foot_locking:
-            fit = lock_feet(fit, features[:, CONTACTS], pipeline.fps, self.resolved[k])
-        return reach_targets(fit, self.resolved[k] + self.own_contacts(k, fit), apart=self.apart[k]), z
+            fit = lock_feet(fit, features[:, CONTACTS], pipeline.fps, targets)
+        apart = None if self.apart[k] is None else tuple(a[:, first:first + len(z)] for a in self.apart[k])
+        return reach_targets(fit, targets + self.own_contacts(k, fit, first), apart=apart), z
 
     def moved(self, fit: SkeletonFit, z: np.ndarray, transform) -> tuple[SkeletonFit, np.ndarray]:
         """The fit and its features under a rigid transform of the scene."""
-        pipeline = self.pipeline
         fit = replace(fit, root=transform.points(fit.root), rotations=transform.apply(fit.root, fit.rotations)[1])
-        features = denormalize(z, pipeline.mean, pipeline.std).astype(np.float64)
-        return fit, normalize(transform_features(features, transform), pipeline.mean, pipeline.std).astype(np.float32)
+        return fit, self.pipeline.transformed(z, transform)
 
     def keep(self, fit: SkeletonFit, z: np.ndarray, ms: float) -> None:
         self.normalised.append(z)
@@ -369,7 +403,7 @@ class Job:
     def motion(self) -> Motion:
         """The finished persons, shaped as the plan asks (in place, looped; after sampling, so that
         later persons were conditioned on the motion as sampled), and the targets measured on them."""
-        plan, joints, fits = self.plan, self.joints, self.fits
+        plan, joints, fits, segments = self.plan, self.joints, self.fits, plan_segments(self.plan)
         if plan.loop or plan.in_place:
             fits, closing = zip(*(shaped(fit, self.pipeline.fps, plan.loop, plan.in_place) for fit in self.fits))
             joints = [np.round(fit.joints(), OUTPUT_DECIMALS) for fit in fits]
@@ -387,7 +421,10 @@ class Job:
         return Motion(plan.motion_id, self.seed, self.pipeline.fps, plan.texts, plan.grounded_in, list(joints),
                       [fit.rotations[:, 1:] for fit in fits], results, timing,
                       [(np.round(end.joints()[0], OUTPUT_DECIMALS), end.rotations[0, 1:]) for end in closing],
-                      [contact_outcome(contact, joints) for contact in plan.contacts])
+                      [contact_outcome(contact, joints) for contact in plan.contacts],
+                      [{"start_frame": start, "frames": segment.frames, "texts": segment.texts,
+                        "grounded_in": [list(g) for g in segment.grounded_in]}
+                       for start, segment in zip(segment_starts([s.frames for s in segments]), segments)])
 
 
 class ParallelJob(Job):
@@ -441,8 +478,11 @@ class ParallelJob(Job):
         for task, output in zip(self.tasks, outputs):
             task.advance(output)
         self.estimates = [task.x0[0] for task in self.tasks]
-        if not self.tasks[0].done:
-            return
+        if self.tasks[0].done:
+            self.settle_all()
+
+    def settle_all(self) -> None:
+        """Every person's final motion from the last estimates, contacts placed on the earlier persons'."""
         fits, fitted_joints = [], []
         for k, z in enumerate(self.estimates):  # contacts on the earlier persons' final skeletons
             self.resolve_targets(k, fitted_joints)
@@ -456,7 +496,176 @@ class ParallelJob(Job):
             self.keep(fit, z, loop_ms)  # one shared loop: every person's time is all of it
 
 
+# ---------------------------------------------------------------- timelines (model/timeline.py)
+CHUNK_CONTEXT = 40  # frames before a chunk that its fit sees, so that a stance across its start is planted alike
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """Frames [first, first + frames) of a timeline's persons, ready before the rest is made."""
+
+    first: int
+    joints: list[np.ndarray]  # per person (frames, 22, 3) metres, as the final fit makes them
+
+    @property
+    def frames(self) -> int:
+        return len(self.joints[0])
+
+
+def plan_segments(plan: Plan) -> tuple[Segment, ...]:
+    return plan.segments or (Segment(plan.frames, plan.texts, plan.vectors, plan.grounded_in),)
+
+
+def window_plan(plan: Plan, window: Window, transform: Transform) -> Plan:
+    """The part of a plan one window makes, in the window's frames and place (`transform`): its segment's
+    texts, and the targets and planned contacts that fall within it."""
+    segment, span = plan_segments(plan)[window.segment], range(window.start, window.stop)
+    targets = tuple(replace(t, frame=t.frame - window.start,
+                            position=None if t.position is None else transform.points(t.position).tolist())
+                    for t in plan.targets if t.frame in span)
+    contacts = tuple(replace(c, frames=tuple(f - window.start for f in c.frames if f in span))
+                     for c in plan.contacts if any(f in span for f in c.frames))
+    return replace(plan, frames=window.frames, texts=segment.texts, vectors=segment.vectors,
+                   grounded_in=segment.grounded_in, targets=targets, contacts=contacts, segments=(), text_ms=0.0,
+                   loop=False, in_place=False)
+
+
+class Windowed:
+    """What a timeline's window changes in a job: its noise is its own, its persons continue their known
+    frames (from the window before), and they are kept as sampled, moved to the API's convention in
+    the first window unless targets place them; the timeline fits the whole clip at the end."""
+
+    def __init__(self, pipeline: Pipeline, plan: Plan, index: int, known: list, placed: bool):
+        self.index, self.known, self.placed = index, known, placed
+        super().__init__(pipeline, plan)
+
+    def noise(self, k: int) -> np.random.Generator:
+        return np.random.default_rng([self.seed, k, self.index])
+
+    def known_frames(self, k: int) -> KnownFrames | None:
+        return self.known[k]
+
+    def keep_sampled(self, zs: list[np.ndarray], move: bool) -> None:
+        """Keep these persons' features, moved first (`move`) so that the first starts at the origin
+        facing +Z."""
+        pipeline = self.pipeline
+        if move:
+            transform = first_frame_transform(joint_positions(zs[0][0], pipeline.mean, pipeline.std))
+            zs = [pipeline.transformed(z, transform) for z in zs]
+        for z in zs:
+            self.normalised.append(z)
+            self.joints.append(joint_positions(z, pipeline.mean, pipeline.std))
+            self.persons_ms.append(1000 * (time.perf_counter() - self.started))
+
+
+class WindowJob(Windowed, Job):
+    def settle(self, k: int, z: np.ndarray) -> None:
+        self.keep_sampled([z], move=k == 0 and not self.placed)
+
+
+class ParallelWindowJob(Windowed, ParallelJob):
+    def settle_all(self) -> None:
+        self.keep_sampled(self.estimates, move=not self.placed)
+
+
+class TimelineJob(Job):
+    """A plan longer than the model's window, or of several segments: its windows (model/timeline.py)
+    one after another, each a window job (recursive or parallel as the plan asks) given the frames it
+    overlaps, placed so that its first frame is person 0's canonical start as in training. Then each
+    person's whole clip is fitted as a Job's person is. After each window, the frames no later window
+    changes are fitted and kept as a Chunk (`chunks`), for a client to play before the rest is made."""
+
+    def start(self) -> None:
+        self.segments = plan_segments(self.plan)
+        overlap = round(OVERLAP_SECONDS * self.pipeline.fps)
+        self.windows = layout([segment.frames for segment in self.segments], self.plan.max_window, overlap)
+        self.sampled = [np.zeros((self.frames, self.pipeline.feature_dim), np.float32)
+                        for _ in range(self.plan.persons)]  # normalised features in the clip's place
+        self.chunks: list[Chunk] = []
+        self.window = 0
+        self.start_window()
+
+    @property
+    def window_count(self) -> int:
+        return len(self.windows)
+
+    def start_window(self) -> None:
+        window, pipeline, persons = self.windows[self.window], self.pipeline, self.plan.persons
+        self.transform = Transform(0.0, np.zeros(3)) if not window.overlap else first_frame_transform(
+            joint_positions(self.sampled[0][window.start], pipeline.mean, pipeline.std))
+        given = slice(window.start, window.start + window.overlap)
+        weights = fade_out(window.overlap)
+        known = [KnownFrames(pipeline.transformed(self.sampled[k][given], self.transform)[None], weights)
+                 if window.overlap else None for k in range(persons)]
+        parallel = self.plan.mode == "parallel"
+        placed = self.window > 0 or (any(t.position is not None for t in self.plan.targets) if parallel
+                                     else bool(self.target_lists[0]))
+        self.current = (ParallelWindowJob if parallel else WindowJob)(
+            pipeline, window_plan(self.plan, window, self.transform), self.window, known, placed)
+
+    @property
+    def progress(self) -> float:
+        made = sum(w.frames for w in self.windows[:self.window])
+        current = 0 if self.done else self.current.progress * self.windows[self.window].frames
+        return (made + current) / sum(w.frames for w in self.windows) if not self.done else 1.0
+
+    @property
+    def sampling(self) -> list[int]:
+        return [] if self.done else self.current.sampling
+
+    @property
+    def step(self) -> int:
+        return self.current.step
+
+    def next_calls(self) -> list[ModelCall]:
+        return self.current.next_calls()
+
+    def advance(self, outputs: list) -> None:
+        self.current.advance(outputs)
+        if not self.current.done:
+            return
+        window, back = self.windows[self.window], self.transform.inverse()
+        for k, z in enumerate(self.current.normalised):
+            self.sampled[k][window.start:window.stop] = self.pipeline.transformed(z, back)
+        if self.window + 1 == len(self.windows):
+            self.finish()
+            return
+        self.window += 1
+        self.add_chunk(self.windows[self.window].start)
+        self.start_window()
+
+    def add_chunk(self, stop: int) -> None:
+        """The frames from the last chunk's end to `stop` (which no later window changes), fitted with the
+        frames before them that CHUNK_CONTEXT names and the rest of the window just made."""
+        pipeline, first = self.pipeline, self.chunks[-1].first + self.chunks[-1].frames if self.chunks else 0
+        start, made = max(0, first - CHUNK_CONTEXT), self.windows[self.window - 1].stop
+        joints = [joint_positions(z, pipeline.mean, pipeline.std) for z in self.sampled]
+        persons = []
+        for k, z in enumerate(self.sampled):
+            self.resolve_targets(k, joints)  # contacts on the other persons as sampled
+            fit, _ = self.fitted(k, z[start:made], start)
+            persons.append(np.round(fit.joints()[first - start:stop - start], OUTPUT_DECIMALS))
+        self.chunks.append(Chunk(first, persons))
+
+    def finish(self) -> None:
+        """Each person's whole clip fitted, their contacts placed on the earlier persons' final joints."""
+        for k, z in enumerate(self.sampled):
+            self.person_started = time.perf_counter()
+            self.resolve_targets(k, self.joints)
+            fit, z = self.fitted(k, z)
+            self.keep(fit, z, 1000 * (time.perf_counter() - self.started))
+        first = self.chunks[-1].first + self.chunks[-1].frames if self.chunks else 0
+        self.chunks.append(Chunk(first, [joints[first:] for joints in self.joints]))
+
+
+def windowed(plan: Plan) -> bool:
+    """Whether the plan is made in several windows: segments, or more frames than one window holds."""
+    return len(plan.segments) > 1 or 0 < plan.max_window < plan.frames
+
+
 def start_job(pipeline: Pipeline, plan: Plan) -> Job:
+    if windowed(plan):
+        return TimelineJob(pipeline, plan)
     return (ParallelJob if plan.mode == "parallel" else Job)(pipeline, plan)
 
 

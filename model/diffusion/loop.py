@@ -9,6 +9,7 @@ from collections.abc import Callable
 import numpy as np
 
 from model.diffusion.guidance import DEFAULT_GUIDANCE_SCALE, SpatialGuidance, classifier_free_guidance
+from model.diffusion.inpainting import KnownFrames
 from model.diffusion.solvers import DEFAULT_STEPS, DDIMSampler
 
 
@@ -31,6 +32,9 @@ class SamplingTask:
     Kynkaanniemi et al. 2024, "Applying guidance in a limited interval". Which interval pays depends on
     the model: the bundle's manifest names its own, chosen by evaluation.)
 
+    known: frames of the sample that are given (model.diffusion.inpainting), kept on every step's x0
+    after the spatial guidance, so that the given frames win where both act.
+
     The task holds everything of its run (the timesteps, the solver's state between steps), so tasks
     with different step counts share one solver. Deterministic for a given rng: it only draws the
     initial noise (eta 0).
@@ -38,8 +42,10 @@ class SamplingTask:
 
     def __init__(self, shape: tuple, rng: np.random.Generator, steps: int = DEFAULT_STEPS,
                  guidance_scale: float = DEFAULT_GUIDANCE_SCALE, spatial_guidance: SpatialGuidance | None = None,
-                 sampler: DDIMSampler | None = None, guidance_interval: tuple[int, int] | None = None):
+                 sampler: DDIMSampler | None = None, guidance_interval: tuple[int, int] | None = None,
+                 known: KnownFrames | None = None):
         self.sampler = sampler or DDIMSampler()
+        self.known = known
         self.guidance_interval = guidance_interval
         self.timesteps = [int(t) for t in self.sampler.timesteps(steps)]
         self.solver_state = None
@@ -73,6 +79,8 @@ class SamplingTask:
         noise = self.sampler.predicted_noise(x0, t, self.x)
         if self.spatial_guidance is not None:
             x0 = self.spatial_guidance(x0, self.sampler.posterior_variance(t, t_prev))
+        if self.known is not None:
+            x0 = self.known(x0)
         step = self.sampler.step(x0, t, t_prev, self.x, pred_noise=noise, state=self.solver_state)
         self.x, self.solver_state = step.prev_sample, step.state
         self.x0 = x0
