@@ -47,8 +47,9 @@ MAX_GAP = 0.1  # seconds: a contact gap this short is filled (no foot lifts off 
 MIN_STANCE = 0.15  # seconds: shorter contact is a blip, not a step
 STANCE_HEIGHT = 0.1  # m: a stance whose toe joint never comes this low is no footstep (the foot stays up)
 STANCE_SPEED = 2.0  # m/s: a foot moving faster over the floor is swinging, whatever its channels say
-STANCE_SLIDE = 0.75  # m: a stance whose foot strays further from its mean place is no footstep (a channel
-                    # left on while the foot moves on): locking it would pull the leg that far
+STANCE_SLIDE = 0.75  # m: a foot that strays further from its stance's place has left it (a channel left on
+                    # while the foot moves on): holding it there would pull the leg that far
+PLANT = 1.0  # seconds: a stance's place is where its foot stands over its first second
 BLEND = 0.15  # seconds before and after a stance over which its lock blends in and out
 REACH = 0.995  # of the leg's length: a planted ankle further from its hip lowers the pelvis
 MAX_DROP = 0.05  # m: the pelvis comes down at most this far for a planted leg
@@ -60,15 +61,75 @@ def runs(mask) -> list[tuple[int, int]]:
     return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)))
 
 
-def stances(contact, fps: float) -> list[tuple[int, int]]:
-    """(start, stop) frames of the footsteps in a (T,) bool contact channel: gaps of at most MAX_GAP
-    between two contacts filled, then runs shorter than MIN_STANCE dropped."""
+def gaps_filled(contact, gap: int) -> np.ndarray:
+    """A (T,) bool contact channel with its gaps of at most `gap` frames between two contacts filled."""
     contact = np.asarray(contact, dtype=bool).copy()
     held = runs(contact)
     for (_, stop), (start, _) in zip(held, held[1:]):
-        if start - stop <= round(MAX_GAP * fps):
+        if start - stop <= gap:
             contact[stop:start] = True
-    return [(start, stop) for start, stop in runs(contact) if stop - start >= round(MIN_STANCE * fps)]
+    return contact
+
+
+def stances(contact, fps: float) -> list[tuple[int, int]]:
+    """(start, stop) frames of the footsteps in a (T,) bool contact channel: gaps of at most MAX_GAP
+    between two contacts filled, then runs shorter than MIN_STANCE dropped."""
+    return [(start, stop) for start, stop in runs(gaps_filled(contact, round(MAX_GAP * fps)))
+            if stop - start >= round(MIN_STANCE * fps)]
+
+
+def footing(joints, contacts, fps: float, leg, channels) -> np.ndarray:
+    """(T,) where a leg may stand: its ankle or foot channel says contact (contacts (T, 4) bool) and the
+    foot, ankle or toe, moves slower than STANCE_SPEED over the floor."""
+    ankle, foot = leg[2], leg[3]
+    if len(joints) < 2:  # a single frame does not move
+        return contacts[:, list(channels)].any(-1)
+    speed = np.linalg.norm(np.gradient(joints[:, [ankle, foot]][..., [0, 2]], axis=0), axis=-1).min(-1) * fps
+    return contacts[:, list(channels)].any(-1) & (speed < STANCE_SPEED)
+
+
+def leg_stances(joints, standing, fps: float, leg) -> list[tuple[int, int]]:
+    """(start, stop) of a leg's stances: the debounced runs of `standing` (footing) whose toe comes near
+    the floor in the stance's first PLANT seconds, each ended where the foot strays STANCE_SLIDE from
+    where it stood then (what follows is a stance of its own). A stance depends only on its own frames
+    and the ones before, so a clip fits frame for frame as any longer clip it begins."""
+    foot, plant, shortest = leg[3], round(PLANT * fps), round(MIN_STANCE * fps)
+    middle_xz = joints[:, [leg[2], foot]][..., [0, 2]].mean(1)
+    found = []
+    for start, stop in stances(standing, fps):
+        while stop - start >= shortest:
+            head = slice(start, min(stop, start + plant))
+            strayed = np.flatnonzero(np.linalg.norm(middle_xz[start:stop] - middle_xz[head].mean(0), axis=-1)
+                                     > STANCE_SLIDE)
+            end = start + max(1, strayed[0]) if len(strayed) else stop
+            if end - start >= shortest and joints[head, foot, 1].min() <= STANCE_HEIGHT:
+                found.append((start, end))
+            start = end
+    return found
+
+
+def settled_before(joints, contacts, final: int, fps: float) -> int:
+    """Where the foot locking of a clip stops being final, its (T, 22, 3) joints and (T, 4) contact
+    channels (bool) being final before frame `final` only: at the latest a stance may still end or join
+    the changing frames across a gap; where a stance that reaches them is not PLANT seconds old yet (its
+    place may move), or where frames that may still become a stance begin, at its start."""
+    known = final - 1  # a foot's speed at the last known frame looks at the next
+    gap, plant = round(MAX_GAP * fps), max(round(PLANT * fps), round(MIN_STANCE * fps))
+    settled = known - gap - 1
+    if settled <= 0:
+        return 0
+    for leg, channels in LEGS:
+        standing = footing(joints[:known], contacts[:known], fps, leg, channels)
+        found = leg_stances(joints[:known], standing, fps, leg)
+        for start, stop in runs(gaps_filled(standing, gap)):
+            if stop < known - gap - 1:
+                continue  # ended: it changes no more
+            pieces = [piece for piece in found if piece[0] >= start]
+            if pieces and pieces[-1][1] == stop and stop - pieces[-1][0] >= plant:
+                continue  # placed for good; only its end is to come
+            settled = min(settled, pieces[-1][0] if pieces and pieces[-1][1] == stop else
+                          pieces[-1][1] if pieces else start)
+    return settled
 
 
 def stance_weight(start: int, stop: int, frames: int, blend: int) -> np.ndarray:
@@ -142,13 +203,8 @@ def lock_feet(fit: SkeletonFit, contacts, fps: float, targets=()) -> SkeletonFit
         total, weighted = np.zeros(frames), np.zeros((frames, 3))  # the stances' places, by their weights
         orientation = global_rot[:, ankle].copy()
         heel_up = eased(~contacts[:, channels[0]], blend)  # the toe alone in contact: the heel rises
-        still = np.linalg.norm(np.gradient(joints[:, [ankle, foot]][..., [0, 2]], axis=0), axis=-1).min(-1) * fps
-        middle_xz = joints[:, [ankle, foot]][..., [0, 2]].mean(1)
-        for start, stop in stances(contacts[:, list(channels)].any(-1) & (still < STANCE_SPEED), fps):
-            slide = np.linalg.norm(middle_xz[start:stop] - middle_xz[start:stop].mean(0), axis=-1).max()
-            if joints[start:stop, foot, 1].min() > STANCE_HEIGHT or slide > STANCE_SLIDE:
-                continue
-            flat_ankle, flat = planted_foot(joints[start:stop], fit.offsets, leg)
+        for start, stop in leg_stances(joints, footing(joints, contacts, fps, leg, channels), fps, leg):
+            flat_ankle, flat = planted_foot(joints[start:min(stop, start + round(PLANT * fps))], fit.offsets, leg)
             # The toe stays where the flat foot has it; the foot pivots about it as far as the heel is up.
             nearest = np.clip(np.arange(frames), start, stop - 1)
             pitch = matrix_to_axis_angle(global_rot[nearest, ankle] @ flat.T)

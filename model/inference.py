@@ -30,7 +30,7 @@ from typing import Protocol
 
 import numpy as np
 
-from model.clip_shaping import closing_pose, shaped
+from model.clip_shaping import closing_pose, in_place, shaped
 from model.contacts import NO_OFFSET, PlannedContact, contact_outcome, contact_point
 from model.diffusion import DDIMSampler, KnownFrames, SamplingTask, SpatialGuidance, fade_out, joint_positions
 from model.features import (
@@ -44,7 +44,8 @@ from model.features import (
     normalize,
     transform_features,
 )
-from model.foot_locking import lock_feet
+from model.foot_locking import BLEND as LOCK_BLEND
+from model.foot_locking import CONTACT_THRESHOLD, lock_feet, settled_before
 from model.kinematics import BODY_FADE, SkeletonFit, fit_skeleton, reach_targets
 from model.skeleton import JOINT_NAMES, NUM_JOINTS
 from model.timeline import OVERLAP_SECONDS, Segment, Window, layout, segment_starts
@@ -376,13 +377,13 @@ class Job:
             fit, z = self.moved(fit, z, transform)
         self.keep(fit, z, 1000 * (time.perf_counter() - self.person_started))
 
-    def fitted(self, k: int, z: np.ndarray, first: int = 0) -> tuple[SkeletonFit, np.ndarray]:
-        """Person k's rigid skeleton for their sampled features z (the clip's frames from `first`), their
-        feet planted on the stances of its contact channels (where the pipeline locks feet), with their
-        targets on those frames reached."""
+    def fitted(self, k: int, z: np.ndarray, first: int = 0, offsets=None) -> tuple[SkeletonFit, np.ndarray]:
+        """Person k's rigid skeleton (of these rest `offsets` where given) for their sampled features z (the
+        clip's frames from `first`), their feet planted on the stances of its contact channels (where the
+        pipeline locks feet), with their targets on those frames reached."""
         pipeline = self.pipeline
         features = denormalize(z, pipeline.mean, pipeline.std).astype(np.float64)
-        fit = fit_skeleton(features_to_joints(features), features_to_rotations(features))
+        fit = fit_skeleton(features_to_joints(features), features_to_rotations(features), offsets)
         targets = within(self.resolved[k], first, len(z))
         if pipeline.foot_locking:
             fit = lock_feet(fit, features[:, CONTACTS], pipeline.fps, targets)
@@ -497,7 +498,6 @@ class ParallelJob(Job):
 
 
 # ---------------------------------------------------------------- timelines (model/timeline.py)
-CHUNK_CONTEXT = 40  # frames before a chunk that its fit sees, so that a stance across its start is planted alike
 
 
 @dataclass(frozen=True)
@@ -582,6 +582,7 @@ class TimelineJob(Job):
         self.sampled = [np.zeros((self.frames, self.pipeline.feature_dim), np.float32)
                         for _ in range(self.plan.persons)]  # normalised features in the clip's place
         self.chunks: list[Chunk] = []
+        self.offsets: list = [None] * self.plan.persons  # per person, their skeleton's: the first window's fit
         self.window = 0
         self.start_window()
 
@@ -634,28 +635,54 @@ class TimelineJob(Job):
         self.add_chunk(self.windows[self.window].start)
         self.start_window()
 
-    def add_chunk(self, stop: int) -> None:
-        """The frames from the last chunk's end to `stop` (which no later window changes), fitted with the
-        frames before them that CHUNK_CONTEXT names and the rest of the window just made."""
-        pipeline, first = self.pipeline, self.chunks[-1].first + self.chunks[-1].frames if self.chunks else 0
-        start, made = max(0, first - CHUNK_CONTEXT), self.windows[self.window - 1].stop
-        joints = [joint_positions(z, pipeline.mean, pipeline.std) for z in self.sampled]
-        persons = []
+    @property
+    def chunked(self) -> int:
+        """Frames sent in chunks so far."""
+        return self.chunks[-1].first + self.chunks[-1].frames if self.chunks else 0
+
+    def add_chunk(self, final: int) -> None:
+        """The frames from the last chunk's end that the whole clip's fit will give as they are now: the
+        features before `final` no later window changes; the fit of everything made so far gives each
+        frame as the whole clip's will, the skeleton's offsets being the first window's, except where a
+        foot stance that may still grow (one not ended well before `final`) or a target past the frames
+        kept reaches back. Those frames wait for the next chunk."""
+        pipeline, frames = self.pipeline, self.windows[self.window - 1].stop
+        fitted = []  # per person, the fit of the frames made so far, padded to the clip's length
+        settled = final  # before the first stance of anyone's that may still change
         for k, z in enumerate(self.sampled):
-            self.resolve_targets(k, joints)  # contacts on the other persons as sampled
-            fit, _ = self.fitted(k, z[start:made], start)
-            persons.append(np.round(fit.joints()[first - start:stop - start], OUTPUT_DECIMALS))
-        self.chunks.append(Chunk(first, persons))
+            self.resolve_targets(k, fitted)  # contacts on the earlier persons' fits
+            fit, _ = self.fitted(k, z[:frames], 0, self.offsets[k])
+            if self.offsets[k] is None:
+                self.offsets[k] = fit.offsets
+            if self.plan.in_place:
+                fit = in_place(fit, pipeline.fps)
+            joints = np.zeros((self.frames, NUM_JOINTS, 3))
+            joints[:frames] = fit.joints()
+            fitted.append(joints)
+            contacts = denormalize(z[:final], pipeline.mean, pipeline.std)[:, CONTACTS] > CONTACT_THRESHOLD
+            settled = min(settled, settled_before(joints[:final], contacts, final, pipeline.fps))
+        # A lock blends in before its stance; a target's or a contact's correction reaches BODY_FADE frames
+        # back, and a contact sits on an earlier person's joint, itself corrected: a reach for each person.
+        stop = settled - round(LOCK_BLEND * pipeline.fps) - 1 - BODY_FADE * self.plan.persons
+        first = self.chunked
+        if stop > first:
+            self.chunks.append(Chunk(first, [np.round(j[first:stop], OUTPUT_DECIMALS) for j in fitted]))
 
     def finish(self) -> None:
-        """Each person's whole clip fitted, their contacts placed on the earlier persons' final joints."""
+        """Each person's whole clip fitted (on the first window's offsets, as the chunks were), their
+        contacts placed on the earlier persons' final joints."""
         for k, z in enumerate(self.sampled):
             self.person_started = time.perf_counter()
             self.resolve_targets(k, self.joints)
-            fit, z = self.fitted(k, z)
+            fit, z = self.fitted(k, z, offsets=self.offsets[k])
             self.keep(fit, z, 1000 * (time.perf_counter() - self.started))
-        first = self.chunks[-1].first + self.chunks[-1].frames if self.chunks else 0
-        self.chunks.append(Chunk(first, [joints[first:] for joints in self.joints]))
+
+    def motion(self) -> Motion:
+        """The motion, and its frames past the last chunk as the last chunk."""
+        motion = super().motion()
+        if self.chunked < motion.frames:
+            self.chunks.append(Chunk(self.chunked, [joints[self.chunked:] for joints in motion.joints]))
+        return motion
 
 
 def windowed(plan: Plan) -> bool:

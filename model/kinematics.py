@@ -94,8 +94,12 @@ def _global_rotations(joints, offsets, hint) -> np.ndarray:
     return global_rot
 
 
-def fit_skeleton(joints, rotation_hint=None) -> SkeletonFit:
+def fit_skeleton(joints, rotation_hint=None, offsets=None) -> SkeletonFit:
     """joints (T, 22, 3) of one person -> a SkeletonFit whose forward kinematics reproduces them.
+
+    offsets: the person's (22, 3) rest offsets where they are known already (another stretch of the same
+    person's motion was fitted); each frame is then solved on its own, so a part of a clip fits as it
+    does within the whole.
 
     rotation_hint: optional (T, 21, 3, 3) predicted local rotations of joints 1..21
     (features_to_rotations). They fix what positions cannot: the twist of single-child joints about
@@ -108,14 +112,15 @@ def fit_skeleton(joints, rotation_hint=None) -> SkeletonFit:
     hint = np.broadcast_to(np.eye(3), (frames, NUM_JOINTS, 3, 3)).copy()
     if rotation_hint is not None:
         hint[:, 1:] = rotation_hint
-    offsets = person_offsets(joints)
-    global_rot = _global_rotations(joints, offsets, hint)
-    # The branching bones (pelvis to hips and spine, spine3 to neck and collars) take the person's mean
-    # layout in their parent's frame: the standard directions would leave every frame off by their
-    # mismatch (centimetres at the collars of generated motion); then the tree is solved again.
-    for j in BRANCHING:
-        observed = joints[:, CHILDREN[j]] - joints[:, j, None]
-        offsets[list(CHILDREN[j])] = np.einsum("tji,tkj->ki", global_rot[:, j], observed) / frames
+    if offsets is None:
+        offsets = person_offsets(joints)
+        global_rot = _global_rotations(joints, offsets, hint)
+        # The branching bones (pelvis to hips and spine, spine3 to neck and collars) take the person's
+        # mean layout in their parent's frame: the standard directions would leave every frame off by
+        # their mismatch (centimetres at the collars of generated motion); then the tree is solved again.
+        for j in BRANCHING:
+            observed = joints[:, CHILDREN[j]] - joints[:, j, None]
+            offsets[list(CHILDREN[j])] = np.einsum("tji,tkj->ki", global_rot[:, j], observed) / frames
     global_rot = _global_rotations(joints, offsets, hint)
     local = global_rot.copy()
     for j in range(1, NUM_JOINTS):

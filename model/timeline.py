@@ -52,18 +52,22 @@ def segment_starts(lengths: list[int]) -> list[int]:
 def layout(lengths: list[int], max_frames: int, overlap: int) -> list[Window]:
     """The windows of segments `lengths` frames long: each window's new frames lie in one segment, every
     window but the first starts `overlap` frames (at most as many as the window before made) before its
-    new frames, and none is longer than `max_frames`."""
+    new frames, and none is longer than `max_frames`. Where there is more than one window, the first has
+    at most half of `max_frames`, so that the first chunk of a long motion is ready early."""
     if not 0 <= overlap < max_frames:
         raise ValueError(f"overlap {overlap} must be below the window's {max_frames} frames")
+    one_window = len(lengths) == 1 and lengths[0] <= max_frames
+    first_room = max_frames if one_window else max(overlap + 1, max_frames // 2)
     windows: list[Window] = []
     for segment, (first, length) in enumerate(zip(segment_starts(lengths), lengths)):
         made = 0
         while made < length:
             lead = 0 if not windows else min(overlap, windows[-1].frames)
             left = length - made
-            room = max_frames - lead
-            pieces = math.ceil(left / room) if not windows else math.ceil(left / (max_frames - overlap))
-            new = min(room, math.ceil(left / pieces))
+            if not windows:
+                new = min(first_room, left)
+            else:  # the rest of the segment in as few windows as fit, their new frames as even as can be
+                new = min(max_frames - lead, math.ceil(left / math.ceil(left / (max_frames - overlap))))
             start = first + made
             windows.append(Window(start - lead, start + new, lead, segment))
             made += new

@@ -8,7 +8,7 @@ import pytest
 
 from model.corpus.build import clip_features, find_generator
 from model.features import CONTACTS, features_to_joints, features_to_rotations
-from model.foot_locking import LEGS, lock_feet, stances
+from model.foot_locking import BLEND, LEGS, lock_feet, settled_before, stances
 from model.kinematics import fit_skeleton
 from model.metrics import foot_skating_ratio, stance_onsets_per_second
 from model.skeleton import JOINT_INDEX, bone_lengths
@@ -74,6 +74,23 @@ def test_a_contact_channel_left_on_through_the_steps_holds_no_foot_back(sliding_
     before, after = sliding.joints(), lock_feet(sliding, always, FPS).joints()
     assert travel(before[:, 0, [0, 2]]) > 2.0  # the walk goes metres
     assert np.linalg.norm(after[:, FEET] - before[:, FEET], axis=-1).max() < 0.3
+
+
+def test_a_clip_locks_its_feet_as_any_clip_it_begins(sliding_walk):
+    # What streaming a long motion in chunks rests on: frames before settled_before lock alike whatever
+    # the frames after `final` turn out to be.
+    fit, contacts, sliding = sliding_walk
+    rng = np.random.default_rng(0)
+    frames, blend = len(sliding.root), round(BLEND * FPS)
+    for final in (frames // 3, frames // 2, 2 * frames // 3):
+        root, later = sliding.root.copy(), contacts.copy()
+        root[final:] += [0.3, 0.0, -0.2]
+        later[final:] = rng.random(later[final:].shape) > 0.5
+        other = replace(sliding, root=root)
+        settled = settled_before(other.joints()[:final], later[:final] > 0.5, final, FPS) - blend - 1
+        assert settled > final - 2 * FPS  # a walk's stances end every step: little is held back
+        np.testing.assert_allclose(lock_feet(other, later, FPS).joints()[:settled],
+                                   lock_feet(sliding, contacts, FPS).joints()[:settled], atol=1e-9)
 
 
 def test_targets_are_still_reached(shipped_engine):
