@@ -27,7 +27,7 @@ from prometheus_client import CollectorRegistry
 from model.inference import GENERATION_MODULE, INTERACTION_MODULE
 from service.batcher import Batcher, BatcherMetrics, Busy, Ticket
 from service.engine import Denoisers, Engine
-from service.schemas import MotionRequest, clip_frames
+from service.schemas import MotionRequest
 from service.settings import Settings
 
 # Sampler, guidance and the skeleton fit run in numpy beside the model calls: a margin on their time,
@@ -103,19 +103,21 @@ class CostModel:
         power = max(1.0, math.log(tb / ta) / math.log(nb / na))
         return tb * (n / nb) ** power
 
-    def request_seconds(self, request: MotionRequest, fps: int, default_steps: int,
+    def request_seconds(self, request: MotionRequest, windows: list[int], default_steps: int,
                         guided_steps: int | None = None) -> float:
-        """Compute of the whole request alone: every person's model calls at every step, and the margin.
-        guided_steps: how many steps run both rows of classifier-free guidance (None: all of them)."""
-        frames, steps, persons = clip_frames(request.duration, fps), request.steps or default_steps, request.persons
+        """Compute of the whole request alone: in each of its windows (their frames: Engine.windows), every
+        person's model calls at every step, and the margin. guided_steps: how many steps run both rows of
+        classifier-free guidance (None: all of them)."""
+        steps, persons = request.steps or default_steps, request.persons
         guided = steps if guided_steps is None else guided_steps
         if request.mode == "parallel" and persons > 1:
             calls = [(INTERACTION_MODULE, persons - 1)] * persons
         else:
             calls = [(GENERATION_MODULE, 0)] + [(INTERACTION_MODULE, k) for k in range(1, persons)]
         seconds = sum(self.call_seconds(module, others, frames)
-                      * (guided + (steps - guided) * self.one_row.get(module, 1.0)) for module, others in calls)
-        return NUMPY_MARGIN * seconds + PER_PERSON_SECONDS * persons
+                      * (guided + (steps - guided) * self.one_row.get(module, 1.0))
+                      for frames in windows for module, others in calls)
+        return NUMPY_MARGIN * seconds + PER_PERSON_SECONDS * persons * len(windows)
 
 
 class TooCostly(Exception):
@@ -153,11 +155,12 @@ class Admission:
 
     def estimate(self, request: MotionRequest) -> tuple[Lane, float]:
         """The lane the request runs in and its estimated seconds of compute there."""
-        fps, steps, guided = self.engine.fps, self.engine.default_steps, self.engine.guided_steps(request)
-        light = self.light.cost.request_seconds(request, fps, steps, guided)
+        steps, guided = self.engine.default_steps, self.engine.guided_steps(request)
+        windows = [window.frames for window in self.engine.windows(request)]
+        light = self.light.cost.request_seconds(request, windows, steps, guided)
         if light <= self.settings.light_seconds:
             return self.light, light
-        return self.heavy, self.heavy.cost.request_seconds(request, fps, steps, guided)
+        return self.heavy, self.heavy.cost.request_seconds(request, windows, steps, guided)
 
     def submit(self, request: MotionRequest) -> Ticket:
         """Refuse the request (TooCostly, Busy) or plan it, which embeds its texts in the calling thread,

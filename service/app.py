@@ -65,7 +65,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             raise
         app.state.admission = Admission(engine, settings, registry).start()
         app.state.engine = engine
-        app.state.limits = engine.limits(settings.max_persons, settings.max_steps)
+        app.state.limits = engine.limits(settings.max_persons, settings.max_steps, settings.max_duration)
         log.info("serving %s (%d fps, up to %d persons, batches of up to %d requests a lane)", settings.bundle,
                  engine.fps, settings.max_persons, settings.max_batch)
         yield

@@ -95,11 +95,14 @@ def _add_generate(subparsers) -> None:
     p = subparsers.add_parser("generate", help="generate a motion in-process (no server) into a file",
                               description="Run the service's engine in this process: text and a person count in, "
                                           "a JSON, GLB or BVH file out (BVH of 2+ persons: a zip, one file each).")
-    p.add_argument("text", help="the scene or interaction description")
+    p.add_argument("text", nargs="?", help="the scene or interaction description (or --segment, repeated)")
+    p.add_argument("--segment", action="append", dest="segments", metavar="TEXT:SECONDS", type=segment_option,
+                   help="a timeline in place of the text: this text for that many seconds, then the next --segment's")
     p.add_argument("--persons", type=int, default=1, help="number of persons (default 1)")
     p.add_argument("--person-text", action="append", dest="person_texts", metavar="TEXT",
                    help="one individual description per person, in order (repeat it persons times)")
-    p.add_argument("--duration", type=float, default=4.0, help="seconds (default 4)")
+    p.add_argument("--duration", type=float, help="seconds (default 4; longer than the model's window is made in "
+                                                  "overlapping windows)")
     p.add_argument("--seed", type=int, help="seed (drawn and printed when absent)")
     p.add_argument("--steps", type=int, help="sampler steps (default: the model's)")
     p.add_argument("--guidance", type=float, help="classifier-free guidance scale (default: the model's)")
@@ -108,6 +111,18 @@ def _add_generate(subparsers) -> None:
     p.add_argument("--rig", choices=["smpl", "mixamo"], help="joint names: the model's (default) or Mixamo's")
     p.add_argument("--out", required=True, help="output file: .json, .glb, .bvh (one person) or .zip (BVH per person)")
     p.set_defaults(run=_run_generate)
+
+
+def segment_option(value: str) -> dict:
+    """--segment TEXT:SECONDS as a segment of the request (its last colon parts text and seconds)."""
+    text, _, seconds = value.rpartition(":")
+    try:
+        duration = float(seconds)
+    except ValueError:
+        duration = None
+    if not text or duration is None:
+        raise argparse.ArgumentTypeError(f"{value!r} is not TEXT:SECONDS, e.g. 'a person waves:3'")
+    return {"text": text, "duration": duration}
 
 
 def _run_generate(args) -> int:
@@ -128,8 +143,9 @@ def _run_generate(args) -> int:
         raise SystemExit(f"freemotion generate: --out must end in one of {', '.join(FORMAT_OF_SUFFIX)}")
     if fmt == "bvh" and (out.suffix.lower() == ".zip") != (args.persons > 1):
         raise SystemExit("freemotion generate: BVH is one .bvh file for one person, a .zip for more")
-    fields = {key: value for key in ("text", "persons", "person_texts", "duration", "seed", "steps", "guidance", "loop",
-                                     "in_place", "rig") if (value := getattr(args, key)) is not None}
+    options = ("text", "segments", "persons", "person_texts", "duration", "seed", "steps", "guidance", "loop",
+               "in_place", "rig")
+    fields = {key: value for key in options if (value := getattr(args, key)) is not None}
     def refuse(errors):
         rules = "; ".join(f"{f['field']}: {f['rule']}" for f in validation_fields(errors))
         raise SystemExit(f"freemotion generate: {rules}")
@@ -144,7 +160,7 @@ def _run_generate(args) -> int:
                             grounding=settings.text_grounding, foot_locking=settings.foot_locking)
     except BundleError as error:
         raise SystemExit(f"freemotion generate: {error}") from None
-    if errors := engine.limits(settings.max_persons, settings.max_steps).check(request):
+    if errors := engine.limits(settings.max_persons, settings.max_steps, settings.max_duration).check(request):
         refuse(errors)
     motion = engine.generate(request)
     out.write_bytes(encode(motion, fmt, engine.manifest, request.rig)[0])

@@ -8,6 +8,9 @@ method a call, the request and response models those of the server (service/sche
         client.save("two people shake hands", "scene.glb", persons=2, seed=7)  # format from the suffix
         for event in client.stream("a person jumps"):                          # progress, then the result
             print(event.kind, event.data)
+        timeline = [{"text": "a person walks forward", "duration": 4},
+                    {"text": "a person waves", "duration": 3}]
+        clip = client.generate(segments=timeline, seed=7)                     # several actions in order
 
 A busy server's 429 (queue or key slots full) and 503 with Retry-After are retried after the seconds it
 asks for, up to `retries` times; any other error raises ServiceError with the server's status, message,
@@ -25,7 +28,7 @@ from pathlib import Path
 import httpx
 from httpx_sse import aconnect_sse, connect_sse
 
-from service.schemas import JobStatus, MotionRequest, MotionResponse
+from service.schemas import ChunkOut, JobStatus, MotionRequest, MotionResponse
 
 SUFFIX_FORMATS = {".json": "json", ".glb": "glb", ".bvh": "bvh", ".zip": "bvh"}
 RETRIED = (429, 503)
@@ -42,16 +45,19 @@ class ServiceError(Exception):
 
 @dataclass(frozen=True)
 class Event:
-    """One server-sent event of a progress stream: accepted, queued, person, step, result or error.
-    `data` is the event's JSON; for `result` in format json it is the MotionResponse."""
+    """One server-sent event of a progress stream: accepted, queued, person, step, chunk, result or error.
+    `data` is the event's JSON; for `result` in format json it is the MotionResponse, for `chunk` the
+    ChunkOut (frames of a motion made in windows, ready before the rest)."""
 
     kind: str
     data: dict | MotionResponse
 
 
-def motion_request(text: str, **options) -> dict:
-    """The request body, checked against the server's schema before it is sent."""
-    return MotionRequest(text=text, **options).model_dump(mode="json", exclude_unset=True)
+def motion_request(text: str | None = None, **options) -> dict:
+    """The request body, checked against the server's schema before it is sent: a text, or no text and
+    `segments` (a timeline)."""
+    given = {"text": text} if text is not None else {}
+    return MotionRequest(**given, **options).model_dump(mode="json", exclude_unset=True)
 
 
 def raise_for_error(response: httpx.Response) -> None:
@@ -78,6 +84,8 @@ def event_of(kind: str, data: str) -> Event:
     payload = json.loads(data)
     if kind == "result" and "persons" in payload:  # format json: the motion itself, not a link to it
         return Event(kind, MotionResponse.model_validate(payload))
+    if kind == "chunk":
+        return Event(kind, ChunkOut.model_validate(payload))
     return Event(kind, payload)
 
 
@@ -117,23 +125,23 @@ class Client:
     def capabilities(self) -> dict:
         return self.request("GET", "/v1/capabilities").json()
 
-    def generate(self, text: str, **options) -> MotionResponse:
-        """The motion as JSON (options: persons, person_texts, duration, seed, steps, guidance, targets, mode,
-        contacts)."""
+    def generate(self, text: str | None = None, **options) -> MotionResponse:
+        """The motion as JSON (options: persons, person_texts, duration, segments, seed, steps, guidance,
+        targets, mode, contacts)."""
         body = motion_request(text, **options, format="json")
         return MotionResponse.model_validate(self.request("POST", "/v1/motions", json=body).json())
 
-    def generate_file(self, text: str, format: str = "glb", **options) -> bytes:
+    def generate_file(self, text: str | None = None, format: str = "glb", **options) -> bytes:
         """The motion as a file's bytes: GLB, BVH (a zip of one BVH a person for 2+), or JSON."""
         return self.request("POST", "/v1/motions", json=motion_request(text, **options, format=format)).content
 
-    def save(self, text: str, path: str | Path, **options) -> Path:
+    def save(self, text: str | None, path: str | Path, **options) -> Path:
         """Generate and write to `path`, in the format its suffix names (.glb, .bvh, .zip, .json)."""
         path = Path(path)
         path.write_bytes(self.generate_file(text, file_format(path), **options))
         return path
 
-    def stream(self, text: str, **options) -> Iterator[Event]:
+    def stream(self, text: str | None = None, **options) -> Iterator[Event]:
         """Progress events and then the result (or an error event); closing the iterator early cancels
         the motion on the server."""
         body = motion_request(text, **options)
@@ -149,7 +157,7 @@ class Client:
                     return
             time.sleep(wait)
 
-    def submit(self, text: str, **options) -> JobStatus:
+    def submit(self, text: str | None = None, **options) -> JobStatus:
         """Start a job (POST /v1/jobs); poll it with `job`, fetch a file with `job_result`."""
         return JobStatus.model_validate(self.request("POST", "/v1/jobs", json=motion_request(text, **options)).json())
 
@@ -158,6 +166,10 @@ class Client:
 
     def job_result(self, job_id: str) -> bytes:
         return self.request("GET", f"/v1/jobs/{job_id}/result").content
+
+    def job_chunk(self, job_id: str, index: int) -> ChunkOut:
+        """Chunk `index` of a job made in windows (JobStatus.chunks says how many are ready)."""
+        return ChunkOut.model_validate(self.request("GET", f"/v1/jobs/{job_id}/chunks/{index}").json())
 
     def cancel(self, job_id: str) -> None:
         self.request("DELETE", f"/v1/jobs/{job_id}")
@@ -195,20 +207,20 @@ class AsyncClient:
     async def capabilities(self) -> dict:
         return (await self.request("GET", "/v1/capabilities")).json()
 
-    async def generate(self, text: str, **options) -> MotionResponse:
+    async def generate(self, text: str | None = None, **options) -> MotionResponse:
         body = motion_request(text, **options, format="json")
         return MotionResponse.model_validate((await self.request("POST", "/v1/motions", json=body)).json())
 
-    async def generate_file(self, text: str, format: str = "glb", **options) -> bytes:
+    async def generate_file(self, text: str | None = None, format: str = "glb", **options) -> bytes:
         body = motion_request(text, **options, format=format)
         return (await self.request("POST", "/v1/motions", json=body)).content
 
-    async def save(self, text: str, path: str | Path, **options) -> Path:
+    async def save(self, text: str | None, path: str | Path, **options) -> Path:
         path = Path(path)
         path.write_bytes(await self.generate_file(text, file_format(path), **options))
         return path
 
-    async def stream(self, text: str, **options) -> AsyncIterator[Event]:
+    async def stream(self, text: str | None = None, **options) -> AsyncIterator[Event]:
         body = motion_request(text, **options)
         for attempt in range(self.retries + 1):
             async with aconnect_sse(self.http, "POST", "/v1/motions", json=body) as source:
@@ -222,7 +234,7 @@ class AsyncClient:
                     return
             await asyncio.sleep(wait)
 
-    async def submit(self, text: str, **options) -> JobStatus:
+    async def submit(self, text: str | None = None, **options) -> JobStatus:
         body = motion_request(text, **options)
         return JobStatus.model_validate((await self.request("POST", "/v1/jobs", json=body)).json())
 
@@ -231,6 +243,9 @@ class AsyncClient:
 
     async def job_result(self, job_id: str) -> bytes:
         return (await self.request("GET", f"/v1/jobs/{job_id}/result")).content
+
+    async def job_chunk(self, job_id: str, index: int) -> ChunkOut:
+        return ChunkOut.model_validate((await self.request("GET", f"/v1/jobs/{job_id}/chunks/{index}")).json())
 
     async def cancel(self, job_id: str) -> None:
         await self.request("DELETE", f"/v1/jobs/{job_id}")

@@ -10,6 +10,7 @@ import hashlib
 import json
 import secrets
 import time
+from dataclasses import replace
 from functools import partial
 from pathlib import Path
 
@@ -33,7 +34,8 @@ from model.inference import (
     start_job,
 )
 from model.text_grounding import Grounding
-from service.schemas import MAX_SEED, Limits, MotionRequest, clip_frames, target_frame
+from model.timeline import OVERLAP_SECONDS, Segment, Window, layout, segment_starts
+from service.schemas import DEFAULT_MAX_DURATION, MAX_SEED, Limits, MotionRequest, segment_frames, target_frame
 
 CLIP_SHAPE = ("loop", "in_place")  # request options that reshape the sampled clip (model/clip_shaping.py)
 
@@ -127,8 +129,13 @@ class Engine:
     def feature_dim(self) -> int:
         return self.pipeline.feature_dim
 
-    def limits(self, max_persons: int, max_steps: int) -> Limits:
-        return Limits(fps=self.fps, max_frames=self.max_frames, max_persons=max_persons, max_steps=max_steps)
+    def limits(self, max_persons: int, max_steps: int, max_duration: float = DEFAULT_MAX_DURATION) -> Limits:
+        return Limits(fps=self.fps, max_frames=self.max_frames, max_persons=max_persons, max_steps=max_steps,
+                      max_duration=max_duration)
+
+    def windows(self, request: MotionRequest) -> list[Window]:
+        """The windows the request's timeline is made in (model/timeline.py): one for a text that fits."""
+        return layout(segment_frames(request, self.fps), self.max_frames, round(OVERLAP_SECONDS * self.fps))
 
     # ------------------------------------------------------------ a request as a plan
     def embed(self, texts: list[str]) -> np.ndarray:
@@ -138,33 +145,45 @@ class Engine:
         mask = np.array([e.attention_mask for e in encodings], dtype=np.int64)
         return self.text_encoder.run(None, {"input_ids": ids, "attention_mask": mask})[0]
 
-    def conditioning(self, request: MotionRequest) -> tuple[list[str], list[np.ndarray], list[tuple[str, ...]],
-                                                            tuple[str, ...]]:
-        """Per person, their text, (enc(person text) + enc(scene text)) / 2 (the manifest's rule) with each
-        embedding grounded in the text bank where there is one, and the bank texts it was grounded in; and
-        the bank texts the scene text was grounded in."""
-        texts = request.person_texts or [request.text] * request.persons
-        unique = list(dict.fromkeys([request.text, *texts]))
+    def conditioning(self, request: MotionRequest) -> list[tuple[Segment, tuple[str, ...]]]:
+        """Per segment of the request's timeline: per person, their text, (enc(person text) + enc(scene
+        text)) / 2 (the manifest's rule) with each embedding grounded in the text bank where there is one,
+        and the bank texts it was grounded in; and the bank texts the scene text was grounded in. Every
+        distinct text is embedded once, in one batch."""
+        timeline = request.timeline
+        person_texts = [segment.person_texts or [segment.text] * request.persons for segment in timeline]
+        unique = list(dict.fromkeys(text for segment, texts in zip(timeline, person_texts)
+                                    for text in (segment.text, *texts)))
         embedded = self.embed(unique)
         groundings = self.text_bank.ground(unique, embedded) if self.text_bank is not None \
             else [Grounding(vector, ()) for vector in embedded]
         by_text = dict(zip(unique, groundings))
-        scene = by_text[request.text]
-        return (texts, [(by_text[t].vector + scene.vector) / 2 for t in texts],
-                [tuple(dict.fromkeys(by_text[t].neighbours + scene.neighbours)) for t in texts], scene.neighbours)
+        segments = []
+        for frames, segment, texts in zip(segment_frames(request, self.fps), timeline, person_texts):
+            scene = by_text[segment.text]
+            segments.append((Segment(frames, texts, [(by_text[t].vector + scene.vector) / 2 for t in texts],
+                                     [tuple(dict.fromkeys(by_text[t].neighbours + scene.neighbours)) for t in texts]),
+                             scene.neighbours))
+        return segments
 
-    def planned_contacts(self, request: MotionRequest, scene_texts: tuple[str, ...], frames: int):
-        """The contacts of the bank texts the scene text grounds in (model.contacts.plan_contacts), unless
-        the request turns planning off or brings targets of its own."""
+    def planned_contacts(self, request: MotionRequest, segments: list[tuple[Segment, tuple[str, ...]]]):
+        """The contacts of the bank texts each segment's scene text grounds in (model.contacts.plan_contacts),
+        on the whole clip's frames, unless the request turns planning off or brings targets of its own."""
         if request.contacts == "none" or request.targets or self.text_bank is None:
             return ()
-        return tuple(plan_contacts(self.text_bank.contacts_of(scene_texts), request.persons, frames, self.fps))
+        planned = []
+        for start, (segment, scene_texts) in zip(segment_starts([s.frames for s, _ in segments]), segments):
+            planned += [replace(contact, frames=tuple(start + f for f in contact.frames)) for contact in
+                        plan_contacts(self.text_bank.contacts_of(scene_texts), request.persons, segment.frames,
+                                      self.fps)]
+        return tuple(planned)
 
     def motion_id(self, request: MotionRequest, seed: int) -> str:
         """Names the motion, not the call: the model, the request (its format and rig aside) and the seed."""
         # The clip's shape joins the key only where it is asked for, so the ids of plain requests stay.
-        key = [self.manifest["content_sha256"], request.model_dump(exclude={"format", "rig", "seed", *CLIP_SHAPE}),
-               seed]
+        # A text request's key has no segments field, so that the ids of requests from before timelines stay.
+        exclude = {"format", "rig", "seed", *CLIP_SHAPE, *(("segments",) if request.segments is None else ())}
+        key = [self.manifest["content_sha256"], request.model_dump(exclude=exclude), seed]
         shape = {name: getattr(request, name) for name in CLIP_SHAPE if getattr(request, name)}
         key += [variant for variant in (self.variant, shape) if variant]
         key = json.dumps(key, sort_keys=True)
@@ -175,8 +194,9 @@ class Engine:
         steps and guidance defaulted to the bundle's, every target resolved to a frame and joint."""
         started = time.perf_counter()
         seed = request.seed if request.seed is not None else secrets.randbelow(MAX_SEED + 1)
-        frames = clip_frames(request.duration, self.fps)
-        texts, vectors, grounded_in, scene_texts = self.conditioning(request)
+        segments = self.conditioning(request)
+        frames = sum(segment.frames for segment, _ in segments)
+        first = segments[0][0]
         text_ms = 1000 * (time.perf_counter() - started)
         targets = tuple(PlannedTarget(
             person=t.person, joint=t.joint_index, frame=target_frame(t, self.fps, frames), position=t.position,
@@ -185,9 +205,11 @@ class Engine:
         return Plan(motion_id=self.motion_id(request, seed), seed=seed, persons=request.persons, frames=frames,
                     steps=request.steps or self.default_steps,
                     guidance_scale=request.guidance if request.guidance is not None else self.default_guidance,
-                    mode=request.mode, texts=texts, vectors=vectors, grounded_in=grounded_in, targets=targets,
-                    text_ms=text_ms, loop=request.loop, in_place=request.in_place,
-                    contacts=self.planned_contacts(request, scene_texts, frames))
+                    mode=request.mode, texts=first.texts, vectors=first.vectors, grounded_in=first.grounded_in,
+                    targets=targets, text_ms=text_ms, loop=request.loop, in_place=request.in_place,
+                    contacts=self.planned_contacts(request, segments),
+                    segments=tuple(segment for segment, _ in segments) if request.segments else (),
+                    max_window=self.max_frames)
 
     def guided_steps(self, request: MotionRequest) -> int:
         """How many of the request's sampler steps run classifier-free guidance (two model rows a call;

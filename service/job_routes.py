@@ -4,15 +4,19 @@
     POST   /v1/jobs                 202 with the job's id and URL: the motion is made in the background
     GET    /v1/jobs/{id}            its status and progress; when done, the motion (JSON) or its URL
     GET    /v1/jobs/{id}/result     the motion in the job's format (JSON, GLB, BVH or a zip of BVH)
+    GET    /v1/jobs/{id}/chunks/{i} frames of a motion made in windows, each as soon as it is final
     DELETE /v1/jobs/{id}            cancel it and forget it
 
 The stream's events (sse-starlette; `event:` names the kind, `data:` is JSON): `accepted` {id, status_url}
 first; `queued` {position} while the request waits for a slot (1: next); `person` {persons, persons_total}
 when a person's sampling starts (all persons at once in parallel mode); `step` {persons, step, steps,
-fraction} as the sampler goes; then `result`, the motion's JSON body for format json, or {id, url,
-media_type, filename} to fetch a GLB or BVH from; or `error` {error: {code, message, request_id}}. A
-client that disconnects cancels the work, as with a plain request. Refusals (422, 429, 503) come before
-the stream opens, as ordinary HTTP errors.
+fraction} as the sampler goes; for a motion made in several windows (a long clip, a timeline of
+segments), `chunk` {index, last, first_frame, frames, persons: [{joints}]} as soon as frames are final
+(after each window, all but its last second or so), so a client can play them while the rest is made;
+then `result`, the motion's JSON body for format json, or {id, url, media_type, filename} to fetch a
+GLB or BVH from; or `error` {error: {code, message, request_id}}. A client that disconnects cancels the
+work, as with a plain request. Refusals (422, 429, 503) come before the stream opens, as ordinary HTTP
+errors.
 """
 from __future__ import annotations
 
@@ -28,10 +32,10 @@ from starlette.exceptions import HTTPException
 from service.batcher import Busy
 from service.dependencies import api_key, busy_error, checked, loaded_engine, submitted, take_key_slot
 from service.engine import Engine
-from service.formats.encoding import download_headers, encode, motion_json
-from service.jobs import DONE, FAILED, StoredJob
-from service.openapi import JOB_RESPONSES, JOB_RESULT_RESPONSES, MOTION_RESPONSES, error_responses
-from service.schemas import JobStatus, MotionRequest
+from service.formats.encoding import chunk_json, download_headers, encode, motion_json
+from service.jobs import CANCELLED, DONE, FAILED, StoredJob
+from service.openapi import JOB_CHUNK_RESPONSES, JOB_RESPONSES, JOB_RESULT_RESPONSES, MOTION_RESPONSES, error_responses
+from service.schemas import ChunkOut, JobStatus, MotionRequest
 
 router = APIRouter()
 EVENT_STREAM = "text/event-stream"
@@ -70,9 +74,12 @@ async def progress_events(request: Request, job: StoredJob):
     try:
         yield event("accepted", {"id": job.id, "status_url": f"/v1/jobs/{job.id}"})
         last_queued = last_step = None
-        announced = 0  # persons whose start has been sent
+        announced = sent = 0  # persons whose start has been sent, chunks sent
         while not job.finished.is_set():
             progress = job.progress()
+            for chunk in chunk_events(job, sent):
+                yield chunk
+                sent += 1
             if "position" in progress and progress["position"] != last_queued:
                 last_queued = progress["position"]
                 yield event("queued", progress)
@@ -90,6 +97,8 @@ async def progress_events(request: Request, job: StoredJob):
         if job.status == DONE:
             for started in person_events(job, job.ticket.plan.persons, announced):  # a person too quick to see
                 yield started
+            for chunk in chunk_events(job, sent):  # the last window's, and any made between two looks
+                yield chunk
             yield event("result", await result_event(request, job))
         else:
             failure = job.failure
@@ -99,6 +108,12 @@ async def progress_events(request: Request, job: StoredJob):
     finally:
         if not job.finished.is_set():  # the client went away (sse-starlette cancels this generator)
             store.cancel(job)
+
+
+def chunk_events(job: StoredJob, sent: int) -> list[ServerSentEvent]:
+    """The `chunk` events of the chunks ready past the first `sent`."""
+    return [event("chunk", chunk_json(chunk, index, job.ticket.plan.frames))
+            for index, chunk in enumerate(job.chunks()[sent:], start=sent)]
 
 
 def person_events(job: StoredJob, started: int, announced: int) -> list[ServerSentEvent]:
@@ -141,7 +156,8 @@ def found(request: Request, job_id: str, digest: str | None) -> StoredJob:
 
 def status_body(request: Request, job: StoredJob) -> dict:
     body = {"id": job.id, "status": job.status, "format": job.format, "progress": job.progress(),
-            "url": f"/v1/jobs/{job.id}", "expires_in": request.app.state.jobs.expires_in(job)}
+            "url": f"/v1/jobs/{job.id}", "expires_in": request.app.state.jobs.expires_in(job),
+            "chunks": len(job.chunks())}
     if job.status == DONE:
         body["result_url"] = f"/v1/jobs/{job.id}/result"
         if job.format == "json":
@@ -176,6 +192,24 @@ async def job_result(job_id: str, request: Request, _: Engine = Depends(loaded_e
         raise HTTPException(409, f"job {job.id} is {job.status}: its result is not ready", headers={"Retry-After": "1"})
     data, media_type, filename = await encoded(request, job)
     return Response(data, media_type=media_type, headers=download_headers(job.format, filename))
+
+
+@router.get("/v1/jobs/{job_id}/chunks/{index}", response_model=ChunkOut, responses=JOB_CHUNK_RESPONSES)
+def job_chunk(job_id: str, index: int, request: Request, _: Engine = Depends(loaded_engine),
+              digest: str | None = Depends(api_key)):
+    """Chunk `index` of a job made in several windows: its frames, as soon as they are final."""
+    job = found(request, job_id, digest)
+    chunks = job.chunks()
+    if 0 <= index < len(chunks):
+        return JSONResponse(chunk_json(chunks[index], index, job.ticket.plan.frames))
+    if job.status == FAILED:
+        raise HTTPException(job.failure.status, job.failure.message)
+    if job.ticket.job is not None and job.ticket.job.window_count == 1:
+        raise HTTPException(404, f"job {job.id} is made in one window: it has no chunks, its result is all of it")
+    if index < 0 or job.status in (DONE, CANCELLED):
+        raise HTTPException(404, f"job {job.id} has no chunk {index}" + (
+            f": its chunks are 0..{len(chunks) - 1}" if job.status == DONE else ""))
+    raise HTTPException(409, f"chunk {index} of job {job.id} is not ready", headers={"Retry-After": "1"})
 
 
 @router.delete("/v1/jobs/{job_id}", status_code=204, response_class=Response,

@@ -75,7 +75,13 @@ class StoredJob:
             position = self.ticket.position() if self.status == QUEUED else None
             return {"position": position} if position is not None else {}
         return {"persons": job.sampling, "persons_total": job.plan.persons, "step": job.step, "steps": job.steps,
+                "window": job.window, "windows": job.window_count, "chunks": len(job.chunks),
                 "fraction": round(job.progress, 4)}
+
+    def chunks(self) -> list:
+        """The chunks ready (model.inference.Chunk): a motion made in several windows has one a window."""
+        job = self.ticket.job
+        return [] if job is None or job.window_count == 1 else list(job.chunks)
 
 
 class JobStore:

@@ -5,9 +5,11 @@ API keys appear (security schemes, 401 and 403) only where the server has api_ke
 schema of MotionRequest says what one field allows. The rules across fields are added here, as one
 whole request schema per person count (at most max_persons): person_texts has exactly that many
 entries, and each target is one of its whole forms: one of those persons, a frame or a time, a position
-or a contact with another of them. Two rules depend on the duration
-and stay in the descriptions only, since JSON Schema cannot compare two values: a target's frame lies in
-the clip (below duration x fps) and its time at most the duration.
+or a contact with another of them; and either a text (with its duration, at most max_duration) or a
+timeline of segments (each with that many person_texts). Three rules depend on the duration and stay in
+the descriptions only, since JSON Schema cannot compare or add values: a target's frame lies in the clip
+(below duration x fps), its time at most the duration, and the segments' durations add up to at most
+max_duration.
 """
 from __future__ import annotations
 
@@ -56,6 +58,8 @@ JOB_RESULT_RESPONSES = {
           "description": "the finished job's motion, in its format"},
     **error_responses(401, 403, 404, 409, 500, 503, 504),
 }
+JOB_CHUNK_RESPONSES = {200: {"description": "the chunk's frames (JSON)"},
+                       **error_responses(401, 403, 404, 409, 500, 503)}
 METRICS_RESPONSE = {
     200: {"content": {"text/plain": {"schema": {"type": "string"}}},
           "description": "Prometheus text exposition format"},
@@ -98,20 +102,33 @@ def target_variants(target: dict, joint_ref: dict, persons: int) -> list[dict]:
     return variants
 
 
-def request_variant(request: dict, target: dict, joint_ref: dict, persons: int, given: bool) -> dict:
-    """The whole request schema for one person count (`given`: persons present, else absent and 1)."""
-    variant = copy.deepcopy(request)
+def request_variants(request: dict, target: dict, joint_ref: dict, segment: dict, persons: int,
+                     given: bool) -> list[dict]:
+    """The whole request schemas for one person count (`given`: persons present, else absent and 1): one
+    with a text (and duration), one with segments."""
+    variant = {key: copy.deepcopy(value) for key, value in request.items() if key != "oneOf"}
     properties = variant["properties"]
     if given:
         properties["persons"] = {**properties["persons"], "const": persons}
         variant["required"] = [*variant.get("required", []), "persons"]
     else:
         properties.pop("persons")
-    texts = present(properties["person_texts"])
-    properties["person_texts"] = nullable({**texts, "minItems": persons, "maxItems": persons})
+    texts = {**present(properties["person_texts"]), "minItems": persons, "maxItems": persons}
+    properties["person_texts"] = nullable(texts)
     properties["targets"] = {**properties["targets"],
                              "items": {"anyOf": target_variants(target, joint_ref, persons)}}
-    return variant
+    with_text = copy.deepcopy(variant)
+    with_text["properties"].update(text=present(properties["text"]), segments={"type": "null"})
+    with_text["required"] = [*variant.get("required", []), "text"]
+    one_segment = copy.deepcopy(segment)
+    one_segment["properties"]["person_texts"] = nullable(texts)
+    with_segments = copy.deepcopy(variant)
+    with_segments["properties"].update(segments={**present(properties["segments"]), "items": one_segment},
+                                       text={"type": "null"}, person_texts={"type": "null"})
+    with_segments["properties"].pop("duration")
+    with_segments["required"] = [*variant.get("required", []), "segments"]
+    with_segments["not"] = {"required": ["duration"]}
+    return [with_text, with_segments]
 
 
 def openapi_with_limits(app: FastAPI, settings: Settings) -> dict:
@@ -121,13 +138,13 @@ def openapi_with_limits(app: FastAPI, settings: Settings) -> dict:
     request = copy.deepcopy(schema["components"]["schemas"]["MotionRequest"])
     request["properties"]["persons"]["maximum"] = settings.max_persons
     present(request["properties"]["steps"])["maximum"] = settings.max_steps
+    request["properties"]["duration"]["maximum"] = settings.max_duration
     components = schema["components"]["schemas"]
-    target, joint_ref = components["Target"], components["JointRef"]
-    request_variants = [request_variant(request, target, joint_ref, 1, given=False)] + [
-        request_variant(request, target, joint_ref, persons, given=True)
-        for persons in range(1, settings.max_persons + 1)]
+    target, joint_ref, segment = components["Target"], components["JointRef"], components["Segment"]
+    variants = [variant for persons, given in [(1, False), *((n, True) for n in range(1, settings.max_persons + 1))]
+                for variant in request_variants(request, target, joint_ref, segment, persons, given)]
     components["MotionRequest"] = {"title": request["title"], "description": request.get("description", ""),
-                                   "anyOf": request_variants}
+                                   "anyOf": variants}
     if not settings.api_keys:  # this server asks for no key: the contract names none
         schema["components"].pop("securitySchemes", None)
         for path in schema["paths"].values():

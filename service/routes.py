@@ -16,6 +16,7 @@ from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException
 
 from model.inference import Motion
+from model.timeline import OVERLAP_SECONDS
 from service.batcher import Busy, Ticket
 from service.dependencies import api_key, busy_error, checked, loaded_engine, metrics_key, submitted, take_key_slot
 from service.engine import Engine
@@ -27,9 +28,12 @@ from service.schemas import (
     DEFAULT_DURATION,
     FORMATS,
     MAX_GUIDANCE,
+    MAX_SEGMENT,
+    MAX_SEGMENTS,
     MAX_TARGETS,
     MAX_TEXT_CHARS,
     MIN_DURATION,
+    MIN_SEGMENT,
     SCENE_HALF_WIDTH,
     SCENE_HEIGHT,
     MotionRequest,
@@ -113,6 +117,10 @@ def capabilities(request: Request, engine: Engine = Depends(loaded_engine), _: s
         "fps": engine.fps,
         "limits": {"max_persons": limits.max_persons, "min_duration": MIN_DURATION,
                    "max_duration": limits.max_duration, "max_targets": MAX_TARGETS,
+                   # a timeline's segments; a motion longer than one window is made in windows that overlap
+                   "min_segment_duration": MIN_SEGMENT, "max_segment_duration": MAX_SEGMENT,
+                   "max_segments": MAX_SEGMENTS, "window_seconds": engine.max_frames / engine.fps,
+                   "window_overlap_seconds": OVERLAP_SECONDS,
                    "max_text_chars": MAX_TEXT_CHARS, "max_steps": limits.max_steps, "max_guidance": MAX_GUIDANCE,
                    "max_body_bytes": request.app.state.settings.max_body_bytes,
                    "scene": {"max_abs_x": SCENE_HALF_WIDTH, "max_abs_z": SCENE_HALF_WIDTH, "min_y": 0.0,

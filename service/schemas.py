@@ -29,7 +29,10 @@ from model.inference import MAX_SEED, MAX_TARGETS, SCENE_HALF_WIDTH, SCENE_HEIGH
 from model.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS
 
 MAX_TEXT_CHARS = 500
-MIN_DURATION, MAX_DURATION, DEFAULT_DURATION = 0.5, 10.0, 4.0
+MIN_DURATION, DEFAULT_DURATION = 0.5, 4.0
+DEFAULT_MAX_DURATION = 60.0  # the max_duration setting's default: a whole request, in seconds
+MIN_SEGMENT, MAX_SEGMENT = 1.0, 10.0  # seconds of one segment of a timeline
+MAX_SEGMENTS = 100
 MAX_GUIDANCE = 20.0
 FORMATS = ("json", "glb", "bvh")
 
@@ -144,9 +147,9 @@ class Target(JointRef):
 
     frame: integer(ge=0) | None = Field(None, description="frame index, below the clip's frame count (duration x fps) "
                                                       "(give frame or time, not both)")
-    time: Finite | None = Field(None, ge=0.0, le=MAX_DURATION,
-                                description="seconds from the start, at most the duration (give frame or time, "
-                                            "not both)")
+    time: Finite | None = Field(None, ge=0.0,
+                                description="seconds from the start (of the whole timeline), at most the "
+                                            "duration (give frame or time, not both)")
     position: Position | None = Field(
         None, description=f"[x, y, z] in metres, inside the scene: |x|, |z| <= {SCENE_HALF_WIDTH:g}, "
                           f"0 <= y <= {SCENE_HEIGHT:g} (give position or contact, not both)")
@@ -171,14 +174,52 @@ class Target(JointRef):
         return self
 
 
-class MotionRequest(BaseModel):
+def person_texts_checked(texts: list[str] | None, persons: int | None, field: str) -> list[str] | None:
+    if texts is None:
+        return texts
+    for i, text in enumerate(texts):
+        not_blank(text, f"{field}[{i}]")
+    if persons is not None and len(texts) != persons:
+        raise ValueError(f"{field} has {len(texts)} entries: it must have exactly persons ({persons})")
+    return texts
+
+
+class Segment(BaseModel):
+    """One stretch of a timeline: what the persons do for `duration` seconds."""
+
     model_config = STRICT
 
-    text: Text = Field(description="the scene or interaction description")
+    text: Text = Field(description="the scene or interaction description of this stretch")
+    duration: Finite = Field(ge=MIN_SEGMENT, le=MAX_SEGMENT, description="seconds")
+    person_texts: list[Text] | None = Field(
+        None, description="one description per person, exactly `persons` long; absent: each person uses `text`")
+
+    @field_validator("text")
+    @classmethod
+    def text_not_blank(cls, text):
+        return not_blank(text, "text")
+
+
+# Exactly one of text (with duration and person_texts) and segments, in JSON Schema (absent and null the same).
+TEXT_OR_SEGMENTS = {"oneOf": [
+    {"required": ["text"], "properties": {"text": {"type": "string"}, "segments": {"type": "null"}}},
+    {"required": ["segments"], "not": {"required": ["duration"]},
+     "properties": {"segments": {"type": "array"}, "text": {"type": "null"}, "person_texts": {"type": "null"}}}]}
+
+
+class MotionRequest(BaseModel):
+    model_config = ConfigDict(**STRICT, json_schema_extra=TEXT_OR_SEGMENTS)
+
+    text: Text | None = Field(None, description="the scene or interaction description (give text or segments)")
     persons: Integer = Field(1, ge=1, description="number of persons (at most the server's max_persons)")
     person_texts: list[Text] | None = Field(
         None, description="one description per person, exactly `persons` long; absent: each person uses `text`")
-    duration: Finite = Field(DEFAULT_DURATION, ge=MIN_DURATION, le=MAX_DURATION, description="seconds")
+    duration: Finite = Field(DEFAULT_DURATION, ge=MIN_DURATION, description=(
+        "seconds, at most the server's max_duration (longer than the model's window: made in overlapping windows)"))
+    segments: list[Segment] | None = Field(None, min_length=1, max_length=MAX_SEGMENTS, description=(
+        "a timeline in place of text and duration: the segments play in order, each with its own texts; the "
+        "whole lasts their durations' sum, at most the server's max_duration; a change of text is blended "
+        "over the second before the segment starts"))
     seed: integer(ge=0, le=MAX_SEED) | None = Field(None, description="drawn (and returned) when absent")
     steps: integer(ge=1) | None = Field(None, description="sampler steps (default: the model's)")
     guidance: Finite | None = Field(None, ge=0.0, le=MAX_GUIDANCE,
@@ -205,24 +246,45 @@ class MotionRequest(BaseModel):
     @field_validator("text")
     @classmethod
     def text_not_blank(cls, text):
-        return not_blank(text, "text")
+        return text if text is None else not_blank(text, "text")
 
     @field_validator("person_texts")
     @classmethod
     def one_text_per_person(cls, texts, info: ValidationInfo):
-        if texts is None:
-            return texts
-        for i, text in enumerate(texts):
-            not_blank(text, f"person_texts[{i}]")
-        persons = info.data.get("persons")
-        if persons is not None and len(texts) != persons:
-            raise ValueError(f"person_texts has {len(texts)} entries: it must have exactly persons ({persons})")
-        return texts
+        return person_texts_checked(texts, info.data.get("persons"), "person_texts")
+
+    @field_validator("segments")
+    @classmethod
+    def one_text_per_person_per_segment(cls, segments, info: ValidationInfo):
+        for i, segment in enumerate(segments or []):
+            person_texts_checked(segment.person_texts, info.data.get("persons"), f"segments[{i}].person_texts")
+        return segments
+
+    @model_validator(mode="after")
+    def text_or_segments(self):
+        if (self.text is None) == (self.segments is None):
+            raise ValueError("give exactly one of text (with duration) and segments")
+        if self.segments is not None:  # absent and null are the same: a null person_texts is not given
+            for field in ("duration", "person_texts"):
+                if field in self.model_fields_set and getattr(self, field) is not None:
+                    raise ValueError(f"{field} is given with segments: each segment has its own")
+        return self
+
+    @property
+    def timeline(self) -> list[Segment]:
+        """The request's segments; a text request is one segment of its text and duration."""
+        return self.segments or [Segment.model_construct(text=self.text, duration=self.duration,
+                                                         person_texts=self.person_texts)]
+
+    @property
+    def total_duration(self) -> float:
+        return sum(segment.duration for segment in self.timeline)
 
     @field_validator("targets")
     @classmethod
     def targets_in_scene(cls, targets, info: ValidationInfo):
-        persons, duration = info.data.get("persons"), info.data.get("duration")
+        persons, segments = info.data.get("persons"), info.data.get("segments")
+        duration = sum(s.duration for s in segments) if segments else info.data.get("duration")
         for i, target in enumerate(targets):
             for field, ref in (("person", target), ("contact.person", target.contact)):
                 if persons is not None and ref is not None and ref.person >= persons:
@@ -237,6 +299,11 @@ def clip_frames(duration: float, fps: int) -> int:
     return max(1, round(duration * fps))
 
 
+def segment_frames(request: MotionRequest, fps: int) -> list[int]:
+    """The frames of each segment of the request's timeline; their sum is the clip's."""
+    return [clip_frames(segment.duration, fps) for segment in request.timeline]
+
+
 def target_frame(target: Target, fps: int, frames: int) -> int:
     return target.frame if target.frame is not None else min(round(target.time * fps), frames - 1)
 
@@ -246,13 +313,10 @@ class Limits:
     """The rules that depend on the served model and the settings."""
 
     fps: int
-    max_frames: int
+    max_frames: int                  # the model's window
     max_persons: int
     max_steps: int
-
-    @property
-    def max_duration(self) -> float:
-        return min(MAX_DURATION, self.max_frames / self.fps)
+    max_duration: float = DEFAULT_MAX_DURATION  # seconds of a whole request
 
     def check(self, request: MotionRequest) -> list[dict]:
         """Violations as pydantic error dicts (type, loc, msg, input); empty if none."""
@@ -266,10 +330,13 @@ class Limits:
                  request.persons)
         if request.steps is not None and request.steps > self.max_steps:
             fail(("steps",), f"steps must be at most {self.max_steps} (this server's max_steps)", request.steps)
-        if request.duration > self.max_duration + 1e-9:
-            fail(("duration",), f"duration must be at most {self.max_duration:g} s for this model",
+        if request.segments is not None and request.total_duration > self.max_duration + 1e-9:
+            fail(("segments",), f"the segments last {request.total_duration:g} s in all: at most "
+                 f"{self.max_duration:g} s (this server's max_duration)", len(request.segments))
+        elif request.segments is None and request.duration > self.max_duration + 1e-9:
+            fail(("duration",), f"duration must be at most {self.max_duration:g} s (this server's max_duration)",
                  request.duration)
-        frames = clip_frames(request.duration, self.fps)
+        frames = sum(segment_frames(request, self.fps))
         for i, target in enumerate(request.targets):
             if target.frame is not None and target.frame >= frames:
                 fail(("targets", i, "frame"), f"targets[{i}].frame is {target.frame}, past the clip's "
@@ -307,6 +374,27 @@ class ContactOut(BaseModel):
         "the pelvis distance of the training clips the contact was planned from; null within one person"))
 
 
+class SegmentOut(BaseModel):
+    start_frame: int
+    frames: int
+    texts: list[str] = Field(description="per person, the text of this segment")
+    grounded_in: list[list[str]] = Field(description="per person, the training texts it was conditioned on")
+
+
+class ChunkPerson(BaseModel):
+    joints: list[list[list[float]]] = Field(description="frames x 22 x 3, metres")
+
+
+class ChunkOut(BaseModel):
+    """Frames of a motion made in windows, sent as soon as no later window changes them."""
+
+    index: int = Field(description="0-based; chunks come in order, each where the one before ends")
+    last: bool = Field(description="the chunk that ends the clip")
+    first_frame: int
+    frames: int
+    persons: list[ChunkPerson] = Field(description="per person the joints of these frames, as the result has them")
+
+
 class Timing(BaseModel):
     text_ms: float
     persons_ms: list[float]
@@ -324,6 +412,8 @@ class MotionResponse(BaseModel):
     targets: list[TargetOut]
     contacts: list[ContactOut] = Field(default_factory=list, description=(
         "the contacts planned from the text (request option contacts), each measured on the motion"))
+    segments: list[SegmentOut] = Field(default_factory=list, description=(
+        "the timeline as made: one segment for a text request, each of the request's segments otherwise"))
     timing: Timing
 
 
@@ -333,7 +423,9 @@ class JobStatus(BaseModel):
     format: Literal["json", "glb", "bvh"]
     progress: dict = Field(description=(
         "queued: {position} (1 = next); running: {persons (being sampled, 0-based), persons_total, step, steps, "
-        "fraction}; empty once it ended"))
+        "window (0-based), windows, chunks (ready), fraction}; empty once it ended"))
+    chunks: int = Field(0, description=(
+        "chunks ready at GET {url}/chunks/{index} (0-based): a motion made in several windows has one a window"))
     url: str = Field(description="this status")
     expires_in: float | None = Field(description="seconds until the ended job is forgotten; null while it runs")
     result_url: str | None = Field(None, description="when done: the motion in the job's format")

@@ -10,6 +10,8 @@ from pathlib import Path
 from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from service.schemas import DEFAULT_MAX_DURATION, MIN_SEGMENT
+
 DEFAULT_BUNDLE = Path(__file__).resolve().parents[1] / "bundle"
 LOOPBACK_HOSTS = ["localhost", "127.0.0.1", "[::1]"]
 
@@ -21,6 +23,9 @@ class Settings(BaseSettings):
     max_persons: int = Field(8, ge=1, description="most persons a request may ask for")
     max_steps: int = Field(200, ge=1, le=1000,  # the sampler's schedule has 1000 training steps
                            description="most sampler steps a request may ask for")
+    max_duration: float = Field(DEFAULT_MAX_DURATION, ge=MIN_SEGMENT, description=(
+        "most seconds a request may last (a long text or a timeline of segments; past the model's window it is "
+        "made in overlapping windows, its cost growing with their number)"))
     max_body_bytes: int = Field(256 * 1024, ge=1024, description="larger request bodies get 413")
     separation: bool = Field(True, description="keep the pelvises of different persons apart")
     foot_locking: bool = Field(True, description=(
@@ -103,8 +108,8 @@ class Settings(BaseSettings):
 
 
 SETTING_GROUPS = {
-    "The model and the requests it takes": ["bundle", "max_persons", "max_steps", "max_body_bytes", "separation",
-                                             "foot_locking", "text_grounding"],
+    "The model and the requests it takes": ["bundle", "max_persons", "max_steps", "max_duration", "max_body_bytes",
+                                             "separation", "foot_locking", "text_grounding"],
     "Admission and batching (service/admission.py)": [
         "threads", "heavy_threads", "light_seconds", "max_batch", "heavy_max_batch", "max_queue", "request_timeout",
         "queue_timeout", "max_jobs", "job_ttl"],

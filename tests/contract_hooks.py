@@ -1,21 +1,23 @@
 """schemathesis hooks for tests/test_contract.py (loaded through SCHEMATHESIS_HOOKS).
 
-Two rules of POST /v1/motions (and of POST /v1/jobs, which takes the same body) compare a target with
-the duration, which JSON Schema cannot say: a target's frame lies below duration x fps and its time at
-most the duration. The contract states them in words; here a generated body that the schema allows is
-brought inside them, so that schemathesis tests what the schema promises (and a schema-valid body it
-sends is one the server must accept). Values the schema itself forbids are left as they are, so
-negative cases stay negative. A body without steps gets the fewest, to keep every request cheap.
+Three rules of POST /v1/motions (and of POST /v1/jobs, which takes the same body) compare or add
+values, which JSON Schema cannot say: a target's frame lies below duration x fps, its time at most the
+duration, and a timeline's segments last at most max_duration in all. The contract states them in
+words; here a generated body that the schema allows is brought inside them, so that schemathesis tests
+what the schema promises (and a schema-valid body it sends is one the server must accept). Values the
+schema itself forbids are left as they are, so negative cases stay negative. A body without steps gets
+the fewest, to keep every request cheap.
 """
 import schemathesis
 
-FPS, DEFAULT_DURATION, MAX_DURATION = 20, 4.0, 10.0
+FPS, DEFAULT_DURATION, MAX_DURATION = 20, 4.0, 60.0  # the server's fps and max_duration (the defaults)
 
 
 @schemathesis.hook
 def before_call(context, case, kwargs):
     """Every phase's request passes here (a map_body hook misses the coverage phase)."""
     if case.operation.path in ("/v1/motions", "/v1/jobs") and isinstance(case.body, dict):
+        within_max_duration(case.body)
         within_the_clip(case.body)
         cheap(case.body)
 
@@ -28,12 +30,29 @@ def cheap(body: dict) -> dict:
     return body
 
 
+def segment_seconds(segments) -> list:
+    """The durations of a list of well-formed segments ([] where any is not)."""
+    if not isinstance(segments, list) or not all(isinstance(s, dict) for s in segments):
+        return []
+    seconds = [s.get("duration") for s in segments]
+    return seconds if all(isinstance(d, (int, float)) and not isinstance(d, bool) for d in seconds) else []
+
+
+def within_max_duration(body: dict) -> dict:
+    """A timeline that lasts longer than max_duration in all loses segments from its end until it fits."""
+    segments = body.get("segments")
+    while len(segments or []) > 1 and sum(segment_seconds(segments)) > MAX_DURATION:
+        segments.pop()
+    return body
+
+
 def within_the_clip(body: dict) -> dict:
-    duration = body.get("duration", DEFAULT_DURATION)
+    seconds = segment_seconds(body.get("segments"))
+    duration = sum(seconds) if seconds else body.get("duration", DEFAULT_DURATION)
     targets = body.get("targets")
     if not isinstance(duration, (int, float)) or isinstance(duration, bool) or not isinstance(targets, list):
         return body
-    frames = max(1, round(duration * FPS))
+    frames = sum(max(1, round(d * FPS)) for d in seconds) if seconds else max(1, round(duration * FPS))
     for target in targets:
         if not isinstance(target, dict):
             continue
@@ -41,6 +60,6 @@ def within_the_clip(body: dict) -> dict:
         whole = isinstance(frame, int) or (isinstance(frame, float) and frame.is_integer())  # 2.0 is 2
         if whole and not isinstance(frame, bool) and frame >= frames:
             target["frame"] = int(frame) % frames
-        if isinstance(time, (int, float)) and not isinstance(time, bool) and 0 <= duration < time <= MAX_DURATION:
+        if isinstance(time, (int, float)) and not isinstance(time, bool) and 0 <= duration < time:
             target["time"] = time % duration if duration > 0 else 0.0
     return body

@@ -35,8 +35,9 @@ def seconds(admission, **body) -> float:
     """The light lane's estimate: one cost model. The lanes' sessions differ (threads, arena), so
     estimate() on sizes either side of light_seconds compares two cost models, and on a loaded machine
     the single-threaded heavy lane can be the faster one."""
-    return admission.light.cost.request_seconds(MotionRequest(text="a", **body), admission.engine.fps,
-                                                admission.engine.default_steps)
+    request = MotionRequest(text="a", **body)
+    windows = [window.frames for window in admission.engine.windows(request)]
+    return admission.light.cost.request_seconds(request, windows, admission.engine.default_steps)
 
 
 def test_estimates_grow_with_persons_frames_and_steps(admission):
@@ -144,15 +145,24 @@ def test_resident_memory_returns_after_a_large_job():
     assert after < RESIDENT_LIMIT_MB and after < warm + 100, (warm, after)
 
 
+def test_a_long_motion_is_costed_by_its_windows(admission):
+    one_window = seconds(admission, duration=10)
+    windows = [window.frames for window in admission.engine.windows(MotionRequest(text="a", duration=30))]
+    assert len(windows) == 4 and sum(windows) > 600  # the overlaps are made twice
+    assert 2.5 * one_window < seconds(admission, duration=30) < 4.5 * one_window
+    assert seconds(admission, duration=60) == pytest.approx(2 * seconds(admission, duration=30), rel=0.25)
+
+
 def test_unguided_steps_are_costed_as_the_single_rows_they_run(admission):
     cost = admission.light.cost
     assert set(cost.one_row) == set(cost.points) and all(0.5 <= r <= 1 for r in cost.one_row.values())
-    request, fps, steps = MotionRequest(text="a", persons=2), admission.engine.fps, admission.engine.default_steps
-    every_step = cost.request_seconds(request, fps, steps)
-    assert cost.request_seconds(request, fps, steps, guided_steps=steps) == every_step
-    assert cost.request_seconds(request, fps, steps, guided_steps=10) < every_step
+    request, steps = MotionRequest(text="a", persons=2), admission.engine.default_steps
+    windows = [window.frames for window in admission.engine.windows(request)]
+    every_step = cost.request_seconds(request, windows, steps)
+    assert cost.request_seconds(request, windows, steps, guided_steps=steps) == every_step
+    assert cost.request_seconds(request, windows, steps, guided_steps=10) < every_step
     flat = CostModel(cost.points)  # no 1-row measure: costed as guided
-    assert flat.request_seconds(request, fps, steps, guided_steps=0) == pytest.approx(every_step)
+    assert flat.request_seconds(request, windows, steps, guided_steps=0) == pytest.approx(every_step)
     # The engine counts the guided steps from the bundle's interval and the request's scale.
     engine = copy.copy(admission.engine)
     engine.pipeline = replace(admission.engine.pipeline, guidance_interval=None)

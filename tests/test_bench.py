@@ -63,3 +63,17 @@ def test_one_process_is_measured_against_ray_replicas():
     assert list(rows) == list(RAY_LAYOUTS)
     assert all(row["throughput"] > 0 and row["ready_s"] > 0 for row in rows.values())
     assert "| Ray Serve, 2 replicas x 1 thread |" in printed[-1]
+
+
+@pytest.mark.slow
+def test_the_timeline_bench_measures_every_length():
+    from tools.bench import run_timeline_bench
+
+    printed = []
+    rows = run_timeline_bench(DEFAULT_BUNDLE, seconds=(10, 25), person_counts=(1,), repeats=1,
+                              print_fn=printed.append)["rows"]
+    assert [(r["seconds"], r["windows"]) for r in rows] == [(10, 1), (25, 4)]  # 500 frames: 100 + 3 x 134
+    short, long = rows
+    assert short["chunks"] == 0 and long["chunks"] >= 2  # one window sends its result alone
+    assert 0 < long["first_chunk_s"] < long["total_s"]
+    assert "| 1 | 25 | 4 |" in printed[-1]

@@ -11,7 +11,7 @@ from readers import GlbReader
 from servers import Server
 
 from service.client import AsyncClient, Client, Event, ServiceError
-from service.schemas import MotionResponse
+from service.schemas import ChunkOut, MotionResponse
 
 KEY = "client-test-key"
 pytestmark = pytest.mark.server
@@ -69,6 +69,23 @@ def test_the_sync_client_generates_saves_streams_and_runs_jobs(server, tmp_path)
         with pytest.raises(ServiceError) as gone:
             client.job(job.id)
         assert gone.value.status == 404 and gone.value.request_id
+
+
+def test_a_timeline_streams_typed_chunks_and_a_jobs_chunks_are_fetched(server):
+    timeline = [{"text": "a person walks forward", "duration": 6}, {"text": "a person waves", "duration": 5}]
+    with Client(server.url) as client:
+        stream = list(client.stream(segments=timeline, seed=2, steps=10))
+        chunks = [event.data for event in stream if event.kind == "chunk"]
+        assert chunks and all(isinstance(chunk, ChunkOut) for chunk in chunks) and chunks[-1].last
+        result = stream[-1].data
+        assert sum(chunk.frames for chunk in chunks) == result.frames == 220
+        assert [s.texts for s in result.segments] == [["a person walks forward"], ["a person waves"]]
+        job = client.submit(segments=timeline, seed=2, steps=10)
+        deadline = time.monotonic() + 60
+        while (job := client.job(job.id)).status != "done" and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert job.chunks == len(chunks)
+        assert client.job_chunk(job.id, 0) == chunks[0]
 
 
 def test_errors_name_the_status_and_the_fields(server):

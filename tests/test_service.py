@@ -257,7 +257,7 @@ BAD_REQUESTS = [
     ({"text": "a", "person_texts": [""]}, "person_texts[0]"),
     ({"text": "a", "person_texts": "a"}, "person_texts"),
     ({"text": "a", "duration": 0.1}, "duration"),
-    ({"text": "a", "duration": 10.5}, "duration"),
+    ({"text": "a", "duration": 60.5}, "duration"),  # the default max_duration is 60 s
     ({"text": "a", "duration": "4"}, "duration"),
     ({"text": "a", "seed": -1}, "seed"),
     ({"text": "a", "seed": 2**40}, "seed"),
@@ -273,6 +273,20 @@ BAD_REQUESTS = [
     ({"text": "a", "targets": target(frame=80)}, "targets[0].frame"),  # 4 s at 20 fps: frames 0..79
     ({"text": "a", "duration": 1, "targets": target(frame=None, time=1.5)}, "targets[0].time"),
     ({"text": "a", "targets": target(person=1)}, "targets[0].person"),
+    # Timelines.
+    ({"segments": []}, "segments"),
+    ({"segments": [{"text": "a", "duration": 10}] * 7}, "segments"),  # 70 s: past max_duration
+    ({"segments": [{"text": "a", "duration": 0.5}]}, "segments[0].duration"),
+    ({"segments": [{"text": "a", "duration": 10.5}]}, "segments[0].duration"),
+    ({"segments": [{"text": "\u200b", "duration": 2}]}, "segments[0].text"),
+    ({"segments": [{"duration": 2}]}, "segments[0].text"),
+    ({"text": "a", "segments": [{"text": "a", "duration": 2}]}, "body"),
+    ({"segments": [{"text": "a", "duration": 2}], "duration": 2}, "body"),
+    ({}, "body"),
+    ({"persons": 2, "segments": [{"text": "a", "duration": 2, "person_texts": ["x"]}]}, "segments"),
+    ({"segments": [{"text": "a", "duration": 2}, {"text": "b", "duration": 1}], "targets": target(frame=60)},
+     "targets[0].frame"),  # 3 s at 20 fps: frames 0..59
+    ({"segments": [{"text": "a", "duration": 2}], "targets": target(frame=None, time=2.5)}, "targets[0].time"),
     ({"text": "a", "persons": 2, "targets": target(person=2)}, "targets[0].person"),
     ({"text": "a", "targets": target(time=0.1)}, "targets[0]"),  # frame and time
     ({"text": "a", "targets": target(frame=None)}, "targets[0]"),  # neither
@@ -400,7 +414,7 @@ def test_capabilities(client, shipped_bundle):
     assert caps["fps"] == 20 and caps["joint_names"] == list(JOINT_NAMES) and caps["parents"] == list(PARENTS)
     assert caps["model"]["bundle_sha256"] == manifest["content_sha256"]
     assert caps["limits"]["max_persons"] == 8 and caps["limits"]["max_targets"] == 64
-    assert caps["limits"]["max_duration"] == 10.0 and caps["limits"]["min_duration"] == 0.5
+    assert caps["limits"]["max_duration"] == 60.0 and caps["limits"]["min_duration"] == 0.5
     assert caps["defaults"]["steps"] == manifest["sampler"]["steps"] and caps["defaults"]["duration"] == 4.0
     assert caps["defaults"]["guidance_interval"] == manifest["sampler"].get("guidance_interval")
     assert set(caps["formats"]) == {"json", "glb", "bvh"}
@@ -481,16 +495,23 @@ def test_openapi_says_what_the_server_enforces(client):
     assert "Retry-After" in motions["429"]["headers"] and "Retry-After" in motions["503"]["headers"]
     metrics = schema["paths"]["/metrics"]["get"]["responses"]["200"]["content"]
     assert list(metrics) == ["text/plain"]
-    # One whole request schema per person count: person_texts exactly that long, targets among those persons.
-    variants = {v["properties"].get("persons", {}).get("const"): v
+    # Whole request schemas per person count, with a text or with segments: person_texts exactly that long (in
+    # each segment too), targets among those persons, the duration at most max_duration.
+    variants = {(v["properties"].get("persons", {}).get("const"), "segments" in v["required"]): v
                 for v in schema["components"]["schemas"]["MotionRequest"]["anyOf"]}
-    assert set(variants) == {None, *range(1, 9)}
-    assert variants[3]["properties"]["persons"]["maximum"] == 8
-    assert [o["maximum"] for o in variants[3]["properties"]["steps"]["anyOf"] if "maximum" in o] == [200]
-    texts = variants[3]["properties"]["person_texts"]["anyOf"][0]
+    assert set(variants) == {(persons, timeline) for persons in (None, *range(1, 9)) for timeline in (False, True)}
+    with_text, with_segments = variants[3, False], variants[3, True]
+    assert with_text["properties"]["persons"]["maximum"] == 8
+    assert [o["maximum"] for o in with_text["properties"]["steps"]["anyOf"] if "maximum" in o] == [200]
+    texts = with_text["properties"]["person_texts"]["anyOf"][0]
     assert (texts["type"], texts["minItems"], texts["maxItems"]) == ("array", 3, 3)
-    targets = variants[3]["properties"]["targets"]["items"]["anyOf"]
+    assert with_text["properties"]["duration"]["maximum"] == 60.0 and "text" in with_text["required"]
+    targets = with_text["properties"]["targets"]["items"]["anyOf"]
     assert {t["properties"]["person"]["const"] for t in targets} == {0, 1, 2}
+    segment = with_segments["properties"]["segments"]["items"]
+    assert segment["properties"]["person_texts"]["anyOf"][0] == texts
+    assert (segment["properties"]["duration"]["minimum"], segment["properties"]["duration"]["maximum"]) == (1, 10)
+    assert "duration" not in with_segments["properties"] and with_segments["not"] == {"required": ["duration"]}
     assert re.search(visible_text_pattern(), "a") and not re.search(visible_text_pattern(), "\u200b \u0001")
 
 

@@ -102,6 +102,29 @@ def test_a_floor_click_adds_a_pelvis_target_that_the_request_carries(page):
     page.wait_for_selector("body[data-state=playing]", timeout=60_000)
 
 
+def test_a_timeline_of_segments_is_sent_and_played_whole(page):
+    page.fill("#persons", "1")
+    page.fill("#seed", str(SEED))
+    for text, seconds in (("a person walks forward", "2"), ("a person waves", "2.5"), ("a person sits down", "1")):
+        page.click("#add-segment")
+        page.locator("#segments .segment-text").last.fill(text)
+        page.locator("#segments .segment-seconds").last.fill(seconds)
+    page.locator("#segments .remove-segment").last.click()
+    assert page.is_disabled("#text") and page.is_disabled("#duration")
+    with page.expect_request(lambda request: request.url.endswith("/v1/motions")) as sent:
+        page.click("#generate")
+    body = json.loads(sent.value.post_data)
+    assert body["segments"] == [{"text": "a person walks forward", "duration": 2},
+                                {"text": "a person waves", "duration": 2.5}]
+    assert "text" not in body and "duration" not in body
+    page.wait_for_selector("body[data-state=playing]", timeout=60_000)
+    assert "2 segments" in page.text_content("#status")
+    assert float(page.get_attribute("#time", "max")) == pytest.approx(4.5, abs=0.06)
+    page.locator("#segments .remove-segment").last.click()
+    page.locator("#segments .remove-segment").last.click()
+    assert not page.is_disabled("#text")  # no segments: the text and seconds again
+
+
 def test_a_bad_request_shows_the_servers_reason(page):
     page.fill("#persons", "9")  # over this server's max_persons
     page.evaluate("document.getElementById('persons').removeAttribute('max')")

@@ -34,11 +34,12 @@ from pathlib import Path
 
 import httpx
 import numpy as np
+from httpx_sse import connect_sse
 
 from model.config import ModelConfig, denoiser_flops, request_flops
 from model.inference import GENERATION_MODULE
 from service.engine import Engine
-from service.schemas import clip_frames
+from service.schemas import MotionRequest, clip_frames
 
 DURATION = 4.0
 LATENCY_PERSONS = (1, 2, 3, 5)
@@ -500,6 +501,51 @@ def format_admission_report(r: dict) -> str:
         f"{1000 * r['too_large']['seconds']:.0f} ms |",
         f"| resident memory | {r['rss_start_mb']:.0f} MB warm, {r['rss_peak_mb']:.0f} MB with the heavy jobs, "
         f"{r['rss_after_heavy_mb']:.0f} MB right after, {r['rss_settled_mb']:.0f} MB 2 s later |"])
+
+
+# ---------------------------------------------------------------- timelines: cost by windows, the first chunk
+TIMELINE_SECONDS = (10, 20, 30, 60)
+TIMELINE_TEXT = "a person walks forward"
+
+
+def streamed_timeline(client: httpx.Client, payload: dict) -> dict:
+    """One streamed request: seconds to its first chunk and to its result, and how many chunks came."""
+    start, first, chunks = time.perf_counter(), None, 0
+    with connect_sse(client, "POST", "/v1/motions", json=payload) as source:
+        source.response.raise_for_status()
+        for message in source.iter_sse():
+            if message.event == "chunk":
+                chunks += 1
+                first = first if first is not None else time.perf_counter() - start
+            elif message.event in ("result", "error"):
+                break
+    total = time.perf_counter() - start
+    return {"first_chunk_s": total if first is None else first, "total_s": total, "chunks": chunks}
+
+
+def run_timeline_bench(bundle, seconds=TIMELINE_SECONDS, person_counts=(1, 2), repeats: int = 3,
+                       print_fn=print) -> dict:
+    """Streamed requests of one text `seconds` long, one at a time: the windows each is made in, the time to
+    its first chunk and to its result (medians of `repeats` seeds), the result's time per window, and the
+    chunks it came in."""
+    rows, engine = [], Engine(bundle)
+    with Server(bundle, request_timeout=600) as server, httpx.Client(base_url=server.url, timeout=600) as client:
+        client.post("/v1/motions", json={"text": TIMELINE_TEXT, "seed": 0})  # warm-up
+        for persons in person_counts:
+            for duration in seconds:
+                body = {"text": TIMELINE_TEXT, "persons": persons, "duration": duration}
+                runs = [streamed_timeline(client, {**body, "seed": seed}) for seed in range(repeats)]
+                windows = len(engine.windows(MotionRequest(**body)))
+                first, total = (float(np.median([run[key] for run in runs])) for key in ("first_chunk_s", "total_s"))
+                rows.append({"persons": persons, "seconds": duration, "windows": windows, "first_chunk_s": first,
+                             "total_s": total, "per_window_s": total / windows, "chunks": runs[0]["chunks"]})
+    lines = [f"'{TIMELINE_TEXT}', streamed (Accept: text/event-stream), one request at a time; medians of {repeats} "
+             "seeds", "", "| persons | seconds | windows | chunks | first chunk (s) | result (s) | first / result | "
+             "result per window (s) |", "|---|---|---|---|---|---|---|---|"]
+    lines += [f"| {r['persons']} | {r['seconds']} | {r['windows']} | {r['chunks']} | {r['first_chunk_s']:.2f} | "
+              f"{r['total_s']:.2f} | {r['first_chunk_s'] / r['total_s']:.2f} | {r['per_window_s']:.2f} |" for r in rows]
+    print_fn("\n".join(lines))
+    return {"rows": rows}
 
 
 # ---------------------------------------------------------------- Ray Serve: the overhead of replicas

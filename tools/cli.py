@@ -91,6 +91,9 @@ def _add_bench(subparsers) -> None:
     p.add_argument("--against", metavar="BUNDLE",
                    help="only a lever's figures: latency of 1-3 persons and throughput at 16 clients of --bundle "
                         "against BUNDLE (e.g. the shipped one), in one run (printed, not written)")
+    p.add_argument("--timeline", action="store_true",
+                   help="only the timeline run: streamed 10, 20, 30 and 60 s requests of 1 and 2 persons, their "
+                        "windows, time to the first chunk and to the result (printed, not written)")
     p.add_argument("--ray", action="store_true",
                    help="only the Ray Serve run: throughput at 16 clients of one process against 2 replicas x 1 "
                         "thread on Ray Serve (printed, not written; needs the ray extra)")
@@ -105,7 +108,14 @@ def _run_bench(args) -> int:
     from service.settings import Settings
 
     try:
-        from tools.bench import format_report, run_admission_bench, run_against_bench, run_bench, run_ray_bench
+        from tools.bench import (
+            format_report,
+            run_admission_bench,
+            run_against_bench,
+            run_bench,
+            run_ray_bench,
+            run_timeline_bench,
+        )
     except ImportError as error:  # its HTTP client comes with the dev extra
         raise SystemExit(f"python -m tools bench needs the dev extra (pip install -e '.[dev]'): {error}") from None
     if args.admission:
@@ -113,6 +123,9 @@ def _run_bench(args) -> int:
         return 0
     if args.ray:
         run_ray_bench(args.bundle or Settings().bundle)
+        return 0
+    if args.timeline:
+        run_timeline_bench(args.bundle or Settings().bundle)
         return 0
     if args.against:
         run_against_bench(args.bundle or Settings().bundle, args.against)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 
-from model.inference import Motion
+from model.inference import Chunk, Motion
 from service.formats.bvh import write_bvh, write_bvh_zip
 from service.formats.glb import write_glb
 from service.formats.rigs import RIGS
@@ -18,7 +18,14 @@ def motion_json(motion: Motion, manifest: dict, rig: str = "smpl") -> dict:
             "parents": skeleton["parents"], "seed": motion.seed,
             "persons": [{"text": text, "grounded_in": list(grounded_in), "joints": joints.tolist()}
                         for text, grounded_in, joints in zip(motion.texts, motion.grounded_in, motion.joints)],
-            "targets": motion.targets, "contacts": motion.contacts, "timing": motion.timing}
+            "targets": motion.targets, "contacts": motion.contacts, "segments": motion.segments,
+            "timing": motion.timing}
+
+
+def chunk_json(chunk: Chunk, index: int, clip_frames: int) -> dict:
+    return {"index": index, "last": chunk.first + chunk.frames == clip_frames, "first_frame": chunk.first,
+            "frames": chunk.frames,
+            "persons": [{"joints": joints.tolist()} for joints in chunk.joints]}
 
 
 def encode(motion: Motion, fmt: str, manifest: dict, rig: str = "smpl") -> tuple[bytes, str, str]:

@@ -69,6 +69,38 @@ renderer.setAnimationLoop((timestamp) => {
   renderer.render(scene, camera);
 });
 
+// The timeline's segments ({text, duration}), in order: none means the text and seconds above.
+function segments() {
+  return [...document.querySelectorAll("#segments .segment")].map((row) => ({
+    text: row.querySelector(".segment-text").value,
+    duration: Number(row.querySelector(".segment-seconds").value),
+  }));
+}
+
+function totalDuration() {
+  const timeline = segments();
+  return timeline.length ? timeline.reduce((sum, s) => sum + s.duration, 0) : Number($("duration").value);
+}
+
+function addSegment() {
+  const row = $("segment-row").content.firstElementChild.cloneNode(true);
+  row.querySelector(".remove-segment").addEventListener("click", () => {
+    row.remove();
+    timelineChanged();
+  });
+  $("segments").append(row);
+  timelineChanged();
+  row.querySelector(".segment-text").focus();
+}
+
+// With segments the text and seconds are not sent, so the form stops asking for them.
+function timelineChanged() {
+  const timeline = segments().length > 0;
+  $("text").required = !timeline;
+  $("text").disabled = timeline;
+  $("duration").disabled = timeline;
+}
+
 function requestBody(format) {
   let targets;
   try {
@@ -77,10 +109,10 @@ function requestBody(format) {
     throw new Error(`Targets are not valid JSON: ${error.message}`);
   }
   const seedText = $("seed").value.trim();
+  const timeline = segments();
   return {
-    text: $("text").value,
+    ...(timeline.length ? { segments: timeline } : { text: $("text").value, duration: Number($("duration").value) }),
     persons: Number($("persons").value),
-    duration: Number($("duration").value),
     // The page draws the seed where none is given, so the downloads in other formats are the same motion.
     seed: seedText === "" ? Math.floor(Math.random() * 2 ** 31) : Number(seedText),
     targets,
@@ -150,13 +182,17 @@ async function generate(event) {
           `person ${data.persons[0] + 1} of ${data.persons_total}`;
         setState("generating", `Making ${who}…`);
       } else if (kind === "step") $("progress").value = data.fraction;
+      else if (kind === "chunk") {
+        setState("generating", `Window ${data.index + 1} of ${data.chunks_total} made…`);
+      }
       else if (kind === "error") throw new Error(`${data.error.code}: ${data.error.message}`);
       else if (kind === "result") {
         const glb = await fetch(data.url, { headers: headers() });
         if (!glb.ok) throw new Error(await errorMessage(glb));
         await show(await glb.arrayBuffer(), body);
         $("progress").value = 1;
-        setState("playing", `Seed ${body.seed}: ${body.persons} person(s), ${body.duration} s.`);
+        const parts = body.segments ? `, ${body.segments.length} segments` : "";
+        setState("playing", `Seed ${body.seed}: ${body.persons} person(s), ${totalDuration()} s${parts}.`);
       }
     }
   } catch (error) {
@@ -229,7 +265,7 @@ canvas.addEventListener("pointerup", (e) => {
     setState("error", `Targets are not valid JSON: ${error.message}`, true);
     return;
   }
-  const duration = Number($("duration").value);
+  const duration = totalDuration();
   const time = motion ? Math.min(Number($("time").value), duration) : duration;
   const round = (v) => Math.round(v * 100) / 100;
   targets.push({ person: Number($("target-person").value), joint: "pelvis", time: round(time),
@@ -241,6 +277,7 @@ canvas.addEventListener("pointerup", (e) => {
 });
 
 $("request").addEventListener("submit", generate);
+$("add-segment").addEventListener("click", addSegment);
 $("play").addEventListener("click", () => {
   playing = !playing;
   $("play").textContent = playing ? "Pause" : "Play";
