@@ -17,17 +17,35 @@ log = logging.getLogger("freemotion.service")
 REQUEST_ID_HEADER = "X-Request-ID"
 
 
+# An error answer stays small whatever the request held: a body of many bad fields, or of long values that
+# messages quote, would otherwise come back many times its size.
+MAX_FIELDS = 50  # fields listed; the message says how many more there were
+MAX_TEXT = 500  # characters of a field's name or rule; a longer one is cut, and says so
+MAX_MESSAGE = 2000  # characters of the message
+
+
+def shortened(text: str, limit: int = MAX_TEXT) -> str:
+    return text if len(text) <= limit else text[:limit] + f"... ({len(text) - limit} more characters)"
+
+
 def error_body(status: int, message: str, request_id: str, fields: list | None = None) -> bytes:
-    body = {"error": {"code": status, "message": message, "request_id": request_id}}
+    """The JSON error, its message and fields cut to MAX_MESSAGE, MAX_FIELDS and MAX_TEXT: under 64 KiB."""
+    if fields is not None and len(fields) > MAX_FIELDS:
+        message = f"{len(fields)} fields break the contract; the first {MAX_FIELDS}: " + "; ".join(
+            f"{f['field']}: {f['rule']}" for f in fields[:MAX_FIELDS])
+        fields = fields[:MAX_FIELDS]
+    body = {"error": {"code": status, "message": shortened(message, MAX_MESSAGE),
+                      "request_id": request_id}}
     if fields is not None:
-        body["error"]["fields"] = fields
+        body["error"]["fields"] = [{**f, "field": shortened(f["field"]), "rule": shortened(f["rule"])} for f in fields]
     return json.dumps(body).encode()
 
 
 def json_media_type(content_type: str | None) -> bool:
-    """What FastAPI parses as JSON: no Content-Type, application/json or application/*+json."""
+    """What FastAPI parses as JSON: application/json or application/*+json (a body without a Content-Type
+    it leaves unparsed)."""
     if not content_type:
-        return True
+        return False
     message = Message()
     message["content-type"] = content_type
     subtype = message.get_content_subtype()

@@ -312,6 +312,9 @@ BAD_REQUESTS = [
     ({"text": "\u200b\u200c\u200d\ufeff"}, "text"),
     ({"text": " \u00a0\u2003\n\t"}, "text"),
     ({"text": "a", "person_texts": ["\u200b"]}, "person_texts[0]"),
+    ({"text": "\u3164\u115f\u1160\uffa0"}, "text"),  # Hangul fillers
+    ({"text": "\u2800 \ue000\U000f0000"}, "text"),  # the braille blank, private use
+    ({"text": "\uffff\ufffe\ufdd0"}, "text"),  # noncharacters
 ]
 RAW_BAD_REQUESTS = [  # bodies json= cannot send
     (b'{"text": "a", "targets": [{"person": 0, "joint": 0, "frame": 0, "position": [NaN, 0, 0]}]}',
@@ -350,6 +353,27 @@ def test_bad_json_gets_a_4xx_naming_the_field(client, content, field, status):
 def test_a_body_that_is_not_sent_as_json_is_a_415(client, content_type):
     response = client.post("/v1/motions", content=b'{"text": "a"}', headers={"Content-Type": content_type})
     assert_names_the_field(response, "body", 415)
+
+
+def test_error_answers_stay_small_whatever_the_request_holds(client):
+    many_keys = client.post("/v1/motions", json={"text": "a", **{f"key{i}": 1 for i in range(10_000)}})
+    assert many_keys.status_code == 422 and len(many_keys.content) < 64 * 1024
+    error = many_keys.json()["error"]
+    assert error["message"].startswith("10000 fields break the contract") and len(error["fields"]) == 50
+    long_names = client.post("/v1/motions", json={"text": "a", "targets": [
+        {"person": 0, "joint": "x" * 3000, "frame": 0, "position": [0, 1, 0]}] * 64})
+    assert long_names.status_code == 422 and len(long_names.content) < 64 * 1024
+    assert "more characters" in long_names.json()["error"]["fields"][0]["rule"]
+    long_id = client.get("/v1/jobs/" + "j" * 10_000)
+    assert long_id.status_code == 404 and len(long_id.content) < 4096
+
+
+def test_a_body_without_a_content_type_is_a_415(client):
+    request = client.build_request("POST", "/v1/motions", content=b'{"text": "a"}')
+    assert "content-type" not in request.headers
+    response = client.send(request)
+    assert_names_the_field(response, "body", 415)
+    assert "Content-Type: application/json" in response.json()["error"]["message"]
 
 
 @pytest.mark.parametrize("content_type", ["application/json; charset=utf-8", "application/vnd.api+json"])
@@ -512,7 +536,7 @@ def test_openapi_says_what_the_server_enforces(client):
     assert segment["properties"]["person_texts"]["anyOf"][0] == texts
     assert (segment["properties"]["duration"]["minimum"], segment["properties"]["duration"]["maximum"]) == (1, 10)
     assert "duration" not in with_segments["properties"] and with_segments["not"] == {"required": ["duration"]}
-    assert re.search(visible_text_pattern(), "a") and not re.search(visible_text_pattern(), "\u200b \u0001")
+    assert re.search(visible_text_pattern(), "a") and not re.search(visible_text_pattern(), "\u200b \u0001\u3164\u2800")
 
 
 # ---------------------------------------------------------------- the serving process
