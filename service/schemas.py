@@ -36,7 +36,12 @@ MAX_SEGMENTS = 100
 MAX_GUIDANCE = 20.0
 FORMATS = ("json", "glb", "bvh")
 
-INVISIBLE_CATEGORIES = ("Zs", "Zl", "Zp", "Cc", "Cf")  # spaces, controls, format characters (the zero-width ones)
+# Spaces, controls, format characters (the zero-width ones) and private-use characters (no font draws them);
+# then the characters of other categories that draw nothing: the Hangul fillers, the braille blank, and the
+# noncharacters (U+FDD0-U+FDEF and the last two of every plane).
+INVISIBLE_CATEGORIES = ("Zs", "Zl", "Zp", "Cc", "Cf", "Co")
+BLANK_CHARACTERS = frozenset([0x115F, 0x1160, 0x3164, 0xFFA0, 0x2800, *range(0xFDD0, 0xFDF0),
+                              *(plane * 0x10000 + last for plane in range(17) for last in (0xFFFE, 0xFFFF))])
 
 
 @functools.cache
@@ -45,7 +50,7 @@ def visible_text_pattern() -> str:
     built from this Python's Unicode tables; characters are literal, so it reads the same in any engine."""
     ranges, start = [], None
     for code in range(sys.maxunicode + 2):
-        invisible = code <= sys.maxunicode and unicodedata.category(chr(code)) in INVISIBLE_CATEGORIES
+        invisible = code <= sys.maxunicode and not visible(chr(code))
         if invisible and start is None:
             start = code
         elif not invisible and start is not None:
@@ -84,8 +89,8 @@ Position = Annotated[list[Finite], Field(min_length=3, max_length=3, json_schema
 
 
 def visible(char: str) -> bool:
-    """Not a space, a control or a format character (the zero-width ones are format characters)."""
-    return unicodedata.category(char) not in INVISIBLE_CATEGORIES
+    """Not a space, a control, a format (the zero-width ones), private-use or blank character."""
+    return unicodedata.category(char) not in INVISIBLE_CATEGORIES and ord(char) not in BLANK_CHARACTERS
 
 
 def not_blank(text: str, field: str) -> str:
@@ -93,8 +98,8 @@ def not_blank(text: str, field: str) -> str:
         raise ValueError(f"{field} has a lone surrogate (an unpaired \\ud800-\\udfff escape): it is not valid "
                          "Unicode text")
     if not any(map(visible, text)):
-        raise ValueError(f"{field} must contain a visible character (not only spaces, control or zero-width "
-                         "characters)")
+        raise ValueError(f"{field} must contain a visible character (not only spaces, control, zero-width, "
+                         "private-use or blank characters)")
     return text
 
 
