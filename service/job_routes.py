@@ -23,6 +23,7 @@ from __future__ import annotations
 import asyncio
 import json
 
+import anyio
 from fastapi import APIRouter, Depends, Request
 from fastapi.responses import JSONResponse, Response
 from sse_starlette import EventSourceResponse, ServerSentEvent
@@ -41,6 +42,7 @@ router = APIRouter()
 EVENT_STREAM = "text/event-stream"
 PROGRESS_POLL = 0.05  # seconds between looks at a running job's progress
 PING_SECONDS = 15  # a comment line this often keeps proxies from closing a quiet stream
+SHUTDOWN_MARGIN = 1.0  # seconds of the drain kept for the farewell event and the close
 
 
 async def submitted_job(request: Request, body: MotionRequest, fmt: str, digest: str | None) -> StoredJob:
@@ -66,16 +68,30 @@ async def submitted_job(request: Request, body: MotionRequest, fmt: str, digest:
 
 async def motion_stream(request: Request, body: MotionRequest, fmt: str, digest: str | None) -> EventSourceResponse:
     job = await submitted_job(request, body, fmt, digest)
-    return EventSourceResponse(progress_events(request, job), ping=PING_SECONDS)
+    # At shutdown (SIGTERM) sse-starlette sets the event and gives the stream the drain to end by itself.
+    shutdown, drain = anyio.Event(), request.app.state.settings.drain_timeout
+    return EventSourceResponse(progress_events(request, job, shutdown, max(0.0, drain - SHUTDOWN_MARGIN)),
+                               ping=PING_SECONDS, shutdown_event=shutdown, shutdown_grace_period=drain)
 
 
-async def progress_events(request: Request, job: StoredJob):
-    store = request.app.state.jobs
+async def progress_events(request: Request, job: StoredJob, shutdown: anyio.Event | None = None,
+                          drain: float = 0.0):
+    """The stream's events. Once the server shuts down, the job has `drain` seconds to end with its
+    result; past them the stream ends with a 503 `error` event that asks for a retry."""
+    store, loop = request.app.state.jobs, asyncio.get_running_loop()
+    stop_at = None
     try:
         yield event("accepted", {"id": job.id, "status_url": f"/v1/jobs/{job.id}"})
         last_queued = last_step = None
         announced = sent = 0  # persons whose start has been sent, chunks sent
         while not job.finished.is_set():
+            if shutdown is not None and shutdown.is_set():
+                stop_at = stop_at or loop.time() + drain
+                if loop.time() >= stop_at:
+                    yield event("error", {"error": {"code": 503, "request_id": request.state.request_id,
+                                                    "retry_after": 1, "message": "the server is shutting down before "
+                                                    "this motion is done: send the request again"}})
+                    return
             progress = job.progress()
             for chunk in chunk_events(job, sent):
                 yield chunk

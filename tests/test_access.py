@@ -1,6 +1,8 @@
 """Who may call the service and how: API keys with per-key limits, CORS, the Host guard, and a real
 server's connection limits (slow headers closed after header_timeout)."""
 import hashlib
+import json
+import signal
 import socket
 import threading
 import time
@@ -142,6 +144,35 @@ def test_connections_past_the_limit_get_503(live_server):
         finally:
             for connection in idle:
                 connection.close()
+
+
+@pytest.mark.slow  # a served process of its own, stopped by a real SIGTERM
+def test_sigterm_ends_every_open_stream_with_its_result_or_a_503():
+    from httpx_sse import connect_sse
+
+    from tools.bench import Server as ServedProcess
+
+    streams = {"short": {"text": "a person waves", "steps": 30},
+               "long": {"text": "four people dance", "persons": 4, "duration": 60, "steps": 200}}
+    events = {name: [] for name in streams}
+
+    def read(name: str, url: str) -> None:
+        with httpx.Client(base_url=url, timeout=120) as client:
+            with connect_sse(client, "POST", "/v1/motions", json=streams[name]) as source:
+                for message in source.iter_sse():
+                    events[name].append((message.event, json.loads(message.data)))
+
+    with ServedProcess(DEFAULT_BUNDLE, drain_timeout=4) as server:
+        readers = [threading.Thread(target=read, args=(name, server.url)) for name in streams]
+        for reader in readers:
+            reader.start()
+        assert eventually(lambda: all(any(kind == "step" for kind, _ in got) for got in events.values()), 60)
+        server.process.send_signal(signal.SIGTERM)
+        for reader in readers:
+            reader.join(60)
+    assert events["short"][-1][0] == "result"
+    kind, data = events["long"][-1]
+    assert kind == "error" and data["error"]["code"] == 503 and "shutting down" in data["error"]["message"]
 
 
 def test_sigterm_lets_in_flight_requests_finish(live_server):
