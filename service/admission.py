@@ -18,6 +18,7 @@ two lanes, so that heavy requests never hold light ones up.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -138,6 +139,7 @@ class Admission:
 
     def __init__(self, engine: Engine, settings: Settings, registry: CollectorRegistry | None = None):
         self.engine, self.settings = engine, settings
+        self._admitting = threading.Lock()
         metrics = BatcherMetrics(registry)
         self.light = Lane("light", engine, engine.denoisers, settings, metrics, settings.max_batch)
         heavy = Denoisers(engine.bundle_dir, settings.heavy_threads, memory_arena=False)
@@ -170,12 +172,15 @@ class Admission:
         if seconds > timeout:
             raise TooCostly(f"this request needs about {seconds:.0f} s of computation on this server, more than "
                             f"its request_timeout ({timeout:g} s): ask for fewer persons, steps or seconds")
-        # The backlog, run one after another, bounds the wait: batching only shortens it.
-        backlog, queue_timeout = lane.batcher.backlog(), self.settings.queue_timeout
-        if backlog + seconds > timeout or backlog > queue_timeout:
-            late = max(backlog + seconds - timeout, backlog - queue_timeout)
-            raise Busy(f"the server is busy: the {lane.name} requests ahead of this one need about "
-                       f"{backlog:.0f} s more and this one about {seconds:.0f} s, past this server's "
-                       f"queue_timeout ({queue_timeout:g} s) or request_timeout ({timeout:g} s)",
-                       retry_after=max(1, math.ceil(late)))
-        return lane.batcher.submit(self.engine.plan(request), cost=seconds)
+        plan = self.engine.plan(request)  # before the lock: embedding the texts takes a while
+        # The backlog, run one after another, bounds the wait: batching only shortens it. Looked at and
+        # added to under one lock, so that requests arriving together each see the ones before.
+        with self._admitting:
+            backlog, queue_timeout = lane.batcher.backlog(), self.settings.queue_timeout
+            if backlog + seconds > timeout or backlog > queue_timeout:
+                late = max(backlog + seconds - timeout, backlog - queue_timeout)
+                raise Busy(f"the server is busy: the {lane.name} requests ahead of this one need about "
+                           f"{backlog:.0f} s more and this one about {seconds:.0f} s, past this server's "
+                           f"queue_timeout ({queue_timeout:g} s) or request_timeout ({timeout:g} s)",
+                           retry_after=max(1, math.ceil(late)))
+            return lane.batcher.submit(plan, cost=seconds)

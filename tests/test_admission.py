@@ -12,7 +12,7 @@ import pytest
 from servers import eventually
 
 from service.admission import Admission, CostModel
-from service.batcher import Batcher, QueueTimeout
+from service.batcher import Batcher, Busy, QueueTimeout
 from service.engine import Engine
 from service.schemas import MotionRequest
 from service.settings import DEFAULT_BUNDLE, Settings
@@ -143,6 +143,27 @@ def test_resident_memory_returns_after_a_large_job():
         time.sleep(1.0)
         after = server.rss_mb()
     assert after < RESIDENT_LIMIT_MB and after < warm + 100, (warm, after)
+
+
+def test_requests_arriving_together_each_see_the_ones_before(shipped_engine, shipped_bundle):
+    # Not started: what is admitted waits in its lane, so the backlog is all that was admitted.
+    probe = Admission(shipped_engine, Settings(bundle=shipped_bundle))
+    one = probe.estimate(MotionRequest(**HEAVY))[1]
+    admission = Admission(shipped_engine, Settings(bundle=shipped_bundle, request_timeout=3.5 * one,
+                                                   queue_timeout=1000))
+    with ThreadPoolExecutor(8) as pool:
+        outcomes = list(pool.map(lambda seed: admitted(admission, {**HEAVY, "seed": seed}), range(8)))
+    lane, _ = admission.estimate(MotionRequest(**HEAVY))
+    assert outcomes.count(True) == len(lane.batcher._waiting) <= 4  # the backlog and one more fit the deadline
+    assert outcomes.count(False) >= 4  # refused at once, not after the queue deadline
+
+
+def admitted(admission: Admission, body: dict) -> bool:
+    try:
+        admission.submit(MotionRequest(**body))
+    except Busy:
+        return False
+    return True
 
 
 def test_a_long_motion_is_costed_by_its_windows(admission):
