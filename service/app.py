@@ -83,7 +83,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                        allow_headers=["Authorization", "X-API-Key", "Content-Type", "Accept", REQUEST_ID_HEADER],
                        expose_headers=[REQUEST_ID_HEADER, "Retry-After", "Content-Disposition"])
     app.add_middleware(TrustedHostMiddleware, allowed_hosts=settings.allowed_hosts, www_redirect=False)
-    app.add_middleware(RequestGuard, max_body_bytes=settings.max_body_bytes, metrics=metrics)
+    app.add_middleware(RequestGuard, max_body_bytes=settings.max_body_bytes, metrics=metrics,
+                       body_timeout=settings.body_timeout)
     install_error_handlers(app)
 
     app.include_router(router)

@@ -1,7 +1,8 @@
 """RequestGuard, the outermost layer of the app: a request id on every request and response, the body
-limit, the UTF-8 and JSON checks the schema cannot make, and the Prometheus request metrics."""
+limit and deadline, the UTF-8 and JSON checks the schema cannot make, and the Prometheus request metrics."""
 from __future__ import annotations
 
+import asyncio
 import time
 import uuid
 
@@ -34,11 +35,12 @@ class Metrics:
 
 class RequestGuard:
     """ASGI middleware around every request: gives it an id (X-Request-ID), refuses a body over the
-    limit with 413 before anything parses it, and records the metrics (a 500 too: on an exception it
+    limit with 413 before anything parses it and one that takes longer than body_timeout to arrive with
+    408 (both closing the connection), and records the metrics (a 500 too: on an exception it
     records 500 and re-raises it to the error handler)."""
 
-    def __init__(self, app, max_body_bytes: int, metrics: Metrics):
-        self.app, self.max_body_bytes, self.metrics = app, max_body_bytes, metrics
+    def __init__(self, app, max_body_bytes: int, metrics: Metrics, body_timeout: float = 10.0):
+        self.app, self.max_body_bytes, self.metrics, self.body_timeout = app, max_body_bytes, metrics, body_timeout
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
@@ -55,7 +57,13 @@ class RequestGuard:
             await send(message)
 
         try:
-            body = await self.read_body(receive)
+            try:
+                async with asyncio.timeout(self.body_timeout):
+                    body = await self.read_body(receive)
+            except TimeoutError:  # a body trickled in holds a connection slot: it is cut
+                await self.refuse(send_with_id, 408, f"body: the request body took longer than {self.body_timeout:g} s "
+                                  "to arrive (this server's body_timeout)", request_id, close=True)
+                return
             if body is None:
                 await self.refuse(send_with_id, 413, f"body: the request body is larger than {self.max_body_bytes} "
                                   "bytes (this server's max_body_bytes)", request_id, close=True)

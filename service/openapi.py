@@ -29,6 +29,7 @@ ERRORS = {
     413: "the body is larger than max_body_bytes; the connection is closed",
     415: "the body is not sent as JSON (Content-Type: application/json)",
     422: "the request breaks a rule of the contract or this server's limits; `fields` names each field and rule",
+    408: "the request body took longer than body_timeout to arrive; the connection is closed",
     404: "no such job: it never existed, was deleted, belongs to another API key, or its result expired",
     409: "the job has not finished yet; retry after Retry-After",
     429: "this server's queue, its job store, or this API key's concurrent motions, are full",
@@ -48,7 +49,7 @@ ERROR_RESPONSES = error_responses(401, 403, 500, 503)
 MOTION_RESPONSES = {
     200: {"content": {"model/gltf-binary": {}, "text/plain": {}, "application/zip": {}},
           "description": "JSON (the schema below), a GLB file, a BVH file or a zip of one BVH per person"},
-    **error_responses(400, 401, 403, 413, 415, 422, 429, 500, 503, 504),
+    **error_responses(400, 401, 403, 408, 413, 415, 422, 429, 500, 503, 504),
 }
 MOTION_RESPONSES[200]["content"]["text/event-stream"] = {}
 MOTION_RESPONSES[200]["description"] += "; with Accept: text/event-stream, progress events and then the motion"

@@ -70,6 +70,8 @@ class Settings(BaseSettings):
     host: str = Field("127.0.0.1", description="where `freemotion serve` listens (its --host wins)")
     port: int = Field(8000, ge=1, le=65535, description="the port it listens on (its --port wins)")
     header_timeout: float = Field(10.0, gt=0, description="seconds a connection may take to send its request headers")
+    body_timeout: float = Field(10.0, gt=0, description=(
+        "seconds a request body may take to arrive once its headers have; past it 408, and the connection closes"))
     keep_alive: int = Field(5, ge=1, description="seconds an idle keep-alive connection stays open")
     max_connections: int = Field(256, ge=1, description="connections and requests at once; past it 503")
     drain_timeout: int = Field(30, ge=0, description="seconds in-flight requests may take to finish after SIGTERM")
@@ -114,8 +116,8 @@ SETTING_GROUPS = {
         "threads", "heavy_threads", "light_seconds", "max_batch", "heavy_max_batch", "max_queue", "request_timeout",
         "queue_timeout", "max_jobs", "job_ttl"],
     "Access": ["api_keys", "key_max_concurrent", "metrics_need_key", "cors_origins", "allowed_hosts"],
-    "Connections (`freemotion serve`)": ["host", "port", "header_timeout", "keep_alive", "max_connections",
-                                         "drain_timeout"],
+    "Connections (`freemotion serve`)": ["host", "port", "header_timeout", "body_timeout", "keep_alive",
+                                         "max_connections", "drain_timeout"],
     "Ray Serve (`freemotion serve --ray`, service/ray_app.py; threads is each replica's CPUs)": [
         "ray_address", "ray_min_replicas", "ray_max_replicas", "ray_target_ongoing_requests",
         "ray_max_ongoing_requests", "ray_max_queued_requests", "ray_retry_after"],

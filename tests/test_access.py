@@ -134,6 +134,30 @@ def test_slow_header_connections_are_closed_after_the_header_timeout(live_server
             assert client.get("/healthz").status_code == 200
 
 
+def test_a_body_trickled_in_is_cut_at_the_body_timeout_and_frees_its_slot(live_server):
+    with live_server(body_timeout=1.0, max_connections=4) as server:
+        trickles = [socket.create_connection(("127.0.0.1", server.port)) for _ in range(3)]
+        for connection in trickles:
+            connection.sendall(b"POST /v1/motions HTTP/1.1\r\nHost: localhost\r\nContent-Type: application/json\r\n"
+                               b"Content-Length: 1000\r\n\r\n{")
+            connection.settimeout(5)
+        started = time.monotonic()
+        for _ in range(3):  # a byte now and then, never the whole body
+            time.sleep(0.3)
+            for connection in trickles:
+                try:
+                    connection.sendall(b" ")
+                except OSError:
+                    pass
+        answers = [connection.recv(4096) for connection in trickles]
+        assert all(answer.startswith(b"HTTP/1.1 408") for answer in answers), answers
+        assert time.monotonic() - started < 4
+        for connection in trickles:
+            assert connection.recv(4096) == b""  # closed after the answer
+            connection.close()
+        assert httpx.get(f"{server.url}/healthz", timeout=10).status_code == 200  # the slots are free again
+
+
 def test_connections_past_the_limit_get_503(live_server):
     with live_server(max_connections=4) as server:
         idle = [socket.create_connection(("127.0.0.1", server.port)) for _ in range(8)]
