@@ -1,4 +1,5 @@
-"""uvicorn as `freemotion serve` runs it: bounded connections and a deadline for request headers.
+"""uvicorn as `freemotion serve` runs it: bounded connections, request heads of at most 16 KiB, and a
+deadline for request headers.
 
 uvicorn times out idle keep-alive connections but not a client that opens a connection and sends its
 headers slowly (or never): every such connection would stay open. HeaderDeadlineProtocol, uvicorn's h11
@@ -8,15 +9,19 @@ header_timeout seconds of its opening or of the previous response.
 from __future__ import annotations
 
 import asyncio
+import uuid
 
 import h11
 import uvicorn
 from uvicorn.protocols.http.h11_impl import H11Protocol
 
+from service.errors import error_body
 from service.settings import Settings
 
-# h11's own bound on a request line and headers not yet complete (its default is 16 KiB).
+# The bound on a request line and headers (h11's default for a head not yet complete, 16 KiB). h11 holds
+# it only for a head that arrives in pieces; HeaderDeadlineProtocol counts one that comes in one write too.
 MAX_HEADER_BYTES = 16 * 1024
+HEAD_END = b"\r\n\r\n"
 
 
 class HeaderDeadlineProtocol(H11Protocol):
@@ -37,9 +42,26 @@ class HeaderDeadlineProtocol(H11Protocol):
             self.header_timer = None
 
     def data_received(self, data: bytes) -> None:
+        if self.conn.their_state is h11.IDLE and self.head_too_large(data):
+            return
         super().data_received(data)
         if self.conn.their_state is not h11.IDLE:  # the request line and headers are in
             self.cancel_header_timer()
+
+    def head_too_large(self, data: bytes) -> bool:
+        """Whether the request head, `data` added to what came of it before, is past MAX_HEADER_BYTES; then
+        the connection is answered 431 and closed. What is kept of the head is bounded by the limit."""
+        head = getattr(self, "head", b"") + data
+        end = head.find(HEAD_END)
+        if (end if end >= 0 else len(head)) > MAX_HEADER_BYTES:
+            body = error_body(431, f"the request line and headers are larger than {MAX_HEADER_BYTES} bytes",
+                              uuid.uuid4().hex[:16])
+            self.transport.write(b"HTTP/1.1 431 Request Header Fields Too Large\r\ncontent-type: application/json"
+                                 b"\r\nconnection: close\r\ncontent-length: %d\r\n\r\n%s" % (len(body), body))
+            self.transport.close()
+            return True
+        self.head = b"" if end >= 0 else head  # the head is complete: the next request counts afresh
+        return False
 
     def on_response_complete(self) -> None:
         super().on_response_complete()

@@ -134,6 +134,23 @@ def test_slow_header_connections_are_closed_after_the_header_timeout(live_server
             assert client.get("/healthz").status_code == 200
 
 
+def test_a_header_past_16_kib_is_refused_however_it_arrives(live_server):
+    with live_server() as server:
+        for pieces in (1, 8):
+            head = b"GET /healthz HTTP/1.1\r\nHost: localhost\r\nX-Big: " + b"a" * 100_000 + b"\r\n\r\n"
+            connection = socket.create_connection(("127.0.0.1", server.port))
+            connection.settimeout(5)
+            try:
+                for i in range(pieces):
+                    connection.sendall(head[i * len(head) // pieces:(i + 1) * len(head) // pieces])
+            except OSError:  # closed before the rest arrived
+                pass
+            answer = connection.recv(4096)
+            assert answer.startswith(b"HTTP/1.1 431"), (pieces, answer[:80])
+            connection.close()
+        assert httpx.get(f"{server.url}/healthz", headers={"X-Fine": "a" * 8000}, timeout=10).status_code == 200
+
+
 def test_a_body_trickled_in_is_cut_at_the_body_timeout_and_frees_its_slot(live_server):
     with live_server(body_timeout=1.0, max_connections=4) as server:
         trickles = [socket.create_connection(("127.0.0.1", server.port)) for _ in range(3)]
