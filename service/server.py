@@ -42,26 +42,35 @@ class HeaderDeadlineProtocol(H11Protocol):
             self.header_timer = None
 
     def data_received(self, data: bytes) -> None:
-        if self.conn.their_state is h11.IDLE and self.head_too_large(data):
+        if self.conn.their_state is h11.IDLE and self.head_refused(data):
             return
         super().data_received(data)
         if self.conn.their_state is not h11.IDLE:  # the request line and headers are in
             self.cancel_header_timer()
 
-    def head_too_large(self, data: bytes) -> bool:
-        """Whether the request head, `data` added to what came of it before, is past MAX_HEADER_BYTES; then
-        the connection is answered 431 and closed. What is kept of the head is bounded by the limit."""
+    def head_refused(self, data: bytes) -> bool:
+        """Whether the request head, `data` added to what came of it before, is refused, answered and the
+        connection closed: 431 past MAX_HEADER_BYTES; 400 for both a Transfer-Encoding and a
+        Content-Length, which RFC 9112 (6.1) says to reject (behind a proxy that reads the other one, it
+        smuggles a request in). What is kept of the head is bounded by the limit."""
         head = getattr(self, "head", b"") + data
         end = head.find(HEAD_END)
         if (end if end >= 0 else len(head)) > MAX_HEADER_BYTES:
-            body = error_body(431, f"the request line and headers are larger than {MAX_HEADER_BYTES} bytes",
-                              uuid.uuid4().hex[:16])
-            self.transport.write(b"HTTP/1.1 431 Request Header Fields Too Large\r\ncontent-type: application/json"
-                                 b"\r\nconnection: close\r\ncontent-length: %d\r\n\r\n%s" % (len(body), body))
-            self.transport.close()
-            return True
+            return self.refuse(431, "Request Header Fields Too Large",
+                               f"the request line and headers are larger than {MAX_HEADER_BYTES} bytes")
         self.head = b"" if end >= 0 else head  # the head is complete: the next request counts afresh
+        names = {line.split(b":", 1)[0].strip().lower() for line in head[:end].split(b"\r\n")[1:]} if end >= 0 else ()
+        if b"transfer-encoding" in names and b"content-length" in names:
+            return self.refuse(400, "Bad Request", "a request may not have both a Transfer-Encoding and a "
+                               "Content-Length (RFC 9112, 6.1)")
         return False
+
+    def refuse(self, status: int, reason: str, message: str) -> bool:
+        body = error_body(status, message, uuid.uuid4().hex[:16])
+        self.transport.write(b"HTTP/1.1 %d %s\r\ncontent-type: application/json\r\nconnection: close\r\n"
+                             b"content-length: %d\r\n\r\n%s" % (status, reason.encode(), len(body), body))
+        self.transport.close()
+        return True
 
     def on_response_complete(self) -> None:
         super().on_response_complete()

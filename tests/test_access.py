@@ -151,6 +151,19 @@ def test_a_header_past_16_kib_is_refused_however_it_arrives(live_server):
         assert httpx.get(f"{server.url}/healthz", headers={"X-Fine": "a" * 8000}, timeout=10).status_code == 200
 
 
+def test_a_request_with_both_transfer_encoding_and_content_length_is_refused(live_server):
+    with live_server() as server:
+        connection = socket.create_connection(("127.0.0.1", server.port))
+        connection.settimeout(5)
+        connection.sendall(b"POST /v1/motions HTTP/1.1\r\nHost: localhost\r\nContent-Type: application/json\r\n"
+                           b"Content-Length: 4\r\nTransfer-Encoding: chunked\r\n\r\n"
+                           b"2\r\n{}\r\n0\r\n\r\nGET /healthz HTTP/1.1\r\nHost: localhost\r\n\r\n")
+        answer = connection.recv(4096)
+        assert answer.startswith(b"HTTP/1.1 400") and b"Transfer-Encoding" in answer, answer[:200]
+        assert b"/healthz" not in answer and connection.recv(4096) == b""  # nothing smuggled in after it
+        connection.close()
+
+
 def test_a_body_trickled_in_is_cut_at_the_body_timeout_and_frees_its_slot(live_server):
     with live_server(body_timeout=1.0, max_connections=4) as server:
         trickles = [socket.create_connection(("127.0.0.1", server.port)) for _ in range(3)]
