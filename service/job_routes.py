@@ -49,7 +49,7 @@ async def submitted_job(request: Request, body: MotionRequest, fmt: str, digest:
     """The body as a stored job, refused before any work where the store or the key's slots are full."""
     store = request.app.state.jobs
     try:
-        store.make_room()
+        store.make_room(digest)
         release = take_key_slot(request, digest)
     except Busy as busy:
         raise busy_error(busy) from None

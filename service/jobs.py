@@ -16,6 +16,7 @@ from __future__ import annotations
 import asyncio
 import secrets
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -29,7 +30,8 @@ class StoreFull(Busy):
     status = 429
 
     def __init__(self, held: int, retry_after: int):
-        super().__init__(f"this server already holds {held} jobs (its max_jobs), none of them finished; retry in "
+        super().__init__(f"this server already holds {held} jobs (its max_jobs), and none of them that finished may "
+                         f"make room for this one (this key's own, or those of a key past its share); retry in "
                          f"{retry_after} s", retry_after)
 
 
@@ -94,19 +96,27 @@ class JobStore:
         for job in [j for j in self.jobs.values() if j.ended is not None and now - j.ended > self.ttl]:
             del self.jobs[job.id]
 
-    def make_room(self) -> None:
-        """Drop the expired jobs; when still full, the oldest finished one; refuse when none is finished."""
+    def make_room(self, owner: str | None) -> None:
+        """Drop the expired jobs; when still full, the oldest finished job of `owner` (an API key's digest),
+        or, while the owner holds less than an even share of the store, the oldest finished job of a key
+        that holds more; refuse when there is none of either. So no key's results are dropped before their
+        TTL to make room for a key that already holds its share."""
         self.drop_expired()
         if len(self.jobs) < self.max_jobs:
             return
         finished = [j for j in self.jobs.values() if j.ended is not None]
-        if not finished:
+        own = [j for j in finished if j.owner == owner]
+        if not own:
+            held = Counter(j.owner for j in self.jobs.values())
+            share = self.max_jobs / len(held.keys() | {owner})
+            own = [j for j in finished if held[j.owner] > share] if held[owner] < share else []
+        if not own:
             raise StoreFull(len(self.jobs), retry_after=max(1, round(self.timeout / 10)))
-        del self.jobs[min(finished, key=lambda j: j.ended).id]
+        del self.jobs[min(own, key=lambda j: j.ended).id]
 
     def add(self, ticket: Ticket, fmt: str, rig: str, owner: str | None, release: Callable[[], None]) -> StoredJob:
         """Hold a submitted ticket as a job; `release` runs once when it ends (the API key's slot)."""
-        self.make_room()
+        self.make_room(owner)
         job = StoredJob(secrets.token_hex(12), ticket, fmt, rig, owner)
         self.jobs[job.id] = job
         job.watcher = asyncio.get_running_loop().create_task(self.watch(job, release))
