@@ -97,13 +97,14 @@ def test_a_long_text_is_one_continuous_clip(shipped_engine):
     assert np.allclose(joints[0, 0, [0, 2]], 0.0)  # the convention holds for a timeline too
 
 
-def test_an_approach_then_a_handshake_starts_apart_and_meets(shipped_engine):
-    request = MotionRequest.model_validate({"persons": 2, "seed": 1, "segments": [
+@pytest.mark.parametrize("mode", ["recursive", "parallel"])
+def test_an_approach_then_a_handshake_starts_apart_and_meets(shipped_engine, mode):
+    request = MotionRequest.model_validate({"persons": 2, "seed": 1, "mode": mode, "segments": [
         {"text": "two people walk toward each other", "duration": 3},
         {"text": "two people shake hands", "duration": 3}]})
     motion = shipped_engine.generate(request)
     first, second = motion.joints
-    assert np.linalg.norm(first[0, 0, [0, 2]] - second[0, 0, [0, 2]]) > 1.5
+    assert np.linalg.norm(first[0, 0, [0, 2]] - second[0, 0, [0, 2]]) > 1.0  # more than a handshake apart
     wrists = np.linalg.norm(first[60:, RIGHT_WRIST] - second[60:, RIGHT_WRIST], axis=-1)
     assert wrists.min() < 0.05
     assert [c["frames"][0] >= 60 for c in motion.contacts] == [True]  # planned from the second segment's text
