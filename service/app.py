@@ -50,7 +50,9 @@ log = logging.getLogger("freemotion.service")
 STATIC = Path(__file__).resolve().parent / "static"
 
 
-def create_app(settings: Settings | None = None) -> FastAPI:
+def create_app(settings: Settings | None = None, send_request_id: bool = True) -> FastAPI:
+    """The app; send_request_id False leaves the X-Request-ID answer header to a proxy in front that sends
+    it (Ray Serve's, which passes its id on to the app)."""
     settings = settings or Settings()
     registry = CollectorRegistry()
     metrics = Metrics(registry)
@@ -78,13 +80,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                                      "motion of every person out as JSON joints, GLB or BVH.")
     app.state.engine, app.state.admission, app.state.settings, app.state.registry = None, None, settings, registry
     app.state.key_in_flight = {}  # per API key digest, its motions in flight
+    app.state.send_request_id = send_request_id
     app.state.jobs = JobStore(settings.max_jobs, settings.job_ttl, settings.request_timeout)
     app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST", "DELETE"],
                        allow_headers=["Authorization", "X-API-Key", "Content-Type", "Accept", REQUEST_ID_HEADER],
                        expose_headers=[REQUEST_ID_HEADER, "Retry-After", "Content-Disposition"])
     app.add_middleware(TrustedHostMiddleware, allowed_hosts=settings.allowed_hosts, www_redirect=False)
     app.add_middleware(RequestGuard, max_body_bytes=settings.max_body_bytes, metrics=metrics,
-                       body_timeout=settings.body_timeout)
+                       body_timeout=settings.body_timeout, send_request_id=send_request_id)
     install_error_handlers(app)
 
     app.include_router(router)

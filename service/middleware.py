@@ -3,6 +3,7 @@ limit and deadline, the UTF-8 and JSON checks the schema cannot make, and the Pr
 from __future__ import annotations
 
 import asyncio
+import re
 import time
 import uuid
 
@@ -14,6 +15,7 @@ LATENCY_BUCKETS = (0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0
 # Label values come from these sets only, so no request can add series: any other method is "OTHER" and a
 # path no route matches is "unmatched".
 METHODS = frozenset({"GET", "HEAD", "POST", "PUT", "DELETE", "OPTIONS", "PATCH"})
+REQUEST_ID = re.compile(rb"[A-Za-z0-9._-]{1,64}")
 
 
 class Metrics:
@@ -34,26 +36,30 @@ class Metrics:
 
 
 class RequestGuard:
-    """ASGI middleware around every request: gives it an id (X-Request-ID), refuses a body over the
+    """ASGI middleware around every request: gives it an id (X-Request-ID: the one it came with where that
+    is a plain token, else a new one), refuses a body over the
     limit with 413 before anything parses it and one that takes longer than body_timeout to arrive with
     408 (both closing the connection), and records the metrics (a 500 too: on an exception it
     records 500 and re-raises it to the error handler)."""
 
-    def __init__(self, app, max_body_bytes: int, metrics: Metrics, body_timeout: float = 10.0):
+    def __init__(self, app, max_body_bytes: int, metrics: Metrics, body_timeout: float = 10.0,
+                 send_request_id: bool = True):
         self.app, self.max_body_bytes, self.metrics, self.body_timeout = app, max_body_bytes, metrics, body_timeout
+        self.send_request_id = send_request_id  # False behind a proxy that sends the id itself (Ray Serve's)
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
         start, status = time.perf_counter(), 500
-        request_id = uuid.uuid4().hex[:16]
+        request_id = given_request_id(scope) or uuid.uuid4().hex[:16]
         scope.setdefault("state", {})["request_id"] = request_id
 
         async def send_with_id(message):
             nonlocal status
             if message["type"] == "http.response.start":
                 status = message["status"]
-                message["headers"] = [*message.get("headers", []), (b"x-request-id", request_id.encode())]
+                if self.send_request_id:
+                    message["headers"] = [*message.get("headers", []), (b"x-request-id", request_id.encode())]
             await send(message)
 
         try:
@@ -116,6 +122,15 @@ class RequestGuard:
         await send({"type": "http.response.start", "status": status,
                     "headers": headers + ([(b"connection", b"close")] if close else [])})
         await send({"type": "http.response.body", "body": body})
+
+
+def given_request_id(scope) -> str | None:
+    """The X-Request-ID the request came with (a client's, or the proxy's in front), where it is a plain
+    token that a log line can carry: 1-64 letters, digits, '.', '_' or '-'."""
+    for name, value in scope.get("headers", []):
+        if name == b"x-request-id" and REQUEST_ID.fullmatch(value):
+            return value.decode("ascii")
+    return None
 
 
 def content_type(scope) -> str | None:

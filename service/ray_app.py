@@ -57,7 +57,7 @@ class FreeMotionReplica:
         self.settings = settings
 
     def __serve_build_asgi_app__(self):
-        app = create_app(self.settings)
+        app = create_app(self.settings, send_request_id=False)  # Ray's proxy sends the id it passed on
         app.add_middleware(ReplicaHeader, replica=serve.get_replica_context().replica_id.unique_id)
         return app
 

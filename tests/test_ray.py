@@ -86,6 +86,7 @@ def test_ray_answers_as_the_one_box_server_does(ray_server, one_box, method, pat
     assert ray_answer.headers.get("content-type") == box_answer.headers.get("content-type")
     assert comparable(ray_answer) == comparable(box_answer)
     assert ray_answer.headers[REPLICA_HEADER]
+    assert len(ray_answer.headers.get_list("x-request-id")) == 1  # Ray's proxy sends it, the app does not too
 
 
 def test_the_progress_stream_ends_in_the_same_motion(ray_server, one_box):

@@ -368,6 +368,15 @@ def test_error_answers_stay_small_whatever_the_request_holds(client):
     assert long_id.status_code == 404 and len(long_id.content) < 4096
 
 
+def test_a_request_keeps_the_id_it_came_with_where_it_is_a_plain_token(client):
+    given = client.post("/v1/motions", json={"text": "a", "persons": 99}, headers={"X-Request-ID": "gateway-42.a_b"})
+    assert given.headers["x-request-id"] == "gateway-42.a_b" == given.json()["error"]["request_id"]
+    assert given.headers.get_list("x-request-id") == ["gateway-42.a_b"]
+    for unfit in ("a b", "x" * 65, "id\u00e9"):
+        fresh = client.get("/healthz", headers={"X-Request-ID": unfit.encode("utf-8")})
+        assert fresh.headers["x-request-id"] != unfit and len(fresh.headers["x-request-id"]) == 16
+
+
 def test_a_body_without_a_content_type_is_a_415(client):
     request = client.build_request("POST", "/v1/motions", content=b'{"text": "a"}')
     assert "content-type" not in request.headers
