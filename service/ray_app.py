@@ -12,12 +12,15 @@ past which Ray answers 429 with Retry-After (its backpressure_config), so that a
 refusal whichever layer makes it.
 
 Every answer carries X-Replica, the id of the replica that made it. A replica that dies is restarted by
-Ray Serve's controller; the requests it held fail with the proxy's 500 and the next ones go to the
-replicas that are up. Jobs (/v1/jobs) are held by the replica that made them, as on one box: with more
+Ray Serve's controller; the requests it held before they sent a byte are sent again to the replicas that
+are up, and whatever Ray's proxy answers itself comes in the service's JSON errors (ProxyGuard,
+service/ray_proxy.py, in the proxy). Jobs (/v1/jobs) are held by the replica that made them, as on one box: with more
 than one replica, poll-style clients use the progress stream (POST /v1/motions, Accept:
 text/event-stream), which is one request from start to result.
 """
 from __future__ import annotations
+
+import os
 
 from ray import serve
 from ray.serve.config import AutoscalingConfig, BackpressureConfig
@@ -27,6 +30,7 @@ from service.app import create_app
 from service.settings import Settings
 
 DEPLOYMENT, APPLICATION = "freemotion", "freemotion"
+PROXY_CALLBACK, PROXY_MIDDLEWARES = "RAY_SERVE_HTTP_PROXY_CALLBACK_IMPORT_PATH", "service.ray_proxy:proxy_middlewares"
 REPLICA_HEADER = "X-Replica"
 
 
@@ -93,6 +97,8 @@ def run(settings: Settings, host: str | None = None, port: int | None = None) ->
     and run the application until interrupted; then take it down."""
     import ray
 
+    # Read by Serve's proxy when it starts: ProxyGuard (service/ray_proxy.py) runs in front of the replicas.
+    os.environ.setdefault(PROXY_CALLBACK, PROXY_MIDDLEWARES)
     ray.init(address=settings.ray_address)
     serve.start(http_options={"host": host or settings.host, "port": port or settings.port})
     try:

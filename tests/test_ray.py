@@ -127,13 +127,15 @@ def test_past_rays_queue_clients_get_429_with_retry_after(ray_server):
     assert set(statuses) == {200, 429}, statuses
     assert statuses[200] >= 2 * MAX_ONGOING
     for answer in answers:
-        if answer.status_code == 429:
+        if answer.status_code == 429:  # Ray's own refusal, in the service's JSON error (service/ray_proxy.py)
             assert int(answer.headers["retry-after"]) >= 1
+            assert answer.json()["error"]["code"] == 429 and answer.headers["content-type"] == "application/json"
 
 
 def test_a_killed_replica_fails_its_requests_cleanly_and_comes_back(ray_server):
-    """Clients keep posting while one replica's process is killed: the requests it held fail at once (no
-    hang: each has a deadline), everything else succeeds, and Ray starts a replica in its place."""
+    """Clients keep posting while one replica's process is killed: the requests it held are sent again to
+    the other (service/ray_proxy.py), so every request succeeds, none hangs, and Ray starts a replica in
+    its place."""
     before = replica_processes()
     assert len(before) == 2
     with httpx.Client(base_url=ray_server.url, timeout=60) as client:
@@ -145,7 +147,8 @@ def test_a_killed_replica_fails_its_requests_cleanly_and_comes_back(ray_server):
             while time.monotonic() < stop:
                 started = time.monotonic()
                 try:
-                    answer = client.post("/v1/motions", json={**SMALL, "steps": 10, "seed": seed})
+                    answer = client.post("/v1/motions", json={k: v for k, v in SMALL.items() if k != "seed"} | {
+                        "steps": 10})  # no seed: the proxy draws one, so that a retry is the same motion
                     answers.append((started, time.monotonic() - started, answer.status_code,
                                     answer.headers.get(REPLICA_HEADER)))
                 except httpx.HTTPError as error:
@@ -161,8 +164,7 @@ def test_a_killed_replica_fails_its_requests_cleanly_and_comes_back(ray_server):
         thread.join()
 
     statuses = Counter(status for _, _, status, _ in answers)
-    assert set(statuses) <= {200, 500}, statuses  # no timeout, no refusal: the other replica took the load
-    assert statuses[500] <= MAX_ONGOING, statuses  # only what the killed replica held
+    assert set(statuses) == {200}, statuses  # none lost with the replica, no timeout, no refusal
     assert max(seconds for _, seconds, _, _ in answers) < 30
     late = {replica for started, _, status, replica in answers if started > killed_at + 25 and status == 200}
     assert len(late) == 2 and late - ids_before, (ids_before, late)  # a new replica serves beside the survivor

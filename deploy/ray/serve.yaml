@@ -2,7 +2,10 @@
 # cluster, or `serve run deploy/ray/serve.yaml` to try it on one machine. Every node's image has the
 # package installed from requirements/ray.txt (pip install --require-hashes -r requirements/ray.txt, then
 # pip install --no-deps .). The args are settings (service/settings.py, docs/settings.md) and win over the
-# nodes' FREEMOTION_* variables.
+# nodes' FREEMOTION_* variables. Start the cluster's nodes with
+# RAY_SERVE_HTTP_PROXY_CALLBACK_IMPORT_PATH=service.ray_proxy:proxy_middlewares in their environment, so
+# that the proxy answers in the service's JSON errors and sends a request whose replica died to another
+# (service/ray_proxy.py; `freemotion serve --ray` sets it itself).
 proxy_location: EveryNode
 http_options:
   host: 0.0.0.0
