@@ -21,6 +21,8 @@ text/event-stream), which is one request from start to result.
 from __future__ import annotations
 
 import os
+import signal
+import sys
 
 from ray import serve
 from ray.serve.config import AutoscalingConfig, BackpressureConfig
@@ -101,7 +103,11 @@ def run(settings: Settings, host: str | None = None, port: int | None = None) ->
     os.environ.setdefault(PROXY_CALLBACK, PROXY_MIDDLEWARES)
     ray.init(address=settings.ray_address)
     serve.start(http_options={"host": host or settings.host, "port": port or settings.port})
+    # SIGTERM as an exit, so that the finally below drains the replicas and takes the Ray it started down:
+    # Ray's own handler (installed by ray.init, hence this after it) aborted, and its agents outlived it.
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     try:
         serve.run(application(settings), name=APPLICATION, route_prefix="/", blocking=True)
     finally:
         serve.shutdown()
+        ray.shutdown()

@@ -15,6 +15,7 @@ from concurrent.futures import ThreadPoolExecutor
 import httpx
 import pytest
 from servers import Server as OneBox
+from servers import eventually
 
 from service.ray_app import REPLICA_HEADER
 from tools.bench import Server as ServeProcess
@@ -169,3 +170,32 @@ def test_a_killed_replica_fails_its_requests_cleanly_and_comes_back(ray_server):
     late = {replica for started, _, status, replica in answers if started > killed_at + 25 and status == 200}
     assert len(late) == 2 and late - ids_before, (ids_before, late)  # a new replica serves beside the survivor
     assert len(replica_processes()) == 2 and before[0] not in replica_processes()
+
+
+def ray_processes() -> set[int]:
+    """The pids of this machine's Ray processes (its daemons, agents and workers, named so by Ray)."""
+    found = set()
+    for entry in os.listdir("/proc"):
+        try:
+            with open(f"/proc/{entry}/cmdline", "rb") as cmdline:
+                program = cmdline.read().split(b"\0")[0]
+        except OSError:
+            continue
+        if b"ray" in program.lower() and b"pytest" not in program:
+            found.add(int(entry))
+    return found
+
+
+def test_sigterm_takes_the_whole_ray_instance_down(shipped_bundle):
+    """`freemotion serve --ray` on SIGTERM drains and stops the Ray it started, agents and all (they used
+    to outlive it, ignoring SIGTERM)."""
+    before = ray_processes()
+    server = ServeProcess(shipped_bundle, ray=True, threads=1, max_persons=1)
+    try:
+        started = ray_processes() - before
+        assert started
+        server.process.send_signal(signal.SIGTERM)
+        assert server.process.wait(60) == 0
+        assert eventually(lambda: not (ray_processes() & started), 10), ray_processes() & started
+    finally:
+        server.close()
