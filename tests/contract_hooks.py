@@ -5,8 +5,8 @@ values, which JSON Schema cannot say: a target's frame lies below duration x fps
 duration, and a timeline's segments last at most max_duration in all. The contract states them in
 words; here a generated body that the schema allows is brought inside them, so that schemathesis tests
 what the schema promises (and a schema-valid body it sends is one the server must accept). Values the
-schema itself forbids are left as they are, so negative cases stay negative. A body without steps gets
-the fewest, to keep every request cheap.
+schema itself forbids are left as they are, so negative cases stay negative. A body without steps (or
+with null steps) gets the fewest, to keep every request cheap.
 """
 import schemathesis
 
@@ -23,9 +23,10 @@ def before_call(context, case, kwargs):
 
 
 def cheap(body: dict) -> dict:
-    """A body without steps runs the model's default (tens of steps) however small the server's max_steps:
-    give it the fewest, so every generated request stays cheap (test_service covers the default)."""
-    if "steps" not in body:
+    """A body without steps (absent or null) runs the model's default (tens of steps) however small the
+    server's max_steps: give it the fewest, so every generated request stays cheap, a minute-long timeline
+    of several persons too (test_service covers the default)."""
+    if body.get("steps") is None:
         body["steps"] = 1
     return body
 
