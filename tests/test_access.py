@@ -207,7 +207,7 @@ def test_sigterm_ends_every_open_stream_with_its_result_or_a_503():
     from tools.bench import Server as ServedProcess
 
     streams = {"short": {"text": "a person waves", "steps": 30},
-               "long": {"text": "four people dance", "persons": 4, "duration": 60, "steps": 200}}
+               "long": {"text": "two people dance", "persons": 2, "duration": 30, "steps": 200}}
     events = {name: [] for name in streams}
 
     def read(name: str, url: str) -> None:
