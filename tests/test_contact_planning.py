@@ -138,13 +138,16 @@ def test_a_clap_plans_a_contact_within_one_person(shipped_engine):
 
 
 def test_a_contact_within_one_person_meets_where_one_arm_alone_falls_short(shipped_engine):
-    """Both of its joints go halfway: the grounded sentence holds the hands together high, the sampled
-    arms hang apart, and the right hand alone could not reach the left across the body."""
-    motion = shipped_engine.generate_bodies([{"text": "a couple dances together holding hands", "persons": 2,
-                                              "seed": 0}])[0]
-    own = [c for c in motion.contacts if c["person"] == c["contact"]["person"]]
-    assert own, "the sentence this wording grounds in plans a contact within one person"
+    """Both of its joints go halfway (a clap's hands), so that a sampled arm hanging far from the other
+    need not reach across the body alone; a couple holding hands plans the hands of the two instead."""
+    clap, couple = shipped_engine.generate_bodies([{"text": "a man applauds", "seed": 0},
+                                                   {"text": "a couple dances together holding hands", "persons": 2,
+                                                    "seed": 0}])
+    own = [c for c in clap.contacts if c["person"] == c["contact"]["person"]]
+    assert own, "the sentences this wording grounds in plan a contact within one person"
     assert all(c["error"] < 0.01 for c in own)
+    held = [c for c in couple.contacts if c["person"] != c["contact"]["person"]]
+    assert held and all(c["error"] < 0.01 for c in held)
 
 
 def test_three_persons_touch_only_where_the_scene_text_says(shipped_engine):

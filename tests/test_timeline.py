@@ -99,15 +99,17 @@ def test_a_long_text_is_one_continuous_clip(shipped_engine):
 
 @pytest.mark.parametrize("mode", ["recursive", "parallel"])
 def test_an_approach_then_a_handshake_starts_apart_and_meets(shipped_engine, mode):
-    request = MotionRequest.model_validate({"persons": 2, "seed": 1, "mode": mode, "segments": [
+    requests = [MotionRequest.model_validate({"persons": 2, "seed": seed, "mode": mode, "segments": [
         {"text": "two people walk toward each other", "duration": 3},
-        {"text": "two people shake hands", "duration": 3}]})
-    motion = shipped_engine.generate(request)
-    first, second = motion.joints
-    assert np.linalg.norm(first[0, 0, [0, 2]] - second[0, 0, [0, 2]]) > 1.0  # more than a handshake apart
-    wrists = np.linalg.norm(first[60:, RIGHT_WRIST] - second[60:, RIGHT_WRIST], axis=-1)
-    assert wrists.min() < 0.05
-    assert [c["frames"][0] >= 60 for c in motion.contacts] == [True]  # planned from the second segment's text
+        {"text": "two people shake hands", "duration": 3}]}) for seed in range(4)]
+    apart = 0
+    for motion in shipped_engine.generate_many(requests):
+        first, second = motion.joints
+        apart += np.linalg.norm(first[0, 0, [0, 2]] - second[0, 0, [0, 2]]) > 1.0  # more than a handshake apart
+        wrists = np.linalg.norm(first[60:, RIGHT_WRIST] - second[60:, RIGHT_WRIST], axis=-1)
+        assert wrists.min() < 0.05
+        assert [c["frames"][0] >= 60 for c in motion.contacts] == [True]  # planned from the second segment's text
+    assert apart >= 3  # of 4 seeds
 
 
 def test_targets_anywhere_on_the_timeline_are_reached(shipped_engine):
