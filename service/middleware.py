@@ -78,7 +78,7 @@ class RequestGuard:
                                   request_id, [{"field": "body", "rule": "the body must be valid JSON in UTF-8",
                                                 "type": "json_invalid"}])
             else:
-                await self.app(scope, self.replay(body, receive), send_with_id)
+                await self.app(scope, replayed(body, receive), send_with_id)
         finally:
             route = scope.get("route")
             self.metrics.record(scope["method"], route.path if route else "unmatched", status,
@@ -101,19 +101,6 @@ class RequestGuard:
         return b"".join(chunks)
 
     @staticmethod
-    def replay(body: bytes, receive):
-        sent = False
-
-        async def receive_body():
-            nonlocal sent
-            if sent:
-                return await receive()  # the app waits for the disconnect after its response
-            sent = True
-            return {"type": "http.request", "body": body, "more_body": False}
-
-        return receive_body
-
-    @staticmethod
     async def refuse(send, status: int, message: str, request_id: str, fields: list | None = None,
                      close: bool = False) -> None:
         """Answer before the app sees the request; `close`: the unread rest of the body ends the connection."""
@@ -122,6 +109,20 @@ class RequestGuard:
         await send({"type": "http.response.start", "status": status,
                     "headers": headers + ([(b"connection", b"close")] if close else [])})
         await send({"type": "http.response.body", "body": body})
+
+
+def replayed(body: bytes, receive):
+    """An ASGI receive that gives the app the body read already, then passes the client's messages on."""
+    sent = False
+
+    async def receive_body():
+        nonlocal sent
+        if sent:
+            return await receive()  # the app waits for the disconnect after its response
+        sent = True
+        return {"type": "http.request", "body": body, "more_body": False}
+
+    return receive_body
 
 
 def given_request_id(scope) -> str | None:

@@ -20,6 +20,7 @@ import secrets
 from starlette.middleware import Middleware
 
 from service.errors import error_body, shortened
+from service.middleware import replayed
 
 RETRIES = 2  # sends again of a request whose replica died
 MAX_REPLAYED_BYTES = 1024 * 1024  # a larger body is passed through once, unread (the app refuses it anyway)
@@ -123,19 +124,6 @@ async def whole_body(receive) -> bytes:
         if not message.get("more_body"):
             break
     return b"".join(chunks)
-
-
-def replayed(body: bytes, receive):
-    sent = False
-
-    async def receive_body():
-        nonlocal sent
-        if sent:
-            return await receive()  # the app waits for the disconnect after its answer
-        sent = True
-        return {"type": "http.request", "body": body, "more_body": False}
-
-    return receive_body
 
 
 async def send_json_error(scope, send, start: dict, text: bytes) -> None:
