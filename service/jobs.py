@@ -81,7 +81,8 @@ class StoredJob:
                 "fraction": round(job.progress, 4)}
 
     def chunks(self) -> list:
-        """The chunks ready (model.inference.Chunk): a motion made in several windows has one a window."""
+        """The chunks ready (model.inference.Chunk): a motion made in several windows has them, the frames
+        of each window that no later one changes."""
         job = self.ticket.job
         return [] if job is None or job.window_count == 1 else list(job.chunks)
 

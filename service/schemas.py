@@ -430,7 +430,8 @@ class JobStatus(BaseModel):
         "queued: {position} (1 = next); running: {persons (being sampled, 0-based), persons_total, step, steps, "
         "window (0-based), windows, chunks (ready), fraction}; empty once it ended"))
     chunks: int = Field(0, description=(
-        "chunks ready at GET {url}/chunks/{index} (0-based): a motion made in several windows has one a window"))
+        "chunks ready at GET {url}/chunks/{index} (0-based): a motion made in several windows has them, about one "
+        "a window"))
     url: str = Field(description="this status")
     expires_in: float | None = Field(description="seconds until the ended job is forgotten; null while it runs")
     result_url: str | None = Field(None, description="when done: the motion in the job's format")

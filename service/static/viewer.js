@@ -183,7 +183,7 @@ async function generate(event) {
         setState("generating", `Making ${who}…`);
       } else if (kind === "step") $("progress").value = data.fraction;
       else if (kind === "chunk") {
-        setState("generating", `Window ${data.index + 1} of ${data.chunks_total} made…`);
+        setState("generating", `${data.first_frame + data.frames} frames made, the rest coming…`);
       }
       else if (kind === "error") throw new Error(`${data.error.code}: ${data.error.message}`);
       else if (kind === "result") {
