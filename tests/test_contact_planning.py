@@ -7,6 +7,7 @@ import shutil
 
 import numpy as np
 import pytest
+from bundles import flipped_copy
 from fastapi.testclient import TestClient
 
 from export.bundle import CONTACTS, BundleError, manifest_content, verify_bundle, write_manifest
@@ -106,12 +107,8 @@ def test_the_bundle_plans_a_push_s_hands_onto_the_chest_front(shipped_engine, te
 
 
 def test_a_changed_contacts_file_is_refused(shipped_bundle, tmp_path):
-    bundle = tmp_path / "bundle"
-    shutil.copytree(shipped_bundle, bundle)
-    with open(bundle / CONTACTS, "ab") as f:
-        f.write(b"\0")
     with pytest.raises(BundleError, match=CONTACTS):
-        verify_bundle(bundle)
+        verify_bundle(flipped_copy(shipped_bundle, tmp_path, CONTACTS))
 
 
 def test_a_bundle_without_contacts_plans_nothing(shipped_bundle, tmp_path):

@@ -3,7 +3,6 @@ import io
 import json
 import logging
 import re
-import shutil
 import subprocess
 import sys
 import zipfile
@@ -11,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bundles import flipped_copy
 from fastapi.testclient import TestClient
 from readers import GlbReader, bvhio_world_positions
 
@@ -572,14 +572,6 @@ def test_the_serving_process_never_imports_torch(shipped_bundle, fmt):
                             text=True, timeout=300)
     assert result.returncode == 0, result.stderr
     assert int(result.stdout) > 1000
-
-
-def flipped_copy(bundle, tmp_path, name) -> Path:
-    copy = Path(shutil.copytree(bundle, tmp_path / "bundle"))
-    data = bytearray((copy / name).read_bytes())
-    data[len(data) // 2] ^= 0x01
-    (copy / name).write_bytes(bytes(data))
-    return copy
 
 
 @pytest.mark.parametrize("name", [GENERATION, MANIFEST])

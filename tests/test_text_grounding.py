@@ -5,6 +5,7 @@ import shutil
 
 import numpy as np
 import pytest
+from bundles import flipped_copy
 from fastapi.testclient import TestClient
 
 from export.bundle import CONTACTS, MANIFEST, TEXT_BANK, BundleError, add_text_bank, load_text_bank, verify_bundle
@@ -145,12 +146,8 @@ def test_add_text_bank_lists_the_file_and_clears_the_eval(grounded_bundle):
 
 
 def test_a_changed_bank_is_refused(grounded_bundle, tmp_path):
-    bundle = tmp_path / "bundle"
-    shutil.copytree(grounded_bundle, bundle)
-    with open(bundle / TEXT_BANK, "ab") as f:
-        f.write(b"\0")
     with pytest.raises(BundleError, match=TEXT_BANK):
-        Engine(bundle)
+        Engine(flipped_copy(grounded_bundle, tmp_path, TEXT_BANK))
 
 
 def test_engine_conditions_on_the_nearest_sentence(grounded_bundle):
