@@ -65,7 +65,7 @@ class RequestGuard:
         try:
             try:
                 async with asyncio.timeout(self.body_timeout):
-                    body = await self.read_body(receive)
+                    body = await read_body(receive, self.max_body_bytes)
             except TimeoutError:  # a body trickled in holds a connection slot: it is cut
                 await self.refuse(send_with_id, 408, f"body: the request body took longer than {self.body_timeout:g} s "
                                   "to arrive (this server's body_timeout)", request_id, close=True)
@@ -84,21 +84,6 @@ class RequestGuard:
             self.metrics.record(scope["method"], route.path if route else "unmatched", status,
                                 time.perf_counter() - start)
 
-    async def read_body(self, receive) -> bytes | None:
-        """The whole body, or None once it passes max_body_bytes (a Content-Length can lie, so count)."""
-        chunks, size = [], 0
-        while True:
-            message = await receive()
-            if message["type"] == "http.disconnect":
-                break
-            chunk = message.get("body", b"")
-            size += len(chunk)
-            if size > self.max_body_bytes:
-                return None
-            chunks.append(chunk)
-            if not message.get("more_body"):
-                break
-        return b"".join(chunks)
 
     @staticmethod
     async def refuse(send, status: int, message: str, request_id: str, fields: list | None = None,
@@ -109,6 +94,24 @@ class RequestGuard:
         await send({"type": "http.response.start", "status": status,
                     "headers": headers + ([(b"connection", b"close")] if close else [])})
         await send({"type": "http.response.body", "body": body})
+
+
+async def read_body(receive, limit: float = float("inf")) -> bytes | None:
+    """The whole body of an ASGI request, or None once it passes `limit` bytes (a Content-Length can lie,
+    so count)."""
+    chunks, size = [], 0
+    while True:
+        message = await receive()
+        if message["type"] == "http.disconnect":
+            break
+        chunk = message.get("body", b"")
+        size += len(chunk)
+        if size > limit:
+            return None
+        chunks.append(chunk)
+        if not message.get("more_body"):
+            break
+    return b"".join(chunks)
 
 
 def replayed(body: bytes, receive):

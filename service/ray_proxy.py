@@ -20,7 +20,7 @@ import secrets
 from starlette.middleware import Middleware
 
 from service.errors import error_body, shortened
-from service.middleware import replayed
+from service.middleware import read_body, replayed
 
 RETRIES = 2  # sends again of a request whose replica died
 MAX_REPLAYED_BYTES = 1024 * 1024  # a larger body is passed through once, unread (the app refuses it anyway)
@@ -65,7 +65,7 @@ class ProxyGuard:
         length = header(scope, b"content-length")
         if length is not None and length.isdigit() and int(length) > MAX_REPLAYED_BYTES:
             return await self.app(scope, receive, send)  # not replayable: passed through as it is
-        body = seeded(scope, await whole_body(receive))
+        body = seeded(scope, await read_body(receive))
         scope = {**scope, "headers": [(k, v) for k, v in scope["headers"] if k != b"content-length"]
                  + [(b"content-length", str(len(body)).encode())]}
         for attempt in range(self.retries + 1):
@@ -112,18 +112,6 @@ class HeldAnswer:
             await self.send(message)
         elif message["type"] == "http.response.body":
             self.body += message.get("body", b"")
-
-
-async def whole_body(receive) -> bytes:
-    chunks = []
-    while True:
-        message = await receive()
-        if message["type"] == "http.disconnect":
-            break
-        chunks.append(message.get("body", b""))
-        if not message.get("more_body"):
-            break
-    return b"".join(chunks)
 
 
 async def send_json_error(scope, send, start: dict, text: bytes) -> None:
