@@ -48,7 +48,7 @@ from model.foot_locking import BLEND as LOCK_BLEND
 from model.foot_locking import CONTACT_THRESHOLD, lock_feet, settled_before
 from model.kinematics import BODY_FADE, SkeletonFit, fit_skeleton, reach_targets
 from model.skeleton import JOINT_NAMES, NUM_JOINTS
-from model.timeline import OVERLAP_SECONDS, Segment, Window, layout, segment_starts
+from model.timeline import Segment, Window, segment_starts, timeline_windows
 
 OUTPUT_DECIMALS = 5  # joints are returned to 0.01 mm: every format encodes these same numbers
 # What a plan may hold (the API states the same limits): seeds of numpy's generator, the targets of one
@@ -576,9 +576,8 @@ class TimelineJob(Job):
     changes are fitted and kept as a Chunk (`chunks`), for a client to play before the rest is made."""
 
     def start(self) -> None:
-        self.segments = plan_segments(self.plan)
-        overlap = round(OVERLAP_SECONDS * self.pipeline.fps)
-        self.windows = layout([segment.frames for segment in self.segments], self.plan.max_window, overlap)
+        self.windows = timeline_windows([segment.frames for segment in plan_segments(self.plan)],
+                                        self.plan.max_window, self.pipeline.fps)
         self.sampled = [np.zeros((self.frames, self.pipeline.feature_dim), np.float32)
                         for _ in range(self.plan.persons)]  # normalised features in the clip's place
         self.chunks: list[Chunk] = []

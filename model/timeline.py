@@ -72,3 +72,9 @@ def layout(lengths: list[int], max_frames: int, overlap: int) -> list[Window]:
             windows.append(Window(start - lead, start + new, lead, segment))
             made += new
     return windows
+
+
+def timeline_windows(lengths: list[int], max_frames: int, fps: int) -> list[Window]:
+    """The windows a timeline of segments `lengths` frames long is made in at `fps`: `layout` with the
+    overlap of OVERLAP_SECONDS (the service's cost estimate and the job lay them out alike)."""
+    return layout(lengths, max_frames, round(OVERLAP_SECONDS * fps))

@@ -34,7 +34,7 @@ from model.inference import (
     start_job,
 )
 from model.text_grounding import Grounding
-from model.timeline import OVERLAP_SECONDS, Segment, Window, layout, segment_starts
+from model.timeline import Segment, Window, segment_starts, timeline_windows
 from service.schemas import DEFAULT_MAX_DURATION, MAX_SEED, Limits, MotionRequest, segment_frames, target_frame
 
 CLIP_SHAPE = ("loop", "in_place")  # request options that reshape the sampled clip (model/clip_shaping.py)
@@ -135,7 +135,7 @@ class Engine:
 
     def windows(self, request: MotionRequest) -> list[Window]:
         """The windows the request's timeline is made in (model/timeline.py): one for a text that fits."""
-        return layout(segment_frames(request, self.fps), self.max_frames, round(OVERLAP_SECONDS * self.fps))
+        return timeline_windows(segment_frames(request, self.fps), self.max_frames, self.fps)
 
     # ------------------------------------------------------------ a request as a plan
     def embed(self, texts: list[str]) -> np.ndarray:
