@@ -70,7 +70,7 @@ def take_key_slot(request: Request, digest: str | None) -> Callable[[], None]:
         return lambda: None
     if in_flight.get(digest, 0) >= limit:
         raise HTTPException(429, f"this API key already has {limit} motions in flight (this server's "
-                                 "key_max_concurrent); retry when one is done", headers={"Retry-After": "1"})
+                                 "key_max_concurrent); retry when one is done", headers=busy_headers(1))
     in_flight[digest] = in_flight.get(digest, 0) + 1
 
     def release() -> None:
@@ -105,4 +105,11 @@ async def submitted(request: Request, body: MotionRequest) -> Ticket:
 
 
 def busy_error(busy: Busy) -> HTTPException:
-    return HTTPException(busy.status, str(busy), headers={"Retry-After": str(busy.retry_after)})
+    return HTTPException(busy.status, str(busy), headers=busy_headers(busy.retry_after))
+
+
+def busy_headers(retry_after: int) -> dict[str, str]:
+    """A busy answer's headers: Retry-After, and Connection: close. A client that waits the seconds asked
+    and then sends on the same idle connection races the server closing it at its keep-alive timeout,
+    and loses the request to a reset; on a new connection after the wait there is no race."""
+    return {"Retry-After": str(retry_after), "Connection": "close"}

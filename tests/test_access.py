@@ -61,7 +61,7 @@ def test_a_key_past_its_concurrent_motions_gets_429(keyed):
     app.state.key_in_flight[digest(KEY)] = 1  # one motion of this key in flight (key_max_concurrent 1)
     try:
         busy = client.post("/v1/motions", json=QUICK, headers={"X-API-Key": KEY})
-        assert busy.status_code == 429 and busy.headers["retry-after"] == "1"
+        assert busy.status_code == 429 and busy.headers["retry-after"] == "1" and busy.headers["connection"] == "close"
         assert client.post("/v1/motions", json=QUICK, headers={"X-API-Key": OTHER_KEY}).status_code == 200
     finally:
         app.state.key_in_flight.pop(digest(KEY))

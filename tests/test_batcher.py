@@ -121,7 +121,7 @@ def test_a_flood_gets_429_with_retry_after_and_every_accepted_request_is_valid(l
         assert set(codes) == {200, 429} and codes.count(200) >= 3, codes
         for response in responses:
             if response.status_code == 429:
-                assert int(response.headers["retry-after"]) >= 1
+                assert int(response.headers["retry-after"]) >= 1 and response.headers["connection"] == "close"
                 assert "busy" in response.json()["error"]["message"]
             else:
                 motion = MotionResponse.model_validate(response.json())

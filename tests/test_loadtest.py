@@ -30,6 +30,6 @@ def test_a_30_second_locust_run_fails_only_with_429(live_server, tmp_path):
     with open(tmp_path / "run_failures.csv") as file:
         failures = list(csv.DictReader(file))
     busy = "CatchResponseError('429 busy')"
-    assert all(failure["Error"] == busy for failure in failures), failures
+    assert [failure for failure in failures if failure["Error"] != busy] == []
     assert failures, "the run never saturated the queue"
     assert int(total["Request Count"]) - int(total["Failure Count"]) >= 30  # served, not only refused

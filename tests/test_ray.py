@@ -129,7 +129,7 @@ def test_past_rays_queue_clients_get_429_with_retry_after(ray_server):
     assert statuses[200] >= 2 * MAX_ONGOING
     for answer in answers:
         if answer.status_code == 429:  # Ray's own refusal, in the service's JSON error (service/ray_proxy.py)
-            assert int(answer.headers["retry-after"]) >= 1
+            assert int(answer.headers["retry-after"]) >= 1 and answer.headers["connection"] == "close"
             assert answer.json()["error"]["code"] == 429 and answer.headers["content-type"] == "application/json"
 
 
