@@ -185,6 +185,17 @@ def set_guidance_interval(bundle_dir, interval: tuple[int, int] | None) -> dict:
     return write_manifest(bundle_dir, dict(manifest_content(manifest), sampler=sampler, eval=None))
 
 
+def set_partner_guidance(bundle_dir, scale: float) -> dict:
+    """Serve the bundle's interaction module with partner guidance `scale` (model.inference.partner_guided;
+    1: as trained), written into its manifest's sampler record. The eval record is cleared: its figures
+    were measured with the old sampler."""
+    manifest = verify_bundle(bundle_dir)
+    if not scale >= 1.0:
+        raise ValueError(f"a partner guidance scale is at least 1 (1: none), not {scale}")
+    sampler = {**manifest["sampler"], "partner_guidance": float(scale)}
+    return write_manifest(bundle_dir, dict(manifest_content(manifest), sampler=sampler, eval=None))
+
+
 @dataclass(frozen=True)
 class ServedSampler:
     """The service's sampler defaults, written into the manifest at export; a request may override them."""

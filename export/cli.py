@@ -141,4 +141,29 @@ def _run_guidance_interval(args) -> int:
     return 0
 
 
-COMMANDS = (_add_export, _add_text_bank, _add_guidance_interval)
+# ---------------------------------------------------------------- partner-guidance
+def _add_partner_guidance(subparsers) -> None:
+    p = subparsers.add_parser("partner-guidance", help="set how strongly a bundle's interaction module follows "
+                                                       "the other persons",
+                              description="Serve --bundle with partner guidance SCALE: the interaction module's "
+                                          "prediction is extrapolated away from the generation module's prediction "
+                                          "of the same person alone (1: the interaction module as trained). Each "
+                                          "interaction call then adds a generation call. Clears the bundle's eval "
+                                          "record: run `freemotion eval --embed` again.")
+    p.add_argument("--bundle", required=True, help="bundle directory (from `freemotion export`)")
+    p.add_argument("scale", type=float, help="at least 1, e.g. 2.0; 1 turns it off")
+    p.set_defaults(run=_run_partner_guidance)
+
+
+def _run_partner_guidance(args) -> int:
+    from export.bundle import BundleError, set_partner_guidance
+
+    try:
+        manifest = set_partner_guidance(args.bundle, args.scale)
+    except (BundleError, ValueError) as error:
+        raise SystemExit(f"freemotion partner-guidance: {error}") from None
+    print(f"{args.bundle}: partner guidance {manifest['sampler']['partner_guidance']:g}")
+    return 0
+
+
+COMMANDS = (_add_export, _add_text_bank, _add_guidance_interval, _add_partner_guidance)

@@ -11,6 +11,8 @@ wobble a little), its feet planted where the model's own contact channels say (m
 and the targets reached exactly on it, so every output format carries the same motion. A guided
 model call runs the conditional and the unconditional (zero text) half of classifier-free guidance
 as one batch of 2; a step outside the sampler's guidance interval runs the conditional row alone.
+Partner guidance (`partner_guided`, the bundle's choice) does the same for the other persons: the
+interaction module's prediction is extrapolated from the generation module's of the person alone.
 Explicit guidance (model.diffusion SpatialGuidance) pulls the person toward their targets and, for
 k >= 1, keeps their pelvis apart from the earlier persons'.
 
@@ -32,7 +34,15 @@ import numpy as np
 
 from model.clip_shaping import closing_pose, in_place, shaped
 from model.contacts import NO_OFFSET, PlannedContact, contact_outcome, contact_point
-from model.diffusion import DDIMSampler, KnownFrames, SamplingTask, SpatialGuidance, fade_out, joint_positions
+from model.diffusion import (
+    DDIMSampler,
+    KnownFrames,
+    SamplingTask,
+    SpatialGuidance,
+    classifier_free_guidance,
+    fade_out,
+    joint_positions,
+)
 from model.features import (
     CONTACTS,
     POSITIONS,
@@ -101,6 +111,37 @@ class ModelCall:
 class Denoiser(Protocol):
     def run(self, calls: list[ModelCall]) -> list:
         """Each call's (x0_cond, x0_uncond), or x0_cond of a 1-row call, in the order of the calls."""
+
+
+# The generation module's inputs: an interaction call's without the other persons and the hints.
+GENERATION_INPUTS = ("x_t", "t", "text", "valid")
+
+
+def partner_guided(run: Callable[[list[ModelCall]], list], calls: list[ModelCall], scale: float) -> list:
+    """`run(calls)` (a Denoiser's run) with the interaction module's predictions extrapolated away from
+    the generation module's prediction of the same person alone, by `scale`: classifier-free guidance on
+    the other persons, as the text's is on the text (the interaction module is the frozen generation
+    module plus its control branch, so the generation module is the interaction module without the
+    others). 1 is the interaction module as trained; above it, what the others change (where to stand,
+    where a hand goes) is made stronger. Each interaction call adds a generation call on the same rows,
+    run in the same batch as every other call."""
+    if scale == 1.0:
+        return run(calls)
+    partnered = [i for i, call in enumerate(calls) if call.module == INTERACTION_MODULE]
+    alone = [ModelCall(GENERATION_MODULE, {name: calls[i].feeds[name] for name in GENERATION_INPUTS})
+             for i in partnered]
+    outputs = run(calls + alone)
+    results = outputs[:len(calls)]
+    for i, without in zip(partnered, outputs[len(calls):]):
+        guided = [classifier_free_guidance(x0, x0_alone, scale)
+                  for x0, x0_alone in zip(as_rows(results[i]), as_rows(without))]
+        results[i] = tuple(guided) if isinstance(results[i], tuple) else guided[0]
+    return results
+
+
+def as_rows(output) -> tuple:
+    """A Denoiser's output of one call as a tuple of its rows' predictions."""
+    return output if isinstance(output, tuple) else (output,)
 
 
 @dataclass(frozen=True)

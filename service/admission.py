@@ -142,7 +142,8 @@ class Admission:
         self._admitting = threading.Lock()
         metrics = BatcherMetrics(registry)
         self.light = Lane("light", engine, engine.denoisers, settings, metrics, settings.max_batch)
-        heavy = Denoisers(engine.bundle_dir, settings.heavy_threads, memory_arena=False)
+        heavy = Denoisers(engine.bundle_dir, settings.heavy_threads, memory_arena=False,
+                          partner_guidance=engine.partner_guidance)
         self.heavy = Lane("heavy", engine, heavy, settings, metrics, settings.heavy_max_batch, trim_when_idle=True)
 
     def start(self) -> Admission:

@@ -31,6 +31,7 @@ from model.inference import (
     Plan,
     PlannedTarget,
     generate,
+    partner_guided,
     start_job,
 )
 from model.text_grounding import Grounding
@@ -56,14 +57,19 @@ class Denoisers:
     """A bundle's two denoiser sessions, a model.inference.Denoiser: the model calls of one batcher lane
     (each lane has its own, so that two lanes run at once without sharing a thread pool)."""
 
-    def __init__(self, bundle_dir: Path, threads: int, memory_arena: bool = True):
+    def __init__(self, bundle_dir: Path, threads: int, memory_arena: bool = True, partner_guidance: float = 1.0):
         self.sessions = {GENERATION_MODULE: onnx_session(bundle_dir / GENERATION, threads, memory_arena),
                          INTERACTION_MODULE: onnx_session(bundle_dir / INTERACTION, threads, memory_arena)}
+        self.partner_guidance = partner_guidance
 
     def run(self, calls: list[ModelCall]) -> list:
-        """Each call's (x0_cond, x0_uncond), or x0_cond of a 1-row call, running compatible calls (same
-        module and number of conditioning persons) as one onnxruntime batch, frames padded to the longest
-        with the masks off."""
+        """Each call's (x0_cond, x0_uncond), or x0_cond of a 1-row call, the interaction module's under
+        the bundle's partner guidance (model.inference.partner_guided)."""
+        return partner_guided(self.run_batched, calls, self.partner_guidance)
+
+    def run_batched(self, calls: list[ModelCall]) -> list:
+        """Each call's outputs, running compatible calls (same module and number of conditioning persons)
+        as one onnxruntime batch, frames padded to the longest with the masks off."""
         results: list = [None] * len(calls)
         groups: dict[tuple, list[int]] = {}
         for i, call in enumerate(calls):
@@ -110,7 +116,9 @@ class Engine:
             separation=separation, foot_locking=foot_locking, guidance_interval=guidance_interval(sampler))
         self.tokenizer = Tokenizer.from_file(str(bundle_dir / TOKENIZER))
         self.text_encoder = onnx_session(bundle_dir / TEXT_ENCODER, threads)
-        self.denoisers = Denoisers(bundle_dir, threads)
+        # Bundles exported before partner guidance serve the interaction module as trained.
+        self.partner_guidance = float(sampler.get("partner_guidance", 1.0))
+        self.denoisers = Denoisers(bundle_dir, threads, partner_guidance=self.partner_guidance)
         record = self.manifest.get("text_grounding")
         self.text_bank = load_text_bank(bundle_dir, self.manifest) if grounding else None
         self.variant = {}  # settings that move the motion off the bundle's own: motion ids tell them apart

@@ -374,6 +374,31 @@ def test_the_bundle_runs_without_torch(bundle, run, encoder, tmp_path):
     assert relative_error(outputs["second"], second.numpy(), valid.numpy()) <= MAX_RELATIVE_ERROR
 
 
+def test_partner_guidance_is_served_from_the_manifest(tmp_path):
+    from service.cli import main
+    from service.engine import Engine
+    from service.schemas import MotionRequest
+
+    copy = tmp_path / "bundle"
+    shutil.copytree(DEFAULT_BUNDLE, copy)
+    assert main(["partner-guidance", "--bundle", str(copy), "2.5"]) == 0
+    manifest = verify_bundle(copy)  # still a whole bundle, its hash renewed
+    assert manifest["sampler"]["partner_guidance"] == 2.5 and manifest["eval"] is None
+    engine, shipped = Engine(copy), Engine(DEFAULT_BUNDLE)
+    assert engine.partner_guidance == 2.5
+    alone = MotionRequest(text="a person jumps", duration=1.0, steps=10, seed=2)
+    pair = MotionRequest(text="two people shake hands", persons=2, duration=1.0, steps=10, seed=2)
+    guided, plain = engine.generate_many([alone, pair]), shipped.generate_many([alone, pair])
+    np.testing.assert_array_equal(guided[0].joints[0], plain[0].joints[0])  # one person: no interaction module
+    np.testing.assert_array_equal(guided[1].joints[0], plain[1].joints[0])
+    assert np.abs(guided[1].joints[1] - plain[1].joints[1]).max() > 0.01  # the second person follows the first more
+    for bad in ("0.5", "-1", "strong"):
+        with pytest.raises(SystemExit):
+            main(["partner-guidance", "--bundle", str(copy), bad])
+    assert main(["partner-guidance", "--bundle", str(copy), "1"]) == 0
+    np.testing.assert_array_equal(Engine(copy).generate(pair).joints[1], plain[1].joints[1])
+
+
 def test_a_guidance_interval_is_served_from_the_manifest(tmp_path):
     from service.cli import main
     from service.engine import Engine

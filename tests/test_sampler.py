@@ -137,6 +137,34 @@ def test_classifier_free_guidance_formula_and_pairing():
         sample(combined, (B, T, D), np.random.default_rng(5), steps=10, guidance_scale=3.5)
 
 
+def test_partner_guidance_extrapolates_the_interaction_module_from_the_person_alone():
+    from model.inference import GENERATION_MODULE, INTERACTION_MODULE, ModelCall, partner_guided
+
+    rng = np.random.default_rng(6)
+    feeds = {"x_t": rng.normal(size=(2, T, D)), "t": np.array([500, 500]), "text": rng.normal(size=(2, 8)),
+             "valid": np.ones((2, T), bool)}
+    first = ModelCall(GENERATION_MODULE, feeds)
+    second = ModelCall(INTERACTION_MODULE, {**feeds, "cond": rng.normal(size=(2, 1, T, D)),
+                                            "cond_valid": np.ones((2, 1, T), bool)})
+    one_row = second.with_step(feeds["x_t"][:1], feeds["t"][:1], guided=False)
+    seen = []
+
+    def run(calls):  # each module predicts a constant of its own, the interaction module's per row
+        seen.append([call.module for call in calls])
+        outputs = {GENERATION_MODULE: (np.full((1, T, D), 1.0), np.full((1, T, D), 2.0)),
+                   INTERACTION_MODULE: (np.full((1, T, D), 5.0), np.full((1, T, D), 4.0))}
+        return [outputs[call.module] if call.rows == 2 else outputs[call.module][0] for call in calls]
+
+    alone, (cond, uncond), single = partner_guided(run, [first, second, one_row], 3.0)
+    assert seen == [[GENERATION_MODULE, INTERACTION_MODULE, INTERACTION_MODULE, GENERATION_MODULE, GENERATION_MODULE]]
+    np.testing.assert_allclose(alone[0], 1.0)  # the generation module's own call is left as it is
+    np.testing.assert_allclose(cond, 1.0 + 3.0 * (5.0 - 1.0))  # each row from the same row of the person alone
+    np.testing.assert_allclose(uncond, 2.0 + 3.0 * (4.0 - 2.0))
+    np.testing.assert_allclose(single, 1.0 + 3.0 * (5.0 - 1.0))  # a 1-row call from the 1-row call alone
+    seen.clear()
+    assert partner_guided(run, [second], 1.0)[0][0][0, 0, 0] == 5.0 and seen == [[INTERACTION_MODULE]]
+
+
 def test_a_guidance_interval_guides_only_its_timesteps():
     denoise = smooth_gaussian_denoiser()
     pair = lambda x, t: (denoise(x, t), 0.5 * denoise(x, t))
