@@ -205,12 +205,13 @@ def test_glb_reproduces_the_joints(handshake, noisy_handshake):
     reader = GlbReader(data)
     gltf = reader.gltf
     assert len(gltf.skins) == len(gltf.meshes) == 2 and len(gltf.animations) == 1
-    # One node a person at the scene's root, holding that person's skeleton and body.
-    assert [gltf.nodes[n].name for n in gltf.scenes[0].nodes] == ["person_1", "person_2"]
+    # At the scene's root, per person a node holding that person's skeleton, and the body (a skinned
+    # mesh's node must be a root one: glTF-Validator's NODE_SKINNED_MESH_NON_ROOT).
+    names = ["person_1", "person_1_body", "person_2", "person_2_body"]
+    assert [gltf.nodes[n].name for n in gltf.scenes[0].nodes] == names
     for person, (skin, joints) in enumerate(zip(gltf.skins, noisy_handshake)):
-        person_node = gltf.scenes[0].nodes[person]
-        mesh_node = next(n for n, node in enumerate(gltf.nodes) if node.skin == person)
-        assert set(gltf.nodes[person_node].children) == {skin.joints[0], mesh_node}
+        person_node, mesh_node = gltf.scenes[0].nodes[2 * person:2 * person + 2]
+        assert gltf.nodes[mesh_node].skin == person and gltf.nodes[person_node].children == [skin.joints[0]]
         assert [gltf.nodes[n].name for n in skin.joints] == [f"person_{person + 1}_{name}" for name in JOINT_NAMES]
         for j, node in enumerate(skin.joints):  # the joint hierarchy is ours
             assert reader.parent.get(node) == (skin.joints[PARENTS[j]] if j else person_node)

@@ -1,11 +1,12 @@
 """glTF 2.0 binary (GLB) export: a skinned skeleton per person and one animation, via pygltflib.
 
 glTF shares our conventions (metres, Y up, right-handed, +Z forward), so no axis change is needed.
-Per person: a node named after the person (person_1, ...) holding that person's skeleton and body, so
-importers that group skins by their common parent (Blender's) make one armature a person. Under it, 22
-joint nodes whose rest translations are the fitted bone offsets (rest rotations are the T-pose,
-identity), a skin over them with inverse bind matrices of that rest pose, and a mesh of one octahedron
-per bone with flat normals, rigidly skinned to the bone's parent joint so any viewer shows the body.
+Per person: a node named after the person (person_1, ...) holding that person's skeleton, so importers
+that group skins by their common parent (Blender's) make one armature a person. Under it, 22 joint
+nodes whose rest translations are the fitted bone offsets (rest rotations are the T-pose, identity), a
+skin over them with inverse bind matrices of that rest pose; and at the scene's root (where the glTF
+spec wants a skinned mesh's node: its own transform would be ignored) the person's body, a mesh of one
+octahedron per bone with flat normals, rigidly skinned to the bone's parent joint so any viewer shows it.
 Node names join the person and the joint with "_" (person_1_pelvis): three.js strips ":" "." "/" "[" "]"
 from names, so only letters, digits and "_" survive every common loader. The animation drives the
 pelvis translation and every joint rotation (LINEAR, times = frame / fps).
@@ -96,8 +97,9 @@ def bone_octahedra(rest_positions):
 
 
 def _add_skinned_skeleton(gltf: gl.GLTF2, binary: _Binary, fit, name: str, color, joint_names) -> int:
-    """The person's node, and under it the joint nodes in the T-pose (pelvis where it starts), their
-    skin and the bone mesh; returns the pelvis node, whose 22 joints follow it in JOINT_NAMES order."""
+    """The person's node, and under it the joint nodes in the T-pose (pelvis where it starts); their skin,
+    and the bone mesh's node at the scene's root; returns the pelvis node, whose 22 joints follow it in
+    JOINT_NAMES order."""
     person = len(gltf.nodes)
     gltf.nodes.append(gl.Node(name=name))
     first = len(gltf.nodes)
@@ -124,10 +126,9 @@ def _add_skinned_skeleton(gltf: gl.GLTF2, binary: _Binary, fit, name: str, color
         WEIGHTS_0=binary.accessor(weights, gl.ARRAY_BUFFER))
     gltf.meshes.append(gl.Mesh(name=name, primitives=[
         gl.Primitive(attributes=attributes, material=len(gltf.materials) - 1)]))
-    # glTF ignores the transform of a skinned mesh's node; the person's node has none, so nothing is lost.
     gltf.nodes.append(gl.Node(name=f"{name}_body", mesh=len(gltf.meshes) - 1, skin=len(gltf.skins) - 1))
-    gltf.nodes[person].children = [first, len(gltf.nodes) - 1]
-    gltf.scenes[0].nodes.append(person)
+    gltf.nodes[person].children = [first]
+    gltf.scenes[0].nodes += [person, len(gltf.nodes) - 1]
     return first
 
 
