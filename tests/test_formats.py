@@ -1,8 +1,12 @@
 """GLB and BVH export on real corpus motion, read back by independent readers (pygltflib, bvhio)."""
 import io
+import json
 import re
+import shutil
 import stat
+import subprocess
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -34,6 +38,7 @@ from model.skeleton import (
 )
 from service.formats.bvh import matrix_to_euler_zyx, write_bvh, write_bvh_zip
 from service.formats.glb import matrix_to_quaternion, write_glb
+from service.formats.rigs import RIGS
 
 TOLERANCE = 0.02  # metres: the issue's bar for every exported format
 FRAMES = 4 * MODEL_FPS  # the service's default 4 s
@@ -197,6 +202,24 @@ def test_quaternions_and_euler_angles_round_trip():
     for m in [*matrices, locked]:
         z, y, x = matrix_to_euler_zyx(m)
         np.testing.assert_allclose(rot_z(z) @ rot_y(y) @ rot_x(x), m, atol=1e-9)
+
+
+VALIDATOR = Path(__file__).with_name("gltf_validator")  # `npm ci` there installs the Khronos validator
+
+
+@pytest.mark.skipif(not (VALIDATOR / "node_modules" / "gltf-validator").is_dir() or shutil.which("node") is None,
+                    reason="the glTF-Validator is not installed: npm ci --prefix tests/gltf_validator")
+def test_the_khronos_gltf_validator_finds_no_error_and_no_warning(handshake, tmp_path):
+    hints = [h for _, h in handshake]
+    files = {"smpl.glb": write_glb([j for j, _ in handshake], MODEL_FPS, rotation_hints=hints),
+             "mixamo.glb": write_glb([j for j, _ in handshake], MODEL_FPS, rotation_hints=hints,
+                                     joint_names=RIGS["mixamo"])}
+    for name, data in files.items():
+        (tmp_path / name).write_bytes(data)
+    done = subprocess.run(["node", str(VALIDATOR / "validate.js"), *(str(tmp_path / name) for name in files)],
+                          capture_output=True, text=True, timeout=120, check=True)
+    reports = [json.loads(line) for line in done.stdout.splitlines()]
+    assert reports == [{"errors": 0, "warnings": 0, "messages": []}] * len(files), reports
 
 
 def test_glb_reproduces_the_joints(handshake, noisy_handshake):
