@@ -14,7 +14,8 @@ method a call, the request and response models those of the server (service/sche
 
 A busy server's 429 (queue or key slots full) and 503 with Retry-After are retried after the seconds it
 asks for, up to `retries` times; any other error raises ServiceError with the server's status, message,
-request id and the fields it names.
+request id and the fields it names. A request the server's schema refuses raises the same 422
+ServiceError before it is sent (with no request id).
 """
 from __future__ import annotations
 
@@ -27,7 +28,9 @@ from pathlib import Path
 
 import httpx
 from httpx_sse import aconnect_sse, connect_sse
+from pydantic import ValidationError
 
+from service.errors import fields_message, validation_fields
 from service.schemas import ChunkOut, JobStatus, MotionRequest, MotionResponse
 
 SUFFIX_FORMATS = {".json": "json", ".glb": "glb", ".bvh": "bvh", ".zip": "bvh"}
@@ -55,9 +58,14 @@ class Event:
 
 def motion_request(text: str | None = None, **options) -> dict:
     """The request body, checked against the server's schema before it is sent: a text, or no text and
-    `segments` (a timeline)."""
+    `segments` (a timeline). A body the server would refuse raises the ServiceError (422) it would
+    answer, its fields named as the server names them."""
     given = {"text": text} if text is not None else {}
-    return MotionRequest(**given, **options).model_dump(mode="json", exclude_unset=True)
+    try:
+        return MotionRequest(**given, **options).model_dump(mode="json", exclude_unset=True)
+    except ValidationError as invalid:
+        fields = validation_fields(invalid.errors())
+        raise ServiceError(422, fields_message(fields), fields=fields) from None
 
 
 def raise_for_error(response: httpx.Response) -> None:

@@ -1,7 +1,8 @@
 """The error responses: every failure answers {"error": {"code", "message", "request_id", "fields"?}},
 the message naming the field and the rule; `install_error_handlers` maps validation errors (422, 400 for
-a body that is not JSON, 415 for one not sent as JSON), HTTP errors and internal failures (500, with the
-request id the log line of the traceback carries)."""
+a body that is not JSON, 415 for one not sent as JSON), HTTP errors, a busy server that a route did not
+answer itself (a job store that does not answer: 503 with Retry-After) and internal failures (500, with
+the request id the log line of the traceback carries)."""
 from __future__ import annotations
 
 import json
@@ -12,6 +13,9 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
 from starlette.exceptions import HTTPException
+
+from service.batcher import Busy
+from service.dependencies import busy_error
 
 log = logging.getLogger("freemotion.service")
 REQUEST_ID_HEADER = "X-Request-ID"
@@ -65,6 +69,11 @@ def validation_fields(errors) -> list[dict]:
             for e in errors]
 
 
+def fields_message(fields: list[dict]) -> str:
+    """The message of an answer that names fields: each field and the rule it breaks."""
+    return "; ".join(f"{f['field']}: {f['rule']}" for f in fields)
+
+
 def install_error_handlers(app: FastAPI) -> None:
     def request_id(request: Request) -> str:
         return request.state.request_id
@@ -78,14 +87,17 @@ def install_error_handlers(app: FastAPI) -> None:
         elif not json_media_type(request.headers.get("content-type")):  # FastAPI then does not parse the body
             status, fields = 415, [{"field": "body", "rule": "send the request as JSON (Content-Type: "
                                     "application/json)", "type": "unsupported_media_type"}]
-        message = "; ".join(f"{f['field']}: {f['rule']}" for f in fields)
-        return Response(error_body(status, message, request_id(request), fields), status,
+        return Response(error_body(status, fields_message(fields), request_id(request), fields), status,
                         media_type="application/json")
 
     @app.exception_handler(HTTPException)
     async def http_error(request: Request, error: HTTPException):
         return Response(error_body(error.status_code, str(error.detail), request_id(request)), error.status_code,
                         media_type="application/json", headers=error.headers)
+
+    @app.exception_handler(Busy)
+    async def busy(request: Request, error: Busy):
+        return await http_error(request, busy_error(error))
 
     @app.exception_handler(Exception)
     async def internal_error(request: Request, error: Exception):

@@ -93,8 +93,15 @@ def test_errors_name_the_status_and_the_fields(server):
         with pytest.raises(ServiceError) as refused:
             client.generate("a crowd", persons=3)
         assert refused.value.status == 422 and refused.value.fields[0]["field"] == "persons"
-    with pytest.raises(ValueError):  # the shared request model checks the body before it is sent
-        Client("http://127.0.0.1:9").generate("a person walks", duration=-1)
+    with Client(server.url) as client:  # the server's own answers to bodies its schema refuses
+        answers = [client.http.post("/v1/motions", json=body).json()["error"]
+                   for body in ({"text": "a person walks", "duration": -1}, {"text": ""})]
+    offline = Client("http://127.0.0.1:9")  # nothing listens: the body is checked before it is sent
+    for options, answer in zip(({"text": "a person walks", "duration": -1}, {"text": ""}), answers):
+        with pytest.raises(ServiceError) as refused:
+            offline.generate(**options)
+        assert refused.value.status == 422 and refused.value.request_id is None
+        assert (refused.value.message, refused.value.fields) == (answer["message"], answer["fields"])
 
 
 def test_the_async_client_makes_many_motions_at_once(server):

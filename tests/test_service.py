@@ -178,9 +178,9 @@ def test_the_mixamo_rig_names_the_joints_in_every_format(client):
     assert mixamo["id"] == own["id"] and mixamo["persons"] == own["persons"]  # the same motion, renamed
     assert client.get("/v1/capabilities").json()["rigs"]["mixamo"] == mixamo["joint_names"]
     glb = GlbReader(post(client, {**body, "rig": "mixamo", "format": "glb"}).content).gltf
-    for person, skin in enumerate(glb.skins):
+    assert [glb.nodes[n].name for n in glb.scenes[0].nodes] == ["person_1", "person_1_body", "person_2", "person_2_body"]
+    for skin in glb.skins:
         assert [glb.nodes[n].name for n in skin.joints] == mixamo["joint_names"]
-        assert glb.nodes[glb.scenes[0].nodes[person]].name == f"person_{person + 1}"
     with zipfile.ZipFile(io.BytesIO(post(client, {**body, "rig": "mixamo", "format": "bvh"}).content)) as archive:
         text = archive.read("person_2.bvh").decode()
     assert "ROOT mixamorig:Hips" in text and "JOINT mixamorig:RightHand" in text and "pelvis" not in text
