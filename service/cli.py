@@ -10,6 +10,7 @@ A subcommand is a pair: `_add_NAME(subparsers)` declares its arguments and sets 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 
 from export import cli as export_cli
@@ -109,6 +110,12 @@ def _add_generate(subparsers) -> None:
     p.add_argument("--loop", action="store_true", default=None, help="make the clip loop (its end meets its start)")
     p.add_argument("--in-place", action="store_true", default=None, help="take the pelvis's horizontal travel out")
     p.add_argument("--rig", choices=["smpl", "mixamo"], help="joint names: the model's (default) or Mixamo's")
+    p.add_argument("--targets", type=json_option, help="joint targets as the API's `targets`, a JSON list, e.g. "
+                   '\'[{"person": 0, "joint": "pelvis", "time": 3.5, "position": [1, 0.93, 2.5]}]\'')
+    p.add_argument("--mode", choices=["recursive", "parallel"], help="persons one after another (default) or "
+                                                                      "all at once")
+    p.add_argument("--contacts", choices=["auto", "none"], help="plan the contacts the text implies (auto, the "
+                                                                 "default) or not")
     p.add_argument("--out", required=True, help="output file: .json, .glb, .bvh (one person) or .zip (BVH per person)")
     p.set_defaults(run=_run_generate)
 
@@ -125,6 +132,13 @@ def segment_option(value: str) -> dict:
     return {"text": text, "duration": duration}
 
 
+def json_option(value: str):
+    try:
+        return json.loads(value)
+    except json.JSONDecodeError as error:
+        raise argparse.ArgumentTypeError(f"not JSON ({error})") from None
+
+
 def _run_generate(args) -> int:
     from pathlib import Path
 
@@ -132,7 +146,7 @@ def _run_generate(args) -> int:
 
     from export.bundle import BundleError
     from service.engine import Engine
-    from service.errors import validation_fields
+    from service.errors import fields_message, validation_fields
     from service.formats.encoding import encode
     from service.schemas import MotionRequest
     from service.settings import Settings
@@ -144,11 +158,10 @@ def _run_generate(args) -> int:
     if fmt == "bvh" and (out.suffix.lower() == ".zip") != (args.persons > 1):
         raise SystemExit("freemotion generate: BVH is one .bvh file for one person, a .zip for more")
     options = ("text", "segments", "persons", "person_texts", "duration", "seed", "steps", "guidance", "loop",
-               "in_place", "rig")
+               "in_place", "rig", "targets", "mode", "contacts")
     fields = {key: value for key in options if (value := getattr(args, key)) is not None}
     def refuse(errors):
-        rules = "; ".join(f"{f['field']}: {f['rule']}" for f in validation_fields(errors))
-        raise SystemExit(f"freemotion generate: {rules}")
+        raise SystemExit(f"freemotion generate: {fields_message(validation_fields(errors))}")
 
     try:
         request = MotionRequest(**fields, format=fmt)
@@ -164,8 +177,9 @@ def _run_generate(args) -> int:
         refuse(errors)
     motion = engine.generate(request)
     out.write_bytes(encode(motion, fmt, engine.manifest, request.rig)[0])
+    reached = f", targets within {max(t['error'] for t in motion.targets):.3f} m" if motion.targets else ""
     print(f"wrote {out}: {len(motion.joints)} persons, {motion.frames} frames at {motion.fps} fps, seed {motion.seed}, "
-          f"{motion.timing['total_ms'] / 1000:.2f} s")
+          f"{motion.timing['total_ms'] / 1000:.2f} s{reached}")
     return 0
 
 

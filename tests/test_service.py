@@ -178,7 +178,8 @@ def test_the_mixamo_rig_names_the_joints_in_every_format(client):
     assert mixamo["id"] == own["id"] and mixamo["persons"] == own["persons"]  # the same motion, renamed
     assert client.get("/v1/capabilities").json()["rigs"]["mixamo"] == mixamo["joint_names"]
     glb = GlbReader(post(client, {**body, "rig": "mixamo", "format": "glb"}).content).gltf
-    assert [glb.nodes[n].name for n in glb.scenes[0].nodes] == ["person_1", "person_1_body", "person_2", "person_2_body"]
+    roots = ["person_1", "person_1_body", "person_2", "person_2_body"]
+    assert [glb.nodes[n].name for n in glb.scenes[0].nodes] == roots
     for skin in glb.skins:
         assert [glb.nodes[n].name for n in skin.joints] == mixamo["joint_names"]
     with zipfile.ZipFile(io.BytesIO(post(client, {**body, "rig": "mixamo", "format": "bvh"}).content)) as archive:
@@ -599,6 +600,25 @@ def test_cli_generate_writes_each_format(shipped_bundle, tmp_path, monkeypatch, 
         served = post(client, {"text": TEXT, "persons": 2, "seed": 7, "steps": 5, "duration": 1})
     assert without_timing(served) == json.dumps({k: v for k, v in json.loads(
         (tmp_path / "scene.json").read_text()).items() if k != "timing"})
+
+
+def test_cli_generate_takes_targets_and_the_mode(shipped_bundle, tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("FREEMOTION_BUNDLE", str(shipped_bundle))
+    target = {"person": 1, "joint": "pelvis", "time": 0.8, "position": [1.0, 0.9, 1.5]}
+    assert main(["generate", TEXT, "--persons", "2", "--seed", "3", "--steps", "5", "--duration", "1", "--mode",
+                 "parallel", "--contacts", "none", "--targets", json.dumps([target]),
+                 "--out", str(tmp_path / "scene.json")]) == 0
+    scene = MotionResponse.model_validate_json((tmp_path / "scene.json").read_text())
+    assert scene.targets[0].error < 0.02 and scene.contacts == []
+    assert "targets within" in capsys.readouterr().out
+    with TestClient(create_app(Settings(bundle=shipped_bundle)), base_url=LOCAL) as client:
+        served = post(client, {"text": TEXT, "persons": 2, "seed": 3, "steps": 5, "duration": 1, "mode": "parallel",
+                               "contacts": "none", "targets": [target]})
+    assert served.json()["persons"] == json.loads((tmp_path / "scene.json").read_text())["persons"]
+    with pytest.raises(SystemExit):
+        main(["generate", TEXT, "--targets", "[{", "--out", str(tmp_path / "a.json")])
+    with pytest.raises(SystemExit, match="targets"):
+        main(["generate", TEXT, "--targets", '[{"joint": "pelvis"}]', "--out", str(tmp_path / "a.json")])
 
 
 def test_cli_generate_refuses_bad_arguments_and_bad_bundles(shipped_bundle, tmp_path, monkeypatch):
