@@ -45,12 +45,22 @@ def page(browser):
     page.close()
 
 
-def figure_pixels(png: bytes) -> tuple[int, int]:
-    """Pixels of the first person's colour (red-orange) and the second's (blue) in a screenshot: the
+def figure_masks(png: bytes) -> tuple[np.ndarray, np.ndarray]:
+    """Where the first person's colour (red-orange) and the second's (blue) are in a screenshot: the
     background is grey, the grid grey, the form grey and white."""
     rgb = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
     r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
-    return int(((r - g > 50) & (r - b > 50)).sum()), int(((b - r > 50) & (b - g > 15)).sum())
+    return (r - g > 50) & (r - b > 50), (b - r > 50) & (b - g > 15)
+
+
+def figure_pixels(png: bytes) -> tuple[int, int]:
+    return tuple(int(mask.sum()) for mask in figure_masks(png))
+
+
+def figure_height(png: bytes) -> float:
+    """The rows the figures span, as a fraction of the screenshot's height."""
+    rows = np.flatnonzero((figure_masks(png)[0] | figure_masks(png)[1]).any(axis=1))
+    return 0.0 if not len(rows) else (rows[-1] - rows[0] + 1) / Image.open(io.BytesIO(png)).height
 
 
 def test_the_viewer_generates_shows_the_figures_and_downloads(page, tmp_path):
@@ -67,6 +77,7 @@ def test_the_viewer_generates_shows_the_figures_and_downloads(page, tmp_path):
     (tmp_path / "viewer.png").write_bytes(shot)
     first, second = figure_pixels(shot)
     assert first > 300 and second > 300, (first, second, tmp_path / "viewer.png")
+    assert figure_height(shot) > 0.4, tmp_path / "viewer.png"  # the camera frames the pair
     # The timeline moves the figures: two times, two pictures.
     page.locator("#time").evaluate("range => { range.value = 0.1; range.dispatchEvent(new Event('input')); }")
     early = page.locator("#scene").screenshot()
@@ -83,6 +94,8 @@ def test_the_viewer_generates_shows_the_figures_and_downloads(page, tmp_path):
     with page.expect_download() as motion_json:
         page.click("#download-json")
     assert json.loads(motion_json.value.path().read_text())["seed"] == SEED
+    named = [download.value.suggested_filename for download in (glb, bvh, motion_json)]
+    assert named == [f"two-people-shake-hands-seed{SEED}.{extension}" for extension in ("glb", "zip", "json")]
     errors = [message for message in page.messages if message[0] in ("error", "pageerror")]
     assert not errors, errors
 
@@ -152,5 +165,5 @@ def test_three_js_finds_every_joint_by_its_documented_name(page):
                 persons: gltf.scene.children.map((node) => node.name)};
     }""")
     assert sorted(found["names"]) == sorted(f"person_{k}_{name}" for k in (1, 2) for name in JOINT_NAMES)
-    assert found["wrist"] == "Bone" and found["persons"] == ["person_1", "person_2"]
+    assert found["wrist"] == "Bone" and found["persons"] == ["person_1", "person_1_body", "person_2", "person_2_body"]
     assert found["duration"] == pytest.approx(4.0)

@@ -211,6 +211,7 @@ function show(glb, body) {
       action.play();
       motion = { root: gltf.scene, mixer, action, glb, body };
       scene.add(gltf.scene);
+      frame(gltf.scene, mixer, gltf.animations[0].duration);
       $("time").max = gltf.animations[0].duration;
       for (const id of ["time", "play", "download-glb", "download-bvh", "download-json"]) $(id).disabled = false;
       playing = true;
@@ -218,6 +219,38 @@ function show(glb, body) {
       resolve();
     }, reject);
   });
+}
+
+// The camera looks at the box the figures' joints sweep over the whole clip, from the direction it had,
+// near enough that the box fills the view: a walk's whole path is in sight, a standing pair fills it.
+const FRAME_SAMPLES = 16; // clip times the box is measured at
+const FRAME_MARGIN = 1.15; // room around the box
+function frame(root, mixer, duration) {
+  const box = new THREE.Box3();
+  const point = new THREE.Vector3();
+  for (let i = 0; i <= FRAME_SAMPLES; i++) {
+    mixer.setTime((duration * i) / FRAME_SAMPLES);
+    root.updateMatrixWorld(true);
+    root.traverse((node) => { if (node.isBone) box.expandByPoint(node.getWorldPosition(point)); });
+  }
+  mixer.setTime(0);
+  if (box.isEmpty()) return;
+  box.min.y = Math.min(box.min.y, 0); // the feet's floor, and the head above the joints
+  box.max.y += 0.15;
+  const sphere = box.getBoundingSphere(new THREE.Sphere());
+  const halfFov = THREE.MathUtils.degToRad(camera.fov) / 2;
+  const fit = Math.min(halfFov, Math.atan(Math.tan(halfFov) * camera.aspect)); // the narrower of the two
+  const direction = camera.position.clone().sub(controls.target).normalize();
+  controls.target.copy(sphere.center);
+  camera.position.copy(sphere.center).addScaledVector(direction, (FRAME_MARGIN * sphere.radius) / Math.sin(fit));
+  controls.update();
+}
+
+// A download is named after its request: the text (a timeline's first) and the seed.
+function downloadName(body, extension) {
+  const text = body.text ?? body.segments[0].text;
+  const words = text.toLowerCase().replace(/[^a-z0-9]+/g, "-").replace(/^-+|-+$/g, "").slice(0, 60) || "motion";
+  return `${words}-seed${body.seed}.${extension}`;
 }
 
 function save(blob, filename) {
@@ -230,7 +263,7 @@ function save(blob, filename) {
 
 async function download(format) {
   if (format === "glb") {
-    save(new Blob([motion.glb], { type: "model/gltf-binary" }), "motion.glb");
+    save(new Blob([motion.glb], { type: "model/gltf-binary" }), downloadName(motion.body, "glb"));
     return;
   }
   const response = await fetch("/v1/motions", {
@@ -242,8 +275,8 @@ async function download(format) {
     setState("error", await errorMessage(response), true);
     return;
   }
-  const named = /filename="([^"]+)"/.exec(response.headers.get("content-disposition") || "");
-  save(await response.blob(), named ? named[1] : `motion.${format}`);
+  const named = /filename="[^"]+\.([a-z]+)"/.exec(response.headers.get("content-disposition") || "");
+  save(await response.blob(), downloadName(motion.body, named ? named[1] : format));
 }
 
 // A click on the floor (not an orbit drag) adds a pelvis target there, at the timeline's time.
