@@ -455,10 +455,43 @@ HEAVY_BODY = {"text": "people walk around and greet each other", "persons": 4, "
 TOO_LARGE_BODY = {"text": "people walk around", "persons": 8, "duration": 10.0, "steps": 200}
 
 
+# Large requests whose estimate admission is judged by: the most persons, long clips, many steps.
+ESTIMATED_BODIES = (
+    {"text": "people walk around and greet each other", "persons": 4, "duration": 10.0, "steps": 50},
+    {"text": "people walk around and greet each other", "persons": 8, "duration": 10.0, "steps": 50},
+    {"text": "people walk around and greet each other", "persons": 8, "duration": 10.0, "steps": 100},
+    {"text": "two people walk side by side", "persons": 2, "duration": 60.0, "steps": 50},
+)
+
+
+def measure_estimates(bundle, bodies=ESTIMATED_BODIES) -> list[dict]:
+    """Admission's estimate of each request against the seconds it takes alone, on the served path (the
+    lane admission picks, its sessions and its batcher), one request at a time."""
+    from service.admission import Admission
+    from service.settings import Settings
+
+    settings = Settings(bundle=bundle, request_timeout=3600.0, queue_timeout=3600.0)
+    engine = Engine(bundle, threads=settings.threads)
+    admission = Admission(engine, settings).start()
+    rows = []
+    try:
+        for body in bodies:
+            request = MotionRequest(**body, seed=0)
+            lane, estimate = admission.estimate(request)
+            start = time.perf_counter()
+            admission.submit(request).future.result()
+            rows.append({"body": body, "lane": lane.name, "estimate_s": estimate,
+                         "actual_s": time.perf_counter() - start})
+    finally:
+        admission.stop()
+    return rows
+
+
 def run_admission_bench(bundle, heavy_requests: int = 8, light_repeats: int = 10, print_fn=print) -> dict:
     """Light-request latency alone and with `heavy_requests` heavy requests in flight, how fast a request
     too large for the deployment is refused, and resident memory before, right after and after the
-    heavy jobs. The heavy requests are sized to pass admission."""
+    heavy jobs. The heavy requests are sized to pass admission. Then admission's estimates of large
+    requests against the time each takes (measure_estimates)."""
     r = {"heavy_requests": heavy_requests, "light_body": LIGHT_BODY, "heavy_body": HEAVY_BODY}
     with Server(bundle) as server, httpx.Client(base_url=server.url, timeout=300) as client:
         for seed in range(2):  # warm-up
@@ -484,6 +517,7 @@ def run_admission_bench(bundle, heavy_requests: int = 8, light_repeats: int = 10
     r["light_alone_p50_s"] = float(np.median(r["light_alone_s"]))
     r["light_loaded_p50_s"] = float(np.median(r["light_loaded_s"]))
     r["ratio"] = r["light_loaded_p50_s"] / r["light_alone_p50_s"]
+    r["estimates"] = measure_estimates(bundle)
     print_fn(format_admission_report(r))
     return r
 
@@ -500,7 +534,12 @@ def format_admission_report(r: dict) -> str:
         f"| too large (8 persons, 10 s, 200 steps) | {r['too_large']['status']} in "
         f"{1000 * r['too_large']['seconds']:.0f} ms |",
         f"| resident memory | {r['rss_start_mb']:.0f} MB warm, {r['rss_peak_mb']:.0f} MB with the heavy jobs, "
-        f"{r['rss_after_heavy_mb']:.0f} MB right after, {r['rss_settled_mb']:.0f} MB 2 s later |"])
+        f"{r['rss_after_heavy_mb']:.0f} MB right after, {r['rss_settled_mb']:.0f} MB 2 s later |",
+        "", "Admission's estimate of large requests, each alone:", "",
+        "| persons | seconds | steps | lane | estimate | actual | actual / estimate |", "|---|---|---|---|---|---|---|",
+        *(f"| {e['body']['persons']} | {e['body']['duration']:g} | {e['body']['steps']} | {e['lane']} | "
+          f"{e['estimate_s']:.1f} s | {e['actual_s']:.1f} s | {e['actual_s'] / e['estimate_s']:.2f} |"
+          for e in r["estimates"])])
 
 
 # ---------------------------------------------------------------- timelines: cost by windows, the first chunk
