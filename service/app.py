@@ -3,7 +3,8 @@ starts admission; the routes are service/routes.py, the request and response sch
 
     POST /v1/motions       text, person count and joint targets in; JSON, GLB or BVH motion out (with
                            Accept: text/event-stream, progress events first)
-    /v1/jobs               the same as a job to poll: POST, GET /v1/jobs/{id}, .../result, DELETE
+    /v1/jobs               the same as a job to poll: POST, GET /v1/jobs/{id}, .../result, DELETE; held in
+                           the job store (service/jobs.py: in memory, or in a Redis the replicas share)
     GET  /v1/capabilities  model, fps, limits, skeleton, defaults, formats
     GET  /healthz          liveness;  GET /readyz: 503 until the bundle is loaded
     GET  /metrics          Prometheus text: requests, latency, errors by status code, lanes
@@ -40,11 +41,12 @@ from service.admission import Admission
 from service.engine import Engine
 from service.errors import REQUEST_ID_HEADER, install_error_handlers
 from service.job_routes import router as job_router
-from service.jobs import JobStore
+from service.job_store_redis import RedisJobStore
+from service.jobs import JobStore, MemoryJobStore, StoreUnreachable
 from service.middleware import Metrics, RequestGuard
 from service.openapi import openapi_with_limits
 from service.routes import router
-from service.settings import Settings
+from service.settings import MEMORY_STORE, Settings
 
 log = logging.getLogger("freemotion.service")
 STATIC = Path(__file__).resolve().parent / "static"
@@ -62,7 +64,8 @@ def create_app(settings: Settings | None = None, send_request_id: bool = True) -
         try:
             engine = Engine(settings.bundle, threads=settings.threads, separation=settings.separation,
                             grounding=settings.text_grounding, foot_locking=settings.foot_locking)
-        except BundleError as error:
+            app.state.jobs = await opened_job_store(settings, engine.manifest)
+        except (BundleError, StoreUnreachable) as error:
             log.error("refusing to start: %s", error)
             raise
         app.state.admission = Admission(engine, settings, registry).start()
@@ -72,16 +75,16 @@ def create_app(settings: Settings | None = None, send_request_id: bool = True) -
                  engine.fps, settings.max_persons, settings.max_batch)
         yield
         app.state.engine = None
+        await app.state.jobs.close()  # before the batchers stop: a shared store fails its jobs, not cancels them
         app.state.admission.stop()
-        app.state.jobs.cancel_all()
 
     app = FastAPIOffline(title="FreeMotion", version="0.1.0", lifespan=lifespan,
                          description="Number-free text-to-motion: text, a person count and joint targets in; "
                                      "motion of every person out as JSON joints, GLB or BVH.")
-    app.state.engine, app.state.admission, app.state.settings, app.state.registry = None, None, settings, registry
+    app.state.engine, app.state.admission, app.state.jobs = None, None, None
+    app.state.settings, app.state.registry = settings, registry
     app.state.key_in_flight = {}  # per API key digest, its motions in flight
     app.state.send_request_id = send_request_id
-    app.state.jobs = JobStore(settings.max_jobs, settings.job_ttl, settings.request_timeout)
     app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST", "DELETE"],
                        allow_headers=["Authorization", "X-API-Key", "Content-Type", "Accept", REQUEST_ID_HEADER],
                        expose_headers=[REQUEST_ID_HEADER, "Retry-After", "Content-Disposition"])
@@ -96,3 +99,12 @@ def create_app(settings: Settings | None = None, send_request_id: bool = True) -
     app.add_api_route("/", lambda: RedirectResponse("/viewer/"), include_in_schema=False)
     app.openapi = lambda: openapi_with_limits(app, settings)
     return app
+
+
+async def opened_job_store(settings: Settings, manifest: dict) -> JobStore:
+    """The job store the settings name: this process's memory, or the Redis at the job_store URL, which
+    must answer now (StoreUnreachable otherwise: the server does not start without its jobs)."""
+    limits = settings.max_jobs, settings.job_ttl, settings.request_timeout
+    if settings.job_store == MEMORY_STORE:
+        return MemoryJobStore(*limits, manifest)
+    return await RedisJobStore.connect(settings.job_store, *limits, settings.job_lease, manifest)

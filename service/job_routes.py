@@ -1,4 +1,5 @@
-"""Long requests: the progress stream and the jobs API, over the job store (service/jobs.py).
+"""Long requests: the progress stream and the jobs API, over the job store (service/jobs.py's JobStore: in
+this process's memory, or shared by replicas in Redis).
 
     POST   /v1/motions (Accept: text/event-stream)  server-sent events, then the motion
     POST   /v1/jobs                 202 with the job's id and URL: the motion is made in the background
@@ -17,6 +18,9 @@ then `result`, the motion's JSON body for format json, or {id, url, media_type, 
 GLB or BVH from; or `error` {error: {code, message, request_id}}. A client that disconnects cancels the
 work, as with a plain request. Refusals (422, 429, 503) come before the stream opens, as ordinary HTTP
 errors.
+
+A stream reads its own job, which runs in this process; the jobs API reads a job through the store, so with
+the shared store any replica answers for it.
 """
 from __future__ import annotations
 
@@ -25,16 +29,15 @@ import json
 
 import anyio
 from fastapi import APIRouter, Depends, Request
-from fastapi.responses import JSONResponse, Response
+from fastapi.responses import Response
 from sse_starlette import EventSourceResponse, ServerSentEvent
-from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException
 
 from service.batcher import Busy
 from service.dependencies import api_key, busy_error, checked, loaded_engine, submitted, take_key_slot
 from service.engine import Engine
-from service.formats.encoding import chunk_json, download_headers, encode, motion_json
-from service.jobs import CANCELLED, DONE, FAILED, StoredJob
+from service.formats.encoding import chunk_json, download_headers
+from service.jobs import CANCELLED, DONE, FAILED, JobView, StoredJob
 from service.openapi import JOB_CHUNK_RESPONSES, JOB_RESPONSES, JOB_RESULT_RESPONSES, MOTION_RESPONSES, error_responses
 from service.schemas import ChunkOut, JobStatus, MotionRequest
 
@@ -49,7 +52,7 @@ async def submitted_job(request: Request, body: MotionRequest, fmt: str, digest:
     """The body as a stored job, refused before any work where the store or the key's slots are full."""
     store = request.app.state.jobs
     try:
-        store.make_room(digest)
+        await store.make_room(digest)
         release = take_key_slot(request, digest)
     except Busy as busy:
         raise busy_error(busy) from None
@@ -59,8 +62,8 @@ async def submitted_job(request: Request, body: MotionRequest, fmt: str, digest:
         release()
         raise
     try:
-        return store.add(ticket, fmt, body.rig, digest, release)
-    except Busy as busy:  # filled by other requests while this one was planned
+        return await store.add(ticket, fmt, body.rig, digest, release)
+    except Busy as busy:  # filled by other requests while this one was planned (or the store went away)
         ticket.cancel()
         release()
         raise busy_error(busy) from None
@@ -115,7 +118,7 @@ async def progress_events(request: Request, job: StoredJob, shutdown: anyio.Even
                 yield started
             for chunk in chunk_events(job, sent):  # the last window's, and any made between two looks
                 yield chunk
-            yield event("result", await result_event(request, job))
+            yield await result_event(job)
         else:
             failure = job.failure
             yield event("error", {"error": {"code": failure.status if failure else 499, "request_id":
@@ -123,7 +126,8 @@ async def progress_events(request: Request, job: StoredJob, shutdown: anyio.Even
                                             "message": failure.message if failure else "the job was cancelled"}})
     finally:
         if not job.finished.is_set():  # the client went away (sse-starlette cancels this generator)
-            store.cancel(job)
+            with anyio.CancelScope(shield=True):  # the cancelled stream's scope would stop the store's writes
+                await store.cancel(job)
 
 
 def chunk_events(job: StoredJob, sent: int) -> list[ServerSentEvent]:
@@ -148,39 +152,40 @@ def event(kind: str, data: dict) -> ServerSentEvent:
     return ServerSentEvent(json.dumps(data, separators=(",", ":")), event=kind)
 
 
-async def result_event(request: Request, job: StoredJob) -> dict:
+async def result_event(job: StoredJob) -> ServerSentEvent:
+    """The motion's JSON body for format json, else the link to fetch the file from."""
+    data, media_type, filename = await job.result()
     if job.format == "json":
-        return motion_json(job.motion, request.app.state.engine.manifest, job.rig)
-    _, media_type, filename = await encoded(request, job)
-    return {"id": job.id, "url": f"/v1/jobs/{job.id}/result", "media_type": media_type, "filename": filename}
+        return ServerSentEvent(data.decode(), event="result")
+    return event("result", {"id": job.id, "url": f"/v1/jobs/{job.id}/result", "media_type": media_type,
+                            "filename": filename})
 
 
-async def encoded(request: Request, job: StoredJob) -> tuple[bytes, str, str]:
-    if job.encoded is None:
-        job.encoded = await run_in_threadpool(encode, job.motion, job.format, request.app.state.engine.manifest,
-                                              job.rig)
-    return job.encoded
-
-
-def found(request: Request, job_id: str, digest: str | None) -> StoredJob:
-    job = request.app.state.jobs.get(job_id, digest)
+async def found(request: Request, job_id: str, digest: str | None) -> JobView:
+    job = await request.app.state.jobs.get(job_id, digest)
     if job is None:
-        raise HTTPException(404, f"no job {job_id!r} on this server: it never existed, was deleted, or its result "
-                                 "expired")
+        raise gone(job_id)
     return job
 
 
-def status_body(request: Request, job: StoredJob) -> dict:
+def gone(job_id: str) -> HTTPException:
+    return HTTPException(404, f"no job {job_id!r}: it never existed, was deleted, or its result expired")
+
+
+async def status_response(request: Request, job: JobView, status_code: int = 200,
+                          headers: dict | None = None) -> Response:
+    """The job's status as JSON; done, in format json, with the motion's body as it is stored."""
     body = {"id": job.id, "status": job.status, "format": job.format, "progress": job.progress(),
             "url": f"/v1/jobs/{job.id}", "expires_in": request.app.state.jobs.expires_in(job),
-            "chunks": len(job.chunks())}
+            "chunks": job.chunk_count()}
     if job.status == DONE:
         body["result_url"] = f"/v1/jobs/{job.id}/result"
-        if job.format == "json":
-            body["result"] = motion_json(job.motion, request.app.state.engine.manifest, job.rig)
     if job.status == FAILED:
         body["error"] = {"code": job.failure.status, "message": job.failure.message}
-    return body
+    content = json.dumps(body, separators=(",", ":")).encode()
+    if job.status == DONE and job.format == "json" and (result := await job.result()) is not None:
+        content = content[:-1] + b',"result":' + result[0] + b"}"
+    return Response(content, status_code, headers, media_type="application/json")
 
 
 @router.post("/v1/jobs", status_code=202, response_model=JobStatus, responses={
@@ -189,49 +194,52 @@ def status_body(request: Request, job: StoredJob) -> dict:
 async def create_job(body: MotionRequest, request: Request, _: Engine = Depends(loaded_engine),
                      digest: str | None = Depends(api_key)):
     job = await submitted_job(request, body, checked(request, body), digest)
-    return JSONResponse(status_body(request, job), 202, headers={"Location": f"/v1/jobs/{job.id}"})
+    return await status_response(request, job, 202, headers={"Location": f"/v1/jobs/{job.id}"})
 
 
 @router.get("/v1/jobs/{job_id}", response_model=JobStatus, responses=JOB_RESPONSES)
-def job_status(job_id: str, request: Request, _: Engine = Depends(loaded_engine),
-               digest: str | None = Depends(api_key)):
-    return JSONResponse(status_body(request, found(request, job_id, digest)))
+async def job_status(job_id: str, request: Request, _: Engine = Depends(loaded_engine),
+                     digest: str | None = Depends(api_key)):
+    return await status_response(request, await found(request, job_id, digest))
 
 
 @router.get("/v1/jobs/{job_id}/result", response_class=Response, responses=JOB_RESULT_RESPONSES)
 async def job_result(job_id: str, request: Request, _: Engine = Depends(loaded_engine),
                      digest: str | None = Depends(api_key)):
-    job = found(request, job_id, digest)
+    job = await found(request, job_id, digest)
     if job.status == FAILED:
         raise HTTPException(job.failure.status, job.failure.message)
     if job.status != DONE:
         raise HTTPException(409, f"job {job.id} is {job.status}: its result is not ready", headers={"Retry-After": "1"})
-    data, media_type, filename = await encoded(request, job)
+    result = await job.result()
+    if result is None:  # expired since the status was read
+        raise gone(job_id)
+    data, media_type, filename = result
     return Response(data, media_type=media_type, headers=download_headers(job.format, filename))
 
 
 @router.get("/v1/jobs/{job_id}/chunks/{index}", response_model=ChunkOut, responses=JOB_CHUNK_RESPONSES)
-def job_chunk(job_id: str, index: int, request: Request, _: Engine = Depends(loaded_engine),
-              digest: str | None = Depends(api_key)):
+async def job_chunk(job_id: str, index: int, request: Request, _: Engine = Depends(loaded_engine),
+                    digest: str | None = Depends(api_key)):
     """Chunk `index` of a job made in several windows: its frames, as soon as they are final."""
-    job = found(request, job_id, digest)
-    chunks = job.chunks()
-    if 0 <= index < len(chunks):
-        return JSONResponse(chunk_json(chunks[index], index, job.ticket.plan.frames))
+    job = await found(request, job_id, digest)
+    chunk = await job.chunk(index)
+    if chunk is not None:
+        return Response(chunk, media_type="application/json")
     if job.status == FAILED:
         raise HTTPException(job.failure.status, job.failure.message)
-    if job.ticket.job is not None and job.ticket.job.window_count == 1:
+    if job.one_window():
         raise HTTPException(404, f"job {job.id} is made in one window: it has no chunks, its result is all of it")
     if index < 0 or job.status in (DONE, CANCELLED):
         raise HTTPException(404, f"job {job.id} has no chunk {index}" + (
-            f": its chunks are 0..{len(chunks) - 1}" if job.status == DONE else ""))
+            f": its chunks are 0..{job.chunk_count() - 1}" if job.status == DONE else ""))
     raise HTTPException(409, f"chunk {index} of job {job.id} is not ready", headers={"Retry-After": "1"})
 
 
 @router.delete("/v1/jobs/{job_id}", status_code=204, response_class=Response,
                responses={204: {"description": "cancelled (or, if it had ended, forgotten)"},
                           **error_responses(401, 403, 404, 500, 503)})
-def delete_job(job_id: str, request: Request, _: Engine = Depends(loaded_engine),
-               digest: str | None = Depends(api_key)):
-    request.app.state.jobs.cancel(found(request, job_id, digest))
+async def delete_job(job_id: str, request: Request, _: Engine = Depends(loaded_engine),
+                     digest: str | None = Depends(api_key)):
+    await request.app.state.jobs.cancel(await found(request, job_id, digest))
     return Response(status_code=204)

@@ -9,11 +9,13 @@ from pathlib import Path
 
 from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+from redis.connection import parse_url
 
 from service.schemas import DEFAULT_MAX_DURATION, MIN_SEGMENT
 
 DEFAULT_BUNDLE = Path(__file__).resolve().parents[1] / "bundle"
 LOOPBACK_HOSTS = ["localhost", "127.0.0.1", "[::1]"]
+MEMORY_STORE = "memory"
 
 
 class Settings(BaseSettings):
@@ -53,10 +55,21 @@ class Settings(BaseSettings):
         "at once with 422, one that would finish later than it behind the lane's backlog with 503 and "
         "Retry-After"))
     queue_timeout: float = Field(60.0, gt=0, description="seconds a request may wait for a slot before 503")
+
+    job_store: str = Field(MEMORY_STORE, description=(
+        "where jobs are held: `memory`, in this process (a poll must reach the replica that made the job, and a "
+        "restart loses them), or a Redis URL, `redis://host:6379/0` (`rediss://` with TLS), that replicas share: "
+        "any replica answers for any job, and finished jobs outlive a restart. The Redis must answer at start-up, "
+        "or the server does not start"))
     max_jobs: int = Field(256, ge=1, description=(
-        "jobs held at once (POST /v1/jobs and progress streams), queued, running or finished; when full the oldest "
-        "finished one is dropped, and with none finished a new job gets 429"))
+        "jobs held at once (POST /v1/jobs and progress streams), queued, running or finished, by this server or, "
+        "with a Redis job store, by all that share it; when full a finished one is dropped (the key's own oldest, "
+        "or one of a key past its even share), and with none that may go a new job gets 429"))
     job_ttl: float = Field(600.0, gt=0, description="seconds a finished job's result is kept for GET /v1/jobs/{id}")
+    job_lease: float = Field(10.0, ge=1.0, description=(
+        "with a Redis job store: seconds a running job's lease lasts. The server running it renews it with each "
+        "write of its progress (every job_lease / 4 s, at most 0.5 s); a job whose lease lapsed (its server "
+        "was killed) reads as failed with 503, to be sent again"))
 
     api_keys: list[str] = Field([], description=(
         "sha256 hex digests of the accepted API keys (`freemotion hash-key`); empty: no keys needed. Keys come "
@@ -101,6 +114,17 @@ class Settings(BaseSettings):
                                  "`freemotion hash-key KEY` prints one")
         return digests
 
+    @field_validator("job_store")
+    @classmethod
+    def job_store_url(cls, value: str) -> str:
+        if value != MEMORY_STORE:
+            try:
+                parse_url(value)
+            except ValueError as error:
+                raise ValueError(f"job_store is \"{MEMORY_STORE}\" or a Redis URL such as redis://host:6379/0 "
+                                 f"({error})") from None
+        return value
+
     @model_validator(mode="after")
     def replica_range(self) -> Settings:
         if self.ray_max_replicas < self.ray_min_replicas:
@@ -114,7 +138,8 @@ SETTING_GROUPS = {
                                              "separation", "foot_locking", "text_grounding"],
     "Admission and batching (service/admission.py)": [
         "threads", "heavy_threads", "light_seconds", "max_batch", "heavy_max_batch", "max_queue", "request_timeout",
-        "queue_timeout", "max_jobs", "job_ttl"],
+        "queue_timeout"],
+    "Jobs (service/jobs.py, service/job_store_redis.py)": ["job_store", "max_jobs", "job_ttl", "job_lease"],
     "Access": ["api_keys", "key_max_concurrent", "metrics_need_key", "cors_origins", "allowed_hosts"],
     "Connections (`freemotion serve`)": ["host", "port", "header_timeout", "body_timeout", "keep_alive",
                                          "max_connections", "drain_timeout"],

@@ -11,7 +11,7 @@ import pytest
 from httpx_sse import connect_sse
 from servers import Server, eventually
 
-from service.jobs import JobStore, StoreFull
+from service.jobs import MemoryJobStore, StoreFull
 
 pytestmark = pytest.mark.server
 TWO = {"text": "two people shake hands", "persons": 2, "steps": 20}
@@ -161,23 +161,23 @@ def test_the_job_store_is_bounded_and_results_expire(live_server):
 
 
 def test_one_key_cannot_push_another_keys_results_out():
-    store, now = JobStore(max_jobs=4, ttl=600, timeout=60), time.time()
+    store, now = MemoryJobStore(max_jobs=4, ttl=600, timeout=60, manifest={}), time.time()
 
     def hold(name: str, owner: str, ended: float | None) -> None:  # a job record as make_room sees it
         store.jobs[name] = SimpleNamespace(id=name, owner=owner, ended=None if ended is None else now + ended)
 
     for name, owner, ended in (("b1", "bob", 1), ("a2", "alice", 2), ("a3", "alice", 3), ("a", "alice", None)):
         hold(name, owner, ended)
-    store.make_room("alice")  # her own oldest result goes, not bob's older one
+    asyncio.run(store.make_room("alice"))  # her own oldest result goes, not bob's older one
     assert set(store.jobs) == {"b1", "a3", "a"}
     hold("a4", "alice", 4)
-    store.make_room("carol")  # under an even share (4 / 3): alice, past hers, gives up her oldest
+    asyncio.run(store.make_room("carol"))  # under an even share (4 / 3): alice, past hers, gives up her oldest
     assert set(store.jobs) == {"b1", "a4", "a"}
     store.jobs.pop("a4")
     hold("a'", "alice", None)
     hold("c", "carol", None)  # bob 1 finished, alice 2 running, carol 1 running: nobody past a share of 1
     with pytest.raises(StoreFull):
-        store.make_room("dave")  # bob's result stays: refused instead
+        asyncio.run(store.make_room("dave"))  # bob's result stays: refused instead
     assert "b1" in store.jobs
 
 
