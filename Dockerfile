@@ -2,6 +2,7 @@
 # [dev] extras) and the committed model bundle, run by a non-root user.
 #   docker build -t freemotion .  &&  docker run --rm -p 8000:8000 freemotion
 # Both install steps are docker/install-serving.sh, which tests/test_packaging.py runs in a fresh venv.
+# Containers behind one address share their jobs in a Redis: -e FREEMOTION_JOB_STORE=redis://HOST:6379/0.
 
 FROM python:3.11-slim AS build
 ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_ROOT_USER_ACTION=ignore

@@ -14,12 +14,15 @@ refusal whichever layer makes it.
 Every answer carries X-Replica, the id of the replica that made it. A replica that dies is restarted by
 Ray Serve's controller; the requests it held before they sent a byte are sent again to the replicas that
 are up, and whatever Ray's proxy answers itself comes in the service's JSON errors (ProxyGuard,
-service/ray_proxy.py, in the proxy). Jobs (/v1/jobs) are held by the replica that made them, as on one box: with more
-than one replica, poll-style clients use the progress stream (POST /v1/motions, Accept:
-text/event-stream), which is one request from start to result.
+service/ray_proxy.py, in the proxy). Jobs (/v1/jobs) need the shared job store with more than one replica:
+job_store, a Redis URL (from FREEMOTION_JOB_STORE where the settings are read: `freemotion serve --ray`'s
+environment, or the args of a Serve config file), reaches every replica with the other settings, and any
+replica then answers for any job. With the default, each replica's memory, a poll that reaches another
+replica gets 404 (a warning at start says so).
 """
 from __future__ import annotations
 
+import logging
 import os
 import signal
 import sys
@@ -29,8 +32,9 @@ from ray.serve.config import AutoscalingConfig, BackpressureConfig
 from starlette.datastructures import MutableHeaders
 
 from service.app import create_app
-from service.settings import Settings
+from service.settings import MEMORY_STORE, Settings
 
+log = logging.getLogger("freemotion.service")
 DEPLOYMENT, APPLICATION = "freemotion", "freemotion"
 PROXY_CALLBACK, PROXY_MIDDLEWARES = "RAY_SERVE_HTTP_PROXY_CALLBACK_IMPORT_PATH", "service.ray_proxy:proxy_middlewares"
 REPLICA_HEADER = "X-Replica"
@@ -84,6 +88,9 @@ def deployment_options(settings: Settings) -> dict:
 
 def application(settings: Settings):
     """The Ray Serve application of these settings, to `serve.run`."""
+    if settings.ray_max_replicas > 1 and settings.job_store == MEMORY_STORE:
+        log.warning("jobs are held in each replica's memory: a poll of /v1/jobs/{id} that reaches another replica "
+                    "gets 404; set FREEMOTION_JOB_STORE to a Redis URL that every replica reaches")
     return serve.deployment(FreeMotionReplica, **deployment_options(settings)).bind(settings)
 
 

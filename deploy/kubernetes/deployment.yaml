@@ -1,6 +1,7 @@
 # FreeMotion on Kubernetes: the serving image (the repo's Dockerfile) as a Deployment behind a Service.
 # Each pod is one process with its own onnxruntime sessions, lanes and batchers; the Service spreads
-# requests over the pods and the HorizontalPodAutoscaler (autoscaler.yaml) adds pods under load.
+# requests over the pods and the HorizontalPodAutoscaler (autoscaler.yaml) adds pods under load. The pods
+# share their jobs in the Redis of redis.yaml, so a poll may reach any pod.
 #   docker build -t registry.example/freemotion:0.1.0 . && docker push registry.example/freemotion:0.1.0
 #   kubectl apply -f deploy/kubernetes/
 apiVersion: apps/v1
@@ -31,6 +32,11 @@ spec:
             # One onnxruntime thread per requested core.
             - {name: FREEMOTION_THREADS, value: "2"}
             - {name: FREEMOTION_DRAIN_TIMEOUT, value: "30"}
+            # Jobs in the shared Redis (redis.yaml): a job made on one pod is polled, fetched and deleted on
+            # any; a pod that dies fails its running jobs within the lease (503: send again). The Redis
+            # must answer when a pod starts, or the pod exits and Kubernetes starts it again.
+            - {name: FREEMOTION_JOB_STORE, value: "redis://freemotion-redis:6379/0"}
+            - {name: FREEMOTION_JOB_LEASE, value: "10"}
           resources:
             requests: {cpu: "2", memory: 1Gi}
             limits: {cpu: "2", memory: 2Gi}
