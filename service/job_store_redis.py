@@ -334,14 +334,19 @@ class RedisJobStore(JobStore):
                                                       f"({type(error).__name__})")
         try:
             await self.end(job.id, job.owner, state, failure, job.ended, encoded=encoded,
-                           chunk_args=entry.chunk_args())
+                           chunk_args=entry.chunk_args(), windows=job.windows())
         except RedisError as error:  # its lease lapses: readers then fail it
             log.warning("could not write the end of job %s to the job store at %s: %s", job.id, self.where, error)
 
     async def end(self, job_id: str, owner: str | None, state: str, failure: Failure | None, ended: float,
-                  encoded: Encoded | None = None, chunk_args: list = (), lapsed_only: bool = False) -> None:
+                  encoded: Encoded | None = None, chunk_args: list = (), windows: int | None = None,
+                  lapsed_only: bool = False) -> None:
+        """Write the job's end where it has not ended yet (with lapsed_only, where its lease has lapsed too);
+        `windows` where the writer knows them (a job too short for any write while it ran has them only here)."""
         keys = JobKeys.of(job_id)
         fields = {"state": state, "progress": "{}", "ended": repr(ended)}
+        if windows is not None:
+            fields["windows"] = windows
         if failure is not None:
             fields["failure"] = json.dumps([failure.status, failure.message])
         if encoded is not None:
