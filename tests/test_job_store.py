@@ -20,7 +20,7 @@ from service.settings import DEFAULT_BUNDLE, Settings
 pytestmark = pytest.mark.server
 SHORT = {"text": "a person waves", "duration": 2, "steps": 10}
 SLOW = {"text": "three people dance together", "persons": 3, "steps": 200, "duration": 6.0}  # many seconds
-LEASE = 1.0  # seconds: the servers here renew it every 0.25 s
+LEASE = 2.0  # seconds: the servers here renew it every 0.5 s
 
 
 def started_redis() -> RedisServer:
