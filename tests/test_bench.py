@@ -1,4 +1,4 @@
-"""`freemotion bench` end to end, on the shipped bundle with a real server, at a tiny size: every
+"""`python -m tools bench` (and soak) end to end, on the shipped bundle with a real server, at a tiny size: every
 measurement it promises is taken and lands in the table (the figures themselves go to docs/benchmarks.md)."""
 import pytest
 
@@ -77,3 +77,15 @@ def test_the_timeline_bench_measures_every_length():
     assert short["chunks"] == 0 and long["chunks"] >= 2  # one window sends its result alone
     assert 0 < long["first_chunk_s"] < long["total_s"]
     assert "| 1 | 25 | 4 |" in printed[-1]
+
+
+@pytest.mark.slow
+def test_a_short_soak_reports_its_requests_failures_latency_and_memory():
+    from tools.soak import run_soak
+
+    printed = []
+    r = run_soak(DEFAULT_BUNDLE, minutes=0.5, users=4, print_fn=printed.append)
+    assert r["requests"] >= 10 and r["p95_ms"] >= r["p50_ms"] > 0
+    assert set(r["failures_by_kind"]) <= {"429 busy"}, r["failures_by_kind"]  # only the service shedding load
+    assert 0 < r["rss_warm_mb"] < 2000 and r["rss_end_mb"] > 0
+    assert "| requests |" in printed[0] and "one process, 2 threads" in printed[0]

@@ -19,6 +19,7 @@ from servers import eventually
 
 from service.ray_app import REPLICA_HEADER
 from tools.bench import Server as ServeProcess
+from tools.soak import replica_processes
 
 pytestmark = pytest.mark.slow
 MAX_ONGOING, MAX_QUEUED = 2, 8  # per replica, and Ray's queue in front of them
@@ -36,19 +37,6 @@ def ray_server(shipped_bundle):
 def one_box():
     with OneBox(max_persons=2) as server:
         yield server
-
-
-def replica_processes() -> list[int]:
-    """The pids of this machine's Ray Serve replicas of the service (Ray names its worker processes)."""
-    pids = []
-    for entry in os.listdir("/proc"):
-        try:
-            with open(f"/proc/{entry}/cmdline", "rb") as cmdline:
-                if cmdline.read().startswith(b"ray::ServeReplica:freemotion"):
-                    pids.append(int(entry))
-        except (OSError, ValueError):
-            continue
-    return pids
 
 
 def comparable(response: httpx.Response):

@@ -145,7 +145,33 @@ def _run_bench(args) -> int:
     return 0
 
 
-COMMANDS = (_add_guidance_report, _add_motion_check, _add_bench)
+# ---------------------------------------------------------------- soak
+def _add_soak(subparsers) -> None:
+    p = subparsers.add_parser("soak", help="the locust kit against a real server for many minutes: failures by kind, "
+                                           "latency, memory",
+                              description="Start `freemotion serve` (or on Ray Serve, 2 replicas) and run "
+                                          "tools/locustfile.py against it headless; print the requests, the failures "
+                                          "by kind, p50/p95/p99 and the serving memory warm and at the end "
+                                          "(tools/soak.py).")
+    p.add_argument("--bundle", help="model bundle directory (default FREEMOTION_BUNDLE or the committed bundle/)")
+    p.add_argument("--minutes", type=float, default=30.0, help="length of the soak (default 30)")
+    p.add_argument("--users", type=int, default=16, help="locust users (default 16)")
+    p.add_argument("--ray", action="store_true", help="on Ray Serve, 2 replicas x 1 thread (needs the ray extra)")
+    p.add_argument("--kill-every", type=float, metavar="SECONDS", help="with --ray, SIGKILL a replica this often")
+    p.set_defaults(run=_run_soak)
+
+
+def _run_soak(args) -> int:
+    from service.settings import Settings
+    from tools.soak import run_soak
+
+    if args.kill_every and not args.ray:
+        raise SystemExit("python -m tools soak: --kill-every kills Ray replicas: add --ray")
+    run_soak(args.bundle or Settings().bundle, args.minutes, args.users, ray=args.ray, kill_every=args.kill_every)
+    return 0
+
+
+COMMANDS = (_add_guidance_report, _add_motion_check, _add_bench, _add_soak)
 
 
 def main(argv: list[str] | None = None) -> int:
