@@ -54,20 +54,24 @@ class CostModel:
     one_row: dict[str, float] = field(default_factory=dict)
 
     @classmethod
-    def calibrate(cls, engine: Engine, denoisers: Denoisers, repeats: int = 3) -> CostModel:
+    def calibrate(cls, engine: Engine, denoisers: Denoisers, repeats: int = 3, most_others: int = 3) -> CostModel:
         """Time a few calls of each module on these sessions: the shortest and the longest clip, and
         for the interaction module one and three conditioning persons at the longest; and a 1-row call
         at each module's smallest size. Each the fastest of `repeats` after a warm-up: slower runs are
-        the machine's noise, not the call's cost."""
+        the machine's noise, not the call's cost. With `most_others` above three, the interaction module
+        is timed at that many at the longest too, once after its warm-up (it is the slowest call): its
+        time grows far faster than any power law of the smaller calls past a size where the attention
+        no longer fits the caches, so a large request is costed from a measurement, not extrapolated."""
         longest, shortest = engine.max_frames, min(engine.max_frames, 2 * engine.fps)
         sizes = {GENERATION_MODULE: [(0, shortest), (0, longest)],
-                 INTERACTION_MODULE: [(1, shortest), (1, longest), (3, longest)]}
+                 INTERACTION_MODULE: [(1, shortest), (1, longest), (3, longest)]
+                 + ([(most_others, longest)] if most_others > 3 else [])}
         text = np.zeros(engine.manifest["model_config"]["text_dim"], np.float32)
 
-        def fastest(call) -> float:
+        def fastest(call, times: int = repeats) -> float:
             denoisers.run([call])  # warm-up: first runs allocate
             seconds = []
-            for _ in range(repeats):
+            for _ in range(times):
                 start = time.perf_counter()
                 denoisers.run([call])
                 seconds.append(time.perf_counter() - start)
@@ -80,7 +84,8 @@ class CostModel:
                 cond = [np.zeros((frames, engine.feature_dim), np.float32)] * others
                 feeds = engine.pipeline.person_feeds(text, frames, cond, None)
                 step = (np.zeros((1, frames, engine.feature_dim), np.float32), np.array([500], np.int64))
-                measured.append((tokens(module, others, frames), fastest(feeds.with_step(*step))))
+                measured.append((tokens(module, others, frames),
+                                 fastest(feeds.with_step(*step), times=1 if others > 3 else repeats)))
                 if module not in one_row:  # at the module's smallest size, where fixed costs weigh most
                     one_row[module] = fastest(feeds.with_step(*step, guided=False)) / measured[-1][1]
             # Rows are independent: a 2-row call costs at most two 1-row calls and at least one, so a
@@ -126,12 +131,15 @@ class TooCostly(Exception):
 
 
 class Lane:
+    """One batcher and its cost model. `most_others`: the most conditioning persons its requests have that
+    the cost model measures (CostModel.calibrate)."""
+
     def __init__(self, name: str, engine: Engine, denoisers: Denoisers, settings: Settings,
-                 metrics: BatcherMetrics, max_batch: int, trim_when_idle: bool = False):
+                 metrics: BatcherMetrics, max_batch: int, trim_when_idle: bool = False, most_others: int = 3):
         self.name = name
         self.batcher = Batcher(engine, max_batch, settings.max_queue, metrics, denoisers,
                                settings.queue_timeout, lane=name, trim_when_idle=trim_when_idle)
-        self.cost = CostModel.calibrate(engine, denoisers)
+        self.cost = CostModel.calibrate(engine, denoisers, most_others=most_others)
 
 
 class Admission:
@@ -144,7 +152,9 @@ class Admission:
         self.light = Lane("light", engine, engine.denoisers, settings, metrics, settings.max_batch)
         heavy = Denoisers(engine.bundle_dir, settings.heavy_threads, memory_arena=False,
                           partner_guidance=engine.partner_guidance)
-        self.heavy = Lane("heavy", engine, heavy, settings, metrics, settings.heavy_max_batch, trim_when_idle=True)
+        # Only the heavy lane takes the largest requests: a light request is small by definition.
+        self.heavy = Lane("heavy", engine, heavy, settings, metrics, settings.heavy_max_batch, trim_when_idle=True,
+                          most_others=settings.max_persons - 1)
 
     def start(self) -> Admission:
         self.light.batcher.start(), self.heavy.batcher.start()

@@ -11,7 +11,8 @@ import httpx
 import pytest
 from servers import eventually
 
-from service.admission import Admission, CostModel
+from model.inference import INTERACTION_MODULE
+from service.admission import Admission, CostModel, tokens
 from service.batcher import Batcher, Busy, QueueTimeout
 from service.engine import Engine
 from service.schemas import MotionRequest
@@ -49,6 +50,15 @@ def test_estimates_grow_with_persons_frames_and_steps(admission):
         per_50_steps)  # linear in the steps
     for module, points in admission.light.cost.points.items():  # measured, every call takes some time
         assert len(points) >= 2 and all(t > 0 for _, t in points), module
+
+
+def test_the_heavy_lane_measures_the_largest_request_it_takes(admission):
+    """The interaction module at the most conditioning persons a request may have, which no power law of
+    the smaller calls predicts; the light lane never takes such a request and does not time it."""
+    longest, most = admission.engine.max_frames, admission.settings.max_persons - 1
+    heavy, light = (dict(lane.cost.points[INTERACTION_MODULE]) for lane in (admission.heavy, admission.light))
+    assert tokens(INTERACTION_MODULE, most, longest) in heavy and tokens(INTERACTION_MODULE, most, longest) not in light
+    assert heavy[tokens(INTERACTION_MODULE, most, longest)] > heavy[tokens(INTERACTION_MODULE, 3, longest)]
 
 
 def test_the_cost_model_interpolates_between_and_beyond_its_points():
