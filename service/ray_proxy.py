@@ -23,7 +23,9 @@ from service.errors import error_body, shortened
 from service.middleware import read_body, replayed
 
 RETRIES = 2  # sends again of a request whose replica died
-MAX_REPLAYED_BYTES = 1024 * 1024  # a larger body is passed through once, unread (the app refuses it anyway)
+# A larger body with a Content-Length is passed through once, unread (the app refuses it anyway); a chunked
+# one, whose size shows only as it is read, is refused here past it (413).
+MAX_REPLAYED_BYTES = 1024 * 1024
 SEEDED_PATHS = ("/v1/motions", "/v1/jobs")
 MAX_SEED = 2**32 - 1
 
@@ -65,7 +67,12 @@ class ProxyGuard:
         length = header(scope, b"content-length")
         if length is not None and length.isdigit() and int(length) > MAX_REPLAYED_BYTES:
             return await self.app(scope, receive, send)  # not replayable: passed through as it is
-        body = seeded(scope, await read_body(receive))
+        body = await read_body(receive, MAX_REPLAYED_BYTES)
+        if body is None:  # a chunked body past the bound: one with a Content-Length past it went through above
+            return await send_json_error(scope, send, {"status": 413, "headers": []}, (
+                f"body: the request body is larger than {MAX_REPLAYED_BYTES} bytes, more than this deployment "
+                "takes in chunks").encode())
+        body = seeded(scope, body)
         scope = {**scope, "headers": [(k, v) for k, v in scope["headers"] if k != b"content-length"]
                  + [(b"content-length", str(len(body)).encode())]}
         for attempt in range(self.retries + 1):
