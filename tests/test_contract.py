@@ -1,6 +1,6 @@
 """The OpenAPI contract, fuzzed: schemathesis (its command line, every check, positive and negative
 cases) against a real server on loopback, open and with API keys, which must pass with no failure.
-Small limits keep each generated request cheap on the shipped bundle. The phases are the bounded ones
+Small limits keep each generated request cheap on the shipped bundle, and the jobs it leaves running few. The phases are the bounded ones
 (examples and fuzzing, MAX_EXAMPLES each): the coverage phase enumerates the request schema's variants
 and ran past ten minutes here."""
 import hashlib
@@ -23,7 +23,9 @@ def test_schemathesis_finds_no_failure(keys, tmp_path, live_server):
     # chunks are mostly missing (404) is the API working, not test data missing.
     (tmp_path / "schemathesis.toml").write_text(
         '[[operations]]\ninclude-path = "/v1/jobs/{job_id}/chunks/{index}"\nwarnings = ["missing_auth"]\n')
-    with live_server(max_persons=3, max_steps=3, max_batch=4, **settings) as server:
+    # Jobs outlive their requests: a few held at once, so that the fuzzed jobs cannot queue up minutes of
+    # work in the background for the requests after them to wait behind.
+    with live_server(max_persons=3, max_steps=3, max_batch=4, max_jobs=4, **settings) as server:
         env = {**os.environ, "SCHEMATHESIS_HOOKS": "contract_hooks",
                "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")])}
         done = subprocess.run(
