@@ -1,8 +1,8 @@
 """The OpenAPI contract, fuzzed: schemathesis (its command line, every check, positive and negative
 cases) against a real server on loopback, open and with API keys, which must pass with no failure.
-Small limits keep each generated request cheap on the shipped bundle, and the jobs it leaves running few. The phases are the bounded ones
-(examples and fuzzing, MAX_EXAMPLES each): the coverage phase enumerates the request schema's variants
-and ran past ten minutes here."""
+Small limits keep each generated request cheap on the shipped bundle, and the jobs it leaves running
+few. The phases are the bounded ones (examples and fuzzing, MAX_EXAMPLES each): the coverage phase
+enumerates the request schema's variants and ran past ten minutes here."""
 import hashlib
 import os
 import subprocess

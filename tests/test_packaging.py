@@ -138,7 +138,7 @@ def test_the_readme_and_ci_install_through_the_locks():
     ci = [re.sub(r"--no-input --progress-bar off ", "", line)
           for line in (REPO / ".ci" / "run").read_text().splitlines()]
     slow_run = ".venv/bin/python -m pytest -q -m slow"  # the tests the default run leaves out, named in the README
-    assert ci[-2:] == [test_cmd, slow_run] and f"`{slow_run}`" in readme
+    assert ci[-2:] == [f"({test_cmd})", slow_run] and f"`{slow_run}`" in readme  # a subshell: its failure stops CI
     assert "--require-hashes" in INSTALL_SCRIPT.read_text()
 
 
