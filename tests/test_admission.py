@@ -156,11 +156,11 @@ def test_resident_memory_returns_after_a_large_job():
 
 
 def test_requests_arriving_together_each_see_the_ones_before(shipped_engine, shipped_bundle):
-    # Not started: what is admitted waits in its lane, so the backlog is all that was admitted.
-    probe = Admission(shipped_engine, Settings(bundle=shipped_bundle))
-    one = probe.estimate(MotionRequest(**HEAVY))[1]
-    admission = Admission(shipped_engine, Settings(bundle=shipped_bundle, request_timeout=3.5 * one,
-                                                   queue_timeout=1000))
+    # Not started: what is admitted waits in its lane, so the backlog is all that was admitted. The deadline
+    # is set from this admission's own estimate: another Admission calibrates its own, a little off it.
+    admission = Admission(shipped_engine, Settings(bundle=shipped_bundle, queue_timeout=1000))
+    one = admission.estimate(MotionRequest(**HEAVY))[1]
+    admission.settings = admission.settings.model_copy(update={"request_timeout": 3.5 * one})
     with ThreadPoolExecutor(8) as pool:
         outcomes = list(pool.map(lambda seed: admitted(admission, {**HEAVY, "seed": seed}), range(8)))
     lane, _ = admission.estimate(MotionRequest(**HEAVY))
