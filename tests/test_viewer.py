@@ -59,7 +59,8 @@ def figure_pixels(png: bytes) -> tuple[int, int]:
 
 def figure_height(png: bytes) -> float:
     """The rows the figures span, as a fraction of the screenshot's height."""
-    rows = np.flatnonzero((figure_masks(png)[0] | figure_masks(png)[1]).any(axis=1))
+    first, second = figure_masks(png)
+    rows = np.flatnonzero((first | second).any(axis=1))
     return 0.0 if not len(rows) else (rows[-1] - rows[0] + 1) / Image.open(io.BytesIO(png)).height
 
 

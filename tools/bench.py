@@ -49,6 +49,17 @@ SOAK_REQUESTS = 2000
 SOAK_BODY = {"text": "a person nods", "duration": 0.5, "steps": 2}  # small, so the soak measures memory, not compute
 
 
+def rss_mb(pid: int) -> float:
+    """Resident memory of process `pid` in MB (NaN once it is gone)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return float("nan")
+
+
 class Server:
     """`freemotion serve` in a subprocess on a free loopback port, with FREEMOTION_* overrides; `ray`: the
     same on Ray Serve (`--ray`, a local Ray instance), ready once every one of its replicas answers."""
@@ -96,10 +107,7 @@ class Server:
         return self.log.read().decode(errors="replace")[-chars:]
 
     def rss_mb(self) -> float:
-        for line in Path(f"/proc/{self.process.pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024
-        return float("nan")
+        return rss_mb(self.process.pid)
 
     def close(self) -> None:
         self.process.terminate()

@@ -21,7 +21,7 @@ import threading
 import time
 from pathlib import Path
 
-from tools.bench import RAY_LAYOUTS, Server
+from tools.bench import RAY_LAYOUTS, Server, rss_mb
 
 LOCUSTFILE = Path(__file__).with_name("locustfile.py")
 BUSY = "CatchResponseError('429 busy')"
@@ -42,19 +42,11 @@ def replica_processes() -> list[int]:
     return pids
 
 
-def rss_mb(pid: int) -> float:
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024
-    except OSError:
-        pass
-    return 0.0
-
-
 def serving_rss_mb(server: Server, ray: bool) -> float:
     """The memory that serves: the server process, or under Ray its replicas together."""
-    return sum(rss_mb(pid) for pid in replica_processes()) if ray else rss_mb(server.process.pid)
+    if not ray:
+        return server.rss_mb()
+    return sum(mb for mb in map(rss_mb, replica_processes()) if mb == mb)  # a replica gone meanwhile is NaN
 
 
 def killer(stop: threading.Event, every: float, kills: list) -> None:
