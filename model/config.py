@@ -99,9 +99,13 @@ def denoiser_flops(cfg: ModelConfig, frames: int, others: int | None) -> int:
     return control_branch + generation
 
 
-def request_flops(cfg: ModelConfig, frames: int, persons: int, steps: int) -> int:
-    """Floating-point operations of one recursive request: every step runs a batch of 2 rows (the
-    classifier-free guidance pair) of the generation module for person 0 and of the interaction module
-    with K = k for person k = 1 .. persons - 1."""
+def request_flops(cfg: ModelConfig, frames: int, persons: int, steps: int, guided_steps: int | None = None) -> int:
+    """Floating-point operations of one recursive request: every step runs the generation module for
+    person 0 and the interaction module with K = k for person k = 1 .. persons - 1, on 2 rows (the
+    classifier-free guidance pair) at each of the `guided_steps` (None: every step) and on 1 row at the
+    others, as the sampler's guidance interval leaves them."""
+    guided = steps if guided_steps is None else guided_steps
+    if not 0 <= guided <= steps:
+        raise ValueError("guided_steps must lie in 0 .. steps")
     per_row = denoiser_flops(cfg, frames, None) + sum(denoiser_flops(cfg, frames, k) for k in range(1, persons))
-    return steps * 2 * per_row
+    return (steps + guided) * per_row

@@ -21,6 +21,9 @@ def test_bench_measures_everything_in_one_run():
         assert all(row["throughput"] > 0 and row["p95_s"] >= row["p50_s"] > 0 for row in r["load"][setting])
     assert r["peak_gflops"] > 0 and all(row["gflops"] > 0 for row in r["denoiser"])
     assert r["request_gflop"] > 1 and r["compute_limit_rps"] > 0 and r["achieved_fraction"] > 0
+    # the shipped guidance interval leaves most steps unguided: one row there, so fewer FLOPs than 2 rows a step
+    assert 0 < r["guided_steps"] < r["steps"]
+    assert 0 < r["floor_s"][1] < r["floor_s"][2] < r["latency"][1]["p50_s"]
     assert r["torch"] is None or r["torch"]["ratio"] > 0  # torch comes with the train extra
     assert len(r["sessions"]) == 6 and all(row["ms_2"] > 0 for row in r["sessions"])
     parts = r["breakdown"]
@@ -31,7 +34,10 @@ def test_bench_measures_everything_in_one_run():
     assert r["ready_s"] > 0 and 50 < r["rss_start_mb"] < 1024 and 50 < r["rss_warm_mb"] < 1024
     assert r["rss_soak_mb"] > 50
     assert printed[-1] == format_report(r) and "resident memory" in printed[-1]
-    assert [row[0] for row in goals(r)][:2] == ["2-person p50", "throughput at 2 clients / compute limit"]
+    assert [row[0] for row in goals(r)][:4] == [
+        "2-person p50", "1-person p50 / its FLOP floor", "2-person p50 / its FLOP floor",
+        "throughput at 2 clients / compute limit"]
+    assert "| FLOP floor (s) | p50 / floor |" in printed[-1]
     assert all(row[3] in (True, False) for row in goals(r)) and "| goal (issue 5" in printed[-1]
 
 

@@ -319,6 +319,10 @@ def test_request_flops_is_the_sum_of_its_denoiser_calls():
         calls = [denoiser_flops(NON_SQUARE, T, None)] + [denoiser_flops(NON_SQUARE, T, k)
                                                          for k in range(1, persons)]
         assert request_flops(NON_SQUARE, T, persons, steps=7) == 7 * 2 * sum(calls)
+        # outside the guidance interval a step runs one row, not the pair
+        assert request_flops(NON_SQUARE, T, persons, steps=7, guided_steps=2) == (2 * 2 + 5) * sum(calls)
+    with pytest.raises(ValueError):
+        request_flops(NON_SQUARE, T, 1, steps=7, guided_steps=8)
 
 
 def test_cpu_default_request_is_tens_of_gflop():

@@ -362,7 +362,11 @@ def run_bench(bundle, repeats: int = 5, load_requests: int = 32, soak_requests: 
     results["sessions"] = measure_session_variants(bundle, engine, frames, call_repeats)
     results["torch"] = measure_torch_vs_onnxruntime(engine, config, frames, engine.default_steps,
                                                     max(1, call_repeats // 6))
-    results["request_gflop"] = request_flops(config, frames, 1, engine.default_steps) / 1e9
+    guided = engine.guided_steps(MotionRequest(**body(1, 0)))
+    results["guided_steps"] = guided
+    results["request_gflop"] = request_flops(config, frames, 1, engine.default_steps, guided) / 1e9
+    results["floor_s"] = {persons: request_flops(config, frames, persons, engine.default_steps, guided)
+                          / 1e9 / results["peak_gflops"] for persons in person_counts}
     results["breakdown"] = measure_breakdown(engine)
     del engine
     results["load"] = {}
@@ -390,13 +394,15 @@ def format_report(r: dict) -> str:
     on, off = r["load"]["on"], r["load"]["off"]
     single_p50 = on[0]["p50_s"]
     lines = [f"Machine: {r['machine']}", f"Bundle: {r['bundle']}; {r['frames']} frames (4 s), {r['steps']} steps", "",
-             "| latency, one request at a time | p50 (s) | p95 (s) | parallel mode p50 (s) | p95 (s) |",
-             "|---|---|---|---|---|"]
+             "| latency, one request at a time | p50 (s) | p95 (s) | FLOP floor (s) | p50 / floor "
+             "| parallel mode p50 (s) | p95 (s) |",
+             "|---|---|---|---|---|---|---|"]
     for row in r["latency"]:
         parallel = (f"{row['parallel_p50_s']:.3f} | {row['parallel_p95_s']:.3f}" if "parallel_p50_s" in row
                     else "- | -")
+        floor = r["floor_s"][row["persons"]]
         lines.append(f"| {row['persons']} person{'s' if row['persons'] > 1 else ''} | {row['p50_s']:.3f} | "
-                     f"{row['p95_s']:.3f} | {parallel} |")
+                     f"{row['p95_s']:.3f} | {floor:.3f} | {row['p50_s'] / floor:.1f} | {parallel} |")
     lines += ["", "| clients | batching on: req/s | p95 (s) | batching off: req/s | p95 (s) | on / off |",
               "|---|---|---|---|---|---|"]
     for a, b in zip(on, off):
@@ -420,7 +426,8 @@ def format_report(r: dict) -> str:
     for row in r["denoiser"]:
         lines.append(f"generation module, {row['rows']} rows x {r['frames']} frames: {row['ms']:.2f} ms a call, "
                      f"{row['gflops']:.1f} GFLOP/s = {100 * row['gflops'] / r['peak_gflops']:.0f} % of peak")
-    lines += [f"compute limit: {r['request_gflop']:.2f} GFLOP a 1-person request -> {r['compute_limit_rps']:.2f} req/s "
+    lines += [f"compute limit: {r['request_gflop']:.2f} GFLOP a 1-person request ({r['guided_steps']} of "
+              f"{r['steps']} steps guided, 2 rows; the others 1) -> {r['compute_limit_rps']:.2f} req/s "
               f"at peak; achieved at {most['clients']} clients: {most['throughput']:.2f} req/s = "
               f"{100 * r['achieved_fraction']:.0f} % of it",
               f"resident memory: {r['rss_start_mb']:.0f} MB after start-up, {r['rss_warm_mb']:.0f} MB after the "
@@ -440,7 +447,13 @@ def goals(r: dict) -> list[tuple[str, str, str, bool]]:
     starve = on[-1]["p95_s"] / (on[-1]["clients"] * on[0]["p50_s"])
     peak = [100 * row["gflops"] / r["peak_gflops"] for row in r["denoiser"]]
     rows = [("2-person p50", "<= 0.5 s", f"{two['p50_s']:.3f} s" if two else "not measured",
-             bool(two) and two["p50_s"] <= 0.5),
+             bool(two) and two["p50_s"] <= 0.5)]
+    for row in r["latency"]:
+        if row["persons"] <= 3:  # the floor goals: within 1.5x alone, 2x with partners to condition on
+            bound, ratio = (1.5 if row["persons"] == 1 else 2.0), row["p50_s"] / r["floor_s"][row["persons"]]
+            rows.append((f"{row['persons']}-person p50 / its FLOP floor", f"<= {bound:g}", f"{ratio:.1f}",
+                         ratio <= bound))
+    rows += [
             (f"throughput at {on[-1]['clients']} clients / compute limit", ">= 85 %",
              f"{100 * r['achieved_fraction']:.0f} %", r["achieved_fraction"] >= 0.85),
             ("batching on / off, every load level", ">= 1", " / ".join(f"{x:.2f}" for x in ratios), min(ratios) >= 1),
@@ -453,7 +466,7 @@ def goals(r: dict) -> list[tuple[str, str, str, bool]]:
              r["rss_soak_mb"] <= 1024 and r["rss_soak_mb"] - r["rss_warm_mb"] < 0.05 * r["rss_warm_mb"])]
     if r["torch"]:
         ratio = r["torch"]["ratio"]
-        rows.insert(4, ("onnxruntime / torch eager", ">= 1.25", f"{ratio:.2f}", ratio >= 1.25))
+        rows.insert(len(rows) - 2, ("onnxruntime / torch eager", ">= 1.25", f"{ratio:.2f}", ratio >= 1.25))
     return rows
 
 
