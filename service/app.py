@@ -43,6 +43,7 @@ from service.errors import REQUEST_ID_HEADER, install_error_handlers
 from service.job_routes import router as job_router
 from service.job_store_redis import RedisJobStore
 from service.jobs import JobStore, MemoryJobStore, StoreUnreachable
+from service.key_slots import KeySlots, MemoryKeySlots, RedisKeySlots
 from service.middleware import Metrics, RequestGuard
 from service.openapi import openapi_with_limits
 from service.routes import router
@@ -65,6 +66,7 @@ def create_app(settings: Settings | None = None, send_request_id: bool = True) -
             engine = Engine(settings.bundle, threads=settings.threads, separation=settings.separation,
                             grounding=settings.text_grounding, foot_locking=settings.foot_locking)
             app.state.jobs = await opened_job_store(settings, engine.manifest)
+            app.state.key_slots = await opened_key_slots(settings)
         except (BundleError, StoreUnreachable) as error:
             log.error("refusing to start: %s", error)
             raise
@@ -76,6 +78,7 @@ def create_app(settings: Settings | None = None, send_request_id: bool = True) -
         yield
         app.state.engine = None
         await app.state.jobs.close()  # before the batchers stop: a shared store fails its jobs, not cancels them
+        await app.state.key_slots.close()
         app.state.admission.stop()
 
     app = FastAPIOffline(title="FreeMotion", version="0.1.0", lifespan=lifespan,
@@ -83,7 +86,7 @@ def create_app(settings: Settings | None = None, send_request_id: bool = True) -
                                      "motion of every person out as JSON joints, GLB or BVH.")
     app.state.engine, app.state.admission, app.state.jobs = None, None, None
     app.state.settings, app.state.registry = settings, registry
-    app.state.key_in_flight = {}  # per API key digest, its motions in flight
+    app.state.key_slots = MemoryKeySlots(settings.key_max_concurrent)  # until the lifespan opens the configured ones
     app.state.send_request_id = send_request_id
     app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST", "DELETE"],
                        allow_headers=["Authorization", "X-API-Key", "Content-Type", "Accept", REQUEST_ID_HEADER],
@@ -108,3 +111,11 @@ async def opened_job_store(settings: Settings, manifest: dict) -> JobStore:
     if settings.job_store == MEMORY_STORE:
         return MemoryJobStore(*limits, manifest)
     return await RedisJobStore.connect(settings.job_store, *limits, settings.job_lease, manifest)
+
+
+async def opened_key_slots(settings: Settings) -> KeySlots:
+    """Each API key's motion slots where the job store is: this process's memory, or the shared Redis, so
+    that key_max_concurrent holds across the replicas."""
+    if settings.job_store == MEMORY_STORE:
+        return MemoryKeySlots(settings.key_max_concurrent)
+    return await RedisKeySlots.connect(settings.job_store, settings.key_max_concurrent, settings.job_lease)

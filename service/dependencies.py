@@ -5,13 +5,13 @@ need lives in app.state, set by service/app.py's create_app and its lifespan.
 API keys: with settings.api_keys set, /v1/* (and /metrics where metrics_need_key) want a key as
 `Authorization: Bearer KEY` or `X-API-Key: KEY`: none is 401, a wrong one 403. The key's sha256 is
 compared with every configured digest in constant time. Each key may have key_max_concurrent motions in
-flight (a request waiting for its motion, a stream, or an unfinished job); past that 429.
+flight (a request waiting for its motion, a stream, or an unfinished job), counted across the replicas
+where they share a Redis job store; past that 429.
 """
 from __future__ import annotations
 
 import hashlib
 import hmac
-from collections.abc import Callable
 
 from fastapi import Request, Security
 from fastapi.exceptions import RequestValidationError
@@ -23,6 +23,7 @@ from service.admission import TooCostly
 from service.batcher import Busy, Ticket
 from service.engine import Engine
 from service.formats.encoding import MEDIA_TYPES
+from service.key_slots import KeyAtLimit, Release
 from service.schemas import MotionRequest
 
 
@@ -62,23 +63,16 @@ def metrics_key(request: Request, credentials: HTTPAuthorizationCredentials | No
         api_key(request, credentials, header_key)
 
 
-def take_key_slot(request: Request, digest: str | None) -> Callable[[], None]:
-    """One of the key's key_max_concurrent motion slots (429 when it has none left); returns the
-    function that gives it back, to be called once, on the event loop."""
-    limit, in_flight = request.app.state.settings.key_max_concurrent, request.app.state.key_in_flight
-    if digest is None or limit == 0:
+async def take_key_slot(request: Request, digest: str | None) -> Release:
+    """One of the key's key_max_concurrent motion slots (429 when it has none left; service/key_slots.py);
+    returns the function that gives it back, to be called once, on the event loop."""
+    slots = request.app.state.key_slots
+    if digest is None or slots.limit == 0:
         return lambda: None
-    if in_flight.get(digest, 0) >= limit:
-        raise HTTPException(429, f"this API key already has {limit} motions in flight (this server's "
-                                 "key_max_concurrent); retry when one is done", headers=busy_headers(1))
-    in_flight[digest] = in_flight.get(digest, 0) + 1
-
-    def release() -> None:
-        in_flight[digest] -= 1
-        if not in_flight[digest]:
-            del in_flight[digest]
-
-    return release
+    try:
+        return await slots.take(digest)
+    except KeyAtLimit as full:
+        raise HTTPException(429, str(full), headers=busy_headers(1)) from None
 
 
 def checked(request: Request, body: MotionRequest) -> str:

@@ -53,7 +53,7 @@ async def submitted_job(request: Request, body: MotionRequest, fmt: str, digest:
     store = request.app.state.jobs
     try:
         await store.make_room(digest)
-        release = take_key_slot(request, digest)
+        release = await take_key_slot(request, digest)
     except Busy as busy:
         raise busy_error(busy) from None
     try:

@@ -11,6 +11,7 @@ Keys, each under freemotion:
     job:ID:lease     the id of the replica running it, expiring job_lease seconds after its last renewal
     job:ID:chunks    hash: chunk index -> the chunk's JSON body
     job:ID:result    the result as served: the motion's JSON body (format json), or the GLB, BVH or zip file
+    key:DIGEST:slots an API key's motions in flight, which key_max_concurrent bounds (service/key_slots.py)
 
 Leases: the replica running a job writes its state, progress and new chunks every job_lease / 4 seconds
 (at most PUBLISH_SECONDS), renewing the lease in the same script, and at its end the state, the failure

@@ -57,7 +57,7 @@ async def create_motion(body: MotionRequest, request: Request, engine: Engine = 
     fmt = checked(request, body)
     if EVENT_STREAM in request.headers.get("accept", ""):
         return await motion_stream(request, body, fmt, digest)
-    release = take_key_slot(request, digest)
+    release = await take_key_slot(request, digest)
     try:
         motion = await awaited_motion(request, await submitted(request, body))
     except ClientGone:

@@ -74,7 +74,9 @@ class Settings(BaseSettings):
     api_keys: list[str] = Field([], description=(
         "sha256 hex digests of the accepted API keys (`freemotion hash-key`); empty: no keys needed. Keys come "
         "as `Authorization: Bearer KEY` or `X-API-Key: KEY`"))
-    key_max_concurrent: int = Field(4, ge=0, description="motions one key may have in flight; past it 429 (0: none)")
+    key_max_concurrent: int = Field(4, ge=0, description=(
+        "motions one key may have in flight, on this server or, with a Redis job store, on all that share it (a "
+        "killed server's slots lapse within job_lease); past it 429 (0: none)"))
     metrics_need_key: bool = Field(False, description="/metrics asks for a key too (/healthz, /readyz never do)")
     cors_origins: list[str] = Field([], description="origins browsers may call the API from")
     allowed_hosts: list[str] = Field(LOOPBACK_HOSTS, description=(

@@ -4,6 +4,7 @@ on one is polled, fetched and deleted on another; deleting it there stops its wo
 a restart; a job whose server is killed fails within its lease; max_jobs and each key's share hold
 across servers; results expire."""
 import hashlib
+import json
 import time
 
 import httpx
@@ -157,6 +158,57 @@ def test_max_jobs_and_each_keys_share_hold_across_servers(redis_server):
         assert on_two.get(first, headers=alice).status_code == 404
         assert on_one.delete(slow, headers=bob).status_code == 204 and two.wait_until_idle(5)
         assert one.wait_until_idle(30)
+
+
+def test_a_keys_motions_in_flight_are_bounded_across_servers(redis_server):
+    key = "carol-key"
+    settings = {"job_store": redis_server.url(2), "job_lease": LEASE, "max_persons": 3, "key_max_concurrent": 1,
+                "api_keys": [hashlib.sha256(key.encode()).hexdigest()]}
+    carol = {"X-API-Key": key}
+    with Server(**settings) as one, Server(**settings) as two, \
+            httpx.Client(base_url=one.url, timeout=60) as on_one, httpx.Client(base_url=two.url, timeout=60) as on_two:
+        slow = on_one.post("/v1/jobs", json=SLOW, headers=carol).headers["location"]  # holds her one slot
+        for refused in (on_two.post("/v1/motions", json=SHORT, headers=carol),
+                        on_two.post("/v1/jobs", json=SHORT, headers=carol),
+                        on_one.post("/v1/motions", json=SHORT, headers=carol)):
+            assert refused.status_code == 429 and refused.headers["retry-after"] == "1"
+            assert "key_max_concurrent" in refused.json()["error"]["message"]
+        assert on_two.delete(slow, headers=carol).status_code == 204 and one.wait_until_idle(5)
+        assert eventually(lambda: on_two.post("/v1/motions", json=SHORT, headers=carol).status_code == 200, 10)
+        assert redis_server.client(2).zcard(f"freemotion:key:{settings['api_keys'][0]}:slots") == 0  # given back
+
+
+def test_the_slot_of_a_killed_server_lapses_within_its_lease(redis_server):
+    from tools.bench import Server as ServedProcess
+
+    key = "dave-key"
+    settings = {"job_store": redis_server.url(3), "job_lease": LEASE, "max_persons": 3, "key_max_concurrent": 1,
+                "api_keys": json.dumps([hashlib.sha256(key.encode()).hexdigest()])}
+    dave = {"X-API-Key": key}
+    with ServedProcess(DEFAULT_BUNDLE, **settings) as doomed, Server(**{**settings, "api_keys": json.loads(
+            settings["api_keys"])}) as survivor, httpx.Client(base_url=survivor.url, timeout=60) as client:
+        assert httpx.post(f"{doomed.url}/v1/jobs", json=SLOW, headers=dave, timeout=60).status_code == 202
+        assert client.post("/v1/motions", json=SHORT, headers=dave).status_code == 429
+        doomed.process.kill()
+        killed = time.monotonic()
+        assert eventually(lambda: client.post("/v1/motions", json=SHORT, headers=dave).status_code == 200, 3 * LEASE)
+        assert time.monotonic() - killed < 3 * LEASE
+
+
+def test_a_keys_motions_go_on_without_the_redis_bounded_on_each_server(fresh_redis):
+    key = "erin-key"
+    digest = hashlib.sha256(key.encode()).hexdigest()
+    settings = {"job_store": fresh_redis.url(), "job_lease": LEASE, "max_persons": 3, "key_max_concurrent": 1,
+                "api_keys": [digest]}
+    erin = {"X-API-Key": key}
+    with Server(**settings) as server, httpx.Client(base_url=server.url, timeout=60) as client:
+        fresh_redis.stop()
+        assert client.post("/v1/motions", json=SHORT, headers=erin).status_code == 200
+        alone = server.app.state.key_slots.alone
+        assert alone.in_flight == {}  # given back
+        alone.in_flight[digest] = 1  # a motion of hers in flight on this server
+        assert client.post("/v1/motions", json=SHORT, headers=erin).status_code == 429
+        del alone.in_flight[digest]
 
 
 @pytest.fixture(scope="module")
