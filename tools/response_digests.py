@@ -34,6 +34,9 @@ REQUESTS = [
     {"text": "two people give each other a high five", "persons": 2, "seed": 9,
      "targets": [{"person": 0, "joint": "right_wrist", "time": 2.0,
                   "contact": {"person": 1, "joint": "left_wrist"}}]},
+    {"persons": 2, "seed": 10, "segments": [{"text": "two people walk toward each other", "duration": 3.0},
+                                            {"text": "two people shake hands", "duration": 8.0}]},
+    {"text": "a person jogs in a circle", "seed": 11, "duration": 4.0, "loop": True, "format": "glb"},
 ]
 
 
