@@ -40,7 +40,7 @@ from export.bundle import (
     write_manifest,
 )
 from model.checkpoints import CHECKPOINTS, Run, load_run
-from model.diffusion import DDIMSampler
+from model.diffusion import DDIMSolver
 from model.probes import PROBES
 from model.skeleton import JOINT_NAMES, PARENTS, STANDARD_OFFSETS
 from model.text_encoder import SentenceEncoder
@@ -104,7 +104,7 @@ def random_denoiser_inputs(cfg, batch: int, frames: int, persons: int, rng: np.r
     text = rng.standard_normal((batch, cfg.text_dim), dtype=np.float32)
     return {
         "x_t": rng.standard_normal((batch, frames, cfg.feature_dim), dtype=np.float32),
-        "t": rng.integers(0, DDIMSampler().num_train_steps, batch),
+        "t": rng.integers(0, DDIMSolver().num_train_steps, batch),
         "text": text / np.linalg.norm(text, axis=1, keepdims=True),
         "valid": valid,
         "cond": rng.standard_normal((batch, persons, frames, cfg.feature_dim), dtype=np.float32),
@@ -260,7 +260,7 @@ def build_manifest(run: Run, text_record: dict, parity: dict, sampler: ServedSam
             "interaction": {"file": INTERACTION, "checkpoint": CHECKPOINTS["spatial" if run.hinted else "2"],
                             "spatial_control": run.hinted, "relative_error": parity[INTERACTION]},
         },
-        "sampler": {"schedule": "cosine", "prediction": "x0", "num_train_steps": DDIMSampler().num_train_steps,
+        "sampler": {"schedule": "cosine", "prediction": "x0", "num_train_steps": DDIMSolver().num_train_steps,
                     "solver": sampler.solver, "steps": sampler.steps, "guidance_scale": sampler.guidance_scale,
                     "eta": 0.0},
         "training": {stage: {"checkpoint": CHECKPOINTS[stage], "step": info["step"],

@@ -10,7 +10,7 @@ targets place them. The network's joints are then fitted with a rigid skeleton (
 wobble a little), its feet planted where the model's own contact channels say (model/foot_locking.py)
 and the targets reached exactly on it, so every output format carries the same motion. A guided
 model call runs the conditional and the unconditional (zero text) half of classifier-free guidance
-as one batch of 2; a step outside the sampler's guidance interval runs the conditional row alone.
+as one batch of 2; a step outside the guidance interval runs the conditional row alone.
 Partner guidance (`partner_guided`, the bundle's choice) does the same for the other persons: the
 interaction module's prediction is extrapolated from the generation module's of the person alone.
 Explicit guidance (model.diffusion SpatialGuidance) pulls the person toward their targets and, for
@@ -26,8 +26,10 @@ same plan gives the same motion.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
+from functools import partial
 from typing import Protocol
 
 import numpy as np
@@ -35,9 +37,9 @@ import numpy as np
 from model.clip_shaping import closing_pose, in_place, shaped
 from model.contacts import NO_OFFSET, PlannedContact, contact_outcome, contact_point
 from model.diffusion import (
-    DDIMSampler,
     KnownFrames,
     SamplingTask,
+    Solver,
     SpatialGuidance,
     classifier_free_guidance,
     fade_out,
@@ -214,7 +216,7 @@ class Pipeline:
     std: np.ndarray
     fps: int
     feature_dim: int
-    schedule: DDIMSampler            # the solver; each task steps its own copy
+    solver: Solver                   # shared by every task: each keeps its own run's state
     hinted: bool                     # the interaction module takes the targets as hints (trained on them)
     separation: bool = True          # keep later persons' pelvises off the earlier ones'
     foot_locking: bool = True        # plant the feet where the model's contact channels say (model/foot_locking.py)
@@ -276,13 +278,12 @@ def within(targets: list[tuple], first: int, frames: int) -> list[tuple]:
     return [(f - first, j, p) for f, j, p in targets if first <= f < first + frames]
 
 
-class Job:
+class Job(ABC):
     """One plan as a state machine over its model calls: `next_calls()` are the model calls of the job's
     next step, `advance(outputs)` feeds their (x0_cond, x0_uncond) back; `motion()` once `done`.
-    `start_job` picks the mode's class.
-
-    This base class is the recursive mode (the paper's): person k's sampling task starts when person
-    k-1 is finished and is conditioned on persons 0..k-1."""
+    The modes are its subclasses, siblings that `start_job` picks from: RecursiveJob (the paper's),
+    ParallelJob, and TimelineJob (windows, each made by one of the other two). What they share here:
+    the plan's targets and contacts per person, their guidance, the final fit and the Motion."""
 
     window, window_count = 0, 1  # the window being made, of how many (a TimelineJob has several)
     chunks: tuple[Chunk, ...] = ()  # a TimelineJob's frames made so far; none here: the motion comes at once
@@ -322,22 +323,32 @@ class Job:
     def done(self) -> bool:
         return len(self.joints) == self.plan.persons
 
-    # Progress is counted in model steps taken, one counter, so that a reader in another thread (the
-    # service's progress reports) never sees it go back while advance() moves to the next person.
-    @property
-    def progress(self) -> float:
-        """The fraction of the job's sampler steps taken, 0 to 1."""
-        return self.steps_taken / (self.steps * self.plan.persons)
+    @abstractmethod
+    def start(self) -> None:
+        """Begin sampling (called once, by __init__)."""
+
+    @abstractmethod
+    def next_calls(self) -> list[ModelCall]:
+        """The model calls of the job's next step."""
+
+    @abstractmethod
+    def advance(self, outputs: list) -> None:
+        """Take the outputs of next_calls() (a Denoiser's, in their order) and step."""
 
     @property
+    @abstractmethod
+    def progress(self) -> float:
+        """The fraction of the job's work done, 0 to 1; read from other threads, so it never goes back."""
+
+    @property
+    @abstractmethod
     def sampling(self) -> list[int]:
         """The persons being sampled now (0-based)."""
-        return [] if self.steps_taken == self.steps * self.plan.persons else [self.steps_taken // self.steps]
 
     @property
+    @abstractmethod
     def step(self) -> int:
         """The sampler steps the persons being sampled have taken."""
-        return self.steps_taken % self.steps
 
     def noise(self, k: int) -> np.random.Generator:
         """Where person k's initial noise comes from."""
@@ -355,7 +366,7 @@ class Job:
                             steps=self.steps, guidance_scale=self.plan.guidance_scale,
                             spatial_guidance=pipeline.guidance(self.targets[k], others_joints,
                                                                self.bands(k, others_joints)),
-                            sampler=pipeline.schedule, guidance_interval=pipeline.guidance_interval,
+                            solver=pipeline.solver, guidance_interval=pipeline.guidance_interval,
                             known=self.known_frames(k))
 
     def bands(self, k: int, joints: list[np.ndarray], widen: int = 0):
@@ -391,32 +402,6 @@ class Job:
         self.targets[k] = self.pipeline.target_arrays(self.resolved[k], self.frames)
         bands = self.bands(k, joints, BODY_FADE)  # the final IK keeps the least distances where it moves the body
         self.apart[k] = None if bands is None else (bands[0][0], bands[1][0])
-
-    def start(self) -> None:
-        k = len(self.joints)
-        self.person_started = time.perf_counter()
-        self.resolve_targets(k, self.joints)
-        self.feeds = self.pipeline.person_feeds(self.plan.vectors[k], self.frames, self.normalised, self.targets[k])
-        self.current = self.task(k, self.joints)
-
-    def next_calls(self) -> list[ModelCall]:
-        return [self.feeds.with_step(*self.current.model_input(), guided=self.current.guided)]
-
-    def advance(self, outputs: list) -> None:
-        self.current.advance(outputs[0])
-        self.steps_taken += 1
-        if self.current.done:
-            self.settle(len(self.joints), self.current.x0[0])
-            if not self.done:
-                self.start()
-
-    def settle(self, k: int, z: np.ndarray) -> None:
-        """Person k's sampled features z made their final motion (fitted, placed) and kept."""
-        fit, z = self.fitted(k, z)
-        if k == 0 and self.targets[0] is None:  # the convention: person 0 starts at the origin facing +Z
-            transform = first_frame_transform(fit.joints()[0])
-            fit, z = self.moved(fit, z, transform)
-        self.keep(fit, z, 1000 * (time.perf_counter() - self.person_started))
 
     def fitted(self, k: int, z: np.ndarray, first: int = 0, offsets=None) -> tuple[SkeletonFit, np.ndarray]:
         """Person k's rigid skeleton (of these rest `offsets` where given) for their sampled features z (the
@@ -467,6 +452,51 @@ class Job:
                       [{"start_frame": start, "frames": segment.frames, "texts": segment.texts,
                         "grounded_in": [list(g) for g in segment.grounded_in]}
                        for start, segment in zip(segment_starts([s.frames for s in segments]), segments)])
+
+
+class RecursiveJob(Job):
+    """The recursive mode (the paper's): person k's sampling task starts when person k-1 is finished and
+    is conditioned on persons 0..k-1."""
+
+    def start(self) -> None:
+        k = len(self.joints)
+        self.person_started = time.perf_counter()
+        self.resolve_targets(k, self.joints)
+        self.feeds = self.pipeline.person_feeds(self.plan.vectors[k], self.frames, self.normalised, self.targets[k])
+        self.current = self.task(k, self.joints)
+
+    # Progress is counted in model steps taken, one counter, so that a reader in another thread (the
+    # service's progress reports) never sees it go back while advance() moves to the next person.
+    @property
+    def progress(self) -> float:
+        return self.steps_taken / (self.steps * self.plan.persons)
+
+    @property
+    def sampling(self) -> list[int]:
+        return [] if self.steps_taken == self.steps * self.plan.persons else [self.steps_taken // self.steps]
+
+    @property
+    def step(self) -> int:
+        return self.steps_taken % self.steps
+
+    def next_calls(self) -> list[ModelCall]:
+        return [self.feeds.with_step(*self.current.model_input(), guided=self.current.guided)]
+
+    def advance(self, outputs: list) -> None:
+        self.current.advance(outputs[0])
+        self.steps_taken += 1
+        if self.current.done:
+            self.settle(len(self.joints), self.current.x0[0])
+            if not self.done:
+                self.start()
+
+    def settle(self, k: int, z: np.ndarray) -> None:
+        """Person k's sampled features z made their final motion (fitted, placed) and kept."""
+        fit, z = self.fitted(k, z)
+        if k == 0 and self.targets[0] is None:  # the convention: person 0 starts at the origin facing +Z
+            transform = first_frame_transform(fit.joints()[0])
+            fit, z = self.moved(fit, z, transform)
+        self.keep(fit, z, 1000 * (time.perf_counter() - self.person_started))
 
 
 class ParallelJob(Job):
@@ -599,7 +629,7 @@ class Windowed:
             self.persons_ms.append(1000 * (time.perf_counter() - self.started))
 
 
-class WindowJob(Windowed, Job):
+class WindowJob(Windowed, RecursiveJob):
     def settle(self, k: int, z: np.ndarray) -> None:
         self.keep_sampled([z], move=k == 0 and not self.placed)
 
@@ -733,7 +763,43 @@ def windowed(plan: Plan) -> bool:
 def start_job(pipeline: Pipeline, plan: Plan) -> Job:
     if windowed(plan):
         return TimelineJob(pipeline, plan)
-    return (ParallelJob if plan.mode == "parallel" else Job)(pipeline, plan)
+    return (ParallelJob if plan.mode == "parallel" else RecursiveJob)(pipeline, plan)
+
+
+def step_jobs(run: Callable[[list[ModelCall]], list], jobs: Sequence[Job],
+              failed: Callable[[Job, Exception], None] | None = None) -> int:
+    """One step of every job: their next model calls run together through `run` (a Denoiser's run) and
+    each job advanced with its own outputs; returns how many calls ran together. This is the step of
+    `generate` and of the service's batcher.
+    With `failed`, a job whose own work raises is handed to it with the error and left out, and an error
+    of the batched run goes to every job in the batch, so one request's failure never stops the others;
+    without, errors propagate."""
+    def guarded(job: Job, work: Callable):
+        if failed is None:
+            return work()
+        try:
+            return work()
+        except Exception as error:
+            failed(job, error)
+            return None
+
+    calls = [(job, job_calls) for job in jobs if (job_calls := guarded(job, job.next_calls)) is not None]
+    batch = [call for _, job_calls in calls for call in job_calls]
+    if not batch:
+        return 0
+    try:
+        outputs = run(batch)
+    except Exception as error:
+        if failed is None:
+            raise
+        for job, _ in calls:
+            failed(job, error)
+        return len(batch)
+    offset = 0
+    for job, job_calls in calls:
+        guarded(job, partial(job.advance, outputs[offset:offset + len(job_calls)]))
+        offset += len(job_calls)
+    return len(batch)
 
 
 def generate(run: Callable[[list[ModelCall]], list], starts: list[Callable[[], Job]], in_flight: int = 32) -> list:
@@ -745,12 +811,9 @@ def generate(run: Callable[[list[ModelCall]], list], starts: list[Callable[[], J
         while waiting and len(active) < in_flight:
             index, start = waiting.pop()
             active.append((index, start()))
-        calls = [job.next_calls() for _, job in active]
-        outputs = run([call for job_calls in calls for call in job_calls])
+        step_jobs(run, [job for _, job in active])
         still = []
-        for (index, job), job_calls in zip(active, calls):
-            job.advance(outputs[:len(job_calls)])
-            outputs = outputs[len(job_calls):]
+        for index, job in active:
             if job.done:
                 motions[index] = job.motion()
             else:

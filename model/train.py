@@ -44,7 +44,7 @@ from tqdm import tqdm
 from model import losses
 from model.checkpoints import CHECKPOINTS, InitialWeights, load_checkpoint
 from model.config import ModelConfig
-from model.diffusion import DEFAULT_GUIDANCE_SCALE, DDIMSampler, sample
+from model.diffusion import DEFAULT_GUIDANCE_SCALE, DDIMSolver, sample
 from model.evaluator import sentence_embeddings
 from model.features import (
     CONTACTS,
@@ -74,7 +74,7 @@ MODEL_CONFIGS = {
 HINT_JOINTS = tuple(JOINT_INDEX[name] for name in
                     ("pelvis", "left_foot", "right_foot", "head", "left_wrist", "right_wrist"))
 VAL_STREAM = 101  # seeds the fixed validation batches apart from the training streams
-SCHEDULE = DDIMSampler()  # the service's noise schedule: training q-samples with its add_noise
+SOLVER = DDIMSolver()  # the service's noise schedule: training q-samples with its add_noise
 # The peak learning rate of each stage when none is given (docs/training_experiments.md): stage 1 from
 # scratch takes the highest that stayed stable; stages 2 and spatial start from trained weights.
 STAGE_LR = {"1": 3e-3, "2": 1e-3, "spatial": 1e-3}
@@ -284,9 +284,9 @@ def draw_timesteps(rng, size: int, power: float) -> np.ndarray:
     """Training timesteps: uniform over the chain for power 1; power < 1 leans toward the noisy end,
     where the motion's global course (and so most of what the text decides) is laid down."""
     if power == 1.0:
-        return rng.integers(0, SCHEDULE.num_train_steps, size)
-    steps = np.floor(SCHEDULE.num_train_steps * rng.random(size) ** power).astype(np.int64)
-    return np.minimum(steps, SCHEDULE.num_train_steps - 1)
+        return rng.integers(0, SOLVER.num_train_steps, size)
+    steps = np.floor(SOLVER.num_train_steps * rng.random(size) ** power).astype(np.int64)
+    return np.minimum(steps, SOLVER.num_train_steps - 1)
 
 
 def make_batch(examples: list[Example], scenes: list[Scene], data: TrainingData, rng, cfg: TrainConfig,
@@ -334,7 +334,7 @@ def make_batch(examples: list[Example], scenes: list[Scene], data: TrainingData,
     if timesteps is None:
         timesteps = draw_timesteps(rng, batch, cfg.timestep_power)
     noise = rng.standard_normal(x0.shape, dtype=np.float32)
-    arrays = dict(x0=x0, x_t=SCHEDULE.add_noise(x0, noise, timesteps), t=np.asarray(timesteps, dtype=np.int64),
+    arrays = dict(x0=x0, x_t=SOLVER.add_noise(x0, noise, timesteps), t=np.asarray(timesteps, dtype=np.int64),
                   text=text, valid=valid, cond=cond, cond_valid=cond_valid,
                   hint=x0[..., POSITIONS] * np.repeat(hint_mask, 3, -1), hint_mask=hint_mask)
     return {key: torch.from_numpy(np.ascontiguousarray(value)) for key, value in arrays.items()}
@@ -536,7 +536,7 @@ def train_stage(stage: str, data: TrainingData, run_dir: Path, model_config: Mod
     # images) and with their texts: a loss comparable across steps.
     val_cfg = replace(cfg, mirror=False, text_dropout=0.0)
     val_drawer, val_rng = ExampleDrawer(stage, data.val, val_cfg), np.random.default_rng([cfg.seed, VAL_STREAM])
-    spread = np.linspace(0, SCHEDULE.num_train_steps - 1, cfg.batch).astype(int)
+    spread = np.linspace(0, SOLVER.num_train_steps - 1, cfg.batch).astype(int)
     val_batches = [make_batch(val_drawer.draw_batch(val_rng, cfg.batch), data.val, data, val_rng, val_cfg, spread)
                    for _ in range(cfg.val_batches if val_drawer.available() else 0)]
 

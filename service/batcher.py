@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 from prometheus_client import CollectorRegistry, Gauge, Histogram
 
-from model.inference import Job, Motion, Plan, start_job
+from model.inference import Job, Motion, Plan, start_job, step_jobs
 from service.engine import Denoisers, Engine
 
 log = logging.getLogger("freemotion.batcher")
@@ -210,23 +210,17 @@ class Batcher:
 
     def _tick(self) -> None:
         ready = [t for t in self._active if t.job is not None and not t.future.done()]
-        calls = [t.job.next_calls() for t in ready]
         if ready:
-            self.batch_size.observe(sum(map(len, calls)))
-            try:
-                outputs = self.denoisers.run([call for job_calls in calls for call in job_calls])
-            except Exception as error:  # a failed batch fails its requests, never the batcher
-                log.exception("model batch failed")
-                for ticket in ready:
-                    self._fail(ticket, error)
-                outputs = []
-            offset = 0
-            for ticket, job_calls in zip(ready, calls):
-                if not outputs:
-                    break
-                job_outputs = outputs[offset:offset + len(job_calls)]
-                offset += len(job_calls)
-                self._guarded(ticket, lambda t, out=job_outputs: self._advance(t, out))
+            tickets = {id(t.job): t for t in ready}
+
+            def failed(job: Job, error: Exception) -> None:  # a failure fails its request, never the batcher
+                log.error("request failed in the batcher", exc_info=error)
+                self._fail(tickets[id(job)], error)
+
+            self.batch_size.observe(step_jobs(self.denoisers.run, [t.job for t in ready], failed))
+            for ticket in ready:
+                if ticket.job.done and not ticket.future.done():
+                    self._guarded(ticket, self._finish)
         with self._changed:
             self._active = [t for t in self._active if not t.future.done()]
             self.active_jobs.set(len(self._active))
@@ -236,16 +230,14 @@ class Batcher:
             release_free_memory()
             self._ran_since_trim = False
 
-    def _advance(self, ticket: Ticket, outputs: list) -> None:
-        ticket.job.advance(outputs)
-        if ticket.job.done:
-            motion: Motion = ticket.job.motion()
-            seconds = time.perf_counter() - ticket.submitted
-            self._job_seconds = 0.8 * self._job_seconds + 0.2 * seconds
-            try:
-                ticket.future.set_result(motion)
-            except InvalidStateError:  # cancelled by the route meanwhile
-                pass
+    def _finish(self, ticket: Ticket) -> None:
+        motion: Motion = ticket.job.motion()
+        seconds = time.perf_counter() - ticket.submitted
+        self._job_seconds = 0.8 * self._job_seconds + 0.2 * seconds
+        try:
+            ticket.future.set_result(motion)
+        except InvalidStateError:  # cancelled by the route meanwhile
+            pass
 
     def _guarded(self, ticket: Ticket, work) -> None:
         try:

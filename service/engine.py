@@ -105,12 +105,11 @@ class Engine:
         self.max_frames = int(config["max_frames"])
         sampler = self.manifest["sampler"]
         self.default_steps, self.default_guidance = int(sampler["steps"]), float(sampler["guidance_scale"])
-        self.solver = sampler.get("solver", "ddim")  # bundles exported before the solver choice are DDIM
         self.pipeline = Pipeline(
             mean=np.asarray(self.manifest["normalization"]["mean"], dtype=np.float32),
             std=np.asarray(self.manifest["normalization"]["std"], dtype=np.float32),
             fps=int(self.manifest["fps"]), feature_dim=int(config["feature_dim"]),
-            schedule=SOLVERS[self.solver](int(sampler["num_train_steps"])),
+            solver=SOLVERS[sampler.get("solver", "ddim")](int(sampler["num_train_steps"])),  # older bundles: DDIM
             # The interaction module trained with hints (spatial.pt) also takes the targets as input.
             hinted=bool(self.manifest["denoisers"]["interaction"]["spatial_control"]),
             separation=separation, foot_locking=foot_locking, guidance_interval=guidance_interval(sampler))
@@ -225,7 +224,7 @@ class Engine:
         steps = request.steps or self.default_steps
         scale = request.guidance if request.guidance is not None else self.default_guidance
         return sum(is_guided(int(t), scale, self.pipeline.guidance_interval)
-                   for t in self.pipeline.schedule.timesteps(steps))
+                   for t in self.pipeline.solver.timesteps(steps))
 
     # ------------------------------------------------------------ running plans
     def start_job(self, request: MotionRequest) -> Job:

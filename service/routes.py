@@ -129,7 +129,7 @@ def capabilities(request: Request, engine: Engine = Depends(loaded_engine), _: s
         "joint_names": manifest["skeleton"]["joint_names"],
         "parents": manifest["skeleton"]["parents"],
         "defaults": {"persons": 1, "duration": DEFAULT_DURATION, "steps": engine.default_steps,
-                     "guidance": engine.default_guidance, "solver": engine.solver, "mode": "recursive",
+                     "guidance": engine.default_guidance, "solver": engine.pipeline.solver.name, "mode": "recursive",
                      # timesteps (of num_train_steps) that run classifier-free guidance; null: every step
                      "guidance_interval": engine.pipeline.guidance_interval,
                      "format": "json", "separation": engine.pipeline.separation,

@@ -41,7 +41,7 @@ from export.onnx_export import (  # noqa: E402
 )
 from export.onnx_weights import read_bundle, read_state_dict, scope_path  # noqa: E402
 from model.checkpoints import CHECKPOINTS  # noqa: E402
-from model.diffusion import DDIMSampler, DPMSolverPP  # noqa: E402
+from model.diffusion import DDIMSolver, DPMSolverPP  # noqa: E402
 from model.network import GenerationModule, InteractionModule  # noqa: E402
 from model.skeleton import JOINT_NAMES, PARENTS, STANDARD_OFFSETS  # noqa: E402
 from model.text_encoder import SentenceEncoder  # noqa: E402
@@ -251,9 +251,9 @@ def test_the_command_passes_its_choices(fp32_bundle):
 def test_the_exported_sampler_defaults_are_what_the_engine_serves(fp32_bundle, bundle):
     assert verify_bundle(fp32_bundle)["sampler"]["solver"] == "dpm++"
     engine = Engine(fp32_bundle, threads=1)
-    assert type(engine.pipeline.schedule) is DPMSolverPP and engine.default_steps == 20
+    assert type(engine.pipeline.solver) is DPMSolverPP and engine.default_steps == 20
     default = Engine(bundle["dir"], threads=1)
-    assert type(default.pipeline.schedule) is DDIMSampler and default.default_steps == 50
+    assert type(default.pipeline.solver) is DDIMSolver and default.default_steps == 50
 
 
 def test_blockwise_int8_reconstructs_the_weight_within_half_a_step():

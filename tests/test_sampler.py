@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from model.diffusion import (
-    DDIMSampler,
+    DDIMSolver,
     DPMSolverPP,
     SamplingTask,
     SpatialGuidance,
@@ -42,7 +42,7 @@ def smooth_gaussian_denoiser(frames=T, length_scale=6.0):
     f = np.arange(frames)
     cov = np.exp(-0.5 * ((f[:, None] - f[None]) / length_scale) ** 2) + 1e-4 * np.eye(frames)
     evals, evecs = np.linalg.eigh(cov)
-    alphas_cumprod = DDIMSampler().alphas_cumprod
+    alphas_cumprod = DDIMSolver().alphas_cumprod
 
     def denoise(x_t, t):
         a = alphas_cumprod[t[0]]
@@ -66,56 +66,56 @@ def test_cosine_schedule():
 
 
 def test_timesteps_are_evenly_spaced_and_descending():
-    sampler = DDIMSampler()
-    assert list(sampler.timesteps(50)) == list(range(980, -1, -20))
-    assert list(sampler.timesteps(10)) == list(range(900, -1, -100))
+    solver = DDIMSolver()
+    assert list(solver.timesteps(50)) == list(range(980, -1, -20))
+    assert list(solver.timesteps(10)) == list(range(900, -1, -100))
     with pytest.raises(ValueError, match="num_steps"):
-        sampler.timesteps(0)
+        solver.timesteps(0)
 
 
 def test_ddim_step_matches_direct_formula():
-    sampler = DDIMSampler()
+    solver = DDIMSolver()
     rng = np.random.default_rng(0)
     x0, x_t = rng.normal(size=(2, B, T, D)).astype(np.float32)
     ac = cosine_alphas_cumprod(1000)
     for t, t_prev in ((980, 960), (500, 480), (20, 0)):
         eps = (x_t - np.sqrt(ac[t]) * x0) / np.sqrt(1 - ac[t])
         expected = np.sqrt(ac[t_prev]) * x0 + np.sqrt(1 - ac[t_prev]) * eps
-        out = sampler.step(x0, t, t_prev, x_t)
+        out = solver.step(x0, t, t_prev, x_t)
         np.testing.assert_allclose(out.prev_sample, expected, rtol=1e-5, atol=1e-5)
         assert out.prev_sample.dtype == np.float32 and out.state is None
     # The last step goes to alpha_bar = 1: exactly the predicted x0.
-    np.testing.assert_array_equal(sampler.step(x0, 0, -1, x_t).prev_sample, x0)
+    np.testing.assert_array_equal(solver.step(x0, 0, -1, x_t).prev_sample, x0)
 
 
 def test_perfect_denoiser_stays_on_the_forward_process_and_ends_at_x0():
     rng = np.random.default_rng(1)
     true_x0 = rng.normal(size=(B, T, D)).astype(np.float32)
-    sampler = DDIMSampler()
+    solver = DDIMSolver()
     seen = []
 
     def oracle(x_t, t):
         seen.append((int(t[0]), x_t))
         return true_x0
 
-    out = sample(oracle, (B, T, D), np.random.default_rng(2), steps=25, guidance_scale=1.0, sampler=sampler)
+    out = sample(oracle, (B, T, D), np.random.default_rng(2), steps=25, guidance_scale=1.0, solver=solver)
     np.testing.assert_array_equal(out, true_x0)
     # With the true x0 the implied noise is the same at every step, so each x_t is add_noise(x0, eps, t).
-    eps = sampler.predicted_noise(true_x0, seen[0][0], seen[0][1])
+    eps = solver.predicted_noise(true_x0, seen[0][0], seen[0][1])
     for t, x_t in seen:
-        expected = sampler.add_noise(true_x0, eps, np.full(B, t))
+        expected = solver.add_noise(true_x0, eps, np.full(B, t))
         np.testing.assert_allclose(x_t, expected, atol=2e-4)
-    last = sampler.step(true_x0, seen[-1][0], -1, seen[-1][1]).prev_sample
+    last = solver.step(true_x0, seen[-1][0], -1, seen[-1][1]).prev_sample
     np.testing.assert_allclose(last, true_x0, atol=1e-6)
 
 
 def test_add_noise_uses_each_samples_timestep():
-    sampler = DDIMSampler()
+    solver = DDIMSolver()
     x0, noise = np.random.default_rng(3).normal(size=(2, 3, T, D))
     t = np.array([0, 400, 999])
-    out = sampler.add_noise(x0, noise, t)
+    out = solver.add_noise(x0, noise, t)
     for i, ti in enumerate(t):
-        a = sampler.alphas_cumprod[ti]
+        a = solver.alphas_cumprod[ti]
         np.testing.assert_allclose(out[i], np.sqrt(a) * x0[i] + np.sqrt(1 - a) * noise[i])
 
 
@@ -399,7 +399,7 @@ def test_guidance_reaches_a_target_without_sliding_planted_feet():
 def test_dpm_solver_first_and_last_steps_are_ddim_and_the_rest_second_order():
     rng = np.random.default_rng(16)
     x0, x0_next, x_t, noise = rng.normal(size=(4, B, T, D)).astype(np.float32)
-    ddim, dpm = DDIMSampler(), DPMSolverPP()
+    ddim, dpm = DDIMSolver(), DPMSolverPP()
     assert list(dpm.timesteps(10)) == list(ddim.timesteps(10))
     assert dpm.posterior_variance(500, 400) == ddim.posterior_variance(500, 400)
     assert dpm.posterior_variance(0, -1) == 0
@@ -425,8 +425,8 @@ def test_dpm_solver_first_and_last_steps_are_ddim_and_the_rest_second_order():
 
 def test_dpm_solver_is_closer_to_the_ode_solution_than_ddim_in_few_steps():
     denoise = smooth_gaussian_denoiser()
-    run = lambda steps, sampler=None: sample(denoise, (B, T, D), np.random.default_rng(17), steps, 1.0,
-                                             sampler=sampler)
+    run = lambda steps, solver=None: sample(denoise, (B, T, D), np.random.default_rng(17), steps, 1.0,
+                                             solver=solver)
     reference = run(500)
     ddim_error = np.abs(run(10) - reference).mean()
     dpm_error = np.abs(run(10, DPMSolverPP()) - reference).mean()
@@ -438,7 +438,7 @@ def test_dpm_solver_is_closer_to_the_ode_solution_than_ddim_in_few_steps():
 def test_dpm_solver_history_is_per_task():
     denoise = smooth_gaussian_denoiser()
     shared = DPMSolverPP()
-    make = lambda seed, steps: SamplingTask((B, T, D), np.random.default_rng(seed), steps, 1.0, sampler=shared)
+    make = lambda seed, steps: SamplingTask((B, T, D), np.random.default_rng(seed), steps, 1.0, solver=shared)
     alone = []
     for seed, steps in ((18, 10), (19, 7)):
         task = make(seed, steps)
@@ -460,7 +460,7 @@ def test_explicit_guidance_reduces_target_error_with_dpm_solver():
     targets, mask = random_targets(np.random.default_rng(9), mean, std)
     denoise = smooth_gaussian_denoiser()
     run = lambda guidance: sample(denoise, (B, T, D), np.random.default_rng(10), 20, 1.0, guidance,
-                                  sampler=DPMSolverPP())
+                                  solver=DPMSolverPP())
     free_x0 = run(None)
     guided_x0 = run(SpatialGuidance(mean, std, targets, mask))
     free = target_error(free_x0, mean, std, targets, mask)

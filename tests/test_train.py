@@ -25,7 +25,7 @@ from model.skeleton import JOINT_INDEX
 from model.train import (
     LOG_FILE,
     MODEL_CONFIGS,
-    SCHEDULE,
+    SOLVER,
     STAGE_LR,
     Example,
     ExampleDrawer,
@@ -140,7 +140,7 @@ def test_make_batch_crops_pads_mirrors_noises_and_hints(data):
     texts = [mirror_text(source.person_texts[0][0]), mirror_text(source.scene_texts[0])]
     np.testing.assert_allclose(batch["text"][0].numpy(), (data.texts[texts[0]] + data.texts[texts[1]]) / 2)
     # x_t = sqrt(a_t) x0 + sqrt(1 - a_t) noise with each sample's own t: the implied noise is standard.
-    a = torch.from_numpy(SCHEDULE.alphas_cumprod[t]).float()[:, None, None]
+    a = torch.from_numpy(SOLVER.alphas_cumprod[t]).float()[:, None, None]
     noise = (batch["x_t"] - a.sqrt() * batch["x0"]) / (1 - a).sqrt()
     assert all(0.9 < noise[i].std() < 1.1 and abs(noise[i].mean()) < 0.05 for i in range(2))
     hinted = batch["hint_mask"].repeat_interleave(3, -1)
@@ -198,7 +198,7 @@ def test_timestep_power_leans_toward_noisy_steps_within_the_chain():
     rng = np.random.default_rng(0)
     uniform, noisy = draw_timesteps(rng, 20000, 1.0), draw_timesteps(rng, 20000, 0.5)
     for t in (uniform, noisy):
-        assert t.min() >= 0 and t.max() <= SCHEDULE.num_train_steps - 1 and t.dtype == np.int64
+        assert t.min() >= 0 and t.max() <= SOLVER.num_train_steps - 1 and t.dtype == np.int64
     assert abs(uniform.mean() - 500) < 15
     assert abs(noisy.mean() - 667) < 15  # E[u^0.5] = 2/3
     assert np.mean(noisy >= 500) > 0.7

@@ -10,8 +10,8 @@ from model.diffusion.guidance import DEFAULT_GUIDANCE_SCALE, SpatialGuidance, cl
 from model.diffusion.inpainting import KnownFrames, fade_out
 from model.diffusion.loop import SamplingTask, is_guided, sample
 from model.diffusion.schedule import cosine_alphas_cumprod
-from model.diffusion.solvers import DEFAULT_STEPS, SOLVERS, DDIMSampler, DPMSolverPP, StepOutput
+from model.diffusion.solvers import DEFAULT_STEPS, SOLVERS, DDIMSolver, DPMSolverPP, Solver, StepOutput
 
-__all__ = ["DEFAULT_GUIDANCE_SCALE", "DEFAULT_STEPS", "SOLVERS", "DDIMSampler", "DPMSolverPP", "KnownFrames",
+__all__ = ["DEFAULT_GUIDANCE_SCALE", "DEFAULT_STEPS", "SOLVERS", "DDIMSolver", "DPMSolverPP", "Solver", "KnownFrames",
            "SamplingTask", "SpatialGuidance", "StepOutput", "classifier_free_guidance", "cosine_alphas_cumprod",
            "fade_out", "joint_positions", "is_guided", "sample"]

@@ -206,7 +206,7 @@ class SpatialGuidance:
 
     Descent is in metres, not in normalised units, so a step means the same whatever the corpus
     statistics: each iteration moves a controlled joint by step = scale * max(sigma^2, min_variance)
-    metres along its unit gradient, sigma^2 the sampler's posterior variance (OmniControl's schedule:
+    metres along its unit gradient, sigma^2 the solver's posterior variance (OmniControl's schedule:
     long strides at high noise, a floor that keeps the last steps effective). The target loss is a
     Huber loss with delta = step, so a joint within one step of its target lands on it.
 

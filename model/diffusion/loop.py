@@ -10,7 +10,7 @@ import numpy as np
 
 from model.diffusion.guidance import DEFAULT_GUIDANCE_SCALE, SpatialGuidance, classifier_free_guidance
 from model.diffusion.inpainting import KnownFrames
-from model.diffusion.solvers import DEFAULT_STEPS, DDIMSampler
+from model.diffusion.solvers import DEFAULT_STEPS, DDIMSolver, Solver
 
 
 def is_guided(t: int, guidance_scale: float, guidance_interval: tuple[int, int] | None) -> bool:
@@ -23,7 +23,7 @@ def is_guided(t: int, guidance_scale: float, guidance_interval: tuple[int, int] 
 class SamplingTask:
     """One sampling run as a state machine, so that a batcher can interleave many and batch their model
     calls: `model_input()` is the (x_t, t) of the next denoiser call, `advance(out)` takes its output
-    (one x0, or the pair (x0_cond, x0_uncond)) and takes the sampler step; `done` after the last one,
+    (one x0, or the pair (x0_cond, x0_uncond)) and takes the solver's step; `done` after the last one,
     when `x0` is the result (B, T, 262), normalised features. `sample` is this loop with one caller.
 
     guidance_interval (low, high): classifier-free guidance only at timesteps low <= t <= high, the
@@ -42,12 +42,12 @@ class SamplingTask:
 
     def __init__(self, shape: tuple, rng: np.random.Generator, steps: int = DEFAULT_STEPS,
                  guidance_scale: float = DEFAULT_GUIDANCE_SCALE, spatial_guidance: SpatialGuidance | None = None,
-                 sampler: DDIMSampler | None = None, guidance_interval: tuple[int, int] | None = None,
+                 solver: Solver | None = None, guidance_interval: tuple[int, int] | None = None,
                  known: KnownFrames | None = None):
-        self.sampler = sampler or DDIMSampler()
+        self.solver = solver or DDIMSolver()
         self.known = known
         self.guidance_interval = guidance_interval
-        self.timesteps = [int(t) for t in self.sampler.timesteps(steps)]
+        self.timesteps = [int(t) for t in self.solver.timesteps(steps)]
         self.solver_state = None
         self.guidance_scale, self.spatial_guidance = guidance_scale, spatial_guidance
         self.x = rng.standard_normal(shape).astype(np.float32)
@@ -76,12 +76,12 @@ class SamplingTask:
             raise ValueError("denoise_fn returned one prediction for a guided step: return (cond, uncond)")
         else:
             x0 = out
-        noise = self.sampler.predicted_noise(x0, t, self.x)
+        noise = self.solver.predicted_noise(x0, t, self.x)
         if self.spatial_guidance is not None:
-            x0 = self.spatial_guidance(x0, self.sampler.posterior_variance(t, t_prev))
+            x0 = self.spatial_guidance(x0, self.solver.posterior_variance(t, t_prev))
         if self.known is not None:
             x0 = self.known(x0)
-        step = self.sampler.step(x0, t, t_prev, self.x, pred_noise=noise, state=self.solver_state)
+        step = self.solver.step(x0, t, t_prev, self.x, pred_noise=noise, state=self.solver_state)
         self.x, self.solver_state = step.prev_sample, step.state
         self.x0 = x0
         self.index += 1
@@ -94,10 +94,10 @@ def sample(
     steps: int = DEFAULT_STEPS,
     guidance_scale: float = DEFAULT_GUIDANCE_SCALE,
     spatial_guidance: SpatialGuidance | None = None,
-    sampler: DDIMSampler | None = None,
+    solver: Solver | None = None,
     guidance_interval: tuple[int, int] | None = None,
 ) -> np.ndarray:
-    """Run the sampler (DDIM unless given another) from pure noise and return the last x0 prediction
+    """Run the solver (DDIM unless given another) from pure noise and return the last x0 prediction
     (B, T, 262), normalised features.
 
     denoise_fn(x_t (B, T, 262), t (B,) int64) returns either one x0 array (allowed where the step is
@@ -107,7 +107,7 @@ def sample(
     split it; on a step outside guidance_interval only the first is used. Deterministic for a given rng
     (see SamplingTask).
     """
-    task = SamplingTask(shape, rng, steps, guidance_scale, spatial_guidance, sampler, guidance_interval)
+    task = SamplingTask(shape, rng, steps, guidance_scale, spatial_guidance, solver, guidance_interval)
     while not task.done:
         task.advance(denoise_fn(*task.model_input()))
     return task.x0

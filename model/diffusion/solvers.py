@@ -9,6 +9,7 @@ every run at once (SamplingTask keeps the state of its own).
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from typing import NamedTuple
 
 import numpy as np
@@ -24,8 +25,12 @@ class StepOutput(NamedTuple):
     state: tuple | None = None  # what the solver's next step of the same run takes back
 
 
-class DDIMSampler:
-    """DDIM with eta 0 over evenly spaced timesteps (0, k, 2k, ... for k = T // steps), x0 prediction."""
+class Solver(ABC):
+    """The schedule's maths that every solver shares: evenly spaced timesteps (0, k, 2k, ... for
+    k = T // steps), alpha_bar, the noise implied by an x0 prediction, q(x_t | x0); and `step`, which
+    each solver takes its own way. `name` is how requests, the evaluation and the manifest call it."""
+
+    name: str
 
     def __init__(self, num_train_steps: int = 1000):
         self.num_train_steps = num_train_steps
@@ -54,6 +59,23 @@ class DDIMSampler:
         a_t = self.alpha_bar(t)
         return (sample - math.sqrt(a_t) * x0_pred) / math.sqrt(1.0 - a_t)
 
+    def add_noise(self, x0: np.ndarray, noise: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """q(x_t | x0) for a batch of timesteps t (B,): sqrt(alpha_bar) x0 + sqrt(1 - alpha_bar) noise."""
+        a = self.alphas_cumprod[np.asarray(t)].reshape((-1,) + (1,) * (x0.ndim - 1)).astype(x0.dtype)
+        return np.sqrt(a) * x0 + np.sqrt(1.0 - a) * noise
+
+    @abstractmethod
+    def step(self, x0_pred: np.ndarray, t: int, t_prev: int, sample: np.ndarray, pred_noise=None,
+             state=None) -> StepOutput:
+        """x_t -> x_{t_prev} from the x0 prediction; `state` is what this solver's previous step of the same
+        run returned in StepOutput.state (None at a run's first step)."""
+
+
+class DDIMSolver(Solver):
+    """DDIM with eta 0, x0 prediction."""
+
+    name = "ddim"
+
     def step(self, x0_pred: np.ndarray, t: int, t_prev: int, sample: np.ndarray, pred_noise=None,
              state=None) -> StepOutput:
         """x_t -> x_{t_prev}: keep the noise direction and move to the lower noise level around x0_pred.
@@ -69,13 +91,8 @@ class DDIMSampler:
         prev_sample = math.sqrt(a_prev) * x0_pred + math.sqrt(1.0 - a_prev) * pred_noise
         return StepOutput(prev_sample, pred_noise)
 
-    def add_noise(self, x0: np.ndarray, noise: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """q(x_t | x0) for a batch of timesteps t (B,): sqrt(alpha_bar) x0 + sqrt(1 - alpha_bar) noise."""
-        a = self.alphas_cumprod[np.asarray(t)].reshape((-1,) + (1,) * (x0.ndim - 1)).astype(x0.dtype)
-        return np.sqrt(a) * x0 + np.sqrt(1.0 - a) * noise
 
-
-class DPMSolverPP(DDIMSampler):
+class DPMSolverPP(Solver):
     """DPM-Solver++(2M): second-order multistep on the x0 prediction, DDIM's schedule and timesteps.
 
     Each step extrapolates x0 linearly in lambda = log(sqrt(a) / sqrt(1 - a)) from this and the previous
@@ -85,15 +102,17 @@ class DPMSolverPP(DDIMSampler):
     step before, which the caller hands back.
     """
 
+    name = "dpm++"
+
     def log_snr(self, t: int) -> float:
         a = self.alpha_bar(t)
         return 0.5 * math.log(a / (1.0 - a))
 
     def step(self, x0_pred: np.ndarray, t: int, t_prev: int, sample: np.ndarray, pred_noise=None,
              state=None) -> StepOutput:
-        """x_t -> x_{t_prev}. pred_noise as in DDIMSampler.step: its offset from the noise implied by
+        """x_t -> x_{t_prev}. pred_noise as in DDIMSolver.step: its offset from the noise implied by
         x0_pred (explicit guidance) passes through as DDIM's does, so guidance acts the same with either
-        sampler; without it the step is DPM-Solver++(2M)'s from (x_t, x0_pred) and the state alone."""
+        solver; without it the step is DPM-Solver++(2M)'s from (x_t, x0_pred) and the state alone."""
         if pred_noise is None:
             pred_noise = self.predicted_noise(x0_pred, t, sample)
         x0_step, noise = x0_pred, pred_noise
@@ -110,4 +129,4 @@ class DPMSolverPP(DDIMSampler):
         return StepOutput(prev_sample, pred_noise, (t, x0_pred))
 
 
-SOLVERS = {"ddim": DDIMSampler, "dpm++": DPMSolverPP}  # by the name requests, eval and the manifest use
+SOLVERS = {solver.name: solver for solver in (DDIMSolver, DPMSolverPP)}
