@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from servers import eventually
 
+from model.inference import start_job, step_jobs
 from service.admission import CostModel
 from service.batcher import Batcher, QueueFull
 from service.schemas import MotionRequest, MotionResponse
@@ -99,6 +100,30 @@ def test_the_batcher_runs_plans_and_never_embeds_text(shipped_engine, monkeypatc
         batcher.stop()
     assert motion.id == plan.motion_id and motion.frames == plan.frames and motion.timing["text_ms"] == round(
         plan.text_ms, 1)
+
+
+def test_one_jobs_failure_in_a_step_fails_it_alone_and_a_failed_batch_fails_all(shipped_engine):
+    """step_jobs, the step of the batcher and of generate: a job whose own work raises is reported and
+    left out while the others step on; an error of the batched model run reaches every job in it."""
+    jobs = [start_job(shipped_engine.pipeline, shipped_engine.plan(MotionRequest(**body))) for body in REQUESTS[:3]]
+
+    def broken(outputs):
+        raise RuntimeError("this job's own failure")
+
+    jobs[1].advance = broken
+    failures = []
+    ran = step_jobs(shipped_engine.run, jobs, lambda job, error: failures.append((job, str(error))))
+    assert ran == 3 and failures == [(jobs[1], "this job's own failure")]
+    assert jobs[0].step == jobs[2].step == 1 and jobs[1].step == 0
+
+    def no_model(calls):
+        raise RuntimeError("the model run failed")
+
+    failures.clear()
+    step_jobs(no_model, [jobs[0], jobs[2]], lambda job, error: failures.append((job, str(error))))
+    assert failures == [(jobs[0], "the model run failed"), (jobs[2], "the model run failed")]
+    with pytest.raises(RuntimeError, match="the model run failed"):  # without a handler, errors propagate
+        step_jobs(no_model, [jobs[0]])
 
 
 def test_a_full_queue_refuses_at_once(shipped_engine):
