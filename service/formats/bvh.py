@@ -34,7 +34,9 @@ def matrix_to_euler_zyx(matrix) -> np.ndarray:
     return np.stack([z, y, x], -1)
 
 
-def _hierarchy(offsets, end_sites, joint_names) -> list[str]:
+def hierarchy_lines(offsets, end_sites, joint_names, children=CHILDREN, root: int = 0) -> list[str]:
+    """The HIERARCHY section's lines of the tree below `root` (children: per joint its children), the
+    leaves ending in their end_sites."""
     lines = []
 
     def joint(j: int, depth: int) -> None:
@@ -44,14 +46,14 @@ def _hierarchy(offsets, end_sites, joint_names) -> list[str]:
         lines.extend([f"{pad}{keyword} {joint_names[j]}", f"{pad}{{",
                       f"{pad}  OFFSET {_numbers(offsets[j])}",
                       f"{pad}  CHANNELS {channels} Zrotation Yrotation Xrotation"])
-        for child in CHILDREN[j]:
+        for child in children[j]:
             joint(child, depth + 1)
-        if not CHILDREN[j]:
+        if not children[j]:
             lines.extend([f"{pad}  End Site", f"{pad}  {{", f"{pad}    OFFSET {_numbers(end_sites[j])}",
                           f"{pad}  }}"])
         lines.append(f"{pad}}}")
 
-    joint(0, 0)
+    joint(root, 0)
     return lines
 
 
@@ -59,11 +61,11 @@ def _numbers(values) -> str:
     return " ".join(f"{v:.4f}" for v in values)
 
 
-def _depth_first(j: int = 0):
+def depth_first(j: int = 0, children=CHILDREN):
     """Joint indices in the order their channels appear in the file."""
     yield j
-    for child in CHILDREN[j]:
-        yield from _depth_first(child)
+    for child in children[j]:
+        yield from depth_first(child, children)
 
 
 def write_bvh(joints, fps: float, rotation_hint=None, joint_names=JOINT_NAMES) -> str:
@@ -77,23 +79,32 @@ def write_bvh(joints, fps: float, rotation_hint=None, joint_names=JOINT_NAMES) -
     offsets[0] = 0.0  # the root's place is in its position channels
     # Unwrapped along time, so tools interpolating the angles never swing the long way round.
     angles = np.degrees(np.unwrap(matrix_to_euler_zyx(fit.rotations), axis=0))
-    rows = np.concatenate([fit.root * UNITS_PER_METRE, angles[:, list(_depth_first())].reshape(len(angles), -1)], -1)
-    lines = ["HIERARCHY", *_hierarchy(offsets, end_sites, joint_names), "MOTION", f"Frames: {len(rows)}",
-             f"Frame Time: {1.0 / fps:.7f}"]
+    rows = np.concatenate([fit.root * UNITS_PER_METRE, angles[:, list(depth_first())].reshape(len(angles), -1)], -1)
+    return bvh_document(hierarchy_lines(offsets, end_sites, joint_names), rows, fps)
+
+
+def bvh_document(hierarchy: list[str], rows, fps: float) -> str:
+    """The file: its hierarchy's lines, then one row of channel values a frame."""
+    lines = ["HIERARCHY", *hierarchy, "MOTION", f"Frames: {len(rows)}", f"Frame Time: {1.0 / fps:.7f}"]
     lines += [_numbers(row) for row in rows]
     return "\n".join(lines) + "\n"
 
 
 def write_bvh_zip(persons, fps: float, rotation_hints=None, names=None, joint_names=JOINT_NAMES) -> bytes:
     """A zip holding one BVH per person, named person_1.bvh, person_2.bvh, ... (or names[i] + .bvh)."""
-    names = list(names or [f"person_{i + 1}" for i in range(len(persons))])
     hints = list(rotation_hints or [None] * len(persons))
+    return bvh_zip([write_bvh(joints, fps, hint, joint_names) for joints, hint in zip(persons, hints)], names)
+
+
+def bvh_zip(texts: list[str], names=None) -> bytes:
+    """A zip of BVH texts, one a person, named person_1.bvh, ... (or names[i] + .bvh)."""
+    names = list(names or [f"person_{i + 1}" for i in range(len(texts))])
     buffer = io.BytesIO()
     with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:
-        for joints, hint, name in zip(persons, hints, names):
+        for text, name in zip(texts, names):
             # A fixed timestamp keeps the archive byte-identical for identical motion; the files unpack
             # as ordinary readable files (rw-r--r--), not the owner-only mode zipfile gives by default.
             info = zipfile.ZipInfo(f"{name}.bvh", date_time=(2024, 1, 1, 0, 0, 0))
             info.create_system, info.external_attr = UNIX, (stat.S_IFREG | 0o644) << 16
-            archive.writestr(info, write_bvh(joints, fps, hint, joint_names), compress_type=zipfile.ZIP_DEFLATED)
+            archive.writestr(info, text, compress_type=zipfile.ZIP_DEFLATED)
     return buffer.getvalue()

@@ -23,7 +23,8 @@ PALETTE = ((0.85, 0.33, 0.24), (0.25, 0.5, 0.85), (0.3, 0.7, 0.35), (0.9, 0.7, 0
            (0.6, 0.35, 0.75), (0.2, 0.7, 0.75), (0.85, 0.45, 0.65), (0.55, 0.55, 0.55))
 RING_AT = 0.25  # where along the bone the octahedron is widest
 RING_RADIUS = (0.12, 0.01, 0.04)  # fraction of the bone length, clipped to [min, max] metres
-_COMPONENTS = {np.dtype(np.float32): gl.FLOAT, np.dtype(np.uint8): gl.UNSIGNED_BYTE}
+_COMPONENTS = {np.dtype(np.float32): gl.FLOAT, np.dtype(np.uint8): gl.UNSIGNED_BYTE,
+               np.dtype(np.uint16): gl.UNSIGNED_SHORT}
 _TYPES = {1: gl.SCALAR, 3: gl.VEC3, 4: gl.VEC4, 16: gl.MAT4}
 
 
@@ -44,7 +45,7 @@ def continuous(quaternions) -> np.ndarray:
     return q
 
 
-class _Binary:
+class Binary:
     """The single GLB buffer: appends arrays as 4-byte aligned buffer views with one accessor each."""
 
     def __init__(self, gltf: gl.GLTF2):
@@ -69,13 +70,13 @@ class _Binary:
         self.gltf.set_binary_blob(b"".join(self.chunks))
 
 
-def bone_octahedra(rest_positions):
-    """Triangles of one octahedron per bone, unindexed so each face has its own normal: vertices
-    (21*8*3, 3), their outward face normals, and the joint skinning each vertex (the bone's parent).
-    The bone's triangles come in pairs (ring, ring, child tip), (ring, ring, parent tip)."""
+def bone_octahedra(rest_positions, bones=BONES):
+    """Triangles of one octahedron per bone (parent, child) of `bones`, unindexed so each face has its own
+    normal: vertices (bones*8*3, 3), their outward face normals, and the joint skinning each vertex (the
+    bone's parent). The bone's triangles come in pairs (ring, ring, child tip), (ring, ring, parent tip)."""
     vertices, owners = [], []
     low, high = RING_RADIUS[1:]
-    for parent, child in BONES:
+    for parent, child in bones:
         start, end = rest_positions[parent], rest_positions[child]
         length = np.linalg.norm(end - start)
         direction = (end - start) / length
@@ -96,7 +97,39 @@ def bone_octahedra(rest_positions):
     return vertices, np.repeat(normals, 3, axis=0), np.array(owners)
 
 
-def _add_skinned_skeleton(gltf: gl.GLTF2, binary: _Binary, fit, name: str, color, joint_names) -> int:
+def add_skin(gltf: gl.GLTF2, binary: Binary, name: str, first: int, bind_rotations, bind_positions) -> int:
+    """A skin over the joint nodes first, first + 1, ... in their bind pose (world rotations (J, 3, 3) and
+    positions (J, 3)); returns its index."""
+    inverse_bind = np.tile(np.eye(4), (len(bind_positions), 1, 1))
+    inverse_bind[:, :3, :3] = np.swapaxes(bind_rotations, -1, -2)  # a rigid transform's inverse
+    inverse_bind[:, :3, 3] = -np.einsum("jab,jb->ja", inverse_bind[:, :3, :3], bind_positions)
+    gltf.skins.append(gl.Skin(
+        name=name, joints=list(range(first, first + len(inverse_bind))), skeleton=first,
+        inverseBindMatrices=binary.accessor(np.swapaxes(inverse_bind, 1, 2).reshape(-1, 16).astype(np.float32))))
+    return len(gltf.skins) - 1
+
+
+def add_body(gltf: gl.GLTF2, binary: Binary, name: str, color, bind_positions, bones, skin: int) -> int:
+    """The bone mesh of a skin (an octahedron a bone, rigidly skinned to its parent joint) as a node
+    named name_body; returns the node."""
+    vertices, normals, owners = bone_octahedra(bind_positions, bones)
+    weights = np.zeros((len(vertices), 4), np.float32)
+    weights[:, 0] = 1.0
+    gltf.materials.append(gl.Material(name=name, doubleSided=True, pbrMetallicRoughness=gl.PbrMetallicRoughness(
+        baseColorFactor=[*color, 1.0], metallicFactor=0.0, roughnessFactor=0.8)))
+    index_type = np.uint8 if len(bind_positions) <= 256 else np.uint16
+    attributes = gl.Attributes(
+        POSITION=binary.accessor(vertices.astype(np.float32), gl.ARRAY_BUFFER, bounds=True),
+        NORMAL=binary.accessor(normals.astype(np.float32), gl.ARRAY_BUFFER),
+        JOINTS_0=binary.accessor(np.pad(owners[:, None], ((0, 0), (0, 3))).astype(index_type), gl.ARRAY_BUFFER),
+        WEIGHTS_0=binary.accessor(weights, gl.ARRAY_BUFFER))
+    gltf.meshes.append(gl.Mesh(name=name, primitives=[
+        gl.Primitive(attributes=attributes, material=len(gltf.materials) - 1)]))
+    gltf.nodes.append(gl.Node(name=f"{name}_body", mesh=len(gltf.meshes) - 1, skin=skin))
+    return len(gltf.nodes) - 1
+
+
+def _add_skinned_skeleton(gltf: gl.GLTF2, binary: Binary, fit, name: str, color, joint_names) -> int:
     """The person's node, and under it the joint nodes in the T-pose (pelvis where it starts); their skin,
     and the bone mesh's node at the scene's root; returns the pelvis node, whose 22 joints follow it in
     JOINT_NAMES order."""
@@ -109,30 +142,14 @@ def _add_skinned_skeleton(gltf: gl.GLTF2, binary: _Binary, fit, name: str, color
             name=f"{name}_{JOINT_NAMES[j]}" if joint_names is None else joint_names[j],
             children=[first + c for c in CHILDREN[j]],
             translation=(bind[0] if j == 0 else fit.offsets[j]).tolist(), rotation=[0.0, 0.0, 0.0, 1.0]))
-    inverse_bind = np.tile(np.eye(4), (NUM_JOINTS, 1, 1))
-    inverse_bind[:, :3, 3] = -bind  # bind rotations are identity
-    gltf.skins.append(gl.Skin(
-        name=name, joints=list(range(first, first + NUM_JOINTS)), skeleton=first,
-        inverseBindMatrices=binary.accessor(np.swapaxes(inverse_bind, 1, 2).reshape(-1, 16).astype(np.float32))))
-    vertices, normals, owners = bone_octahedra(bind)
-    weights = np.zeros((len(vertices), 4), np.float32)
-    weights[:, 0] = 1.0
-    gltf.materials.append(gl.Material(name=name, doubleSided=True, pbrMetallicRoughness=gl.PbrMetallicRoughness(
-        baseColorFactor=[*color, 1.0], metallicFactor=0.0, roughnessFactor=0.8)))
-    attributes = gl.Attributes(
-        POSITION=binary.accessor(vertices.astype(np.float32), gl.ARRAY_BUFFER, bounds=True),
-        NORMAL=binary.accessor(normals.astype(np.float32), gl.ARRAY_BUFFER),
-        JOINTS_0=binary.accessor(np.pad(owners[:, None], ((0, 0), (0, 3))).astype(np.uint8), gl.ARRAY_BUFFER),
-        WEIGHTS_0=binary.accessor(weights, gl.ARRAY_BUFFER))
-    gltf.meshes.append(gl.Mesh(name=name, primitives=[
-        gl.Primitive(attributes=attributes, material=len(gltf.materials) - 1)]))
-    gltf.nodes.append(gl.Node(name=f"{name}_body", mesh=len(gltf.meshes) - 1, skin=len(gltf.skins) - 1))
+    skin = add_skin(gltf, binary, name, first, np.broadcast_to(np.eye(3), (NUM_JOINTS, 3, 3)), bind)
+    body = add_body(gltf, binary, name, color, bind, BONES, skin)
     gltf.nodes[person].children = [first]
-    gltf.scenes[0].nodes += [person, len(gltf.nodes) - 1]
+    gltf.scenes[0].nodes += [person, body]
     return first
 
 
-def _add_tracks(animation: gl.Animation, binary: _Binary, fit, pelvis_node: int, times: int) -> None:
+def _add_tracks(animation: gl.Animation, binary: Binary, fit, pelvis_node: int, times: int) -> None:
     """The pelvis translation and all 22 joint rotations, sampled at the `times` accessor."""
     quaternions = continuous(matrix_to_quaternion(fit.rotations))
     tracks = [(pelvis_node, "translation", fit.root)]
@@ -158,7 +175,7 @@ def write_glb(persons, fps: float, names=None, rotation_hints=None, closing=None
         persons = [np.concatenate([joints, end[None]]) for joints, (end, _) in zip(persons, closing)]
         hints = [None if hint is None else np.concatenate([hint, end[None]]) for hint, (_, end) in zip(hints, closing)]
     gltf = gl.GLTF2(asset=gl.Asset(generator="FreeMotion"), scene=0, scenes=[gl.Scene(name="scene", nodes=[])])
-    binary = _Binary(gltf)
+    binary = Binary(gltf)
     animation = gl.Animation(name="motion")
     times = {}  # one time accessor per clip length
     for index, (joints, name, hint) in enumerate(zip(persons, names, hints)):
