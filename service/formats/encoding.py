@@ -6,18 +6,25 @@ import json
 from model.inference import Chunk, Motion
 from service.formats.bvh import write_bvh, write_bvh_zip
 from service.formats.glb import write_glb
+from service.formats.retarget import rig_files, rig_joints
 from service.formats.rigs import RIGS
+from service.formats.user_rig import UserRig
 
 MEDIA_TYPES = {"json": "application/json", "glb": "model/gltf-binary", "bvh": "text/plain", "zip": "application/zip"}
 
 
-def motion_json(motion: Motion, manifest: dict, rig: str = "smpl") -> dict:
+def motion_json(motion: Motion, manifest: dict, rig: str = "smpl", user_rig: UserRig | None = None) -> dict:
+    """The JSON answer; on a user's rig its joints' names, parents and world positions."""
     skeleton = manifest["skeleton"]
     names = skeleton["joint_names"] if rig == "smpl" else list(RIGS[rig])
+    parents, people = skeleton["parents"], motion.joints
+    if user_rig is not None:
+        names, parents, people = list(user_rig.names), list(user_rig.parents), rig_joints(motion, user_rig)
     return {"id": motion.id, "fps": motion.fps, "frames": motion.frames, "joint_names": names,
-            "parents": skeleton["parents"], "seed": motion.seed,
+            "parents": parents, "seed": motion.seed,
+            **({"rig_id": user_rig.id} if user_rig is not None else {}),
             "persons": [{"text": text, "grounded_in": list(grounded_in), "joints": joints.tolist()}
-                        for text, grounded_in, joints in zip(motion.texts, motion.grounded_in, motion.joints)],
+                        for text, grounded_in, joints in zip(motion.texts, motion.grounded_in, people)],
             "targets": motion.targets, "contacts": motion.contacts, "segments": motion.segments,
             "timing": motion.timing}
 
@@ -28,13 +35,18 @@ def chunk_json(chunk: Chunk, index: int, clip_frames: int) -> dict:
             "persons": [{"joints": joints.tolist()} for joints in chunk.joints]}
 
 
-def encode(motion: Motion, fmt: str, manifest: dict, rig: str = "smpl") -> tuple[bytes, str, str]:
+def encode(motion: Motion, fmt: str, manifest: dict, rig: str = "smpl",
+           user_rig: UserRig | None = None) -> tuple[bytes, str, str]:
     """(bytes, media type, file name) of the motion in one of the request formats, its skeleton's
-    joints named as the rig names them (service/formats/rigs.py)."""
+    joints named as the rig names them (service/formats/rigs.py), or retargeted to a user's rig
+    (service/formats/retarget.py)."""
     names = RIGS[rig]
     if fmt == "json":
-        body = json.dumps(motion_json(motion, manifest, rig), separators=(",", ":")).encode()
+        body = json.dumps(motion_json(motion, manifest, rig, user_rig), separators=(",", ":")).encode()
         return body, MEDIA_TYPES["json"], f"{motion.id}.json"
+    if user_rig is not None:
+        kind = "bvh" if fmt == "bvh" and len(motion.joints) == 1 else "zip" if fmt == "bvh" else "glb"
+        return rig_files(motion, user_rig, fmt), MEDIA_TYPES[kind], f"{motion.id}.{kind}"
     if fmt == "glb":
         data = write_glb(motion.joints, motion.fps, rotation_hints=motion.rotations, closing=motion.closing,
                          joint_names=None if rig == "smpl" else names)
