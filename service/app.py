@@ -46,6 +46,8 @@ from service.jobs import JobStore, MemoryJobStore, StoreUnreachable
 from service.key_slots import KeySlots, MemoryKeySlots, RedisKeySlots
 from service.middleware import Metrics, RequestGuard
 from service.openapi import openapi_with_limits
+from service.rig_routes import router as rig_router
+from service.rig_store import rig_store
 from service.routes import router
 from service.settings import MEMORY_STORE, Settings
 
@@ -66,6 +68,7 @@ def create_app(settings: Settings | None = None, send_request_id: bool = True) -
             engine = Engine(settings.bundle, threads=settings.threads, separation=settings.separation,
                             grounding=settings.text_grounding, foot_locking=settings.foot_locking)
             app.state.jobs = await opened_job_store(settings, engine.manifest)
+            app.state.rigs = rig_store(app.state.jobs, settings.max_rigs, settings.rig_ttl)
             app.state.key_slots = await opened_key_slots(settings)
         except (BundleError, StoreUnreachable) as error:
             log.error("refusing to start: %s", error)
@@ -84,7 +87,7 @@ def create_app(settings: Settings | None = None, send_request_id: bool = True) -
     app = FastAPIOffline(title="FreeMotion", version="0.1.0", lifespan=lifespan,
                          description="Number-free text-to-motion: text, a person count and joint targets in; "
                                      "motion of every person out as JSON joints, GLB or BVH.")
-    app.state.engine, app.state.admission, app.state.jobs = None, None, None
+    app.state.engine, app.state.admission, app.state.jobs, app.state.rigs = None, None, None, None
     app.state.settings, app.state.registry = settings, registry
     app.state.key_slots = MemoryKeySlots(settings.key_max_concurrent)  # until the lifespan opens the configured ones
     app.state.send_request_id = send_request_id
@@ -93,15 +96,22 @@ def create_app(settings: Settings | None = None, send_request_id: bool = True) -
                        expose_headers=[REQUEST_ID_HEADER, "Retry-After", "Content-Disposition"])
     app.add_middleware(TrustedHostMiddleware, allowed_hosts=settings.allowed_hosts, www_redirect=False)
     app.add_middleware(RequestGuard, max_body_bytes=settings.max_body_bytes, metrics=metrics,
-                       body_timeout=settings.body_timeout, send_request_id=send_request_id)
+                       body_timeout=settings.body_timeout, send_request_id=send_request_id,
+                       path_limits={"/v1/rigs": max(settings.max_body_bytes, rig_body_bytes(settings.max_rig_bytes))})
     install_error_handlers(app)
 
     app.include_router(router)
     app.include_router(job_router)
+    app.include_router(rig_router)
     app.mount("/viewer", StaticFiles(directory=STATIC, html=True), name="viewer")
     app.add_api_route("/", lambda: RedirectResponse("/viewer/"), include_in_schema=False)
     app.openapi = lambda: openapi_with_limits(app, settings)
     return app
+
+
+def rig_body_bytes(max_rig_bytes: int) -> int:
+    """The largest body of POST /v1/rigs: the file's base64 and room for the rest of the JSON."""
+    return 4 * (max_rig_bytes + 2) // 3 + 64 * 1024
 
 
 async def opened_job_store(settings: Settings, manifest: dict) -> JobStore:

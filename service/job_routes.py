@@ -39,6 +39,7 @@ from service.engine import Engine
 from service.formats.encoding import chunk_json, download_headers
 from service.jobs import CANCELLED, DONE, FAILED, JobView, StoredJob
 from service.openapi import JOB_CHUNK_RESPONSES, JOB_RESPONSES, JOB_RESULT_RESPONSES, MOTION_RESPONSES, error_responses
+from service.rig_routes import requested_rig
 from service.schemas import ChunkOut, JobStatus, MotionRequest
 
 router = APIRouter()
@@ -51,6 +52,7 @@ SHUTDOWN_MARGIN = 1.0  # seconds of the drain kept for the farewell event and th
 async def submitted_job(request: Request, body: MotionRequest, fmt: str, digest: str | None) -> StoredJob:
     """The body as a stored job, refused before any work where the store or the key's slots are full."""
     store = request.app.state.jobs
+    rig = await requested_rig(request, body)
     try:
         await store.make_room(digest)
         release = await take_key_slot(request, digest)
@@ -62,7 +64,7 @@ async def submitted_job(request: Request, body: MotionRequest, fmt: str, digest:
         release()
         raise
     try:
-        return await store.add(ticket, fmt, body.rig, digest, release)
+        return await store.add(ticket, fmt, body.rig, digest, release, rig)
     except Busy as busy:  # filled by other requests while this one was planned (or the store went away)
         ticket.cancel()
         release()

@@ -33,6 +33,7 @@ from typing import Protocol
 from model.inference import Motion
 from service.batcher import Busy, Ticket
 from service.formats.encoding import chunk_json, encode
+from service.formats.user_rig import UserRig
 
 QUEUED, RUNNING, DONE, FAILED, CANCELLED = "queued", "running", "done", "failed", "cancelled"
 UNFINISHED = (QUEUED, RUNNING)
@@ -102,6 +103,7 @@ class StoredJob:
     rig: str
     owner: str | None  # the API key's digest, None where the server wants no keys
     manifest: dict  # the bundle's, whose skeleton the results name
+    user_rig: UserRig | None = None  # the uploaded rig the results are on, where the request named one
     ended: float | None = None
     motion: Motion | None = None
     failure: Failure | None = None
@@ -157,7 +159,8 @@ class StoredJob:
 
     async def result(self) -> Encoded:
         if self.encoded is None:
-            self.encoded = await asyncio.to_thread(encode, self.motion, self.format, self.manifest, self.rig)
+            self.encoded = await asyncio.to_thread(encode, self.motion, self.format, self.manifest, self.rig,
+                                                   self.user_rig)
         return self.encoded
 
 
@@ -226,9 +229,10 @@ class JobStore(ABC):
         """At shutdown: stop the jobs this process runs."""
 
     async def add(self, ticket: Ticket, fmt: str, rig: str, owner: str | None,
-                  release: Callable[[], None]) -> StoredJob:
-        """Hold a submitted ticket as a job; `release` runs once when it ends (the API key's slot)."""
-        job = StoredJob(new_job_id(), ticket, fmt, rig, owner, self.manifest)
+                  release: Callable[[], None], user_rig: UserRig | None = None) -> StoredJob:
+        """Hold a submitted ticket as a job; `release` runs once when it ends (the API key's slot);
+        user_rig: the uploaded rig its result is on."""
+        job = StoredJob(new_job_id(), ticket, fmt, rig, owner, self.manifest, user_rig=user_rig)
         await self.hold(job)
         job.watcher = asyncio.get_running_loop().create_task(self.watch(job, release))
         return job

@@ -43,8 +43,9 @@ class RequestGuard:
     records 500 and re-raises it to the error handler)."""
 
     def __init__(self, app, max_body_bytes: int, metrics: Metrics, body_timeout: float = 10.0,
-                 send_request_id: bool = True):
+                 send_request_id: bool = True, path_limits: dict[str, int] | None = None):
         self.app, self.max_body_bytes, self.metrics, self.body_timeout = app, max_body_bytes, metrics, body_timeout
+        self.path_limits = path_limits or {}  # paths whose bodies have a limit of their own (a rig's upload)
         self.send_request_id = send_request_id  # False behind a proxy that sends the id itself (Ray Serve's)
 
     async def __call__(self, scope, receive, send):
@@ -62,17 +63,19 @@ class RequestGuard:
                     message["headers"] = [*message.get("headers", []), (b"x-request-id", request_id.encode())]
             await send(message)
 
+        limit = self.path_limits.get(scope.get("path"), self.max_body_bytes)
         try:
             try:
                 async with asyncio.timeout(self.body_timeout):
-                    body = await read_body(receive, self.max_body_bytes)
+                    body = await read_body(receive, limit)
             except TimeoutError:  # a body trickled in holds a connection slot: it is cut
                 await self.refuse(send_with_id, 408, f"body: the request body took longer than {self.body_timeout:g} s "
                                   "to arrive (this server's body_timeout)", request_id, close=True)
                 return
             if body is None:
-                await self.refuse(send_with_id, 413, f"body: the request body is larger than {self.max_body_bytes} "
-                                  "bytes (this server's max_body_bytes)", request_id, close=True)
+                setting = "max_body_bytes" if limit == self.max_body_bytes else "max_rig_bytes, in base64"
+                await self.refuse(send_with_id, 413, f"body: the request body is larger than {limit} "
+                                  f"bytes (this server's {setting})", request_id, close=True)
             elif json_media_type(content_type(scope)) and not utf8(body):
                 await self.refuse(send_with_id, 400, "body: the body must be valid JSON in UTF-8 (it is not UTF-8)",
                                   request_id, [{"field": "body", "rule": "the body must be valid JSON in UTF-8",

@@ -30,7 +30,8 @@ ERRORS = {
     415: "the body is not sent as JSON (Content-Type: application/json)",
     422: "the request breaks a rule of the contract or this server's limits; `fields` names each field and rule",
     408: "the request body took longer than body_timeout to arrive; the connection is closed",
-    404: "no such job: it never existed, was deleted, belongs to another API key, or its result expired",
+    404: "no such job (it never existed, was deleted, belongs to another API key, or its result expired) or rig "
+         "(never uploaded, or expired)",
     409: "the job has not finished yet; retry after Retry-After",
     429: "this server's queue, its job store, or this API key's concurrent motions, are full",
     500: "an internal failure; the message carries the request id that the server's log also has",

@@ -22,8 +22,10 @@ from service.dependencies import api_key, busy_error, checked, loaded_engine, me
 from service.engine import Engine
 from service.formats.encoding import download_headers, encode
 from service.formats.rigs import RIGS
+from service.formats.user_rig import CONVENTIONS
 from service.job_routes import EVENT_STREAM, motion_stream
 from service.openapi import ERROR_RESPONSES, METRICS_RESPONSE, MOTION_RESPONSES
+from service.rig_routes import requested_rig
 from service.schemas import (
     DEFAULT_DURATION,
     FORMATS,
@@ -57,6 +59,7 @@ async def create_motion(body: MotionRequest, request: Request, engine: Engine = 
     fmt = checked(request, body)
     if EVENT_STREAM in request.headers.get("accept", ""):
         return await motion_stream(request, body, fmt, digest)
+    rig = await requested_rig(request, body)
     release = await take_key_slot(request, digest)
     try:
         motion = await awaited_motion(request, await submitted(request, body))
@@ -65,7 +68,7 @@ async def create_motion(body: MotionRequest, request: Request, engine: Engine = 
         return Response(status_code=499)  # nobody reads it; the status is for the access log
     finally:
         release()
-    data, media_type, filename = await run_in_threadpool(encode, motion, fmt, engine.manifest, body.rig)
+    data, media_type, filename = await run_in_threadpool(encode, motion, fmt, engine.manifest, body.rig, rig)
     log.info("motion %s: %d persons, %d frames, %s, %.0f ms", motion.id, len(motion.joints), motion.frames,
              fmt, motion.timing["total_ms"])
     return Response(data, media_type=media_type, headers=download_headers(fmt, filename))
@@ -123,6 +126,7 @@ def capabilities(request: Request, engine: Engine = Depends(loaded_engine), _: s
                    "window_overlap_seconds": OVERLAP_SECONDS,
                    "max_text_chars": MAX_TEXT_CHARS, "max_steps": limits.max_steps, "max_guidance": MAX_GUIDANCE,
                    "max_body_bytes": request.app.state.settings.max_body_bytes,
+                   "max_rig_bytes": request.app.state.settings.max_rig_bytes,
                    "scene": {"max_abs_x": SCENE_HALF_WIDTH, "max_abs_z": SCENE_HALF_WIDTH, "min_y": 0.0,
                              "max_y": SCENE_HEIGHT},
                    "request_timeout": request.app.state.settings.request_timeout},
@@ -138,6 +142,8 @@ def capabilities(request: Request, engine: Engine = Depends(loaded_engine), _: s
                      "contacts": "auto" if engine.text_bank is not None and engine.text_bank.contacts else "none"},
         "formats": list(FORMATS),
         "rigs": {name: list(names) for name, names in RIGS.items()},
+        # an uploaded rig's joints map by themselves where it names them as one of these (POST /v1/rigs)
+        "rig_conventions": list(CONVENTIONS),
         "coordinates": "metres, Y up, right-handed; person 0 starts at the origin facing +Z (their left is +X)",
     }
 

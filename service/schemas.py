@@ -212,6 +212,36 @@ TEXT_OR_SEGMENTS = {"oneOf": [
      "properties": {"segments": {"type": "array"}, "text": {"type": "null"}, "person_texts": {"type": "null"}}}]}
 
 
+RIG_ID_PATTERN = r"^[0-9a-f]{32}$"
+RigId = Annotated[str, StringConstraints(pattern=RIG_ID_PATTERN)]
+# Base64 (RFC 4648, padded): what POST /v1/rigs decodes.
+BASE64_PATTERN = r"^(?:[A-Za-z0-9+/]{4})*(?:[A-Za-z0-9+/]{2}==|[A-Za-z0-9+/]{3}=)?$"
+RigJointName = Annotated[str, StringConstraints(min_length=1, max_length=200)]
+
+
+class RigUpload(BaseModel):
+    """A humanoid rig: a GLB with a skin, or a BVH hierarchy."""
+
+    model_config = STRICT
+
+    format: Literal["glb", "bvh"] = Field(description="glb: a binary glTF with a skin; bvh: a BVH file")
+    data: str = Field(min_length=1, pattern=BASE64_PATTERN, description=(
+        "the file, base64 (at most the server's max_rig_bytes before encoding)"))
+    joint_map: dict[Literal[JOINT_NAMES], RigJointName] | None = Field(None, max_length=NUM_JOINTS, description=(
+        "{our joint: the rig's joint}, for names no known convention (Mixamo, Unreal UE4/UE5, VRM, SMPL) "
+        "gives; it goes over the automatic mapping"))
+
+
+class RigOut(BaseModel):
+    id: str = Field(description="the content hash of the upload: the rig_id of motion requests")
+    format: Literal["glb", "bvh"]
+    convention: str = Field(description="how the joints were mapped: mixamo, ue, vrm, smpl, joint_map")
+    joints: list[str] = Field(description="the rig's joints, parents first: the joint_names of its motions")
+    parents: list[int] = Field(description="each joint's parent's index in joints, -1 for the root")
+    mapped: dict[str, str] = Field(description="{our joint: the rig's joint} that takes its motion")
+    unmapped: list[str] = Field(description="the rig's joints that keep their rest (fingers, twist bones, ends)")
+
+
 class MotionRequest(BaseModel):
     model_config = ConfigDict(**STRICT, json_schema_extra=TEXT_OR_SEGMENTS)
 
@@ -247,6 +277,11 @@ class MotionRequest(BaseModel):
         "auto: the joints that touch in the training clips of the texts the scene text grounds in (a "
         "handshake's hands, a clap's) are made to meet, the persons kept as far apart as in those clips; "
         "none: no planned contacts. A request with targets plans none"))
+    # Not part of the motion's id (exclude): the same motion on another skeleton, as with rig.
+    rig_id: RigId | None = Field(None, exclude=True, description=(
+        "the id of a rig uploaded to POST /v1/rigs: the motion on that rig, in every format (JSON: its joints' "
+        "names and world positions; GLB: its nodes, rotations from its rest; BVH: its hierarchy). Give rig or "
+        "rig_id, not both"))
 
     @field_validator("text")
     @classmethod
@@ -269,6 +304,9 @@ class MotionRequest(BaseModel):
     def text_or_segments(self):
         if (self.text is None) == (self.segments is None):
             raise ValueError("give exactly one of text (with duration) and segments")
+        if self.rig_id is not None and self.rig != "smpl":
+            raise ValueError(f"rig is {self.rig!r} and rig_id is given: give rig (our skeleton's names) or rig_id "
+                             "(an uploaded rig), not both")
         if self.segments is not None:  # absent and null are the same: a null person_texts is not given
             for field in ("duration", "person_texts"):
                 if field in self.model_fields_set and getattr(self, field) is not None:
@@ -355,7 +393,8 @@ class PersonOut(BaseModel):
     grounded_in: list[str] = Field(description=(
         "the model's training texts this person's motion was conditioned on in place of the words (text "
         "grounding: the nearest ones, keeping sides, counts and directions); empty: the words themselves"))
-    joints: list[list[list[float]]] = Field(description="frames x 22 x 3, metres")
+    joints: list[list[list[float]]] = Field(description=(
+        "frames x 22 x 3, metres; on an uploaded rig (rig_id), frames x its joints x 3, their world positions"))
 
 
 class TargetOut(Target):
@@ -410,8 +449,9 @@ class MotionResponse(BaseModel):
     id: str = Field(description="identifies the motion: the same request, seed and model give the same id")
     fps: int
     frames: int
-    joint_names: list[str]
+    joint_names: list[str] = Field(description="our skeleton's joints (as `rig` names them), or the uploaded rig's")
     parents: list[int]
+    rig_id: str | None = Field(None, description="the uploaded rig the motion is on, where the request named one")
     seed: int
     persons: list[PersonOut]
     targets: list[TargetOut]

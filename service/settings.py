@@ -71,6 +71,16 @@ class Settings(BaseSettings):
         "write of its progress (every job_lease / 4 s, at most 0.5 s); a job whose lease lapsed (its server "
         "was killed) reads as failed with 503, to be sent again"))
 
+    max_rig_bytes: int = Field(16 * 1024 * 1024, ge=1024, description=(
+        "largest rig file POST /v1/rigs takes (the GLB or BVH, before base64; its request body may be 4/3 of "
+        "this and a little more, whatever max_body_bytes says); larger ones get 413"))
+    max_rigs: int = Field(64, ge=1, description=(
+        "uploaded rigs held at once, in this process or, with a Redis job store, in that Redis; past it the "
+        "rig uploaded longest ago is dropped"))
+    rig_ttl: float = Field(86400.0, gt=0, description=(
+        "seconds an uploaded rig is kept after its last upload; a motion naming a rig_id past it gets 422 "
+        "(upload it again: the same file has the same id)"))
+
     api_keys: list[str] = Field([], description=(
         "sha256 hex digests of the accepted API keys (`freemotion hash-key`); empty: no keys needed. Keys come "
         "as `Authorization: Bearer KEY` or `X-API-Key: KEY`"))
@@ -142,6 +152,7 @@ SETTING_GROUPS = {
         "threads", "heavy_threads", "light_seconds", "max_batch", "heavy_max_batch", "max_queue", "request_timeout",
         "queue_timeout"],
     "Jobs (service/jobs.py, service/job_store_redis.py)": ["job_store", "max_jobs", "job_ttl", "job_lease"],
+    "Rigs (service/rig_store.py)": ["max_rig_bytes", "max_rigs", "rig_ttl"],
     "Access": ["api_keys", "key_max_concurrent", "metrics_need_key", "cors_origins", "allowed_hosts"],
     "Connections (`freemotion serve`)": ["host", "port", "header_timeout", "body_timeout", "keep_alive",
                                          "max_connections", "drain_timeout"],

@@ -67,8 +67,8 @@ class GlbReader:
         return np.array([[self.world(n, f)[:3, 3] for n in nodes] for f in range(frames)])
 
 
-def bvhio_world_positions(text: str, path) -> np.ndarray:
-    """(F, 22, 3) metres: bvhio's own forward kinematics of the file."""
+def bvhio_world_positions(text: str, path, names=JOINT_NAMES) -> np.ndarray:
+    """(F, joints, 3) metres: bvhio's own forward kinematics of the file, at the joints `names`."""
     bvhio = pytest.importorskip("bvhio")
     path.write_text(text)
     hierarchy = bvhio.readAsHierarchy(str(path))
@@ -76,5 +76,5 @@ def bvhio_world_positions(text: str, path) -> np.ndarray:
     for frame in range(len(hierarchy.Keyframes)):
         hierarchy.loadPose(frame)
         world = {joint.Name: np.array(joint.PositionWorld) for joint, _, _ in hierarchy.layout()}
-        frames.append([world[name] for name in JOINT_NAMES])
+        frames.append([world[name] for name in names])
     return np.array(frames) / 100.0  # the files are in centimetres
