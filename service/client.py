@@ -11,6 +11,8 @@ method a call, the request and response models those of the server (service/sche
         timeline = [{"text": "a person walks forward", "duration": 4},
                     {"text": "a person waves", "duration": 3}]
         clip = client.generate(segments=timeline, seed=7)                     # several actions in order
+        rig = client.upload_rig("hero.glb")                                   # the user's own character
+        client.save("a person waves", "wave.glb", rig_id=rig.id)              # the motion on it
 
 A busy server's 429 (queue or key slots full) and 503 with Retry-After are retried after the seconds it
 asks for, up to `retries` times; any other error raises ServiceError with the server's status, message,
@@ -20,6 +22,7 @@ ServiceError before it is sent (with no request id).
 from __future__ import annotations
 
 import asyncio
+import base64
 import json
 import time
 from collections.abc import AsyncIterator, Iterator
@@ -31,9 +34,10 @@ from httpx_sse import aconnect_sse, connect_sse
 from pydantic import ValidationError
 
 from service.errors import fields_message, validation_fields
-from service.schemas import ChunkOut, JobStatus, MotionRequest, MotionResponse
+from service.schemas import ChunkOut, JobStatus, MotionRequest, MotionResponse, RigOut, RigUpload
 
 SUFFIX_FORMATS = {".json": "json", ".glb": "glb", ".bvh": "bvh", ".zip": "bvh"}
+RIG_SUFFIXES = {".glb": "glb", ".vrm": "glb", ".bvh": "bvh"}
 RETRIED = (429, 503)
 MAX_RETRY_WAIT = 30.0  # seconds: a longer Retry-After is waited this long, then tried again
 
@@ -62,10 +66,34 @@ def motion_request(text: str | None = None, **options) -> dict:
     answer, its fields named as the server names them."""
     given = {"text": text} if text is not None else {}
     try:
-        return MotionRequest(**given, **options).model_dump(mode="json", exclude_unset=True)
+        request = MotionRequest(**given, **options)
     except ValidationError as invalid:
-        fields = validation_fields(invalid.errors())
-        raise ServiceError(422, fields_message(fields), fields=fields) from None
+        raise invalid_request(invalid) from None
+    body = request.model_dump(mode="json", exclude_unset=True)
+    if request.rig_id is not None:  # not part of a motion's id, so not in its dump
+        body["rig_id"] = request.rig_id
+    return body
+
+
+def invalid_request(invalid: ValidationError) -> ServiceError:
+    fields = validation_fields(invalid.errors())
+    return ServiceError(422, fields_message(fields), fields=fields)
+
+
+def rig_upload(rig: str | Path | bytes, format: str | None = None, joint_map: dict | None = None) -> dict:
+    """The body of POST /v1/rigs: a file's path (its format from the suffix: .glb, .vrm, .bvh) or its
+    bytes (then `format` is needed), checked against the server's schema before it is sent."""
+    if not isinstance(rig, bytes):
+        path = Path(rig)
+        format = format or RIG_SUFFIXES.get(path.suffix.lower())
+        if format is None:
+            raise ValueError(f"{path.name}: the suffix names no rig format ({', '.join(RIG_SUFFIXES)})")
+        rig = path.read_bytes()
+    try:
+        return RigUpload(format=format, data=base64.b64encode(rig).decode(), joint_map=joint_map).model_dump(
+            exclude_none=True)
+    except ValidationError as invalid:
+        raise invalid_request(invalid) from None
 
 
 def raise_for_error(response: httpx.Response) -> None:
@@ -182,6 +210,11 @@ class Client:
     def cancel(self, job_id: str) -> None:
         self.request("DELETE", f"/v1/jobs/{job_id}")
 
+    def upload_rig(self, rig: str | Path | bytes, format: str | None = None, joint_map: dict | None = None) -> RigOut:
+        """Upload a humanoid rig (POST /v1/rigs): a GLB with a skin or a BVH, as a path or bytes; its `id`
+        is the rig_id that puts a motion on it (generate(..., rig_id=rig.id))."""
+        return RigOut.model_validate(self.request("POST", "/v1/rigs", json=rig_upload(rig, format, joint_map)).json())
+
 
 class AsyncClient:
     """Client's methods as coroutines (and `stream` as an async iterator), for asyncio callers such as
@@ -257,3 +290,8 @@ class AsyncClient:
 
     async def cancel(self, job_id: str) -> None:
         await self.request("DELETE", f"/v1/jobs/{job_id}")
+
+    async def upload_rig(self, rig: str | Path | bytes, format: str | None = None,
+                         joint_map: dict | None = None) -> RigOut:
+        body = rig_upload(rig, format, joint_map)
+        return RigOut.model_validate((await self.request("POST", "/v1/rigs", json=body)).json())

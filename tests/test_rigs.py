@@ -10,11 +10,13 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 from readers import GlbReader, bvhio_world_positions
+from redis_server import REDIS_SERVER, RedisServer
 from rig_builder import bvh_rig, glb_rig, joint_map, named_skeleton
 
 from model.kinematics import fit_skeleton
 from model.skeleton import JOINT_INDEX, JOINT_NAMES
 from service.app import create_app
+from service.client import Client, ServiceError
 from service.formats.user_rig import UserRig, build_rig, plain
 from service.rig_store import MemoryRigStore
 from service.settings import Settings
@@ -283,3 +285,38 @@ def test_a_job_with_a_rig_id_returns_the_motion_on_the_rig(client, uploaded):
             break
         time.sleep(0.05)
     assert status["result"]["joint_names"] == rig["joints"]
+
+
+def test_with_a_redis_job_store_a_rig_uploaded_to_one_server_serves_on_another(shipped_bundle):
+    if REDIS_SERVER is None:
+        pytest.skip("redis-server is not installed (Debian: apt-get install redis-server)")
+    with RedisServer() as server:
+        settings = Settings(bundle=shipped_bundle, job_store=server.url(5), max_rigs=2)
+        with TestClient(create_app(settings), base_url=LOCAL) as a, \
+                TestClient(create_app(settings), base_url=LOCAL) as b:
+            answers = [upload(a, glb_rig(naming)).json() for naming in ("mixamo", "ue5")]
+            served = b.post("/v1/motions", json={**WALK, "duration": 1, "rig_id": answers[0]["id"]})
+            assert served.status_code == 200 and served.json()["joint_names"] == answers[0]["joints"]
+            assert b.get(f"/v1/rigs/{answers[1]['id']}").json() == answers[1]
+            assert upload(b, bvh_rig("mixamo").encode(), "bvh").status_code == 201  # a third: the oldest goes
+            assert a.get(f"/v1/rigs/{answers[0]['id']}").status_code == 404
+            assert server.client(5).zcard("freemotion:rigs") == 2
+            assert 0 < server.client(5).pttl(f"freemotion:rig:{answers[1]['id']}") <= settings.rig_ttl * 1000
+
+
+def test_the_client_uploads_a_rig_and_puts_a_motion_on_it(client, tmp_path):
+    path = tmp_path / "hero.glb"
+    path.write_bytes(glb_rig("ue5"))
+    typed = Client(LOCAL)
+    typed.http.close()
+    typed.http = client  # a TestClient is an httpx.Client: the typed client's calls go to the app in process
+    rig = typed.upload_rig(path)
+    assert rig.convention == "ue" and rig.mapped["left_knee"] == "calf_l"
+    motion = typed.generate(**{**WALK, "duration": 1}, rig_id=rig.id)
+    assert motion.joint_names == rig.joints and motion.rig_id == rig.id
+    with pytest.raises(ServiceError) as refused:
+        typed.upload_rig(bvh_rig("mixamo", leave_out=("legR",)).encode(), "bvh")
+    assert refused.value.status == 422 and "right_knee" in refused.value.message
+    with pytest.raises(ServiceError) as invalid:  # refused before it is sent
+        typed.upload_rig(b"x", "fbx")
+    assert invalid.value.fields[0]["field"] == "format"
