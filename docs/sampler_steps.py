@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from model.diffusion import SOLVERS
-from model.evaluate import FULL, SERVED
-from model.probes import pass_count
+from model.evaluation.evaluate import FULL, SERVED
+from model.evaluation.probes import pass_count
 from service.engine import Engine
 from service.schemas import MotionRequest
 

@@ -92,7 +92,7 @@ def _run_text_bank(args) -> int:
         print(f"{args.bundle}: {manifest['text_grounding']['contacts']['texts']} of {len(bank)} bank texts with "
               f"contacts, eval record {'kept' if manifest['eval'] else 'cleared'}")
         return 0
-    from model.evaluator import sentence_embeddings  # the text encoder: the train extra
+    from model.evaluation.evaluator import sentence_embeddings  # the text encoder: the train extra
 
     texts = split_texts(corpus, "train")
     if not texts:

@@ -3,7 +3,7 @@ service runs in onnxruntime.
 
 The denoisers are traced with torch.onnx.export (TorchScript exporter, opset 17) with dynamic batch,
 frames and conditioning persons (K = 0 included); the generation module comes from stage1.pt, the
-interaction module from spatial.pt, else stage2.pt (model.train.load_run).
+interaction module from spatial.pt, else stage2.pt (model.training.train.load_run).
 Every export is checked against torch before it is kept: the denoisers on random padded inputs
 (relative error <= 1e-4), the text encoder on a padded batch of user-worded prompts (cosine >= 0.999).
 
@@ -39,11 +39,11 @@ from export.bundle import (
     ServedSampler,
     write_manifest,
 )
-from model.checkpoints import CHECKPOINTS, Run, load_run
 from model.diffusion import DDIMSolver
-from model.probes import PROBES
+from model.evaluation.probes import PROBES
 from model.skeleton import JOINT_NAMES, PARENTS, STANDARD_OFFSETS
 from model.text_encoder import SentenceEncoder
+from model.training.checkpoints import CHECKPOINTS, Run, load_run
 
 OPSET = 17
 MAX_RELATIVE_ERROR = 1e-4  # denoisers, onnxruntime against torch on valid frames

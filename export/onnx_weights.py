@@ -33,9 +33,9 @@ from export.onnx_export import (
     ExportError,
     denoiser_parity,
 )
-from model.checkpoints import InitialWeights
 from model.config import ModelConfig
-from model.network import GenerationModule, InteractionModule
+from model.training.checkpoints import InitialWeights
+from model.training.network import GenerationModule, InteractionModule
 
 
 def scope_path(node_name: str) -> list[str]:

@@ -23,7 +23,8 @@ class ModelConfig:
     text_gain: float = 1.0          # the unit-norm sentence embedding is multiplied by this before its linear:
                                     # its entries are small, so a gain makes text a larger share of the condition
     partner_frames: bool = False    # the interaction module adds to each target frame the others' features of
-                                    # that same frame (model/network.py InteractionModule); bundles before it lack it
+                                    # that same frame (model/training/network.py InteractionModule); bundles
+                                    # before it lack it
 
     def __post_init__(self):
         if self.d_model % self.n_heads or self.d_model % 2:

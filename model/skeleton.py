@@ -19,6 +19,10 @@ JOINT_INDEX = {name: i for i, name in enumerate(JOINT_NAMES)}
 PARENTS = (-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19)
 CHAINS = ((0, 2, 5, 8, 11), (0, 1, 4, 7, 10), (0, 3, 6, 9, 12, 15), (9, 14, 17, 19, 21), (9, 13, 16, 18, 20))
 BONES = tuple((PARENTS[j], j) for j in range(1, NUM_JOINTS))  # 21 (parent, child) pairs
+# The joints spatial control is trained and evaluated on most (OmniControl's hint joints); training hints
+# the others now and then too, so that any joint can be asked for.
+HINT_JOINTS = tuple(JOINT_INDEX[name] for name in
+                    ("pelvis", "left_foot", "right_foot", "head", "left_wrist", "right_wrist"))
 FOOT_JOINTS = (7, 10, 8, 11)  # left ankle, left foot, right ankle, right foot: the contact channels
 # Index of each joint's mirror twin (left <-> right); centre joints map to themselves.
 MIRROR = tuple(

@@ -1,6 +1,7 @@
 """The `freemotion` command: one dispatcher over the commands of each package (model/cli.py: corpus,
-preview, train, evaluator; export/cli.py: export; this module: eval, which scores a bundle through the
-engine, serve, hash-key and generate).
+preview; model/training/cli.py: train; model/evaluation/cli.py: evaluator; export/cli.py: export and the
+bundle's tuning; this module: eval, which scores a bundle through the engine, serve, hash-key and
+generate).
 The measurement tools are `python -m tools` (tools/cli.py), outside the package. Each subcommand
 imports its implementation only when it runs, so the serving process never imports torch or the
 training code.
@@ -15,6 +16,8 @@ import sys
 
 from export import cli as export_cli
 from model import cli as model_cli
+from model.evaluation import cli as evaluation_cli
+from model.training import cli as training_cli
 
 
 # ---------------------------------------------------------------- serve
@@ -220,7 +223,7 @@ def _run_eval(args) -> int:
 
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as for train
     from export.bundle import BundleError, embed_eval
-    from model import evaluate
+    from model.evaluation import evaluate
     from service.engine import Engine
 
     parts = evaluate.PARTS if args.parts is None else tuple(p.strip() for p in args.parts.split(",") if p.strip())
@@ -268,7 +271,8 @@ def dispatch(prog: str, description: str, commands, argv: list[str] | None = Non
 
 def main(argv: list[str] | None = None) -> int:
     return dispatch("freemotion", "FreeMotion: number-free text-to-motion.",
-                    (*model_cli.COMMANDS, *export_cli.COMMANDS, *COMMANDS), argv)
+                    (*model_cli.COMMANDS, *training_cli.COMMANDS, *evaluation_cli.COMMANDS, *export_cli.COMMANDS,
+                     *COMMANDS), argv)
 
 
 if __name__ == "__main__":

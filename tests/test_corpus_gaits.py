@@ -5,9 +5,9 @@ import re
 import numpy as np
 import pytest
 
-from model import motion_goals
 from model.corpus import gaits, phrasing
 from model.corpus.actions import SINGLE
+from model.evaluation import motion_goals
 from model.skeleton import JOINT_INDEX, facing_direction, standing_pelvis_height
 
 FPS = 20

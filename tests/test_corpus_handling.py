@@ -6,8 +6,8 @@ import re
 import numpy as np
 import pytest
 
-from model import motion_goals
 from model.corpus import actions, handling, phrasing
+from model.evaluation import motion_goals
 from model.skeleton import JOINT_INDEX, facing_direction
 
 FPS = 20

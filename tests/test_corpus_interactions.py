@@ -10,7 +10,7 @@ from model.corpus import phrasing
 from model.corpus.groups import GROUPS
 from model.corpus.interactions import MIRRORED, PAIRS
 from model.corpus.scene_text import describe
-from model.metrics import PROXIMITY, foot_skating_ratio
+from model.evaluation.metrics import PROXIMITY, foot_skating_ratio
 from model.skeleton import BONES, JOINT_INDEX, bone_lengths, facing_direction, rest_offsets
 
 FPS = 20

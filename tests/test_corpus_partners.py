@@ -8,7 +8,7 @@ import pytest
 
 from model.corpus.groups import GROUPS
 from model.corpus.interactions import PAIRS
-from model.motion_goals import KINDS, corpus_median
+from model.evaluation.motion_goals import KINDS, corpus_median
 from model.skeleton import JOINT_INDEX, facing_direction
 
 FPS = 20

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from model.corpus.actions import SINGLE
-from model.motion_goals import (
+from model.evaluation.motion_goals import (
     FALLEN,
     KINDS,
     UNSEEN_WORDING,

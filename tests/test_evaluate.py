@@ -10,13 +10,14 @@ from fastapi.testclient import TestClient
 
 from export.bundle import BundleError, embed_eval, verify_bundle
 from export.onnx_export import export_bundle
-from model import evaluate as ev
-from model import motion_goals
 from model.corpus.build import build_corpus
-from model.evaluator import EvaluatorConfig, load_evaluator, train_evaluator
-from model.metrics import frechet_distance
-from model.probes import PROBES
-from model.train import HINT_JOINTS, MODEL_CONFIGS, TrainConfig, train
+from model.evaluation import evaluate as ev
+from model.evaluation import motion_goals
+from model.evaluation.evaluator import EvaluatorConfig, load_evaluator, train_evaluator
+from model.evaluation.metrics import frechet_distance
+from model.evaluation.probes import PROBES
+from model.skeleton import HINT_JOINTS
+from model.training.train import MODEL_CONFIGS, TrainConfig, train
 from service.app import create_app
 from service.engine import Engine
 from service.schemas import MAX_TARGETS, MotionRequest

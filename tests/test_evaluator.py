@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from model.corpus.build import build_corpus
-from model.evaluator import (
+from model.evaluation.evaluator import (
     TEXT_CACHE,
     Evaluator,
     EvaluatorConfig,

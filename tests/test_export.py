@@ -40,12 +40,12 @@ from export.onnx_export import (  # noqa: E402
     relative_error,
 )
 from export.onnx_weights import read_bundle, read_state_dict, scope_path  # noqa: E402
-from model.checkpoints import CHECKPOINTS  # noqa: E402
 from model.diffusion import DDIMSolver, DPMSolverPP  # noqa: E402
-from model.network import GenerationModule, InteractionModule  # noqa: E402
 from model.skeleton import JOINT_NAMES, PARENTS, STANDARD_OFFSETS  # noqa: E402
 from model.text_encoder import SentenceEncoder  # noqa: E402
-from model.train import MODEL_CONFIGS  # noqa: E402
+from model.training.checkpoints import CHECKPOINTS  # noqa: E402
+from model.training.network import GenerationModule, InteractionModule  # noqa: E402
+from model.training.train import MODEL_CONFIGS  # noqa: E402
 from service.cli import main  # noqa: E402
 from service.engine import Engine  # noqa: E402
 from service.settings import DEFAULT_BUNDLE  # noqa: E402
@@ -71,7 +71,7 @@ def perturbed(params, scale=0.1):
 
 
 def checkpoint(stage, module, mean, std):
-    """A dict shaped like model/train.py's checkpoints (what export reads of them)."""
+    """A dict shaped like model/training/train.py's checkpoints (what export reads of them)."""
     return {"stage": stage, "step": STEPS[stage], "elapsed": 1.5 * STEPS[stage], "finished": True,
             "model": module.state_dict(), "model_config": asdict(TINY), "mean": torch.from_numpy(mean),
             "std": torch.from_numpy(std), "val_loss": {}}

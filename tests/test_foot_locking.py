@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from model.corpus.build import clip_features, find_generator
+from model.evaluation.metrics import foot_skating_ratio, stance_onsets_per_second
 from model.features import CONTACTS, features_to_joints, features_to_rotations
 from model.foot_locking import BLEND, LEGS, lock_feet, settled_before, stances
 from model.kinematics import fit_skeleton
-from model.metrics import foot_skating_ratio, stance_onsets_per_second
 from model.skeleton import JOINT_INDEX, bone_lengths
 from service.engine import Engine
 from service.schemas import MotionRequest

@@ -3,7 +3,8 @@ import pytest
 import torch
 
 from model.features import denormalize, features_to_joints, normalize
-from model.losses import (
+from model.skeleton import FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS, PARENTS, forward_kinematics, rot_y
+from model.training.losses import (
     LossWeights,
     body_shape,
     bone_length,
@@ -14,7 +15,6 @@ from model.losses import (
     reconstruction,
     velocity,
 )
-from model.skeleton import FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS, PARENTS, forward_kinematics, rot_y
 
 torch.set_num_threads(1)
 

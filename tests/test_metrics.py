@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from model.metrics import (
+from model.evaluation.metrics import (
     diversity,
     foot_skating_ratio,
     format_interval,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from model.corpus.build import draw_clip
-from model.motion_goals import (
+from model.evaluation.motion_goals import (
     KINDS,
     UNSEEN_WORDING,
     corpus_median,

@@ -6,7 +6,7 @@ from torch.nn.attention import SDPBackend, sdpa_kernel
 from torch.utils.flop_counter import FlopCounterMode
 
 from model.config import ModelConfig, denoiser_flops, request_flops
-from model.network import GenerationModule, InteractionModule
+from model.training.network import GenerationModule, InteractionModule
 
 torch.set_num_threads(1)
 CFG = ModelConfig.tiny()

@@ -12,8 +12,7 @@ from model.corpus.clip import Clip
 from model.corpus.groups import GROUPS
 from model.corpus.interactions import PAIRS
 from model.corpus.rig import Stance, Traits
-from model.features import features_to_joints
-from model.probes import (
+from model.evaluation.probes import (
     PROBES,
     PROBES_BY_NAME,
     count_meetings,
@@ -23,6 +22,7 @@ from model.probes import (
     top_speed,
     turned,
 )
+from model.features import features_to_joints
 from model.skeleton import forward_kinematics, rot_y
 
 FPS = 20

@@ -7,8 +7,6 @@ import numpy as np
 import pytest
 import torch
 
-from model import losses
-from model.checkpoints import CHECKPOINTS, InitialWeights, load_checkpoint
 from model.corpus.build import build_corpus
 from model.features import (
     POSITIONS,
@@ -20,9 +18,11 @@ from model.features import (
     motion_to_features,
     normalize,
 )
-from model.network import GenerationModule, InteractionModule
 from model.skeleton import JOINT_INDEX
-from model.train import (
+from model.training import losses
+from model.training.checkpoints import CHECKPOINTS, InitialWeights, load_checkpoint
+from model.training.network import GenerationModule, InteractionModule
+from model.training.train import (
     LOG_FILE,
     MODEL_CONFIGS,
     SOLVER,

@@ -270,8 +270,8 @@ def measure_torch_vs_onnxruntime(engine: Engine, config: ModelConfig, frames: in
     except ImportError:
         return None
     from model.diffusion import sample
-    from model.network import GenerationModule
-    from model.train import torch_denoiser
+    from model.training.network import GenerationModule
+    from model.training.train import torch_denoiser
 
     torch.set_num_threads(int(os.environ.get("FREEMOTION_THREADS", 2)))
     module = GenerationModule(config).eval()

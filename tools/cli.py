@@ -50,7 +50,8 @@ def _add_motion_check(subparsers) -> None:
     p.add_argument("--steps", type=int, help="sampler steps (default: the model's)")
     p.add_argument("--no-probes", action="store_true", help="skip the semantic probes")
     p.add_argument("--unseen-wording", action="store_true",
-                   help="word the kinds with verbs the corpus never uses (model/motion_goals.py UNSEEN_WORDING)")
+                   help="word the kinds with verbs the corpus never uses "
+                        "(model/evaluation/motion_goals.py UNSEEN_WORDING)")
     p.set_defaults(run=_run_motion_check)
 
 

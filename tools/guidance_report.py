@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from model.metrics import foot_skating_ratio, root_proximity_fraction
+from model.evaluation.metrics import foot_skating_ratio, root_proximity_fraction
 from model.skeleton import JOINT_INDEX
 from service.engine import Engine
 from service.schemas import MotionRequest, clip_frames

@@ -1,12 +1,20 @@
-"""`python -m tools motion-check`: a bundle's motion against the motion goals (model/motion_goals.py),
+"""`python -m tools motion-check`: a bundle's motion against the motion goals (model/evaluation/motion_goals.py),
 through the service's own engine (what is measured is what is served), and the semantic probes
-(model/probes.py): the proxy that answers in minutes.
+(model/evaluation/probes.py): the proxy that answers in minutes.
 """
 from __future__ import annotations
 
-from model.metrics import foot_skating_ratio, stance_onsets_per_second
-from model.motion_goals import DURATION, KINDS, UNSEEN_KINDS, corpus_median, format_rows, kind_row, probe_rates
-from model.probes import PROBES, format_probe_table, run_probes
+from model.evaluation.metrics import foot_skating_ratio, stance_onsets_per_second
+from model.evaluation.motion_goals import (
+    DURATION,
+    KINDS,
+    UNSEEN_KINDS,
+    corpus_median,
+    format_rows,
+    kind_row,
+    probe_rates,
+)
+from model.evaluation.probes import PROBES, format_probe_table, run_probes
 from service.engine import Engine
 from service.schemas import MotionRequest
 
@@ -19,7 +27,7 @@ def motion_check(bundle, seeds: int = 3, guidance_scales: tuple[float | None, ..
                  steps: int | None = None, probes: bool = True, threads: int = 2, unseen_wording: bool = False,
                  print_fn=print) -> dict:
     """The kinds' table (and the probes' pass rates) for `bundle`; returns the rows and prints them.
-    unseen_wording: the kinds worded as model.motion_goals.UNSEEN_WORDING instead."""
+    unseen_wording: the kinds worded as model.evaluation.motion_goals.UNSEEN_WORDING instead."""
     engine = Engine(bundle, threads=threads)
     kinds = UNSEEN_KINDS if unseen_wording else KINDS
     rows, feet = [], {}
@@ -45,7 +53,7 @@ def motion_check(bundle, seeds: int = 3, guidance_scales: tuple[float | None, ..
 
 
 def foot_figures(clips: list, fps: int) -> dict:
-    """Foot skating ratio of the clips (pooled) and their mean stance onsets a second (model.metrics)."""
+    """Foot skating ratio of the clips (pooled) and their mean stance onsets a second (model.evaluation.metrics)."""
     return {"foot_skating": foot_skating_ratio(clips, fps),
             "stance_onsets_per_second": sum(stance_onsets_per_second(c, fps) for c in clips) / len(clips)}
 

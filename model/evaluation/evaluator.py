@@ -1,5 +1,5 @@
 """The text-motion evaluator (torch): a small contrastive model in the spirit of InterGen's InterCLIP,
-whose embeddings the evaluation metrics (model/metrics.py) are computed on.
+whose embeddings the evaluation metrics (model/evaluation/metrics.py) are computed on.
 
 Motion encoder: the 258 features of each person and frame (the 262 without the four foot contacts),
 normalised with the corpus statistics, grouped into tokens of `patch` frames per person (a 10 s clip of
@@ -24,9 +24,9 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from model.evaluation.metrics import r_precision
 from model.features import CONTACTS, load_stats
 from model.loaders.interhuman import iter_interhuman
-from model.metrics import r_precision
 
 MOTION_DIM = CONTACTS.start  # 258: the features without the foot contacts
 TEXT_CACHE = "text_embeddings.npz"

@@ -27,7 +27,7 @@ Conditioning text: (enc(individual text) + enc(scene text)) / 2, so a single tex
 exactly enc(t); with probability `scene_as_person_text` the scene text stands in for the individual
 text (the service's case when a request has no per-person texts); with probability `text_dropout` the
 zero vector (classifier-free guidance's unconditional branch). Sentence embeddings come from the
-corpus's cache (model.evaluator.sentence_embeddings), computed once with MiniLM.
+corpus's cache (model.evaluation.evaluator.sentence_embeddings), computed once with MiniLM.
 """
 from __future__ import annotations
 
@@ -41,11 +41,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from model import losses
-from model.checkpoints import CHECKPOINTS, InitialWeights, load_checkpoint
 from model.config import ModelConfig
 from model.diffusion import DEFAULT_GUIDANCE_SCALE, DDIMSolver, sample
-from model.evaluator import sentence_embeddings
+from model.evaluation.evaluator import sentence_embeddings
+from model.evaluation.metrics import foot_skating_ratio, spatial_control_errors
 from model.features import (
     CONTACTS,
     DISPLACEMENTS,
@@ -60,9 +59,10 @@ from model.features import (
     recanonicalize_features,
 )
 from model.loaders.interhuman import iter_interhuman
-from model.metrics import foot_skating_ratio, spatial_control_errors
-from model.network import GenerationModule, InteractionModule
-from model.skeleton import FOOT_JOINTS, JOINT_INDEX, MIRROR, NUM_JOINTS, bone_lengths, matrix_to_6d
+from model.skeleton import FOOT_JOINTS, HINT_JOINTS, JOINT_INDEX, MIRROR, NUM_JOINTS, bone_lengths, matrix_to_6d
+from model.training import losses
+from model.training.checkpoints import CHECKPOINTS, InitialWeights, load_checkpoint
+from model.training.network import GenerationModule, InteractionModule
 
 STAGES = ("1", "2", "spatial")
 LOG_FILE = "log.jsonl"
@@ -70,9 +70,6 @@ MODEL_CONFIGS = {
     "cpu_default": ModelConfig.cpu_default,
     "tiny": lambda: replace(ModelConfig.tiny(), text_dim=ModelConfig.text_dim),  # real MiniLM embeddings too
 }
-# OmniControl's hint joints; other joints are hinted now and then too, so any joint can be asked for.
-HINT_JOINTS = tuple(JOINT_INDEX[name] for name in
-                    ("pelvis", "left_foot", "right_foot", "head", "left_wrist", "right_wrist"))
 VAL_STREAM = 101  # seeds the fixed validation batches apart from the training streams
 SOLVER = DDIMSolver()  # the service's noise schedule: training q-samples with its add_noise
 # The peak learning rate of each stage when none is given (docs/training_experiments.md): stage 1 from
@@ -349,7 +346,7 @@ def predict(model, x_t, t, text, valid, cond=None, cond_valid=None, hint=None, h
 
 
 def loss_terms(model, batch: dict, mean: torch.Tensor, std: torch.Tensor, stage: str) -> dict:
-    """The loss terms of model/losses.py on one batch (weight them with LossWeights.total)."""
+    """The loss terms of model/training/losses.py on one batch (weight them with LossWeights.total)."""
     hints = {"hint": batch["hint"], "hint_mask": batch["hint_mask"]} if stage == "spatial" else {}
     pred = predict(model, batch["x_t"], batch["t"], batch["text"], batch["valid"],
                    batch["cond"], batch["cond_valid"], **hints)

@@ -9,7 +9,7 @@ import numpy as np
 import torch
 
 from model.config import ModelConfig
-from model.network import GenerationModule, InteractionModule
+from model.training.network import GenerationModule, InteractionModule
 
 CHECKPOINTS = {"1": "stage1.pt", "2": "stage2.pt", "spatial": "spatial.pt"}
 

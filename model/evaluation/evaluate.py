@@ -28,8 +28,8 @@ targets stay fixed) and reported as mean +- 1.96 std / sqrt(n).
    real motions).
 3. Groups: the first `group_clips` 3- and 4-person test clips served in both modes; the fraction of
    frames with two pelvises closer than 0.3 m, and the real clips'.
-4. The semantic probes (model/probes.py), `probe_seconds` long, in both modes.
-5. The motion check (model/motion_goals.py): walk and run speed, jump rise, squat drop and wave
+4. The semantic probes (model/evaluation/probes.py), `probe_seconds` long, in both modes.
+5. The motion check (model/evaluation/motion_goals.py): walk and run speed, jump rise, squat drop and wave
    height of prompts worded unlike the corpus, against the corpus's own ("motion"); and the same kinds
    worded in verbs the corpus never uses ("unseen": how far the text conditioning generalises).
 
@@ -46,14 +46,13 @@ from typing import Protocol
 import numpy as np
 import torch
 
-from model import metrics, motion_goals
-from model.evaluator import load_evaluator, sentence_embeddings
+from model.evaluation import metrics, motion_goals
+from model.evaluation.evaluator import load_evaluator, sentence_embeddings
+from model.evaluation.probes import PROBES, format_probe_table, pass_count, run_probes
 from model.features import features_to_joints, motion_to_features
 from model.inference import MAX_SEED, MAX_TARGETS, SCENE_HEIGHT, Motion
 from model.loaders.interhuman import iter_interhuman
-from model.probes import PROBES, format_probe_table, pass_count, run_probes
-from model.skeleton import JOINT_NAMES, NUM_JOINTS
-from model.train import HINT_JOINTS
+from model.skeleton import HINT_JOINTS, JOINT_NAMES, NUM_JOINTS
 
 # Streams of np.random.default_rng([seed, STREAM, ...]): each part draws its own request seeds.
 (ORDER_STREAM, TEXT_STREAM, SPATIAL_STREAM, GROUP_STREAM, PROBE_STREAM, HINT_STREAM, CHECK_STREAM,

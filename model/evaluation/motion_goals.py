@@ -35,7 +35,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from model.probes import pass_count
+from model.evaluation.probes import pass_count
 from model.skeleton import JOINT_INDEX, STANDARD_OFFSETS, facing_direction, standing_pelvis_height
 
 DURATION = 4.0  # seconds, the clips of every kind but those that need longer (Kind.duration)

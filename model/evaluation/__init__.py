@@ -1,0 +1,2 @@
+"""Evaluation: the contrastive evaluator (torch), the metrics, the probes and motion goals, and
+`freemotion eval`'s scoring of a bundle as served."""

@@ -1,0 +1,1 @@
+"""Training (torch): the network, its losses, the stages of `freemotion train` and their checkpoints."""
