@@ -242,8 +242,13 @@ class RigOut(BaseModel):
     unmapped: list[str] = Field(description="the rig's joints that keep their rest (fingers, twist bones, ends)")
 
 
+# Our skeleton's Mixamo names or an uploaded rig, not both, in JSON Schema.
+RIG_OR_RIG_ID = {"not": {"required": ["rig", "rig_id"],
+                         "properties": {"rig": {"const": "mixamo"}, "rig_id": {"type": "string"}}}}
+
+
 class MotionRequest(BaseModel):
-    model_config = ConfigDict(**STRICT, json_schema_extra=TEXT_OR_SEGMENTS)
+    model_config = ConfigDict(**STRICT, json_schema_extra={**TEXT_OR_SEGMENTS, "allOf": [RIG_OR_RIG_ID]})
 
     text: Text | None = Field(None, description="the scene or interaction description (give text or segments)")
     persons: Integer = Field(1, ge=1, description="number of persons (at most the server's max_persons)")

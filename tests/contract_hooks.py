@@ -8,6 +8,11 @@ what the schema promises (and a schema-valid body it sends is one the server mus
 schema itself forbids are left as they are, so negative cases stay negative. A body without steps (or
 with null steps) gets the fewest, to keep every request cheap.
 """
+import base64
+import os
+import re
+
+import httpx
 import schemathesis
 
 FPS, DEFAULT_DURATION, MAX_DURATION = 20, 4.0, 60.0  # the server's fps and max_duration (the defaults)
@@ -20,6 +25,50 @@ def before_call(context, case, kwargs):
         within_max_duration(case.body)
         within_the_clip(case.body)
         cheap(case.body)
+        on_a_held_rig(case)
+    if case.operation.path == "/v1/rigs" and isinstance(case.body, dict):
+        a_real_rig(case.body)
+
+
+# A rig_id the schema allows (32 hex digits) names a rig only once it is uploaded, and a rig's data is any
+# base64 to the schema: a schema-valid upload gets the test rig's file (tests/rig_builder.py), and a
+# schema-valid rig_id the id of that rig, uploaded to the server under test.
+RIG_ID = re.compile(r"[0-9a-f]{32}")
+BASE64 = re.compile(r"(?:[A-Za-z0-9+/]{4})*(?:[A-Za-z0-9+/]{2}==|[A-Za-z0-9+/]{3}=)?")
+HELD_RIGS = {}  # base URL -> the id of the test rig held there
+
+
+def rig_file(fmt: str) -> bytes:
+    from rig_builder import bvh_rig, glb_rig
+
+    return glb_rig("mixamo") if fmt == "glb" else bvh_rig("mixamo").encode()
+
+
+def a_real_rig(body: dict) -> dict:
+    from rig_builder import joint_map
+
+    data, fmt, mapping = body.get("data"), body.get("format"), body.get("joint_map")
+    if fmt in ("glb", "bvh") and isinstance(data, str) and data and BASE64.fullmatch(data):
+        body["data"] = base64.b64encode(rig_file(fmt)).decode()
+    names = joint_map("mixamo")
+    if isinstance(mapping, dict) and all(key in names and isinstance(value, str) and 0 < len(value) <= 200
+                                         for key, value in mapping.items()):
+        body["joint_map"] = {key: names[key] for key in mapping}
+    return body
+
+
+def on_a_held_rig(case) -> None:
+    rig_id = case.body.get("rig_id")
+    if not isinstance(rig_id, str) or not RIG_ID.fullmatch(rig_id):
+        return
+    base = case.operation.base_url.rstrip("/")
+    if base not in HELD_RIGS:
+        key = os.environ.get("CONTRACT_API_KEY")
+        upload = {"format": "glb", "data": base64.b64encode(rig_file("glb")).decode()}
+        answer = httpx.post(f"{base}/v1/rigs", json=upload, headers={"Authorization": f"Bearer {key}"} if key else {},
+                            timeout=60)
+        HELD_RIGS[base] = answer.json()["id"]
+    case.body["rig_id"] = HELD_RIGS[base]
 
 
 def cheap(body: dict) -> dict:

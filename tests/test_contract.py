@@ -26,7 +26,7 @@ def test_schemathesis_finds_no_failure(keys, tmp_path, live_server):
     # Jobs outlive their requests: a few held at once, so that the fuzzed jobs cannot queue up minutes of
     # work in the background for the requests after them to wait behind.
     with live_server(max_persons=3, max_steps=3, max_batch=4, max_jobs=4, **settings) as server:
-        env = {**os.environ, "SCHEMATHESIS_HOOKS": "contract_hooks",
+        env = {**os.environ, "SCHEMATHESIS_HOOKS": "contract_hooks", **({"CONTRACT_API_KEY": KEY} if keys else {}),
                "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")])}
         done = subprocess.run(
             [Path(sys.executable).with_name("schemathesis"), "run", f"{server.url}/openapi.json",

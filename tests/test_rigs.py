@@ -3,8 +3,12 @@ on the shipped bundle, with rigs the tests build (tests/rig_builder.py: an A-pos
 rotations that are not identity, short legs and long arms, fingers and twist bones)."""
 import base64
 import io
+import json
+import shutil
+import subprocess
 import time
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -320,3 +324,36 @@ def test_the_client_uploads_a_rig_and_puts_a_motion_on_it(client, tmp_path):
     with pytest.raises(ServiceError) as invalid:  # refused before it is sent
         typed.upload_rig(b"x", "fbx")
     assert invalid.value.fields[0]["field"] == "format"
+
+
+def test_the_readme_and_the_api_doc_show_an_upload_and_a_request_with_a_rig_id():
+    root = Path(__file__).resolve().parents[1]
+    for doc in (root / "README.md", root / "docs" / "api.md"):
+        text = doc.read_text()
+        assert "localhost:8000/v1/rigs" in text and "rig_id" in text and "base64 -w0 hero.glb" in text, doc
+    assert "upload_rig" in (root / "docs" / "api.md").read_text()
+
+
+VALIDATOR = Path(__file__).with_name("gltf_validator")  # `npm ci` there installs the Khronos validator
+
+
+@pytest.mark.skipif(not (VALIDATOR / "node_modules" / "gltf-validator").is_dir() or shutil.which("node") is None,
+                    reason="the glTF-Validator is not installed: npm ci --prefix tests/gltf_validator")
+def test_the_khronos_gltf_validator_finds_no_error_in_a_glb_on_a_rig(client, uploaded, tmp_path):
+    path = tmp_path / "two.glb"
+    path.write_bytes(rig_positions(client, uploaded["ue5-glb"]["id"], "glb", text="two people shake hands",
+                                   persons=2).content)
+    done = subprocess.run(["node", str(VALIDATOR / "validate.js"), str(path)], capture_output=True, text=True,
+                          timeout=120, check=True)
+    report = json.loads(done.stdout.splitlines()[0])
+    assert report["errors"] == 0 and report["warnings"] == 0, report
+
+
+def test_a_progress_stream_with_a_rig_id_ends_with_the_motion_on_the_rig(client, uploaded):
+    rig = uploaded["custom-glb"]
+    with client.stream("POST", "/v1/motions", json={**WALK, "duration": 1, "rig_id": rig["id"]},
+                       headers={"Accept": "text/event-stream"}) as response:
+        assert response.status_code == 200
+        text = "".join(response.iter_text())
+    result = text.split("event: result")[1].split("data: ", 1)[1].split("\n")[0]
+    assert json.loads(result)["joint_names"] == rig["joints"]
