@@ -4,6 +4,7 @@ rotations that are not identity, short legs and long arms, fingers and twist bon
 import base64
 import io
 import json
+import re
 import shutil
 import subprocess
 import time
@@ -116,6 +117,8 @@ def test_names_are_compared_across_namespaces_and_three_js_stripping():
     (lambda: b"HIERARCHY\nROOT Hips\n{ OFFSET 0 0 0 }\n", "bvh", "data", "skeleton"),
     (lambda: b"\xff\xfe", "bvh", "data", "BVH"),
     (lambda: glb_rig("custom"), "glb", "data", "joint_map"),
+    (lambda: re.sub(r"(JOINT mixamorig:LeftLeg\n\s*\{\n\s*OFFSET) [^\n]*", r"\1 0 0 0", bvh_rig("mixamo")), "bvh",
+     "data", "same place"),
 ])
 def test_a_rig_that_cannot_take_the_motion_is_a_422_with_the_reason(client, make, fmt, field, words):
     data = make()

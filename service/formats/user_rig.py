@@ -28,6 +28,8 @@ from model.loaders.bvh import infer_unit_scale, parse_bvh, rest_positions
 from model.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS
 
 MAX_RIG_JOINTS = 512  # joints of one rig; a game character has a few hundred at the most
+MAX_EXTENT = 1000.0  # metres from the origin a joint may lie
+MIN_BONE = 1e-4  # metres: a mapped bone shorter than this has no direction
 REQUIRED = ("pelvis", "head", "left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle",
             "left_shoulder", "left_elbow", "left_wrist", "right_shoulder", "right_elbow", "right_wrist")
 FORMATS = ("glb", "bvh")
@@ -314,6 +316,22 @@ def _checked_mapping(names, parents, mapping: dict[str, int]) -> None:
                            f"({names[mapping[JOINT_NAMES[k]]]!r}) in the rig's hierarchy")
 
 
+def _bones_have_length(names, parents, positions, mapping) -> None:
+    """Every mapped joint stands apart from the mapped joints next below it: a bone of no length has no
+    direction to follow."""
+    mapped = {j: ours for ours, j in mapping.items()}
+    for j in range(len(names)):
+        if j not in mapped:
+            continue
+        for k in range(len(names)):
+            above = parents[k]
+            while above >= 0 and above != j and above not in mapped:
+                above = parents[above]
+            if k in mapped and above == j and np.linalg.norm(positions[k] - positions[j]) < MIN_BONE:
+                raise RigError(f"{names[j]!r} ({mapped[j]}) and {names[k]!r} ({mapped[k]}) are at the same place: "
+                               "a mapped bone needs a length")
+
+
 def _pelvis_tree(names, parents, rotations, positions, mapping):
     """Only the joints of the tree that holds the pelvis (a file may hold other roots: IK helpers)."""
     top = mapping["pelvis"]
@@ -373,8 +391,9 @@ def _built(fmt: str, data: bytes, joint_map: dict[str, str] | None) -> UserRig:
         convention = "joint_map" if not mapping.keys() - joint_map.keys() else f"{convention}+joint_map"
     _checked_mapping(names, parents, mapping)
     names, parents, rotations, positions, mapping = _pelvis_tree(names, parents, rotations, positions, mapping)
-    legs = np.linalg.norm(positions[mapping["left_knee"]] - positions[mapping["left_hip"]])
-    if not legs > 1e-4:
-        raise RigError("the rig's left hip and knee are at the same place: its legs have no length")
+    if not np.abs(positions).max() < MAX_EXTENT:
+        raise RigError(f"the rig's joints lie up to {np.abs(positions).max():.3g} m from the origin: at most "
+                       f"{MAX_EXTENT:g} m (a glTF is in metres)")
+    _bones_have_length(names, parents, positions, mapping)
     return UserRig(rig_id(fmt, data, joint_map), fmt, convention, tuple(names), tuple(parents),
                    np.asarray(rotations, dtype=np.float64), positions, mapping)
