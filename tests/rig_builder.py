@@ -7,7 +7,8 @@ upper arm and forearm, a head top and toe ends. In the GLB every joint's rest ro
 axis along its bone (as Mixamo's and Unreal's do), rolled about it by a different angle each, under an
 "Armature" node scaled 0.01 (so translations are centimetres, as Mixamo's exports are). Names follow a
 convention ("mixamo", "ue5": UE5's mannequin, whose spine has five joints, two of them between ours, and
-a root bone on the floor) or, with "custom", names no convention knows, for an explicit joint_map.
+a root bone on the floor), or names no convention knows: "custom", for an explicit joint_map, and "vrm",
+whose GLB carries VRM 1.0's humanoid extension naming its bones.
 """
 from __future__ import annotations
 
@@ -16,8 +17,10 @@ import pygltflib as gl
 
 from model.skeleton import axis_angle_to_matrix
 from service.formats.glb import Binary, add_body, add_skin, matrix_to_quaternion
+from service.formats.user_rig import VRM_BONES
 
 A_POSE = np.radians(35.0)
+CHARACTER_COLOUR = (0.15, 0.75, 0.25)  # green: the viewer test finds the character by it
 ARM = np.array([np.cos(A_POSE), -np.sin(A_POSE), 0.0])  # the left arm's direction; the right's has -x
 
 
@@ -65,7 +68,9 @@ UE5 = {"root": "root", "hips": "pelvis", "spine": "spine_01", "spine_a": "spine_
            ("forearm", "lowerarm"), ("forearm_twist", "lowerarm_twist_01"), ("hand", "hand"),
            ("index1", "index_01"), ("index2", "index_02"), ("index3", "index_03"), ("thumb1", "thumb_01"))}}
 CUSTOM = {generic: f"Bone{i:02d}" for i, (generic, _, _) in enumerate(skeleton())}
-NAMINGS = {"mixamo": {k: (f"mixamorig:{v}" if v else None) for k, v in MIXAMO.items()}, "ue5": UE5, "custom": CUSTOM}
+VRM = {generic: f"J_Bip_{generic}" for generic, _, _ in skeleton()}  # no convention's: the VRM extension maps them
+NAMINGS = {"mixamo": {k: (f"mixamorig:{v}" if v else None) for k, v in MIXAMO.items()}, "ue5": UE5, "custom": CUSTOM,
+           "vrm": VRM}
 # Our joint -> the skeleton's generic joint, for tests that compare directions.
 OURS = {"pelvis": "hips", "spine1": "spine", "spine2": "spine1", "spine3": "spine2", "neck": "neck", "head": "head",
         **{f"{side}_{ours}": f"{k}{s}" for s, side in (("L", "left"), ("R", "right")) for ours, k in (
@@ -139,13 +144,17 @@ def glb_rig(naming: str = "mixamo", skin: bool = True, armature_scale: float = 0
                                   rotation=matrix_to_quaternion(rotation).tolist()))
         if parent is not None:
             gltf.nodes[index[parent]].children.append(index[name])
+    if naming == "vrm":  # VRM 1.0's humanoid: each of its bones names a node
+        gltf.extensionsUsed = ["VRMC_vrm"]
+        gltf.extensions = {"VRMC_vrm": {"specVersion": "1.0", "humanoid": {"humanBones": {
+            bone: {"node": index[NAMINGS["vrm"][OURS[ours]]]} for bone, ours in VRM_BONES.items()}}}}
     if skin:
         binary = Binary(gltf)
         rotations = np.array([world_rot[name] for _, name, _, _ in joints])
         positions = np.array([p for _, _, _, p in joints])
         skin_index = add_skin(gltf, binary, "character", first, rotations, positions)
         bones = [(index[parent] - first, index[name] - first) for _, name, parent, _ in joints if parent is not None]
-        gltf.scenes[0].nodes.append(add_body(gltf, binary, "character", (0.7, 0.6, 0.5), positions, bones, skin_index))
+        gltf.scenes[0].nodes.append(add_body(gltf, binary, "character", CHARACTER_COLOUR, positions, bones, skin_index))
         binary.finish()
     return b"".join(gltf.save_to_bytes())
 

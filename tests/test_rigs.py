@@ -45,7 +45,8 @@ def upload(client, data: bytes, fmt: str = "glb", **extra):
 RIGS = {"mixamo-glb": (lambda: glb_rig("mixamo"), "glb", None),
         "ue5-glb": (lambda: glb_rig("ue5"), "glb", None),
         "custom-glb": (lambda: glb_rig("custom"), "glb", joint_map("custom")),
-        "mixamo-bvh": (lambda: bvh_rig("mixamo").encode(), "bvh", None)}
+        "mixamo-bvh": (lambda: bvh_rig("mixamo").encode(), "bvh", None),
+        "vrm-glb": (lambda: glb_rig("vrm"), "glb", None)}
 
 
 @pytest.fixture(scope="module")
@@ -98,11 +99,18 @@ def test_uploads_map_the_known_conventions_and_an_explicit_joint_map(uploaded, c
     assert uploaded["ue5-glb"]["mapped"]["spine3"] == "spine_05" and "spine_04" in uploaded["ue5-glb"]["unmapped"]
     assert uploaded["ue5-glb"]["mapped"]["right_wrist"] == "hand_r"
     assert uploaded["custom-glb"]["convention"] == "joint_map"
+    assert uploaded["vrm-glb"]["convention"] == "vrm" and uploaded["vrm-glb"]["mapped"]["spine3"] == "J_Bip_spine2"
     again = upload(client, glb_rig("mixamo"))  # the same file is the same rig
     assert again.status_code == 201 and again.json()["id"] == uploaded["mixamo-glb"]["id"]
     held = client.get(f"/v1/rigs/{uploaded['ue5-glb']['id']}")
     assert held.status_code == 200 and held.json() == uploaded["ue5-glb"]
     assert client.get("/v1/rigs/" + "0" * 32).status_code == 404
+
+
+def test_capabilities_name_the_conventions_and_the_upload_limit(client):
+    capabilities = client.get("/v1/capabilities").json()
+    assert capabilities["rig_conventions"] == ["mixamo", "ue", "vrm", "smpl"]
+    assert capabilities["limits"]["max_rig_bytes"] == Settings().max_rig_bytes
 
 
 def test_names_are_compared_across_namespaces_and_three_js_stripping():
