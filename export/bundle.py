@@ -19,11 +19,12 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
+from model.config import ModelConfig
 from model.contacts import CONTACT_DISTANCE, CONTACT_FRAMES, MIN_SUPPORT, TORSO_CONTACT_DISTANCE, save_contacts
 from model.diffusion import DEFAULT_GUIDANCE_SCALE, DEFAULT_STEPS
 from model.text_grounding import TextBank
@@ -41,6 +42,121 @@ CONTACTS = "contacts.npz"
 
 class BundleError(Exception):
     """A bundle that must not be served; the message names the offending file."""
+
+
+@dataclass(frozen=True)
+class SamplerConfig:
+    """The manifest's "sampler" record: the noise schedule the denoisers were trained on, and the
+    service's defaults (a request may override the steps and the guidance scale)."""
+
+    steps: int = DEFAULT_STEPS
+    solver: str = "ddim"  # a model.diffusion.SOLVERS name
+    guidance_scale: float = DEFAULT_GUIDANCE_SCALE
+    guidance_interval: tuple[int, int] | None = None  # timesteps of classifier-free guidance (None: every one)
+    partner_guidance: float = 1.0  # model.inference.partner_guided's scale (1: the interaction module as trained)
+    num_train_steps: int = 1000
+    schedule: str = "cosine"
+    prediction: str = "x0"
+    eta: float = 0.0
+
+    @classmethod
+    def from_dict(cls, record: dict) -> SamplerConfig:
+        """Bundles exported before a field existed read as its default: DDIM, guidance at every step, no
+        partner guidance."""
+        known = {key: value for key, value in record.items() if key in cls.__dataclass_fields__}
+        interval = known.get("guidance_interval")
+        return cls(**dict(known, guidance_interval=None if interval is None else (int(interval[0]), int(interval[1]))))
+
+    def to_dict(self) -> dict:
+        record = {"schedule": self.schedule, "prediction": self.prediction, "num_train_steps": self.num_train_steps,
+                  "solver": self.solver, "steps": self.steps, "guidance_scale": self.guidance_scale, "eta": self.eta}
+        if self.guidance_interval is not None:
+            record["guidance_interval"] = list(self.guidance_interval)
+        if self.partner_guidance != 1.0:
+            record["partner_guidance"] = self.partner_guidance
+        return record
+
+
+@dataclass(frozen=True)
+class SkeletonRecord:
+    """The skeleton every output names: joints, their parents, and the rest offsets (metres)."""
+
+    joint_names: tuple[str, ...]
+    parents: tuple[int, ...]
+    rest_offsets: list  # (22, 3) as the JSON holds it
+
+    @classmethod
+    def from_dict(cls, record: dict) -> SkeletonRecord:
+        return cls(tuple(record["joint_names"]), tuple(record["parents"]), record["rest_offsets"])
+
+    def to_dict(self) -> dict:
+        return {"joint_names": list(self.joint_names), "parents": list(self.parents), "rest_offsets": self.rest_offsets}
+
+
+@dataclass(frozen=True)
+class Manifest:
+    """A bundle's manifest.json, typed: what `freemotion export` writes and every reader uses. `to_dict` is
+    the JSON record; write_manifest adds `files`, `format_version` and `content_sha256`. Records that
+    only a person or the evaluation reads (training, eval, text encoder, text grounding) stay JSON."""
+
+    model_config: ModelConfig
+    fps: int
+    skeleton: SkeletonRecord
+    normalization: dict  # {"mean": [...], "std": [...]}: the feature statistics, (262,) each
+    text_conditioning: str
+    text_encoder: dict
+    denoisers: dict
+    sampler: SamplerConfig
+    training: dict
+    eval: dict | None = None
+    text_grounding: dict | None = None  # the text bank's record, where the bundle has one
+    files: dict = field(default_factory=dict)  # name -> {"sha256", "size"}
+    format_version: int = FORMAT_VERSION
+    content_sha256: str = ""
+
+    @property
+    def mean(self) -> np.ndarray:
+        return np.asarray(self.normalization["mean"], dtype=np.float32)
+
+    @property
+    def std(self) -> np.ndarray:
+        return np.asarray(self.normalization["std"], dtype=np.float32)
+
+    @property
+    def spatial_control(self) -> bool:
+        """Whether the interaction module takes targets as hints (its spatial stage was trained)."""
+        return bool(self.denoisers["interaction"]["spatial_control"])
+
+    @classmethod
+    def from_dict(cls, record: dict) -> Manifest:
+        """The manifest of a record of this code's format version (BundleError for another: a bundle's
+        format changes only with a migration here)."""
+        if record.get("format_version") != FORMAT_VERSION:
+            raise BundleError(f"{MANIFEST}: format version {record.get('format_version')}, "
+                              f"this code reads {FORMAT_VERSION}")
+        config = {key: value for key, value in record["model_config"].items()
+                  if key in ModelConfig.__dataclass_fields__}
+        return cls(ModelConfig(**config), int(record["fps"]), SkeletonRecord.from_dict(record["skeleton"]),
+                   record["normalization"], record["text_conditioning"], record["text_encoder"],
+                   record["denoisers"], SamplerConfig.from_dict(record["sampler"]), record["training"],
+                   record.get("eval"), record.get("text_grounding"), record.get("files", {}),
+                   record["format_version"], record.get("content_sha256", ""))
+
+    def to_dict(self) -> dict:
+        record = {"model_config": asdict(self.model_config), "fps": self.fps, "skeleton": self.skeleton.to_dict(),
+                  "normalization": self.normalization, "text_conditioning": self.text_conditioning,
+                  "text_encoder": self.text_encoder, "denoisers": self.denoisers, "sampler": self.sampler.to_dict(),
+                  "training": self.training, "eval": self.eval, "format_version": self.format_version}
+        if self.text_grounding is not None:
+            record["text_grounding"] = self.text_grounding
+        record["files"] = self.files
+        record["content_sha256"] = self.content_sha256
+        return record
+
+    def files_of(self) -> tuple[str, ...]:
+        """The files a bundle with this manifest consists of."""
+        record = self.text_grounding or {}
+        return FILES + ((TEXT_BANK,) if record else ()) + ((CONTACTS,) if record.get("contacts") else ())
 
 
 def file_sha256(path: Path) -> str:
@@ -62,25 +178,19 @@ def content_sha256(manifest: dict) -> str:
     return hashlib.sha256(json.dumps(content, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
-def bundle_files(manifest: dict) -> tuple[str, ...]:
-    """The files a bundle with this manifest consists of."""
-    record = manifest.get("text_grounding") or {}
-    return FILES + ((TEXT_BANK,) if record else ()) + ((CONTACTS,) if record.get("contacts") else ())
-
-
-def write_manifest(bundle_dir, manifest: dict) -> dict:
+def write_manifest(bundle_dir, manifest: Manifest) -> Manifest:
     """Add the records of every file of the bundle (already written) and the content hash, write
     manifest.json. Returns the manifest as written."""
     bundle_dir = Path(bundle_dir)
-    manifest = dict(manifest, format_version=FORMAT_VERSION,
-                    files={name: file_record(bundle_dir / name) for name in bundle_files(manifest)})
-    manifest = json.loads(json.dumps(manifest))  # numbers and lists exactly as a reader will parse them
-    manifest["content_sha256"] = content_sha256(manifest)
-    (bundle_dir / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
-    return manifest
+    files = {name: file_record(bundle_dir / name) for name in manifest.files_of()}
+    record = replace(manifest, files=files, format_version=FORMAT_VERSION, content_sha256="").to_dict()
+    record = json.loads(json.dumps(record))  # numbers and lists exactly as a reader will parse them
+    record["content_sha256"] = content_sha256(record)
+    (bundle_dir / MANIFEST).write_text(json.dumps(record, indent=1) + "\n")
+    return Manifest.from_dict(record)
 
 
-def verify_bundle(bundle_dir) -> dict:
+def verify_bundle(bundle_dir) -> Manifest:
     """Check the manifest and the size and sha256 of every file; return the manifest. Raises BundleError
     naming the first missing, changed or unlisted file."""
     bundle_dir = Path(bundle_dir)
@@ -96,11 +206,14 @@ def verify_bundle(bundle_dir) -> dict:
         raise BundleError(f"{path} is not valid JSON: {error}") from None
     if not isinstance(manifest, dict) or manifest.get("content_sha256") != content_sha256(manifest):
         raise BundleError(f"{path} was changed after export (its content sha256 does not match)")
-    if manifest.get("format_version") != FORMAT_VERSION:
-        raise BundleError(f"{path}: format version {manifest.get('format_version')}, "
-                          f"this code reads {FORMAT_VERSION}")
-    for name in bundle_files(manifest):
-        record, file = manifest["files"].get(name), bundle_dir / name
+    try:
+        manifest = Manifest.from_dict(manifest)
+    except BundleError as error:
+        raise BundleError(f"{bundle_dir}/{error}") from None
+    except (KeyError, TypeError, ValueError, IndexError) as error:
+        raise BundleError(f"{path} lacks a record or has one of the wrong shape: {error!r}") from None
+    for name in manifest.files_of():
+        record, file = manifest.files.get(name), bundle_dir / name
         if record is None:
             raise BundleError(f"{path} does not list {name}")
         if not file.is_file():
@@ -112,25 +225,20 @@ def verify_bundle(bundle_dir) -> dict:
     return manifest
 
 
-def embed_eval(bundle_dir, results: dict) -> dict:
+def embed_eval(bundle_dir, results: dict) -> Manifest:
     """Write `freemotion eval` results of this bundle into its manifest's eval record (the files stay as
     they are; the content hash is renewed). Refuses results measured on other files or sampler defaults."""
     manifest = verify_bundle(bundle_dir)
     measured = results.get("bundle", {})
-    if (measured.get("files"), measured.get("sampler")) != (manifest["files"], manifest["sampler"]):
+    if (measured.get("files"), measured.get("sampler")) != (manifest.files, manifest.sampler.to_dict()):
         raise BundleError(f"these results were measured on another bundle than {bundle_dir} "
                           "(other files or sampler defaults)")
-    return write_manifest(bundle_dir, dict(manifest_content(manifest), eval=results))
+    return write_manifest(bundle_dir, replace(manifest, eval=results))
 
 
-def manifest_content(manifest: dict) -> dict:
-    """The manifest without what write_manifest adds (the file records and the content hash)."""
-    return {key: value for key, value in manifest.items() if key not in ("files", "content_sha256")}
-
-
-def load_text_bank(bundle_dir, manifest: dict) -> TextBank | None:
+def load_text_bank(bundle_dir, manifest: Manifest) -> TextBank | None:
     """The bundle's text bank with its contacts where it has them; None without a bank."""
-    record = manifest.get("text_grounding")
+    record = manifest.text_grounding
     if not record:
         return None
     bundle_dir = Path(bundle_dir)
@@ -150,7 +258,7 @@ def _write_contacts(bundle_dir: Path, bank: TextBank) -> dict | None:
             "torso_distance": TORSO_CONTACT_DISTANCE, "frames": CONTACT_FRAMES, "min_support": MIN_SUPPORT}
 
 
-def add_text_bank(bundle_dir, bank: TextBank, source: dict) -> dict:
+def add_text_bank(bundle_dir, bank: TextBank, source: dict) -> Manifest:
     """Write `bank` and its contacts into the bundle and name them in the manifest's "text_grounding"
     record (with `source`, where its texts came from). The eval record is cleared, its figures measured
     without this bank, unless the bundle's bank had the same texts and vectors: then the bank's file is
@@ -167,39 +275,31 @@ def add_text_bank(bundle_dir, bank: TextBank, source: dict) -> dict:
     contacts = _write_contacts(bundle_dir, bank)
     if contacts is not None:
         record["contacts"] = contacts
-    kept = manifest.get("eval") if same_texts else None
-    return write_manifest(bundle_dir, dict(manifest_content(manifest), text_grounding=record, eval=kept))
+    kept = manifest.eval if same_texts else None
+    return write_manifest(bundle_dir, replace(manifest, text_grounding=record, eval=kept))
 
 
-def set_guidance_interval(bundle_dir, interval: tuple[int, int] | None) -> dict:
+def set_guidance_interval(bundle_dir, interval: tuple[int, int] | None) -> Manifest:
     """Serve the bundle with classifier-free guidance only at timesteps low <= t <= high (None: at every
     step), written into its manifest's sampler record. The eval record is cleared: its figures were
     measured with the old sampler."""
     manifest = verify_bundle(bundle_dir)
-    sampler = {key: value for key, value in manifest["sampler"].items() if key != "guidance_interval"}
     if interval is not None:
         low, high = interval
-        if not 0 <= low <= high < sampler["num_train_steps"]:
-            raise ValueError(f"a guidance interval is 0 <= low <= high < {sampler['num_train_steps']}, not {interval}")
-        sampler["guidance_interval"] = [int(low), int(high)]
-    return write_manifest(bundle_dir, dict(manifest_content(manifest), sampler=sampler, eval=None))
+        if not 0 <= low <= high < manifest.sampler.num_train_steps:
+            raise ValueError(f"a guidance interval is 0 <= low <= high < {manifest.sampler.num_train_steps}, "
+                             f"not {interval}")
+        interval = (int(low), int(high))
+    sampler = replace(manifest.sampler, guidance_interval=interval)
+    return write_manifest(bundle_dir, replace(manifest, sampler=sampler, eval=None))
 
 
-def set_partner_guidance(bundle_dir, scale: float) -> dict:
+def set_partner_guidance(bundle_dir, scale: float) -> Manifest:
     """Serve the bundle's interaction module with partner guidance `scale` (model.inference.partner_guided;
     1: as trained), written into its manifest's sampler record. The eval record is cleared: its figures
     were measured with the old sampler."""
     manifest = verify_bundle(bundle_dir)
     if not scale >= 1.0:
         raise ValueError(f"a partner guidance scale is at least 1 (1: none), not {scale}")
-    sampler = {**manifest["sampler"], "partner_guidance": float(scale)}
-    return write_manifest(bundle_dir, dict(manifest_content(manifest), sampler=sampler, eval=None))
-
-
-@dataclass(frozen=True)
-class ServedSampler:
-    """The service's sampler defaults, written into the manifest at export; a request may override them."""
-
-    steps: int = DEFAULT_STEPS
-    solver: str = "ddim"  # a model.diffusion.SOLVERS name
-    guidance_scale: float = DEFAULT_GUIDANCE_SCALE
+    sampler = replace(manifest.sampler, partner_guidance=float(scale))
+    return write_manifest(bundle_dir, replace(manifest, sampler=sampler, eval=None))

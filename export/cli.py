@@ -2,7 +2,7 @@
 only when it runs)."""
 from __future__ import annotations
 
-from export.bundle import ServedSampler
+from export.bundle import SamplerConfig
 from model.diffusion import SOLVERS
 
 
@@ -19,7 +19,7 @@ def _add_export(subparsers) -> None:
     p.add_argument("--int8-text", choices=("auto", "on", "off"), default="auto",
                    help="int8 text encoder weights: auto keeps them if their cosine to torch is >= 0.999, else "
                         "float32 (default); on fails instead; off exports float32")
-    served = ServedSampler()
+    served = SamplerConfig()
     p.add_argument("--steps", type=int, default=served.steps,
                    help=f"the service's default sampler steps (default {served.steps})")
     p.add_argument("--solver", choices=tuple(SOLVERS), default=served.solver,
@@ -34,7 +34,7 @@ def _run_export(args) -> int:
 
     try:
         export_bundle(args.run_dir, args.out, int8_text=args.int8_text,
-                      sampler=ServedSampler(steps=args.steps, solver=args.solver, guidance_scale=args.guidance))
+                      sampler=SamplerConfig(steps=args.steps, solver=args.solver, guidance_scale=args.guidance))
     except (ExportError, FileNotFoundError, ValueError) as error:
         raise SystemExit(f"freemotion export: {error}") from None
     return 0
@@ -86,11 +86,11 @@ def _run_text_bank(args) -> int:
             if bank is None:
                 raise BundleError(f"{args.bundle} has no text bank to measure contacts for")
             manifest = add_text_bank(args.bundle, with_contacts(bank, corpus_contacts(corpus, "train")),
-                                     manifest["text_grounding"]["source"])
+                                     manifest.text_grounding["source"])
         except (BundleError, ValueError) as error:
             raise SystemExit(f"freemotion text-bank: {error}") from None
-        print(f"{args.bundle}: {manifest['text_grounding']['contacts']['texts']} of {len(bank)} bank texts with "
-              f"contacts, eval record {'kept' if manifest['eval'] else 'cleared'}")
+        print(f"{args.bundle}: {manifest.text_grounding['contacts']['texts']} of {len(bank)} bank texts with "
+              f"contacts, eval record {'kept' if manifest.eval else 'cleared'}")
         return 0
     from model.evaluation.evaluator import sentence_embeddings  # the text encoder: the train extra
 
@@ -109,9 +109,9 @@ def _run_text_bank(args) -> int:
     except (BundleError, ValueError) as error:
         raise SystemExit(f"freemotion text-bank: {error}") from None
     print(f"{args.bundle}: {len(bank)} of {len(texts)} training texts, "
-          f"{manifest['text_grounding']['contacts']['texts']} with contacts, "
-          f"{manifest['files'][TEXT_BANK]['size'] / 1e6:.1f} MB, "
-          f"eval record {'kept' if manifest['eval'] else 'cleared'}")
+          f"{manifest.text_grounding['contacts']['texts']} with contacts, "
+          f"{manifest.files[TEXT_BANK]['size'] / 1e6:.1f} MB, "
+          f"eval record {'kept' if manifest.eval else 'cleared'}")
     return 0
 
 
@@ -137,7 +137,7 @@ def _run_guidance_interval(args) -> int:
         manifest = set_guidance_interval(args.bundle, interval)
     except (BundleError, ValueError) as error:
         raise SystemExit(f"freemotion guidance-interval: {error}") from None
-    print(f"{args.bundle}: guidance at {manifest['sampler'].get('guidance_interval', 'every step')}")
+    print(f"{args.bundle}: guidance at {manifest.sampler.guidance_interval or 'every step'}")
     return 0
 
 
@@ -162,7 +162,7 @@ def _run_partner_guidance(args) -> int:
         manifest = set_partner_guidance(args.bundle, args.scale)
     except (BundleError, ValueError) as error:
         raise SystemExit(f"freemotion partner-guidance: {error}") from None
-    print(f"{args.bundle}: partner guidance {manifest['sampler']['partner_guidance']:g}")
+    print(f"{args.bundle}: partner guidance {manifest.sampler.partner_guidance:g}")
     return 0
 
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 import shutil
 import tempfile
 import warnings
-from dataclasses import asdict
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +36,9 @@ from export.bundle import (
     TEXT_BANK,
     TEXT_ENCODER,
     TOKENIZER,
-    ServedSampler,
+    Manifest,
+    SamplerConfig,
+    SkeletonRecord,
     write_manifest,
 )
 from model.diffusion import DDIMSolver
@@ -244,35 +246,30 @@ def export_text_encoder(encoder: SentenceEncoder, out_dir: Path, int8: str) -> d
 
 
 # ---------------------------------------------------------------- the bundle
-def build_manifest(run: Run, text_record: dict, parity: dict, sampler: ServedSampler) -> dict:
+def build_manifest(run: Run, text_record: dict, parity: dict, sampler: SamplerConfig) -> Manifest:
     """The manifest without its file records; "eval" stays empty until `freemotion eval --embed` scores
     the bundle."""
-    return {
-        "model_config": asdict(run.config),
-        "fps": run.config.fps,
-        "skeleton": {"joint_names": list(JOINT_NAMES), "parents": list(PARENTS),
-                     "rest_offsets": STANDARD_OFFSETS.tolist()},
-        "normalization": {"mean": run.mean.tolist(), "std": run.std.tolist()},
-        "text_conditioning": TEXT_CONDITIONING,
-        "text_encoder": {"file": TEXT_ENCODER, "tokenizer": TOKENIZER, **text_record},
-        "denoisers": {
+    return Manifest(
+        model_config=run.config,
+        fps=run.config.fps,
+        skeleton=SkeletonRecord(JOINT_NAMES, PARENTS, STANDARD_OFFSETS.tolist()),
+        normalization={"mean": run.mean.tolist(), "std": run.std.tolist()},
+        text_conditioning=TEXT_CONDITIONING,
+        text_encoder={"file": TEXT_ENCODER, "tokenizer": TOKENIZER, **text_record},
+        denoisers={
             "generation": {"file": GENERATION, "checkpoint": CHECKPOINTS["1"], "relative_error": parity[GENERATION]},
             "interaction": {"file": INTERACTION, "checkpoint": CHECKPOINTS["spatial" if run.hinted else "2"],
                             "spatial_control": run.hinted, "relative_error": parity[INTERACTION]},
         },
-        "sampler": {"schedule": "cosine", "prediction": "x0", "num_train_steps": DDIMSolver().num_train_steps,
-                    "solver": sampler.solver, "steps": sampler.steps, "guidance_scale": sampler.guidance_scale,
-                    "eta": 0.0},
-        "training": {stage: {"checkpoint": CHECKPOINTS[stage], "step": info["step"],
-                             "elapsed_s": info["elapsed"], "finished": info["finished"],
-                             "init_from": info["init_from"]}
-                     for stage, info in run.checkpoints.items()},
-        "eval": None,
-    }
+        sampler=replace(sampler, num_train_steps=DDIMSolver().num_train_steps),
+        training={stage: {"checkpoint": CHECKPOINTS[stage], "step": info["step"], "elapsed_s": info["elapsed"],
+                          "finished": info["finished"], "init_from": info["init_from"]}
+                  for stage, info in run.checkpoints.items()},
+    )
 
 
 def export_bundle(run_dir, out_dir, int8_text: str = "auto", seed: int = 0, log=print,
-                  sampler: ServedSampler = ServedSampler()) -> dict:
+                  sampler: SamplerConfig | None = None) -> Manifest:
     """Export the run in `run_dir` into the bundle directory `out_dir`; returns the manifest."""
     run = load_run(run_dir)
     out_dir = Path(out_dir)
@@ -286,7 +283,7 @@ def export_bundle(run_dir, out_dir, int8_text: str = "auto", seed: int = 0, log=
     text_record = export_text_encoder(SentenceEncoder.from_package(), out_dir, int8_text)
     log(f"{TEXT_ENCODER}: {text_record['weights']} (cosine float32 {text_record['fp32_cosine']:.6f}"
         + (f", int8 {text_record['int8_cosine']:.6f})" if "int8_cosine" in text_record else ")"))
-    manifest = write_manifest(out_dir, build_manifest(run, text_record, parity, sampler))
-    for name, record in manifest["files"].items():
+    manifest = write_manifest(out_dir, build_manifest(run, text_record, parity, sampler or SamplerConfig()))
+    for name, record in manifest.files.items():
         log(f"{out_dir / name}: {record['size'] / 1e6:.1f} MB")
     return manifest

@@ -33,7 +33,6 @@ from export.onnx_export import (
     ExportError,
     denoiser_parity,
 )
-from model.config import ModelConfig
 from model.training.checkpoints import InitialWeights
 from model.training.network import GenerationModule, InteractionModule
 
@@ -107,15 +106,14 @@ def read_bundle(bundle_dir, seed: int = 0) -> InitialWeights:
     against onnxruntime at the shortest and the longest clip, as the weights training starts from."""
     bundle_dir = Path(bundle_dir)
     manifest = verify_bundle(bundle_dir)
-    config = ModelConfig(**manifest["model_config"])
+    config = manifest.model_config
     lengths = (13, config.max_frames)
     generation = read_back(GenerationModule(config), bundle_dir / GENERATION, GENERATION_INPUTS,
                            [(2, frames, 0) for frames in lengths], seed)
     interaction = read_back(InteractionModule(GenerationModule(config)), bundle_dir / INTERACTION,
                             INTERACTION_INPUTS, [(2, frames, persons) for frames in lengths for persons in (0, 1, 3)],
                             seed)
-    normalization = manifest["normalization"]
     return InitialWeights(
         config=config, generation=generation.state_dict(), interaction=interaction.state_dict(),
-        mean=np.asarray(normalization["mean"], np.float32), std=np.asarray(normalization["std"], np.float32),
-        source={"bundle": str(bundle_dir), "content_sha256": manifest["content_sha256"]})
+        mean=manifest.mean, std=manifest.std,
+        source={"bundle": str(bundle_dir), "content_sha256": manifest.content_sha256})

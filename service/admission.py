@@ -66,7 +66,7 @@ class CostModel:
         sizes = {GENERATION_MODULE: [(0, shortest), (0, longest)],
                  INTERACTION_MODULE: [(1, shortest), (1, longest), (3, longest)]
                  + ([(most_others, longest)] if most_others > 3 else [])}
-        text = np.zeros(engine.manifest["model_config"]["text_dim"], np.float32)
+        text = np.zeros(engine.manifest.model_config.text_dim, np.float32)
 
         def fastest(call, times: int = repeats) -> float:
             denoisers.run([call])  # warm-up: first runs allocate

@@ -36,7 +36,7 @@ from prometheus_client import CollectorRegistry
 from starlette.middleware.cors import CORSMiddleware
 from starlette.middleware.trustedhost import TrustedHostMiddleware
 
-from export.bundle import BundleError
+from export.bundle import BundleError, Manifest
 from service.admission import Admission
 from service.engine import Engine
 from service.errors import REQUEST_ID_HEADER, install_error_handlers
@@ -114,7 +114,7 @@ def rig_body_bytes(max_rig_bytes: int) -> int:
     return 4 * (max_rig_bytes + 2) // 3 + 64 * 1024
 
 
-async def opened_job_store(settings: Settings, manifest: dict) -> JobStore:
+async def opened_job_store(settings: Settings, manifest: Manifest) -> JobStore:
     """The job store the settings name: this process's memory, or the Redis at the job_store URL, which
     must answer now (StoreUnreachable otherwise: the server does not start without its jobs)."""
     limits = settings.max_jobs, settings.job_ttl, settings.request_timeout

@@ -87,12 +87,6 @@ class Denoisers:
         return results
 
 
-def guidance_interval(sampler: dict) -> tuple[int, int] | None:
-    """The manifest's interval of guided timesteps; bundles exported before it guide every step."""
-    interval = sampler.get("guidance_interval")
-    return None if interval is None else (int(interval[0]), int(interval[1]))
-
-
 class Engine:
     """grounding: condition on the bundle's training texts nearest a request's texts (model.text_grounding),
     where the bundle has a text bank; False conditions on the request's own embeddings."""
@@ -100,26 +94,22 @@ class Engine:
     def __init__(self, bundle_dir, threads: int = 2, separation: bool = True, grounding: bool = True,
                  foot_locking: bool = True):
         self.bundle_dir = bundle_dir = Path(bundle_dir)
-        self.manifest = verify_bundle(bundle_dir)  # raises BundleError naming the bad file
-        config = self.manifest["model_config"]
-        self.max_frames = int(config["max_frames"])
-        sampler = self.manifest["sampler"]
-        self.default_steps, self.default_guidance = int(sampler["steps"]), float(sampler["guidance_scale"])
+        self.manifest = manifest = verify_bundle(bundle_dir)  # raises BundleError naming the bad file
+        self.max_frames = manifest.model_config.max_frames
+        sampler = manifest.sampler
+        self.default_steps, self.default_guidance = sampler.steps, sampler.guidance_scale
         self.pipeline = Pipeline(
-            mean=np.asarray(self.manifest["normalization"]["mean"], dtype=np.float32),
-            std=np.asarray(self.manifest["normalization"]["std"], dtype=np.float32),
-            fps=int(self.manifest["fps"]), feature_dim=int(config["feature_dim"]),
-            solver=SOLVERS[sampler.get("solver", "ddim")](int(sampler["num_train_steps"])),  # older bundles: DDIM
+            mean=manifest.mean, std=manifest.std, fps=manifest.fps, feature_dim=manifest.model_config.feature_dim,
+            solver=SOLVERS[sampler.solver](sampler.num_train_steps),
             # The interaction module trained with hints (spatial.pt) also takes the targets as input.
-            hinted=bool(self.manifest["denoisers"]["interaction"]["spatial_control"]),
-            separation=separation, foot_locking=foot_locking, guidance_interval=guidance_interval(sampler))
+            hinted=manifest.spatial_control,
+            separation=separation, foot_locking=foot_locking, guidance_interval=sampler.guidance_interval)
         self.tokenizer = Tokenizer.from_file(str(bundle_dir / TOKENIZER))
         self.text_encoder = onnx_session(bundle_dir / TEXT_ENCODER, threads)
-        # Bundles exported before partner guidance serve the interaction module as trained.
-        self.partner_guidance = float(sampler.get("partner_guidance", 1.0))
+        self.partner_guidance = sampler.partner_guidance
         self.denoisers = Denoisers(bundle_dir, threads, partner_guidance=self.partner_guidance)
-        record = self.manifest.get("text_grounding")
-        self.text_bank = load_text_bank(bundle_dir, self.manifest) if grounding else None
+        record = manifest.text_grounding
+        self.text_bank = load_text_bank(bundle_dir, manifest) if grounding else None
         self.variant = {}  # settings that move the motion off the bundle's own: motion ids tell them apart
         if not separation:
             self.variant["separation"] = False
@@ -190,7 +180,7 @@ class Engine:
         # The clip's shape joins the key only where it is asked for, so the ids of plain requests stay.
         # A text request's key has no segments field, so that the ids of requests from before timelines stay.
         exclude = {"format", "rig", "seed", *CLIP_SHAPE, *(("segments",) if request.segments is None else ())}
-        key = [self.manifest["content_sha256"], request.model_dump(exclude=exclude), seed]
+        key = [self.manifest.content_sha256, request.model_dump(exclude=exclude), seed]
         shape = {name: getattr(request, name) for name in CLIP_SHAPE if getattr(request, name)}
         key += [variant for variant in (self.variant, shape) if variant]
         key = json.dumps(key, sort_keys=True)

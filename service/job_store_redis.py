@@ -45,6 +45,7 @@ from urllib.parse import urlsplit, urlunsplit
 from redis.asyncio import Redis
 from redis.exceptions import RedisError, WatchError
 
+from export.bundle import Manifest
 from service.batcher import Busy
 from service.jobs import (
     CANCELLED,
@@ -181,7 +182,7 @@ def index_entry(owner: str | None, ended: float | None) -> str:
 
 class RedisJobStore(JobStore):
     def __init__(self, redis: Redis, where: str, max_jobs: int, ttl: float, timeout: float, lease: float,
-                 manifest: dict):
+                 manifest: Manifest):
         super().__init__(max_jobs, ttl, timeout, manifest)
         self.redis, self.where, self.lease = redis, where, lease
         self.replica = f"{socket.gethostname()}:{os.getpid()}:{secrets.token_hex(4)}"
@@ -193,7 +194,7 @@ class RedisJobStore(JobStore):
 
     @classmethod
     async def connect(cls, url: str, max_jobs: int, ttl: float, timeout: float, lease: float,
-                      manifest: dict) -> RedisJobStore:
+                      manifest: Manifest) -> RedisJobStore:
         """The store on the Redis at `url`, once it answers (StoreUnreachable where it does not), with its
         writer of this replica's jobs started."""
         redis = Redis.from_url(url, socket_connect_timeout=REDIS_TIMEOUT, socket_timeout=REDIS_TIMEOUT)

@@ -30,6 +30,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
+from export.bundle import Manifest
 from model.inference import Motion
 from service.batcher import Busy, Ticket
 from service.formats.encoding import chunk_json, encode
@@ -102,7 +103,7 @@ class StoredJob:
     format: str
     rig: str
     owner: str | None  # the API key's digest, None where the server wants no keys
-    manifest: dict  # the bundle's, whose skeleton the results name
+    manifest: Manifest  # the bundle's, whose skeleton the results name
     user_rig: UserRig | None = None  # the uploaded rig the results are on, where the request named one
     ended: float | None = None
     motion: Motion | None = None
@@ -196,7 +197,7 @@ class JobStore(ABC):
     """The jobs of the jobs API and of the progress streams: at most max_jobs, each finished one kept for
     `ttl` seconds, each running one given `timeout` seconds."""
 
-    def __init__(self, max_jobs: int, ttl: float, timeout: float, manifest: dict):
+    def __init__(self, max_jobs: int, ttl: float, timeout: float, manifest: Manifest):
         self.max_jobs, self.ttl, self.timeout, self.manifest = max_jobs, ttl, timeout, manifest
 
     @property
@@ -266,7 +267,7 @@ class MemoryJobStore(JobStore):
     """The default: the jobs in this process's memory. Only this process answers for them, and none
     outlives it."""
 
-    def __init__(self, max_jobs: int, ttl: float, timeout: float, manifest: dict):
+    def __init__(self, max_jobs: int, ttl: float, timeout: float, manifest: Manifest):
         super().__init__(max_jobs, ttl, timeout, manifest)
         self.jobs: dict[str, StoredJob] = {}
 

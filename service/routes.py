@@ -115,8 +115,8 @@ def absolute_path(value) -> bool:
 def capabilities(request: Request, engine: Engine = Depends(loaded_engine), _: str | None = Depends(api_key)):
     limits, manifest = request.app.state.limits, engine.manifest
     return {
-        "model": {"name": "freemotion", "bundle_sha256": manifest["content_sha256"],
-                  "interaction_spatial_control": engine.pipeline.hinted, "eval": without_paths(manifest.get("eval"))},
+        "model": {"name": "freemotion", "bundle_sha256": manifest.content_sha256,
+                  "interaction_spatial_control": engine.pipeline.hinted, "eval": without_paths(manifest.eval)},
         "fps": engine.fps,
         "limits": {"max_persons": limits.max_persons, "min_duration": MIN_DURATION,
                    "max_duration": limits.max_duration, "max_targets": MAX_TARGETS,
@@ -130,8 +130,8 @@ def capabilities(request: Request, engine: Engine = Depends(loaded_engine), _: s
                    "scene": {"max_abs_x": SCENE_HALF_WIDTH, "max_abs_z": SCENE_HALF_WIDTH, "min_y": 0.0,
                              "max_y": SCENE_HEIGHT},
                    "request_timeout": request.app.state.settings.request_timeout},
-        "joint_names": manifest["skeleton"]["joint_names"],
-        "parents": manifest["skeleton"]["parents"],
+        "joint_names": list(manifest.skeleton.joint_names),
+        "parents": list(manifest.skeleton.parents),
         "defaults": {"persons": 1, "duration": DEFAULT_DURATION, "steps": engine.default_steps,
                      "guidance": engine.default_guidance, "solver": engine.pipeline.solver.name, "mode": "recursive",
                      # timesteps (of num_train_steps) that run classifier-free guidance; null: every step

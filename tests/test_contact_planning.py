@@ -4,13 +4,14 @@ land on the front of the partner's chest; the contacts are a bundle file of thei
 from __future__ import annotations
 
 import shutil
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from bundles import flipped_copy
 from fastapi.testclient import TestClient
 
-from export.bundle import CONTACTS, BundleError, manifest_content, verify_bundle, write_manifest
+from export.bundle import CONTACTS, BundleError, verify_bundle, write_manifest
 from model.contacts import (
     DISTANCE_TOLERANCE,
     MIN_SUPPORT,
@@ -115,8 +116,8 @@ def test_a_bundle_without_contacts_plans_nothing(shipped_bundle, tmp_path):
     bundle = tmp_path / "bundle"
     shutil.copytree(shipped_bundle, bundle)
     manifest = verify_bundle(bundle)
-    record = {key: value for key, value in manifest["text_grounding"].items() if key != "contacts"}
-    write_manifest(bundle, dict(manifest_content(manifest), text_grounding=record))
+    record = {key: value for key, value in manifest.text_grounding.items() if key != "contacts"}
+    write_manifest(bundle, replace(manifest, text_grounding=record))
     (bundle / CONTACTS).unlink()
     motion = planned(Engine(bundle), {"text": HANDSHAKE, "steps": 4, "duration": 2})
     assert motion.contacts == [] and motion.grounded_in[0]  # still grounded in the bank, nothing planned

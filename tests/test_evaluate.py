@@ -209,7 +209,7 @@ def test_groups_probes_and_motion_check(results):
 def test_report_names_the_bundle_and_every_part(trained, results):
     _, bundle, _ = trained
     manifest = verify_bundle(bundle)
-    assert results["bundle"]["files"] == manifest["files"] and results["bundle"]["sampler"] == manifest["sampler"]
+    assert results["bundle"]["files"] == manifest.files and results["bundle"]["sampler"] == manifest.sampler.to_dict()
     assert {stage: info["step"] for stage, info in results["bundle"]["training"].items()} == \
         {"1": FAST.steps, "2": FAST.steps, "spatial": FAST.steps}
     report = ev.format_report(results)
@@ -244,9 +244,9 @@ def test_cli_eval_passes_its_settings_writes_json_and_embeds(trained, results, m
     assert settings == (5, 40, 20, 2.5, 2, False)
     assert json.loads(out.read_text()) == json.loads(json.dumps(results))
     assert "### Text-to-motion, two persons" in capsys.readouterr().out
-    assert verify_bundle(bundle)["eval"] is None
+    assert verify_bundle(bundle).eval is None
     assert main(args + ["--embed"]) == 0
-    assert verify_bundle(bundle)["eval"] == json.loads(json.dumps(results))
+    assert verify_bundle(bundle).eval == json.loads(json.dumps(results))
     monkeypatch.undo()
     with pytest.raises(SystemExit, match="R-precision"):
         main(args + ["--clips", "8"])  # fewer clips than one R-precision batch of 32
@@ -341,4 +341,4 @@ def test_cli_eval_against_reads_the_baseline_first(trained, results, monkeypatch
     written = json.loads((tmp_path / "eval.json").read_text())
     assert written["comparison"]["baseline"] == str(baseline) and written["comparison"]["comparable"]
     assert f"### Against {baseline}" in capsys.readouterr().out
-    assert "comparison" not in verify_bundle(bundle)["eval"]
+    assert "comparison" not in verify_bundle(bundle).eval

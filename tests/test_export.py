@@ -24,6 +24,8 @@ from export.bundle import (  # noqa: E402
     TEXT_ENCODER,
     TOKENIZER,
     BundleError,
+    Manifest,
+    SamplerConfig,
     verify_bundle,
 )
 from export.onnx_export import (  # noqa: E402
@@ -158,7 +160,7 @@ def test_the_bundle_reads_back_into_the_modules_it_was_exported_from(bundle, run
         for key in expected:
             torch.testing.assert_close(read[key], expected[key], rtol=0, atol=0)
     assert initial.config == TINY and np.array_equal(initial.std, run["std"])
-    assert initial.source["content_sha256"] == bundle["manifest"]["content_sha256"]
+    assert initial.source["content_sha256"] == bundle["manifest"].content_sha256
 
 
 def test_the_shipped_bundle_reads_back_for_training_to_go_on():
@@ -236,7 +238,7 @@ def test_text_encoder_matches_torch_on_padded_batches(which, bundle, fp32_bundle
 
 
 def test_int8_is_chosen_when_it_holds_and_keeps_the_bundle_small(bundle, fp32_bundle):
-    record = bundle["manifest"]["text_encoder"]
+    record = bundle["manifest"].text_encoder
     assert record["weights"] == "int8" and record["int8_cosine"] >= MIN_TEXT_COSINE
     int8_size, fp32_size = ((d / TEXT_ENCODER).stat().st_size for d in (bundle["dir"], fp32_bundle))
     assert int8_size < 0.3 * fp32_size and fp32_size > 80e6
@@ -245,11 +247,11 @@ def test_int8_is_chosen_when_it_holds_and_keeps_the_bundle_small(bundle, fp32_bu
 
 def test_the_command_passes_its_choices(fp32_bundle):
     manifest = verify_bundle(fp32_bundle)
-    assert manifest["text_encoder"]["requested_int8"] == "off" and manifest["sampler"]["guidance_scale"] == 2.5
+    assert manifest.text_encoder["requested_int8"] == "off" and manifest.sampler.guidance_scale == 2.5
 
 
 def test_the_exported_sampler_defaults_are_what_the_engine_serves(fp32_bundle, bundle):
-    assert verify_bundle(fp32_bundle)["sampler"]["solver"] == "dpm++"
+    assert verify_bundle(fp32_bundle).sampler.solver == "dpm++"
     engine = Engine(fp32_bundle, threads=1)
     assert type(engine.pipeline.solver) is DPMSolverPP and engine.default_steps == 20
     default = Engine(bundle["dir"], threads=1)
@@ -345,7 +347,7 @@ encodings = Tokenizer.from_file(f"{bundle}/tokenizer.json").encode_batch(["two p
 ids = np.array([e.ids for e in encodings], dtype=np.int64)
 mask = np.array([e.attention_mask for e in encodings], dtype=np.int64)
 text = load("text_encoder.onnx").run(None, {"input_ids": ids, "attention_mask": mask})[0]
-frames, dim = 16, len(manifest["normalization"]["mean"])
+frames, dim = 16, len(manifest.mean)
 x_t = np.random.default_rng(0).standard_normal((2, frames, dim), dtype=np.float32)
 t, valid = np.array([980, 0]), np.ones((2, frames), dtype=bool)
 first = load("generation.onnx").run(None, dict(x_t=x_t, t=t, text=text, valid=valid))[0]
@@ -383,7 +385,7 @@ def test_partner_guidance_is_served_from_the_manifest(tmp_path):
     shutil.copytree(DEFAULT_BUNDLE, copy)
     assert main(["partner-guidance", "--bundle", str(copy), "2.5"]) == 0
     manifest = verify_bundle(copy)  # still a whole bundle, its hash renewed
-    assert manifest["sampler"]["partner_guidance"] == 2.5 and manifest["eval"] is None
+    assert manifest.sampler.partner_guidance == 2.5 and manifest.eval is None
     engine, shipped = Engine(copy), Engine(DEFAULT_BUNDLE)
     assert engine.partner_guidance == 2.5
     alone = MotionRequest(text="a person jumps", duration=1.0, steps=10, seed=2)
@@ -408,7 +410,7 @@ def test_a_guidance_interval_is_served_from_the_manifest(tmp_path):
     shutil.copytree(DEFAULT_BUNDLE, copy)
     assert main(["guidance-interval", "--bundle", str(copy), "400,999"]) == 0
     manifest = verify_bundle(copy)  # still a whole bundle, its hash renewed
-    assert manifest["sampler"]["guidance_interval"] == [400, 999] and manifest["eval"] is None
+    assert manifest.sampler.guidance_interval == (400, 999) and manifest.eval is None
     engine, shipped = Engine(copy), Engine(DEFAULT_BUNDLE)
     assert engine.pipeline.guidance_interval == (400, 999) != shipped.pipeline.guidance_interval
     request = MotionRequest(text="a person jumps", duration=1.0, steps=10, seed=2)
@@ -417,4 +419,26 @@ def test_a_guidance_interval_is_served_from_the_manifest(tmp_path):
         with pytest.raises(SystemExit, match="guidance-interval"):
             main(["guidance-interval", "--bundle", str(copy), bad])
     assert main(["guidance-interval", "--bundle", str(copy), "all"]) == 0
-    assert "guidance_interval" not in verify_bundle(copy)["sampler"] and Engine(copy).pipeline.guidance_interval is None
+    assert "guidance_interval" not in verify_bundle(copy).sampler.to_dict()
+    assert Engine(copy).pipeline.guidance_interval is None
+
+
+def test_the_typed_manifest_reads_and_writes_the_shipped_record_unchanged():
+    record = json.loads((DEFAULT_BUNDLE / MANIFEST).read_text())
+    manifest = Manifest.from_dict(record)
+    assert manifest.to_dict() == record  # every field read is written back as it was: the hash holds
+    assert manifest.sampler.guidance_interval == tuple(record["sampler"]["guidance_interval"])
+    assert manifest.model_config.max_frames == record["model_config"]["max_frames"]
+    np.testing.assert_array_equal(manifest.mean, np.float32(record["normalization"]["mean"]))
+
+
+def test_an_older_sampler_record_reads_as_the_defaults_it_had_and_another_format_is_refused():
+    old = {"schedule": "cosine", "prediction": "x0", "num_train_steps": 1000, "steps": 50, "guidance_scale": 2.5,
+           "eta": 0.0}  # exported before the solver choice, the guidance interval and partner guidance
+    sampler = SamplerConfig.from_dict(old)
+    assert (sampler.solver, sampler.guidance_interval, sampler.partner_guidance) == ("ddim", None, 1.0)
+    assert sampler.to_dict() == {**old, "solver": "ddim"}
+    record = json.loads((DEFAULT_BUNDLE / MANIFEST).read_text())
+    with pytest.raises(BundleError, match="format version 2, this code reads 1"):
+        Manifest.from_dict({**record, "format_version": 2})
+

@@ -37,5 +37,5 @@ def test_the_readme_recipe_runs_at_tiny_budgets(tmp_path):
     for args in commands:
         assert main(tiny(args, tmp_path)) == 0, args
     manifest = verify_bundle(tmp_path / "bundle_v8")
-    assert manifest["model_config"]["partner_frames"] and manifest["sampler"]["guidance_interval"] == [800, 999]
-    assert manifest["denoisers"]["interaction"]["spatial_control"]
+    assert manifest.model_config.partner_frames and manifest.sampler.guidance_interval == (800, 999)
+    assert manifest.spatial_control

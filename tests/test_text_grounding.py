@@ -140,8 +140,8 @@ def grounded_bundle(shipped_bundle, shipped_engine, tmp_path_factory):
 
 def test_add_text_bank_lists_the_file_and_clears_the_eval(grounded_bundle):
     manifest = verify_bundle(grounded_bundle)
-    assert TEXT_BANK in manifest["files"] and manifest["eval"] is None
-    assert manifest["text_grounding"] == {"file": TEXT_BANK, "texts": 5, "neighbours": 1, "min_similarity": 0.0,
+    assert TEXT_BANK in manifest.files and manifest.eval is None
+    assert manifest.text_grounding == {"file": TEXT_BANK, "texts": 5, "neighbours": 1, "min_similarity": 0.0,
                                           "source": {"test": "five sentences"}}
 
 
@@ -211,7 +211,7 @@ def test_text_bank_command_banks_the_train_texts_and_their_mirrors(shipped_bundl
     shutil.copytree(shipped_bundle, bundle)
     assert main(["text-bank", "--bundle", str(bundle), "--corpus", str(corpus), "--neighbours", "3"]) == 0
     manifest = json.loads((bundle / MANIFEST).read_text())
-    bank = load_text_bank(bundle, manifest)
+    bank = load_text_bank(bundle, verify_bundle(bundle))
     assert sorted(bank.texts) == ["A man waves with his left hand.", "A man waves with his right hand.",
                                   "One offers a hand.", "The other takes it.", "Two people shake hands."]
     assert (manifest["text_grounding"]["neighbours"], manifest["text_grounding"]["min_similarity"]) == (3, 0.5)
@@ -219,7 +219,7 @@ def test_text_bank_command_banks_the_train_texts_and_their_mirrors(shipped_bundl
     assert "5 of 5 training texts" in capsys.readouterr().out
     handshake = bank.contacts_of(["Two people shake hands."])[0]
     assert [c.person_b for c in handshake] == [1] and bank.contacts_of(["A man waves with his left hand."]) == [()]
-    assert {TEXT_BANK, CONTACTS} <= set(verify_bundle(bundle)["files"])
+    assert {TEXT_BANK, CONTACTS} <= set(verify_bundle(bundle).files)
 
 
 def test_text_bank_contacts_only_rewrites_the_contacts_file_alone(shipped_bundle, tmp_path):
@@ -234,7 +234,7 @@ def test_text_bank_contacts_only_rewrites_the_contacts_file_alone(shipped_bundle
     # Measured again in this corpus, whose only contacts are its handshake clip's.
     handshake = {"Two people shake hands.", "One offers a hand.", "The other takes it."}
     assert {text for text, contacts in zip(bank.texts, bank.contacts) if contacts} == handshake & set(bank.texts)
-    assert manifest["eval"] == json.loads((shipped_bundle / MANIFEST).read_text())["eval"]
+    assert manifest.eval == json.loads((shipped_bundle / MANIFEST).read_text())["eval"]
 
 
 def test_text_bank_command_rejects_a_corpus_without_train_texts(shipped_bundle, tmp_path):

@@ -351,8 +351,7 @@ def run_bench(bundle, repeats: int = 5, load_requests: int = 32, soak_requests: 
               print_fn=print) -> dict:
     """call_repeats: timed calls per single-call figure (a median); the sampler loops run a sixth as often."""
     engine = Engine(bundle)
-    config = ModelConfig(**{k: v for k, v in engine.manifest["model_config"].items()
-                            if k in ModelConfig.__dataclass_fields__})
+    config = engine.manifest.model_config
     frames = clip_frames(DURATION, engine.fps)
     results = {"machine": machine_description(), "bundle": str(bundle), "frames": frames,
                "steps": engine.default_steps}

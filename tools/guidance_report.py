@@ -236,7 +236,7 @@ def guidance_report(bundle_dir, seeds: int = 4, steps: int | None = None, latenc
     start = time.perf_counter()
     engine = Engine(bundle_dir, threads=threads)
     without_separation = Engine(bundle_dir, threads=threads, separation=False)
-    results = {"bundle": str(bundle_dir), "content_sha256": engine.manifest["content_sha256"], "seeds": seeds,
+    results = {"bundle": str(bundle_dir), "content_sha256": engine.manifest.content_sha256, "seeds": seeds,
                "steps": steps or engine.default_steps, "fps": engine.fps,
                "targets": [measure_kind(engine, kind, seeds, steps) for kind in TARGET_KINDS],
                "handshake": measure_handshake({"on": engine, "off": without_separation}, seeds, steps),

@@ -41,7 +41,7 @@ import time
 from collections import defaultdict
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 import torch
@@ -53,6 +53,9 @@ from model.features import features_to_joints, motion_to_features
 from model.inference import MAX_SEED, MAX_TARGETS, SCENE_HEIGHT, Motion
 from model.loaders.interhuman import iter_interhuman
 from model.skeleton import HINT_JOINTS, JOINT_NAMES, NUM_JOINTS
+
+if TYPE_CHECKING:  # the bundle's contract, read by the engine that serves it
+    from export.bundle import Manifest
 
 # Streams of np.random.default_rng([seed, STREAM, ...]): each part draws its own request seeds.
 (ORDER_STREAM, TEXT_STREAM, SPATIAL_STREAM, GROUP_STREAM, PROBE_STREAM, HINT_STREAM, CHECK_STREAM,
@@ -108,7 +111,7 @@ class ServingEngine(Protocol):
     fps: int
     max_frames: int
     default_guidance: float
-    manifest: dict
+    manifest: Manifest
 
     def generate_bodies(self, bodies: list[dict], in_flight: int) -> list[Motion]: ...
 
@@ -365,8 +368,8 @@ def evaluate(corpus, engine: ServingEngine, evaluator_path, cfg: EvalConfig = Ev
     seeds = range(cfg.seeds)
     manifest = server.engine.manifest
     results = {"config": asdict(cfg), "bundle": {"path": str(Path(engine.bundle_dir).resolve()),
-                                                 "files": manifest["files"],
-                                                 "training": manifest["training"], "sampler": manifest["sampler"]},
+                                                 "files": manifest.files,
+                                                 "training": manifest.training, "sampler": manifest.sampler.to_dict()},
                "seconds": {}}
 
     def timed(part, fn, *args):

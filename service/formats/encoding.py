@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 
+from export.bundle import Manifest
 from model.inference import Chunk, Motion
 from service.formats.bvh import write_bvh, write_bvh_zip
 from service.formats.glb import write_glb
@@ -13,11 +14,11 @@ from service.formats.user_rig import UserRig
 MEDIA_TYPES = {"json": "application/json", "glb": "model/gltf-binary", "bvh": "text/plain", "zip": "application/zip"}
 
 
-def motion_json(motion: Motion, manifest: dict, rig: str = "smpl", user_rig: UserRig | None = None) -> dict:
+def motion_json(motion: Motion, manifest: Manifest, rig: str = "smpl", user_rig: UserRig | None = None) -> dict:
     """The JSON answer; on a user's rig its joints' names, parents and world positions."""
-    skeleton = manifest["skeleton"]
-    names = skeleton["joint_names"] if rig == "smpl" else list(RIGS[rig])
-    parents, people = skeleton["parents"], motion.joints
+    skeleton = manifest.skeleton
+    names = list(skeleton.joint_names) if rig == "smpl" else list(RIGS[rig])
+    parents, people = list(skeleton.parents), motion.joints
     if user_rig is not None:
         names, parents, people = list(user_rig.names), list(user_rig.parents), rig_joints(motion, user_rig)
     return {"id": motion.id, "fps": motion.fps, "frames": motion.frames, "joint_names": names,
@@ -35,7 +36,7 @@ def chunk_json(chunk: Chunk, index: int, clip_frames: int) -> dict:
             "persons": [{"joints": joints.tolist()} for joints in chunk.joints]}
 
 
-def encode(motion: Motion, fmt: str, manifest: dict, rig: str = "smpl",
+def encode(motion: Motion, fmt: str, manifest: Manifest, rig: str = "smpl",
            user_rig: UserRig | None = None) -> tuple[bytes, str, str]:
     """(bytes, media type, file name) of the motion in one of the request formats, its skeleton's
     joints named as the rig names them (service/formats/rigs.py), or retargeted to a user's rig
