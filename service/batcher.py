@@ -9,10 +9,10 @@ of conditioning persons, frames padded under the masks) and advances each job wi
 Waiting requests join at the next tick, up to max_batch active jobs; a job whose person finishes starts
 the next person in the same tick's follow-up.
 
-Bounded: at most max_queue requests wait; past that `submit` raises QueueFull at once (the route answers
-429 with Retry-After). A request that waits longer than queue_timeout for a slot fails with QueueTimeout
-(503). A ticket whose future is cancelled (deadline, client gone) is dropped at the next tick, freeing
-its slot. Batching changes float rounding only, never the motion: a seed gives the same joints within
+Bounded: at most max_queue requests wait; past that `submit` raises QueueFull at once. A request that
+waits longer than queue_timeout for a slot fails with QueueTimeout. (service/errors.py answers them 429
+and 503, with Retry-After.) A ticket whose future is cancelled (deadline, client gone) is dropped at the
+next tick, freeing its slot. Batching changes float rounding only, never the motion: a seed gives the same joints within
 1 mm with batching on or off (max_batch 1).
 """
 from __future__ import annotations
@@ -53,18 +53,19 @@ def release_free_memory() -> None:
 
 
 class Busy(Exception):
-    """The server cannot take the request now: answered with `status` and Retry-After."""
-
-    status = 503
+    """The request cannot be taken now; it may be sent again in `retry_after` seconds."""
 
     def __init__(self, message: str, retry_after: int):
         super().__init__(message)
         self.retry_after = retry_after
 
 
-class QueueFull(Busy):
-    status = 429
+class Full(Busy):
+    """A bound that every client shares is reached (the waiting requests, the jobs held): the client is
+    asking for more than the server holds, not meeting a passing shortage."""
 
+
+class QueueFull(Full):
     def __init__(self, waiting: int, retry_after: int):
         super().__init__(f"the server is busy: {waiting} requests are already waiting; retry in {retry_after} s",
                          retry_after)

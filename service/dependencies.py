@@ -22,6 +22,7 @@ from starlette.exceptions import HTTPException
 from service.admission import TooCostly
 from service.batcher import Busy, Ticket
 from service.engine import Engine
+from service.errors import busy_error, busy_headers
 from service.formats.encoding import MEDIA_TYPES
 from service.key_slots import KeyAtLimit, Release
 from service.schemas import MotionRequest
@@ -96,14 +97,3 @@ async def submitted(request: Request, body: MotionRequest) -> Ticket:
                                        "input": None}]) from None
     except Busy as busy:
         raise busy_error(busy) from None
-
-
-def busy_error(busy: Busy) -> HTTPException:
-    return HTTPException(busy.status, str(busy), headers=busy_headers(busy.retry_after))
-
-
-def busy_headers(retry_after: int) -> dict[str, str]:
-    """A busy answer's headers: Retry-After, and Connection: close. A client that waits the seconds asked
-    and then sends on the same idle connection races the server closing it at its keep-alive timeout,
-    and loses the request to a reset; on a new connection after the wait there is no race."""
-    return {"Retry-After": str(retry_after), "Connection": "close"}

@@ -32,7 +32,8 @@ from typing import Protocol
 
 from export.bundle import Manifest
 from model.inference import Motion
-from service.batcher import Busy, Ticket
+from service.batcher import Busy, Full, Ticket
+from service.errors import busy_status
 from service.formats.encoding import chunk_json, encode
 from service.formats.user_rig import UserRig
 
@@ -46,9 +47,7 @@ def new_job_id() -> str:
     return secrets.token_hex(12)
 
 
-class StoreFull(Busy):
-    status = 429
-
+class StoreFull(Full):
     def __init__(self, held: int, retry_after: int):
         super().__init__(f"the job store already holds {held} jobs (this server's max_jobs), and none of them that "
                          f"finished may make room for this one (this key's own, or those of a key past its share); "
@@ -248,7 +247,7 @@ class JobStore(ABC):
         except asyncio.CancelledError:  # the ticket was cancelled: DELETE, or a stream's client went away
             job.cancelled = True
         except Busy as busy:  # waited past queue_timeout
-            job.failure = Failure(busy.status, str(busy))
+            job.failure = Failure(busy_status(busy), str(busy))
         except Exception as error:  # a failure in the batcher; its traceback is in the log
             job.failure = Failure(500, f"internal error while making the motion ({type(error).__name__})")
         finally:
