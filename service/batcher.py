@@ -1,6 +1,7 @@
 """Step-level (continuous) batching: one thread owns a lane's denoiser sessions and runs every in-flight
 request's next model call together. The service has two such lanes, light and heavy
-(service/admission.py), each a Batcher; this module knows nothing of costs.
+(service/admission.py), each a Batcher. A batcher estimates nothing: each ticket carries the cost
+admission gave it, and `backlog()` sums what is left of them for admission's next decision.
 
 Each request is a Job (model/inference.py): a sampling task per person, person k starting when person
 k-1 is done (or, mode "parallel", all persons in lockstep). Every tick the batcher takes the next call
