@@ -50,6 +50,7 @@ from service.rig_routes import router as rig_router
 from service.rig_store import rig_store
 from service.routes import router
 from service.settings import MEMORY_STORE, Settings
+from service.state import ServiceState
 
 log = logging.getLogger("freemotion.service")
 STATIC = Path(__file__).resolve().parent / "static"
@@ -67,30 +68,29 @@ def create_app(settings: Settings | None = None, send_request_id: bool = True) -
         try:
             engine = Engine(settings.bundle, threads=settings.threads, separation=settings.separation,
                             grounding=settings.text_grounding, foot_locking=settings.foot_locking)
-            app.state.jobs = await opened_job_store(settings, engine.manifest)
-            app.state.rigs = rig_store(app.state.jobs, settings.max_rigs, settings.rig_ttl)
-            app.state.key_slots = await opened_key_slots(settings)
+            state.jobs = await opened_job_store(settings, engine.manifest)
+            state.rigs = rig_store(state.jobs, settings.max_rigs, settings.rig_ttl)
+            state.key_slots = await opened_key_slots(settings)
         except (BundleError, StoreUnreachable) as error:
             log.error("refusing to start: %s", error)
             raise
-        app.state.admission = Admission(engine, settings, registry).start()
-        app.state.engine = engine
-        app.state.limits = engine.limits(settings.max_persons, settings.max_steps, settings.max_duration)
+        state.admission = Admission(engine, settings, registry).start()
+        state.engine = engine
+        state.limits = engine.limits(settings.max_persons, settings.max_steps, settings.max_duration)
         log.info("serving %s (%d fps, up to %d persons, batches of up to %d requests a lane)", settings.bundle,
                  engine.fps, settings.max_persons, settings.max_batch)
         yield
-        app.state.engine = None
-        await app.state.jobs.close()  # before the batchers stop: a shared store fails its jobs, not cancels them
-        await app.state.key_slots.close()
-        app.state.admission.stop()
+        state.engine = None
+        await state.jobs.close()  # before the batchers stop: a shared store fails its jobs, not cancels them
+        await state.key_slots.close()
+        state.admission.stop()
 
     app = FastAPIOffline(title="FreeMotion", version="0.1.0", lifespan=lifespan,
                          description="Number-free text-to-motion: text, a person count and joint targets in; "
                                      "motion of every person out as JSON joints, GLB or BVH.")
-    app.state.engine, app.state.admission, app.state.jobs, app.state.rigs = None, None, None, None
-    app.state.settings, app.state.registry = settings, registry
-    app.state.key_slots = MemoryKeySlots(settings.key_max_concurrent)  # until the lifespan opens the configured ones
-    app.state.send_request_id = send_request_id
+    # key slots in memory until the lifespan opens the configured ones
+    app.state.service = state = ServiceState(settings, registry, MemoryKeySlots(settings.key_max_concurrent),
+                                             send_request_id)
     app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST", "DELETE"],
                        allow_headers=["Authorization", "X-API-Key", "Content-Type", "Accept", REQUEST_ID_HEADER],
                        expose_headers=[REQUEST_ID_HEADER, "Retry-After", "Content-Disposition"])

@@ -1,6 +1,6 @@
 """What the routes share, between HTTP and admission: the loaded engine, API keys and their slots, and
 the submission of a validated request to admission with its refusals mapped to HTTP errors. What they
-need lives in app.state, set by service/app.py's create_app and its lifespan.
+need is the app's ServiceState (service/state.py), set by service/app.py's create_app and its lifespan.
 
 API keys: with settings.api_keys set, /v1/* (and /metrics where metrics_need_key) want a key as
 `Authorization: Bearer KEY` or `X-API-Key: KEY`: none is 401, a wrong one 403. The key's sha256 is
@@ -26,10 +26,11 @@ from service.errors import busy_error, busy_headers
 from service.formats.encoding import MEDIA_TYPES
 from service.key_slots import KeyAtLimit, Release
 from service.schemas import MotionRequest
+from service.state import state_of
 
 
 def loaded_engine(request: Request) -> Engine:
-    engine = request.app.state.engine
+    engine = state_of(request).engine
     if engine is None:
         raise HTTPException(503, "the model bundle is not loaded yet")
     return engine
@@ -43,7 +44,7 @@ api_key_header = APIKeyHeader(name="X-API-Key", auto_error=False,
 def api_key(request: Request, credentials: HTTPAuthorizationCredentials | None = Security(bearer),
             header_key: str | None = Security(api_key_header)) -> str | None:
     """The digest of the request's valid key; None where the server wants none."""
-    digests = request.app.state.settings.api_keys
+    digests = state_of(request).settings.api_keys
     if not digests:
         return None
     key = header_key or (credentials.credentials if credentials else None)
@@ -60,14 +61,14 @@ def api_key(request: Request, credentials: HTTPAuthorizationCredentials | None =
 
 def metrics_key(request: Request, credentials: HTTPAuthorizationCredentials | None = Security(bearer),
                 header_key: str | None = Security(api_key_header)) -> None:
-    if request.app.state.settings.metrics_need_key:
+    if state_of(request).settings.metrics_need_key:
         api_key(request, credentials, header_key)
 
 
 async def take_key_slot(request: Request, digest: str | None) -> Release:
     """One of the key's key_max_concurrent motion slots (429 when it has none left; service/key_slots.py);
     returns the function that gives it back, to be called once, on the event loop."""
-    slots = request.app.state.key_slots
+    slots = state_of(request).key_slots
     if digest is None or slots.limit == 0:
         return lambda: None
     try:
@@ -79,7 +80,7 @@ async def take_key_slot(request: Request, digest: str | None) -> Release:
 def checked(request: Request, body: MotionRequest) -> str:
     """The request within this server's limits (422 otherwise); returns the format to answer in: the
     body's, or GLB where the body names none and Accept asks for it."""
-    errors = request.app.state.limits.check(body)
+    errors = state_of(request).limits.check(body)
     if errors:
         raise RequestValidationError(errors)
     if "format" not in body.model_fields_set and MEDIA_TYPES["glb"] in request.headers.get("accept", ""):
@@ -91,7 +92,7 @@ async def submitted(request: Request, body: MotionRequest) -> Ticket:
     """The body's ticket in the lane admission picks, or its refusal at once: 422 too large for this
     server, 503 busy, 429 queue full."""
     try:
-        return await run_in_threadpool(request.app.state.admission.submit, body)  # embeds the texts
+        return await run_in_threadpool(state_of(request).admission.submit, body)  # embeds the texts
     except TooCostly as refused:
         raise RequestValidationError([{"type": "too_costly", "loc": ("body",), "msg": str(refused),
                                        "input": None}]) from None

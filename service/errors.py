@@ -15,6 +15,7 @@ from fastapi.responses import Response
 from starlette.exceptions import HTTPException
 
 from service.batcher import Busy, Full
+from service.state import state_of
 
 log = logging.getLogger("freemotion.service")
 REQUEST_ID_HEADER = "X-Request-ID"
@@ -121,6 +122,6 @@ def install_error_handlers(app: FastAPI) -> None:
         # Runs outside RequestGuard (Starlette's outermost middleware), so the id header is set here.
         rid = request.scope.get("state", {}).get("request_id", "none")
         log.error("request %s failed: %r", rid, error, exc_info=error)
-        sends_id = getattr(request.app.state, "send_request_id", True)  # not where a proxy sends it
+        sends_id = state_of(request).send_request_id  # not where a proxy sends it
         return Response(error_body(500, f"internal error (request id {rid})", rid), 500,
                         media_type="application/json", headers={REQUEST_ID_HEADER: rid} if sends_id else {})

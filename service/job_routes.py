@@ -42,6 +42,7 @@ from service.jobs import CANCELLED, DONE, FAILED, JobView, StoredJob
 from service.openapi import JOB_CHUNK_RESPONSES, JOB_RESPONSES, JOB_RESULT_RESPONSES, MOTION_RESPONSES, error_responses
 from service.rig_routes import requested_rig
 from service.schemas import ChunkOut, JobStatus, MotionRequest
+from service.state import state_of
 
 router = APIRouter()
 EVENT_STREAM = "text/event-stream"
@@ -52,7 +53,7 @@ SHUTDOWN_MARGIN = 1.0  # seconds of the drain kept for the farewell event and th
 
 async def submitted_job(request: Request, body: MotionRequest, fmt: str, digest: str | None) -> StoredJob:
     """The body as a stored job, refused before any work where the store or the key's slots are full."""
-    store = request.app.state.jobs
+    store = state_of(request).jobs
     rig = await requested_rig(request, body)
     try:
         await store.make_room(digest)
@@ -75,7 +76,7 @@ async def submitted_job(request: Request, body: MotionRequest, fmt: str, digest:
 async def motion_stream(request: Request, body: MotionRequest, fmt: str, digest: str | None) -> EventSourceResponse:
     job = await submitted_job(request, body, fmt, digest)
     # At shutdown (SIGTERM) sse-starlette sets the event and gives the stream the drain to end by itself.
-    shutdown, drain = anyio.Event(), request.app.state.settings.drain_timeout
+    shutdown, drain = anyio.Event(), state_of(request).settings.drain_timeout
     return EventSourceResponse(progress_events(request, job, shutdown, max(0.0, drain - SHUTDOWN_MARGIN)),
                                ping=PING_SECONDS, shutdown_event=shutdown, shutdown_grace_period=drain)
 
@@ -84,7 +85,7 @@ async def progress_events(request: Request, job: StoredJob, shutdown: anyio.Even
                           drain: float = 0.0):
     """The stream's events. Once the server shuts down, the job has `drain` seconds to end with its
     result; past them the stream ends with a 503 `error` event that asks for a retry."""
-    store, loop = request.app.state.jobs, asyncio.get_running_loop()
+    store, loop = state_of(request).jobs, asyncio.get_running_loop()
     stop_at = None
     try:
         yield event("accepted", {"id": job.id, "status_url": f"/v1/jobs/{job.id}"})
@@ -165,7 +166,7 @@ async def result_event(job: StoredJob) -> ServerSentEvent:
 
 
 async def found(request: Request, job_id: str, digest: str | None) -> JobView:
-    job = await request.app.state.jobs.get(job_id, digest)
+    job = await state_of(request).jobs.get(job_id, digest)
     if job is None:
         raise gone(job_id)
     return job
@@ -179,7 +180,7 @@ async def status_response(request: Request, job: JobView, status_code: int = 200
                           headers: dict | None = None) -> Response:
     """The job's status as JSON; done, in format json, with the motion's body as it is stored."""
     body = {"id": job.id, "status": job.status, "format": job.format, "progress": job.progress(),
-            "url": f"/v1/jobs/{job.id}", "expires_in": request.app.state.jobs.expires_in(job),
+            "url": f"/v1/jobs/{job.id}", "expires_in": state_of(request).jobs.expires_in(job),
             "chunks": job.chunk_count()}
     if job.status == DONE:
         body["result_url"] = f"/v1/jobs/{job.id}/result"
@@ -244,5 +245,5 @@ async def job_chunk(job_id: str, index: int, request: Request, _: Engine = Depen
                           **error_responses(401, 403, 404, 500, 503)})
 async def delete_job(job_id: str, request: Request, _: Engine = Depends(loaded_engine),
                      digest: str | None = Depends(api_key)):
-    await request.app.state.jobs.cancel(await found(request, job_id, digest))
+    await state_of(request).jobs.cancel(await found(request, job_id, digest))
     return Response(status_code=204)

@@ -16,12 +16,13 @@ from service.dependencies import api_key
 from service.formats.user_rig import RigError, UserRig, build_rig
 from service.openapi import error_responses
 from service.schemas import RIG_ID_PATTERN, MotionRequest, RigOut, RigUpload
+from service.state import state_of
 
 router = APIRouter()
 
 
 def rig_store(request: Request):
-    store = request.app.state.rigs
+    store = state_of(request).rigs
     if store is None:
         raise HTTPException(503, "the server is starting: its rig store is not open yet")
     return store
@@ -39,7 +40,7 @@ async def upload_rig(body: RigUpload, request: Request, _: str | None = Depends(
     """Upload a humanoid rig: a GLB with a skin, or a BVH hierarchy. Its joints map to ours by their names
     (Mixamo, Unreal UE4/UE5, VRM, SMPL) or by joint_map; one that lacks a leg or arm chain, the pelvis or
     the head is a 422 naming what is missing."""
-    limit = request.app.state.settings.max_rig_bytes
+    limit = state_of(request).settings.max_rig_bytes
     if len(body.data) > 4 * (limit + 2) // 3:  # base64 of more than max_rig_bytes
         raise HTTPException(413, f"data: the rig file is larger than {limit} bytes (this server's max_rig_bytes)")
     try:

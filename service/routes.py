@@ -42,6 +42,7 @@ from service.schemas import (
     MotionRequest,
     MotionResponse,
 )
+from service.state import state_of
 
 log = logging.getLogger("freemotion.service")
 router = APIRouter()
@@ -78,7 +79,7 @@ async def create_motion(body: MotionRequest, request: Request, engine: Engine = 
 async def awaited_motion(request: Request, ticket: Ticket) -> Motion:
     """The ticket's motion: 503 after queue_timeout without a slot, 504 past the deadline; a client that
     disconnects has its ticket cancelled (the batcher drops it at its next tick)."""
-    timeout = request.app.state.settings.request_timeout
+    timeout = state_of(request).settings.request_timeout
     waiter = asyncio.wrap_future(ticket.future)
     deadline = asyncio.get_running_loop().time() + timeout
     try:
@@ -114,7 +115,7 @@ def absolute_path(value) -> bool:
 
 @router.get("/v1/capabilities", responses=ERROR_RESPONSES)
 def capabilities(request: Request, engine: Engine = Depends(loaded_engine), _: str | None = Depends(api_key)):
-    limits, manifest = request.app.state.limits, engine.manifest
+    limits, manifest = state_of(request).limits, engine.manifest
     return {
         "model": {"name": "freemotion", "bundle_sha256": manifest.content_sha256,
                   "interaction_spatial_control": engine.pipeline.hinted, "eval": without_paths(manifest.eval)},
@@ -126,11 +127,11 @@ def capabilities(request: Request, engine: Engine = Depends(loaded_engine), _: s
                    "max_segments": MAX_SEGMENTS, "window_seconds": engine.max_frames / engine.fps,
                    "window_overlap_seconds": OVERLAP_SECONDS,
                    "max_text_chars": MAX_TEXT_CHARS, "max_steps": limits.max_steps, "max_guidance": MAX_GUIDANCE,
-                   "max_body_bytes": request.app.state.settings.max_body_bytes,
-                   "max_rig_bytes": request.app.state.settings.max_rig_bytes,
+                   "max_body_bytes": state_of(request).settings.max_body_bytes,
+                   "max_rig_bytes": state_of(request).settings.max_rig_bytes,
                    "scene": {"max_abs_x": SCENE_HALF_WIDTH, "max_abs_z": SCENE_HALF_WIDTH, "min_y": 0.0,
                              "max_y": SCENE_HEIGHT},
-                   "request_timeout": request.app.state.settings.request_timeout},
+                   "request_timeout": state_of(request).settings.request_timeout},
         "joint_names": list(manifest.skeleton.joint_names),
         "parents": list(manifest.skeleton.parents),
         "defaults": {"persons": 1, "duration": DEFAULT_DURATION, "steps": engine.default_steps,
@@ -156,11 +157,11 @@ def healthz():
 
 @router.get("/readyz")
 def readyz(request: Request):
-    if request.app.state.engine is None:
+    if state_of(request).engine is None:
         return JSONResponse({"status": "loading"}, 503)
     return {"status": "ready"}
 
 
 @router.get("/metrics", response_class=Response, responses=METRICS_RESPONSE)
 def prometheus_metrics(request: Request, _: None = Depends(metrics_key)):
-    return Response(generate_latest(request.app.state.registry), media_type=CONTENT_TYPE_LATEST)
+    return Response(generate_latest(state_of(request).registry), media_type=CONTENT_TYPE_LATEST)

@@ -42,7 +42,7 @@ class Server:
 
     @property
     def admission(self):
-        return self.app.state.admission
+        return self.app.state.service.admission
 
     def wait_until_idle(self, seconds: float) -> bool:
         return eventually(lambda: self.admission.in_flight() == 0, seconds)

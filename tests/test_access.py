@@ -58,15 +58,15 @@ def test_health_and_readiness_stay_open(keyed):
 
 def test_a_key_past_its_concurrent_motions_gets_429(keyed):
     client, app = keyed
-    app.state.key_slots.in_flight[digest(KEY)] = 1  # one motion of this key in flight (key_max_concurrent 1)
+    app.state.service.key_slots.in_flight[digest(KEY)] = 1  # one motion of this key in flight (key_max_concurrent 1)
     try:
         busy = client.post("/v1/motions", json=QUICK, headers={"X-API-Key": KEY})
         assert busy.status_code == 429 and busy.headers["retry-after"] == "1" and busy.headers["connection"] == "close"
         assert client.post("/v1/motions", json=QUICK, headers={"X-API-Key": OTHER_KEY}).status_code == 200
     finally:
-        app.state.key_slots.in_flight.pop(digest(KEY))
+        app.state.service.key_slots.in_flight.pop(digest(KEY))
     assert client.post("/v1/motions", json=QUICK, headers={"X-API-Key": KEY}).status_code == 200
-    assert app.state.key_slots.in_flight == {}  # slots are given back
+    assert app.state.service.key_slots.in_flight == {}  # slots are given back
 
 
 def test_cors_answers_allowed_origins_only(keyed):

@@ -204,7 +204,7 @@ def test_a_keys_motions_go_on_without_the_redis_bounded_on_each_server(fresh_red
     with Server(**settings) as server, httpx.Client(base_url=server.url, timeout=60) as client:
         fresh_redis.stop()
         assert client.post("/v1/motions", json=SHORT, headers=erin).status_code == 200
-        alone = server.app.state.key_slots.alone
+        alone = server.app.state.service.key_slots.alone
         assert alone.in_flight == {}  # given back
         alone.in_flight[digest] = 1  # a motion of hers in flight on this server
         assert client.post("/v1/motions", json=SHORT, headers=erin).status_code == 429

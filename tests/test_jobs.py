@@ -196,11 +196,11 @@ def test_a_job_belongs_to_the_key_that_made_it(live_server):
 
 @pytest.mark.parametrize("path", ["/v1/jobs", "/v1/motions"])
 def test_refusals_come_before_any_work(server, client, path):
-    held = len(server.app.state.jobs.jobs)
+    held = len(server.app.state.service.jobs.jobs)
     headers = {"Accept": "text/event-stream"}
     too_many = client.post(path, json={"text": "a crowd", "persons": 4}, headers=headers)
     assert too_many.status_code == 422 and too_many.json()["error"]["fields"][0]["field"] == "persons"
-    assert server.admission.in_flight() == 0 and len(server.app.state.jobs.jobs) == held
+    assert server.admission.in_flight() == 0 and len(server.app.state.service.jobs.jobs) == held
 
 
 def test_streams_and_jobs_run_beside_plain_requests(server, client):
@@ -213,4 +213,4 @@ def test_streams_and_jobs_run_beside_plain_requests(server, client):
     stream = events(client, {**TWO, "seed": 1})
     worker.join(60)
     assert plain == [200] * 4 and stream[-1][0] == "result"
-    assert stream[0][1]["id"] in server.app.state.jobs.jobs  # the stream's job, kept for polling until job_ttl
+    assert stream[0][1]["id"] in server.app.state.service.jobs.jobs  # the stream's job, kept for polling until job_ttl

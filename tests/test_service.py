@@ -420,7 +420,7 @@ def test_an_internal_error_is_a_500_with_the_logged_request_id(shipped_bundle, c
         def fail(calls):
             raise RuntimeError("the denoiser fell over")
 
-        app.state.engine.denoisers.run = fail  # the light lane's sessions, in its batcher thread
+        app.state.service.engine.denoisers.run = fail  # the light lane's sessions, in its batcher thread
         with caplog.at_level(logging.ERROR, logger="freemotion.service"):
             response = post(client, {"text": "a"})
         assert response.status_code == 500
