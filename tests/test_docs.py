@@ -11,3 +11,18 @@ def test_every_setting_is_documented_with_its_variable():
     text = DOC.read_text()
     for name, field in Settings.model_fields.items():
         assert field.description and f"`FREEMOTION_{name.upper()}`" in text, name
+
+
+def test_the_readme_shows_the_shipped_bundles_own_figures():
+    from tools.readme_figures import README, figures_table, with_figures
+
+    readme = README.read_text()
+    stale = "README.md's figures are stale: run python tools/readme_figures.py"
+    assert with_figures(readme, figures_table()) == readme, stale
+
+
+def test_the_readme_is_a_guide_with_a_request_early():
+    from tools.readme_figures import README
+
+    lines = README.read_text().splitlines()
+    assert len(lines) <= 300 and any(line.startswith("curl ") for line in lines[:80])

@@ -30,3 +30,18 @@ def test_the_javascript_stream_example_prints_progress_and_a_glb_url(live_server
         url = lines[-1].removeprefix("GLB at ")
         assert lines[-1].startswith("GLB at ") and url.startswith(f"{server.url}/v1/jobs/"), lines
         assert httpx.get(url, timeout=30).content[:4] == b"glTF"
+
+
+def test_the_python_client_example_makes_its_motions_and_files(live_server, tmp_path):
+    import sys
+
+    example = code_block("python", "from service.client import Client")
+    assert '"http://127.0.0.1:8000"' in example
+    with live_server() as server:
+        script = tmp_path / "client_example.py"
+        script.write_text(example.replace('"http://127.0.0.1:8000"', f'"{server.url}"')
+                          + "\nprint(len(motion.persons), clip.frames, [s.frames for s in clip.segments])\n")
+        done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["2", "140", "[80,", "60]"]
+    assert (tmp_path / "jump.bvh").read_text().startswith("HIERARCHY")

@@ -1,4 +1,4 @@
-"""The README's training recipe, command by command, at tiny budgets: what a newcomer runs to make the
+"""docs/training.md's training recipe, command by command, at tiny budgets: what a newcomer runs to make the
 next model works from a fresh clone (the shipped bundle as the starting point, no checkpoints)."""
 import re
 import shlex
@@ -10,12 +10,12 @@ from export.bundle import verify_bundle
 from service.cli import main
 from service.settings import DEFAULT_BUNDLE
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+TRAINING = Path(__file__).resolve().parents[1] / "docs" / "training.md"
 
 
 def recipe() -> list[list[str]]:
-    """The commands of the README's full recipe block, each as the arguments of `freemotion`."""
-    text = README.read_text()
+    """The commands of docs/training.md's full recipe block, each as the arguments of `freemotion`."""
+    text = TRAINING.read_text()
     block = text[text.index("The full recipe"):].split("```")[1]
     return [shlex.split(line)[1:] for line in block.strip().splitlines()]
 
