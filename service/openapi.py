@@ -26,7 +26,7 @@ ERRORS = {
     400: "the body is not JSON in UTF-8",
     401: "an API key is needed (the server has api_keys set)",
     403: "the API key is not valid",
-    413: "the body is larger than max_body_bytes; the connection is closed",
+    413: "the body is larger than max_body_bytes (a rig upload's file: max_rig_bytes); the connection is closed",
     415: "the body is not sent as JSON (Content-Type: application/json)",
     422: "the request breaks a rule of the contract or this server's limits; `fields` names each field and rule",
     408: "the request body took longer than body_timeout to arrive; the connection is closed",
