@@ -26,9 +26,9 @@ import numpy as np
 from prometheus_client import CollectorRegistry
 
 from model.inference import GENERATION_MODULE, INTERACTION_MODULE
+from model.request import GenerationRequest
 from service.batcher import Batcher, BatcherMetrics, Busy, Ticket
 from service.engine import Denoisers, Engine
-from service.schemas import MotionRequest
 from service.settings import Settings
 
 # Sampler, guidance and the skeleton fit run in numpy beside the model calls: a margin on their time,
@@ -109,12 +109,11 @@ class CostModel:
         power = max(1.0, math.log(tb / ta) / math.log(nb / na))
         return tb * (n / nb) ** power
 
-    def request_seconds(self, request: MotionRequest, windows: list[int], default_steps: int,
-                        guided_steps: int | None = None) -> float:
+    def request_seconds(self, request: GenerationRequest, windows: list[int], guided_steps: int | None = None) -> float:
         """Compute of the whole request alone: in each of its windows (their frames: Engine.windows), every
         person's model calls at every step, and the margin. guided_steps: how many steps run both rows of
         classifier-free guidance (None: all of them)."""
-        steps, persons = request.steps or default_steps, request.persons
+        steps, persons = request.steps, request.persons
         guided = steps if guided_steps is None else guided_steps
         if request.mode == "parallel" and persons > 1:
             calls = [(INTERACTION_MODULE, persons - 1)] * persons
@@ -166,16 +165,16 @@ class Admission:
     def in_flight(self) -> int:
         return self.light.batcher.in_flight() + self.heavy.batcher.in_flight()
 
-    def estimate(self, request: MotionRequest) -> tuple[Lane, float]:
+    def estimate(self, request: GenerationRequest) -> tuple[Lane, float]:
         """The lane the request runs in and its estimated seconds of compute there."""
-        steps, guided = self.engine.default_steps, self.engine.guided_steps(request)
+        guided = self.engine.guided_steps(request)
         windows = [window.frames for window in self.engine.windows(request)]
-        light = self.light.cost.request_seconds(request, windows, steps, guided)
+        light = self.light.cost.request_seconds(request, windows, guided)
         if light <= self.settings.light_seconds:
             return self.light, light
-        return self.heavy, self.heavy.cost.request_seconds(request, windows, steps, guided)
+        return self.heavy, self.heavy.cost.request_seconds(request, windows, guided)
 
-    def submit(self, request: MotionRequest) -> Ticket:
+    def submit(self, request: GenerationRequest) -> Ticket:
         """Refuse the request (TooCostly, Busy) or plan it, which embeds its texts in the calling thread,
         and queue it in its lane."""
         lane, seconds = self.estimate(request)

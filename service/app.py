@@ -49,6 +49,7 @@ from service.openapi import openapi_with_limits
 from service.rig_routes import router as rig_router
 from service.rig_store import rig_store
 from service.routes import router
+from service.schemas import Limits
 from service.settings import MEMORY_STORE, Settings
 from service.state import ServiceState
 
@@ -76,7 +77,7 @@ def create_app(settings: Settings | None = None, send_request_id: bool = True) -
             raise
         state.admission = Admission(engine, settings, registry).start()
         state.engine = engine
-        state.limits = engine.limits(settings.max_persons, settings.max_steps, settings.max_duration)
+        state.limits = Limits.served(engine, settings.max_persons, settings.max_steps, settings.max_duration)
         log.info("serving %s (%d fps, up to %d persons, batches of up to %d requests a lane)", settings.bundle,
                  engine.fps, settings.max_persons, settings.max_batch)
         yield

@@ -151,7 +151,7 @@ def _run_generate(args) -> int:
     from service.engine import Engine
     from service.errors import fields_message, validation_fields
     from service.formats.encoding import encode
-    from service.schemas import MotionRequest
+    from service.schemas import Limits, MotionRequest, resolve
     from service.settings import Settings
 
     out = Path(args.out)
@@ -176,9 +176,9 @@ def _run_generate(args) -> int:
                             grounding=settings.text_grounding, foot_locking=settings.foot_locking)
     except BundleError as error:
         raise SystemExit(f"freemotion generate: {error}") from None
-    if errors := engine.limits(settings.max_persons, settings.max_steps, settings.max_duration).check(request):
+    if errors := Limits.served(engine, settings.max_persons, settings.max_steps, settings.max_duration).check(request):
         refuse(errors)
-    motion = engine.generate(request)
+    motion = engine.generate(resolve(request, engine))
     out.write_bytes(encode(motion, fmt, engine.manifest, request.rig)[0])
     reached = f", targets within {max(t['error'] for t in motion.targets):.3f} m" if motion.targets else ""
     print(f"wrote {out}: {len(motion.joints)} persons, {motion.frames} frames at {motion.fps} fps, seed {motion.seed}, "

@@ -25,7 +25,7 @@ from service.engine import Engine
 from service.errors import busy_error, busy_headers
 from service.formats.encoding import MEDIA_TYPES
 from service.key_slots import KeyAtLimit, Release
-from service.schemas import MotionRequest
+from service.schemas import MotionRequest, resolve
 from service.state import state_of
 
 
@@ -92,7 +92,8 @@ async def submitted(request: Request, body: MotionRequest) -> Ticket:
     """The body's ticket in the lane admission picks, or its refusal at once: 422 too large for this
     server, 503 busy, 429 queue full."""
     try:
-        return await run_in_threadpool(state_of(request).admission.submit, body)  # embeds the texts
+        generation = resolve(body, state_of(request).engine)  # once, every default filled in
+        return await run_in_threadpool(state_of(request).admission.submit, generation)  # embeds the texts
     except TooCostly as refused:
         raise RequestValidationError([{"type": "too_costly", "loc": ("body",), "msg": str(refused),
                                        "input": None}]) from None

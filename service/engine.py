@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import secrets
 import time
 from dataclasses import replace
 from functools import partial
@@ -34,9 +33,9 @@ from model.inference import (
     partner_guided,
     start_job,
 )
+from model.request import GenerationRequest
 from model.text_grounding import Grounding
 from model.timeline import Segment, Window, segment_starts, timeline_windows
-from service.schemas import DEFAULT_MAX_DURATION, MAX_SEED, Limits, MotionRequest, segment_frames, target_frame
 
 CLIP_SHAPE = ("loop", "in_place")  # request options that reshape the sampled clip (model/clip_shaping.py)
 
@@ -126,13 +125,9 @@ class Engine:
     def feature_dim(self) -> int:
         return self.pipeline.feature_dim
 
-    def limits(self, max_persons: int, max_steps: int, max_duration: float = DEFAULT_MAX_DURATION) -> Limits:
-        return Limits(fps=self.fps, max_frames=self.max_frames, max_persons=max_persons, max_steps=max_steps,
-                      max_duration=max_duration)
-
-    def windows(self, request: MotionRequest) -> list[Window]:
+    def windows(self, request: GenerationRequest) -> list[Window]:
         """The windows the request's timeline is made in (model/timeline.py): one for a text that fits."""
-        return timeline_windows(segment_frames(request, self.fps), self.max_frames, self.fps)
+        return timeline_windows([segment.frames for segment in request.segments], self.max_frames, self.fps)
 
     # ------------------------------------------------------------ a request as a plan
     def embed(self, texts: list[str]) -> np.ndarray:
@@ -142,31 +137,29 @@ class Engine:
         mask = np.array([e.attention_mask for e in encodings], dtype=np.int64)
         return self.text_encoder.run(None, {"input_ids": ids, "attention_mask": mask})[0]
 
-    def conditioning(self, request: MotionRequest) -> list[tuple[Segment, tuple[str, ...]]]:
+    def conditioning(self, request: GenerationRequest) -> list[tuple[Segment, tuple[str, ...]]]:
         """Per segment of the request's timeline: per person, their text, (enc(person text) + enc(scene
         text)) / 2 (the manifest's rule) with each embedding grounded in the text bank where there is one,
         and the bank texts it was grounded in; and the bank texts the scene text was grounded in. Every
         distinct text is embedded once, in one batch."""
-        timeline = request.timeline
-        person_texts = [segment.person_texts or [segment.text] * request.persons for segment in timeline]
-        unique = list(dict.fromkeys(text for segment, texts in zip(timeline, person_texts)
-                                    for text in (segment.text, *texts)))
+        unique = list(dict.fromkeys(text for segment in request.segments
+                                    for text in (segment.text, *segment.person_texts)))
         embedded = self.embed(unique)
         groundings = self.text_bank.ground(unique, embedded) if self.text_bank is not None \
             else [Grounding(vector, ()) for vector in embedded]
         by_text = dict(zip(unique, groundings))
         segments = []
-        for frames, segment, texts in zip(segment_frames(request, self.fps), timeline, person_texts):
-            scene = by_text[segment.text]
-            segments.append((Segment(frames, texts, [(by_text[t].vector + scene.vector) / 2 for t in texts],
+        for segment in request.segments:
+            scene, texts = by_text[segment.text], list(segment.person_texts)
+            segments.append((Segment(segment.frames, texts, [(by_text[t].vector + scene.vector) / 2 for t in texts],
                                      [tuple(dict.fromkeys(by_text[t].neighbours + scene.neighbours)) for t in texts]),
                              scene.neighbours))
         return segments
 
-    def planned_contacts(self, request: MotionRequest, segments: list[tuple[Segment, tuple[str, ...]]]):
+    def planned_contacts(self, request: GenerationRequest, segments: list[tuple[Segment, tuple[str, ...]]]):
         """The contacts of the bank texts each segment's scene text grounds in (model.contacts.plan_contacts),
         on the whole clip's frames, unless the request turns planning off or brings targets of its own."""
-        if request.contacts == "none" or request.targets or self.text_bank is None:
+        if not request.plan_contacts or request.targets or self.text_bank is None:
             return ()
         planned = []
         for start, (segment, scene_texts) in zip(segment_starts([s.frames for s, _ in segments]), segments):
@@ -175,64 +168,49 @@ class Engine:
                                       self.fps)]
         return tuple(planned)
 
-    def motion_id(self, request: MotionRequest, seed: int) -> str:
-        """Names the motion, not the call: the model, the request (its format and rig aside) and the seed."""
-        # The clip's shape joins the key only where it is asked for, so the ids of plain requests stay.
-        # A text request's key has no segments field, so that the ids of requests from before timelines stay.
-        exclude = {"format", "rig", "seed", *CLIP_SHAPE, *(("segments",) if request.segments is None else ())}
-        key = [self.manifest.content_sha256, request.model_dump(exclude=exclude), seed]
+    def motion_id(self, request: GenerationRequest) -> str:
+        """Names the motion, not the call: the model, the resolved request and its seed, the clip's shape
+        where it is asked for, and a server setting that moves the motion off the bundle's own."""
         shape = {name: getattr(request, name) for name in CLIP_SHAPE if getattr(request, name)}
+        key = [self.manifest.content_sha256, request.identity(), request.seed]
         key += [variant for variant in (self.variant, shape) if variant]
-        key = json.dumps(key, sort_keys=True)
-        return hashlib.sha256(key.encode()).hexdigest()[:16]
+        return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
 
-    def plan(self, request: MotionRequest) -> Plan:
-        """The request in the model's units: its texts embedded, a seed drawn where it has none, the
-        steps and guidance defaulted to the bundle's, every target resolved to a frame and joint."""
+    def plan(self, request: GenerationRequest) -> Plan:
+        """The request as the jobs take it: its texts embedded and grounded, its contacts planned."""
         started = time.perf_counter()
-        seed = request.seed if request.seed is not None else secrets.randbelow(MAX_SEED + 1)
         segments = self.conditioning(request)
-        frames = sum(segment.frames for segment, _ in segments)
         first = segments[0][0]
         text_ms = 1000 * (time.perf_counter() - started)
-        targets = tuple(PlannedTarget(
-            person=t.person, joint=t.joint_index, frame=target_frame(t, self.fps, frames), position=t.position,
-            contact=None if t.contact is None else (t.contact.person, t.contact.joint_index), echo=t.model_dump())
-            for t in request.targets)
-        return Plan(motion_id=self.motion_id(request, seed), seed=seed, persons=request.persons, frames=frames,
-                    steps=request.steps or self.default_steps,
-                    guidance_scale=request.guidance if request.guidance is not None else self.default_guidance,
-                    mode=request.mode, texts=first.texts, vectors=first.vectors, grounded_in=first.grounded_in,
+        targets = tuple(PlannedTarget(person=t.person, joint=t.joint, frame=t.frame, contact=t.contact, echo=t.echo,
+                                      position=None if t.position is None else list(t.position))
+                        for t in request.targets)
+        return Plan(motion_id=self.motion_id(request), seed=request.seed, persons=request.persons,
+                    frames=request.frames, steps=request.steps, guidance_scale=request.guidance, mode=request.mode,
+                    texts=first.texts, vectors=first.vectors, grounded_in=first.grounded_in,
                     targets=targets, text_ms=text_ms, loop=request.loop, in_place=request.in_place,
                     contacts=self.planned_contacts(request, segments),
-                    segments=tuple(segment for segment, _ in segments) if request.segments else (),
+                    segments=tuple(segment for segment, _ in segments) if request.timeline else (),
                     max_window=self.max_frames)
 
-    def guided_steps(self, request: MotionRequest) -> int:
+    def guided_steps(self, request: GenerationRequest) -> int:
         """How many of the request's sampler steps run classifier-free guidance (two model rows a call;
         the others one)."""
-        steps = request.steps or self.default_steps
-        scale = request.guidance if request.guidance is not None else self.default_guidance
-        return sum(is_guided(int(t), scale, self.pipeline.guidance_interval)
-                   for t in self.pipeline.solver.timesteps(steps))
+        return sum(is_guided(int(t), request.guidance, self.pipeline.guidance_interval)
+                   for t in self.pipeline.solver.timesteps(request.steps))
 
     # ------------------------------------------------------------ running plans
-    def start_job(self, request: MotionRequest) -> Job:
+    def start_job(self, request: GenerationRequest) -> Job:
         return start_job(self.pipeline, self.plan(request))
 
     def run(self, calls: list[ModelCall]) -> list:
         return self.denoisers.run(calls)
 
-    def generate(self, request: MotionRequest) -> Motion:
+    def generate(self, request: GenerationRequest) -> Motion:
         """The whole request in this thread (the batcher batches many jobs)."""
         return self.generate_many([request])[0]
 
-    def generate_bodies(self, bodies: list[dict], in_flight: int = 32) -> list[Motion]:
-        """generate_many of request bodies (JSON-like dicts, validated here as the API validates them): what
-        the evaluation sends, so that it needs nothing of the service but this engine."""
-        return self.generate_many([MotionRequest.model_validate(body) for body in bodies], in_flight)
-
-    def generate_many(self, requests: list[MotionRequest], in_flight: int = 32) -> list[Motion]:
+    def generate_many(self, requests: list[GenerationRequest], in_flight: int = 32) -> list[Motion]:
         """Many requests in this thread, `in_flight` jobs at a time, their model calls batched as the
-        batcher batches them (the CLI tools that measure a bundle use this)."""
+        batcher batches them (the evaluation and the CLI tools that measure a bundle use this)."""
         return generate(self.run, [partial(self.start_job, request) for request in requests], in_flight)

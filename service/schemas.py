@@ -9,10 +9,11 @@ integer 2: JSON has one number type).
 from __future__ import annotations
 
 import functools
+import secrets
 import sys
 import unicodedata
 from dataclasses import dataclass
-from typing import Annotated, Literal
+from typing import Annotated, Literal, Protocol
 
 from pydantic import (
     BaseModel,
@@ -26,6 +27,7 @@ from pydantic import (
 )
 
 from model.inference import MAX_SEED, MAX_TARGETS, SCENE_HALF_WIDTH, SCENE_HEIGHT
+from model.request import GenerationRequest, SegmentRequest, TargetRequest
 from model.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS
 
 MAX_TEXT_CHARS = 500
@@ -356,6 +358,37 @@ def target_frame(target: Target, fps: int, frames: int) -> int:
     return target.frame if target.frame is not None else min(round(target.time * fps), frames - 1)
 
 
+class Defaults(Protocol):
+    """What a request's defaults and limits come from: the served model (service.engine.Engine is one)."""
+
+    fps: int
+    max_frames: int
+    default_steps: int
+    default_guidance: float
+
+
+def resolve(body: MotionRequest, defaults: Defaults) -> GenerationRequest:
+    """The body in the model's units with every default filled in, once, before admission costs it:
+    seconds as frames, joint names as indices, the model's steps and guidance where the body names none,
+    and a seed drawn where it has none."""
+    fps = defaults.fps
+    frames = segment_frames(body, fps)
+    segments = tuple(SegmentRequest(segment.text, count, tuple(segment.person_texts or [segment.text] * body.persons))
+                     for segment, count in zip(body.timeline, frames))
+    targets = tuple(TargetRequest(
+        person=t.person, joint=t.joint_index, frame=target_frame(t, fps, sum(frames)),
+        position=None if t.position is None else tuple(t.position),
+        contact=None if t.contact is None else (t.contact.person, t.contact.joint_index), echo=t.model_dump())
+        for t in body.targets)
+    return GenerationRequest(
+        segments=segments, persons=body.persons,
+        seed=body.seed if body.seed is not None else secrets.randbelow(MAX_SEED + 1),
+        steps=body.steps or defaults.default_steps,
+        guidance=body.guidance if body.guidance is not None else defaults.default_guidance,
+        mode=body.mode, targets=targets, plan_contacts=body.contacts != "none", loop=body.loop,
+        in_place=body.in_place, timeline=body.segments is not None)
+
+
 @dataclass(frozen=True)
 class Limits:
     """The rules that depend on the served model and the settings."""
@@ -365,6 +398,12 @@ class Limits:
     max_persons: int
     max_steps: int
     max_duration: float = DEFAULT_MAX_DURATION  # seconds of a whole request
+
+    @classmethod
+    def served(cls, model: Defaults, max_persons: int, max_steps: int, max_duration: float) -> Limits:
+        """The limits of the served model (its frame rate and window) under the server's settings."""
+        return cls(fps=model.fps, max_frames=model.max_frames, max_persons=max_persons, max_steps=max_steps,
+                   max_duration=max_duration)
 
     def check(self, request: MotionRequest) -> list[dict]:
         """Violations as pydantic error dicts (type, loc, msg, input); empty if none."""

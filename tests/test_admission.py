@@ -15,7 +15,7 @@ from model.inference import INTERACTION_MODULE
 from service.admission import Admission, CostModel, tokens
 from service.batcher import Batcher, Busy, QueueTimeout
 from service.engine import Engine
-from service.schemas import MotionRequest
+from service.schemas import MotionRequest, resolve
 from service.settings import DEFAULT_BUNDLE, Settings
 from tools.bench import Server as ServerProcess
 
@@ -36,9 +36,9 @@ def seconds(admission, **body) -> float:
     """The light lane's estimate: one cost model. The lanes' sessions differ (threads, arena), so
     estimate() on sizes either side of light_seconds compares two cost models, and on a loaded machine
     the single-threaded heavy lane can be the faster one."""
-    request = MotionRequest(text="a", **body)
+    request = resolve(MotionRequest(text="a", **body), admission.engine)
     windows = [window.frames for window in admission.engine.windows(request)]
-    return admission.light.cost.request_seconds(request, windows, admission.engine.default_steps)
+    return admission.light.cost.request_seconds(request, windows)
 
 
 def test_estimates_grow_with_persons_frames_and_steps(admission):
@@ -73,8 +73,8 @@ def test_the_cost_model_interpolates_between_and_beyond_its_points():
 
 
 def test_requests_go_to_the_lane_their_cost_calls_for(admission):
-    assert admission.estimate(MotionRequest(**LIGHT))[0] is admission.light
-    lane, estimate = admission.estimate(MotionRequest(**HEAVY))
+    assert admission.estimate(resolve(MotionRequest(**LIGHT), admission.engine))[0] is admission.light
+    lane, estimate = admission.estimate(resolve(MotionRequest(**HEAVY), admission.engine))
     assert lane is admission.heavy and estimate > admission.settings.light_seconds
 
 
@@ -96,7 +96,8 @@ def test_light_requests_finish_while_heavy_ones_run(live_server):
     # light_seconds well between the two sizes' estimates, whatever the machine's speed.
     with live_server(request_timeout=3600, queue_timeout=3600, light_seconds=0.5) as server, \
             httpx.Client(base_url=server.url, timeout=3600) as client:
-        lanes = [server.admission.estimate(MotionRequest(**body))[0] for body in (LIGHT, HEAVY)]
+        engine = server.admission.engine
+        lanes = [server.admission.estimate(resolve(MotionRequest(**body), engine))[0] for body in (LIGHT, HEAVY)]
         assert lanes == [server.admission.light, server.admission.heavy], [lane.name for lane in lanes]
         with ThreadPoolExecutor(3) as pool:
             heavy = [pool.submit(client.post, "/v1/motions", json={**HEAVY, "seed": s}) for s in range(3)]
@@ -112,7 +113,7 @@ def test_light_requests_finish_while_heavy_ones_run(live_server):
 def test_a_backlog_past_the_deadline_is_refused_with_retry_after(live_server):
     with live_server(queue_timeout=1.0, request_timeout=3600, light_seconds=0.5) as server, \
             httpx.Client(base_url=server.url, timeout=3600) as client:
-        lane, estimate = server.admission.estimate(MotionRequest(**HEAVY))
+        lane, estimate = server.admission.estimate(resolve(MotionRequest(**HEAVY), server.admission.engine))
         assert lane is server.admission.heavy and estimate > 1.0  # so the second one would wait past queue_timeout
         with ThreadPoolExecutor(1) as pool:
             first = pool.submit(client.post, "/v1/motions", json=HEAVY)
@@ -129,8 +130,8 @@ def test_a_request_that_waits_past_the_queue_deadline_fails():
     batcher = Batcher(engine, max_batch=1, queue_timeout=0.2)
     # The busy request holds the one slot far longer than the queue deadline on any machine (a 4 s,
     # 100-step one came within it once the fit got faster).
-    busy = batcher.submit(engine.plan(MotionRequest(text="a", duration=10.0, steps=200)))
-    waiting = batcher.submit(engine.plan(MotionRequest(text="a", duration=1.0, steps=2)))
+    busy = batcher.submit(engine.plan(resolve(MotionRequest(text="a", duration=10.0, steps=200), engine)))
+    waiting = batcher.submit(engine.plan(resolve(MotionRequest(text="a", duration=1.0, steps=2), engine)))
     batcher.start()
     try:
         with pytest.raises(QueueTimeout, match="queue_timeout"):
@@ -159,18 +160,18 @@ def test_requests_arriving_together_each_see_the_ones_before(shipped_engine, shi
     # Not started: what is admitted waits in its lane, so the backlog is all that was admitted. The deadline
     # is set from this admission's own estimate: another Admission calibrates its own, a little off it.
     admission = Admission(shipped_engine, Settings(bundle=shipped_bundle, queue_timeout=1000))
-    one = admission.estimate(MotionRequest(**HEAVY))[1]
+    one = admission.estimate(resolve(MotionRequest(**HEAVY), admission.engine))[1]
     admission.settings = admission.settings.model_copy(update={"request_timeout": 3.5 * one})
     with ThreadPoolExecutor(8) as pool:
         outcomes = list(pool.map(lambda seed: admitted(admission, {**HEAVY, "seed": seed}), range(8)))
-    lane, _ = admission.estimate(MotionRequest(**HEAVY))
+    lane, _ = admission.estimate(resolve(MotionRequest(**HEAVY), admission.engine))
     assert outcomes.count(True) == len(lane.batcher._waiting) <= 4  # the backlog and one more fit the deadline
     assert outcomes.count(False) >= 4  # refused at once, not after the queue deadline
 
 
 def admitted(admission: Admission, body: dict) -> bool:
     try:
-        admission.submit(MotionRequest(**body))
+        admission.submit(resolve(MotionRequest(**body), admission.engine))
     except Busy:
         return False
     return True
@@ -178,7 +179,8 @@ def admitted(admission: Admission, body: dict) -> bool:
 
 def test_a_long_motion_is_costed_by_its_windows(admission):
     one_window = seconds(admission, duration=10)
-    windows = [window.frames for window in admission.engine.windows(MotionRequest(text="a", duration=30))]
+    long = resolve(MotionRequest(text="a", duration=30), admission.engine)
+    windows = [window.frames for window in admission.engine.windows(long)]
     assert len(windows) == 4 and sum(windows) > 600  # the overlaps are made twice
     assert 2.5 * one_window < seconds(admission, duration=30) < 4.5 * one_window
     assert seconds(admission, duration=60) == pytest.approx(2 * seconds(admission, duration=30), rel=0.25)
@@ -187,17 +189,17 @@ def test_a_long_motion_is_costed_by_its_windows(admission):
 def test_unguided_steps_are_costed_as_the_single_rows_they_run(admission):
     cost = admission.light.cost
     assert set(cost.one_row) == set(cost.points) and all(0.5 <= r <= 1 for r in cost.one_row.values())
-    request, steps = MotionRequest(text="a", persons=2), admission.engine.default_steps
-    windows = [window.frames for window in admission.engine.windows(request)]
-    every_step = cost.request_seconds(request, windows, steps)
-    assert cost.request_seconds(request, windows, steps, guided_steps=steps) == every_step
-    assert cost.request_seconds(request, windows, steps, guided_steps=10) < every_step
+    request = resolve(MotionRequest(text="a", persons=2), admission.engine)
+    steps, windows = request.steps, [window.frames for window in admission.engine.windows(request)]
+    every_step = cost.request_seconds(request, windows)
+    assert cost.request_seconds(request, windows, guided_steps=steps) == every_step
+    assert cost.request_seconds(request, windows, guided_steps=10) < every_step
     flat = CostModel(cost.points)  # no 1-row measure: costed as guided
-    assert flat.request_seconds(request, windows, steps, guided_steps=0) == pytest.approx(every_step)
+    assert flat.request_seconds(request, windows, guided_steps=0) == pytest.approx(every_step)
     # The engine counts the guided steps from the bundle's interval and the request's scale.
     engine = copy.copy(admission.engine)
     engine.pipeline = replace(admission.engine.pipeline, guidance_interval=None)
     assert engine.guided_steps(request) == steps
     engine.pipeline = replace(admission.engine.pipeline, guidance_interval=(600, 999))
     assert engine.guided_steps(request) == steps * 2 // 5  # DDIM 50: timesteps 980, 960, ... 0
-    assert engine.guided_steps(MotionRequest(text="a", guidance=1.0)) == 0
+    assert engine.guided_steps(resolve(MotionRequest(text="a", guidance=1.0), engine)) == 0

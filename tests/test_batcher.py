@@ -14,7 +14,7 @@ from servers import eventually
 from model.inference import start_job, step_jobs
 from service.admission import CostModel
 from service.batcher import Batcher, QueueFull
-from service.schemas import MotionRequest, MotionResponse
+from service.schemas import MotionRequest, MotionResponse, resolve
 
 REQUESTS = [  # different person counts, durations, step counts and targets: all batched together
     {"text": "two people shake hands", "persons": 2, "duration": 4, "seed": 1, "contacts": "none"},
@@ -37,20 +37,20 @@ def test_guided_and_unguided_rows_batch_together(shipped_engine):
     rows = []
     run = engine.denoisers.run
     engine.run = lambda calls: rows.append([call.rows for call in calls]) or run(calls)
-    alone = [engine.generate(MotionRequest(**body)) for body in bodies]
+    alone = [engine.generate(resolve(MotionRequest(**body), engine)) for body in bodies]
     assert {1, 2} <= {n for batch in rows for n in batch}
     rows.clear()
-    together = engine.generate_many([MotionRequest(**body) for body in bodies])
+    together = engine.generate_many([resolve(MotionRequest(**body), engine) for body in bodies])
     assert any(set(batch) == {1, 2} for batch in rows)  # mixed in one call
     for one, many in zip(alone, together):
         for a, b in zip(one.joints, many.joints):
             assert np.abs(a - b).max() < 1e-3
-    unguided = shipped_engine.generate(MotionRequest(**bodies[0]))
+    unguided = shipped_engine.generate(resolve(MotionRequest(**bodies[0]), shipped_engine))
     assert np.abs(unguided.joints[1] - alone[0].joints[1]).max() > 1e-3  # the interval changes the motion
 
 
 def test_batched_and_unbatched_generation_give_the_same_motion(shipped_engine):
-    requests = [MotionRequest(**body) for body in REQUESTS]
+    requests = [resolve(MotionRequest(**body), shipped_engine) for body in REQUESTS]
     alone = [shipped_engine.generate(r) for r in requests]
     batcher = Batcher(shipped_engine, max_batch=8, max_queue=8)
     tickets = [batcher.submit(shipped_engine.plan(r)) for r in requests]  # all wait for the thread: one batch
@@ -73,8 +73,8 @@ def test_planned_contacts_batched_with_other_lengths_meet_as_alone(shipped_engin
     """A handshake's planned contacts (many contact frames and a pelvis band) steer sampling hard, which
     amplifies the rounding-level differences of a padded batch beyond the 1 mm above (by a few mm): the
     motion stays the same to 1 cm and its contacts meet as they do alone."""
-    handshake = MotionRequest(text="two people shake hands", persons=2, duration=4, seed=1)
-    other_length = MotionRequest(**REQUESTS[3])  # 6 s: the handshake's calls are padded to its frames
+    handshake = resolve(MotionRequest(text="two people shake hands", persons=2, duration=4, seed=1), shipped_engine)
+    other_length = resolve(MotionRequest(**REQUESTS[3]), shipped_engine)  # 6 s: the handshake's calls padded to it
     alone = shipped_engine.generate(handshake)
     batched = shipped_engine.generate_many([handshake, other_length])[0]
     assert alone.contacts and [c["joint"] for c in alone.contacts] == [c["joint"] for c in batched.contacts]
@@ -87,7 +87,7 @@ def test_planned_contacts_batched_with_other_lengths_meet_as_alone(shipped_engin
 
 def test_the_batcher_runs_plans_and_never_embeds_text(shipped_engine, monkeypatch):
     """Texts are embedded when a request is planned, before it queues: no tick waits for the text encoder."""
-    plan = shipped_engine.plan(MotionRequest(**REQUESTS[0]))
+    plan = shipped_engine.plan(resolve(MotionRequest(**REQUESTS[0]), shipped_engine))
 
     def no_embedding(texts):
         raise AssertionError(f"the batcher embedded {texts}")
@@ -105,7 +105,8 @@ def test_the_batcher_runs_plans_and_never_embeds_text(shipped_engine, monkeypatc
 def test_one_jobs_failure_in_a_step_fails_it_alone_and_a_failed_batch_fails_all(shipped_engine):
     """step_jobs, the step of the batcher and of generate: a job whose own work raises is reported and
     left out while the others step on; an error of the batched model run reaches every job in it."""
-    jobs = [start_job(shipped_engine.pipeline, shipped_engine.plan(MotionRequest(**body))) for body in REQUESTS[:3]]
+    jobs = [start_job(shipped_engine.pipeline, shipped_engine.plan(resolve(MotionRequest(**body), shipped_engine)))
+            for body in REQUESTS[:3]]
 
     def broken(outputs):
         raise RuntimeError("this job's own failure")
@@ -128,7 +129,7 @@ def test_one_jobs_failure_in_a_step_fails_it_alone_and_a_failed_batch_fails_all(
 
 def test_a_full_queue_refuses_at_once(shipped_engine):
     batcher = Batcher(shipped_engine, max_batch=1, max_queue=2)  # not started: nothing leaves the queue
-    plan = shipped_engine.plan(MotionRequest(**REQUESTS[1]))
+    plan = shipped_engine.plan(resolve(MotionRequest(**REQUESTS[1]), shipped_engine))
     batcher.submit(plan), batcher.submit(plan)
     with pytest.raises(QueueFull) as refused:
         batcher.submit(plan)

@@ -25,6 +25,7 @@ from model.corpus.interactions import push, shake_hands
 from model.skeleton import JOINT_INDEX
 from service.app import create_app
 from service.engine import Engine
+from service.schemas import MotionRequest, resolve
 from service.settings import Settings
 
 HANDSHAKE = "two colleagues greet each other with a firm handshake"  # no corpus template says "firm"
@@ -79,7 +80,7 @@ def test_a_generated_push_measures_both_hands_on_the_front_of_the_chest():
 
 
 def planned(engine, body):
-    return engine.generate_bodies([{"persons": 2, "seed": 0, **body}])[0]
+    return engine.generate(resolve(MotionRequest(**{"persons": 2, "seed": 0, **body}), engine))
 
 
 def test_the_bundle_plans_and_meets_a_handshake_in_held_out_wording(shipped_engine):
@@ -130,7 +131,7 @@ def test_none_and_own_targets_plan_nothing(shipped_engine):
 
 
 def test_a_clap_plans_a_contact_within_one_person(shipped_engine):
-    motion = shipped_engine.generate_bodies([{"text": "a girl claps her hands", "seed": 0}])[0]
+    motion = shipped_engine.generate(resolve(MotionRequest(text="a girl claps her hands", seed=0), shipped_engine))
     assert motion.contacts and all(c["person"] == c["contact"]["person"] == 0 for c in motion.contacts)
     assert motion.contacts[0]["error"] < MEET
 
@@ -138,9 +139,9 @@ def test_a_clap_plans_a_contact_within_one_person(shipped_engine):
 def test_a_contact_within_one_person_meets_where_one_arm_alone_falls_short(shipped_engine):
     """Both of its joints go halfway (a clap's hands), so that a sampled arm hanging far from the other
     need not reach across the body alone; a couple holding hands plans the hands of the two instead."""
-    clap, couple = shipped_engine.generate_bodies([{"text": "a man applauds", "seed": 0},
-                                                   {"text": "a couple dances together holding hands", "persons": 2,
-                                                    "seed": 0}])
+    clap, couple = shipped_engine.generate_many([
+        resolve(MotionRequest(text="a man applauds", seed=0), shipped_engine),
+        resolve(MotionRequest(text="a couple dances together holding hands", persons=2, seed=0), shipped_engine)])
     own = [c for c in clap.contacts if c["person"] == c["contact"]["person"]]
     assert own, "the sentences this wording grounds in plan a contact within one person"
     assert all(c["error"] < 0.01 for c in own)
@@ -149,7 +150,7 @@ def test_a_contact_within_one_person_meets_where_one_arm_alone_falls_short(shipp
 
 
 def test_three_persons_touch_only_where_the_scene_text_says(shipped_engine):
-    motion = shipped_engine.generate_bodies([{"text": HANDSHAKE, "persons": 3, "seed": 0}])[0]
+    motion = shipped_engine.generate(resolve(MotionRequest(text=HANDSHAKE, persons=3, seed=0), shipped_engine))
     pairs = {(c["contact"]["person"], c["person"]) for c in motion.contacts}
     assert pairs == {(0, 1)}  # a two-person text: the third stands apart
 

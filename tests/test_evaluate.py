@@ -16,6 +16,7 @@ from model.evaluation import motion_goals
 from model.evaluation.evaluator import EvaluatorConfig, load_evaluator, train_evaluator
 from model.evaluation.metrics import frechet_distance
 from model.evaluation.probes import PROBES
+from model.request import TargetRequest
 from model.skeleton import HINT_JOINTS
 from model.training.train import MODEL_CONFIGS, TrainConfig, train
 from service.app import create_app
@@ -87,18 +88,22 @@ def test_the_eval_scores_exactly_what_the_server_serves(trained):
     server = ev.Server(Engine(bundle, threads=CFG.threads), CFG)
     requests = [server.request("a person walks forward", 30, 7),
                 server.request("two people shake hands", 24, 8, persons=2, mode="parallel"),
-                server.request("a person jumps", 16, 9, targets=[dict(person=0, joint="pelvis", frame=3,
-                                                                           position=[0.2, 0.9, 0.1])])]
+                server.request("a person jumps", 16, 9, targets=(TargetRequest(0, 0, 3, (0.2, 0.9, 0.1)),))]
+    bodies = [{"text": "a person walks forward", "duration": 1.5, "seed": 7},  # the same, as a user posts them
+              {"text": "two people shake hands", "persons": 2, "duration": 1.2, "seed": 8, "mode": "parallel"},
+              {"text": "a person jumps", "duration": 0.8, "seed": 9,
+               "targets": [{"person": 0, "joint": "pelvis", "frame": 3, "position": [0.2, 0.9, 0.1]}]}]
+    bodies = [{**body, "steps": CFG.steps} for body in bodies]
     batched = server.serve(requests)
     engine = Engine(bundle, threads=1)
     for request, motion in zip(requests, batched):
-        alone = engine.generate(MotionRequest.model_validate(request))
-        assert motion.id == alone.id and len(motion.joints) == request["persons"]
+        alone = engine.generate(request)
+        assert motion.id == alone.id and len(motion.joints) == request.persons
         for ours, theirs in zip(motion.joints, alone.joints):
             np.testing.assert_allclose(ours, theirs, atol=1e-4)
     with TestClient(create_app(Settings(bundle=bundle, threads=1)), base_url="http://localhost") as client:
-        for request, motion in zip(requests, batched):
-            served = client.post("/v1/motions", json=request).json()
+        for body, motion in zip(bodies, batched):
+            served = client.post("/v1/motions", json=body).json()
             assert served["id"] == motion.id
             for person, ours in zip(served["persons"], motion.joints):
                 np.testing.assert_allclose(person["joints"], ours, atol=1e-4)
@@ -166,9 +171,12 @@ def test_targets_are_a_trajectory_within_the_api_limit_or_sparse_keyframes():
     feet = np.zeros((2, 22, 3))
     feet[0, 10, 1] = -0.02  # a real foot a little under the floor: its target is on the floor
     targets = ev.targets_of(feet, np.eye(2, 22, 9, dtype=bool), person=1)
-    parsed = MotionRequest(text="x", persons=2, duration=0.5, targets=targets).targets  # the API takes them
-    assert [(t.person, t.joint_index, t.frame) for t in parsed] == [(1, 9, 0), (1, 10, 1)]
-    assert all(0 <= t.position[1] for t in parsed)
+    assert [(t.person, t.joint, t.frame) for t in targets] == [(1, 9, 0), (1, 10, 1)]
+    assert all(0 <= t.position[1] for t in targets)
+    # as a user would send them: the API takes them, and they resolve to the same
+    parsed = MotionRequest(text="x", persons=2, duration=0.5, targets=[t.echo for t in targets]).targets
+    assert [(t.person, t.joint_index, t.frame, tuple(t.position)) for t in parsed] == \
+        [(t.person, t.joint, t.frame, t.position) for t in targets]
 
 
 def test_served_motion_reaches_its_targets(results):

@@ -379,7 +379,7 @@ def test_the_bundle_runs_without_torch(bundle, run, encoder, tmp_path):
 def test_partner_guidance_is_served_from_the_manifest(tmp_path):
     from service.cli import main
     from service.engine import Engine
-    from service.schemas import MotionRequest
+    from service.schemas import MotionRequest, resolve
 
     copy = tmp_path / "bundle"
     shutil.copytree(DEFAULT_BUNDLE, copy)
@@ -388,8 +388,8 @@ def test_partner_guidance_is_served_from_the_manifest(tmp_path):
     assert manifest.sampler.partner_guidance == 2.5 and manifest.eval is None
     engine, shipped = Engine(copy), Engine(DEFAULT_BUNDLE)
     assert engine.partner_guidance == 2.5
-    alone = MotionRequest(text="a person jumps", duration=1.0, steps=10, seed=2)
-    pair = MotionRequest(text="two people shake hands", persons=2, duration=1.0, steps=10, seed=2)
+    alone = resolve(MotionRequest(text="a person jumps", duration=1.0, steps=10, seed=2), engine)
+    pair = resolve(MotionRequest(text="two people shake hands", persons=2, duration=1.0, steps=10, seed=2), engine)
     guided, plain = engine.generate_many([alone, pair]), shipped.generate_many([alone, pair])
     np.testing.assert_array_equal(guided[0].joints[0], plain[0].joints[0])  # one person: no interaction module
     np.testing.assert_array_equal(guided[1].joints[0], plain[1].joints[0])
@@ -404,7 +404,7 @@ def test_partner_guidance_is_served_from_the_manifest(tmp_path):
 def test_a_guidance_interval_is_served_from_the_manifest(tmp_path):
     from service.cli import main
     from service.engine import Engine
-    from service.schemas import MotionRequest
+    from service.schemas import MotionRequest, resolve
 
     copy = tmp_path / "bundle"
     shutil.copytree(DEFAULT_BUNDLE, copy)
@@ -413,8 +413,8 @@ def test_a_guidance_interval_is_served_from_the_manifest(tmp_path):
     assert manifest.sampler.guidance_interval == (400, 999) and manifest.eval is None
     engine, shipped = Engine(copy), Engine(DEFAULT_BUNDLE)
     assert engine.pipeline.guidance_interval == (400, 999) != shipped.pipeline.guidance_interval
-    request = MotionRequest(text="a person jumps", duration=1.0, steps=10, seed=2)
-    assert engine.motion_id(request, 2) != shipped.motion_id(request, 2)  # another sampler, another motion
+    request = resolve(MotionRequest(text="a person jumps", duration=1.0, steps=10, seed=2), shipped)
+    assert engine.motion_id(request) != shipped.motion_id(request)  # another sampler, another motion
     for bad in ("999,400", "0,1000", "400", "low,high"):
         with pytest.raises(SystemExit, match="guidance-interval"):
             main(["guidance-interval", "--bundle", str(copy), bad])

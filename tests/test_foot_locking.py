@@ -13,7 +13,7 @@ from model.foot_locking import BLEND, LEGS, lock_feet, settled_before, stances
 from model.kinematics import fit_skeleton
 from model.skeleton import JOINT_INDEX, bone_lengths
 from service.engine import Engine
-from service.schemas import MotionRequest
+from service.schemas import MotionRequest, resolve
 
 FPS = 20
 FEET = [JOINT_INDEX[name] for name in ("left_ankle", "right_ankle", "left_foot", "right_foot")]
@@ -94,17 +94,19 @@ def test_a_clip_locks_its_feet_as_any_clip_it_begins(sliding_walk):
 
 
 def test_targets_are_still_reached(shipped_engine):
-    request = MotionRequest.model_validate({"text": "a person walks forward", "duration": 4.0, "seed": 0, "targets": [
+    request = resolve(MotionRequest.model_validate({
+        "text": "a person walks forward", "duration": 4.0, "seed": 0, "targets": [
         {"person": 0, "joint": "left_foot", "time": 1.0, "position": [0.1, 0.03, 0.8]},
         {"person": 0, "joint": "pelvis", "time": 2.0, "position": [0.2, 0.9, 2.0]},
-        {"person": 0, "joint": "right_wrist", "time": 3.0, "position": [0.0, 1.4, 3.0]}]})
+        {"person": 0, "joint": "right_wrist", "time": 3.0, "position": [0.0, 1.4, 3.0]}]}), shipped_engine)
     motion = shipped_engine.generate(request)
     assert max(target["error"] for target in motion.targets) < 1e-4
     assert bone_lengths(motion.joints[0]).std(axis=0).max() < 1e-4  # one rigid skeleton (output rounding)
 
 
 def test_the_served_jog_skates_less_with_locking(shipped_engine, shipped_bundle):
-    requests = [MotionRequest(text="a woman jogs forward", duration=4.0, seed=seed) for seed in range(3)]
+    requests = [resolve(MotionRequest(text="a woman jogs forward", duration=4.0, seed=seed), shipped_engine)
+                for seed in range(3)]
     free = Engine(shipped_bundle, foot_locking=False)
     locked_motions, free_motions = shipped_engine.generate_many(requests), free.generate_many(requests)
     locked, unlocked = [m.joints[0] for m in locked_motions], [m.joints[0] for m in free_motions]

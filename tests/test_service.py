@@ -19,7 +19,7 @@ from model.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS, facing_direction
 from service.app import create_app
 from service.cli import main
 from service.engine import Engine
-from service.schemas import MotionRequest, MotionResponse, visible_text_pattern
+from service.schemas import MotionRequest, MotionResponse, resolve, visible_text_pattern
 from service.settings import Settings
 
 REPO = Path(__file__).resolve().parents[1]
@@ -114,7 +114,8 @@ def test_separation_keeps_later_persons_off_earlier_roots(shipped_bundle):
     engines = {separation: Engine(shipped_bundle, threads=1, separation=separation) for separation in (False, True)}
 
     def closest_pelvises(seed, separation):
-        request = MotionRequest(text="three people stand in a group", persons=3, seed=seed, steps=10)
+        body = MotionRequest(text="three people stand in a group", persons=3, seed=seed, steps=10)
+        request = resolve(body, engines[separation])
         roots = np.stack([j[:, 0, [0, 2]] for j in engines[separation].generate(request).joints])
         return min(np.linalg.norm(roots[a] - roots[b], axis=-1).min() for a in range(3) for b in range(a))
 

@@ -15,7 +15,7 @@ from model.text_grounding import TextBank, build_text_bank, medoids, protected_w
 from service.app import create_app
 from service.cli import main
 from service.engine import Engine
-from service.schemas import MotionRequest
+from service.schemas import MotionRequest, resolve
 from service.settings import Settings
 
 DIM = 384
@@ -152,13 +152,14 @@ def test_a_changed_bank_is_refused(grounded_bundle, tmp_path):
 
 def test_engine_conditions_on_the_nearest_sentence(grounded_bundle):
     grounded, plain = Engine(grounded_bundle), Engine(grounded_bundle, grounding=False)
-    request = MotionRequest(text="a man trudges ahead", seed=3)
+    request = resolve(MotionRequest(text="a man trudges ahead", seed=3), grounded)
     [vector] = grounded.plan(request).vectors
     walk = grounded.embed(["A person walks forward."])[0]
     np.testing.assert_allclose(vector / np.linalg.norm(vector), walk / np.linalg.norm(walk), atol=2e-3)
-    np.testing.assert_allclose(plain.plan(request).vectors[0], plain.embed([request.text])[0], atol=1e-6)
+    np.testing.assert_allclose(plain.plan(request).vectors[0], plain.embed([request.segments[0].text])[0], atol=1e-6)
     assert grounded.plan(request).motion_id != plain.plan(request).motion_id  # another motion, another id
-    [left] = grounded.plan(MotionRequest(text="somebody greets a friend with the left hand", seed=3)).vectors
+    left_hand = resolve(MotionRequest(text="somebody greets a friend with the left hand", seed=3), grounded)
+    [left] = grounded.plan(left_hand).vectors
     left_text = grounded.embed(["A person waves with their left hand."])[0]
     assert float(left @ left_text) / np.linalg.norm(left) / np.linalg.norm(left_text) > 0.999
 

@@ -11,7 +11,7 @@ from model.skeleton import JOINT_INDEX
 from model.timeline import layout
 from service.app import create_app
 from service.cli import main
-from service.schemas import MotionRequest, MotionResponse
+from service.schemas import MotionRequest, MotionResponse, resolve
 from service.settings import Settings
 
 LOCAL = "http://localhost"
@@ -63,7 +63,7 @@ def test_known_frames_replace_then_fade_into_the_prediction():
 # ---------------------------------------------------------------- what the engine makes
 def test_two_segments_play_in_order_without_a_pop_at_the_seam(shipped_engine):
     for seed in (0, 1):
-        request = MotionRequest.model_validate({"segments": WALK_THEN_JUMP, "seed": seed})
+        request = resolve(MotionRequest.model_validate({"segments": WALK_THEN_JUMP, "seed": seed}), shipped_engine)
         motion = shipped_engine.generate(request)
         joints = motion.joints[0]
         assert motion.frames == 140
@@ -84,7 +84,7 @@ def test_two_segments_play_in_order_without_a_pop_at_the_seam(shipped_engine):
 
 
 def test_a_long_text_is_one_continuous_clip(shipped_engine):
-    request = MotionRequest(text="a person walks forward", duration=30, seed=2)
+    request = resolve(MotionRequest(text="a person walks forward", duration=30, seed=2), shipped_engine)
     windows = shipped_engine.windows(request)
     motion = shipped_engine.generate(request)
     joints = motion.joints[0]
@@ -99,9 +99,9 @@ def test_a_long_text_is_one_continuous_clip(shipped_engine):
 
 @pytest.mark.parametrize("mode", ["recursive", "parallel"])
 def test_an_approach_then_a_handshake_starts_apart_and_meets(shipped_engine, mode):
-    requests = [MotionRequest.model_validate({"persons": 2, "seed": seed, "mode": mode, "segments": [
+    requests = [resolve(MotionRequest.model_validate({"persons": 2, "seed": seed, "mode": mode, "segments": [
         {"text": "two people walk toward each other", "duration": 3},
-        {"text": "two people shake hands", "duration": 3}]}) for seed in range(4)]
+        {"text": "two people shake hands", "duration": 3}]}), shipped_engine) for seed in range(4)]
     apart = 0
     for motion in shipped_engine.generate_many(requests):
         first, second = motion.joints
@@ -114,8 +114,8 @@ def test_an_approach_then_a_handshake_starts_apart_and_meets(shipped_engine, mod
 
 def test_targets_anywhere_on_the_timeline_are_reached(shipped_engine):
     target = {"person": 0, "joint": "pelvis", "time": 25.0, "position": [2.0, 0.9, 12.0]}
-    motion = shipped_engine.generate(MotionRequest.model_validate(
-        {"text": "a person walks forward", "duration": 30, "seed": 3, "targets": [target]}))
+    motion = shipped_engine.generate(resolve(MotionRequest.model_validate(
+        {"text": "a person walks forward", "duration": 30, "seed": 3, "targets": [target]}), shipped_engine))
     assert motion.targets[0]["resolved_frame"] == 500 and motion.targets[0]["error"] < 0.01
 
 

@@ -39,7 +39,7 @@ from httpx_sse import connect_sse
 from model.config import ModelConfig, denoiser_flops, request_flops
 from model.inference import GENERATION_MODULE
 from service.engine import Engine
-from service.schemas import MotionRequest, clip_frames
+from service.schemas import MotionRequest, clip_frames, resolve
 
 DURATION = 4.0
 LATENCY_PERSONS = (1, 2, 3, 5)
@@ -298,8 +298,6 @@ def measure_breakdown(engine: Engine, repeats: int = 3) -> dict:
     rest of the loop (classifier-free guidance, sampler steps, separation guidance, skeleton fit), and
     the encoding of each output format, milliseconds: the request of median total time of `repeats`."""
     from service.formats.encoding import encode
-    from service.schemas import MotionRequest
-
     model_s = 0.0
     run = engine.run
 
@@ -316,7 +314,7 @@ def measure_breakdown(engine: Engine, repeats: int = 3) -> dict:
     try:
         for seed in range(repeats):
             model_s = 0.0
-            motion = engine.generate(MotionRequest(**body(2, seed)))
+            motion = engine.generate(resolve(MotionRequest(**body(2, seed)), engine))
             timing = motion.timing
             row = {"total": timing["total_ms"], "text": timing["text_ms"], "model calls": 1000 * model_s}
             row["sampler, guidance, fit"] = row["total"] - row["text"] - row["model calls"]
@@ -361,7 +359,7 @@ def run_bench(bundle, repeats: int = 5, load_requests: int = 32, soak_requests: 
     results["sessions"] = measure_session_variants(bundle, engine, frames, call_repeats)
     results["torch"] = measure_torch_vs_onnxruntime(engine, config, frames, engine.default_steps,
                                                     max(1, call_repeats // 6))
-    guided = engine.guided_steps(MotionRequest(**body(1, 0)))
+    guided = engine.guided_steps(resolve(MotionRequest(**body(1, 0)), engine))
     results["guided_steps"] = guided
     results["request_gflop"] = request_flops(config, frames, 1, engine.default_steps, guided) / 1e9
     results["floor_s"] = {persons: request_flops(config, frames, persons, engine.default_steps, guided)
@@ -496,7 +494,7 @@ def measure_estimates(bundle, bodies=ESTIMATED_BODIES) -> list[dict]:
     rows = []
     try:
         for body in bodies:
-            request = MotionRequest(**body, seed=0)
+            request = resolve(MotionRequest(**body, seed=0), engine)
             lane, estimate = admission.estimate(request)
             start = time.perf_counter()
             admission.submit(request).future.result()
@@ -594,7 +592,7 @@ def run_timeline_bench(bundle, seconds=TIMELINE_SECONDS, person_counts=(1, 2), r
             for duration in seconds:
                 body = {"text": TIMELINE_TEXT, "persons": persons, "duration": duration}
                 runs = [streamed_timeline(client, {**body, "seed": seed}) for seed in range(repeats)]
-                windows = len(engine.windows(MotionRequest(**body)))
+                windows = len(engine.windows(resolve(MotionRequest(**body), engine)))
                 first, total = (float(np.median([run[key] for run in runs])) for key in ("first_chunk_s", "total_s"))
                 rows.append({"persons": persons, "seconds": duration, "windows": windows, "first_chunk_s": first,
                              "total_s": total, "per_window_s": total / windows, "chunks": runs[0]["chunks"]})

@@ -26,7 +26,7 @@ import numpy as np
 from model.evaluation.metrics import foot_skating_ratio, root_proximity_fraction
 from model.skeleton import JOINT_INDEX
 from service.engine import Engine
-from service.schemas import MotionRequest, clip_frames
+from service.schemas import MotionRequest, clip_frames, resolve
 
 DURATION = 4.0  # seconds, every request
 WALK_SPEED = 1.2  # m/s along the synthesised pelvis paths
@@ -119,8 +119,8 @@ def mean_acceleration(joints: np.ndarray, fps: float) -> float:
 def generate(engine, text: str, persons: int, seed: int, steps: int | None, targets=(), mode: str = "recursive"):
     """One motion with these targets only: no contacts planned from the text, so that "none" is the model
     alone."""
-    return engine.generate(MotionRequest(text=text, persons=persons, duration=DURATION, seed=seed, steps=steps,
-                                         targets=list(targets), mode=mode, contacts="none"))
+    return engine.generate(resolve(MotionRequest(text=text, persons=persons, duration=DURATION, seed=seed, steps=steps,
+                                                 targets=list(targets), mode=mode, contacts="none"), engine))
 
 
 def measure_kind(engine, kind: TargetKind, seeds: int, steps: int | None) -> dict:

@@ -16,7 +16,7 @@ from model.evaluation.motion_goals import (
 )
 from model.evaluation.probes import PROBES, format_probe_table, run_probes
 from service.engine import Engine
-from service.schemas import MotionRequest
+from service.schemas import MotionRequest, resolve
 
 PROBE_DURATION = 6.0  # the evaluation's probe length
 FOOT_KINDS = ("walk", "run")  # kinds whose feet are measured too (foot skating, stance onsets)
@@ -34,8 +34,9 @@ def motion_check(bundle, seeds: int = 3, guidance_scales: tuple[float | None, ..
     for kind in kinds:
         reference = corpus_median(kind, engine.fps)
         for scale in guidance_scales:
-            requests = [MotionRequest(text=prompt, persons=kind.persons, duration=kind.duration, seed=seed,
-                                      guidance=scale, steps=steps) for prompt in kind.prompts for seed in range(seeds)]
+            requests = [resolve(MotionRequest(text=prompt, persons=kind.persons, duration=kind.duration, seed=seed,
+                                              guidance=scale, steps=steps), engine)
+                        for prompt in kind.prompts for seed in range(seeds)]
             motions = engine.generate_many(requests)
             values = [kind.measure(kind.measured(motion.joints), engine.fps) for motion in motions]
             if kind.name in FOOT_KINDS and kind.name not in feet:
@@ -44,8 +45,9 @@ def motion_check(bundle, seeds: int = 3, guidance_scales: tuple[float | None, ..
     result = {"bundle": str(bundle), "seeds": seeds, "rows": rows, "feet": feet}
     if probes:
         keys = [(probe.prompt, probe.persons, seed) for probe in PROBES for seed in range(seeds)]
-        motions = engine.generate_many([MotionRequest(text=prompt, persons=persons, duration=PROBE_DURATION,
-                                                      seed=seed, steps=steps) for prompt, persons, seed in keys])
+        motions = engine.generate_many([resolve(MotionRequest(text=prompt, persons=persons, duration=PROBE_DURATION,
+                                                              seed=seed, steps=steps), engine)
+                                        for prompt, persons, seed in keys])
         drawn = {key: motion.joints for key, motion in zip(keys, motions)}
         result["probes"] = run_probes(lambda prompt, persons, seed: drawn[prompt, persons, seed], range(seeds))
     print_fn(format_motion_check(result))

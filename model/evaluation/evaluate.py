@@ -52,6 +52,7 @@ from model.evaluation.probes import PROBES, format_probe_table, pass_count, run_
 from model.features import features_to_joints, motion_to_features
 from model.inference import MAX_SEED, MAX_TARGETS, SCENE_HEIGHT, Motion
 from model.loaders.interhuman import iter_interhuman
+from model.request import GenerationRequest, SegmentRequest, TargetRequest
 from model.skeleton import HINT_JOINTS, JOINT_NAMES, NUM_JOINTS
 
 if TYPE_CHECKING:  # the bundle's contract, read by the engine that serves it
@@ -110,14 +111,15 @@ class ServingEngine(Protocol):
     bundle_dir: Path
     fps: int
     max_frames: int
+    default_steps: int
     default_guidance: float
     manifest: Manifest
 
-    def generate_bodies(self, bodies: list[dict], in_flight: int) -> list[Motion]: ...
+    def generate_many(self, requests: list[GenerationRequest], in_flight: int) -> list[Motion]: ...
 
 
 class Server:
-    """The engine with the evaluation's sampler settings: request bodies in, served motions out."""
+    """The engine with the evaluation's sampler settings: requests in, served motions out."""
 
     def __init__(self, engine: ServingEngine, cfg: EvalConfig):
         self.engine, self.cfg = engine, cfg
@@ -127,14 +129,18 @@ class Server:
         return self.engine.fps
 
     def request(self, text: str, frames: int, seed: int, persons: int = 1, person_texts: list[str] | None = None,
-                mode: str = "recursive", targets: list[dict] = ()) -> dict:
-        """The body a user would POST for this clip."""
-        return {"text": text, "persons": persons, "person_texts": person_texts, "duration": frames / self.fps,
-                "seed": seed, "steps": self.cfg.steps, "guidance": self.cfg.guidance_scale, "mode": mode,
-                "targets": list(targets)}
+                mode: str = "recursive", targets: tuple[TargetRequest, ...] = ()) -> GenerationRequest:
+        """What a user's request for this clip resolves to: the served model's steps and guidance unless the
+        evaluation names its own, planned contacts as served."""
+        cfg, engine = self.cfg, self.engine
+        return GenerationRequest(
+            segments=(SegmentRequest(text, frames, tuple(person_texts or [text] * persons)),), persons=persons,
+            seed=seed, steps=cfg.steps or engine.default_steps,
+            guidance=cfg.guidance_scale if cfg.guidance_scale is not None else engine.default_guidance,
+            mode=mode, targets=tuple(targets))
 
-    def serve(self, requests: list[dict]) -> list[Motion]:
-        return self.engine.generate_bodies(requests, self.cfg.batch)
+    def serve(self, requests: list[GenerationRequest]) -> list[Motion]:
+        return self.engine.generate_many(requests, self.cfg.batch)
 
     def features(self, motion: Motion) -> list[np.ndarray]:
         """Per person, the (T, 262) features of the served joints (the evaluator's input)."""
@@ -268,11 +274,13 @@ def scene_clamped(joints: np.ndarray) -> np.ndarray:
     return positions
 
 
-def targets_of(joints: np.ndarray, mask: np.ndarray, person: int) -> list[dict]:
-    """The API's targets for the masked joints at their real positions."""
+def targets_of(joints: np.ndarray, mask: np.ndarray, person: int) -> tuple[TargetRequest, ...]:
+    """Targets for the masked joints at their real positions, as a user's would be."""
     positions = scene_clamped(joints)
-    return [{"person": person, "joint": JOINT_NAMES[j], "frame": int(f), "position": positions[f, j].tolist()}
-            for f, j in zip(*np.nonzero(mask))]
+    return tuple(TargetRequest(person, int(j), int(f), tuple(positions[f, j].tolist()),
+                               echo={"person": person, "joint": JOINT_NAMES[j], "frame": int(f),
+                                     "position": positions[f, j].tolist()})
+                 for f, j in zip(*np.nonzero(mask)))
 
 
 def spatial_control(server: Server, clips: list[Clip], target: int, seeds, cfg: EvalConfig) -> dict:
