@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from sklearn.linear_model import LogisticRegression
 
-from model.corpus.build import draw_clip
+from model.data.corpus.build import draw_clip
 from model.text_encoder import SentenceEncoder
 
 CLIPS = 2500

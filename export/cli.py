@@ -74,8 +74,8 @@ def _run_text_bank(args) -> int:
 
     from export.bundle import TEXT_BANK, BundleError, add_text_bank, load_text_bank, verify_bundle
     from model.contacts import corpus_contacts
+    from model.data.loaders.interhuman import split_texts
     from model.features import mirror_text
-    from model.loaders.interhuman import split_texts
     from model.text_grounding import build_text_bank, with_contacts
 
     corpus = Path(args.corpus)

@@ -29,8 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+from model.data.loaders.interhuman import iter_interhuman
 from model.features import features_to_joints, mirror_text
-from model.loaders.interhuman import iter_interhuman
 from model.skeleton import (
     JOINT_INDEX,
     JOINT_NAMES,

@@ -1,4 +1,4 @@
-"""The `freemotion` command: one dispatcher over the commands of each package (model/cli.py: corpus,
+"""The `freemotion` command: one dispatcher over the commands of each package (model/data/cli.py: corpus,
 preview; model/training/cli.py: train; model/evaluation/cli.py: evaluator; export/cli.py: export and the
 bundle's tuning; this module: eval, which scores a bundle through the engine, serve, hash-key and
 generate).
@@ -15,7 +15,7 @@ import json
 import sys
 
 from export import cli as export_cli
-from model import cli as model_cli
+from model.data import cli as data_cli
 from model.evaluation import cli as evaluation_cli
 from model.training import cli as training_cli
 
@@ -271,7 +271,7 @@ def dispatch(prog: str, description: str, commands, argv: list[str] | None = Non
 
 def main(argv: list[str] | None = None) -> int:
     return dispatch("freemotion", "FreeMotion: number-free text-to-motion.",
-                    (*model_cli.COMMANDS, *training_cli.COMMANDS, *evaluation_cli.COMMANDS, *export_cli.COMMANDS,
+                    (*data_cli.COMMANDS, *training_cli.COMMANDS, *evaluation_cli.COMMANDS, *export_cli.COMMANDS,
                      *COMMANDS), argv)
 
 

@@ -21,7 +21,7 @@ from model.contacts import (
     contact_point,
     measure_contacts,
 )
-from model.corpus.interactions import push, shake_hands
+from model.data.corpus.interactions import push, shake_hands
 from model.skeleton import JOINT_INDEX
 from service.app import create_app
 from service.engine import Engine

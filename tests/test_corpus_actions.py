@@ -1,12 +1,12 @@
-"""Realism and truthfulness of the single-person motion synthesizer (model/corpus/rig.py, actions.py,
+"""Realism and truthfulness of the single-person motion synthesizer (model/data/corpus/rig.py, actions.py,
 phrasing.py), measured on generated clips."""
 import re
 
 import numpy as np
 import pytest
 
-from model.corpus import actions, phrasing, rig
-from model.corpus.actions import SINGLE
+from model.data.corpus import actions, phrasing, rig
+from model.data.corpus.actions import SINGLE
 from model.skeleton import (
     BONES,
     JOINT_INDEX,

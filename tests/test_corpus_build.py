@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from model.corpus.build import (
+from model.data.corpus.build import (
     GENERATOR_VERSION,
     REGISTRIES,
     REGISTRY_SHARES,
@@ -17,9 +17,9 @@ from model.corpus.build import (
     choose_kind,
     split_ids,
 )
+from model.data.loaders.interhuman import iter_interhuman, read_split
+from model.data.preview import PERSON_COLOURS
 from model.features import FEATURE_DIM, compute_stats, load_stats
-from model.loaders.interhuman import iter_interhuman, read_split
-from model.preview import PERSON_COLOURS
 from model.skeleton import JOINT_NAMES, PARENTS
 from service.cli import main
 

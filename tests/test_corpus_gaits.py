@@ -1,12 +1,12 @@
-"""The gaits and moves on the spot of model/corpus/gaits.py (sneak, limp, skip, hop, dance, turn), measured
+"""The gaits and moves on the spot of model/data/corpus/gaits.py (sneak, limp, skip, hop, dance, turn), measured
 on generated clips: what defines each kind, its texts, and its motion-check quantity."""
 import re
 
 import numpy as np
 import pytest
 
-from model.corpus import gaits, phrasing
-from model.corpus.actions import SINGLE
+from model.data.corpus import gaits, phrasing
+from model.data.corpus.actions import SINGLE
 from model.evaluation import motion_goals
 from model.skeleton import JOINT_INDEX, facing_direction, standing_pelvis_height
 

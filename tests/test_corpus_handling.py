@@ -1,4 +1,4 @@
-"""The object-handling and gesture kinds (model/corpus/handling.py) do what their texts say, measured on
+"""The object-handling and gesture kinds (model/data/corpus/handling.py) do what their texts say, measured on
 generated clips; their motion-check quantities meet their goals on the corpus."""
 import functools
 import re
@@ -6,7 +6,7 @@ import re
 import numpy as np
 import pytest
 
-from model.corpus import actions, handling, phrasing
+from model.data.corpus import actions, handling, phrasing
 from model.evaluation import motion_goals
 from model.skeleton import JOINT_INDEX, facing_direction
 

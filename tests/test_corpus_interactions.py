@@ -1,4 +1,4 @@
-"""Two-person interactions and groups (model/corpus/interactions.py, groups.py, scene_text.py): valid
+"""Two-person interactions and groups (model/data/corpus/interactions.py, groups.py, scene_text.py): valid
 human motion for every person, contacts that really meet, and text that is true of the facts."""
 import re
 from functools import cache
@@ -6,10 +6,10 @@ from functools import cache
 import numpy as np
 import pytest
 
-from model.corpus import phrasing
-from model.corpus.groups import GROUPS
-from model.corpus.interactions import MIRRORED, PAIRS
-from model.corpus.scene_text import describe
+from model.data.corpus import phrasing
+from model.data.corpus.groups import GROUPS
+from model.data.corpus.interactions import MIRRORED, PAIRS
+from model.data.corpus.scene_text import describe
 from model.evaluation.metrics import PROXIMITY, foot_skating_ratio
 from model.skeleton import BONES, JOINT_INDEX, bone_lengths, facing_direction, rest_offsets
 

@@ -1,4 +1,4 @@
-"""Partner kinds that hold on to each other (model/corpus/partners.py): the contacts are exact, the
+"""Partner kinds that hold on to each other (model/data/corpus/partners.py): the contacts are exact, the
 bodies keep their distance, and each kind does what defines it; the motion check's corpus medians of
 these kinds meet their goals."""
 from functools import cache
@@ -6,8 +6,8 @@ from functools import cache
 import numpy as np
 import pytest
 
-from model.corpus.groups import GROUPS
-from model.corpus.interactions import PAIRS
+from model.data.corpus.groups import GROUPS
+from model.data.corpus.interactions import PAIRS
 from model.evaluation.motion_goals import KINDS, corpus_median
 from model.skeleton import JOINT_INDEX, facing_direction
 

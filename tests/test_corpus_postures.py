@@ -1,4 +1,4 @@
-"""Postures off the feet (model/corpus/postures.py): sitting, standing up, lying, kneeling, crawling, falling
+"""Postures off the feet (model/data/corpus/postures.py): sitting, standing up, lying, kneeling, crawling, falling
 and stumbling do what their facts and texts say, measured on generated clips; the motion check's
 quantities for them meet their goals on the corpus. Validity (bones, floor, sliding feet, speeds) and
 text truth of every SINGLE kind are checked in test_corpus_actions.py."""
@@ -7,7 +7,8 @@ import re
 import numpy as np
 import pytest
 
-from model.corpus.actions import SINGLE
+from model.data.corpus.actions import SINGLE
+from model.data.preview import scene_from_generator
 from model.evaluation.motion_goals import (
     FALLEN,
     KINDS,
@@ -23,7 +24,6 @@ from model.evaluation.motion_goals import (
     seat_height,
     travel_on_all_fours,
 )
-from model.preview import scene_from_generator
 from model.skeleton import JOINT_INDEX, facing_direction, standing_pelvis_height
 
 FPS = 20

@@ -10,7 +10,7 @@ from fastapi.testclient import TestClient
 
 from export.bundle import BundleError, embed_eval, verify_bundle
 from export.onnx_export import export_bundle
-from model.corpus.build import build_corpus
+from model.data.corpus.build import build_corpus
 from model.evaluation import evaluate as ev
 from model.evaluation import motion_goals
 from model.evaluation.evaluator import EvaluatorConfig, load_evaluator, train_evaluator

@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 import torch
 
-from model.corpus.build import build_corpus
+from model.data.corpus.build import build_corpus
+from model.data.loaders.interhuman import load_clip, read_split
 from model.evaluation.evaluator import (
     TEXT_CACHE,
     Evaluator,
@@ -13,7 +14,6 @@ from model.evaluation.evaluator import (
     train_evaluator,
 )
 from model.features import FEATURE_DIM
-from model.loaders.interhuman import load_clip, read_split
 
 torch.set_num_threads(1)
 

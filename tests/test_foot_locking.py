@@ -6,7 +6,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from model.corpus.build import clip_features, find_generator
+from model.data.corpus.build import clip_features, find_generator
 from model.evaluation.metrics import foot_skating_ratio, stance_onsets_per_second
 from model.features import CONTACTS, features_to_joints, features_to_rotations
 from model.foot_locking import BLEND, LEGS, lock_feet, settled_before, stances

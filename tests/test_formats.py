@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from readers import GlbReader, bvhio_world_positions, quaternion_to_matrix
 
-from model.corpus.build import clip_features, find_generator
+from model.data.corpus.build import clip_features, find_generator
 from model.features import MODEL_FPS, features_to_joints, features_to_rotations
 from model.kinematics import (
     CHILDREN,

@@ -4,22 +4,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from model.features import (
-    CONTACTS,
-    DISPLACEMENTS,
-    FOOT_CLEARANCE,
-    canonicalize,
-    features_to_joints,
-    features_to_rotations,
-    motion_to_features,
-)
-from model.loaders import (
+from model.data.loaders import (
     Z_UP_TO_Y_UP,
     resample_positions,
     resample_rotations,
     resampled_frame_count,
 )
-from model.loaders.bvh import (
+from model.data.loaders.bvh import (
     UNIT_CANDIDATES,
     bvh_forward_kinematics,
     import_bvh,
@@ -29,7 +20,16 @@ from model.loaders.bvh import (
     rest_positions,
     starts_with_rest_pose,
 )
-from model.loaders.interhuman import iter_interhuman, load_clip, read_split
+from model.data.loaders.interhuman import iter_interhuman, load_clip, read_split
+from model.features import (
+    CONTACTS,
+    DISPLACEMENTS,
+    FOOT_CLEARANCE,
+    canonicalize,
+    features_to_joints,
+    features_to_rotations,
+    motion_to_features,
+)
 from model.skeleton import (
     BONES,
     FOOT_JOINTS,

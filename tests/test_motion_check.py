@@ -5,7 +5,8 @@ import re
 import numpy as np
 import pytest
 
-from model.corpus.build import draw_clip
+from model.data.corpus.build import draw_clip
+from model.data.preview import scene_from_generator
 from model.evaluation.motion_goals import (
     KINDS,
     UNSEEN_WORDING,
@@ -15,7 +16,6 @@ from model.evaluation.motion_goals import (
     pelvis_rise,
     wrist_over_head,
 )
-from model.preview import scene_from_generator
 from service.settings import DEFAULT_BUNDLE
 from tools.cli import main
 from tools.motion_check import motion_check

@@ -6,12 +6,12 @@ from functools import cache
 import numpy as np
 import pytest
 
-from model.corpus.actions import ACTIONS, SINGLE, Actor, perform
-from model.corpus.build import clip_features
-from model.corpus.clip import Clip
-from model.corpus.groups import GROUPS
-from model.corpus.interactions import PAIRS
-from model.corpus.rig import Stance, Traits
+from model.data.corpus.actions import ACTIONS, SINGLE, Actor, perform
+from model.data.corpus.build import clip_features
+from model.data.corpus.clip import Clip
+from model.data.corpus.groups import GROUPS
+from model.data.corpus.interactions import PAIRS
+from model.data.corpus.rig import Stance, Traits
 from model.evaluation.probes import (
     PROBES,
     PROBES_BY_NAME,

@@ -9,7 +9,7 @@ from bundles import flipped_copy
 from fastapi.testclient import TestClient
 
 from export.bundle import CONTACTS, MANIFEST, TEXT_BANK, BundleError, add_text_bank, load_text_bank, verify_bundle
-from model.corpus.build import clip_features, find_generator
+from model.data.corpus.build import clip_features, find_generator
 from model.features import MODEL_FPS, mirror_text
 from model.text_grounding import TextBank, build_text_bank, medoids, protected_words
 from service.app import create_app

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from model.corpus.build import build_corpus
+from model.data.corpus.build import build_corpus
 from model.features import (
     POSITIONS,
     features_to_joints,

@@ -46,12 +46,12 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 import torch
 
+from model.data.loaders.interhuman import iter_interhuman
 from model.evaluation import metrics, motion_goals
 from model.evaluation.evaluator import load_evaluator, sentence_embeddings
 from model.evaluation.probes import PROBES, format_probe_table, pass_count, run_probes
 from model.features import features_to_joints, motion_to_features
 from model.inference import MAX_SEED, MAX_TARGETS, SCENE_HEIGHT, Motion
-from model.loaders.interhuman import iter_interhuman
 from model.request import GenerationRequest, SegmentRequest, TargetRequest
 from model.skeleton import HINT_JOINTS, JOINT_NAMES, NUM_JOINTS
 

@@ -24,9 +24,9 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from model.data.loaders.interhuman import iter_interhuman
 from model.evaluation.metrics import r_precision
 from model.features import CONTACTS, load_stats
-from model.loaders.interhuman import iter_interhuman
 
 MOTION_DIM = CONTACTS.start  # 258: the features without the foot contacts
 TEXT_CACHE = "text_embeddings.npz"

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from model.loaders import MODEL_FPS
+from model.features import MODEL_FPS
 from model.skeleton import FOOT_JOINTS, JOINT_INDEX
 
 

@@ -8,15 +8,15 @@ corpus templates, over seeds and one or more guidance scales, and measures one q
   jump        pelvis rise: highest pelvis height above the clip's median pelvis height (m); goal >= 0.12
   squat       pelvis drop: the clip's 90th-percentile pelvis height minus its lowest (m); goal >= 0.25
   wave        frames with a wrist above the head (fraction); goal: above the head on some frame
-Single-person kinds handling objects and gesturing (model/corpus/handling.py) measure what defines them:
+Single-person kinds handling objects and gesturing (model/data/corpus/handling.py) measure what defines them:
 the lowest wrist (picking up, putting down), the peak wrist speed (throw), the hands held up together in
 front (catch) or a box apart while walking (carry), the travel with both hands in front (push, pull),
 jumping jacks counted, wrists over the head (cheer), an arm held out level (point), the right hand at the
 head (salute), the shoulders' rise (shrug), the head's turn range (look around).
-Gaits and moves on the spot (model/corpus/gaits.py): the pelvis height against standing (sneak), the
+Gaits and moves on the spot (model/data/corpus/gaits.py): the pelvis height against standing (sneak), the
 stance time of one leg against the other (limp), frames with both feet off the floor (skip), hops with
 the other foot held up (hop), the wrists' motion while staying in place (dance), the facing change (turn).
-Postures (model/corpus/postures.py): the pelvis's seat height held a second (sit on a chair), its gain
+Postures (model/data/corpus/postures.py): the pelvis's seat height held a second (sit on a chair), its gain
 from start to end (stand up), its lowest height (sit on the floor), head and pelvis low together (lie
 down), the lowest knee (kneel), the travel with both hands on the floor (crawl), the head down below
 FALLEN and up again above UPRIGHT (fall), the trunk's forward lean while walking (stumble).
@@ -622,7 +622,7 @@ def corpus_median(kind: Kind, fps: int, clips: int = CORPUS_CLIPS) -> float:
 
 @functools.cache
 def _generator_median(kind: Kind, fps: int, clips: int) -> float:
-    from model.preview import scene_from_generator
+    from model.data.preview import scene_from_generator
 
     return statistics.median(kind.measure(kind.measured(scene_from_generator(kind.corpus_kind, seed, fps).joints),
                                           fps) for seed in range(clips))

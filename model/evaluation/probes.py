@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from model.loaders import MODEL_FPS
+from model.features import MODEL_FPS
 from model.skeleton import JOINT_INDEX, facing_direction, yaw_of_direction
 
 PELVIS, HEAD, NECK, CHEST = (JOINT_INDEX[n] for n in ("pelvis", "head", "neck", "spine3"))

@@ -42,6 +42,7 @@ import torch
 from tqdm import tqdm
 
 from model.config import ModelConfig
+from model.data.loaders.interhuman import iter_interhuman
 from model.diffusion import DEFAULT_GUIDANCE_SCALE, DDIMSolver, sample
 from model.evaluation.evaluator import sentence_embeddings
 from model.evaluation.metrics import foot_skating_ratio, spatial_control_errors
@@ -58,7 +59,6 @@ from model.features import (
     normalize,
     recanonicalize_features,
 )
-from model.loaders.interhuman import iter_interhuman
 from model.skeleton import FOOT_JOINTS, HINT_JOINTS, JOINT_INDEX, MIRROR, NUM_JOINTS, bone_lengths, matrix_to_6d
 from model.training import losses
 from model.training.checkpoints import CHECKPOINTS, InitialWeights, load_checkpoint

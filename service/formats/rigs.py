@@ -7,8 +7,8 @@ pose is the same T-pose either way: Y up, facing +Z, arms along +X and -X, every
 identity, bone offsets those fitted to the person. three.js drops ":" from node names, so it shows
 these bones as "mixamorigHips" and so on, as it does for any Mixamo file.
 """
-from model.loaders.bvh import MIXAMO
+from model.data.loaders.bvh import MIXAMO
 from model.skeleton import JOINT_NAMES
 
-# The names the BVH loader reads Mixamo files by (model/loaders/bvh.py), with Mixamo's own prefix.
+# The names the BVH loader reads Mixamo files by (model/data/loaders/bvh.py), with Mixamo's own prefix.
 RIGS = {"smpl": tuple(JOINT_NAMES), "mixamo": tuple(f"mixamorig:{MIXAMO[name].joint}" for name in JOINT_NAMES)}

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 import pygltflib as gl
 
-from model.loaders.bvh import infer_unit_scale, parse_bvh, rest_positions
+from model.data.loaders.bvh import infer_unit_scale, parse_bvh, rest_positions
 from model.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS
 
 MAX_RIG_JOINTS = 512  # joints of one rig; a game character has a few hundred at the most

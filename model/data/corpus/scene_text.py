@@ -7,11 +7,11 @@ Per-person facts are lists in clip order (facts["roles"][k] is person k's role),
 is person 1 and every individual text describes its own person. Every phrasing is true of the facts:
 hands and sides say "left" / "right" as drawn (the mirror augmentation swaps exactly these words and
 "clockwise" / "counterclockwise"), counts are exact, and who chases, follows or pushes whom is kept.
-Reuses the single-person subjects and wording of model/corpus/phrasing.py.
+Reuses the single-person subjects and wording of model/data/corpus/phrasing.py.
 """
 from __future__ import annotations
 
-from model.corpus.phrasing import (
+from model.data.corpus.phrasing import (
     NUMBERS,
     Subject,
     choose,
@@ -559,7 +559,7 @@ def _wave_at_one(facts, rng, subjects):
     return scene.format(o=others, a=answer), texts
 
 
-# ---------------------------------------------------------------- partners holding on (model/corpus/partners.py)
+# ---------------------------------------------------------------- partners holding on (model/data/corpus/partners.py)
 def _help_up(facts, rng, subjects):
     using = choose(rng, ("", " by both hands" if facts["hands"][0] == "both" else " by the hand"))
     scene = _two(rng, facts["roles"], "helper", (

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from model.features import canonicalize, motion_to_features
-from model.loaders import (
+from model.data.loaders import (
     MODEL_FPS,
     Z_UP_TO_Y_UP,
     resample_positions,

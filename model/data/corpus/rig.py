@@ -43,7 +43,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-from model.corpus.clip import PersonMotion
+from model.data.corpus.clip import PersonMotion
 from model.skeleton import (
     ANKLE_HEIGHT,
     JOINT_INDEX,

@@ -23,10 +23,10 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from model.corpus.actions import SINGLE
-from model.corpus.clip import Clip
-from model.corpus.groups import GROUPS
-from model.corpus.interactions import PAIRS
+from model.data.corpus.actions import SINGLE
+from model.data.corpus.clip import Clip
+from model.data.corpus.groups import GROUPS
+from model.data.corpus.interactions import PAIRS
 from model.features import FEATURE_DIM, MODEL_FPS, canonicalize, compute_stats, motion_to_features, save_stats
 from model.skeleton import JOINT_NAMES, PARENTS
 

@@ -6,4 +6,4 @@ and interactions.PAIRS. They are imported here, with the package, so that every 
 whichever corpus module is imported first (and actions and interactions need not import what builds
 on them).
 """
-from model.corpus import gaits, handling, partners, postures  # noqa: F401
+from model.data.corpus import gaits, handling, partners, postures  # noqa: F401

@@ -1,6 +1,6 @@
 """Single-person kinds handling a (mimed) object, and more full-body gestures (numpy only).
 
-Built on the blocks of model/corpus/actions.py; importing it (the package does) merges its kinds into
+Built on the blocks of model/data/corpus/actions.py; importing it (the package does) merges its kinds into
 ACTIONS and SINGLE. The object is not in the skeleton: the hands show it (a box's width apart, a floor
 point they reach for, a throw's arc and release).
 
@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from model.corpus import phrasing
-from model.corpus.actions import (
+from model.data.corpus import phrasing
+from model.data.corpus.actions import (
     ACTIONS,
     HANDS,
     SINGLE,
@@ -35,8 +35,8 @@ from model.corpus.actions import (
     then,
     walk,
 )
-from model.corpus.phrasing import choose, counted, hand_words, times
-from model.corpus.rig import (
+from model.data.corpus.phrasing import choose, counted, hand_words, times
+from model.data.corpus.rig import (
     GRAVITY,
     HIP,
     KNEE,

@@ -1,7 +1,7 @@
 """Single-person postures off the feet (numpy only): sitting on a chair or on the floor, standing up, lying
 down, kneeling, crawling, falling and stumbling, registered as POSTURES.
 
-Built on model/corpus/rig.py like actions.py, but posed by keyframes: a Posture is the whole body in the
+Built on model/data/corpus/rig.py like actions.py, but posed by keyframes: a Posture is the whole body in the
 person's own frame (metres, x to the left, y up, z forward from the stance's pelvis); keyed() eases from
 posture to posture (min-jerk, or accelerating into an impact for a fall) and body() turns the track into
 rig controls. Feet are placed by their flat-foot toe joint and pitch (rig.ankle_from_toe), so a foot that
@@ -14,7 +14,7 @@ object: a seated pelvis rests at seat height, hands on the floor are wrist targe
     kneel(actor, stance, knee, hold, stand_up)      crawl(actor, stance, strides, stride)
     fall(actor, stance, direction, down)            stumble(actor, stance, seconds, speed, trip, ...)
 
-Imported with the package (model/corpus/__init__.py): importing it registers its kinds into
+Imported with the package (model/data/corpus/__init__.py): importing it registers its kinds into
 actions.ACTIONS and SINGLE and their texts into phrasing.PREDICATES (it builds on actions, so actions
 cannot list them itself).
 """
@@ -24,10 +24,10 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from model.corpus import phrasing
-from model.corpus.actions import ACTIONS, SINGLE, Actor, single_kind, then, walk
-from model.corpus.phrasing import choose
-from model.corpus.rig import (
+from model.data.corpus import phrasing
+from model.data.corpus.actions import ACTIONS, SINGLE, Actor, single_kind, then, walk
+from model.data.corpus.phrasing import choose
+from model.data.corpus.rig import (
     HIP,
     KNEE_SLACK,
     LEFT,

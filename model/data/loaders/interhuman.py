@@ -26,7 +26,7 @@ from model.features import (
     features_to_rotations,
     motion_to_features,
 )
-from model.loaders import (
+from model.data.loaders import (
     MODEL_FPS,
     Z_UP_TO_Y_UP,
     resample_positions,

@@ -7,7 +7,7 @@ Reusable by the interaction and group generators:
     describe(facts, subject, rng) -> "A man waves his left hand twice."
     sentence(subject, predicate) -> the subject and predicate as a capitalised sentence
     single_texts(facts, rng, scale) -> (scene_text, individual_text): two different phrasings
-facts: the dicts built by model/corpus/actions.py ({"action": "wave", "hand": "left", "reps": 2, ...};
+facts: the dicts built by model/data/corpus/actions.py ({"action": "wave", "hand": "left", "reps": 2, ...};
 {"action": "sequence", "steps": [facts, facts]}). Every phrasing is true of its facts: sides say "left" /
 "right", turns say "clockwise" / "counterclockwise" only (the mirror augmentation swaps exactly these
 words), repetitions are counted exactly.

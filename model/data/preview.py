@@ -16,8 +16,8 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from model.features import FEATURE_DIM, features_to_joints
-from model.loaders import MODEL_FPS
-from model.loaders.interhuman import load_clip
+from model.data.loaders import MODEL_FPS
+from model.data.loaders.interhuman import load_clip
 from model.skeleton import BONES, JOINT_INDEX, JOINT_NAMES, facing_direction, yaw_of_direction
 
 PANEL = 360  # pixels, each frame is a square panel
@@ -74,7 +74,7 @@ def scene_from_motion(path, scene_text: str = "") -> Scene:
 
 def scene_from_generator(kind: str, seed: int, fps: int = MODEL_FPS) -> Scene:
     """A fresh clip of `kind`, canonicalised and featurised exactly as the corpus writer does."""
-    from model.corpus.build import clip_features, find_generator  # the registries: only when asked for
+    from model.data.corpus.build import clip_features, find_generator  # the registries: only when asked for
 
     clip = find_generator(kind)(np.random.default_rng(seed), fps)
     return scene_from_features(clip_features(clip), clip.scene_text, clip.person_texts, fps)

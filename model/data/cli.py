@@ -21,7 +21,7 @@ def _add_corpus(subparsers) -> None:
 
 
 def _run_corpus(args) -> int:
-    from model.corpus.build import build_corpus
+    from model.data.corpus.build import build_corpus
 
     meta = build_corpus(args.out, args.clips, args.seed, workers=args.workers, fps=args.fps)
     print(f"wrote {meta['clips']} clips ({meta['frames']} frames, persons {meta['counts']['persons']}) "
@@ -51,7 +51,7 @@ def _add_preview(subparsers) -> None:
 def _run_preview(args) -> int:
     import numpy as np
 
-    from model import preview
+    from model.data import preview
 
     if args.corpus:
         if not args.id:

@@ -1,8 +1,8 @@
 """Real-data loaders (InterHuman-layout folders, BVH captures) and the helpers they share.
 
 The loaders turn outside data into our 262-d features at the model frame rate:
-    model.loaders.interhuman: iter_interhuman, load_clip, read_split (InterHuman layout, 492 or 262 columns)
-    model.loaders.bvh:        load_bvh (any BVH skeleton with CMU or Mixamo joint names -> SMPL-22)
+    model.data.loaders.interhuman: iter_interhuman, load_clip, read_split (InterHuman layout, 492 or 262 columns)
+    model.data.loaders.bvh:        load_bvh (any BVH skeleton with CMU or Mixamo joint names -> SMPL-22)
 numpy only, like the rest of model/.
 """
 from __future__ import annotations

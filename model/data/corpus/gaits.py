@@ -12,7 +12,7 @@ build performs them) and a phrasing predicate written from the same facts:
 Feet that leave the floor in a pattern the gait planner does not walk (hops, skips, dance steps) move by
 footholds: planted intervals whose toe joint stays put (footwork).
 
-Imported with the package (model/corpus/__init__.py): importing it registers its kinds into
+Imported with the package (model/data/corpus/__init__.py): importing it registers its kinds into
 actions.ACTIONS, SINGLE and LOCOMOTION and phrasing.PREDICATES (it builds on actions, so actions cannot
 list them itself).
 """
@@ -22,8 +22,8 @@ from dataclasses import fields, replace
 
 import numpy as np
 
-from model.corpus import phrasing
-from model.corpus.actions import (
+from model.data.corpus import phrasing
+from model.data.corpus.actions import (
     ACTIONS,
     LOCOMOTION,
     SINGLE,
@@ -36,9 +36,9 @@ from model.corpus.actions import (
     turn_in_place,
     walk,
 )
-from model.corpus.interactions import groove
-from model.corpus.phrasing import choose, counted, hand_words, times
-from model.corpus.rig import (
+from model.data.corpus.interactions import groove
+from model.data.corpus.phrasing import choose, counted, hand_words, times
+from model.data.corpus.rig import (
     GRAVITY,
     HIP,
     LEFT,

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from model.corpus.actions import blend_arm, bow, wave
-from model.corpus.clip import Clip, PersonMotion
-from model.corpus.rig import (
+from model.data.corpus.actions import blend_arm, bow, wave
+from model.data.corpus.clip import Clip, PersonMotion
+from model.data.corpus.rig import (
     FOREARM,
     LEFT,
     OUTWARD,
@@ -35,7 +35,7 @@ from model.corpus.rig import (
     stand,
     window,
 )
-from model.corpus.scene_text import describe
+from model.data.corpus.scene_text import describe
 from model.skeleton import JOINT_INDEX, forward_kinematics, rest_offsets
 
 CHEST, HEAD = JOINT_INDEX["spine3"], JOINT_INDEX["head"]

@@ -1,6 +1,6 @@
 """Single-person actions (numpy only): composable motion blocks, gesture overlays and the SINGLE registry.
 
-Built on model/corpus/rig.py. Reusable by the interaction and group generators:
+Built on model/data/corpus/rig.py. Reusable by the interaction and group generators:
 
   Actor(traits, fps, rng): who performs. Full-body blocks start at a rig.Stance and return a rig.Body that
   ends standing still in the neutral pose (except a crouch without standing up), so they chain in time with
@@ -31,9 +31,9 @@ from functools import partial
 
 import numpy as np
 
-from model.corpus import phrasing
-from model.corpus.clip import Clip
-from model.corpus.rig import (
+from model.data.corpus import phrasing
+from model.data.corpus.clip import Clip
+from model.data.corpus.rig import (
     FOREARM,
     GRAVITY,
     HIP,

@@ -1,14 +1,14 @@
 """Groups of three or four: walking together, standing in a circle talking, walking in single file,
-and all waving at one of them. Built like the two-person interactions (model/corpus/interactions.py):
+and all waving at one of them. Built like the two-person interactions (model/data/corpus/interactions.py):
 people in role order, then `finish` shuffles them into the clip order and writes the text from facts.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from model.corpus.actions import blend_arm, wave
-from model.corpus.clip import Clip
-from model.corpus.interactions import (
+from model.data.corpus.actions import blend_arm, wave
+from model.data.corpus.clip import Clip
+from model.data.corpus.interactions import (
     Route,
     add,
     clip_length,
@@ -20,8 +20,8 @@ from model.corpus.interactions import (
     walk_clip_length,
     walk_frames,
 )
-from model.corpus.partners import ring_dance
-from model.corpus.rig import LEFT, OUTWARD, RIGHT, Body, Stance, Traits, forward_xz, left_xz, stand, window
+from model.data.corpus.partners import ring_dance
+from model.data.corpus.rig import LEFT, OUTWARD, RIGHT, Body, Stance, Traits, forward_xz, left_xz, stand, window
 
 
 def _people(rng: np.random.Generator) -> list[Traits]:

@@ -1,6 +1,6 @@
 """Partner kinds whose people hold on to each other: helping someone up off the floor, dancing hand in
 hand, carrying a long object together, tossing something to a partner, wrestling, leading someone by the
-hand, and a group holding hands in a ring. Built like model/corpus/interactions.py (people in role
+hand, and a group holding hands in a ring. Built like model/data/corpus/interactions.py (people in role
 order, `finish` shuffles them and writes the text from the facts); the pair kinds register themselves in
 its PAIRS (the package imports this module), the ring is in groups.GROUPS; the texts are scene_text's
 writers.
@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from model.corpus.actions import blend_arm
-from model.corpus.clip import Clip
-from model.corpus.interactions import (
+from model.data.corpus.actions import blend_arm
+from model.data.corpus.clip import Clip
+from model.data.corpus.interactions import (
     PAIRS,
     RAMP,
     SETTLE,
@@ -43,7 +43,7 @@ from model.corpus.interactions import (
     walk_to,
     who_walks,
 )
-from model.corpus.rig import (
+from model.data.corpus.rig import (
     LEFT,
     OUTWARD,
     RIGHT,
