@@ -11,7 +11,7 @@ Waiting requests join at the next tick, up to max_batch active jobs; a job whose
 the next person in the same tick's follow-up.
 
 Bounded: at most max_queue requests wait; past that `submit` raises QueueFull at once. A request that
-waits longer than queue_timeout for a slot fails with QueueTimeout. (service/errors.py answers them 429
+waits longer than queue_timeout for a slot fails with QueueTimeout. (service/busy.py answers them 429
 and 503, with Retry-After.) A ticket whose future is cancelled (deadline, client gone) is dropped at the
 next tick, freeing its slot. Batching changes float rounding only, never the motion: a seed gives the same joints within
 1 mm with batching on or off (max_batch 1).

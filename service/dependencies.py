@@ -21,8 +21,8 @@ from starlette.exceptions import HTTPException
 
 from service.admission import TooCostly
 from service.batcher import Busy, Ticket
+from service.busy import busy_error, busy_headers
 from service.engine import Engine
-from service.errors import busy_error, busy_headers
 from service.formats.encoding import MEDIA_TYPES
 from service.key_slots import KeyAtLimit, Release
 from service.schemas import MotionRequest, resolve

@@ -14,29 +14,12 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
 from starlette.exceptions import HTTPException
 
-from service.batcher import Busy, Full
+from service.batcher import Busy
+from service.busy import busy_error
 from service.state import state_of
 
 log = logging.getLogger("freemotion.service")
 REQUEST_ID_HEADER = "X-Request-ID"
-
-
-def busy_status(busy: Busy) -> int:
-    """A refusal for now, as HTTP: 429 where a shared bound is full (the queue, the job store), 503 where
-    the server is short for a while (a queue wait past its timeout, a backlog past the deadline, a store
-    that does not answer)."""
-    return 429 if isinstance(busy, Full) else 503
-
-
-def busy_error(busy: Busy) -> HTTPException:
-    return HTTPException(busy_status(busy), str(busy), headers=busy_headers(busy.retry_after))
-
-
-def busy_headers(retry_after: int) -> dict[str, str]:
-    """A busy answer's headers: Retry-After, and Connection: close. A client that waits the seconds asked
-    and then sends on the same idle connection races the server closing it at its keep-alive timeout,
-    and loses the request to a reset; on a new connection after the wait there is no race."""
-    return {"Retry-After": str(retry_after), "Connection": "close"}
 
 
 # An error answer stays small whatever the request held: a body of many bad fields, or of long values that

@@ -34,9 +34,9 @@ from sse_starlette import EventSourceResponse, ServerSentEvent
 from starlette.exceptions import HTTPException
 
 from service.batcher import Busy
+from service.busy import busy_error
 from service.dependencies import api_key, checked, loaded_engine, submitted, take_key_slot
 from service.engine import Engine
-from service.errors import busy_error
 from service.formats.encoding import chunk_json, download_headers
 from service.jobs import CANCELLED, DONE, FAILED, JobView, StoredJob
 from service.openapi import JOB_CHUNK_RESPONSES, JOB_RESPONSES, JOB_RESULT_RESPONSES, MOTION_RESPONSES, error_responses

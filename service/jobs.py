@@ -33,7 +33,7 @@ from typing import Protocol
 from export.bundle import Manifest
 from model.inference import Motion
 from service.batcher import Busy, Full, Ticket
-from service.errors import busy_status
+from service.busy import busy_status
 from service.formats.encoding import chunk_json, encode
 from service.formats.user_rig import UserRig
 

@@ -129,7 +129,7 @@ async def send_json_error(scope, send, start: dict, text: bytes) -> None:
         message = f"a replica failed while it held this request, {RETRIES} times ({message}); retry it"
     body = error_body(status, message, request_id)
     kept = [(k, v) for k, v in start.get("headers", []) if k.lower() in (b"retry-after", b"x-request-id")]
-    if any(k.lower() == b"retry-after" for k, _ in kept):  # busy: as service/errors.py busy_headers
+    if any(k.lower() == b"retry-after" for k, _ in kept):  # busy: as service/busy.py busy_headers
         kept.append((b"connection", b"close"))
     await send({"type": "http.response.start", "status": status,
                 "headers": kept + [(b"content-type", b"application/json"),

@@ -18,9 +18,9 @@ from starlette.exceptions import HTTPException
 from model.inference import Motion
 from model.timeline import OVERLAP_SECONDS
 from service.batcher import Busy, Ticket
+from service.busy import busy_error
 from service.dependencies import api_key, checked, loaded_engine, metrics_key, submitted, take_key_slot
 from service.engine import Engine
-from service.errors import busy_error
 from service.formats.encoding import download_headers, encode
 from service.formats.rigs import RIGS
 from service.formats.user_rig import CONVENTIONS

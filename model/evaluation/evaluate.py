@@ -41,7 +41,7 @@ import time
 from collections import defaultdict
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Protocol
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -54,9 +54,6 @@ from model.features import features_to_joints, motion_to_features
 from model.inference import MAX_SEED, MAX_TARGETS, SCENE_HEIGHT, Motion
 from model.request import GenerationRequest, SegmentRequest, TargetRequest
 from model.skeleton import HINT_JOINTS, JOINT_NAMES, NUM_JOINTS
-
-if TYPE_CHECKING:  # the bundle's contract, read by the engine that serves it
-    from export.bundle import Manifest
 
 # Streams of np.random.default_rng([seed, STREAM, ...]): each part draws its own request seeds.
 (ORDER_STREAM, TEXT_STREAM, SPATIAL_STREAM, GROUP_STREAM, PROBE_STREAM, HINT_STREAM, CHECK_STREAM,
@@ -105,6 +102,18 @@ class EvalConfig:
 
 
 # ---------------------------------------------------------------- serving
+class SamplerRecord(Protocol):
+    def to_dict(self) -> dict: ...
+
+
+class BundleManifest(Protocol):
+    """What the evaluation reports of the bundle it scores (export.bundle.Manifest is one)."""
+
+    files: dict
+    training: dict
+    sampler: SamplerRecord
+
+
 class ServingEngine(Protocol):
     """What the evaluation needs of the service's engine (service.engine.Engine is one)."""
 
@@ -113,7 +122,7 @@ class ServingEngine(Protocol):
     max_frames: int
     default_steps: int
     default_guidance: float
-    manifest: Manifest
+    manifest: BundleManifest
 
     def generate_many(self, requests: list[GenerationRequest], in_flight: int) -> list[Motion]: ...
 
