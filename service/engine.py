@@ -1,6 +1,7 @@
 """The service's runtime: a verified model bundle in onnxruntime (the text encoder and the two denoiser
-sessions, and the text bank and its contacts where the bundle has them), which plans validated requests and runs them as
-model.inference jobs.
+sessions, and the text bank and its contacts where the bundle has them), which plans resolved requests
+(model.request.GenerationRequest) and runs them as model.inference jobs. Nothing of HTTP: the routes
+resolve their bodies (service/schemas.py resolve) before admission.
 
 No torch anywhere on this path (tests/test_service.py imports it with torch made unimportable).
 """
