@@ -152,7 +152,7 @@ def glb_rig(naming: str = "mixamo", skin: bool = True, armature_scale: float = 0
         binary = Binary(gltf)
         rotations = np.array([world_rot[name] for _, name, _, _ in joints])
         positions = np.array([p for _, _, _, p in joints])
-        skin_index = add_skin(gltf, binary, "character", first, rotations, positions)
+        skin_index = add_skin(gltf, binary, "character", first, rotations, positions, armature_scale)
         bones = [(index[parent] - first, index[name] - first) for _, name, parent, _ in joints if parent is not None]
         gltf.scenes[0].nodes.append(add_body(gltf, binary, "character", CHARACTER_COLOUR, positions, bones, skin_index))
         binary.finish()

@@ -1,6 +1,7 @@
 """The exported files in an importer nobody here wrote: Blender's own glTF and BVH importers, run headless
 (Debian's blender package; tests/blender_import.py is the script Blender runs). Skipped where Blender is
 absent; .ci/run installs it."""
+import base64
 import json
 import shutil
 import subprocess
@@ -75,3 +76,40 @@ def test_blender_finds_the_mixamo_bones(handshake, tmp_path):
         assert sorted(armature["bones"]) == sorted(RIGS["mixamo"]) and "mixamorig:Hips" in armature["bones"]
         order = [armature["bones"].index(name) for name in RIGS["mixamo"]]
         assert joint_errors(np.array(armature["positions"])[:, order], joints).max() < TOLERANCE
+
+
+@pytest.fixture(scope="module")
+def on_the_rigs(shipped_bundle):
+    """Motion on two uploaded test rigs (tests/rig_builder.py): a handshake of two persons on UE5's mannequin
+    names in a GLB, a walk on Mixamo's in a BVH; per format the JSON answer and the file."""
+    from fastapi.testclient import TestClient
+    from rig_builder import bvh_rig, glb_rig
+
+    from service.app import create_app
+    from service.settings import Settings
+
+    bodies = {"glb": {"text": "two people shake hands", "persons": 2, "seed": 5, "duration": 2},
+              "bvh": {"text": "a person walks forward", "seed": 5, "duration": 2}}
+    served = {}
+    with TestClient(create_app(Settings(bundle=shipped_bundle)), base_url="http://localhost") as client:
+        for fmt, data in (("glb", glb_rig("ue5")), ("bvh", bvh_rig("mixamo").encode())):
+            upload = client.post("/v1/rigs", json={"format": fmt, "data": base64.b64encode(data).decode()})
+            assert upload.status_code == 201, upload.text
+            request = {**bodies[fmt], "rig_id": upload.json()["id"]}
+            served[fmt] = (client.post("/v1/motions", json=request).json(),
+                           client.post("/v1/motions", json={**request, "format": fmt}).content)
+    return served
+
+
+@pytest.mark.parametrize("kind", ["glb", "bvh"])
+def test_blender_plays_the_motion_on_the_users_rig_where_the_json_puts_it(on_the_rigs, kind, tmp_path):
+    served, data = on_the_rigs[kind]
+    armatures = blender_import(kind, data, tmp_path)["armatures"]
+    assert len(armatures) == len(served["persons"])  # one armature a person
+    for armature, person in zip(armatures, served["persons"]):
+        assert sorted(armature["bones"]) == sorted(served["joint_names"]) and armature["action"]
+        order = [armature["bones"].index(name) for name in served["joint_names"]]
+        imported = np.array(armature["positions"])[:, order]
+        joints = np.array(person["joints"])
+        assert len(imported) >= len(joints)  # the GLB has one key more: the clip's end instant
+        assert joint_errors(imported[:len(joints)], joints).max() < TOLERANCE

@@ -1,6 +1,7 @@
 """The web viewer in a real browser: Debian's Chromium driven by Playwright (its pip package, with
 executable_path; Playwright's own browser download cannot work offline). Skipped where Chromium is absent;
 .ci/run installs it. Marked slow: `pytest -m slow` runs it, as .ci/run does after the default suite."""
+import base64
 import io
 import json
 import shutil
@@ -9,6 +10,7 @@ import zipfile
 import numpy as np
 import pytest
 from PIL import Image
+from rig_builder import glb_rig
 from servers import Server
 
 from model.skeleton import JOINT_NAMES
@@ -168,3 +170,78 @@ def test_three_js_finds_every_joint_by_its_documented_name(page):
     assert sorted(found["names"]) == sorted(f"person_{k}_{name}" for k in (1, 2) for name in JOINT_NAMES)
     assert found["wrist"] == "Bone" and found["persons"] == ["person_1", "person_1_body", "person_2", "person_2_body"]
     assert found["duration"] == pytest.approx(4.0)
+
+
+def green_pixels(png: bytes) -> int:
+    """Pixels of the test character's colour (tests/rig_builder.py CHARACTER_COLOUR)."""
+    rgb = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+    return int(((rgb[..., 1] - rgb[..., 0] > 60) & (rgb[..., 1] - rgb[..., 2] > 40)).sum())
+
+
+def test_three_js_plays_the_glb_on_the_rig_and_on_the_users_character_where_the_json_puts_it(page):
+    """three.js r187's GLTFLoader and AnimationMixer, in the page: the motion's GLB on an uploaded rig (the
+    test rig: an A-pose, bones along X, rest rotations, an armature scaled 0.01), and the same motion played
+    on the uploaded character itself by the viewer's own characterClip, put every joint where the JSON does."""
+    character = base64.b64encode(glb_rig("mixamo")).decode()
+    found = page.evaluate("""async (character) => {
+        const THREE = await import("three");
+        const { GLTFLoader } = await import("three/addons/loaders/GLTFLoader.js");
+        const { characterClip } = await import("/viewer/character.js");
+        const post = (path, body) => fetch(path, {method: "POST", headers: {"Content-Type": "application/json"},
+                                                  body: JSON.stringify(body)});
+        const rig = await (await post("/v1/rigs", {format: "glb", data: character})).json();
+        const request = {text: "a person walks forward", seed: 3, duration: 2, steps: 10, rig_id: rig.id};
+        const served = await (await post("/v1/motions", request)).json();
+        const loader = new GLTFLoader();
+        const file = await (await post("/v1/motions", {...request, format: "glb"})).arrayBuffer();
+        const gltf = await loader.parseAsync(file, "");
+        const bytes = Uint8Array.from(atob(character), (c) => c.charCodeAt(0));
+        const figure = (await loader.parseAsync(bytes.buffer, "")).scene;
+        const players = [[gltf.scene, gltf.animations[0]], [figure, characterClip(gltf, "person_1", figure)]];
+        const frames = [0, 9, 23, 39];
+        const point = new THREE.Vector3();
+        const positions = players.map(([root, clip]) => {
+            const mixer = new THREE.AnimationMixer(root);
+            mixer.clipAction(clip).play();
+            return frames.map((frame) => {
+                mixer.setTime(frame / served.fps);
+                root.updateMatrixWorld(true);
+                return served.joint_names.map((name) => {
+                    const node = root.getObjectByName(THREE.PropertyBinding.sanitizeNodeName(name));
+                    return node ? node.getWorldPosition(point).toArray() : null;
+                });
+            });
+        });
+        return {frames, positions, joints: frames.map((frame) => served.persons[0].joints[frame]),
+                names: served.joint_names};
+    }""", character)
+    assert "mixamorig:LeftHandIndex3" in found["names"]
+    for positions in found["positions"]:
+        error = np.linalg.norm(np.array(positions, dtype=float) - np.array(found["joints"]), axis=-1)
+        assert error.max() < 0.01, error.max()
+    errors = [message for message in page.messages if message[0] in ("error", "pageerror")]
+    assert not errors, errors
+
+
+def test_the_viewer_plays_the_motion_on_a_users_character(page, tmp_path):
+    path = tmp_path / "hero.glb"
+    path.write_bytes(glb_rig("ue5"))
+    page.set_input_files("#character", str(path))
+    page.wait_for_selector("#character[data-rig-id]", timeout=30_000)
+    assert "22 joints mapped (ue)" in page.text_content("#status") and page.is_disabled("#rig")
+    page.fill("#persons", "1")
+    page.fill("#seed", str(SEED))
+    page.fill("#text", "a person walks forward")
+    with page.expect_request(lambda request: request.url.endswith("/v1/motions")) as sent:
+        page.click("#generate")
+    body = json.loads(sent.value.post_data)
+    assert body["rig_id"] == page.get_attribute("#character", "data-rig-id") and "rig" not in body
+    page.wait_for_selector("body[data-state=playing]", timeout=60_000)
+    page.locator("#time").evaluate("range => { range.value = 0.2; range.dispatchEvent(new Event('input')); }")
+    early = page.locator("#scene").screenshot()
+    (tmp_path / "character.png").write_bytes(early)
+    assert green_pixels(early) > 300, tmp_path / "character.png"
+    page.locator("#time").evaluate("range => { range.value = 3.0; range.dispatchEvent(new Event('input')); }")
+    assert page.locator("#scene").screenshot() != early
+    errors = [message for message in page.messages if message[0] in ("error", "pageerror")]
+    assert not errors, errors

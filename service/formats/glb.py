@@ -97,12 +97,15 @@ def bone_octahedra(rest_positions, bones=BONES):
     return vertices, np.repeat(normals, 3, axis=0), np.array(owners)
 
 
-def add_skin(gltf: gl.GLTF2, binary: Binary, name: str, first: int, bind_rotations, bind_positions) -> int:
+def add_skin(gltf: gl.GLTF2, binary: Binary, name: str, first: int, bind_rotations, bind_positions,
+             scale: float = 1.0) -> int:
     """A skin over the joint nodes first, first + 1, ... in their bind pose (world rotations (J, 3, 3) and
-    positions (J, 3)); returns its index."""
+    positions (J, 3), under a uniform world scale); returns its index."""
     inverse_bind = np.tile(np.eye(4), (len(bind_positions), 1, 1))
     inverse_bind[:, :3, :3] = np.swapaxes(bind_rotations, -1, -2)  # a rigid transform's inverse
     inverse_bind[:, :3, 3] = -np.einsum("jab,jb->ja", inverse_bind[:, :3, :3], bind_positions)
+    if scale != 1.0:
+        inverse_bind[:, :3] /= scale
     gltf.skins.append(gl.Skin(
         name=name, joints=list(range(first, first + len(inverse_bind))), skeleton=first,
         inverseBindMatrices=binary.accessor(np.swapaxes(inverse_bind, 1, 2).reshape(-1, 16).astype(np.float32))))

@@ -5,6 +5,7 @@
 import * as THREE from "three";
 import { OrbitControls } from "three/addons/controls/OrbitControls.js";
 import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
+import { characterClip, personNames } from "./character.js";
 
 const PELVIS_HEIGHT = 0.93; // metres: a standing adult's pelvis, the height a floor click's target gets
 const $ = (id) => document.getElementById(id);
@@ -31,7 +32,8 @@ scene.add(markers);
 
 const timer = new THREE.Timer();
 timer.connect(document); // no jump after the tab was hidden
-let motion = null; // {root, mixer, action, glb, body}
+let motion = null; // {root, mixers, actions, glb, body}: one mixer a figure
+let character = null; // {glb, rig}: the user's own character, uploaded as a rig
 let playing = true;
 
 // The API key, where the server wants one, on every call.
@@ -61,9 +63,9 @@ renderer.setAnimationLoop((timestamp) => {
   timer.update(timestamp);
   const delta = timer.getDelta();
   if (motion && playing) {
-    motion.mixer.update(delta);
-    $("time").value = motion.action.time;
-    $("clock").value = `${motion.action.time.toFixed(2)} s`;
+    for (const mixer of motion.mixers) mixer.update(delta);
+    $("time").value = motion.actions[0].time;
+    $("clock").value = `${motion.actions[0].time.toFixed(2)} s`;
   }
   controls.update();
   renderer.render(scene, camera);
@@ -118,7 +120,7 @@ function requestBody(format) {
     targets,
     loop: $("loop").checked,
     in_place: $("in-place").checked,
-    rig: $("rig").value,
+    ...(character ? { rig_id: character.rig.id } : { rig: $("rig").value }),
     format,
   };
 }
@@ -202,38 +204,75 @@ async function generate(event) {
   }
 }
 
-function show(glb, body) {
-  return new Promise((resolve, reject) => {
-    new GLTFLoader().parse(glb, "", (gltf) => {
-      if (motion) scene.remove(motion.root);
-      const mixer = new THREE.AnimationMixer(gltf.scene);
-      const action = mixer.clipAction(gltf.animations[0]);
-      action.play();
-      motion = { root: gltf.scene, mixer, action, glb, body };
-      scene.add(gltf.scene);
-      frame(gltf.scene, mixer, gltf.animations[0].duration);
-      $("time").max = gltf.animations[0].duration;
-      for (const id of ["time", "play", "download-glb", "download-bvh", "download-json"]) $(id).disabled = false;
-      playing = true;
-      $("play").textContent = "Pause";
-      resolve();
-    }, reject);
+async function show(glb, body) {
+  const loader = new GLTFLoader();
+  const gltf = await loader.parseAsync(glb, "");
+  let root = gltf.scene;
+  let figures = [{ figure: gltf.scene, clip: gltf.animations[0] }];
+  if (character && body.rig_id === character.rig.id) { // the user's character, a copy a person
+    root = new THREE.Group();
+    figures = [];
+    for (const person of personNames(gltf)) {
+      const figure = (await loader.parseAsync(character.glb, "")).scene;
+      figures.push({ figure, clip: characterClip(gltf, person, figure) });
+      root.add(figure);
+    }
+  }
+  if (motion) scene.remove(motion.root);
+  const mixers = figures.map(({ figure }) => new THREE.AnimationMixer(figure));
+  const actions = figures.map(({ clip }, i) => mixers[i].clipAction(clip).play());
+  motion = { root, mixers, actions, glb, body };
+  scene.add(root);
+  const duration = gltf.animations[0].duration;
+  frame(root, (time) => { for (const mixer of mixers) mixer.setTime(time); }, duration);
+  $("time").max = duration;
+  for (const id of ["time", "play", "download-glb", "download-bvh", "download-json"]) $(id).disabled = false;
+  playing = true;
+  $("play").textContent = "Pause";
+}
+
+// The user's character file, uploaded as a rig: the motions that follow are made on it and played on it.
+async function chooseCharacter() {
+  const file = $("character").files[0];
+  character = null;
+  delete $("character").dataset.rigId;
+  $("rig").disabled = false;
+  if (!file) return;
+  const glb = await file.arrayBuffer();
+  const bytes = new Uint8Array(glb);
+  let binary = "";
+  for (let i = 0; i < bytes.length; i += 0x8000) binary += String.fromCharCode(...bytes.subarray(i, i + 0x8000));
+  setState("idle", `Uploading ${file.name}…`);
+  const response = await fetch("/v1/rigs", {
+    method: "POST",
+    headers: headers({ "Content-Type": "application/json" }),
+    body: JSON.stringify({ format: "glb", data: btoa(binary) }),
   });
+  if (!response.ok) {
+    setState("error", `${file.name}: ${await errorMessage(response)}`, true);
+    return;
+  }
+  const rig = await response.json();
+  character = { glb, rig };
+  $("character").dataset.rigId = rig.id;
+  $("rig").disabled = true;
+  setState("idle", `${file.name}: ${Object.keys(rig.mapped).length} joints mapped (${rig.convention}), ` +
+                   `${rig.unmapped.length} keep their rest. Generate plays the motion on it.`);
 }
 
 // The camera looks at the box the figures' joints sweep over the whole clip, from the direction it had,
 // near enough that the box fills the view: a walk's whole path is in sight, a standing pair fills it.
 const FRAME_SAMPLES = 16; // clip times the box is measured at
 const FRAME_MARGIN = 1.15; // room around the box
-function frame(root, mixer, duration) {
+function frame(root, setTime, duration) {
   const box = new THREE.Box3();
   const point = new THREE.Vector3();
   for (let i = 0; i <= FRAME_SAMPLES; i++) {
-    mixer.setTime((duration * i) / FRAME_SAMPLES);
+    setTime((duration * i) / FRAME_SAMPLES);
     root.updateMatrixWorld(true);
     root.traverse((node) => { if (node.isBone) box.expandByPoint(node.getWorldPosition(point)); });
   }
-  mixer.setTime(0);
+  setTime(0);
   if (box.isEmpty()) return;
   box.min.y = Math.min(box.min.y, 0); // the feet's floor, and the head above the joints
   box.max.y += 0.15;
@@ -318,9 +357,11 @@ $("play").addEventListener("click", () => {
 $("time").addEventListener("input", () => {
   playing = false;
   $("play").textContent = "Play";
-  motion.action.time = Number($("time").value);
-  motion.mixer.update(0);
-  $("clock").value = `${motion.action.time.toFixed(2)} s`;
+  for (const [i, action] of motion.actions.entries()) {
+    action.time = Number($("time").value);
+    motion.mixers[i].update(0);
+  }
+  $("clock").value = `${motion.actions[0].time.toFixed(2)} s`;
 });
 $("targets").addEventListener("change", () => markers.clear());
 for (const format of ["glb", "bvh", "json"]) $(`download-${format}`).addEventListener("click", () => download(format));
@@ -338,4 +379,5 @@ async function loadCapabilities() {
 }
 
 $("api-key").addEventListener("change", loadCapabilities);
+$("character").addEventListener("change", chooseCharacter);
 loadCapabilities();
