@@ -43,7 +43,10 @@ def test_the_sync_client_generates_saves_streams_and_runs_jobs(server, tmp_path)
         assert isinstance(motion, MotionResponse) and len(motion.persons) == 2 and motion.seed == 4
         raw = httpx.post(f"{server.url}/v1/motions", json={"text": "two people shake hands", "persons": 2,
                                                            "seed": 4, "steps": 10}, timeout=60).json()
-        assert motion.model_dump(mode="json", exclude={"timing"}) == {k: v for k, v in raw.items() if k != "timing"}
+        # the JSON names rig_id only for a motion on an uploaded rig; the typed response has it as None
+        assert motion.rig_id is None and "rig_id" not in raw
+        assert motion.model_dump(mode="json", exclude={"timing", "rig_id"}) == {k: v for k, v in raw.items()
+                                                                              if k != "timing"}
 
         glb = client.save("two people shake hands", tmp_path / "scene.glb", persons=2, seed=4, steps=10)
         assert len(GlbReader(glb.read_bytes()).gltf.skins) == 2
