@@ -20,9 +20,12 @@ KEY = "contract-test-key"
 def test_schemathesis_finds_no_failure(keys, tmp_path, live_server):
     settings = {"api_keys": [hashlib.sha256(KEY.encode()).hexdigest()], "metrics_need_key": True} if keys else {}
     # A job has chunks only where it is made in several windows, which a fuzzed job seldom is: that its
-    # chunks are mostly missing (404) is the API working, not test data missing.
+    # chunks are mostly missing (404) is the API working, not test data missing. So is a fuzzed job id that
+    # names no job: deleting it is a 404 (with the rigs' operations in the contract, the fuzzer's DELETEs
+    # come out that way every time with a key).
     (tmp_path / "schemathesis.toml").write_text(
-        '[[operations]]\ninclude-path = "/v1/jobs/{job_id}/chunks/{index}"\nwarnings = ["missing_auth"]\n')
+        '[[operations]]\ninclude-path = "/v1/jobs/{job_id}/chunks/{index}"\nwarnings = ["missing_auth"]\n'
+        '[[operations]]\ninclude-path = "/v1/jobs/{job_id}"\ninclude-method = "DELETE"\nwarnings = ["missing_auth"]\n')
     # Jobs outlive their requests: a few held at once, so that the fuzzed jobs cannot queue up minutes of
     # work in the background for the requests after them to wait behind.
     with live_server(max_persons=3, max_steps=3, max_batch=4, max_jobs=4, **settings) as server:
