@@ -7,6 +7,7 @@ RUN_DIR/eval_{solver}_{steps}.json (`freemotion eval --steps N` of the bundle ex
 probe pass rates are over all seeds of each run),
 times a 2-person 4-second request on BUNDLE_DIR with each setting, and prints the markdown table.
 """
+
 import json
 import sys
 import time
@@ -33,10 +34,14 @@ def figures(results: dict) -> dict:
     passes, trials = pass_count(results["probes"])
     spatial = results["spatial_single"]["rows"]
     explicit = [rows[SERVED] for rows in spatial.values()]
-    return {"single R-prec top1": seed0(single, "r_precision_top1"), "single FID": seed0(single, "fid"),
-            "pair R-prec top1": seed0(pair, "r_precision_top1"), "pair FID": seed0(pair, "fid"),
-            "probes passed": passes / trials,
-            "target avg err (m)": float(np.mean([seed0(row, "average_error") for row in explicit]))}
+    return {
+        "single R-prec top1": seed0(single, "r_precision_top1"),
+        "single FID": seed0(single, "fid"),
+        "pair R-prec top1": seed0(pair, "r_precision_top1"),
+        "pair FID": seed0(pair, "fid"),
+        "probes passed": passes / trials,
+        "target avg err (m)": float(np.mean([seed0(row, "average_error") for row in explicit])),
+    }
 
 
 def spread(results: dict) -> dict:
@@ -46,8 +51,12 @@ def spread(results: dict) -> dict:
     def half(row, metric):
         return float(np.ptp(row[metric]["values"]) / 2)
 
-    return {"single R-prec top1": half(single, "r_precision_top1"), "single FID": half(single, "fid"),
-            "pair R-prec top1": half(pair, "r_precision_top1"), "pair FID": half(pair, "fid")}
+    return {
+        "single R-prec top1": half(single, "r_precision_top1"),
+        "single FID": half(single, "fid"),
+        "pair R-prec top1": half(pair, "r_precision_top1"),
+        "pair FID": half(pair, "fid"),
+    }
 
 
 def latency(engine: Engine, solver: str, steps: int) -> float:
@@ -62,12 +71,16 @@ def latency(engine: Engine, solver: str, steps: int) -> float:
 
 def main(run_dir: Path, bundle: Path) -> None:
     full = json.loads((run_dir / "eval.json").read_text())
-    rows = {(s, n): json.loads((run_dir / f"eval_{s}_{n}.json").read_text()) for s, n in SETTINGS[1:]
-            if (run_dir / f"eval_{s}_{n}.json").exists()}
+    rows = {
+        (s, n): json.loads((run_dir / f"eval_{s}_{n}.json").read_text())
+        for s, n in SETTINGS[1:]
+        if (run_dir / f"eval_{s}_{n}.json").exists()
+    }
     rows = {("ddim", 50): full, **rows}
     engine = Engine(bundle)
-    measured = {key: {**figures(results), "2-person 4 s request (s)": latency(engine, *key)}
-                for key, results in rows.items()}
+    measured = {
+        key: {**figures(results), "2-person 4 s request (s)": latency(engine, *key)} for key, results in rows.items()
+    }
     columns = list(next(iter(measured.values())))
     print("| solver | steps | " + " | ".join(columns) + " |")
     print("|---|---|" + "---|" * len(columns))
@@ -75,8 +88,10 @@ def main(run_dir: Path, bundle: Path) -> None:
         cells = [f"{values[c]:.3f}" for c in columns]
         print(f"| {solver} | {steps} | " + " | ".join(cells) + " |")
     noise = spread(full)
-    print("\nSeed noise (half the range over the 50-step run's seeds): "
-          + ", ".join(f"{k} {v:.3f}" for k, v in noise.items()))
+    print(
+        "\nSeed noise (half the range over the 50-step run's seeds): "
+        + ", ".join(f"{k} {v:.3f}" for k, v in noise.items())
+    )
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ Linear probes predict the generator's facts (action kind; hand, foot or directio
 corpus clips from each text representation, scored on sentences held out by sentence.
 Usage: python docs/text_conditioning.py CORPUS_DIR   (needs the train extra and scikit-learn)
 """
+
 import csv
 import json
 import sys
@@ -39,7 +40,7 @@ pooled_seconds = time.perf_counter() - start
 start = time.perf_counter()
 token_summaries = []
 for i in range(0, len(texts), 64):
-    features, mask = encoder.encode_tokens(texts[i:i + 64])
+    features, mask = encoder.encode_tokens(texts[i : i + 64])
     mask = mask[..., None]
     mean = (features * mask).sum(1) / mask.sum(1)
     token_summaries.append(np.concatenate([mean, np.where(mask, features, -np.inf).max(1)], 1))
@@ -50,8 +51,10 @@ distinct = sorted(set(texts))
 np.random.default_rng(0).shuffle(distinct)
 held_out = set(distinct[: len(distinct) // 4])
 test = np.array([t in held_out for t in texts])
-print(f"{len(texts)} sentences ({len(distinct)} distinct, {len(held_out)} held out); "
-      f"encoding: pooled {pooled_seconds:.1f} s, tokens {token_seconds:.1f} s")
+print(
+    f"{len(texts)} sentences ({len(distinct)} distinct, {len(held_out)} held out); "
+    f"encoding: pooled {pooled_seconds:.1f} s, tokens {token_seconds:.1f} s"
+)
 for target, labels in (("action kind", kinds), ("side/direction", sides)):
     y = np.array(labels)
     for name, x in (("pooled sentence embedding (384)", pooled), ("token features mean+max (768)", tokens)):

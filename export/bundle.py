@@ -15,6 +15,7 @@ imports this to check a bundle before it loads it).
     manifest.json       everything else the service needs (see export.onnx_export.build_manifest), with the
                         sha256 and size of each file above and the sha256 of its own content
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -68,8 +69,15 @@ class SamplerConfig:
         return cls(**dict(known, guidance_interval=None if interval is None else (int(interval[0]), int(interval[1]))))
 
     def to_dict(self) -> dict:
-        record = {"schedule": self.schedule, "prediction": self.prediction, "num_train_steps": self.num_train_steps,
-                  "solver": self.solver, "steps": self.steps, "guidance_scale": self.guidance_scale, "eta": self.eta}
+        record = {
+            "schedule": self.schedule,
+            "prediction": self.prediction,
+            "num_train_steps": self.num_train_steps,
+            "solver": self.solver,
+            "steps": self.steps,
+            "guidance_scale": self.guidance_scale,
+            "eta": self.eta,
+        }
         if self.guidance_interval is not None:
             record["guidance_interval"] = list(self.guidance_interval)
         if self.partner_guidance != 1.0:
@@ -132,21 +140,43 @@ class Manifest:
         """The manifest of a record of this code's format version (BundleError for another: a bundle's
         format changes only with a migration here)."""
         if record.get("format_version") != FORMAT_VERSION:
-            raise BundleError(f"{MANIFEST}: format version {record.get('format_version')}, "
-                              f"this code reads {FORMAT_VERSION}")
-        config = {key: value for key, value in record["model_config"].items()
-                  if key in ModelConfig.__dataclass_fields__}
-        return cls(ModelConfig(**config), int(record["fps"]), SkeletonRecord.from_dict(record["skeleton"]),
-                   record["normalization"], record["text_conditioning"], record["text_encoder"],
-                   record["denoisers"], SamplerConfig.from_dict(record["sampler"]), record["training"],
-                   record.get("eval"), record.get("text_grounding"), record.get("files", {}),
-                   record["format_version"], record.get("content_sha256", ""))
+            raise BundleError(
+                f"{MANIFEST}: format version {record.get('format_version')}, this code reads {FORMAT_VERSION}"
+            )
+        config = {
+            key: value for key, value in record["model_config"].items() if key in ModelConfig.__dataclass_fields__
+        }
+        return cls(
+            ModelConfig(**config),
+            int(record["fps"]),
+            SkeletonRecord.from_dict(record["skeleton"]),
+            record["normalization"],
+            record["text_conditioning"],
+            record["text_encoder"],
+            record["denoisers"],
+            SamplerConfig.from_dict(record["sampler"]),
+            record["training"],
+            record.get("eval"),
+            record.get("text_grounding"),
+            record.get("files", {}),
+            record["format_version"],
+            record.get("content_sha256", ""),
+        )
 
     def to_dict(self) -> dict:
-        record = {"model_config": asdict(self.model_config), "fps": self.fps, "skeleton": self.skeleton.to_dict(),
-                  "normalization": self.normalization, "text_conditioning": self.text_conditioning,
-                  "text_encoder": self.text_encoder, "denoisers": self.denoisers, "sampler": self.sampler.to_dict(),
-                  "training": self.training, "eval": self.eval, "format_version": self.format_version}
+        record = {
+            "model_config": asdict(self.model_config),
+            "fps": self.fps,
+            "skeleton": self.skeleton.to_dict(),
+            "normalization": self.normalization,
+            "text_conditioning": self.text_conditioning,
+            "text_encoder": self.text_encoder,
+            "denoisers": self.denoisers,
+            "sampler": self.sampler.to_dict(),
+            "training": self.training,
+            "eval": self.eval,
+            "format_version": self.format_version,
+        }
         if self.text_grounding is not None:
             record["text_grounding"] = self.text_grounding
         record["files"] = self.files
@@ -197,9 +227,11 @@ def verify_bundle(bundle_dir) -> Manifest:
     path = bundle_dir / MANIFEST
     if not path.is_file():
         where = "does not exist" if not bundle_dir.exists() else f"has no {MANIFEST}"
-        raise BundleError(f"no model bundle: {bundle_dir} {where}. Set FREEMOTION_BUNDLE to a bundle directory: "
-                          "the repository's bundle/ (a wheel or non-editable install does not carry it) or "
-                          "one written by `freemotion export`")
+        raise BundleError(
+            f"no model bundle: {bundle_dir} {where}. Set FREEMOTION_BUNDLE to a bundle directory: "
+            "the repository's bundle/ (a wheel or non-editable install does not carry it) or "
+            "one written by `freemotion export`"
+        )
     try:
         manifest = json.loads(path.read_text())
     except (UnicodeDecodeError, json.JSONDecodeError) as error:
@@ -231,8 +263,9 @@ def embed_eval(bundle_dir, results: dict) -> Manifest:
     manifest = verify_bundle(bundle_dir)
     measured = results.get("bundle", {})
     if (measured.get("files"), measured.get("sampler")) != (manifest.files, manifest.sampler.to_dict()):
-        raise BundleError(f"these results were measured on another bundle than {bundle_dir} "
-                          "(other files or sampler defaults)")
+        raise BundleError(
+            f"these results were measured on another bundle than {bundle_dir} (other files or sampler defaults)"
+        )
     return write_manifest(bundle_dir, replace(manifest, eval=results))
 
 
@@ -242,8 +275,12 @@ def load_text_bank(bundle_dir, manifest: Manifest) -> TextBank | None:
     if not record:
         return None
     bundle_dir = Path(bundle_dir)
-    return TextBank.load(bundle_dir / TEXT_BANK, int(record["neighbours"]), float(record.get("min_similarity", 0.0)),
-                         bundle_dir / CONTACTS if record.get("contacts") else None)
+    return TextBank.load(
+        bundle_dir / TEXT_BANK,
+        int(record["neighbours"]),
+        float(record.get("min_similarity", 0.0)),
+        bundle_dir / CONTACTS if record.get("contacts") else None,
+    )
 
 
 def _write_contacts(bundle_dir: Path, bank: TextBank) -> dict | None:
@@ -253,9 +290,15 @@ def _write_contacts(bundle_dir: Path, bank: TextBank) -> dict | None:
         (bundle_dir / CONTACTS).unlink(missing_ok=True)
         return None
     save_contacts(bundle_dir / CONTACTS, bank.contacts)
-    return {"file": CONTACTS, "texts": sum(1 for contacts in bank.contacts if contacts),
-            "rows": sum(len(contacts) for contacts in bank.contacts), "distance": CONTACT_DISTANCE,
-            "torso_distance": TORSO_CONTACT_DISTANCE, "frames": CONTACT_FRAMES, "min_support": MIN_SUPPORT}
+    return {
+        "file": CONTACTS,
+        "texts": sum(1 for contacts in bank.contacts if contacts),
+        "rows": sum(len(contacts) for contacts in bank.contacts),
+        "distance": CONTACT_DISTANCE,
+        "torso_distance": TORSO_CONTACT_DISTANCE,
+        "frames": CONTACT_FRAMES,
+        "min_support": MIN_SUPPORT,
+    }
 
 
 def add_text_bank(bundle_dir, bank: TextBank, source: dict) -> Manifest:
@@ -266,12 +309,20 @@ def add_text_bank(bundle_dir, bank: TextBank, source: dict) -> Manifest:
     bundle_dir = Path(bundle_dir)
     manifest = verify_bundle(bundle_dir)
     old = load_text_bank(bundle_dir, manifest)
-    same_texts = old is not None and old.texts == bank.texts and \
-        np.array_equal(old.vectors.astype(np.float16), bank.vectors.astype(np.float16))
+    same_texts = (
+        old is not None
+        and old.texts == bank.texts
+        and np.array_equal(old.vectors.astype(np.float16), bank.vectors.astype(np.float16))
+    )
     if not same_texts:
         bank.save(bundle_dir / TEXT_BANK)
-    record = {"file": TEXT_BANK, "texts": len(bank), "neighbours": bank.neighbours,
-              "min_similarity": bank.min_similarity, "source": source}
+    record = {
+        "file": TEXT_BANK,
+        "texts": len(bank),
+        "neighbours": bank.neighbours,
+        "min_similarity": bank.min_similarity,
+        "source": source,
+    }
     contacts = _write_contacts(bundle_dir, bank)
     if contacts is not None:
         record["contacts"] = contacts
@@ -287,8 +338,9 @@ def set_guidance_interval(bundle_dir, interval: tuple[int, int] | None) -> Manif
     if interval is not None:
         low, high = interval
         if not 0 <= low <= high < manifest.sampler.num_train_steps:
-            raise ValueError(f"a guidance interval is 0 <= low <= high < {manifest.sampler.num_train_steps}, "
-                             f"not {interval}")
+            raise ValueError(
+                f"a guidance interval is 0 <= low <= high < {manifest.sampler.num_train_steps}, not {interval}"
+            )
         interval = (int(low), int(high))
     sampler = replace(manifest.sampler, guidance_interval=interval)
     return write_manifest(bundle_dir, replace(manifest, sampler=sampler, eval=None))

@@ -14,6 +14,7 @@ scale per block of 32 entries along its 384-wide axis, and a Cast-Mul-Reshape in
 float32, which onnxruntime constant-folds when it loads the model. Computation stays float32; the
 sizes and cosines are in docs/performance.md.
 """
+
 from __future__ import annotations
 
 import shutil
@@ -49,22 +50,32 @@ from model.training.checkpoints import CHECKPOINTS, Run, load_run
 
 OPSET = 17
 MAX_RELATIVE_ERROR = 1e-4  # denoisers, onnxruntime against torch on valid frames
-MIN_TEXT_COSINE = 0.999    # text encoder, onnxruntime against torch float32, per text of a padded batch
-INT8_BLOCK = 32            # weight entries that share one int8 scale
+MIN_TEXT_COSINE = 0.999  # text encoder, onnxruntime against torch float32, per text of a padded batch
+INT8_BLOCK = 32  # weight entries that share one int8 scale
 INT8_CHOICES = ("auto", "on", "off")
 
 GENERATION_INPUTS = ("x_t", "t", "text", "valid")
 INTERACTION_INPUTS = GENERATION_INPUTS + ("cond", "cond_valid", "hint", "hint_mask")
 TEXT_INPUTS = ("input_ids", "attention_mask")
 DYNAMIC_AXES = {
-    "x_t": {0: "batch", 1: "frames"}, "t": {0: "batch"}, "text": {0: "batch"}, "valid": {0: "batch", 1: "frames"},
-    "cond": {0: "batch", 1: "persons", 2: "frames"}, "cond_valid": {0: "batch", 1: "persons", 2: "frames"},
-    "hint": {0: "batch", 1: "frames"}, "hint_mask": {0: "batch", 1: "frames"}, "x0": {0: "batch", 1: "frames"},
-    "input_ids": {0: "batch", 1: "tokens"}, "attention_mask": {0: "batch", 1: "tokens"}, "embedding": {0: "batch"},
+    "x_t": {0: "batch", 1: "frames"},
+    "t": {0: "batch"},
+    "text": {0: "batch"},
+    "valid": {0: "batch", 1: "frames"},
+    "cond": {0: "batch", 1: "persons", 2: "frames"},
+    "cond_valid": {0: "batch", 1: "persons", 2: "frames"},
+    "hint": {0: "batch", 1: "frames"},
+    "hint_mask": {0: "batch", 1: "frames"},
+    "x0": {0: "batch", 1: "frames"},
+    "input_ids": {0: "batch", 1: "tokens"},
+    "attention_mask": {0: "batch", 1: "tokens"},
+    "embedding": {0: "batch"},
 }
-TEXT_CONDITIONING = ("mean of individual and scene embeddings: (enc(person text) + enc(scene text)) / 2, the scene "
-                     "text standing in for a missing person text (a lone text t gives enc(t)); the zero vector is "
-                     "the unconditional input of classifier-free guidance")
+TEXT_CONDITIONING = (
+    "mean of individual and scene embeddings: (enc(person text) + enc(scene text)) / 2, the scene "
+    "text standing in for a missing person text (a lone text t gives enc(t)); the zero vector is "
+    "the unconditional input of classifier-free guidance"
+)
 
 
 class ExportError(Exception):
@@ -84,9 +95,16 @@ def onnx_export(module: torch.nn.Module, args: tuple, path, input_names, output_
         # The legacy exporter's deprecation notices, and a tracer note on unpacking q, k, v from a fixed dim.
         warnings.simplefilter("ignore", DeprecationWarning)
         warnings.simplefilter("ignore", torch.jit.TracerWarning)
-        torch.onnx.export(module, args, str(path), input_names=list(input_names), output_names=[output_name],
-                          dynamic_axes={name: DYNAMIC_AXES[name] for name in (*input_names, output_name)},
-                          opset_version=OPSET, dynamo=False)
+        torch.onnx.export(
+            module,
+            args,
+            str(path),
+            input_names=list(input_names),
+            output_names=[output_name],
+            dynamic_axes={name: DYNAMIC_AXES[name] for name in (*input_names, output_name)},
+            opset_version=OPSET,
+            dynamo=False,
+        )
 
 
 # ---------------------------------------------------------------- denoisers
@@ -111,8 +129,9 @@ def random_denoiser_inputs(cfg, batch: int, frames: int, persons: int, rng: np.r
         "valid": valid,
         "cond": rng.standard_normal((batch, persons, frames, cfg.feature_dim), dtype=np.float32),
         "cond_valid": cond_valid,
-        "hint": (rng.standard_normal((batch, frames, 3 * cfg.hint_joints), dtype=np.float32)
-                 * np.repeat(hint_mask, 3, -1)),
+        "hint": (
+            rng.standard_normal((batch, frames, 3 * cfg.hint_joints), dtype=np.float32) * np.repeat(hint_mask, 3, -1)
+        ),
         "hint_mask": hint_mask,
     }
 
@@ -147,14 +166,19 @@ def export_denoisers(run: Run, out_dir: Path, rng: np.random.Generator) -> dict:
     example = random_denoiser_inputs(cfg, 2, lengths[0], 2, rng)
     for name, module, inputs, cases in (
         (GENERATION, run.generation, GENERATION_INPUTS, [(3, frames, 0) for frames in lengths]),
-        (INTERACTION, run.interaction, INTERACTION_INPUTS,
-         [(3, frames, persons) for frames in lengths for persons in range(4)]),
+        (
+            INTERACTION,
+            run.interaction,
+            INTERACTION_INPUTS,
+            [(3, frames, persons) for frames in lengths for persons in range(4)],
+        ),
     ):
         onnx_export(module, tuple(torch.from_numpy(example[key]) for key in inputs), out_dir / name, inputs, "x0")
         error = denoiser_parity(module, out_dir / name, inputs, cases, rng)
         if not error <= MAX_RELATIVE_ERROR:
-            raise ExportError(f"{name}: onnxruntime differs from torch by {error:.2e} (relative), "
-                              f"more than {MAX_RELATIVE_ERROR:.0e}")
+            raise ExportError(
+                f"{name}: onnxruntime differs from torch by {error:.2e} (relative), more than {MAX_RELATIVE_ERROR:.0e}"
+            )
         records[name] = error
     return records
 
@@ -180,7 +204,7 @@ def blockwise_int8(weight: np.ndarray, axis: int) -> tuple[np.ndarray, np.ndarra
     """Symmetric int8 values and float32 scales, one scale per INT8_BLOCK consecutive entries along axis;
     both in the blocked shape (axis split into blocks, block), so values * scales is the weight again."""
     shape = weight.shape
-    blocked = weight.reshape(shape[:axis] + (shape[axis] // INT8_BLOCK, INT8_BLOCK) + shape[axis + 1:])
+    blocked = weight.reshape(shape[:axis] + (shape[axis] // INT8_BLOCK, INT8_BLOCK) + shape[axis + 1 :])
     scale = np.abs(blocked).max(axis=axis + 1, keepdims=True) / 127.0
     scale = np.where(scale > 0, scale, 1.0).astype(np.float32)
     return np.round(blocked / scale).astype(np.int8), scale
@@ -205,12 +229,18 @@ def quantize_weights_int8(src, dst) -> None:
             continue
         values, scale = blockwise_int8(weight, axis)
         graph.initializer.remove(initializers[name])
-        graph.initializer.extend([numpy_helper.from_array(values, f"{name}.int8"),
-                                  numpy_helper.from_array(scale, f"{name}.scale"),
-                                  numpy_helper.from_array(np.array(weight.shape, dtype=np.int64), f"{name}.shape")])
-        dequantize += [helper.make_node("Cast", [f"{name}.int8"], [f"{name}.float"], to=TensorProto.FLOAT),
-                       helper.make_node("Mul", [f"{name}.float", f"{name}.scale"], [f"{name}.blocked"]),
-                       helper.make_node("Reshape", [f"{name}.blocked", f"{name}.shape"], [name])]
+        graph.initializer.extend(
+            [
+                numpy_helper.from_array(values, f"{name}.int8"),
+                numpy_helper.from_array(scale, f"{name}.scale"),
+                numpy_helper.from_array(np.array(weight.shape, dtype=np.int64), f"{name}.shape"),
+            ]
+        )
+        dequantize += [
+            helper.make_node("Cast", [f"{name}.int8"], [f"{name}.float"], to=TensorProto.FLOAT),
+            helper.make_node("Mul", [f"{name}.float", f"{name}.scale"], [f"{name}.blocked"]),
+            helper.make_node("Reshape", [f"{name}.blocked", f"{name}.shape"], [name]),
+        ]
     nodes = dequantize + list(graph.node)  # the weights are computed before anything reads them
     del graph.node[:]
     graph.node.extend(nodes)
@@ -236,13 +266,16 @@ def export_text_encoder(encoder: SentenceEncoder, out_dir: Path, int8: str) -> d
             if record["int8_cosine"] >= MIN_TEXT_COSINE:
                 chosen = quantized
             elif int8 == "on":
-                raise ExportError(f"{TEXT_ENCODER}: int8 cosine {record['int8_cosine']:.6f} is under "
-                                  f"{MIN_TEXT_COSINE} (--int8-text auto falls back to float32)")
+                raise ExportError(
+                    f"{TEXT_ENCODER}: int8 cosine {record['int8_cosine']:.6f} is under "
+                    f"{MIN_TEXT_COSINE} (--int8-text auto falls back to float32)"
+                )
         shutil.copyfile(chosen, out_dir / TEXT_ENCODER)
     encoder.tokenizer.save(str(out_dir / TOKENIZER), pretty=False)  # with the encoder's truncation and padding
     record["weights"] = "int8" if chosen is quantized else "fp32"
-    return dict(record, dim=encoder.dim, max_length=encoder.max_length,
-                pooling="mean over attended tokens, L2-normalised")
+    return dict(
+        record, dim=encoder.dim, max_length=encoder.max_length, pooling="mean over attended tokens, L2-normalised"
+    )
 
 
 # ---------------------------------------------------------------- the bundle
@@ -258,18 +291,30 @@ def build_manifest(run: Run, text_record: dict, parity: dict, sampler: SamplerCo
         text_encoder={"file": TEXT_ENCODER, "tokenizer": TOKENIZER, **text_record},
         denoisers={
             "generation": {"file": GENERATION, "checkpoint": CHECKPOINTS["1"], "relative_error": parity[GENERATION]},
-            "interaction": {"file": INTERACTION, "checkpoint": CHECKPOINTS["spatial" if run.hinted else "2"],
-                            "spatial_control": run.hinted, "relative_error": parity[INTERACTION]},
+            "interaction": {
+                "file": INTERACTION,
+                "checkpoint": CHECKPOINTS["spatial" if run.hinted else "2"],
+                "spatial_control": run.hinted,
+                "relative_error": parity[INTERACTION],
+            },
         },
         sampler=replace(sampler, num_train_steps=DDIMSolver().num_train_steps),
-        training={stage: {"checkpoint": CHECKPOINTS[stage], "step": info["step"], "elapsed_s": info["elapsed"],
-                          "finished": info["finished"], "init_from": info["init_from"]}
-                  for stage, info in run.checkpoints.items()},
+        training={
+            stage: {
+                "checkpoint": CHECKPOINTS[stage],
+                "step": info["step"],
+                "elapsed_s": info["elapsed"],
+                "finished": info["finished"],
+                "init_from": info["init_from"],
+            }
+            for stage, info in run.checkpoints.items()
+        },
     )
 
 
-def export_bundle(run_dir, out_dir, int8_text: str = "auto", seed: int = 0, log=print,
-                  sampler: SamplerConfig | None = None) -> Manifest:
+def export_bundle(
+    run_dir, out_dir, int8_text: str = "auto", seed: int = 0, log=print, sampler: SamplerConfig | None = None
+) -> Manifest:
     """Export the run in `run_dir` into the bundle directory `out_dir`; returns the manifest."""
     run = load_run(run_dir)
     out_dir = Path(out_dir)
@@ -281,8 +326,10 @@ def export_bundle(run_dir, out_dir, int8_text: str = "auto", seed: int = 0, log=
     for name, error in parity.items():
         log(f"{name}: relative error {error:.1e} against torch")
     text_record = export_text_encoder(SentenceEncoder.from_package(), out_dir, int8_text)
-    log(f"{TEXT_ENCODER}: {text_record['weights']} (cosine float32 {text_record['fp32_cosine']:.6f}"
-        + (f", int8 {text_record['int8_cosine']:.6f})" if "int8_cosine" in text_record else ")"))
+    log(
+        f"{TEXT_ENCODER}: {text_record['weights']} (cosine float32 {text_record['fp32_cosine']:.6f}"
+        + (f", int8 {text_record['int8_cosine']:.6f})" if "int8_cosine" in text_record else ")")
+    )
     manifest = write_manifest(out_dir, build_manifest(run, text_record, parity, sampler or SamplerConfig()))
     for name, record in manifest.files.items():
         log(f"{out_dir / name}: {record['size'] / 1e6:.1f} MB")

@@ -16,6 +16,7 @@ against onnxruntime on the file itself, on random padded inputs. A bundle of ano
 naming this code does not understand, fails that check with a clear error instead of training on
 wrong weights.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -38,7 +39,7 @@ from model.training.network import GenerationModule, InteractionModule
 
 
 def scope_path(node_name: str) -> list[str]:
-    """"/hint_encoder/net/net.0/MatMul" -> ["hint_encoder", "net", "0"]: each scope below its parent's
+    """ "/hint_encoder/net/net.0/MatMul" -> ["hint_encoder", "net", "0"]: each scope below its parent's
     path replaces it, the op's own name goes."""
     path: list[str] = []
     for scope in node_name.strip("/").split("/")[:-1]:
@@ -51,7 +52,7 @@ def scope_path(node_name: str) -> list[str]:
 
 def same_module(part: str, scope: str) -> bool:
     """A module called a second time gets a numbered scope: "motion_1" is "motion" again."""
-    return scope == part or (scope.startswith(part + "_") and scope[len(part) + 1:].isdigit())
+    return scope == part or (scope.startswith(part + "_") and scope[len(part) + 1 :].isdigit())
 
 
 def holds_in_order(scopes: list[str], key_path: list[str]) -> bool:
@@ -74,20 +75,29 @@ def read_state_dict(module: torch.nn.Module, path: Path) -> dict[str, torch.Tens
         if name not in values or values[name].ndim != 2:
             continue  # activations times activations (attention)
         scopes, weight = scope_path(node.name), values[name].T
-        found = sorted((len(parts), key) for key, parts in weights.items()
-                       if scopes and same_module(parts[-1], scopes[-1]) and holds_in_order(scopes, parts)
-                       and expected[key] == weight.shape)
+        found = sorted(
+            (len(parts), key)
+            for key, parts in weights.items()
+            if scopes
+            and same_module(parts[-1], scopes[-1])
+            and holds_in_order(scopes, parts)
+            and expected[key] == weight.shape
+        )
         if not found or (len(found) > 1 and found[0][0] == found[1][0]):
-            raise ExportError(f"{path.name}: cannot tell which weight the MatMul {node.name!r} holds "
-                              f"({[key for _, key in found] or 'none matches'})")
+            raise ExportError(
+                f"{path.name}: cannot tell which weight the MatMul {node.name!r} holds "
+                f"({[key for _, key in found] or 'none matches'})"
+            )
         key = found[0][1]
         if key in state and not np.array_equal(state[key], weight):
             raise ExportError(f"{path.name}: two different MatMul weights read as {key}")
         state[key] = weight
     missing = sorted(set(expected) - set(state))
     if missing:
-        raise ExportError(f"{path.name} holds no value for {', '.join(missing[:5])}"
-                          + (f" and {len(missing) - 5} more" if len(missing) > 5 else ""))
+        raise ExportError(
+            f"{path.name} holds no value for {', '.join(missing[:5])}"
+            + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
+        )
     return {key: torch.from_numpy(np.array(state[key])) for key in expected}
 
 
@@ -96,8 +106,10 @@ def read_back(module: torch.nn.Module, path: Path, input_names, cases, seed: int
     module.eval()
     error = denoiser_parity(module, path, input_names, cases, np.random.default_rng(seed))
     if not error <= MAX_RELATIVE_ERROR:
-        raise ExportError(f"{path.name}: the weights read back differ from the file's model by {error:.2e} "
-                          f"(relative): this bundle's network is not the one this code builds")
+        raise ExportError(
+            f"{path.name}: the weights read back differ from the file's model by {error:.2e} "
+            f"(relative): this bundle's network is not the one this code builds"
+        )
     return module
 
 
@@ -108,12 +120,25 @@ def read_bundle(bundle_dir, seed: int = 0) -> InitialWeights:
     manifest = verify_bundle(bundle_dir)
     config = manifest.model_config
     lengths = (13, config.max_frames)
-    generation = read_back(GenerationModule(config), bundle_dir / GENERATION, GENERATION_INPUTS,
-                           [(2, frames, 0) for frames in lengths], seed)
-    interaction = read_back(InteractionModule(GenerationModule(config)), bundle_dir / INTERACTION,
-                            INTERACTION_INPUTS, [(2, frames, persons) for frames in lengths for persons in (0, 1, 3)],
-                            seed)
+    generation = read_back(
+        GenerationModule(config),
+        bundle_dir / GENERATION,
+        GENERATION_INPUTS,
+        [(2, frames, 0) for frames in lengths],
+        seed,
+    )
+    interaction = read_back(
+        InteractionModule(GenerationModule(config)),
+        bundle_dir / INTERACTION,
+        INTERACTION_INPUTS,
+        [(2, frames, persons) for frames in lengths for persons in (0, 1, 3)],
+        seed,
+    )
     return InitialWeights(
-        config=config, generation=generation.state_dict(), interaction=interaction.state_dict(),
-        mean=manifest.mean, std=manifest.std,
-        source={"bundle": str(bundle_dir), "content_sha256": manifest.content_sha256})
+        config=config,
+        generation=generation.state_dict(),
+        interaction=interaction.state_dict(),
+        mean=manifest.mean,
+        std=manifest.std,
+        source={"bundle": str(bundle_dir), "content_sha256": manifest.content_sha256},
+    )

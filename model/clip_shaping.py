@@ -14,6 +14,7 @@ pose is the first pose again, carried along by the root's travel, so the clip re
   sampled, so a walk that turns keeps turning and a root-motion engine carries the travel from one
   loop to the next. In place, the heading and the path come back to the start as well.
 """
+
 from __future__ import annotations
 
 from dataclasses import replace
@@ -76,8 +77,11 @@ def looped(fit: SkeletonFit, fps: int, still: bool) -> SkeletonFit:
     end = slice(frames - blend, frames)
     rotations, root = fit.rotations.copy(), fit.root.copy()
     locals_ = rotations[end, 1:]
-    rotations[end, 1:] = toward(locals_, np.broadcast_to(closing.rotations[0, 1:], locals_.shape),
-                                np.repeat(weights[:, None], locals_.shape[1], 1))
+    rotations[end, 1:] = toward(
+        locals_,
+        np.broadcast_to(closing.rotations[0, 1:], locals_.shape),
+        np.repeat(weights[:, None], locals_.shape[1], 1),
+    )
     # The pelvis: its tilt toward the closing tilt with its own heading kept (in place: the heading too).
     pelvis = rotations[end, 0]
     yaw = np.unwrap(heading(fit.rotations[:, 0]))[end]
@@ -87,8 +91,9 @@ def looped(fit: SkeletonFit, fps: int, still: bool) -> SkeletonFit:
         yaw = yaw + weights * (start - yaw)
     own_heading = rot_y(yaw)
     closing_tilt = rot_y(-heading(closing.rotations[0, 0])) @ closing.rotations[0, 0]
-    tilt = toward(np.swapaxes(rot_y(heading(pelvis)), -1, -2) @ pelvis,
-                  np.broadcast_to(closing_tilt, pelvis.shape), weights)
+    tilt = toward(
+        np.swapaxes(rot_y(heading(pelvis)), -1, -2) @ pelvis, np.broadcast_to(closing_tilt, pelvis.shape), weights
+    )
     rotations[end, 0] = own_heading @ tilt
     for axis in [0, 1, 2] if still else [1]:  # height; in place, the path too
         root[end, axis] += weights * (closing.root[0, axis] - root[end, axis])

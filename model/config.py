@@ -1,4 +1,5 @@
 """Network sizes of the FreeMotion denoisers (no torch here: the service reads the config too)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -10,21 +11,21 @@ from model.skeleton import NUM_JOINTS
 @dataclass(frozen=True)
 class ModelConfig:
     feature_dim: int = FEATURE_DIM  # per-person, per-frame motion features
-    text_dim: int = 384             # all-MiniLM-L6-v2 sentence embedding
+    text_dim: int = 384  # all-MiniLM-L6-v2 sentence embedding
     d_model: int = 128
     n_blocks: int = 4
     n_heads: int = 4
     ff_dim: int = 256
     dropout: float = 0.1
-    max_frames: int = 200           # 10 s at 20 fps: the longest clip trained and served
+    max_frames: int = 200  # 10 s at 20 fps: the longest clip trained and served
     fps: int = MODEL_FPS
-    hint_joints: int = NUM_JOINTS   # spatial control targets: (x, y, z) of every joint, plus a mask each
-    person_mask_prob: float = 0.1   # masking module: chance to hide a conditioning person in training
-    text_gain: float = 1.0          # the unit-norm sentence embedding is multiplied by this before its linear:
-                                    # its entries are small, so a gain makes text a larger share of the condition
-    partner_frames: bool = False    # the interaction module adds to each target frame the others' features of
-                                    # that same frame (model/training/network.py InteractionModule); bundles
-                                    # before it lack it
+    hint_joints: int = NUM_JOINTS  # spatial control targets: (x, y, z) of every joint, plus a mask each
+    person_mask_prob: float = 0.1  # masking module: chance to hide a conditioning person in training
+    text_gain: float = 1.0  # the unit-norm sentence embedding is multiplied by this before its linear:
+    # its entries are small, so a gain makes text a larger share of the condition
+    partner_frames: bool = False  # the interaction module adds to each target frame the others' features of
+    # that same frame (model/training/network.py InteractionModule); bundles
+    # before it lack it
 
     def __post_init__(self):
         if self.d_model % self.n_heads or self.d_model % 2:
@@ -84,9 +85,12 @@ def denoiser_flops(cfg: ModelConfig, frames: int, others: int | None) -> int:
         return adaln + linear(d, cfg.ff_dim, tokens) + linear(cfg.ff_dim, d, tokens)
 
     condition = 2 * linear(d, d) + linear(cfg.text_dim, d)  # timestep MLP and text, once per row
-    generation = (condition + linear(cfg.feature_dim, d, frames)
-                  + cfg.n_blocks * (self_attention(frames) + feed_forward(frames))
-                  + linear(d, cfg.feature_dim, frames))
+    generation = (
+        condition
+        + linear(cfg.feature_dim, d, frames)
+        + cfg.n_blocks * (self_attention(frames) + feed_forward(frames))
+        + linear(d, cfg.feature_dim, frames)
+    )
     if others is None:
         return generation
 
@@ -95,8 +99,13 @@ def denoiser_flops(cfg: ModelConfig, frames: int, others: int | None) -> int:
     interactive_block = self_attention(frames) + self_attention(tokens) + feed_forward(tokens)
     injection = linear(d, d, frames)
     partner = linear(cfg.feature_dim, d, others * frames) if cfg.partner_frames else 0
-    control_branch = (condition + linear(cfg.feature_dim, d, tokens) + hint_encoder + partner
-                      + cfg.n_blocks * (interactive_block + injection))
+    control_branch = (
+        condition
+        + linear(cfg.feature_dim, d, tokens)
+        + hint_encoder
+        + partner
+        + cfg.n_blocks * (interactive_block + injection)
+    )
     return control_branch + generation
 
 

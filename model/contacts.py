@@ -22,6 +22,7 @@ reaches for the other is mostly not in a text ("someone pushes another person"):
 distance is kept as the later person's hand on the earlier person's torso, whichever of the two reached in
 the clip, and the texts of both orders agree on it.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
@@ -53,8 +54,21 @@ TORSO_CONTACT_DISTANCE = 0.22
 HANDS = tuple(JOINT_INDEX[name] for name in ("left_wrist", "right_wrist"))
 TORSO = tuple(JOINT_INDEX[name] for name in ("pelvis", "spine1", "spine2", "spine3", "neck"))
 NO_OFFSET = (0.0, 0.0, 0.0)
-TABLE_COLUMNS = ("text", "person_a", "joint_a", "person_b", "joint_b", "start", "end", "joint_distance",
-                 "pelvis_distance", "support", "offset_x", "offset_y", "offset_z")
+TABLE_COLUMNS = (
+    "text",
+    "person_a",
+    "joint_a",
+    "person_b",
+    "joint_b",
+    "start",
+    "end",
+    "joint_distance",
+    "pelvis_distance",
+    "support",
+    "offset_x",
+    "offset_y",
+    "offset_z",
+)
 
 
 def _rest_distances() -> np.ndarray:
@@ -132,15 +146,23 @@ def torso_contact(toucher: np.ndarray, hand: int, partner: np.ndarray, pelvis: n
     partner's body frame); None without one."""
     distance = np.linalg.norm(toucher[:, hand, None] - partner[:, TORSO], axis=-1)  # (T, torso joints)
     runs = [_longest_run(distance[:, i] < TORSO_CONTACT_DISTANCE) for i in range(len(TORSO))]
-    best = max(range(len(TORSO)), key=lambda i: (runs[i][1] - runs[i][0],
-                                                 -np.median(distance[slice(*runs[i]), i]) if runs[i][1] else 0))
+    best = max(
+        range(len(TORSO)),
+        key=lambda i: (runs[i][1] - runs[i][0], -np.median(distance[slice(*runs[i]), i]) if runs[i][1] else 0),
+    )
     first, end = runs[best]
     if end - first < CONTACT_FRAMES:
         return None
     span, joint = slice(first, end), TORSO[best]
     local = np.einsum("tij,tj->ti", body_axes(partner[span]), toucher[span, hand] - partner[span, joint])
-    return (joint, first, end, float(np.median(distance[span, best])), float(np.median(pelvis[span])),
-            tuple(float(v) for v in np.median(local, axis=0)))
+    return (
+        joint,
+        first,
+        end,
+        float(np.median(distance[span, best])),
+        float(np.median(pelvis[span])),
+        tuple(float(v) for v in np.median(local, axis=0)),
+    )
 
 
 def measure_contacts(joints: list[np.ndarray]) -> list[Contact]:
@@ -161,9 +183,18 @@ def measure_contacts(joints: list[np.ndarray]) -> list[Contact]:
                 first, end = _longest_run(close[:, joint_a, joint_b])
                 if end - first < CONTACT_FRAMES:
                     continue
-                contacts.append(Contact(a, int(joint_a), b, int(joint_b), first / frames, end / frames,
-                                        float(np.median(distance[first:end, joint_a, joint_b])),
-                                        float(np.median(pelvis[first:end]))))
+                contacts.append(
+                    Contact(
+                        a,
+                        int(joint_a),
+                        b,
+                        int(joint_b),
+                        first / frames,
+                        end / frames,
+                        float(np.median(distance[first:end, joint_a, joint_b])),
+                        float(np.median(pelvis[first:end])),
+                    )
+                )
             if a == b or any((c.person_a, c.person_b) == (a, b) for c in contacts):
                 continue  # bodies whose joints meet (a hug) are held by those contacts
             at_distance: dict[tuple, Contact] = {}
@@ -172,8 +203,17 @@ def measure_contacts(joints: list[np.ndarray]) -> list[Contact]:
                     found = torso_contact(joints[toucher], hand, joints[partner], pelvis)
                     if found is not None:
                         joint, first, end, joint_distance, pelvis_distance, offset = found
-                        contact = Contact(a, joint, b, hand, first / frames, end / frames, joint_distance,
-                                          pelvis_distance, offset=offset)
+                        contact = Contact(
+                            a,
+                            joint,
+                            b,
+                            hand,
+                            first / frames,
+                            end / frames,
+                            joint_distance,
+                            pelvis_distance,
+                            offset=offset,
+                        )
                         kept = at_distance.get(contact.key)
                         if kept is None or kept.end - kept.start < contact.end - contact.start:
                             at_distance[contact.key] = contact  # both persons' hands: the longer one
@@ -202,8 +242,23 @@ def consensus(clips: list[list[Contact]], min_support: float = MIN_SUPPORT) -> l
 
 def contact_table(per_text: list[list[Contact]]) -> np.ndarray:
     """(rows, TABLE_COLUMNS) float32: every text's contacts, the text's index in the first column."""
-    rows = [(i, c.person_a, c.joint_a, c.person_b, c.joint_b, c.start, c.end, c.joint_distance, c.pelvis_distance,
-             c.support, *c.offset) for i, contacts in enumerate(per_text) for c in contacts]
+    rows = [
+        (
+            i,
+            c.person_a,
+            c.joint_a,
+            c.person_b,
+            c.joint_b,
+            c.start,
+            c.end,
+            c.joint_distance,
+            c.pelvis_distance,
+            c.support,
+            *c.offset,
+        )
+        for i, contacts in enumerate(per_text)
+        for c in contacts
+    ]
     return np.array(rows, dtype=np.float32).reshape(-1, len(TABLE_COLUMNS))
 
 
@@ -213,8 +268,20 @@ def table_contacts(table: np.ndarray, texts: int) -> list[tuple[Contact, ...]]:
     for row in np.asarray(table, dtype=np.float64):
         text, person_a, joint_a, person_b, joint_b = (int(v) for v in row[:5])
         start, end, joint_distance, pelvis_distance, support, *offset = (float(v) for v in row[5:])
-        per_text[text].append(Contact(person_a, joint_a, person_b, joint_b, start, end, joint_distance,
-                                      pelvis_distance, support, tuple(offset)))
+        per_text[text].append(
+            Contact(
+                person_a,
+                joint_a,
+                person_b,
+                joint_b,
+                start,
+                end,
+                joint_distance,
+                pelvis_distance,
+                support,
+                tuple(offset),
+            )
+        )
     return [tuple(contacts) for contacts in per_text]
 
 
@@ -270,8 +337,9 @@ class PlannedContact:
     offset: tuple[float, float, float] = NO_OFFSET
 
 
-def plan_contacts(texts_contacts: list[tuple[Contact, ...]], persons: int, frames: int,
-                  fps: int) -> list[PlannedContact]:
+def plan_contacts(
+    texts_contacts: list[tuple[Contact, ...]], persons: int, frames: int, fps: int
+) -> list[PlannedContact]:
     """The contacts of a request whose text grounds in bank texts with `texts_contacts`: their consensus
     (MIN_SUPPORT of the texts), those among the request's persons, each joint in one contact at most (the
     best supported, then the longest), as targets every TARGET_SPACING over its stretch of the clip."""
@@ -287,10 +355,16 @@ def plan_contacts(texts_contacts: list[tuple[Contact, ...]], persons: int, frame
         first = min(int(c.start * frames), frames - 1)
         last = min(max(first, int(np.ceil(c.end * frames)) - 1), frames - 1)
         picked = sorted({*range(first, last + 1, spacing), last})
-        low, high = (0.0, np.inf) if c.person_a == c.person_b else \
-            (max(0.0, c.pelvis_distance - DISTANCE_TOLERANCE), c.pelvis_distance + DISTANCE_TOLERANCE)
-        planned.append(PlannedContact(c.person_a, c.joint_a, c.person_b, c.joint_b, tuple(picked),
-                                      c.pelvis_distance, low, high, c.offset))
+        low, high = (
+            (0.0, np.inf)
+            if c.person_a == c.person_b
+            else (max(0.0, c.pelvis_distance - DISTANCE_TOLERANCE), c.pelvis_distance + DISTANCE_TOLERANCE)
+        )
+        planned.append(
+            PlannedContact(
+                c.person_a, c.joint_a, c.person_b, c.joint_b, tuple(picked), c.pelvis_distance, low, high, c.offset
+            )
+        )
     return sorted(planned, key=lambda p: (p.person_a, p.person_b, p.frames[0], p.joint_a, p.joint_b))
 
 
@@ -299,12 +373,19 @@ def contact_outcome(contact: PlannedContact, joints: list[np.ndarray]) -> dict:
     at the contact's frame where joint_b comes closest to its planned point (contact_point), that distance
     (`error`) and the persons' horizontal pelvis distance, beside the planned one (null within one person)."""
     a, b = joints[contact.person_a], joints[contact.person_b]
-    gaps = [float(np.linalg.norm(b[f, contact.joint_b] - contact_point(a[f], contact.joint_a, contact.offset)))
-            for f in contact.frames]
+    gaps = [
+        float(np.linalg.norm(b[f, contact.joint_b] - contact_point(a[f], contact.joint_a, contact.offset)))
+        for f in contact.frames
+    ]
     closest = contact.frames[int(np.argmin(gaps))]
     within = contact.person_a == contact.person_b
-    return {"person": contact.person_b, "joint": JOINT_NAMES[contact.joint_b],
-            "contact": {"person": contact.person_a, "joint": JOINT_NAMES[contact.joint_a]},
-            "frames": [contact.frames[0], contact.frames[-1]], "frame": closest, "error": round(min(gaps), 5),
-            "pelvis_distance": round(float(np.linalg.norm(b[closest, 0, [0, 2]] - a[closest, 0, [0, 2]])), 5),
-            "planned_pelvis_distance": None if within else round(contact.pelvis_distance, 5)}
+    return {
+        "person": contact.person_b,
+        "joint": JOINT_NAMES[contact.joint_b],
+        "contact": {"person": contact.person_a, "joint": JOINT_NAMES[contact.joint_a]},
+        "frames": [contact.frames[0], contact.frames[-1]],
+        "frame": closest,
+        "error": round(min(gaps), 5),
+        "pelvis_distance": round(float(np.linalg.norm(b[closest, 0, [0, 2]] - a[closest, 0, [0, 2]])), 5),
+        "planned_pelvis_distance": None if within else round(contact.pelvis_distance, 5),
+    }

@@ -4,6 +4,7 @@ Layout per frame: [0:66] joint positions, [66:132] displacement p[t+1] - p[t], [
 rotations of joints 1..21 (matrix_to_6d layout), [258:262] foot contacts of FOOT_JOINTS. The root
 orientation is not stored: it follows from the joint positions. numpy only (the service reuses it).
 """
+
 from __future__ import annotations
 
 import re
@@ -62,12 +63,15 @@ def motion_to_features(joints, rotations, fps: float) -> np.ndarray:
     """(T, 22, 3) joints and (T, 22, 3, 3) rotations (canonical frame) -> (T, 262) float32."""
     joints = np.asarray(joints, dtype=np.float64)
     frames = len(joints)
-    return np.concatenate([
-        joints.reshape(frames, -1),
-        _displacements(joints).reshape(frames, -1),
-        matrix_to_6d(np.asarray(rotations)[:, 1:]).reshape(frames, -1),
-        foot_contacts(joints, fps),
-    ], axis=-1).astype(np.float32)
+    return np.concatenate(
+        [
+            joints.reshape(frames, -1),
+            _displacements(joints).reshape(frames, -1),
+            matrix_to_6d(np.asarray(rotations)[:, 1:]).reshape(frames, -1),
+            foot_contacts(joints, fps),
+        ],
+        axis=-1,
+    ).astype(np.float32)
 
 
 def features_to_joints(features):
@@ -124,8 +128,9 @@ def canonicalize(persons, floor: float | None = None):
 def first_frame_transform(pose, floor: float = 0.0) -> Transform:
     """The map that puts this (22, 3) pose's pelvis above the origin, facing +Z, the floor at y = 0."""
     pose = np.asarray(pose, dtype=np.float64)
-    return Transform(yaw=-float(yaw_of_direction(facing_direction(pose))),
-                     offset=np.array([pose[0, 0], floor, pose[0, 2]]))
+    return Transform(
+        yaw=-float(yaw_of_direction(facing_direction(pose))), offset=np.array([pose[0, 0], floor, pose[0, 2]])
+    )
 
 
 def transform_features(features, transform: Transform) -> np.ndarray:
@@ -164,8 +169,8 @@ _SWAPS = {"left": "right", "right": "left", "clockwise": "counterclockwise"}
 # Word start required ("bright", "upright" stay); "leftward(s)", "rightmost", "left-handed" swap.
 # The counter/anti forms are matched whole, so "counterclockwise" never gains a second "counter".
 _MIRROR_WORDS = re.compile(
-    r"\b(?:(left|right)(?=(?:wards?|most|hand(?:ed)?|s)?\b)|((?:counter|anti)-?clockwise|clockwise)\b)",
-    re.IGNORECASE)
+    r"\b(?:(left|right)(?=(?:wards?|most|hand(?:ed)?|s)?\b)|((?:counter|anti)-?clockwise|clockwise)\b)", re.IGNORECASE
+)
 
 
 def _same_case(word: str, like: str) -> str:
@@ -176,10 +181,12 @@ def _same_case(word: str, like: str) -> str:
 
 def mirror_text(text: str) -> str:
     """Swap left <-> right and clockwise <-> counterclockwise (also counter-clockwise, anticlockwise)."""
+
     def swap(match: re.Match) -> str:
         word = match.group(0)
         key = word.lower()
         return _same_case(_SWAPS.get(key, "clockwise"), word)  # counter-/anti- forms -> clockwise
+
     return _MIRROR_WORDS.sub(swap, text)
 
 
@@ -189,8 +196,7 @@ def mirror_text(text: str) -> str:
 # 1 mm per frame for displacements (2 cm/s at 20 fps, well under real motion's spread), 0.01 for 6D
 # entries (about half a degree). Contacts get 0.5, the largest std a {0, 1} channel can have: every
 # contact channel is scaled alike and |z| <= 2 whatever the contact rate.
-STD_FLOOR = np.concatenate([
-    np.full(66, 1e-2), np.full(66, 1e-3), np.full(126, 1e-2), np.full(4, 0.5)])
+STD_FLOOR = np.concatenate([np.full(66, 1e-2), np.full(66, 1e-3), np.full(126, 1e-2), np.full(4, 0.5)])
 
 
 def compute_stats(features) -> tuple[np.ndarray, np.ndarray]:

@@ -21,6 +21,7 @@ flicker at the edges of a step. After footskate cleanup (Kovar, Schreiner and Gl
 A leg is not locked on frames where the request targets one of its joints (knee, ankle, foot): the
 targets, reached after this, win there, the lock fading out around them.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -40,15 +41,17 @@ from model.skeleton import (
 )
 
 # Per leg: the joints (hip, knee, ankle, foot) and its two contact channels in the features' FOOT_JOINTS order.
-LEGS = tuple((tuple(JOINT_INDEX[f"{side}_{name}"] for name in ("hip", "knee", "ankle", "foot")), channels)
-             for side, channels in (("left", (0, 1)), ("right", (2, 3))))
+LEGS = tuple(
+    (tuple(JOINT_INDEX[f"{side}_{name}"] for name in ("hip", "knee", "ankle", "foot")), channels)
+    for side, channels in (("left", (0, 1)), ("right", (2, 3)))
+)
 CONTACT_THRESHOLD = 0.5  # the channels are {0, 1} labels the model predicts; above this is contact
 MAX_GAP = 0.1  # seconds: a contact gap this short is filled (no foot lifts off and lands again in it)
 MIN_STANCE = 0.15  # seconds: shorter contact is a blip, not a step
 STANCE_HEIGHT = 0.1  # m: a stance whose toe joint never comes this low is no footstep (the foot stays up)
 STANCE_SPEED = 2.0  # m/s: a foot moving faster over the floor is swinging, whatever its channels say
 STANCE_SLIDE = 0.75  # m: a foot that strays further from its stance's place has left it (a channel left on
-                    # while the foot moves on): holding it there would pull the leg that far
+# while the foot moves on): holding it there would pull the leg that far
 PLANT = 1.0  # seconds: a stance's place is where its foot stands over its first second
 BLEND = 0.15  # seconds before and after a stance over which its lock blends in and out
 REACH = 0.995  # of the leg's length: a planted ankle further from its hip lowers the pelvis
@@ -74,8 +77,11 @@ def gaps_filled(contact, gap: int) -> np.ndarray:
 def stances(contact, fps: float) -> list[tuple[int, int]]:
     """(start, stop) frames of the footsteps in a (T,) bool contact channel: gaps of at most MAX_GAP
     between two contacts filled, then runs shorter than MIN_STANCE dropped."""
-    return [(start, stop) for start, stop in runs(gaps_filled(contact, round(MAX_GAP * fps)))
-            if stop - start >= round(MIN_STANCE * fps)]
+    return [
+        (start, stop)
+        for start, stop in runs(gaps_filled(contact, round(MAX_GAP * fps)))
+        if stop - start >= round(MIN_STANCE * fps)
+    ]
 
 
 def footing(joints, contacts, fps: float, leg, channels) -> np.ndarray:
@@ -99,8 +105,9 @@ def leg_stances(joints, standing, fps: float, leg) -> list[tuple[int, int]]:
     for start, stop in stances(standing, fps):
         while stop - start >= shortest:
             head = slice(start, min(stop, start + plant))
-            strayed = np.flatnonzero(np.linalg.norm(middle_xz[start:stop] - middle_xz[head].mean(0), axis=-1)
-                                     > STANCE_SLIDE)
+            strayed = np.flatnonzero(
+                np.linalg.norm(middle_xz[start:stop] - middle_xz[head].mean(0), axis=-1) > STANCE_SLIDE
+            )
             end = start + max(1, strayed[0]) if len(strayed) else stop
             if end - start >= shortest and joints[head, foot, 1].min() <= STANCE_HEIGHT:
                 found.append((start, end))
@@ -127,8 +134,9 @@ def settled_before(joints, contacts, final: int, fps: float) -> int:
             pieces = [piece for piece in found if piece[0] >= start]
             if pieces and pieces[-1][1] == stop and stop - pieces[-1][0] >= plant:
                 continue  # placed for good; only its end is to come
-            settled = min(settled, pieces[-1][0] if pieces and pieces[-1][1] == stop else
-                          pieces[-1][1] if pieces else start)
+            settled = min(
+                settled, pieces[-1][0] if pieces and pieces[-1][1] == stop else pieces[-1][1] if pieces else start
+            )
     return settled
 
 
@@ -151,8 +159,10 @@ def planted_foot(joints, offsets, leg) -> tuple[np.ndarray, np.ndarray]:
     yawed = rot_y(yaw_of_direction(heading) - yaw_of_direction(offsets[foot]))
     orientation = swing(yawed @ offsets[foot], heading) @ yawed  # a pitch in the foot's vertical plane
     toe = orientation @ offsets[foot]
-    scale = (np.linalg.norm(offsets[[knee, ankle]], axis=-1).sum()
-             / np.linalg.norm(STANDARD_OFFSETS[[knee, ankle]], axis=-1).sum())
+    scale = (
+        np.linalg.norm(offsets[[knee, ankle]], axis=-1).sum()
+        / np.linalg.norm(STANDARD_OFFSETS[[knee, ankle]], axis=-1).sum()
+    )
     middle = np.mean(joints[:, [ankle, foot]], axis=(0, 1))
     height = max(FOOT_CLEARANCE * scale - toe[1], ANKLE_HEIGHT * scale)
     return np.array([middle[0] - toe[0] / 2, height, middle[2] - toe[2] / 2]), orientation
@@ -185,7 +195,7 @@ def needed_drop(hip, ankle, length: float) -> np.ndarray:
     """(T,) how far the pelvis must come straight down for a leg of `length` from hip (T, 3) to reach
     ankle (T, 3); 0 where it reaches already, the whole height where no drop brings it within reach."""
     across = np.linalg.norm(hip[:, [0, 2]] - ankle[:, [0, 2]], axis=-1)
-    return (hip[:, 1] - ankle[:, 1] - np.sqrt(np.maximum(length ** 2 - across ** 2, 0.0))).clip(0.0)
+    return (hip[:, 1] - ankle[:, 1] - np.sqrt(np.maximum(length**2 - across**2, 0.0))).clip(0.0)
 
 
 def lock_feet(fit: SkeletonFit, contacts, fps: float, targets=()) -> SkeletonFit:
@@ -204,7 +214,7 @@ def lock_feet(fit: SkeletonFit, contacts, fps: float, targets=()) -> SkeletonFit
         orientation = global_rot[:, ankle].copy()
         heel_up = eased(~contacts[:, channels[0]], blend)  # the toe alone in contact: the heel rises
         for start, stop in leg_stances(joints, footing(joints, contacts, fps, leg, channels), fps, leg):
-            flat_ankle, flat = planted_foot(joints[start:min(stop, start + round(PLANT * fps))], fit.offsets, leg)
+            flat_ankle, flat = planted_foot(joints[start : min(stop, start + round(PLANT * fps))], fit.offsets, leg)
             # The toe stays where the flat foot has it; the foot pivots about it as far as the heel is up.
             nearest = np.clip(np.arange(frames), start, stop - 1)
             pitch = matrix_to_axis_angle(global_rot[nearest, ankle] @ flat.T)

@@ -23,6 +23,7 @@ service's onnxruntime sessions; `generate` is the loop with one caller).
 Deterministic: person k draws its noise from default_rng([seed, k]) and nothing else is random, so the
 same plan gives the same motion.
 """
+
 from __future__ import annotations
 
 import time
@@ -96,8 +97,9 @@ class ModelCall:
     def with_step(self, x_t: np.ndarray, t: np.ndarray, guided: bool = True) -> ModelCall:
         """This person's call at one step (the feeds hold both rows): both, or the conditional one alone."""
         if guided:
-            return ModelCall(self.module, {**self.feeds, "x_t": np.concatenate([x_t, x_t]),
-                                           "t": np.concatenate([t, t])})
+            return ModelCall(
+                self.module, {**self.feeds, "x_t": np.concatenate([x_t, x_t]), "t": np.concatenate([t, t])}
+            )
         return ModelCall(self.module, {**{name: array[:1] for name, array in self.feeds.items()}, "x_t": x_t, "t": t})
 
     def padded(self, name: str, frames: int) -> np.ndarray:
@@ -130,13 +132,15 @@ def partner_guided(run: Callable[[list[ModelCall]], list], calls: list[ModelCall
     if scale == 1.0:
         return run(calls)
     partnered = [i for i, call in enumerate(calls) if call.module == INTERACTION_MODULE]
-    alone = [ModelCall(GENERATION_MODULE, {name: calls[i].feeds[name] for name in GENERATION_INPUTS})
-             for i in partnered]
+    alone = [
+        ModelCall(GENERATION_MODULE, {name: calls[i].feeds[name] for name in GENERATION_INPUTS}) for i in partnered
+    ]
     outputs = run(calls + alone)
-    results = outputs[:len(calls)]
-    for i, without in zip(partnered, outputs[len(calls):]):
-        guided = [classifier_free_guidance(x0, x0_alone, scale)
-                  for x0, x0_alone in zip(as_rows(results[i]), as_rows(without))]
+    results = outputs[: len(calls)]
+    for i, without in zip(partnered, outputs[len(calls) :]):
+        guided = [
+            classifier_free_guidance(x0, x0_alone, scale) for x0, x0_alone in zip(as_rows(results[i]), as_rows(without))
+        ]
         results[i] = tuple(guided) if isinstance(results[i], tuple) else guided[0]
     return results
 
@@ -169,19 +173,19 @@ class Plan:
     frames: int
     steps: int
     guidance_scale: float
-    mode: str                        # "recursive" or "parallel"
-    texts: list[str]                 # per person, the individual text (the scene text where none was given)
-    vectors: list[np.ndarray]        # per person, the text conditioning
+    mode: str  # "recursive" or "parallel"
+    texts: list[str]  # per person, the individual text (the scene text where none was given)
+    vectors: list[np.ndarray]  # per person, the text conditioning
     grounded_in: list[tuple[str, ...]]  # per person, the training texts it was taken from (none: the words)
     targets: tuple[PlannedTarget, ...]
     text_ms: float
-    loop: bool = False               # the clip's end leads back into its start (model/clip_shaping.py)
-    in_place: bool = False           # the pelvis's horizontal travel taken out
+    loop: bool = False  # the clip's end leads back into its start (model/clip_shaping.py)
+    in_place: bool = False  # the pelvis's horizontal travel taken out
     contacts: tuple[PlannedContact, ...] = ()  # planned from the text (model/contacts.py): targets and bands
     # A timeline (model/timeline.py): its segments in order, their frames adding up to `frames`; texts,
     # vectors and grounded_in above are the first segment's. Empty: one segment of those.
     segments: tuple[Segment, ...] = ()
-    max_window: int = 0              # the model's longest window in frames; a longer plan is made in windows
+    max_window: int = 0  # the model's longest window in frames; a longer plan is made in windows
 
 
 @dataclass
@@ -193,12 +197,12 @@ class Motion:
     fps: int
     texts: list[str]
     grounded_in: list[tuple[str, ...]]
-    joints: list[np.ndarray]         # per person (frames, 22, 3) float64 metres, a rigid skeleton's
-    rotations: list[np.ndarray]      # per person (frames, 21, 3, 3) its local rotations (GLB/BVH twists)
-    targets: list[dict]              # the request's targets with joint_name, resolved_frame and error (m)
+    joints: list[np.ndarray]  # per person (frames, 22, 3) float64 metres, a rigid skeleton's
+    rotations: list[np.ndarray]  # per person (frames, 21, 3, 3) its local rotations (GLB/BVH twists)
+    targets: list[dict]  # the request's targets with joint_name, resolved_frame and error (m)
     timing: dict
     closing: list[tuple[np.ndarray, np.ndarray]]  # per person the pose at the clip's end instant: joints
-                                                  # (22, 3) and local rotations (21, 3, 3); the GLB's last key
+    # (22, 3) and local rotations (21, 3, 3); the GLB's last key
     contacts: list[dict] = field(default_factory=list)  # the plan's contacts, each with its error and distance (m)
     segments: list[dict] = field(default_factory=list)  # the timeline: per segment its first frame, frames, texts
 
@@ -212,14 +216,14 @@ class Pipeline:
     """The model side of generation, whatever runs the denoisers: the feature statistics, the solver
     and the rules that make one person's model inputs and explicit guidance."""
 
-    mean: np.ndarray                 # (262,) float32 feature statistics
+    mean: np.ndarray  # (262,) float32 feature statistics
     std: np.ndarray
     fps: int
     feature_dim: int
-    solver: Solver                   # shared by every task: each keeps its own run's state
-    hinted: bool                     # the interaction module takes the targets as hints (trained on them)
-    separation: bool = True          # keep later persons' pelvises off the earlier ones'
-    foot_locking: bool = True        # plant the feet where the model's contact channels say (model/foot_locking.py)
+    solver: Solver  # shared by every task: each keeps its own run's state
+    hinted: bool  # the interaction module takes the targets as hints (trained on them)
+    separation: bool = True  # keep later persons' pelvises off the earlier ones'
+    foot_locking: bool = True  # plant the feet where the model's contact channels say (model/foot_locking.py)
     guidance_interval: tuple[int, int] | None = None  # timesteps of classifier-free guidance (None: all)
 
     def transformed(self, z: np.ndarray, transform: Transform) -> np.ndarray:
@@ -242,8 +246,7 @@ class Pipeline:
         """The model inputs of one person that stay fixed over their sampling loop: the generation module
         for the first, the interaction module given `others` (normalised (T, 262) each) after; every call
         is a batch of 2, the conditional and the unconditional (zero text) half."""
-        feeds = {"text": np.stack([text, np.zeros_like(text)]).astype(np.float32),
-                 "valid": np.ones((2, frames), bool)}
+        feeds = {"text": np.stack([text, np.zeros_like(text)]).astype(np.float32), "valid": np.ones((2, frames), bool)}
         if not others:
             return ModelCall(GENERATION_MODULE, feeds)
         cond = np.stack(others)[None].astype(np.float32)
@@ -253,8 +256,12 @@ class Pipeline:
             positions, hint_mask = targets
             hint = normalize(positions.reshape(1, frames, -1), self.mean[POSITIONS], self.std[POSITIONS])
             hint = (hint * np.repeat(hint_mask, 3, -1)).astype(np.float32)
-        feeds.update(cond=np.concatenate([cond, cond]), cond_valid=np.ones((2, len(others), frames), bool),
-                     hint=np.concatenate([hint, hint]), hint_mask=np.concatenate([hint_mask, hint_mask]))
+        feeds.update(
+            cond=np.concatenate([cond, cond]),
+            cond_valid=np.ones((2, len(others), frames), bool),
+            hint=np.concatenate([hint, hint]),
+            hint_mask=np.concatenate([hint_mask, hint_mask]),
+        )
         return ModelCall(INTERACTION_MODULE, feeds)
 
     def guidance(self, targets, others_joints: list[np.ndarray], bands=None) -> SpatialGuidance | None:
@@ -269,8 +276,17 @@ class Pipeline:
         positions, mask = targets if targets is not None else (None, None)
         separated_frames = None if mask is None else ~mask[:, :, 0]
         band_roots, low, high = bands if bands is not None else (None, None, None)
-        return SpatialGuidance(self.mean, self.std, positions, mask, other_roots_xz=other_roots,
-                               frame_mask=separated_frames, band_roots_xz=band_roots, band_low=low, band_high=high)
+        return SpatialGuidance(
+            self.mean,
+            self.std,
+            positions,
+            mask,
+            other_roots_xz=other_roots,
+            frame_mask=separated_frames,
+            band_roots_xz=band_roots,
+            band_low=low,
+            band_high=high,
+        )
 
 
 def within(targets: list[tuple], first: int, frames: int) -> list[tuple]:
@@ -307,11 +323,13 @@ class Job(ABC):
         self.band_lists = [[] for _ in range(plan.persons)]
         for contact in plan.contacts:
             for frame in contact.frames:
-                self.target_lists[contact.person_b].append((frame, contact.joint_b,
-                                                            (contact.person_a, contact.joint_a, contact.offset)))
+                self.target_lists[contact.person_b].append(
+                    (frame, contact.joint_b, (contact.person_a, contact.joint_a, contact.offset))
+                )
             if contact.person_a != contact.person_b:
-                self.band_lists[contact.person_b].append((contact.person_a, contact.frames[0], contact.frames[-1],
-                                                          contact.low, contact.high))
+                self.band_lists[contact.person_b].append(
+                    (contact.person_a, contact.frames[0], contact.frames[-1], contact.low, contact.high)
+                )
         self.resolved: list[list] = [[] for _ in range(plan.persons)]  # per person, positions only
         self.targets: list = [None] * plan.persons  # per person, target_arrays of `resolved`
         self.apart: list = [None] * plan.persons  # per person, reach_targets' `apart` of their bands
@@ -362,12 +380,16 @@ class Job(ABC):
         """Person k's sampling task: their noise, explicit guidance toward their targets and apart from
         `others_joints`, and their known frames."""
         pipeline = self.pipeline
-        return SamplingTask((1, self.frames, pipeline.feature_dim), self.noise(k),
-                            steps=self.steps, guidance_scale=self.plan.guidance_scale,
-                            spatial_guidance=pipeline.guidance(self.targets[k], others_joints,
-                                                               self.bands(k, others_joints)),
-                            solver=pipeline.solver, guidance_interval=pipeline.guidance_interval,
-                            known=self.known_frames(k))
+        return SamplingTask(
+            (1, self.frames, pipeline.feature_dim),
+            self.noise(k),
+            steps=self.steps,
+            guidance_scale=self.plan.guidance_scale,
+            spatial_guidance=pipeline.guidance(self.targets[k], others_joints, self.bands(k, others_joints)),
+            solver=pipeline.solver,
+            guidance_interval=pipeline.guidance_interval,
+            known=self.known_frames(k),
+        )
 
     def bands(self, k: int, joints: list[np.ndarray], widen: int = 0):
         """Person k's distance bands to the persons in `joints` as SpatialGuidance's (roots (1, Q, T, 2),
@@ -397,8 +419,11 @@ class Job(ABC):
         """Person k's targets as positions, each contact at its other person's joint in `joints` (per
         person (T, 22, 3), the earlier persons at least; a contact with a person not in it is left out),
         moved by its offset."""
-        self.resolved[k] = [(f, j, p if not isinstance(p, tuple) else contact_point(joints[p[0]][f], p[1], p[2]))
-                            for f, j, p in self.target_lists[k] if not isinstance(p, tuple) or p[0] < len(joints)]
+        self.resolved[k] = [
+            (f, j, p if not isinstance(p, tuple) else contact_point(joints[p[0]][f], p[1], p[2]))
+            for f, j, p in self.target_lists[k]
+            if not isinstance(p, tuple) or p[0] < len(joints)
+        ]
         self.targets[k] = self.pipeline.target_arrays(self.resolved[k], self.frames)
         bands = self.bands(k, joints, BODY_FADE)  # the final IK keeps the least distances where it moves the body
         self.apart[k] = None if bands is None else (bands[0][0], bands[1][0])
@@ -413,7 +438,7 @@ class Job(ABC):
         targets = within(self.resolved[k], first, len(z))
         if pipeline.foot_locking:
             fit = lock_feet(fit, features[:, CONTACTS], pipeline.fps, targets)
-        apart = None if self.apart[k] is None else tuple(a[:, first:first + len(z)] for a in self.apart[k])
+        apart = None if self.apart[k] is None else tuple(a[:, first : first + len(z)] for a in self.apart[k])
         return reach_targets(fit, targets + self.own_contacts(k, fit, first), apart=apart), z
 
     def moved(self, fit: SkeletonFit, z: np.ndarray, transform) -> tuple[SkeletonFit, np.ndarray]:
@@ -438,20 +463,47 @@ class Job(ABC):
             closing = [closing_pose(fit, loop=False, still=False) for fit in fits]
         results = []
         for target in plan.targets:
-            place = target.position if target.contact is None else joints[target.contact[0]][target.frame,
-                                                                                               target.contact[1]]
+            place = (
+                target.position
+                if target.contact is None
+                else joints[target.contact[0]][target.frame, target.contact[1]]
+            )
             error = np.linalg.norm(joints[target.person][target.frame, target.joint] - place)
-            results.append({**target.echo, "joint_name": JOINT_NAMES[target.joint],
-                            "resolved_frame": target.frame, "error": round(float(error), OUTPUT_DECIMALS)})
-        timing = {"text_ms": round(self.text_ms, 1), "persons_ms": [round(ms, 1) for ms in self.persons_ms],
-                  "total_ms": round(self.text_ms + 1000 * (time.perf_counter() - self.started), 1)}
-        return Motion(plan.motion_id, self.seed, self.pipeline.fps, plan.texts, plan.grounded_in, list(joints),
-                      [fit.rotations[:, 1:] for fit in fits], results, timing,
-                      [(np.round(end.joints()[0], OUTPUT_DECIMALS), end.rotations[0, 1:]) for end in closing],
-                      [contact_outcome(contact, joints) for contact in plan.contacts],
-                      [{"start_frame": start, "frames": segment.frames, "texts": segment.texts,
-                        "grounded_in": [list(g) for g in segment.grounded_in]}
-                       for start, segment in zip(segment_starts([s.frames for s in segments]), segments)])
+            results.append(
+                {
+                    **target.echo,
+                    "joint_name": JOINT_NAMES[target.joint],
+                    "resolved_frame": target.frame,
+                    "error": round(float(error), OUTPUT_DECIMALS),
+                }
+            )
+        timing = {
+            "text_ms": round(self.text_ms, 1),
+            "persons_ms": [round(ms, 1) for ms in self.persons_ms],
+            "total_ms": round(self.text_ms + 1000 * (time.perf_counter() - self.started), 1),
+        }
+        return Motion(
+            plan.motion_id,
+            self.seed,
+            self.pipeline.fps,
+            plan.texts,
+            plan.grounded_in,
+            list(joints),
+            [fit.rotations[:, 1:] for fit in fits],
+            results,
+            timing,
+            [(np.round(end.joints()[0], OUTPUT_DECIMALS), end.rotations[0, 1:]) for end in closing],
+            [contact_outcome(contact, joints) for contact in plan.contacts],
+            [
+                {
+                    "start_frame": start,
+                    "frames": segment.frames,
+                    "texts": segment.texts,
+                    "grounded_in": [list(g) for g in segment.grounded_in],
+                }
+                for start, segment in zip(segment_starts([s.frames for s in segments]), segments)
+            ],
+        )
 
 
 class RecursiveJob(Job):
@@ -510,8 +562,11 @@ class ParallelJob(Job):
     def start(self) -> None:
         for k in range(self.plan.persons):  # contacts join once there are estimates to place them on
             self.resolve_targets(k, [])
-        self.in_contact = {k for k, targets in enumerate(self.target_lists)  # persons with contacts to place
-                           if any(isinstance(place, tuple) for *_, place in targets)}
+        self.in_contact = {
+            k
+            for k, targets in enumerate(self.target_lists)  # persons with contacts to place
+            if any(isinstance(place, tuple) for *_, place in targets)
+        }
         self.tasks = [self.task(k, []) for k in range(self.plan.persons)]
         self.estimates: list[np.ndarray] | None = None  # per person, the last x0 (T, 262)
 
@@ -530,8 +585,11 @@ class ParallelJob(Job):
     def next_calls(self) -> list[ModelCall]:
         calls = []
         for k, task in enumerate(self.tasks):
-            others = [] if self.estimates is None or len(self.tasks) == 1 else \
-                [z for j, z in enumerate(self.estimates) if j != k]
+            others = (
+                []
+                if self.estimates is None or len(self.tasks) == 1
+                else [z for j, z in enumerate(self.estimates) if j != k]
+            )
             feeds = self.pipeline.person_feeds(self.plan.vectors[k], self.frames, others, self.targets[k])
             calls.append(feeds.with_step(*task.model_input(), guided=task.guided))
         return calls
@@ -591,14 +649,33 @@ def window_plan(plan: Plan, window: Window, transform: Transform) -> Plan:
     """The part of a plan one window makes, in the window's frames and place (`transform`): its segment's
     texts, and the targets and planned contacts that fall within it."""
     segment, span = plan_segments(plan)[window.segment], range(window.start, window.stop)
-    targets = tuple(replace(t, frame=t.frame - window.start,
-                            position=None if t.position is None else transform.points(t.position).tolist())
-                    for t in plan.targets if t.frame in span)
-    contacts = tuple(replace(c, frames=tuple(f - window.start for f in c.frames if f in span))
-                     for c in plan.contacts if any(f in span for f in c.frames))
-    return replace(plan, frames=window.frames, texts=segment.texts, vectors=segment.vectors,
-                   grounded_in=segment.grounded_in, targets=targets, contacts=contacts, segments=(), text_ms=0.0,
-                   loop=False, in_place=False)
+    targets = tuple(
+        replace(
+            t,
+            frame=t.frame - window.start,
+            position=None if t.position is None else transform.points(t.position).tolist(),
+        )
+        for t in plan.targets
+        if t.frame in span
+    )
+    contacts = tuple(
+        replace(c, frames=tuple(f - window.start for f in c.frames if f in span))
+        for c in plan.contacts
+        if any(f in span for f in c.frames)
+    )
+    return replace(
+        plan,
+        frames=window.frames,
+        texts=segment.texts,
+        vectors=segment.vectors,
+        grounded_in=segment.grounded_in,
+        targets=targets,
+        contacts=contacts,
+        segments=(),
+        text_ms=0.0,
+        loop=False,
+        in_place=False,
+    )
 
 
 class Windowed:
@@ -647,10 +724,12 @@ class TimelineJob(Job):
     changes are fitted and kept as a Chunk (`chunks`), for a client to play before the rest is made."""
 
     def start(self) -> None:
-        self.windows = timeline_windows([segment.frames for segment in plan_segments(self.plan)],
-                                        self.plan.max_window, self.pipeline.fps)
-        self.sampled = [np.zeros((self.frames, self.pipeline.feature_dim), np.float32)
-                        for _ in range(self.plan.persons)]  # normalised features in the clip's place
+        self.windows = timeline_windows(
+            [segment.frames for segment in plan_segments(self.plan)], self.plan.max_window, self.pipeline.fps
+        )
+        self.sampled = [
+            np.zeros((self.frames, self.pipeline.feature_dim), np.float32) for _ in range(self.plan.persons)
+        ]  # normalised features in the clip's place
         self.chunks: list[Chunk] = []
         self.offsets: list = [None] * self.plan.persons  # per person, their skeleton's: the first window's fit
         self.window = 0
@@ -662,21 +741,30 @@ class TimelineJob(Job):
 
     def start_window(self) -> None:
         window, pipeline, persons = self.windows[self.window], self.pipeline, self.plan.persons
-        self.transform = Transform(0.0, np.zeros(3)) if not window.overlap else first_frame_transform(
-            joint_positions(self.sampled[0][window.start], pipeline.mean, pipeline.std))
+        self.transform = (
+            Transform(0.0, np.zeros(3))
+            if not window.overlap
+            else first_frame_transform(joint_positions(self.sampled[0][window.start], pipeline.mean, pipeline.std))
+        )
         given = slice(window.start, window.start + window.overlap)
         weights = fade_out(window.overlap)
-        known = [KnownFrames(pipeline.transformed(self.sampled[k][given], self.transform)[None], weights)
-                 if window.overlap else None for k in range(persons)]
+        known = [
+            KnownFrames(pipeline.transformed(self.sampled[k][given], self.transform)[None], weights)
+            if window.overlap
+            else None
+            for k in range(persons)
+        ]
         parallel = self.plan.mode == "parallel"
-        placed = self.window > 0 or (any(t.position is not None for t in self.plan.targets) if parallel
-                                     else bool(self.target_lists[0]))
+        placed = self.window > 0 or (
+            any(t.position is not None for t in self.plan.targets) if parallel else bool(self.target_lists[0])
+        )
         self.current = (ParallelWindowJob if parallel else WindowJob)(
-            pipeline, window_plan(self.plan, window, self.transform), self.window, known, placed)
+            pipeline, window_plan(self.plan, window, self.transform), self.window, known, placed
+        )
 
     @property
     def progress(self) -> float:
-        made = sum(w.frames for w in self.windows[:self.window])
+        made = sum(w.frames for w in self.windows[: self.window])
         current = 0 if self.done else self.current.progress * self.windows[self.window].frames
         return (made + current) / sum(w.frames for w in self.windows) if not self.done else 1.0
 
@@ -697,7 +785,7 @@ class TimelineJob(Job):
             return
         window, back = self.windows[self.window], self.transform.inverse()
         for k, z in enumerate(self.current.normalised):
-            self.sampled[k][window.start:window.stop] = self.pipeline.transformed(z, back)
+            self.sampled[k][window.start : window.stop] = self.pipeline.transformed(z, back)
         if self.window + 1 == len(self.windows):
             self.finish()
             return
@@ -751,7 +839,7 @@ class TimelineJob(Job):
         """The motion, and its frames past the last chunk as the last chunk."""
         motion = super().motion()
         if self.chunked < motion.frames:
-            self.chunks.append(Chunk(self.chunked, [joints[self.chunked:] for joints in motion.joints]))
+            self.chunks.append(Chunk(self.chunked, [joints[self.chunked :] for joints in motion.joints]))
         return motion
 
 
@@ -766,14 +854,16 @@ def start_job(pipeline: Pipeline, plan: Plan) -> Job:
     return (ParallelJob if plan.mode == "parallel" else RecursiveJob)(pipeline, plan)
 
 
-def step_jobs(run: Callable[[list[ModelCall]], list], jobs: Sequence[Job],
-              failed: Callable[[Job, Exception], None] | None = None) -> int:
+def step_jobs(
+    run: Callable[[list[ModelCall]], list], jobs: Sequence[Job], failed: Callable[[Job, Exception], None] | None = None
+) -> int:
     """One step of every job: their next model calls run together through `run` (a Denoiser's run) and
     each job advanced with its own outputs; returns how many calls ran together. This is the step of
     `generate` and of the service's batcher.
     With `failed`, a job whose own work raises is handed to it with the error and left out, and an error
     of the batched run goes to every job in the batch, so one request's failure never stops the others;
     without, errors propagate."""
+
     def guarded(job: Job, work: Callable):
         if failed is None:
             return work()
@@ -797,7 +887,7 @@ def step_jobs(run: Callable[[list[ModelCall]], list], jobs: Sequence[Job],
         return len(batch)
     offset = 0
     for job, job_calls in calls:
-        guarded(job, partial(job.advance, outputs[offset:offset + len(job_calls)]))
+        guarded(job, partial(job.advance, outputs[offset : offset + len(job_calls)]))
         offset += len(job_calls)
     return len(batch)
 

@@ -8,6 +8,7 @@ tree: each joint's global rotation aims its rest bone(s) from the *reconstructed
 *observed* child positions, so fitting errors never accumulate along a chain and every bone direction
 of a single-child joint is exact; only the length mismatch of the frame remains.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

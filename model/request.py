@@ -3,6 +3,7 @@ nothing of HTTP. The service resolves each API body into one once, before admiss
 (service/schemas.py `resolve`); the evaluation and the tools build them directly. The engine turns one
 into a Plan (service/engine.py), embedding its texts.
 """
+
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
@@ -12,9 +13,9 @@ from dataclasses import asdict, dataclass, field
 class SegmentRequest:
     """One stretch of the timeline: `frames` frames of these texts."""
 
-    text: str                            # the scene text
+    text: str  # the scene text
     frames: int
-    person_texts: tuple[str, ...]        # one per person (the scene text where none was given)
+    person_texts: tuple[str, ...]  # one per person (the scene text where none was given)
 
 
 @dataclass(frozen=True)
@@ -37,12 +38,12 @@ class GenerationRequest:
     seed: int
     steps: int
     guidance: float
-    mode: str = "recursive"               # or "parallel"
+    mode: str = "recursive"  # or "parallel"
     targets: tuple[TargetRequest, ...] = ()
-    plan_contacts: bool = True            # the contacts of the bank texts the scene text grounds in
+    plan_contacts: bool = True  # the contacts of the bank texts the scene text grounds in
     loop: bool = False
     in_place: bool = False
-    timeline: bool = False                # asked as segments: the response lists them as asked
+    timeline: bool = False  # asked as segments: the response lists them as asked
 
     @property
     def frames(self) -> int:

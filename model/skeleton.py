@@ -4,15 +4,34 @@ Conventions (shared by corpus, loaders, model, service): metres, Y up, right-han
 rest pose faces +Z, so their left is +X. Rotations are 3x3 matrices acting on column vectors.
 Joint 0's rotation is the global root orientation; every other rotation is local (parent-relative).
 """
+
 from __future__ import annotations
 
 import numpy as np
 
 JOINT_NAMES = (
-    "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
-    "left_ankle", "right_ankle", "spine3", "left_foot", "right_foot", "neck", "left_collar",
-    "right_collar", "head", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow",
-    "left_wrist", "right_wrist",
+    "pelvis",
+    "left_hip",
+    "right_hip",
+    "spine1",
+    "left_knee",
+    "right_knee",
+    "spine2",
+    "left_ankle",
+    "right_ankle",
+    "spine3",
+    "left_foot",
+    "right_foot",
+    "neck",
+    "left_collar",
+    "right_collar",
+    "head",
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+    "left_wrist",
+    "right_wrist",
 )
 NUM_JOINTS = len(JOINT_NAMES)
 JOINT_INDEX = {name: i for i, name in enumerate(JOINT_NAMES)}
@@ -21,13 +40,17 @@ CHAINS = ((0, 2, 5, 8, 11), (0, 1, 4, 7, 10), (0, 3, 6, 9, 12, 15), (9, 14, 17, 
 BONES = tuple((PARENTS[j], j) for j in range(1, NUM_JOINTS))  # 21 (parent, child) pairs
 # The joints spatial control is trained and evaluated on most (OmniControl's hint joints); training hints
 # the others now and then too, so that any joint can be asked for.
-HINT_JOINTS = tuple(JOINT_INDEX[name] for name in
-                    ("pelvis", "left_foot", "right_foot", "head", "left_wrist", "right_wrist"))
+HINT_JOINTS = tuple(
+    JOINT_INDEX[name] for name in ("pelvis", "left_foot", "right_foot", "head", "left_wrist", "right_wrist")
+)
 FOOT_JOINTS = (7, 10, 8, 11)  # left ankle, left foot, right ankle, right foot: the contact channels
 # Index of each joint's mirror twin (left <-> right); centre joints map to themselves.
 MIRROR = tuple(
-    JOINT_INDEX[n.replace("left_", "right_")] if n.startswith("left_")
-    else JOINT_INDEX[n.replace("right_", "left_")] if n.startswith("right_") else i
+    JOINT_INDEX[n.replace("left_", "right_")]
+    if n.startswith("left_")
+    else JOINT_INDEX[n.replace("right_", "left_")]
+    if n.startswith("right_")
+    else i
     for i, n in enumerate(JOINT_NAMES)
 )
 
@@ -51,9 +74,12 @@ _HALF_OFFSETS = {
     "left_wrist": (0.25, 0.0, 0.0),
 }
 STANDARD_OFFSETS = np.array(
-    [_HALF_OFFSETS[n] if n in _HALF_OFFSETS else
-     (-_HALF_OFFSETS[n.replace("right_", "left_")][0],) + _HALF_OFFSETS[n.replace("right_", "left_")][1:]
-     for n in JOINT_NAMES],
+    [
+        _HALF_OFFSETS[n]
+        if n in _HALF_OFFSETS
+        else (-_HALF_OFFSETS[n.replace("right_", "left_")][0],) + _HALF_OFFSETS[n.replace("right_", "left_")][1:]
+        for n in JOINT_NAMES
+    ],
     dtype=np.float64,
 )
 ANKLE_HEIGHT = 0.08  # ankle joint above the floor with the foot flat, at scale 1
@@ -66,8 +92,11 @@ def rest_offsets(scale: float = 1.0) -> np.ndarray:
 
 def standing_pelvis_height(scale: float = 1.0) -> float:
     """Pelvis height above the floor in the rest pose with the feet flat."""
-    legs = -(STANDARD_OFFSETS[JOINT_INDEX["left_hip"], 1] + STANDARD_OFFSETS[JOINT_INDEX["left_knee"], 1]
-             + STANDARD_OFFSETS[JOINT_INDEX["left_ankle"], 1])
+    legs = -(
+        STANDARD_OFFSETS[JOINT_INDEX["left_hip"], 1]
+        + STANDARD_OFFSETS[JOINT_INDEX["left_knee"], 1]
+        + STANDARD_OFFSETS[JOINT_INDEX["left_ankle"], 1]
+    )
     return float(scale * (legs + ANKLE_HEIGHT))
 
 
@@ -174,8 +203,12 @@ def bone_lengths(joints) -> np.ndarray:
 def facing_direction(joints) -> np.ndarray:
     """Unit xz forward (..., 3) from the hips and shoulders: up x (right - left)."""
     j = np.asarray(joints, dtype=np.float64)
-    across = (j[..., JOINT_INDEX["right_hip"], :] - j[..., JOINT_INDEX["left_hip"], :]
-              + j[..., JOINT_INDEX["right_shoulder"], :] - j[..., JOINT_INDEX["left_shoulder"], :])
+    across = (
+        j[..., JOINT_INDEX["right_hip"], :]
+        - j[..., JOINT_INDEX["left_hip"], :]
+        + j[..., JOINT_INDEX["right_shoulder"], :]
+        - j[..., JOINT_INDEX["left_shoulder"], :]
+    )
     across[..., 1] = 0.0
     forward = np.cross(np.array([0.0, 1.0, 0.0]), across)
     return forward / np.maximum(np.linalg.norm(forward, axis=-1, keepdims=True), 1e-12)

@@ -5,6 +5,7 @@ Training and export side only (imports torch); the ONNX export traces SentenceEn
 (input_ids, attention_mask) to the pooled embedding, as sentence-transformers does: BERT, mean over the
 attended tokens, L2 normalisation.
 """
+
 from __future__ import annotations
 
 import importlib.util
@@ -72,8 +73,9 @@ class BertLayer(nn.Module):
         def heads(proj):
             return proj(x).view(b, length, self.num_heads, d // self.num_heads).transpose(1, 2)
 
-        attended = F.scaled_dot_product_attention(heads(self.query), heads(self.key), heads(self.value),
-                                                  attn_mask=key_mask[:, None, None, :])
+        attended = F.scaled_dot_product_attention(
+            heads(self.query), heads(self.key), heads(self.value), attn_mask=key_mask[:, None, None, :]
+        )
         x = self.attn_norm(x + self.attn_out(attended.transpose(1, 2).reshape(b, length, d)))
         return self.ff_norm(x + self.ff_out(F.gelu(self.ff_in(x))))
 
@@ -141,8 +143,11 @@ class SentenceEncoder(nn.Module):
         self.requires_grad_(False)
         self.eval()
         bert_config = model_dir / "sentence_bert_config.json"
-        self.max_length = (json.loads(bert_config.read_text())["max_seq_length"] if bert_config.is_file()
-                           else self.config.max_position_embeddings)
+        self.max_length = (
+            json.loads(bert_config.read_text())["max_seq_length"]
+            if bert_config.is_file()
+            else self.config.max_position_embeddings
+        )
         self.tokenizer = Tokenizer.from_file(str(model_dir / "tokenizer.json"))
         # The file pads every input to 128 tokens; pad to the longest in the batch instead.
         self.tokenizer.enable_truncation(max_length=self.max_length)
@@ -187,8 +192,8 @@ class SentenceEncoder(nn.Module):
         """(N, 384) float32 sentence embeddings."""
         out = np.zeros((len(texts), self.dim), dtype=np.float32)
         for start in range(0, len(texts), batch_size):
-            ids, mask = self.tokenize(texts[start:start + batch_size])
-            out[start:start + len(ids)] = self(torch.from_numpy(ids), torch.from_numpy(mask)).numpy()
+            ids, mask = self.tokenize(texts[start : start + batch_size])
+            out[start : start + len(ids)] = self(torch.from_numpy(ids), torch.from_numpy(mask)).numpy()
         return out
 
     @torch.no_grad()

@@ -19,6 +19,7 @@ The bank may also carry each text's contacts, measured in the corpus clips of th
 (model/contacts.py), which the service plans for a request grounded in it; they are a file of their own
 (model.contacts.save_contacts), so that measuring them again leaves the bank's file as it is.
 """
+
 from __future__ import annotations
 
 import re
@@ -46,12 +47,15 @@ def _repetitions() -> dict[str, str]:
 # repetitions only: "the two" and "three people" count persons, which the request's persons field carries.
 PROTECTED: dict[str, dict[str, str]] = {
     # "both hands" is a side too: a request for both arms must not borrow a one-arm sentence.
-    "side": {"left": r"\bleft\b", "right": r"\bright\b",
-             "both": r"\bboth (?:hands|arms|feet|legs|fists|palms)\b"},
+    "side": {"left": r"\bleft\b", "right": r"\bright\b", "both": r"\bboth (?:hands|arms|feet|legs|fists|palms)\b"},
     "count": _repetitions(),
-    "direction": {"forward": r"\bforwards?\b", "backward": r"\bbackwards?\b", "sideways": r"\bsideways\b",
-                  "clockwise": r"(?<!counter)(?<!counter-)(?<!anti)(?<!anti-)\bclockwise\b",
-                  "counterclockwise": r"\b(?:counter|anti)-?clockwise\b"},
+    "direction": {
+        "forward": r"\bforwards?\b",
+        "backward": r"\bbackwards?\b",
+        "sideways": r"\bsideways\b",
+        "clockwise": r"(?<!counter)(?<!counter-)(?<!anti)(?<!anti-)\bclockwise\b",
+        "counterclockwise": r"\b(?:counter|anti)-?clockwise\b",
+    },
 }
 _PATTERNS = {name: {word: re.compile(pattern) for word, pattern in words.items()} for name, words in PROTECTED.items()}
 _BITS = {name: {word: 1 << bit for bit, word in enumerate(words)} for name, words in PROTECTED.items()}
@@ -60,8 +64,10 @@ _BITS = {name: {word: 1 << bit for bit, word in enumerate(words)} for name, word
 def protected_words(text: str) -> dict[str, frozenset[str]]:
     """Per PROTECTED class, the canonical words of that class the text names ("left-hand" names left)."""
     text = text.lower()
-    return {name: frozenset(word for word, pattern in patterns.items() if pattern.search(text))
-            for name, patterns in _PATTERNS.items()}
+    return {
+        name: frozenset(word for word, pattern in patterns.items() if pattern.search(text))
+        for name, patterns in _PATTERNS.items()
+    }
 
 
 def _masks(text: str) -> tuple[int, ...]:
@@ -86,11 +92,18 @@ class TextBank:
     one is at least `min_similarity` away (cosine). `contacts`: per text, the contacts of its corpus clips
     (None: the bank has none)."""
 
-    def __init__(self, texts: list[str], vectors: np.ndarray, neighbours: int, min_similarity: float = 0.0,
-                 contacts: list[tuple[Contact, ...]] | None = None):
+    def __init__(
+        self,
+        texts: list[str],
+        vectors: np.ndarray,
+        neighbours: int,
+        min_similarity: float = 0.0,
+        contacts: list[tuple[Contact, ...]] | None = None,
+    ):
         if len(texts) != len(vectors) or len(texts) == 0:
-            raise ValueError(f"a text bank needs one vector a text, and at least one: {len(texts)} texts, "
-                             f"{len(vectors)} vectors")
+            raise ValueError(
+                f"a text bank needs one vector a text, and at least one: {len(texts)} texts, {len(vectors)} vectors"
+            )
         if any("\n" in text for text in texts):
             raise ValueError("a text bank holds one-line texts")
         if neighbours < 1:
@@ -153,8 +166,9 @@ class TextBank:
         np.savez(path, texts=lines, vectors=self.vectors.astype(np.float16))
 
     @classmethod
-    def load(cls, path: Path, neighbours: int, min_similarity: float = 0.0, contacts_path: Path | None = None
-             ) -> TextBank:
+    def load(
+        cls, path: Path, neighbours: int, min_similarity: float = 0.0, contacts_path: Path | None = None
+    ) -> TextBank:
         """The bank saved at `path`, with the contacts saved at `contacts_path` (None: without contacts)."""
         with np.load(path, allow_pickle=False) as stored:
             texts = stored["texts"].tobytes().decode().split("\n")
@@ -184,8 +198,15 @@ def medoids(vectors: np.ndarray, size: int, seed: int = 0, iterations: int = 15)
     return np.array(sorted(chosen.values()))
 
 
-def build_text_bank(texts: list[str], vectors: np.ndarray, size: int, neighbours: int, min_similarity: float = 0.0,
-                    seed: int = 0, clip_contacts: dict[str, list[list[Contact]]] | None = None) -> TextBank:
+def build_text_bank(
+    texts: list[str],
+    vectors: np.ndarray,
+    size: int,
+    neighbours: int,
+    min_similarity: float = 0.0,
+    seed: int = 0,
+    clip_contacts: dict[str, list[list[Contact]]] | None = None,
+) -> TextBank:
     """A bank of about `size` of `texts` and their embeddings: the medoids of each group of texts that
     name the same protected words, a group's share of `size` in proportion to its texts and at least
     one, so that every combination of sides, counts and directions in the texts stays in the bank.
@@ -207,5 +228,10 @@ def build_text_bank(texts: list[str], vectors: np.ndarray, size: int, neighbours
 def with_contacts(bank: TextBank, clip_contacts: dict[str, list[list[Contact]]]) -> TextBank:
     """The bank, its texts and vectors as they are, each text carrying the consensus of the contacts of
     its clips (clip_contacts: per text, each clip's, model.contacts.corpus_contacts)."""
-    return TextBank(bank.texts, bank.vectors, bank.neighbours, bank.min_similarity,
-                    [consensus(clip_contacts.get(text, [])) for text in bank.texts])
+    return TextBank(
+        bank.texts,
+        bank.vectors,
+        bank.neighbours,
+        bank.min_similarity,
+        [consensus(clip_contacts.get(text, [])) for text in bank.texts],
+    )

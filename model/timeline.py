@@ -8,6 +8,7 @@ frames, model.diffusion.inpainting), fading from kept to free across the overlap
 window continues the motion and a change of text is crossfaded there instead of cut. A segment longer
 than one window is made in several, their new frames as even as the window length allows.
 """
+
 from __future__ import annotations
 
 import math

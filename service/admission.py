@@ -15,6 +15,7 @@ two lanes, so that heavy requests never hold light ones up.
   Retry-After; a full queue is 429. The estimates are measured, not exact: the deadline (504) and the
   queue deadline (503) still hold where one is wrong.
 """
+
 from __future__ import annotations
 
 import math
@@ -63,9 +64,11 @@ class CostModel:
         time grows far faster than any power law of the smaller calls past a size where the attention
         no longer fits the caches, so a large request is costed from a measurement, not extrapolated."""
         longest, shortest = engine.max_frames, min(engine.max_frames, 2 * engine.fps)
-        sizes = {GENERATION_MODULE: [(0, shortest), (0, longest)],
-                 INTERACTION_MODULE: [(1, shortest), (1, longest), (3, longest)]
-                 + ([(most_others, longest)] if most_others > 3 else [])}
+        sizes = {
+            GENERATION_MODULE: [(0, shortest), (0, longest)],
+            INTERACTION_MODULE: [(1, shortest), (1, longest), (3, longest)]
+            + ([(most_others, longest)] if most_others > 3 else []),
+        }
         text = np.zeros(engine.manifest.model_config.text_dim, np.float32)
 
         def fastest(call, times: int = repeats) -> float:
@@ -84,8 +87,12 @@ class CostModel:
                 cond = [np.zeros((frames, engine.feature_dim), np.float32)] * others
                 feeds = engine.pipeline.person_feeds(text, frames, cond, None)
                 step = (np.zeros((1, frames, engine.feature_dim), np.float32), np.array([500], np.int64))
-                measured.append((tokens(module, others, frames),
-                                 fastest(feeds.with_step(*step), times=1 if others > 3 else repeats)))
+                measured.append(
+                    (
+                        tokens(module, others, frames),
+                        fastest(feeds.with_step(*step), times=1 if others > 3 else repeats),
+                    )
+                )
                 if module not in one_row:  # at the module's smallest size, where fixed costs weigh most
                     one_row[module] = fastest(feeds.with_step(*step, guided=False)) / measured[-1][1]
             # Rows are independent: a 2-row call costs at most two 1-row calls and at least one, so a
@@ -119,9 +126,11 @@ class CostModel:
             calls = [(INTERACTION_MODULE, persons - 1)] * persons
         else:
             calls = [(GENERATION_MODULE, 0)] + [(INTERACTION_MODULE, k) for k in range(1, persons)]
-        seconds = sum(self.call_seconds(module, others, frames)
-                      * (guided + (steps - guided) * self.one_row.get(module, 1.0))
-                      for frames in windows for module, others in calls)
+        seconds = sum(
+            self.call_seconds(module, others, frames) * (guided + (steps - guided) * self.one_row.get(module, 1.0))
+            for frames in windows
+            for module, others in calls
+        )
         return NUMPY_MARGIN * seconds + PER_PERSON_SECONDS * persons * len(windows)
 
 
@@ -133,11 +142,28 @@ class Lane:
     """One batcher and its cost model. `most_others`: the most conditioning persons its requests have that
     the cost model measures (CostModel.calibrate)."""
 
-    def __init__(self, name: str, engine: Engine, denoisers: Denoisers, settings: Settings,
-                 metrics: BatcherMetrics, max_batch: int, trim_when_idle: bool = False, most_others: int = 3):
+    def __init__(
+        self,
+        name: str,
+        engine: Engine,
+        denoisers: Denoisers,
+        settings: Settings,
+        metrics: BatcherMetrics,
+        max_batch: int,
+        trim_when_idle: bool = False,
+        most_others: int = 3,
+    ):
         self.name = name
-        self.batcher = Batcher(engine, max_batch, settings.max_queue, metrics, denoisers,
-                               settings.queue_timeout, lane=name, trim_when_idle=trim_when_idle)
+        self.batcher = Batcher(
+            engine,
+            max_batch,
+            settings.max_queue,
+            metrics,
+            denoisers,
+            settings.queue_timeout,
+            lane=name,
+            trim_when_idle=trim_when_idle,
+        )
         self.cost = CostModel.calibrate(engine, denoisers, most_others=most_others)
 
 
@@ -149,11 +175,20 @@ class Admission:
         self._admitting = threading.Lock()
         metrics = BatcherMetrics(registry)
         self.light = Lane("light", engine, engine.denoisers, settings, metrics, settings.max_batch)
-        heavy = Denoisers(engine.bundle_dir, settings.heavy_threads, memory_arena=False,
-                          partner_guidance=engine.partner_guidance)
+        heavy = Denoisers(
+            engine.bundle_dir, settings.heavy_threads, memory_arena=False, partner_guidance=engine.partner_guidance
+        )
         # Only the heavy lane takes the largest requests: a light request is small by definition.
-        self.heavy = Lane("heavy", engine, heavy, settings, metrics, settings.heavy_max_batch, trim_when_idle=True,
-                          most_others=settings.max_persons - 1)
+        self.heavy = Lane(
+            "heavy",
+            engine,
+            heavy,
+            settings,
+            metrics,
+            settings.heavy_max_batch,
+            trim_when_idle=True,
+            most_others=settings.max_persons - 1,
+        )
 
     def start(self) -> Admission:
         self.light.batcher.start(), self.heavy.batcher.start()
@@ -180,8 +215,10 @@ class Admission:
         lane, seconds = self.estimate(request)
         timeout = self.settings.request_timeout
         if seconds > timeout:
-            raise TooCostly(f"this request needs about {seconds:.0f} s of computation on this server, more than "
-                            f"its request_timeout ({timeout:g} s): ask for fewer persons, steps or seconds")
+            raise TooCostly(
+                f"this request needs about {seconds:.0f} s of computation on this server, more than "
+                f"its request_timeout ({timeout:g} s): ask for fewer persons, steps or seconds"
+            )
         plan = self.engine.plan(request)  # before the lock: embedding the texts takes a while
         # The backlog, run one after another, bounds the wait: batching only shortens it. Looked at and
         # added to under one lock, so that requests arriving together each see the ones before.
@@ -189,8 +226,10 @@ class Admission:
             backlog, queue_timeout = lane.batcher.backlog(), self.settings.queue_timeout
             if backlog + seconds > timeout or backlog > queue_timeout:
                 late = max(backlog + seconds - timeout, backlog - queue_timeout)
-                raise Busy(f"the server is busy: the {lane.name} requests ahead of this one need about "
-                           f"{backlog:.0f} s more and this one about {seconds:.0f} s, past this server's "
-                           f"queue_timeout ({queue_timeout:g} s) or request_timeout ({timeout:g} s)",
-                           retry_after=max(1, math.ceil(late)))
+                raise Busy(
+                    f"the server is busy: the {lane.name} requests ahead of this one need about "
+                    f"{backlog:.0f} s more and this one about {seconds:.0f} s, past this server's "
+                    f"queue_timeout ({queue_timeout:g} s) or request_timeout ({timeout:g} s)",
+                    retry_after=max(1, math.ceil(late)),
+                )
             return lane.batcher.submit(plan, cost=seconds)

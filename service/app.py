@@ -22,6 +22,7 @@ one that is not sent as JSON), and the body is always {"error": {"code", "messag
 carries. Each app has its own metrics registry and keeps its engine in app.state, set by the lifespan:
 no module-level state.
 """
+
 from __future__ import annotations
 
 import logging
@@ -67,8 +68,13 @@ def create_app(settings: Settings | None = None, send_request_id: bool = True) -
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         try:
-            engine = Engine(settings.bundle, threads=settings.threads, separation=settings.separation,
-                            grounding=settings.text_grounding, foot_locking=settings.foot_locking)
+            engine = Engine(
+                settings.bundle,
+                threads=settings.threads,
+                separation=settings.separation,
+                grounding=settings.text_grounding,
+                foot_locking=settings.foot_locking,
+            )
             state.jobs = await opened_job_store(settings, engine.manifest)
             state.rigs = rig_store(state.jobs, settings.max_rigs, settings.rig_ttl)
             state.key_slots = await opened_key_slots(settings)
@@ -78,27 +84,46 @@ def create_app(settings: Settings | None = None, send_request_id: bool = True) -
         state.admission = Admission(engine, settings, registry).start()
         state.engine = engine
         state.limits = Limits.served(engine, settings.max_persons, settings.max_steps, settings.max_duration)
-        log.info("serving %s (%d fps, up to %d persons, batches of up to %d requests a lane)", settings.bundle,
-                 engine.fps, settings.max_persons, settings.max_batch)
+        log.info(
+            "serving %s (%d fps, up to %d persons, batches of up to %d requests a lane)",
+            settings.bundle,
+            engine.fps,
+            settings.max_persons,
+            settings.max_batch,
+        )
         yield
         state.engine = None
         await state.jobs.close()  # before the batchers stop: a shared store fails its jobs, not cancels them
         await state.key_slots.close()
         state.admission.stop()
 
-    app = FastAPIOffline(title="FreeMotion", version="0.1.0", lifespan=lifespan,
-                         description="Number-free text-to-motion: text, a person count and joint targets in; "
-                                     "motion of every person out as JSON joints, GLB or BVH.")
+    app = FastAPIOffline(
+        title="FreeMotion",
+        version="0.1.0",
+        lifespan=lifespan,
+        description="Number-free text-to-motion: text, a person count and joint targets in; "
+        "motion of every person out as JSON joints, GLB or BVH.",
+    )
     # key slots in memory until the lifespan opens the configured ones
-    app.state.service = state = ServiceState(settings, registry, MemoryKeySlots(settings.key_max_concurrent),
-                                             send_request_id)
-    app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST", "DELETE"],
-                       allow_headers=["Authorization", "X-API-Key", "Content-Type", "Accept", REQUEST_ID_HEADER],
-                       expose_headers=[REQUEST_ID_HEADER, "Retry-After", "Content-Disposition"])
+    app.state.service = state = ServiceState(
+        settings, registry, MemoryKeySlots(settings.key_max_concurrent), send_request_id
+    )
+    app.add_middleware(
+        CORSMiddleware,
+        allow_origins=settings.cors_origins,
+        allow_methods=["GET", "POST", "DELETE"],
+        allow_headers=["Authorization", "X-API-Key", "Content-Type", "Accept", REQUEST_ID_HEADER],
+        expose_headers=[REQUEST_ID_HEADER, "Retry-After", "Content-Disposition"],
+    )
     app.add_middleware(TrustedHostMiddleware, allowed_hosts=settings.allowed_hosts, www_redirect=False)
-    app.add_middleware(RequestGuard, max_body_bytes=settings.max_body_bytes, metrics=metrics,
-                       body_timeout=settings.body_timeout, send_request_id=send_request_id,
-                       path_limits={"/v1/rigs": max(settings.max_body_bytes, rig_body_bytes(settings.max_rig_bytes))})
+    app.add_middleware(
+        RequestGuard,
+        max_body_bytes=settings.max_body_bytes,
+        metrics=metrics,
+        body_timeout=settings.body_timeout,
+        send_request_id=send_request_id,
+        path_limits={"/v1/rigs": max(settings.max_body_bytes, rig_body_bytes(settings.max_rig_bytes))},
+    )
     install_error_handlers(app)
 
     app.include_router(router)

@@ -16,6 +16,7 @@ and 503, with Retry-After.) A ticket whose future is cancelled (deadline, client
 next tick, freeing its slot. Batching changes float rounding only, never the motion: a seed gives the same joints within
 1 mm with batching on or off (max_batch 1).
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -68,14 +69,18 @@ class Full(Busy):
 
 class QueueFull(Full):
     def __init__(self, waiting: int, retry_after: int):
-        super().__init__(f"the server is busy: {waiting} requests are already waiting; retry in {retry_after} s",
-                         retry_after)
+        super().__init__(
+            f"the server is busy: {waiting} requests are already waiting; retry in {retry_after} s", retry_after
+        )
 
 
 class QueueTimeout(Busy):
     def __init__(self, waited: float, retry_after: int):
-        super().__init__(f"the server is busy: the request waited {waited:.0f} s for a free slot (this server's "
-                         f"queue_timeout); retry in {retry_after} s", retry_after)
+        super().__init__(
+            f"the server is busy: the request waited {waited:.0f} s for a free slot (this server's "
+            f"queue_timeout); retry in {retry_after} s",
+            retry_after,
+        )
 
 
 class BatcherMetrics:
@@ -83,15 +88,25 @@ class BatcherMetrics:
 
     def __init__(self, registry: CollectorRegistry | None):
         lane = ["lane"]
-        self.queue_depth = Gauge("freemotion_queue_depth", "requests waiting to be scheduled", lane,
-                                 registry=registry)
+        self.queue_depth = Gauge("freemotion_queue_depth", "requests waiting to be scheduled", lane, registry=registry)
         self.active = Gauge("freemotion_active_jobs", "requests being denoised", lane, registry=registry)
-        self.batch_size = Histogram("freemotion_batch_size", "model calls run together per tick", lane,
-                                    buckets=(1, 2, 3, 4, 6, 8, 12, 16, 24, 32), registry=registry)
-        self.tick = Histogram("freemotion_tick_seconds", "time of one batcher tick", lane, buckets=TICK_BUCKETS,
-                              registry=registry)
-        self.queue_wait = Histogram("freemotion_queue_wait_seconds", "time from submission to the first model call",
-                                    lane, buckets=WAIT_BUCKETS, registry=registry)
+        self.batch_size = Histogram(
+            "freemotion_batch_size",
+            "model calls run together per tick",
+            lane,
+            buckets=(1, 2, 3, 4, 6, 8, 12, 16, 24, 32),
+            registry=registry,
+        )
+        self.tick = Histogram(
+            "freemotion_tick_seconds", "time of one batcher tick", lane, buckets=TICK_BUCKETS, registry=registry
+        )
+        self.queue_wait = Histogram(
+            "freemotion_queue_wait_seconds",
+            "time from submission to the first model call",
+            lane,
+            buckets=WAIT_BUCKETS,
+            registry=registry,
+        )
 
 
 @dataclass(eq=False)
@@ -119,16 +134,25 @@ class Ticket:
 
 
 class Batcher:
-    def __init__(self, engine: Engine, max_batch: int = 8, max_queue: int = 32,
-                 metrics: BatcherMetrics | None = None, denoisers: Denoisers | None = None,
-                 queue_timeout: float = float("inf"), lane: str = "light", trim_when_idle: bool = False):
+    def __init__(
+        self,
+        engine: Engine,
+        max_batch: int = 8,
+        max_queue: int = 32,
+        metrics: BatcherMetrics | None = None,
+        denoisers: Denoisers | None = None,
+        queue_timeout: float = float("inf"),
+        lane: str = "light",
+        trim_when_idle: bool = False,
+    ):
         self.engine, self.max_batch, self.max_queue, self.queue_timeout = engine, max_batch, max_queue, queue_timeout
         self.trim_when_idle, self._ran_since_trim = trim_when_idle, False
         self.denoisers = denoisers or engine.denoisers
         metrics = metrics or BatcherMetrics(None)
         self.queue_depth, self.active_jobs, self.batch_size, self.tick_seconds, self.queue_wait = (
-            metric.labels(lane) for metric in (metrics.queue_depth, metrics.active, metrics.batch_size, metrics.tick,
-                                               metrics.queue_wait))
+            metric.labels(lane)
+            for metric in (metrics.queue_depth, metrics.active, metrics.batch_size, metrics.tick, metrics.queue_wait)
+        )
         self._changed = threading.Condition()
         self._waiting: deque[Ticket] = deque()
         self._active: list[Ticket] = []

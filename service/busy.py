@@ -1,5 +1,6 @@
 """A refusal for now as HTTP: the core's Busy and Full (service/batcher.py) as 503 and 429, with
 Retry-After. The routes, the jobs and the error handlers share it."""
+
 from __future__ import annotations
 
 from starlette.exceptions import HTTPException

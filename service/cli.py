@@ -8,6 +8,7 @@ training code.
 
 A subcommand is a pair: `_add_NAME(subparsers)` declares its arguments and sets `run=_run_NAME`.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -22,14 +23,20 @@ from model.training import cli as training_cli
 
 # ---------------------------------------------------------------- serve
 def _add_serve(subparsers) -> None:
-    p = subparsers.add_parser("serve", help="serve the REST API (POST /v1/motions, /docs)",
-                              description="Serve the model bundle over HTTP (settings from FREEMOTION_* variables; "
-                                          "FREEMOTION_BUNDLE picks the bundle, default the committed bundle/).")
+    p = subparsers.add_parser(
+        "serve",
+        help="serve the REST API (POST /v1/motions, /docs)",
+        description="Serve the model bundle over HTTP (settings from FREEMOTION_* variables; "
+        "FREEMOTION_BUNDLE picks the bundle, default the committed bundle/).",
+    )
     p.add_argument("--host", help="interface to listen on (default FREEMOTION_HOST or 127.0.0.1)")
     p.add_argument("--port", type=int, help="port (default FREEMOTION_PORT or 8000)")
-    p.add_argument("--ray", action="store_true",
-                   help="serve on Ray Serve: replicas of the service behind Ray's proxy, on a local Ray instance or "
-                        "the cluster FREEMOTION_RAY_ADDRESS names (needs the ray extra: pip install freemotion[ray])")
+    p.add_argument(
+        "--ray",
+        action="store_true",
+        help="serve on Ray Serve: replicas of the service behind Ray's proxy, on a local Ray instance or "
+        "the cluster FREEMOTION_RAY_ADDRESS names (needs the ray extra: pip install freemotion[ray])",
+    )
     p.set_defaults(run=_run_serve)
 
 
@@ -72,10 +79,13 @@ def _run_ray(settings, args) -> int:
 
 # ---------------------------------------------------------------- hash-key
 def _add_hash_key(subparsers) -> None:
-    p = subparsers.add_parser("hash-key", help="print the sha256 digest of an API key, for FREEMOTION_API_KEYS",
-                              description="Print the digest to list in FREEMOTION_API_KEYS for an API key "
-                                          "(the server keeps digests only). With no KEY, a new random key is "
-                                          "made and printed with its digest.")
+    p = subparsers.add_parser(
+        "hash-key",
+        help="print the sha256 digest of an API key, for FREEMOTION_API_KEYS",
+        description="Print the digest to list in FREEMOTION_API_KEYS for an API key "
+        "(the server keeps digests only). With no KEY, a new random key is "
+        "made and printed with its digest.",
+    )
     p.add_argument("key", nargs="?", help="the key (default: a new random one)")
     p.set_defaults(run=_run_hash_key)
 
@@ -96,29 +106,52 @@ FORMAT_OF_SUFFIX = {".json": "json", ".glb": "glb", ".bvh": "bvh", ".zip": "bvh"
 
 
 def _add_generate(subparsers) -> None:
-    p = subparsers.add_parser("generate", help="generate a motion in-process (no server) into a file",
-                              description="Run the service's engine in this process: text and a person count in, "
-                                          "a JSON, GLB or BVH file out (BVH of 2+ persons: a zip, one file each).")
+    p = subparsers.add_parser(
+        "generate",
+        help="generate a motion in-process (no server) into a file",
+        description="Run the service's engine in this process: text and a person count in, "
+        "a JSON, GLB or BVH file out (BVH of 2+ persons: a zip, one file each).",
+    )
     p.add_argument("text", nargs="?", help="the scene or interaction description (or --segment, repeated)")
-    p.add_argument("--segment", action="append", dest="segments", metavar="TEXT:SECONDS", type=segment_option,
-                   help="a timeline in place of the text: this text for that many seconds, then the next --segment's")
+    p.add_argument(
+        "--segment",
+        action="append",
+        dest="segments",
+        metavar="TEXT:SECONDS",
+        type=segment_option,
+        help="a timeline in place of the text: this text for that many seconds, then the next --segment's",
+    )
     p.add_argument("--persons", type=int, default=1, help="number of persons (default 1)")
-    p.add_argument("--person-text", action="append", dest="person_texts", metavar="TEXT",
-                   help="one individual description per person, in order (repeat it persons times)")
-    p.add_argument("--duration", type=float, help="seconds (default 4; longer than the model's window is made in "
-                                                  "overlapping windows)")
+    p.add_argument(
+        "--person-text",
+        action="append",
+        dest="person_texts",
+        metavar="TEXT",
+        help="one individual description per person, in order (repeat it persons times)",
+    )
+    p.add_argument(
+        "--duration",
+        type=float,
+        help="seconds (default 4; longer than the model's window is made in overlapping windows)",
+    )
     p.add_argument("--seed", type=int, help="seed (drawn and printed when absent)")
     p.add_argument("--steps", type=int, help="sampler steps (default: the model's)")
     p.add_argument("--guidance", type=float, help="classifier-free guidance scale (default: the model's)")
     p.add_argument("--loop", action="store_true", default=None, help="make the clip loop (its end meets its start)")
     p.add_argument("--in-place", action="store_true", default=None, help="take the pelvis's horizontal travel out")
     p.add_argument("--rig", choices=["smpl", "mixamo"], help="joint names: the model's (default) or Mixamo's")
-    p.add_argument("--targets", type=json_option, help="joint targets as the API's `targets`, a JSON list, e.g. "
-                   '\'[{"person": 0, "joint": "pelvis", "time": 3.5, "position": [1, 0.93, 2.5]}]\'')
-    p.add_argument("--mode", choices=["recursive", "parallel"], help="persons one after another (default) or "
-                                                                      "all at once")
-    p.add_argument("--contacts", choices=["auto", "none"], help="plan the contacts the text implies (auto, the "
-                                                                 "default) or not")
+    p.add_argument(
+        "--targets",
+        type=json_option,
+        help="joint targets as the API's `targets`, a JSON list, e.g. "
+        '\'[{"person": 0, "joint": "pelvis", "time": 3.5, "position": [1, 0.93, 2.5]}]\'',
+    )
+    p.add_argument(
+        "--mode", choices=["recursive", "parallel"], help="persons one after another (default) or all at once"
+    )
+    p.add_argument(
+        "--contacts", choices=["auto", "none"], help="plan the contacts the text implies (auto, the default) or not"
+    )
     p.add_argument("--out", required=True, help="output file: .json, .glb, .bvh (one person) or .zip (BVH per person)")
     p.set_defaults(run=_run_generate)
 
@@ -160,9 +193,24 @@ def _run_generate(args) -> int:
         raise SystemExit(f"freemotion generate: --out must end in one of {', '.join(FORMAT_OF_SUFFIX)}")
     if fmt == "bvh" and (out.suffix.lower() == ".zip") != (args.persons > 1):
         raise SystemExit("freemotion generate: BVH is one .bvh file for one person, a .zip for more")
-    options = ("text", "segments", "persons", "person_texts", "duration", "seed", "steps", "guidance", "loop",
-               "in_place", "rig", "targets", "mode", "contacts")
+    options = (
+        "text",
+        "segments",
+        "persons",
+        "person_texts",
+        "duration",
+        "seed",
+        "steps",
+        "guidance",
+        "loop",
+        "in_place",
+        "rig",
+        "targets",
+        "mode",
+        "contacts",
+    )
     fields = {key: value for key in options if (value := getattr(args, key)) is not None}
+
     def refuse(errors):
         raise SystemExit(f"freemotion generate: {fields_message(validation_fields(errors))}")
 
@@ -172,8 +220,13 @@ def _run_generate(args) -> int:
         refuse(error.errors())
     settings = Settings()
     try:
-        engine = Engine(settings.bundle, threads=settings.threads, separation=settings.separation,
-                            grounding=settings.text_grounding, foot_locking=settings.foot_locking)
+        engine = Engine(
+            settings.bundle,
+            threads=settings.threads,
+            separation=settings.separation,
+            grounding=settings.text_grounding,
+            foot_locking=settings.foot_locking,
+        )
     except BundleError as error:
         raise SystemExit(f"freemotion generate: {error}") from None
     if errors := Limits.served(engine, settings.max_persons, settings.max_steps, settings.max_duration).check(request):
@@ -181,18 +234,22 @@ def _run_generate(args) -> int:
     motion = engine.generate(resolve(request, engine))
     out.write_bytes(encode(motion, fmt, engine.manifest, request.rig)[0])
     reached = f", targets within {max(t['error'] for t in motion.targets):.3f} m" if motion.targets else ""
-    print(f"wrote {out}: {len(motion.joints)} persons, {motion.frames} frames at {motion.fps} fps, seed {motion.seed}, "
-          f"{motion.timing['total_ms'] / 1000:.2f} s{reached}")
+    print(
+        f"wrote {out}: {len(motion.joints)} persons, {motion.frames} frames at {motion.fps} fps, seed {motion.seed}, "
+        f"{motion.timing['total_ms'] / 1000:.2f} s{reached}"
+    )
     return 0
 
 
 # ---------------------------------------------------------------- eval
 def _add_eval(subparsers) -> None:
-    p = subparsers.add_parser("eval", help="evaluate a model bundle as served (text-to-motion, motion check, spatial "
-                                           "control, groups, probes)",
-                              description="Score the bundle in --bundle through the service's own engine on the "
-                                          "corpus's test split with the contrastive evaluator; prints markdown tables "
-                                          "and writes them as JSON.")
+    p = subparsers.add_parser(
+        "eval",
+        help="evaluate a model bundle as served (text-to-motion, motion check, spatial control, groups, probes)",
+        description="Score the bundle in --bundle through the service's own engine on the "
+        "corpus's test split with the contrastive evaluator; prints markdown tables "
+        "and writes them as JSON.",
+    )
     p.add_argument("--corpus", required=True, help="corpus directory (InterHuman layout; test and val splits)")
     p.add_argument("--bundle", required=True, help="model bundle directory (freemotion export)")
     p.add_argument("--evaluator", required=True, help="evaluator checkpoint (evaluator.pt)")
@@ -202,17 +259,27 @@ def _add_eval(subparsers) -> None:
     p.add_argument("--group-clips", type=int, default=16, help="clips per group size, 3 and 4 persons (default 16)")
     p.add_argument("--steps", type=int, help="sampler steps (default: the bundle's)")
     p.add_argument("--guidance", type=float, help="classifier-free guidance scale (default: the bundle's)")
-    p.add_argument("--no-parallel", dest="parallel", action="store_false",
-                   help="leave out the rows of the service's parallel mode")
+    p.add_argument(
+        "--no-parallel", dest="parallel", action="store_false", help="leave out the rows of the service's parallel mode"
+    )
     p.add_argument("--threads", type=int, default=2, help="onnxruntime and torch threads (default 2)")
-    p.add_argument("--parts", help="comma-separated parts to run, for a quick check: motion, unseen, single, "
-                                   "pair, spatial_single, spatial_pair, groups, probes (default all)")
+    p.add_argument(
+        "--parts",
+        help="comma-separated parts to run, for a quick check: motion, unseen, single, "
+        "pair, spatial_single, spatial_pair, groups, probes (default all)",
+    )
     p.add_argument("--out", default="eval.json", help="JSON results (default eval.json)")
-    p.add_argument("--embed", action="store_true",
-                   help="also write the results into the bundle's manifest (the eval record /v1/capabilities shows)")
-    p.add_argument("--against", metavar="EVAL_JSON",
-                   help="an earlier eval's JSON (e.g. of the shipped bundle, same evaluator): adds a table of which "
-                        "figures are better or worse beyond the seed spread")
+    p.add_argument(
+        "--embed",
+        action="store_true",
+        help="also write the results into the bundle's manifest (the eval record /v1/capabilities shows)",
+    )
+    p.add_argument(
+        "--against",
+        metavar="EVAL_JSON",
+        help="an earlier eval's JSON (e.g. of the shipped bundle, same evaluator): adds a table of which "
+        "figures are better or worse beyond the seed spread",
+    )
     p.set_defaults(run=_run_eval)
 
 
@@ -238,9 +305,17 @@ def _run_eval(args) -> int:
         if not isinstance(baseline, dict) or "config" not in baseline or "bundle" not in baseline:
             raise SystemExit(f"freemotion eval: --against {args.against} is not the JSON of a freemotion eval")
     try:
-        cfg = evaluate.EvalConfig(seeds=args.seeds, clips=args.clips, spatial_clips=args.spatial_clips,
-                                  group_clips=args.group_clips, steps=args.steps, guidance_scale=args.guidance,
-                                  parallel=args.parallel, threads=args.threads, parts=parts)
+        cfg = evaluate.EvalConfig(
+            seeds=args.seeds,
+            clips=args.clips,
+            spatial_clips=args.spatial_clips,
+            group_clips=args.group_clips,
+            steps=args.steps,
+            guidance_scale=args.guidance,
+            parallel=args.parallel,
+            threads=args.threads,
+            parts=parts,
+        )
         results = evaluate.evaluate(args.corpus, Engine(args.bundle, threads=cfg.threads), args.evaluator, cfg)
     except (BundleError, FileNotFoundError, ValueError) as error:
         raise SystemExit(f"freemotion eval: {error}") from None
@@ -270,9 +345,12 @@ def dispatch(prog: str, description: str, commands, argv: list[str] | None = Non
 
 
 def main(argv: list[str] | None = None) -> int:
-    return dispatch("freemotion", "FreeMotion: number-free text-to-motion.",
-                    (*data_cli.COMMANDS, *training_cli.COMMANDS, *evaluation_cli.COMMANDS, *export_cli.COMMANDS,
-                     *COMMANDS), argv)
+    return dispatch(
+        "freemotion",
+        "FreeMotion: number-free text-to-motion.",
+        (*data_cli.COMMANDS, *training_cli.COMMANDS, *evaluation_cli.COMMANDS, *export_cli.COMMANDS, *COMMANDS),
+        argv,
+    )
 
 
 if __name__ == "__main__":

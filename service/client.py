@@ -19,6 +19,7 @@ asks for, up to `retries` times; any other error raises ServiceError with the se
 request id and the fields it names. A request the server's schema refuses raises the same 422
 ServiceError before it is sent (with no request id).
 """
+
 from __future__ import annotations
 
 import asyncio
@@ -91,7 +92,8 @@ def rig_upload(rig: str | Path | bytes, format: str | None = None, joint_map: di
         rig = path.read_bytes()
     try:
         return RigUpload(format=format, data=base64.b64encode(rig).decode(), joint_map=joint_map).model_dump(
-            exclude_none=True)
+            exclude_none=True
+        )
     except ValidationError as invalid:
         raise invalid_request(invalid) from None
 
@@ -133,8 +135,14 @@ def file_format(path: Path) -> str:
 
 
 class Client:
-    def __init__(self, base_url: str = "http://127.0.0.1:8000", api_key: str | None = None,
-                 timeout: float = 120.0, retries: int = 3, transport: httpx.BaseTransport | None = None):
+    def __init__(
+        self,
+        base_url: str = "http://127.0.0.1:8000",
+        api_key: str | None = None,
+        timeout: float = 120.0,
+        retries: int = 3,
+        transport: httpx.BaseTransport | None = None,
+    ):
         headers = {"Authorization": f"Bearer {api_key}"} if api_key else {}
         self.http = httpx.Client(base_url=base_url, headers=headers, timeout=timeout, transport=transport)
         self.retries = retries
@@ -220,8 +228,14 @@ class AsyncClient:
     """Client's methods as coroutines (and `stream` as an async iterator), for asyncio callers such as
     a game backend making many motions at once."""
 
-    def __init__(self, base_url: str = "http://127.0.0.1:8000", api_key: str | None = None,
-                 timeout: float = 120.0, retries: int = 3, transport: httpx.AsyncBaseTransport | None = None):
+    def __init__(
+        self,
+        base_url: str = "http://127.0.0.1:8000",
+        api_key: str | None = None,
+        timeout: float = 120.0,
+        retries: int = 3,
+        transport: httpx.AsyncBaseTransport | None = None,
+    ):
         headers = {"Authorization": f"Bearer {api_key}"} if api_key else {}
         self.http = httpx.AsyncClient(base_url=base_url, headers=headers, timeout=timeout, transport=transport)
         self.retries = retries
@@ -291,7 +305,8 @@ class AsyncClient:
     async def cancel(self, job_id: str) -> None:
         await self.request("DELETE", f"/v1/jobs/{job_id}")
 
-    async def upload_rig(self, rig: str | Path | bytes, format: str | None = None,
-                         joint_map: dict | None = None) -> RigOut:
+    async def upload_rig(
+        self, rig: str | Path | bytes, format: str | None = None, joint_map: dict | None = None
+    ) -> RigOut:
         body = rig_upload(rig, format, joint_map)
         return RigOut.model_validate((await self.request("POST", "/v1/rigs", json=body)).json())

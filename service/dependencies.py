@@ -8,6 +8,7 @@ compared with every configured digest in constant time. Each key may have key_ma
 flight (a request waiting for its motion, a stream, or an unfinished job), counted across the replicas
 where they share a Redis job store; past that 429.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -37,20 +38,27 @@ def loaded_engine(request: Request) -> Engine:
 
 
 bearer = HTTPBearer(auto_error=False, description="an API key, where the server has api_keys set")
-api_key_header = APIKeyHeader(name="X-API-Key", auto_error=False,
-                              description="an API key, where the server has api_keys set")
+api_key_header = APIKeyHeader(
+    name="X-API-Key", auto_error=False, description="an API key, where the server has api_keys set"
+)
 
 
-def api_key(request: Request, credentials: HTTPAuthorizationCredentials | None = Security(bearer),
-            header_key: str | None = Security(api_key_header)) -> str | None:
+def api_key(
+    request: Request,
+    credentials: HTTPAuthorizationCredentials | None = Security(bearer),
+    header_key: str | None = Security(api_key_header),
+) -> str | None:
     """The digest of the request's valid key; None where the server wants none."""
     digests = state_of(request).settings.api_keys
     if not digests:
         return None
     key = header_key or (credentials.credentials if credentials else None)
     if not key:
-        raise HTTPException(401, "an API key is needed: send it as 'Authorization: Bearer KEY' or 'X-API-Key: KEY'",
-                            headers={"WWW-Authenticate": "Bearer"})
+        raise HTTPException(
+            401,
+            "an API key is needed: send it as 'Authorization: Bearer KEY' or 'X-API-Key: KEY'",
+            headers={"WWW-Authenticate": "Bearer"},
+        )
     digest = hashlib.sha256(key.encode()).hexdigest()
     # Every digest is compared, each in constant time, so the time tells nothing of which or how much matched.
     matched = [hmac.compare_digest(digest, known) for known in digests]
@@ -59,8 +67,11 @@ def api_key(request: Request, credentials: HTTPAuthorizationCredentials | None =
     return digest
 
 
-def metrics_key(request: Request, credentials: HTTPAuthorizationCredentials | None = Security(bearer),
-                header_key: str | None = Security(api_key_header)) -> None:
+def metrics_key(
+    request: Request,
+    credentials: HTTPAuthorizationCredentials | None = Security(bearer),
+    header_key: str | None = Security(api_key_header),
+) -> None:
     if state_of(request).settings.metrics_need_key:
         api_key(request, credentials, header_key)
 
@@ -95,7 +106,8 @@ async def submitted(request: Request, body: MotionRequest) -> Ticket:
         generation = resolve(body, state_of(request).engine)  # once, every default filled in
         return await run_in_threadpool(state_of(request).admission.submit, generation)  # embeds the texts
     except TooCostly as refused:
-        raise RequestValidationError([{"type": "too_costly", "loc": ("body",), "msg": str(refused),
-                                       "input": None}]) from None
+        raise RequestValidationError(
+            [{"type": "too_costly", "loc": ("body",), "msg": str(refused), "input": None}]
+        ) from None
     except Busy as busy:
         raise busy_error(busy) from None

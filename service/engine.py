@@ -5,6 +5,7 @@ resolve their bodies (service/schemas.py resolve) before admission.
 
 No torch anywhere on this path (tests/test_service.py imports it with torch made unimportable).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -40,6 +41,7 @@ from model.timeline import Segment, Window, segment_starts, timeline_windows
 
 CLIP_SHAPE = ("loop", "in_place")  # request options that reshape the sampled clip (model/clip_shaping.py)
 
+
 def onnx_session(path: Path, threads: int, memory_arena: bool = True) -> ort.InferenceSession:
     """memory_arena False: every run allocates and frees its own buffers, so memory goes back after a
     large call instead of staying in onnxruntime's arena at the size of the largest call seen."""
@@ -58,8 +60,10 @@ class Denoisers:
     (each lane has its own, so that two lanes run at once without sharing a thread pool)."""
 
     def __init__(self, bundle_dir: Path, threads: int, memory_arena: bool = True, partner_guidance: float = 1.0):
-        self.sessions = {GENERATION_MODULE: onnx_session(bundle_dir / GENERATION, threads, memory_arena),
-                         INTERACTION_MODULE: onnx_session(bundle_dir / INTERACTION, threads, memory_arena)}
+        self.sessions = {
+            GENERATION_MODULE: onnx_session(bundle_dir / GENERATION, threads, memory_arena),
+            INTERACTION_MODULE: onnx_session(bundle_dir / INTERACTION, threads, memory_arena),
+        }
         self.partner_guidance = partner_guidance
 
     def run(self, calls: list[ModelCall]) -> list:
@@ -76,12 +80,14 @@ class Denoisers:
             groups.setdefault(call.batch_key, []).append(i)
         for (module, _), members in groups.items():
             longest = max(calls[i].frames for i in members)
-            feeds = {name: np.concatenate([calls[i].padded(name, longest) for i in members])
-                     for name in calls[members[0]].feeds}
+            feeds = {
+                name: np.concatenate([calls[i].padded(name, longest) for i in members])
+                for name in calls[members[0]].feeds
+            }
             x0 = self.sessions[module].run(None, feeds)[0]
             row = 0
             for i in members:
-                rows = x0[row:row + calls[i].rows, :calls[i].frames]
+                rows = x0[row : row + calls[i].rows, : calls[i].frames]
                 results[i] = (rows[:1], rows[1:]) if calls[i].rows == 2 else rows
                 row += calls[i].rows
         return results
@@ -91,19 +97,26 @@ class Engine:
     """grounding: condition on the bundle's training texts nearest a request's texts (model.text_grounding),
     where the bundle has a text bank; False conditions on the request's own embeddings."""
 
-    def __init__(self, bundle_dir, threads: int = 2, separation: bool = True, grounding: bool = True,
-                 foot_locking: bool = True):
+    def __init__(
+        self, bundle_dir, threads: int = 2, separation: bool = True, grounding: bool = True, foot_locking: bool = True
+    ):
         self.bundle_dir = bundle_dir = Path(bundle_dir)
         self.manifest = manifest = verify_bundle(bundle_dir)  # raises BundleError naming the bad file
         self.max_frames = manifest.model_config.max_frames
         sampler = manifest.sampler
         self.default_steps, self.default_guidance = sampler.steps, sampler.guidance_scale
         self.pipeline = Pipeline(
-            mean=manifest.mean, std=manifest.std, fps=manifest.fps, feature_dim=manifest.model_config.feature_dim,
+            mean=manifest.mean,
+            std=manifest.std,
+            fps=manifest.fps,
+            feature_dim=manifest.model_config.feature_dim,
             solver=SOLVERS[sampler.solver](sampler.num_train_steps),
             # The interaction module trained with hints (spatial.pt) also takes the targets as input.
             hinted=manifest.spatial_control,
-            separation=separation, foot_locking=foot_locking, guidance_interval=sampler.guidance_interval)
+            separation=separation,
+            foot_locking=foot_locking,
+            guidance_interval=sampler.guidance_interval,
+        )
         self.tokenizer = Tokenizer.from_file(str(bundle_dir / TOKENIZER))
         self.text_encoder = onnx_session(bundle_dir / TEXT_ENCODER, threads)
         self.partner_guidance = sampler.partner_guidance
@@ -143,18 +156,30 @@ class Engine:
         text)) / 2 (the manifest's rule) with each embedding grounded in the text bank where there is one,
         and the bank texts it was grounded in; and the bank texts the scene text was grounded in. Every
         distinct text is embedded once, in one batch."""
-        unique = list(dict.fromkeys(text for segment in request.segments
-                                    for text in (segment.text, *segment.person_texts)))
+        unique = list(
+            dict.fromkeys(text for segment in request.segments for text in (segment.text, *segment.person_texts))
+        )
         embedded = self.embed(unique)
-        groundings = self.text_bank.ground(unique, embedded) if self.text_bank is not None \
+        groundings = (
+            self.text_bank.ground(unique, embedded)
+            if self.text_bank is not None
             else [Grounding(vector, ()) for vector in embedded]
+        )
         by_text = dict(zip(unique, groundings))
         segments = []
         for segment in request.segments:
             scene, texts = by_text[segment.text], list(segment.person_texts)
-            segments.append((Segment(segment.frames, texts, [(by_text[t].vector + scene.vector) / 2 for t in texts],
-                                     [tuple(dict.fromkeys(by_text[t].neighbours + scene.neighbours)) for t in texts]),
-                             scene.neighbours))
+            segments.append(
+                (
+                    Segment(
+                        segment.frames,
+                        texts,
+                        [(by_text[t].vector + scene.vector) / 2 for t in texts],
+                        [tuple(dict.fromkeys(by_text[t].neighbours + scene.neighbours)) for t in texts],
+                    ),
+                    scene.neighbours,
+                )
+            )
         return segments
 
     def planned_contacts(self, request: GenerationRequest, segments: list[tuple[Segment, tuple[str, ...]]]):
@@ -164,9 +189,12 @@ class Engine:
             return ()
         planned = []
         for start, (segment, scene_texts) in zip(segment_starts([s.frames for s, _ in segments]), segments):
-            planned += [replace(contact, frames=tuple(start + f for f in contact.frames)) for contact in
-                        plan_contacts(self.text_bank.contacts_of(scene_texts), request.persons, segment.frames,
-                                      self.fps)]
+            planned += [
+                replace(contact, frames=tuple(start + f for f in contact.frames))
+                for contact in plan_contacts(
+                    self.text_bank.contacts_of(scene_texts), request.persons, segment.frames, self.fps
+                )
+            ]
         return tuple(planned)
 
     def motion_id(self, request: GenerationRequest) -> str:
@@ -183,22 +211,44 @@ class Engine:
         segments = self.conditioning(request)
         first = segments[0][0]
         text_ms = 1000 * (time.perf_counter() - started)
-        targets = tuple(PlannedTarget(person=t.person, joint=t.joint, frame=t.frame, contact=t.contact, echo=t.echo,
-                                      position=None if t.position is None else list(t.position))
-                        for t in request.targets)
-        return Plan(motion_id=self.motion_id(request), seed=request.seed, persons=request.persons,
-                    frames=request.frames, steps=request.steps, guidance_scale=request.guidance, mode=request.mode,
-                    texts=first.texts, vectors=first.vectors, grounded_in=first.grounded_in,
-                    targets=targets, text_ms=text_ms, loop=request.loop, in_place=request.in_place,
-                    contacts=self.planned_contacts(request, segments),
-                    segments=tuple(segment for segment, _ in segments) if request.timeline else (),
-                    max_window=self.max_frames)
+        targets = tuple(
+            PlannedTarget(
+                person=t.person,
+                joint=t.joint,
+                frame=t.frame,
+                contact=t.contact,
+                echo=t.echo,
+                position=None if t.position is None else list(t.position),
+            )
+            for t in request.targets
+        )
+        return Plan(
+            motion_id=self.motion_id(request),
+            seed=request.seed,
+            persons=request.persons,
+            frames=request.frames,
+            steps=request.steps,
+            guidance_scale=request.guidance,
+            mode=request.mode,
+            texts=first.texts,
+            vectors=first.vectors,
+            grounded_in=first.grounded_in,
+            targets=targets,
+            text_ms=text_ms,
+            loop=request.loop,
+            in_place=request.in_place,
+            contacts=self.planned_contacts(request, segments),
+            segments=tuple(segment for segment, _ in segments) if request.timeline else (),
+            max_window=self.max_frames,
+        )
 
     def guided_steps(self, request: GenerationRequest) -> int:
         """How many of the request's sampler steps run classifier-free guidance (two model rows a call;
         the others one)."""
-        return sum(is_guided(int(t), request.guidance, self.pipeline.guidance_interval)
-                   for t in self.pipeline.solver.timesteps(request.steps))
+        return sum(
+            is_guided(int(t), request.guidance, self.pipeline.guidance_interval)
+            for t in self.pipeline.solver.timesteps(request.steps)
+        )
 
     # ------------------------------------------------------------ running plans
     def start_job(self, request: GenerationRequest) -> Job:

@@ -3,6 +3,7 @@ the message naming the field and the rule; `install_error_handlers` maps validat
 a body that is not JSON, 415 for one not sent as JSON), HTTP errors, a busy server that a route did not
 answer itself (a job store that does not answer: 503 with Retry-After) and internal failures (500, with
 the request id the log line of the traceback carries)."""
+
 from __future__ import annotations
 
 import json
@@ -37,10 +38,10 @@ def error_body(status: int, message: str, request_id: str, fields: list | None =
     """The JSON error, its message and fields cut to MAX_MESSAGE, MAX_FIELDS and MAX_TEXT: under 64 KiB."""
     if fields is not None and len(fields) > MAX_FIELDS:
         message = f"{len(fields)} fields break the contract; the first {MAX_FIELDS}: " + "; ".join(
-            f"{f['field']}: {f['rule']}" for f in fields[:MAX_FIELDS])
+            f"{f['field']}: {f['rule']}" for f in fields[:MAX_FIELDS]
+        )
         fields = fields[:MAX_FIELDS]
-    body = {"error": {"code": status, "message": shortened(message, MAX_MESSAGE),
-                      "request_id": request_id}}
+    body = {"error": {"code": status, "message": shortened(message, MAX_MESSAGE), "request_id": request_id}}
     if fields is not None:
         body["error"]["fields"] = [{**f, "field": shortened(f["field"]), "rule": shortened(f["rule"])} for f in fields]
     return json.dumps(body).encode()
@@ -66,8 +67,10 @@ def field_name(loc) -> str:
 
 
 def validation_fields(errors) -> list[dict]:
-    return [{"field": field_name(e["loc"]), "rule": e["msg"].removeprefix("Value error, "), "type": e["type"]}
-            for e in errors]
+    return [
+        {"field": field_name(e["loc"]), "rule": e["msg"].removeprefix("Value error, "), "type": e["type"]}
+        for e in errors
+    ]
 
 
 def fields_message(fields: list[dict]) -> str:
@@ -83,18 +86,39 @@ def install_error_handlers(app: FastAPI) -> None:
     async def invalid_request(request: Request, error: RequestValidationError):
         fields, status = validation_fields(error.errors()), 422
         if any(f["type"] == "json_invalid" for f in fields):
-            status, fields = 400, [{"field": "body", "rule": "the body must be valid JSON (" + f["rule"] + ")",
-                                    "type": "json_invalid"} for f in fields if f["type"] == "json_invalid"]
+            status, fields = (
+                400,
+                [
+                    {"field": "body", "rule": "the body must be valid JSON (" + f["rule"] + ")", "type": "json_invalid"}
+                    for f in fields
+                    if f["type"] == "json_invalid"
+                ],
+            )
         elif not json_media_type(request.headers.get("content-type")):  # FastAPI then does not parse the body
-            status, fields = 415, [{"field": "body", "rule": "send the request as JSON (Content-Type: "
-                                    "application/json)", "type": "unsupported_media_type"}]
-        return Response(error_body(status, fields_message(fields), request_id(request), fields), status,
-                        media_type="application/json")
+            status, fields = (
+                415,
+                [
+                    {
+                        "field": "body",
+                        "rule": "send the request as JSON (Content-Type: application/json)",
+                        "type": "unsupported_media_type",
+                    }
+                ],
+            )
+        return Response(
+            error_body(status, fields_message(fields), request_id(request), fields),
+            status,
+            media_type="application/json",
+        )
 
     @app.exception_handler(HTTPException)
     async def http_error(request: Request, error: HTTPException):
-        return Response(error_body(error.status_code, str(error.detail), request_id(request)), error.status_code,
-                        media_type="application/json", headers=error.headers)
+        return Response(
+            error_body(error.status_code, str(error.detail), request_id(request)),
+            error.status_code,
+            media_type="application/json",
+            headers=error.headers,
+        )
 
     @app.exception_handler(Busy)
     async def busy(request: Request, error: Busy):
@@ -106,5 +130,9 @@ def install_error_handlers(app: FastAPI) -> None:
         rid = request.scope.get("state", {}).get("request_id", "none")
         log.error("request %s failed: %r", rid, error, exc_info=error)
         sends_id = state_of(request).send_request_id  # not where a proxy sends it
-        return Response(error_body(500, f"internal error (request id {rid})", rid), 500,
-                        media_type="application/json", headers={REQUEST_ID_HEADER: rid} if sends_id else {})
+        return Response(
+            error_body(500, f"internal error (request id {rid})", rid),
+            500,
+            media_type="application/json",
+            headers={REQUEST_ID_HEADER: rid} if sends_id else {},
+        )

@@ -22,6 +22,7 @@ errors.
 A stream reads its own job, which runs in this process; the jobs API reads a job through the store, so with
 the shared store any replica answers for it.
 """
+
 from __future__ import annotations
 
 import asyncio
@@ -77,12 +78,15 @@ async def motion_stream(request: Request, body: MotionRequest, fmt: str, digest:
     job = await submitted_job(request, body, fmt, digest)
     # At shutdown (SIGTERM) sse-starlette sets the event and gives the stream the drain to end by itself.
     shutdown, drain = anyio.Event(), state_of(request).settings.drain_timeout
-    return EventSourceResponse(progress_events(request, job, shutdown, max(0.0, drain - SHUTDOWN_MARGIN)),
-                               ping=PING_SECONDS, shutdown_event=shutdown, shutdown_grace_period=drain)
+    return EventSourceResponse(
+        progress_events(request, job, shutdown, max(0.0, drain - SHUTDOWN_MARGIN)),
+        ping=PING_SECONDS,
+        shutdown_event=shutdown,
+        shutdown_grace_period=drain,
+    )
 
 
-async def progress_events(request: Request, job: StoredJob, shutdown: anyio.Event | None = None,
-                          drain: float = 0.0):
+async def progress_events(request: Request, job: StoredJob, shutdown: anyio.Event | None = None, drain: float = 0.0):
     """The stream's events. Once the server shuts down, the job has `drain` seconds to end with its
     result; past them the stream ends with a 503 `error` event that asks for a retry."""
     store, loop = state_of(request).jobs, asyncio.get_running_loop()
@@ -95,9 +99,18 @@ async def progress_events(request: Request, job: StoredJob, shutdown: anyio.Even
             if shutdown is not None and shutdown.is_set():
                 stop_at = stop_at or loop.time() + drain
                 if loop.time() >= stop_at:
-                    yield event("error", {"error": {"code": 503, "request_id": request.state.request_id,
-                                                    "retry_after": 1, "message": "the server is shutting down before "
-                                                    "this motion is done: send the request again"}})
+                    yield event(
+                        "error",
+                        {
+                            "error": {
+                                "code": 503,
+                                "request_id": request.state.request_id,
+                                "retry_after": 1,
+                                "message": "the server is shutting down before "
+                                "this motion is done: send the request again",
+                            }
+                        },
+                    )
                     return
             progress = job.progress()
             for chunk in chunk_events(job, sent):
@@ -125,9 +138,16 @@ async def progress_events(request: Request, job: StoredJob, shutdown: anyio.Even
             yield await result_event(job)
         else:
             failure = job.failure
-            yield event("error", {"error": {"code": failure.status if failure else 499, "request_id":
-                                            request.state.request_id,
-                                            "message": failure.message if failure else "the job was cancelled"}})
+            yield event(
+                "error",
+                {
+                    "error": {
+                        "code": failure.status if failure else 499,
+                        "request_id": request.state.request_id,
+                        "message": failure.message if failure else "the job was cancelled",
+                    }
+                },
+            )
     finally:
         if not job.finished.is_set():  # the client went away (sse-starlette cancels this generator)
             with anyio.CancelScope(shield=True):  # the cancelled stream's scope would stop the store's writes
@@ -136,8 +156,10 @@ async def progress_events(request: Request, job: StoredJob, shutdown: anyio.Even
 
 def chunk_events(job: StoredJob, sent: int) -> list[ServerSentEvent]:
     """The `chunk` events of the chunks ready past the first `sent`."""
-    return [event("chunk", chunk_json(chunk, index, job.ticket.plan.frames))
-            for index, chunk in enumerate(job.chunks()[sent:], start=sent)]
+    return [
+        event("chunk", chunk_json(chunk, index, job.ticket.plan.frames))
+        for index, chunk in enumerate(job.chunks()[sent:], start=sent)
+    ]
 
 
 def person_events(job: StoredJob, started: int, announced: int) -> list[ServerSentEvent]:
@@ -161,8 +183,9 @@ async def result_event(job: StoredJob) -> ServerSentEvent:
     data, media_type, filename = await job.result()
     if job.format == "json":
         return ServerSentEvent(data.decode(), event="result")
-    return event("result", {"id": job.id, "url": f"/v1/jobs/{job.id}/result", "media_type": media_type,
-                            "filename": filename})
+    return event(
+        "result", {"id": job.id, "url": f"/v1/jobs/{job.id}/result", "media_type": media_type, "filename": filename}
+    )
 
 
 async def found(request: Request, job_id: str, digest: str | None) -> JobView:
@@ -176,12 +199,19 @@ def gone(job_id: str) -> HTTPException:
     return HTTPException(404, f"no job {job_id!r}: it never existed, was deleted, or its result expired")
 
 
-async def status_response(request: Request, job: JobView, status_code: int = 200,
-                          headers: dict | None = None) -> Response:
+async def status_response(
+    request: Request, job: JobView, status_code: int = 200, headers: dict | None = None
+) -> Response:
     """The job's status as JSON; done, in format json, with the motion's body as it is stored."""
-    body = {"id": job.id, "status": job.status, "format": job.format, "progress": job.progress(),
-            "url": f"/v1/jobs/{job.id}", "expires_in": state_of(request).jobs.expires_in(job),
-            "chunks": job.chunk_count()}
+    body = {
+        "id": job.id,
+        "status": job.status,
+        "format": job.format,
+        "progress": job.progress(),
+        "url": f"/v1/jobs/{job.id}",
+        "expires_in": state_of(request).jobs.expires_in(job),
+        "chunks": job.chunk_count(),
+    }
     if job.status == DONE:
         body["result_url"] = f"/v1/jobs/{job.id}/result"
     if job.status == FAILED:
@@ -192,24 +222,33 @@ async def status_response(request: Request, job: JobView, status_code: int = 200
     return Response(content, status_code, headers, media_type="application/json")
 
 
-@router.post("/v1/jobs", status_code=202, response_model=JobStatus, responses={
-    202: {"description": "accepted: poll the job's URL (also in the Location header)"},
-    **{code: response for code, response in MOTION_RESPONSES.items() if code not in (200, 504)}})
-async def create_job(body: MotionRequest, request: Request, _: Engine = Depends(loaded_engine),
-                     digest: str | None = Depends(api_key)):
+@router.post(
+    "/v1/jobs",
+    status_code=202,
+    response_model=JobStatus,
+    responses={
+        202: {"description": "accepted: poll the job's URL (also in the Location header)"},
+        **{code: response for code, response in MOTION_RESPONSES.items() if code not in (200, 504)},
+    },
+)
+async def create_job(
+    body: MotionRequest, request: Request, _: Engine = Depends(loaded_engine), digest: str | None = Depends(api_key)
+):
     job = await submitted_job(request, body, checked(request, body), digest)
     return await status_response(request, job, 202, headers={"Location": f"/v1/jobs/{job.id}"})
 
 
 @router.get("/v1/jobs/{job_id}", response_model=JobStatus, responses=JOB_RESPONSES)
-async def job_status(job_id: str, request: Request, _: Engine = Depends(loaded_engine),
-                     digest: str | None = Depends(api_key)):
+async def job_status(
+    job_id: str, request: Request, _: Engine = Depends(loaded_engine), digest: str | None = Depends(api_key)
+):
     return await status_response(request, await found(request, job_id, digest))
 
 
 @router.get("/v1/jobs/{job_id}/result", response_class=Response, responses=JOB_RESULT_RESPONSES)
-async def job_result(job_id: str, request: Request, _: Engine = Depends(loaded_engine),
-                     digest: str | None = Depends(api_key)):
+async def job_result(
+    job_id: str, request: Request, _: Engine = Depends(loaded_engine), digest: str | None = Depends(api_key)
+):
     job = await found(request, job_id, digest)
     if job.status == FAILED:
         raise HTTPException(job.failure.status, job.failure.message)
@@ -223,8 +262,9 @@ async def job_result(job_id: str, request: Request, _: Engine = Depends(loaded_e
 
 
 @router.get("/v1/jobs/{job_id}/chunks/{index}", response_model=ChunkOut, responses=JOB_CHUNK_RESPONSES)
-async def job_chunk(job_id: str, index: int, request: Request, _: Engine = Depends(loaded_engine),
-                    digest: str | None = Depends(api_key)):
+async def job_chunk(
+    job_id: str, index: int, request: Request, _: Engine = Depends(loaded_engine), digest: str | None = Depends(api_key)
+):
     """Chunk `index` of a job made in several windows: its frames, as soon as they are final."""
     job = await found(request, job_id, digest)
     chunk = await job.chunk(index)
@@ -235,15 +275,25 @@ async def job_chunk(job_id: str, index: int, request: Request, _: Engine = Depen
     if job.one_window():
         raise HTTPException(404, f"job {job.id} is made in one window: it has no chunks, its result is all of it")
     if index < 0 or job.status in (DONE, CANCELLED):
-        raise HTTPException(404, f"job {job.id} has no chunk {index}" + (
-            f": its chunks are 0..{job.chunk_count() - 1}" if job.status == DONE else ""))
+        raise HTTPException(
+            404,
+            f"job {job.id} has no chunk {index}"
+            + (f": its chunks are 0..{job.chunk_count() - 1}" if job.status == DONE else ""),
+        )
     raise HTTPException(409, f"chunk {index} of job {job.id} is not ready", headers={"Retry-After": "1"})
 
 
-@router.delete("/v1/jobs/{job_id}", status_code=204, response_class=Response,
-               responses={204: {"description": "cancelled (or, if it had ended, forgotten)"},
-                          **error_responses(401, 403, 404, 500, 503)})
-async def delete_job(job_id: str, request: Request, _: Engine = Depends(loaded_engine),
-                     digest: str | None = Depends(api_key)):
+@router.delete(
+    "/v1/jobs/{job_id}",
+    status_code=204,
+    response_class=Response,
+    responses={
+        204: {"description": "cancelled (or, if it had ended, forgotten)"},
+        **error_responses(401, 403, 404, 500, 503),
+    },
+)
+async def delete_job(
+    job_id: str, request: Request, _: Engine = Depends(loaded_engine), digest: str | None = Depends(api_key)
+):
     await state_of(request).jobs.cancel(await found(request, job_id, digest))
     return Response(status_code=204)

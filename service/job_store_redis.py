@@ -28,6 +28,7 @@ writes the new job, with any job it drops, in one MULTI, tried again where anoth
 index meanwhile; so max_jobs and the fair share hold across replicas. One Redis, not Redis Cluster: the
 scripts touch a job's keys and the index together.
 """
+
 from __future__ import annotations
 
 import asyncio
@@ -69,8 +70,10 @@ INDEX = "freemotion:jobs"
 PUBLISH_SECONDS = 0.5  # the longest between two writes of a running job's progress
 REDIS_TIMEOUT = 5.0  # seconds to connect, and for an answer
 RESERVE_TRIES = 20  # transactions that may find the index changed under them before a submission gives up
-LAPSED = ("the server that was making this motion stopped answering before it was done (its job lease "
-          "lapsed): send the request again")
+LAPSED = (
+    "the server that was making this motion stopped answering before it was done (its job lease "
+    "lapsed): send the request again"
+)
 STOPPED = "the server that was making this motion shut down before it was done: send the request again"
 
 # The owner's write while a job runs. KEYS: job, lease, chunks. ARGV: lease in ms, replica id, state,
@@ -128,8 +131,11 @@ class Running:
     def chunk_args(self) -> list:
         """Index and body of each chunk not yet written."""
         chunks = self.job.chunks()
-        return [part for index in range(self.chunks_written, len(chunks))
-                for part in (index, self.job.chunk_body(chunks[index], index))]
+        return [
+            part
+            for index in range(self.chunks_written, len(chunks))
+            for part in (index, self.job.chunk_body(chunks[index], index))
+        ]
 
 
 @dataclass(frozen=True)
@@ -181,8 +187,9 @@ def index_entry(owner: str | None, ended: float | None) -> str:
 
 
 class RedisJobStore(JobStore):
-    def __init__(self, redis: Redis, where: str, max_jobs: int, ttl: float, timeout: float, lease: float,
-                 manifest: Manifest):
+    def __init__(
+        self, redis: Redis, where: str, max_jobs: int, ttl: float, timeout: float, lease: float, manifest: Manifest
+    ):
         super().__init__(max_jobs, ttl, timeout, manifest)
         self.redis, self.where, self.lease = redis, where, lease
         self.replica = f"{socket.gethostname()}:{os.getpid()}:{secrets.token_hex(4)}"
@@ -193,8 +200,9 @@ class RedisJobStore(JobStore):
         self.stopping = False
 
     @classmethod
-    async def connect(cls, url: str, max_jobs: int, ttl: float, timeout: float, lease: float,
-                      manifest: Manifest) -> RedisJobStore:
+    async def connect(
+        cls, url: str, max_jobs: int, ttl: float, timeout: float, lease: float, manifest: Manifest
+    ) -> RedisJobStore:
         """The store on the Redis at `url`, once it answers (StoreUnreachable where it does not), with its
         writer of this replica's jobs started."""
         redis = Redis.from_url(url, socket_connect_timeout=REDIS_TIMEOUT, socket_timeout=REDIS_TIMEOUT)
@@ -278,8 +286,17 @@ class RedisJobStore(JobStore):
 
     def write_new(self, pipe, job: StoredJob) -> None:
         keys = JobKeys.of(job.id)
-        pipe.hset(keys.job, mapping={"owner": job.owner or "", "format": job.format, "rig": job.rig,
-                                     "state": QUEUED, "progress": json.dumps(job.progress()), "windows": 0})
+        pipe.hset(
+            keys.job,
+            mapping={
+                "owner": job.owner or "",
+                "format": job.format,
+                "rig": job.rig,
+                "state": QUEUED,
+                "progress": json.dumps(job.progress()),
+                "windows": 0,
+            },
+        )
         pipe.set(keys.lease, self.replica, px=self.lease_ms)
         pipe.hset(INDEX, job.id, index_entry(job.owner, None))
 
@@ -294,8 +311,12 @@ class RedisJobStore(JobStore):
             try:
                 await self.publish()
             except RedisError as error:  # the leases lapse where this goes on for longer than job_lease
-                log.warning("could not write the progress of %d jobs to the job store at %s: %s",
-                            len(self.running), self.where, error)
+                log.warning(
+                    "could not write the progress of %d jobs to the job store at %s: %s",
+                    len(self.running),
+                    self.where,
+                    error,
+                )
 
     async def publish(self) -> None:
         """Write each running job's progress and new chunks, renewing its lease; cancel those deleted on
@@ -308,9 +329,17 @@ class RedisJobStore(JobStore):
             for entry in running:
                 keys, chunk_args = JobKeys.of(entry.job.id), entry.chunk_args()
                 await self.publish_script(
-                    keys=[keys.job, keys.lease, keys.chunks], client=pipe,
-                    args=[self.lease_ms, self.replica, entry.job.status, json.dumps(entry.job.progress()),
-                          entry.job.windows(), *chunk_args])
+                    keys=[keys.job, keys.lease, keys.chunks],
+                    client=pipe,
+                    args=[
+                        self.lease_ms,
+                        self.replica,
+                        entry.job.status,
+                        json.dumps(entry.job.progress()),
+                        entry.job.windows(),
+                        *chunk_args,
+                    ],
+                )
                 sent.append(len(chunk_args) // 2)
             states = await pipe.execute()
         for entry, state, chunks in zip(running, states, sent):
@@ -332,17 +361,36 @@ class RedisJobStore(JobStore):
                 encoded = await job.result()
             except Exception as error:  # a bug in a writer: its traceback goes to the log
                 log.exception("could not encode the result of job %s", job.id)
-                state, failure = FAILED, Failure(500, f"internal error while encoding the motion "
-                                                      f"({type(error).__name__})")
+                state, failure = (
+                    FAILED,
+                    Failure(500, f"internal error while encoding the motion ({type(error).__name__})"),
+                )
         try:
-            await self.end(job.id, job.owner, state, failure, job.ended, encoded=encoded,
-                           chunk_args=entry.chunk_args(), windows=job.windows())
+            await self.end(
+                job.id,
+                job.owner,
+                state,
+                failure,
+                job.ended,
+                encoded=encoded,
+                chunk_args=entry.chunk_args(),
+                windows=job.windows(),
+            )
         except RedisError as error:  # its lease lapses: readers then fail it
             log.warning("could not write the end of job %s to the job store at %s: %s", job.id, self.where, error)
 
-    async def end(self, job_id: str, owner: str | None, state: str, failure: Failure | None, ended: float,
-                  encoded: Encoded | None = None, chunk_args: list = (), windows: int | None = None,
-                  lapsed_only: bool = False) -> None:
+    async def end(
+        self,
+        job_id: str,
+        owner: str | None,
+        state: str,
+        failure: Failure | None,
+        ended: float,
+        encoded: Encoded | None = None,
+        chunk_args: list = (),
+        windows: int | None = None,
+        lapsed_only: bool = False,
+    ) -> None:
         """Write the job's end where it has not ended yet (with lapsed_only, where its lease has lapsed too);
         `windows` where the writer knows them (a job too short for any write while it ran has them only here)."""
         keys = JobKeys.of(job_id)
@@ -353,11 +401,19 @@ class RedisJobStore(JobStore):
             fields["failure"] = json.dumps([failure.status, failure.message])
         if encoded is not None:
             fields["media_type"], fields["filename"] = encoded[1], encoded[2]
-        await self.end_script(keys=[keys.job, keys.lease, keys.chunks, keys.result, INDEX],
-                              args=["1" if lapsed_only else "0", job_id, math.ceil(self.ttl * 1000),
-                                    index_entry(owner, ended),
-                                    encoded[0] if encoded is not None else "", len(chunk_args), *chunk_args,
-                                    *(part for pair in fields.items() for part in pair)])
+        await self.end_script(
+            keys=[keys.job, keys.lease, keys.chunks, keys.result, INDEX],
+            args=[
+                "1" if lapsed_only else "0",
+                job_id,
+                math.ceil(self.ttl * 1000),
+                index_entry(owner, ended),
+                encoded[0] if encoded is not None else "",
+                len(chunk_args),
+                *chunk_args,
+                *(part for pair in fields.items() for part in pair),
+            ],
+        )
 
     # ---------------------------------------------------------------- reading, deleting, stopping
     async def get(self, job_id: str, owner: str | None) -> SharedJob | None:
@@ -381,10 +437,20 @@ class RedisJobStore(JobStore):
             return None, False
         text = {name.decode(): value.decode() for name, value in fields.items() if name != b"progress"}
         failure = json.loads(text["failure"]) if "failure" in text else None
-        return SharedJob(self, job_id, text["owner"] or None, text["format"], text["state"],
-                         Failure(*failure) if failure else None, float(text["ended"]) if "ended" in text else None,
-                         json.loads(fields[b"progress"]), chunks, int(text["windows"]), text.get("media_type", ""),
-                         text.get("filename", "")), bool(leased)
+        return SharedJob(
+            self,
+            job_id,
+            text["owner"] or None,
+            text["format"],
+            text["state"],
+            Failure(*failure) if failure else None,
+            float(text["ended"]) if "ended" in text else None,
+            json.loads(fields[b"progress"]),
+            chunks,
+            int(text["windows"]),
+            text.get("media_type", ""),
+            text.get("filename", ""),
+        ), bool(leased)
 
     async def cancel(self, job: JobView) -> None:
         entry = self.running.pop(job.id, None)

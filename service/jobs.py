@@ -17,6 +17,7 @@ for job_ttl seconds after it ends, then dropped; when the store is full a finish
 the fair-share rule of `room_for` (both stores apply it), and with none that may go a new job is refused
 (429). Each job belongs to the API key that made it: other keys do not see it.
 """
+
 from __future__ import annotations
 
 import asyncio
@@ -49,9 +50,12 @@ def new_job_id() -> str:
 
 class StoreFull(Full):
     def __init__(self, held: int, retry_after: int):
-        super().__init__(f"the job store already holds {held} jobs (this server's max_jobs), and none of them that "
-                         f"finished may make room for this one (this key's own, or those of a key past its share); "
-                         f"retry in {retry_after} s", retry_after)
+        super().__init__(
+            f"the job store already holds {held} jobs (this server's max_jobs), and none of them that "
+            f"finished may make room for this one (this key's own, or those of a key past its share); "
+            f"retry in {retry_after} s",
+            retry_after,
+        )
 
 
 class StoreUnreachable(Busy):
@@ -130,9 +134,16 @@ class StoredJob:
         if job is None or self.status != RUNNING:
             position = self.ticket.position() if self.status == QUEUED else None
             return {"position": position} if position is not None else {}
-        return {"persons": job.sampling, "persons_total": job.plan.persons, "step": job.step, "steps": job.steps,
-                "window": job.window, "windows": job.window_count, "chunks": len(job.chunks),
-                "fraction": round(job.progress, 4)}
+        return {
+            "persons": job.sampling,
+            "persons_total": job.plan.persons,
+            "step": job.step,
+            "steps": job.steps,
+            "window": job.window,
+            "windows": job.window_count,
+            "chunks": len(job.chunks),
+            "fraction": round(job.progress, 4),
+        }
 
     def chunks(self) -> list:
         """The chunks ready (model.inference.Chunk): a motion made in several windows has them, the frames
@@ -159,8 +170,9 @@ class StoredJob:
 
     async def result(self) -> Encoded:
         if self.encoded is None:
-            self.encoded = await asyncio.to_thread(encode, self.motion, self.format, self.manifest, self.rig,
-                                                   self.user_rig)
+            self.encoded = await asyncio.to_thread(
+                encode, self.motion, self.format, self.manifest, self.rig, self.user_rig
+            )
         return self.encoded
 
 
@@ -228,8 +240,15 @@ class JobStore(ABC):
     async def close(self) -> None:
         """At shutdown: stop the jobs this process runs."""
 
-    async def add(self, ticket: Ticket, fmt: str, rig: str, owner: str | None,
-                  release: Callable[[], None], user_rig: UserRig | None = None) -> StoredJob:
+    async def add(
+        self,
+        ticket: Ticket,
+        fmt: str,
+        rig: str,
+        owner: str | None,
+        release: Callable[[], None],
+        user_rig: UserRig | None = None,
+    ) -> StoredJob:
         """Hold a submitted ticket as a job; `release` runs once when it ends (the API key's slot);
         user_rig: the uploaded rig its result is on."""
         job = StoredJob(new_job_id(), ticket, fmt, rig, owner, self.manifest, user_rig=user_rig)
@@ -242,8 +261,9 @@ class JobStore(ABC):
             job.motion = await asyncio.wait_for(asyncio.shield(asyncio.wrap_future(job.ticket.future)), self.timeout)
         except TimeoutError:
             job.ticket.cancel()
-            job.failure = Failure(504, "the motion took longer than this server's request_timeout "
-                                       f"({self.timeout:g} s)")
+            job.failure = Failure(
+                504, f"the motion took longer than this server's request_timeout ({self.timeout:g} s)"
+            )
         except asyncio.CancelledError:  # the ticket was cancelled: DELETE, or a stream's client went away
             job.cancelled = True
         except Busy as busy:  # waited past queue_timeout

@@ -9,6 +9,7 @@ Taking a slot drops the lapsed ones, counts the rest and adds the new one in one
 taking the key's last slot at once cannot both get it. While that Redis does not answer, each replica
 bounds the key's motions on its own, so plain motions go on as they do without the jobs API.
 """
+
 from __future__ import annotations
 
 import asyncio
@@ -53,8 +54,10 @@ class KeyAtLimit(Exception):
     """The key already has its limit of motions in flight (answered 429 with Retry-After)."""
 
     def __init__(self, limit: int):
-        super().__init__(f"this API key already has {limit} motions in flight (this server's key_max_concurrent); "
-                         "retry when one is done")
+        super().__init__(
+            f"this API key already has {limit} motions in flight (this server's key_max_concurrent); "
+            "retry when one is done"
+        )
 
 
 class KeySlots(ABC):
@@ -121,8 +124,9 @@ class RedisKeySlots(KeySlots):
         try:
             taken = await self.take_script(keys=[slot_set(digest)], args=[self.limit, self.lease_ms, slot])
         except RedisError as error:  # plain motions go on without the store: bounded on this replica alone
-            log.warning("counting key slots on this replica alone: the job store at %s does not answer (%s)",
-                        self.where, error)
+            log.warning(
+                "counting key slots on this replica alone: the job store at %s does not answer (%s)", self.where, error
+            )
             return await self.alone.take(digest)
         if not taken:
             raise KeyAtLimit(self.limit)
@@ -151,8 +155,10 @@ class RedisKeySlots(KeySlots):
                 continue
             digests = list(self.held)
             try:
-                await self.renew_script(keys=[slot_set(d) for d in digests],
-                                        args=[self.lease_ms, *(" ".join(self.held[d]) for d in digests)])
+                await self.renew_script(
+                    keys=[slot_set(d) for d in digests],
+                    args=[self.lease_ms, *(" ".join(self.held[d]) for d in digests)],
+                )
             except RedisError as error:  # tried again at the next renewal; past the lease the slots lapse
                 log.warning("could not renew key slots in the job store at %s: %s", self.where, error)
 

@@ -1,5 +1,6 @@
 """RequestGuard, the outermost layer of the app: a request id on every request and response, the body
 limit and deadline, the UTF-8 and JSON checks the schema cannot make, and the Prometheus request metrics."""
+
 from __future__ import annotations
 
 import asyncio
@@ -20,12 +21,11 @@ REQUEST_ID = re.compile(rb"[A-Za-z0-9._-]{1,64}")
 
 class Metrics:
     def __init__(self, registry: CollectorRegistry):
-        self.requests = Counter("freemotion_requests", "HTTP requests", ["method", "route", "code"],
-                                registry=registry)
-        self.latency = Histogram("freemotion_request_seconds", "HTTP request latency", ["route"],
-                                 buckets=LATENCY_BUCKETS, registry=registry)
-        self.errors = Counter("freemotion_errors", "HTTP error responses by status code", ["code"],
-                              registry=registry)
+        self.requests = Counter("freemotion_requests", "HTTP requests", ["method", "route", "code"], registry=registry)
+        self.latency = Histogram(
+            "freemotion_request_seconds", "HTTP request latency", ["route"], buckets=LATENCY_BUCKETS, registry=registry
+        )
+        self.errors = Counter("freemotion_errors", "HTTP error responses by status code", ["code"], registry=registry)
 
     def record(self, method: str, route: str, code: int, seconds: float) -> None:
         method = method if method in METHODS else "OTHER"
@@ -42,8 +42,15 @@ class RequestGuard:
     408 (both closing the connection), and records the metrics (a 500 too: on an exception it
     records 500 and re-raises it to the error handler)."""
 
-    def __init__(self, app, max_body_bytes: int, metrics: Metrics, body_timeout: float = 10.0,
-                 send_request_id: bool = True, path_limits: dict[str, int] | None = None):
+    def __init__(
+        self,
+        app,
+        max_body_bytes: int,
+        metrics: Metrics,
+        body_timeout: float = 10.0,
+        send_request_id: bool = True,
+        path_limits: dict[str, int] | None = None,
+    ):
         self.app, self.max_body_bytes, self.metrics, self.body_timeout = app, max_body_bytes, metrics, body_timeout
         self.path_limits = path_limits or {}  # paths whose bodies have a limit of their own (a rig's upload)
         self.send_request_id = send_request_id  # False behind a proxy that sends the id itself (Ray Serve's)
@@ -69,33 +76,54 @@ class RequestGuard:
                 async with asyncio.timeout(self.body_timeout):
                     body = await read_body(receive, limit)
             except TimeoutError:  # a body trickled in holds a connection slot: it is cut
-                await self.refuse(send_with_id, 408, f"body: the request body took longer than {self.body_timeout:g} s "
-                                  "to arrive (this server's body_timeout)", request_id, close=True)
+                await self.refuse(
+                    send_with_id,
+                    408,
+                    f"body: the request body took longer than {self.body_timeout:g} s "
+                    "to arrive (this server's body_timeout)",
+                    request_id,
+                    close=True,
+                )
                 return
             if body is None:
                 setting = "max_body_bytes" if limit == self.max_body_bytes else "max_rig_bytes, in base64"
-                await self.refuse(send_with_id, 413, f"body: the request body is larger than {limit} "
-                                  f"bytes (this server's {setting})", request_id, close=True)
+                await self.refuse(
+                    send_with_id,
+                    413,
+                    f"body: the request body is larger than {limit} bytes (this server's {setting})",
+                    request_id,
+                    close=True,
+                )
             elif json_media_type(content_type(scope)) and not utf8(body):
-                await self.refuse(send_with_id, 400, "body: the body must be valid JSON in UTF-8 (it is not UTF-8)",
-                                  request_id, [{"field": "body", "rule": "the body must be valid JSON in UTF-8",
-                                                "type": "json_invalid"}])
+                await self.refuse(
+                    send_with_id,
+                    400,
+                    "body: the body must be valid JSON in UTF-8 (it is not UTF-8)",
+                    request_id,
+                    [{"field": "body", "rule": "the body must be valid JSON in UTF-8", "type": "json_invalid"}],
+                )
             else:
                 await self.app(scope, replayed(body, receive), send_with_id)
         finally:
             route = scope.get("route")
-            self.metrics.record(scope["method"], route.path if route else "unmatched", status,
-                                time.perf_counter() - start)
-
+            self.metrics.record(
+                scope["method"], route.path if route else "unmatched", status, time.perf_counter() - start
+            )
 
     @staticmethod
-    async def refuse(send, status: int, message: str, request_id: str, fields: list | None = None,
-                     close: bool = False) -> None:
+    async def refuse(
+        send, status: int, message: str, request_id: str, fields: list | None = None, close: bool = False
+    ) -> None:
         """Answer before the app sees the request; `close`: the unread rest of the body ends the connection."""
         body = error_body(status, message, request_id, fields)
         headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
-        await send({"type": "http.response.start", "status": status,
-                    "headers": headers + ([(b"connection", b"close")] if close else [])})
+        await send(
+            {
+                "type": "http.response.start",
+                "status": status,
+                "headers": headers + ([(b"connection", b"close")] if close else []),
+            }
+        )
         await send({"type": "http.response.body", "body": body})
 
 

@@ -11,6 +11,7 @@ the descriptions only, since JSON Schema cannot compare or add values: a target'
 (below duration x fps), its time at most the duration, and the segments' durations add up to at most
 max_duration.
 """
+
 from __future__ import annotations
 
 import copy
@@ -31,7 +32,7 @@ ERRORS = {
     422: "the request breaks a rule of the contract or this server's limits; `fields` names each field and rule",
     408: "the request body took longer than body_timeout to arrive; the connection is closed",
     404: "no such job (it never existed, was deleted, belongs to another API key, or its result expired) or rig "
-         "(never uploaded, or expired)",
+    "(never uploaded, or expired)",
     409: "the job has not finished yet; retry after Retry-After",
     429: "this server's queue, its job store, or this API key's concurrent motions, are full",
     500: "an internal failure; the message carries the request id that the server's log also has",
@@ -41,30 +42,43 @@ ERRORS = {
 
 
 def error_responses(*codes: int) -> dict:
-    return {code: {"model": ErrorBody, "description": ERRORS[code], **({"headers": RETRY_AFTER}
-                                                                        if code in (409, 429, 503) else {})}
-            for code in codes}
+    return {
+        code: {
+            "model": ErrorBody,
+            "description": ERRORS[code],
+            **({"headers": RETRY_AFTER} if code in (409, 429, 503) else {}),
+        }
+        for code in codes
+    }
 
 
 ERROR_RESPONSES = error_responses(401, 403, 500, 503)
 MOTION_RESPONSES = {
-    200: {"content": {"model/gltf-binary": {}, "text/plain": {}, "application/zip": {}},
-          "description": "JSON (the schema below), a GLB file, a BVH file or a zip of one BVH per person"},
+    200: {
+        "content": {"model/gltf-binary": {}, "text/plain": {}, "application/zip": {}},
+        "description": "JSON (the schema below), a GLB file, a BVH file or a zip of one BVH per person",
+    },
     **error_responses(400, 401, 403, 408, 413, 415, 422, 429, 500, 503, 504),
 }
 MOTION_RESPONSES[200]["content"]["text/event-stream"] = {}
 MOTION_RESPONSES[200]["description"] += "; with Accept: text/event-stream, progress events and then the motion"
 JOB_RESPONSES = error_responses(401, 403, 404, 500, 503)
 JOB_RESULT_RESPONSES = {
-    200: {"content": {"application/json": {}, "model/gltf-binary": {}, "text/plain": {}, "application/zip": {}},
-          "description": "the finished job's motion, in its format"},
+    200: {
+        "content": {"application/json": {}, "model/gltf-binary": {}, "text/plain": {}, "application/zip": {}},
+        "description": "the finished job's motion, in its format",
+    },
     **error_responses(401, 403, 404, 409, 500, 503, 504),
 }
-JOB_CHUNK_RESPONSES = {200: {"description": "the chunk's frames (JSON)"},
-                       **error_responses(401, 403, 404, 409, 500, 503)}
+JOB_CHUNK_RESPONSES = {
+    200: {"description": "the chunk's frames (JSON)"},
+    **error_responses(401, 403, 404, 409, 500, 503),
+}
 METRICS_RESPONSE = {
-    200: {"content": {"text/plain": {"schema": {"type": "string"}}},
-          "description": "Prometheus text exposition format"},
+    200: {
+        "content": {"text/plain": {"schema": {"type": "string"}}},
+        "description": "Prometheus text exposition format",
+    },
     **error_responses(401, 403, 500),
 }
 
@@ -94,8 +108,12 @@ def target_variants(target: dict, joint_ref: dict, persons: int) -> list[dict]:
                 properties[other_place] = {"type": "null"}
                 if place == "contact":
                     contact = copy.deepcopy(joint_ref)
-                    contact["properties"]["person"] = {"type": "integer", "minimum": 0, "maximum": persons - 1,
-                                                       "not": {"const": person}}
+                    contact["properties"]["person"] = {
+                        "type": "integer",
+                        "minimum": 0,
+                        "maximum": persons - 1,
+                        "not": {"const": person},
+                    }
                     properties["contact"] = contact
                 else:
                     properties["position"] = present(properties["position"])
@@ -104,8 +122,9 @@ def target_variants(target: dict, joint_ref: dict, persons: int) -> list[dict]:
     return variants
 
 
-def request_variants(request: dict, target: dict, joint_ref: dict, segment: dict, persons: int,
-                     given: bool) -> list[dict]:
+def request_variants(
+    request: dict, target: dict, joint_ref: dict, segment: dict, persons: int, given: bool
+) -> list[dict]:
     """The whole request schemas for one person count (`given`: persons present, else absent and 1): one
     with a text (and duration), one with segments."""
     variant = {key: copy.deepcopy(value) for key, value in request.items() if key != "oneOf"}
@@ -117,16 +136,18 @@ def request_variants(request: dict, target: dict, joint_ref: dict, segment: dict
         properties.pop("persons")
     texts = {**present(properties["person_texts"]), "minItems": persons, "maxItems": persons}
     properties["person_texts"] = nullable(texts)
-    properties["targets"] = {**properties["targets"],
-                             "items": {"anyOf": target_variants(target, joint_ref, persons)}}
+    properties["targets"] = {**properties["targets"], "items": {"anyOf": target_variants(target, joint_ref, persons)}}
     with_text = copy.deepcopy(variant)
     with_text["properties"].update(text=present(properties["text"]), segments={"type": "null"})
     with_text["required"] = [*variant.get("required", []), "text"]
     one_segment = copy.deepcopy(segment)
     one_segment["properties"]["person_texts"] = nullable(texts)
     with_segments = copy.deepcopy(variant)
-    with_segments["properties"].update(segments={**present(properties["segments"]), "items": one_segment},
-                                       text={"type": "null"}, person_texts={"type": "null"})
+    with_segments["properties"].update(
+        segments={**present(properties["segments"]), "items": one_segment},
+        text={"type": "null"},
+        person_texts={"type": "null"},
+    )
     with_segments["properties"].pop("duration")
     with_segments["required"] = [*variant.get("required", []), "segments"]
     with_segments["not"] = {"required": ["duration"]}
@@ -143,10 +164,16 @@ def openapi_with_limits(app: FastAPI, settings: Settings) -> dict:
     request["properties"]["duration"]["maximum"] = settings.max_duration
     components = schema["components"]["schemas"]
     target, joint_ref, segment = components["Target"], components["JointRef"], components["Segment"]
-    variants = [variant for persons, given in [(1, False), *((n, True) for n in range(1, settings.max_persons + 1))]
-                for variant in request_variants(request, target, joint_ref, segment, persons, given)]
-    components["MotionRequest"] = {"title": request["title"], "description": request.get("description", ""),
-                                   "anyOf": variants}
+    variants = [
+        variant
+        for persons, given in [(1, False), *((n, True) for n in range(1, settings.max_persons + 1))]
+        for variant in request_variants(request, target, joint_ref, segment, persons, given)
+    ]
+    components["MotionRequest"] = {
+        "title": request["title"],
+        "description": request.get("description", ""),
+        "anyOf": variants,
+    }
     if not settings.api_keys:  # this server asks for no key: the contract names none
         schema["components"].pop("securitySchemes", None)
         for path in schema["paths"].values():

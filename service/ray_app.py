@@ -20,6 +20,7 @@ environment, or the args of a Serve config file), reaches every replica with the
 replica then answers for any job. With the default, each replica's memory, a poll that reaches another
 replica gets 404 (a warning at start says so).
 """
+
 from __future__ import annotations
 
 import logging
@@ -76,21 +77,31 @@ def deployment_options(settings: Settings) -> dict:
     if settings.ray_max_replicas == settings.ray_min_replicas:
         scaling = {"num_replicas": settings.ray_min_replicas}
     else:
-        scaling = {"autoscaling_config": AutoscalingConfig(
-            min_replicas=settings.ray_min_replicas, max_replicas=settings.ray_max_replicas,
-            target_ongoing_requests=settings.ray_target_ongoing_requests)}
-    return {"name": DEPLOYMENT, **scaling, "ray_actor_options": {"num_cpus": settings.threads},
-            "max_ongoing_requests": settings.ray_max_ongoing_requests,
-            "max_queued_requests": settings.ray_max_queued_requests,
-            "backpressure_config": BackpressureConfig(status_code=429, retry_after_s=settings.ray_retry_after),
-            "graceful_shutdown_timeout_s": settings.drain_timeout}
+        scaling = {
+            "autoscaling_config": AutoscalingConfig(
+                min_replicas=settings.ray_min_replicas,
+                max_replicas=settings.ray_max_replicas,
+                target_ongoing_requests=settings.ray_target_ongoing_requests,
+            )
+        }
+    return {
+        "name": DEPLOYMENT,
+        **scaling,
+        "ray_actor_options": {"num_cpus": settings.threads},
+        "max_ongoing_requests": settings.ray_max_ongoing_requests,
+        "max_queued_requests": settings.ray_max_queued_requests,
+        "backpressure_config": BackpressureConfig(status_code=429, retry_after_s=settings.ray_retry_after),
+        "graceful_shutdown_timeout_s": settings.drain_timeout,
+    }
 
 
 def application(settings: Settings):
     """The Ray Serve application of these settings, to `serve.run`."""
     if settings.ray_max_replicas > 1 and settings.job_store == MEMORY_STORE:
-        log.warning("jobs are held in each replica's memory: a poll of /v1/jobs/{id} that reaches another replica "
-                    "gets 404; set FREEMOTION_JOB_STORE to a Redis URL that every replica reaches")
+        log.warning(
+            "jobs are held in each replica's memory: a poll of /v1/jobs/{id} that reaches another replica "
+            "gets 404; set FREEMOTION_JOB_STORE to a Redis URL that every replica reaches"
+        )
     return serve.deployment(FreeMotionReplica, **deployment_options(settings)).bind(settings)
 
 

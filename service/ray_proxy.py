@@ -12,6 +12,7 @@ Ray loads it through RAY_SERVE_HTTP_PROXY_CALLBACK_IMPORT_PATH=service.ray_proxy
 which `freemotion serve --ray` sets before it starts Ray, and deploy/ray/serve.yaml and the Kubernetes
 manifests set for their clusters.
 """
+
 from __future__ import annotations
 
 import json
@@ -69,12 +70,21 @@ class ProxyGuard:
             return await self.app(scope, receive, send)  # not replayable: passed through as it is
         body = await read_body(receive, MAX_REPLAYED_BYTES)
         if body is None:  # a chunked body past the bound: one with a Content-Length past it went through above
-            return await send_json_error(scope, send, {"status": 413, "headers": []}, (
-                f"body: the request body is larger than {MAX_REPLAYED_BYTES} bytes, more than this deployment "
-                "takes in chunks").encode())
+            return await send_json_error(
+                scope,
+                send,
+                {"status": 413, "headers": []},
+                (
+                    f"body: the request body is larger than {MAX_REPLAYED_BYTES} bytes, more than this deployment "
+                    "takes in chunks"
+                ).encode(),
+            )
         body = seeded(scope, body)
-        scope = {**scope, "headers": [(k, v) for k, v in scope["headers"] if k != b"content-length"]
-                 + [(b"content-length", str(len(body)).encode())]}
+        scope = {
+            **scope,
+            "headers": [(k, v) for k, v in scope["headers"] if k != b"content-length"]
+            + [(b"content-length", str(len(body)).encode())],
+        }
         for attempt in range(self.retries + 1):
             held = HeldAnswer(send)
             try:
@@ -131,7 +141,11 @@ async def send_json_error(scope, send, start: dict, text: bytes) -> None:
     kept = [(k, v) for k, v in start.get("headers", []) if k.lower() in (b"retry-after", b"x-request-id")]
     if any(k.lower() == b"retry-after" for k, _ in kept):  # busy: as service/busy.py busy_headers
         kept.append((b"connection", b"close"))
-    await send({"type": "http.response.start", "status": status,
-                "headers": kept + [(b"content-type", b"application/json"),
-                                   (b"content-length", str(len(body)).encode())]})
+    await send(
+        {
+            "type": "http.response.start",
+            "status": status,
+            "headers": kept + [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())],
+        }
+    )
     await send({"type": "http.response.body", "body": body})

@@ -1,5 +1,6 @@
 """POST /v1/rigs: a user's humanoid rig uploaded (service/formats/user_rig.py), held in the rig store
 (service/rig_store.py) for motions that name its id (rig_id); GET /v1/rigs/{id}: what is held of it."""
+
 from __future__ import annotations
 
 import base64
@@ -32,10 +33,17 @@ def invalid(field: str, message: str, kind: str = "rig") -> RequestValidationErr
     return RequestValidationError([{"type": kind, "loc": ("body", *field.split(".")), "msg": message, "input": None}])
 
 
-@router.post("/v1/rigs", status_code=201, response_model=RigOut,
-             responses={201: {"description": "the rig, held: its id, joints and how they map to ours (also "
-                                             "at the Location header's URL)"},
-                        **error_responses(400, 401, 403, 408, 413, 415, 422, 500, 503)})
+@router.post(
+    "/v1/rigs",
+    status_code=201,
+    response_model=RigOut,
+    responses={
+        201: {
+            "description": "the rig, held: its id, joints and how they map to ours (also at the Location header's URL)"
+        },
+        **error_responses(400, 401, 403, 408, 413, 415, 422, 500, 503),
+    },
+)
 async def upload_rig(body: RigUpload, request: Request, _: str | None = Depends(api_key)):
     """Upload a humanoid rig: a GLB with a skin, or a BVH hierarchy. Its joints map to ours by their names
     (Mixamo, Unreal UE4/UE5, VRM, SMPL) or by joint_map; one that lacks a leg or arm chain, the pelvis or
@@ -61,8 +69,11 @@ async def upload_rig(body: RigUpload, request: Request, _: str | None = Depends(
 async def get_rig(rig_id: str, request: Request, _: str | None = Depends(api_key)):
     rig = await held_rig(request, rig_id)
     if rig is None:
-        raise HTTPException(404, f"no rig {rig_id!r}: it was never uploaded, or it expired (rig_ttl) or was "
-                                 "dropped (max_rigs); upload it again")
+        raise HTTPException(
+            404,
+            f"no rig {rig_id!r}: it was never uploaded, or it expired (rig_ttl) or was "
+            "dropped (max_rigs); upload it again",
+        )
     return rig.description()
 
 
@@ -77,7 +88,11 @@ async def requested_rig(request: Request, body: MotionRequest) -> UserRig | None
         return None
     rig = await held_rig(request, body.rig_id)
     if rig is None:
-        raise invalid("rig_id", f"rig_id {body.rig_id!r} names no rig held by this server: it was never "
-                                "uploaded, or it expired (rig_ttl) or was dropped (max_rigs); upload it again "
-                                "(POST /v1/rigs: the same file gets the same id)", "unknown_rig")
+        raise invalid(
+            "rig_id",
+            f"rig_id {body.rig_id!r} names no rig held by this server: it was never "
+            "uploaded, or it expired (rig_ttl) or was dropped (max_rigs); upload it again "
+            "(POST /v1/rigs: the same file gets the same id)",
+            "unknown_rig",
+        )
     return rig

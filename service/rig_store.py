@@ -7,6 +7,7 @@ upload; past max_rigs the one uploaded longest ago goes. Uploading the same file
 joint_map) gives the same id and renews it. A rig is the skeleton only (names, parents, rest pose,
 mapping), not the file.
 """
+
 from __future__ import annotations
 
 import time

@@ -3,6 +3,7 @@ progress stream are service/job_routes.py, what both share service/dependencies.
 in app.state, set by service/app.py's create_app and its lifespan: the engine (None until the bundle is
 loaded), admission, the request limits, the job store, the settings and the app's own metrics registry.
 """
+
 from __future__ import annotations
 
 import asyncio
@@ -54,8 +55,12 @@ class ClientGone(Exception):
 
 
 @router.post("/v1/motions", response_model=MotionResponse, responses=MOTION_RESPONSES)
-async def create_motion(body: MotionRequest, request: Request, engine: Engine = Depends(loaded_engine),
-                        digest: str | None = Depends(api_key)):
+async def create_motion(
+    body: MotionRequest,
+    request: Request,
+    engine: Engine = Depends(loaded_engine),
+    digest: str | None = Depends(api_key),
+):
     """The motion, as the body's format; with `Accept: text/event-stream`, server-sent events of its
     progress and then the motion (service/job_routes.py)."""
     fmt = checked(request, body)
@@ -71,8 +76,14 @@ async def create_motion(body: MotionRequest, request: Request, engine: Engine = 
     finally:
         release()
     data, media_type, filename = await run_in_threadpool(encode, motion, fmt, engine.manifest, body.rig, rig)
-    log.info("motion %s: %d persons, %d frames, %s, %.0f ms", motion.id, len(motion.joints), motion.frames,
-             fmt, motion.timing["total_ms"])
+    log.info(
+        "motion %s: %d persons, %d frames, %s, %.0f ms",
+        motion.id,
+        len(motion.joints),
+        motion.frames,
+        fmt,
+        motion.timing["total_ms"],
+    )
     return Response(data, media_type=media_type, headers=download_headers(fmt, filename))
 
 
@@ -117,31 +128,54 @@ def absolute_path(value) -> bool:
 def capabilities(request: Request, engine: Engine = Depends(loaded_engine), _: str | None = Depends(api_key)):
     limits, manifest = state_of(request).limits, engine.manifest
     return {
-        "model": {"name": "freemotion", "bundle_sha256": manifest.content_sha256,
-                  "interaction_spatial_control": engine.pipeline.hinted, "eval": without_paths(manifest.eval)},
+        "model": {
+            "name": "freemotion",
+            "bundle_sha256": manifest.content_sha256,
+            "interaction_spatial_control": engine.pipeline.hinted,
+            "eval": without_paths(manifest.eval),
+        },
         "fps": engine.fps,
-        "limits": {"max_persons": limits.max_persons, "min_duration": MIN_DURATION,
-                   "max_duration": limits.max_duration, "max_targets": MAX_TARGETS,
-                   # a timeline's segments; a motion longer than one window is made in windows that overlap
-                   "min_segment_duration": MIN_SEGMENT, "max_segment_duration": MAX_SEGMENT,
-                   "max_segments": MAX_SEGMENTS, "window_seconds": engine.max_frames / engine.fps,
-                   "window_overlap_seconds": OVERLAP_SECONDS,
-                   "max_text_chars": MAX_TEXT_CHARS, "max_steps": limits.max_steps, "max_guidance": MAX_GUIDANCE,
-                   "max_body_bytes": state_of(request).settings.max_body_bytes,
-                   "max_rig_bytes": state_of(request).settings.max_rig_bytes,
-                   "scene": {"max_abs_x": SCENE_HALF_WIDTH, "max_abs_z": SCENE_HALF_WIDTH, "min_y": 0.0,
-                             "max_y": SCENE_HEIGHT},
-                   "request_timeout": state_of(request).settings.request_timeout},
+        "limits": {
+            "max_persons": limits.max_persons,
+            "min_duration": MIN_DURATION,
+            "max_duration": limits.max_duration,
+            "max_targets": MAX_TARGETS,
+            # a timeline's segments; a motion longer than one window is made in windows that overlap
+            "min_segment_duration": MIN_SEGMENT,
+            "max_segment_duration": MAX_SEGMENT,
+            "max_segments": MAX_SEGMENTS,
+            "window_seconds": engine.max_frames / engine.fps,
+            "window_overlap_seconds": OVERLAP_SECONDS,
+            "max_text_chars": MAX_TEXT_CHARS,
+            "max_steps": limits.max_steps,
+            "max_guidance": MAX_GUIDANCE,
+            "max_body_bytes": state_of(request).settings.max_body_bytes,
+            "max_rig_bytes": state_of(request).settings.max_rig_bytes,
+            "scene": {
+                "max_abs_x": SCENE_HALF_WIDTH,
+                "max_abs_z": SCENE_HALF_WIDTH,
+                "min_y": 0.0,
+                "max_y": SCENE_HEIGHT,
+            },
+            "request_timeout": state_of(request).settings.request_timeout,
+        },
         "joint_names": list(manifest.skeleton.joint_names),
         "parents": list(manifest.skeleton.parents),
-        "defaults": {"persons": 1, "duration": DEFAULT_DURATION, "steps": engine.default_steps,
-                     "guidance": engine.default_guidance, "solver": engine.pipeline.solver.name, "mode": "recursive",
-                     # timesteps (of num_train_steps) that run classifier-free guidance; null: every step
-                     "guidance_interval": engine.pipeline.guidance_interval,
-                     "format": "json", "separation": engine.pipeline.separation,
-                     "text_grounding": engine.text_bank is not None,
-                     # "auto" plans contacts where the bundle's text bank carries them (model/contacts.py)
-                     "contacts": "auto" if engine.text_bank is not None and engine.text_bank.contacts else "none"},
+        "defaults": {
+            "persons": 1,
+            "duration": DEFAULT_DURATION,
+            "steps": engine.default_steps,
+            "guidance": engine.default_guidance,
+            "solver": engine.pipeline.solver.name,
+            "mode": "recursive",
+            # timesteps (of num_train_steps) that run classifier-free guidance; null: every step
+            "guidance_interval": engine.pipeline.guidance_interval,
+            "format": "json",
+            "separation": engine.pipeline.separation,
+            "text_grounding": engine.text_bank is not None,
+            # "auto" plans contacts where the bundle's text bank carries them (model/contacts.py)
+            "contacts": "auto" if engine.text_bank is not None and engine.text_bank.contacts else "none",
+        },
         "formats": list(FORMATS),
         "rigs": {name: list(names) for name, names in RIGS.items()},
         # an uploaded rig's joints map by themselves where it names them as one of these (POST /v1/rigs)

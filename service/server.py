@@ -6,6 +6,7 @@ headers slowly (or never): every such connection would stay open. HeaderDeadline
 protocol with a timer, closes a connection whose request headers are not complete within
 header_timeout seconds of its opening or of the previous response.
 """
+
 from __future__ import annotations
 
 import asyncio
@@ -56,19 +57,27 @@ class HeaderDeadlineProtocol(H11Protocol):
         head = getattr(self, "head", b"") + data
         end = head.find(HEAD_END)
         if (end if end >= 0 else len(head)) > MAX_HEADER_BYTES:
-            return self.refuse(431, "Request Header Fields Too Large",
-                               f"the request line and headers are larger than {MAX_HEADER_BYTES} bytes")
+            return self.refuse(
+                431,
+                "Request Header Fields Too Large",
+                f"the request line and headers are larger than {MAX_HEADER_BYTES} bytes",
+            )
         self.head = b"" if end >= 0 else head  # the head is complete: the next request counts afresh
         names = {line.split(b":", 1)[0].strip().lower() for line in head[:end].split(b"\r\n")[1:]} if end >= 0 else ()
         if b"transfer-encoding" in names and b"content-length" in names:
-            return self.refuse(400, "Bad Request", "a request may not have both a Transfer-Encoding and a "
-                               "Content-Length (RFC 9112, 6.1)")
+            return self.refuse(
+                400,
+                "Bad Request",
+                "a request may not have both a Transfer-Encoding and a Content-Length (RFC 9112, 6.1)",
+            )
         return False
 
     def refuse(self, status: int, reason: str, message: str) -> bool:
         body = error_body(status, message, uuid.uuid4().hex[:16])
-        self.transport.write(b"HTTP/1.1 %d %s\r\ncontent-type: application/json\r\nconnection: close\r\n"
-                             b"content-length: %d\r\n\r\n%s" % (status, reason.encode(), len(body), body))
+        self.transport.write(
+            b"HTTP/1.1 %d %s\r\ncontent-type: application/json\r\nconnection: close\r\n"
+            b"content-length: %d\r\n\r\n%s" % (status, reason.encode(), len(body), body)
+        )
         self.transport.close()
         return True
 
@@ -91,12 +100,19 @@ def protocol_with_header_deadline(seconds: float) -> type[HeaderDeadlineProtocol
     return type("HeaderDeadlineProtocol", (HeaderDeadlineProtocol,), {"header_timeout": seconds})
 
 
-def uvicorn_config(app, settings: Settings, host: str | None = None, port: int | None = None,
-                   **options) -> uvicorn.Config:
+def uvicorn_config(
+    app, settings: Settings, host: str | None = None, port: int | None = None, **options
+) -> uvicorn.Config:
     """The server's connection limits from the settings: header deadline, keep-alive, how many
     connections and requests at once (past it 503), and the drain time after SIGTERM."""
-    return uvicorn.Config(app, host=host or settings.host, port=port or settings.port,
-                          http=protocol_with_header_deadline(settings.header_timeout),
-                          timeout_keep_alive=settings.keep_alive, limit_concurrency=settings.max_connections,
-                          timeout_graceful_shutdown=settings.drain_timeout,
-                          h11_max_incomplete_event_size=MAX_HEADER_BYTES, **options)
+    return uvicorn.Config(
+        app,
+        host=host or settings.host,
+        port=port or settings.port,
+        http=protocol_with_header_deadline(settings.header_timeout),
+        timeout_keep_alive=settings.keep_alive,
+        limit_concurrency=settings.max_connections,
+        timeout_graceful_shutdown=settings.drain_timeout,
+        h11_max_incomplete_event_size=MAX_HEADER_BYTES,
+        **options,
+    )

@@ -2,6 +2,7 @@
 needs no bundle (settings, metrics registry, key slots in memory); the lifespan adds the engine and what
 is built on it (admission, limits, the job and rig stores, the configured key slots) and clears the
 engine at shutdown, so that /readyz and the routes see a server that is not serving."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -1,4 +1,5 @@
 """Bundle copies for the tests that check a changed file is refused."""
+
 import shutil
 from pathlib import Path
 

@@ -8,6 +8,7 @@ A test that takes `live_server` is marked `server`; one that takes test_packagin
 install from the package index) is marked `index`. `pytest -m "not index and not server"` is the quick
 run; the default runs everything, as CI does.
 """
+
 import sys
 from pathlib import Path
 

@@ -8,6 +8,7 @@ what the schema promises (and a schema-valid body it sends is one the server mus
 schema itself forbids are left as they are, so negative cases stay negative. A body without steps (or
 with null steps) gets the fewest, to keep every request cheap.
 """
+
 import base64
 import os
 import re
@@ -51,8 +52,9 @@ def a_real_rig(body: dict) -> dict:
     if fmt in ("glb", "bvh") and isinstance(data, str) and data and BASE64.fullmatch(data):
         body["data"] = base64.b64encode(rig_file(fmt)).decode()
     names = joint_map("mixamo")
-    if isinstance(mapping, dict) and all(key in names and isinstance(value, str) and 0 < len(value) <= 200
-                                         for key, value in mapping.items()):
+    if isinstance(mapping, dict) and all(
+        key in names and isinstance(value, str) and 0 < len(value) <= 200 for key, value in mapping.items()
+    ):
         body["joint_map"] = {key: names[key] for key in mapping}
     return body
 
@@ -65,8 +67,9 @@ def on_a_held_rig(case) -> None:
     if base not in HELD_RIGS:
         key = os.environ.get("CONTRACT_API_KEY")
         upload = {"format": "glb", "data": base64.b64encode(rig_file("glb")).decode()}
-        answer = httpx.post(f"{base}/v1/rigs", json=upload, headers={"Authorization": f"Bearer {key}"} if key else {},
-                            timeout=60)
+        answer = httpx.post(
+            f"{base}/v1/rigs", json=upload, headers={"Authorization": f"Bearer {key}"} if key else {}, timeout=60
+        )
         HELD_RIGS[base] = answer.json()["id"]
     case.body["rig_id"] = HELD_RIGS[base]
 

@@ -1,5 +1,6 @@
 """Independent readers of the exported formats, shared by the format and the service tests: pygltflib
 decodes a GLB and its node hierarchy is evaluated here; bvhio does the forward kinematics of a BVH."""
+
 import numpy as np
 import pygltflib as gl
 import pytest
@@ -9,10 +10,13 @@ from model.skeleton import JOINT_NAMES
 
 def quaternion_to_matrix(q):
     x, y, z, w = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 class GlbReader:
@@ -31,7 +35,9 @@ class GlbReader:
                 sampler = animation.samplers[channel.sampler]
                 assert sampler.interpolation == "LINEAR"
                 self.tracks[channel.target.node, channel.target.path] = (
-                    self.array(sampler.input), self.array(sampler.output))
+                    self.array(sampler.input),
+                    self.array(sampler.output),
+                )
 
     def array(self, index):
         accessor = self.gltf.accessors[index]

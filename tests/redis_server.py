@@ -1,6 +1,7 @@
 """A redis-server of the test's own, on a free loopback port in a temporary directory, for the tests of the
 shared job store (tests/test_job_store.py). Debian's package brings the binary: `apt-get install
 redis-server` (.ci/run does that where it runs as root); the tests skip, saying so, where it is absent."""
+
 import shutil
 import socket
 import subprocess
@@ -21,8 +22,22 @@ class RedisServer:
             self.port = probe.getsockname()[1]
         self.dir = tempfile.TemporaryDirectory()
         self.process = subprocess.Popen(
-            [REDIS_SERVER, "--port", str(self.port), "--bind", "127.0.0.1", "--save", "", "--appendonly", "no",
-             "--dir", self.dir.name], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            [
+                REDIS_SERVER,
+                "--port",
+                str(self.port),
+                "--bind",
+                "127.0.0.1",
+                "--save",
+                "",
+                "--appendonly",
+                "no",
+                "--dir",
+                self.dir.name,
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         deadline = time.monotonic() + 10
         while not self.answers():
             assert self.process.poll() is None and time.monotonic() < deadline, "redis-server did not start"

@@ -10,6 +10,7 @@ convention ("mixamo", "ue5": UE5's mannequin, whose spine has five joints, two o
 a root bone on the floor), or names no convention knows: "custom", for an explicit joint_map, and "vrm",
 whose GLB carries VRM 1.0's humanoid extension naming its bones.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -30,52 +31,143 @@ def _left(side: str, x: float) -> float:
 
 def skeleton() -> list[tuple[str, str | None, np.ndarray]]:
     """(generic name, parent, rest world position in metres), parents first; L/R sides, +X is left."""
-    joints = [("root", None, (0.0, 0.0, 0.0)), ("hips", "root", (0.0, 0.80, 0.0)),
-              ("spine", "hips", (0.0, 0.90, -0.01)), ("spine_a", "spine", (0.0, 0.96, -0.01)),
-              ("spine1", "spine_a", (0.0, 1.02, 0.0)), ("spine_b", "spine1", (0.0, 1.08, 0.0)),
-              ("spine2", "spine_b", (0.0, 1.14, 0.0)), ("neck", "spine2", (0.0, 1.32, -0.01)),
-              ("head", "neck", (0.0, 1.42, 0.02)), ("head_top", "head", (0.0, 1.60, 0.02))]
+    joints = [
+        ("root", None, (0.0, 0.0, 0.0)),
+        ("hips", "root", (0.0, 0.80, 0.0)),
+        ("spine", "hips", (0.0, 0.90, -0.01)),
+        ("spine_a", "spine", (0.0, 0.96, -0.01)),
+        ("spine1", "spine_a", (0.0, 1.02, 0.0)),
+        ("spine_b", "spine1", (0.0, 1.08, 0.0)),
+        ("spine2", "spine_b", (0.0, 1.14, 0.0)),
+        ("neck", "spine2", (0.0, 1.32, -0.01)),
+        ("head", "neck", (0.0, 1.42, 0.02)),
+        ("head_top", "head", (0.0, 1.60, 0.02)),
+    ]
     for s in ("L", "R"):
         x = _left(s, 1.0)
-        joints += [(f"upleg{s}", "hips", (0.09 * x, 0.74, 0.0)), (f"leg{s}", f"upleg{s}", (0.09 * x, 0.44, 0.01)),
-                   (f"foot{s}", f"leg{s}", (0.09 * x, 0.08, -0.02)), (f"toe{s}", f"foot{s}", (0.09 * x, 0.02, 0.11)),
-                   (f"toe_end{s}", f"toe{s}", (0.09 * x, 0.02, 0.19))]
+        joints += [
+            (f"upleg{s}", "hips", (0.09 * x, 0.74, 0.0)),
+            (f"leg{s}", f"upleg{s}", (0.09 * x, 0.44, 0.01)),
+            (f"foot{s}", f"leg{s}", (0.09 * x, 0.08, -0.02)),
+            (f"toe{s}", f"foot{s}", (0.09 * x, 0.02, 0.11)),
+            (f"toe_end{s}", f"toe{s}", (0.09 * x, 0.02, 0.19)),
+        ]
         arm = ARM * [x, 1.0, 1.0]
         shoulder = np.array([0.05 * x, 1.28, -0.01])
         upper = np.array([0.17 * x, 1.28, -0.01])
         elbow, wrist = upper + 0.33 * arm, upper + 0.64 * arm
-        joints += [(f"shoulder{s}", "spine2", shoulder), (f"arm{s}", f"shoulder{s}", upper),
-                   (f"arm_twist{s}", f"arm{s}", upper + 0.16 * arm), (f"forearm{s}", f"arm{s}", elbow),
-                   (f"forearm_twist{s}", f"forearm{s}", elbow + 0.15 * arm), (f"hand{s}", f"forearm{s}", wrist),
-                   (f"index1{s}", f"hand{s}", wrist + 0.09 * arm), (f"index2{s}", f"index1{s}", wrist + 0.13 * arm),
-                   (f"index3{s}", f"index2{s}", wrist + 0.16 * arm),
-                   (f"thumb1{s}", f"hand{s}", wrist + 0.03 * arm + [0.0, 0.0, 0.03])]
+        joints += [
+            (f"shoulder{s}", "spine2", shoulder),
+            (f"arm{s}", f"shoulder{s}", upper),
+            (f"arm_twist{s}", f"arm{s}", upper + 0.16 * arm),
+            (f"forearm{s}", f"arm{s}", elbow),
+            (f"forearm_twist{s}", f"forearm{s}", elbow + 0.15 * arm),
+            (f"hand{s}", f"forearm{s}", wrist),
+            (f"index1{s}", f"hand{s}", wrist + 0.09 * arm),
+            (f"index2{s}", f"index1{s}", wrist + 0.13 * arm),
+            (f"index3{s}", f"index2{s}", wrist + 0.16 * arm),
+            (f"thumb1{s}", f"hand{s}", wrist + 0.03 * arm + [0.0, 0.0, 0.03]),
+        ]
     return [(name, parent, np.array(position, dtype=np.float64)) for name, parent, position in joints]
 
 
-MIXAMO = {"root": None, "hips": "Hips", "spine": "Spine", "spine_a": None, "spine1": "Spine1", "spine_b": None,
-          "spine2": "Spine2", "neck": "Neck", "head": "Head", "head_top": "HeadTop_End",
-          **{f"{k}{s}": f"{side}{v}" for s, side in (("L", "Left"), ("R", "Right")) for k, v in (
-              ("upleg", "UpLeg"), ("leg", "Leg"), ("foot", "Foot"), ("toe", "ToeBase"), ("toe_end", "Toe_End"),
-              ("shoulder", "Shoulder"), ("arm", "Arm"), ("arm_twist", "ArmTwist"), ("forearm", "ForeArm"),
-              ("forearm_twist", "ForeArmTwist"), ("hand", "Hand"), ("index1", "HandIndex1"),
-              ("index2", "HandIndex2"), ("index3", "HandIndex3"), ("thumb1", "HandThumb1"))}}
-UE5 = {"root": "root", "hips": "pelvis", "spine": "spine_01", "spine_a": "spine_02", "spine1": "spine_03",
-       "spine_b": "spine_04", "spine2": "spine_05", "neck": "neck_01", "head": "head", "head_top": "head_end",
-       **{f"{k}{s}": f"{v}_{s.lower()}" for s in ("L", "R") for k, v in (
-           ("upleg", "thigh"), ("leg", "calf"), ("foot", "foot"), ("toe", "ball"), ("toe_end", "ball_end"),
-           ("shoulder", "clavicle"), ("arm", "upperarm"), ("arm_twist", "upperarm_twist_01"),
-           ("forearm", "lowerarm"), ("forearm_twist", "lowerarm_twist_01"), ("hand", "hand"),
-           ("index1", "index_01"), ("index2", "index_02"), ("index3", "index_03"), ("thumb1", "thumb_01"))}}
+MIXAMO = {
+    "root": None,
+    "hips": "Hips",
+    "spine": "Spine",
+    "spine_a": None,
+    "spine1": "Spine1",
+    "spine_b": None,
+    "spine2": "Spine2",
+    "neck": "Neck",
+    "head": "Head",
+    "head_top": "HeadTop_End",
+    **{
+        f"{k}{s}": f"{side}{v}"
+        for s, side in (("L", "Left"), ("R", "Right"))
+        for k, v in (
+            ("upleg", "UpLeg"),
+            ("leg", "Leg"),
+            ("foot", "Foot"),
+            ("toe", "ToeBase"),
+            ("toe_end", "Toe_End"),
+            ("shoulder", "Shoulder"),
+            ("arm", "Arm"),
+            ("arm_twist", "ArmTwist"),
+            ("forearm", "ForeArm"),
+            ("forearm_twist", "ForeArmTwist"),
+            ("hand", "Hand"),
+            ("index1", "HandIndex1"),
+            ("index2", "HandIndex2"),
+            ("index3", "HandIndex3"),
+            ("thumb1", "HandThumb1"),
+        )
+    },
+}
+UE5 = {
+    "root": "root",
+    "hips": "pelvis",
+    "spine": "spine_01",
+    "spine_a": "spine_02",
+    "spine1": "spine_03",
+    "spine_b": "spine_04",
+    "spine2": "spine_05",
+    "neck": "neck_01",
+    "head": "head",
+    "head_top": "head_end",
+    **{
+        f"{k}{s}": f"{v}_{s.lower()}"
+        for s in ("L", "R")
+        for k, v in (
+            ("upleg", "thigh"),
+            ("leg", "calf"),
+            ("foot", "foot"),
+            ("toe", "ball"),
+            ("toe_end", "ball_end"),
+            ("shoulder", "clavicle"),
+            ("arm", "upperarm"),
+            ("arm_twist", "upperarm_twist_01"),
+            ("forearm", "lowerarm"),
+            ("forearm_twist", "lowerarm_twist_01"),
+            ("hand", "hand"),
+            ("index1", "index_01"),
+            ("index2", "index_02"),
+            ("index3", "index_03"),
+            ("thumb1", "thumb_01"),
+        )
+    },
+}
 CUSTOM = {generic: f"Bone{i:02d}" for i, (generic, _, _) in enumerate(skeleton())}
 VRM = {generic: f"J_Bip_{generic}" for generic, _, _ in skeleton()}  # no convention's: the VRM extension maps them
-NAMINGS = {"mixamo": {k: (f"mixamorig:{v}" if v else None) for k, v in MIXAMO.items()}, "ue5": UE5, "custom": CUSTOM,
-           "vrm": VRM}
+NAMINGS = {
+    "mixamo": {k: (f"mixamorig:{v}" if v else None) for k, v in MIXAMO.items()},
+    "ue5": UE5,
+    "custom": CUSTOM,
+    "vrm": VRM,
+}
 # Our joint -> the skeleton's generic joint, for tests that compare directions.
-OURS = {"pelvis": "hips", "spine1": "spine", "spine2": "spine1", "spine3": "spine2", "neck": "neck", "head": "head",
-        **{f"{side}_{ours}": f"{k}{s}" for s, side in (("L", "left"), ("R", "right")) for ours, k in (
-            ("hip", "upleg"), ("knee", "leg"), ("ankle", "foot"), ("foot", "toe"), ("collar", "shoulder"),
-            ("shoulder", "arm"), ("elbow", "forearm"), ("wrist", "hand"))}}
+OURS = {
+    "pelvis": "hips",
+    "spine1": "spine",
+    "spine2": "spine1",
+    "spine3": "spine2",
+    "neck": "neck",
+    "head": "head",
+    **{
+        f"{side}_{ours}": f"{k}{s}"
+        for s, side in (("L", "left"), ("R", "right"))
+        for ours, k in (
+            ("hip", "upleg"),
+            ("knee", "leg"),
+            ("ankle", "foot"),
+            ("foot", "toe"),
+            ("collar", "shoulder"),
+            ("shoulder", "arm"),
+            ("elbow", "forearm"),
+            ("wrist", "hand"),
+        )
+    },
+}
 
 
 def named_skeleton(naming: str):
@@ -88,8 +180,10 @@ def named_skeleton(naming: str):
         parent_of[generic] = parent
         if names.get(generic) is not None:
             kept.append((generic, parent, position))
-    return [(generic, names[generic], None if parent is None else names[parent], position)
-            for generic, parent, position in kept]
+    return [
+        (generic, names[generic], None if parent is None else names[parent], position)
+        for generic, parent, position in kept
+    ]
 
 
 def joint_map(naming: str) -> dict[str, str]:
@@ -140,14 +234,28 @@ def glb_rig(naming: str = "mixamo", skin: bool = True, armature_scale: float = 0
         else:
             inverse = world_rot[parent].T
             rotation, translation = inverse @ world_rot[name], inverse @ (p - position[parent]) / armature_scale
-        gltf.nodes.append(gl.Node(name=name, children=[], translation=translation.tolist(),
-                                  rotation=matrix_to_quaternion(rotation).tolist()))
+        gltf.nodes.append(
+            gl.Node(
+                name=name,
+                children=[],
+                translation=translation.tolist(),
+                rotation=matrix_to_quaternion(rotation).tolist(),
+            )
+        )
         if parent is not None:
             gltf.nodes[index[parent]].children.append(index[name])
     if naming == "vrm":  # VRM 1.0's humanoid: each of its bones names a node
         gltf.extensionsUsed = ["VRMC_vrm"]
-        gltf.extensions = {"VRMC_vrm": {"specVersion": "1.0", "humanoid": {"humanBones": {
-            bone: {"node": index[NAMINGS["vrm"][OURS[ours]]]} for bone, ours in VRM_BONES.items()}}}}
+        gltf.extensions = {
+            "VRMC_vrm": {
+                "specVersion": "1.0",
+                "humanoid": {
+                    "humanBones": {
+                        bone: {"node": index[NAMINGS["vrm"][OURS[ours]]]} for bone, ours in VRM_BONES.items()
+                    }
+                },
+            }
+        }
     if skin:
         binary = Binary(gltf)
         rotations = np.array([world_rot[name] for _, name, _, _ in joints])
@@ -176,10 +284,15 @@ def bvh_rig(naming: str = "mixamo", leave_out: tuple[str, ...] = ()) -> str:
         nonlocal channels
         pad = "  " * depth
         offset = (position[name] - (position[parent] if parent else 0.0)) * 100.0
-        lines.extend([f"{pad}{'ROOT' if parent is None else 'JOINT'} {name}", f"{pad}{{",
-                      f"{pad}  OFFSET {offset[0]:.4f} {offset[1]:.4f} {offset[2]:.4f}",
-                      f"{pad}  CHANNELS {'6 Xposition Yposition Zposition' if parent is None else '3'} "
-                      "Zrotation Yrotation Xrotation"])
+        lines.extend(
+            [
+                f"{pad}{'ROOT' if parent is None else 'JOINT'} {name}",
+                f"{pad}{{",
+                f"{pad}  OFFSET {offset[0]:.4f} {offset[1]:.4f} {offset[2]:.4f}",
+                f"{pad}  CHANNELS {'6 Xposition Yposition Zposition' if parent is None else '3'} "
+                "Zrotation Yrotation Xrotation",
+            ]
+        )
         channels += 6 if parent is None else 3
         for child in children[name]:
             write(child, name, depth + 1)

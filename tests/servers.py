@@ -1,5 +1,6 @@
 """A live server for the tests that need one: the app under uvicorn on a free loopback port, in a thread.
 Tests take it through the `live_server` fixture (tests/conftest.py), which marks them `server`."""
+
 import socket
 import threading
 import time
@@ -20,8 +21,9 @@ class Server:
             self.port = probe.getsockname()[1]
         self.settings = Settings(bundle=DEFAULT_BUNDLE, **settings)
         self.app = create_app(self.settings)
-        self.server = uvicorn.Server(uvicorn_config(self.app, self.settings, "127.0.0.1", self.port,
-                                                    log_level="warning"))
+        self.server = uvicorn.Server(
+            uvicorn_config(self.app, self.settings, "127.0.0.1", self.port, log_level="warning")
+        )
         self.thread = threading.Thread(target=self.server.run, daemon=True)
 
     def __enter__(self):

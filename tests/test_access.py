@@ -1,5 +1,6 @@
 """Who may call the service and how: API keys with per-key limits, CORS, the Host guard, and a real
 server's connection limits (slow headers closed after header_timeout)."""
+
 import hashlib
 import json
 import signal
@@ -27,8 +28,13 @@ def digest(key: str) -> str:
 
 @pytest.fixture(scope="module")
 def keyed():
-    settings = Settings(bundle=DEFAULT_BUNDLE, api_keys=[digest(KEY), f"sha256:{digest(OTHER_KEY)}"],
-                        metrics_need_key=True, cors_origins=["https://app.example"], key_max_concurrent=1)
+    settings = Settings(
+        bundle=DEFAULT_BUNDLE,
+        api_keys=[digest(KEY), f"sha256:{digest(OTHER_KEY)}"],
+        metrics_need_key=True,
+        cors_origins=["https://app.example"],
+        key_max_concurrent=1,
+    )
     app = create_app(settings)
     with TestClient(app, base_url=LOCAL) as client:
         yield client, app
@@ -81,9 +87,14 @@ def test_cors_answers_allowed_origins_only(keyed):
     assert simple.headers["access-control-allow-origin"] == "https://app.example"
     assert "x-request-id" in simple.headers["access-control-expose-headers"].lower()
     # A browser frontend may cancel its jobs, and only with its key.
-    cancel = client.options("/v1/jobs/some-id", headers={"Origin": "https://app.example",
-                                                         "Access-Control-Request-Method": "DELETE",
-                                                         "Access-Control-Request-Headers": "x-api-key"})
+    cancel = client.options(
+        "/v1/jobs/some-id",
+        headers={
+            "Origin": "https://app.example",
+            "Access-Control-Request-Method": "DELETE",
+            "Access-Control-Request-Headers": "x-api-key",
+        },
+    )
     assert cancel.status_code == 200 and "DELETE" in cancel.headers["access-control-allow-methods"]
     assert client.delete("/v1/jobs/some-id", headers={"Origin": "https://app.example"}).status_code == 401
 
@@ -129,7 +140,7 @@ def test_slow_header_connections_are_closed_after_the_header_timeout(live_server
         for connection in slow:
             connection.close()
         with httpx.Client(base_url=server.url, timeout=10) as client:  # a prompt client is still served,
-            assert client.get("/healthz").status_code == 200           # on a kept-alive connection too
+            assert client.get("/healthz").status_code == 200  # on a kept-alive connection too
             time.sleep(0.8)
             assert client.get("/healthz").status_code == 200
 
@@ -142,7 +153,7 @@ def test_a_header_past_16_kib_is_refused_however_it_arrives(live_server):
             connection.settimeout(5)
             try:
                 for i in range(pieces):
-                    connection.sendall(head[i * len(head) // pieces:(i + 1) * len(head) // pieces])
+                    connection.sendall(head[i * len(head) // pieces : (i + 1) * len(head) // pieces])
             except OSError:  # closed before the rest arrived
                 pass
             answer = connection.recv(4096)
@@ -155,9 +166,11 @@ def test_a_request_with_both_transfer_encoding_and_content_length_is_refused(liv
     with live_server() as server:
         connection = socket.create_connection(("127.0.0.1", server.port))
         connection.settimeout(5)
-        connection.sendall(b"POST /v1/motions HTTP/1.1\r\nHost: localhost\r\nContent-Type: application/json\r\n"
-                           b"Content-Length: 4\r\nTransfer-Encoding: chunked\r\n\r\n"
-                           b"2\r\n{}\r\n0\r\n\r\nGET /healthz HTTP/1.1\r\nHost: localhost\r\n\r\n")
+        connection.sendall(
+            b"POST /v1/motions HTTP/1.1\r\nHost: localhost\r\nContent-Type: application/json\r\n"
+            b"Content-Length: 4\r\nTransfer-Encoding: chunked\r\n\r\n"
+            b"2\r\n{}\r\n0\r\n\r\nGET /healthz HTTP/1.1\r\nHost: localhost\r\n\r\n"
+        )
         answer = connection.recv(4096)
         assert answer.startswith(b"HTTP/1.1 400") and b"Transfer-Encoding" in answer, answer[:200]
         assert b"/healthz" not in answer and connection.recv(4096) == b""  # nothing smuggled in after it
@@ -168,8 +181,10 @@ def test_a_body_trickled_in_is_cut_at_the_body_timeout_and_frees_its_slot(live_s
     with live_server(body_timeout=1.0, max_connections=4) as server:
         trickles = [socket.create_connection(("127.0.0.1", server.port)) for _ in range(3)]
         for connection in trickles:
-            connection.sendall(b"POST /v1/motions HTTP/1.1\r\nHost: localhost\r\nContent-Type: application/json\r\n"
-                               b"Content-Length: 1000\r\n\r\n{")
+            connection.sendall(
+                b"POST /v1/motions HTTP/1.1\r\nHost: localhost\r\nContent-Type: application/json\r\n"
+                b"Content-Length: 1000\r\n\r\n{"
+            )
             connection.settimeout(5)
         started = time.monotonic()
         for _ in range(3):  # a byte now and then, never the whole body
@@ -206,8 +221,10 @@ def test_sigterm_ends_every_open_stream_with_its_result_or_a_503():
 
     from tools.bench import Server as ServedProcess
 
-    streams = {"short": {"text": "a person waves", "steps": 30},
-               "long": {"text": "two people dance", "persons": 2, "duration": 30, "steps": 200}}
+    streams = {
+        "short": {"text": "a person waves", "steps": 30},
+        "long": {"text": "two people dance", "persons": 2, "duration": 30, "steps": 200},
+    }
     events = {name: [] for name in streams}
 
     def read(name: str, url: str) -> None:
@@ -232,8 +249,11 @@ def test_sigterm_ends_every_open_stream_with_its_result_or_a_503():
 def test_sigterm_lets_in_flight_requests_finish(live_server):
     with live_server(drain_timeout=30) as server, httpx.Client(base_url=server.url, timeout=60) as client:
         results = []
-        worker = threading.Thread(target=lambda: results.append(
-            client.post("/v1/motions", json={"text": "a person walks", "duration": 4.0, "steps": 100})))
+        worker = threading.Thread(
+            target=lambda: results.append(
+                client.post("/v1/motions", json={"text": "a person walks", "duration": 4.0, "steps": 100})
+            )
+        )
         worker.start()
         assert eventually(lambda: server.admission.in_flight() > 0, 30), "the request never reached the batcher"
         server.server.should_exit = True  # what uvicorn's SIGTERM handler sets

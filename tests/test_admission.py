@@ -2,6 +2,7 @@
 refusals before any work, two lanes so light requests finish while heavy ones run, the queue deadline,
 and memory that returns after a large job. The latency figures themselves come from
 `freemotion bench --admission` (docs/benchmarks.md)."""
+
 import copy
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -47,7 +48,8 @@ def test_estimates_grow_with_persons_frames_and_steps(admission):
     assert base < seconds(admission, duration=8.0) and base < seconds(admission, steps=100)
     per_50_steps = seconds(admission, steps=100) - seconds(admission, steps=50)
     assert per_50_steps > 0 and seconds(admission, steps=150) - seconds(admission, steps=100) == pytest.approx(
-        per_50_steps)  # linear in the steps
+        per_50_steps
+    )  # linear in the steps
     for module, points in admission.light.cost.points.items():  # measured, every call takes some time
         assert len(points) >= 2 and all(t > 0 for _, t in points), module
 
@@ -94,15 +96,18 @@ def test_light_requests_finish_while_heavy_ones_run(live_server):
     # Deadlines far past the heavy requests' cost on any machine: this test is about the lanes, and a
     # slow machine must not turn the heavy requests into refusals.
     # light_seconds well between the two sizes' estimates, whatever the machine's speed.
-    with live_server(request_timeout=3600, queue_timeout=3600, light_seconds=0.5) as server, \
-            httpx.Client(base_url=server.url, timeout=3600) as client:
+    with (
+        live_server(request_timeout=3600, queue_timeout=3600, light_seconds=0.5) as server,
+        httpx.Client(base_url=server.url, timeout=3600) as client,
+    ):
         engine = server.admission.engine
         lanes = [server.admission.estimate(resolve(MotionRequest(**body), engine))[0] for body in (LIGHT, HEAVY)]
         assert lanes == [server.admission.light, server.admission.heavy], [lane.name for lane in lanes]
         with ThreadPoolExecutor(3) as pool:
             heavy = [pool.submit(client.post, "/v1/motions", json={**HEAVY, "seed": s}) for s in range(3)]
-            assert eventually(lambda: server.admission.heavy.batcher.in_flight() == 3, 60), \
-                [f.result().text for f in heavy if f.done()]
+            assert eventually(lambda: server.admission.heavy.batcher.in_flight() == 3, 60), [
+                f.result().text for f in heavy if f.done()
+            ]
             for seed in range(3):
                 light = client.post("/v1/motions", json={**LIGHT, "seed": seed})
                 assert light.status_code == 200 and len(light.json()["persons"]) == 1
@@ -111,14 +116,17 @@ def test_light_requests_finish_while_heavy_ones_run(live_server):
 
 
 def test_a_backlog_past_the_deadline_is_refused_with_retry_after(live_server):
-    with live_server(queue_timeout=1.0, request_timeout=3600, light_seconds=0.5) as server, \
-            httpx.Client(base_url=server.url, timeout=3600) as client:
+    with (
+        live_server(queue_timeout=1.0, request_timeout=3600, light_seconds=0.5) as server,
+        httpx.Client(base_url=server.url, timeout=3600) as client,
+    ):
         lane, estimate = server.admission.estimate(resolve(MotionRequest(**HEAVY), server.admission.engine))
         assert lane is server.admission.heavy and estimate > 1.0  # so the second one would wait past queue_timeout
         with ThreadPoolExecutor(1) as pool:
             first = pool.submit(client.post, "/v1/motions", json=HEAVY)
-            assert eventually(lambda: server.admission.heavy.batcher.in_flight() > 0, 60), \
+            assert eventually(lambda: server.admission.heavy.batcher.in_flight() > 0, 60), (
                 first.result().text if first.done() else "the first request never reached the batcher"
+            )
             response = client.post("/v1/motions", json={**HEAVY, "seed": 2})
             assert response.status_code == 503 and int(response.headers["retry-after"]) >= 1
             assert "busy" in response.json()["error"]["message"]
@@ -145,8 +153,10 @@ def test_a_request_that_waits_past_the_queue_deadline_fails():
 def test_resident_memory_returns_after_a_large_job():
     # The large job in the heavy lane (no arena) whatever this machine's speed: its 4 steps, none of them
     # guided at the bundle's interval, may be estimated under the default light_seconds.
-    with ServerProcess(DEFAULT_BUNDLE, light_seconds=0.5) as server, \
-            httpx.Client(base_url=server.url, timeout=300) as client:
+    with (
+        ServerProcess(DEFAULT_BUNDLE, light_seconds=0.5) as server,
+        httpx.Client(base_url=server.url, timeout=300) as client,
+    ):
         assert client.post("/v1/motions", json={**LIGHT, "seed": 0}).status_code == 200
         warm = server.rss_mb()
         large = client.post("/v1/motions", json={**TOO_LARGE, "steps": 4, "seed": 1})

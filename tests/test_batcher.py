@@ -1,5 +1,6 @@
 """Step-level batching across requests (service/batcher.py) on the shipped bundle, and the service's
 backpressure through a real server: 429 under a flood, 504 past the deadline, disconnects dropped."""
+
 import copy
 import socket
 import time
@@ -20,8 +21,13 @@ REQUESTS = [  # different person counts, durations, step counts and targets: all
     {"text": "two people shake hands", "persons": 2, "duration": 4, "seed": 1, "contacts": "none"},
     {"text": "a person walks forward", "duration": 2.5, "seed": 2},
     {"text": "three friends dance together", "persons": 3, "duration": 3, "seed": 3, "steps": 20},
-    {"text": "a person waves", "persons": 2, "duration": 6, "seed": 4,
-     "targets": [{"person": 1, "joint": "right_wrist", "frame": 30, "position": [0.3, 1.4, 0.6]}]},
+    {
+        "text": "a person waves",
+        "persons": 2,
+        "duration": 6,
+        "seed": 4,
+        "targets": [{"person": 1, "joint": "right_wrist", "frame": 30, "position": [0.3, 1.4, 0.6]}],
+    },
     {"text": "two people walk side by side", "persons": 2, "duration": 2, "seed": 6, "mode": "parallel"},
 ]
 SLOW = {"text": "people walk around", "persons": 3, "duration": 10, "steps": 200, "seed": 5}
@@ -32,8 +38,12 @@ def test_guided_and_unguided_rows_batch_together(shipped_engine):
     1-row calls); in one batch each call still gets its own rows back."""
     engine = copy.copy(shipped_engine)
     engine.pipeline = replace(shipped_engine.pipeline, guidance_interval=(400, 1000))
-    bodies = [{**REQUESTS[0], "steps": 10}, {**REQUESTS[1], "steps": 10, "guidance": 1.0},
-              {**REQUESTS[3], "steps": 10}, {**REQUESTS[4], "steps": 10}]
+    bodies = [
+        {**REQUESTS[0], "steps": 10},
+        {**REQUESTS[1], "steps": 10, "guidance": 1.0},
+        {**REQUESTS[3], "steps": 10},
+        {**REQUESTS[4], "steps": 10},
+    ]
     rows = []
     run = engine.denoisers.run
     engine.run = lambda calls: rows.append([call.rows for call in calls]) or run(calls)
@@ -98,15 +108,20 @@ def test_the_batcher_runs_plans_and_never_embeds_text(shipped_engine, monkeypatc
         motion = batcher.submit(plan).future.result(timeout=300)
     finally:
         batcher.stop()
-    assert motion.id == plan.motion_id and motion.frames == plan.frames and motion.timing["text_ms"] == round(
-        plan.text_ms, 1)
+    assert (
+        motion.id == plan.motion_id
+        and motion.frames == plan.frames
+        and motion.timing["text_ms"] == round(plan.text_ms, 1)
+    )
 
 
 def test_one_jobs_failure_in_a_step_fails_it_alone_and_a_failed_batch_fails_all(shipped_engine):
     """step_jobs, the step of the batcher and of generate: a job whose own work raises is reported and
     left out while the others step on; an error of the batched model run reaches every job in it."""
-    jobs = [start_job(shipped_engine.pipeline, shipped_engine.plan(resolve(MotionRequest(**body), shipped_engine)))
-            for body in REQUESTS[:3]]
+    jobs = [
+        start_job(shipped_engine.pipeline, shipped_engine.plan(resolve(MotionRequest(**body), shipped_engine)))
+        for body in REQUESTS[:3]
+    ]
 
     def broken(outputs):
         raise RuntimeError("this job's own failure")
@@ -157,8 +172,9 @@ def test_a_flood_gets_429_with_retry_after_and_every_accepted_request_is_valid(l
 
 
 def underestimating(cost: CostModel, factor: float) -> CostModel:
-    return CostModel({module: tuple((n, seconds * factor) for n, seconds in points)
-                      for module, points in cost.points.items()})
+    return CostModel(
+        {module: tuple((n, seconds * factor) for n, seconds in points) for module, points in cost.points.items()}
+    )
 
 
 def test_the_deadline_answers_504_and_frees_the_slot(live_server):
@@ -177,8 +193,10 @@ def test_a_client_that_disconnects_frees_its_capacity(live_server):
     body = httpx.Request("POST", "/v1/motions", json=SLOW).content
     with live_server() as server:
         with socket.create_connection(("127.0.0.1", server.port)) as connection:
-            connection.sendall(b"POST /v1/motions HTTP/1.1\r\nHost: localhost\r\nContent-Type: application/json\r\n"
-                               b"Content-Length: %d\r\n\r\n%s" % (len(body), body))
+            connection.sendall(
+                b"POST /v1/motions HTTP/1.1\r\nHost: localhost\r\nContent-Type: application/json\r\n"
+                b"Content-Length: %d\r\n\r\n%s" % (len(body), body)
+            )
             assert eventually(lambda: server.admission.in_flight() > 0, 30), "the request never reached the batcher"
         # The 3-person 10 s request at 200 steps takes far longer than this when it is not dropped.
         assert server.wait_until_idle(3)

@@ -1,5 +1,6 @@
 """`python -m tools bench` (and soak) end to end, on the shipped bundle with a real server, at a tiny size: every
 measurement it promises is taken and lands in the table (the figures themselves go to docs/benchmarks.md)."""
+
 import pytest
 
 from service.settings import DEFAULT_BUNDLE
@@ -11,8 +12,16 @@ pytestmark = pytest.mark.server  # run_bench starts `freemotion serve` in a subp
 @pytest.mark.slow  # the whole benchmark, tens of seconds: `pytest -m slow` (and .ci/run) runs it
 def test_bench_measures_everything_in_one_run():
     printed = []
-    r = run_bench(DEFAULT_BUNDLE, repeats=1, load_requests=2, soak_requests=10, person_counts=(1, 2),
-                  client_counts=(1, 2), call_repeats=3, print_fn=printed.append)
+    r = run_bench(
+        DEFAULT_BUNDLE,
+        repeats=1,
+        load_requests=2,
+        soak_requests=10,
+        person_counts=(1, 2),
+        client_counts=(1, 2),
+        call_repeats=3,
+        print_fn=printed.append,
+    )
     assert [row["persons"] for row in r["latency"]] == [1, 2]
     assert all(row["p50_s"] > 0 for row in r["latency"])
     assert r["latency"][1]["parallel_p50_s"] > 0 and "parallel_p50_s" not in r["latency"][0]
@@ -35,8 +44,11 @@ def test_bench_measures_everything_in_one_run():
     assert r["rss_soak_mb"] > 50
     assert printed[-1] == format_report(r) and "resident memory" in printed[-1]
     assert [row[0] for row in goals(r)][:4] == [
-        "2-person p50", "1-person p50 / its FLOP floor", "2-person p50 / its FLOP floor",
-        "throughput at 2 clients / compute limit"]
+        "2-person p50",
+        "1-person p50 / its FLOP floor",
+        "2-person p50 / its FLOP floor",
+        "throughput at 2 clients / compute limit",
+    ]
     assert "| FLOP floor (s) | p50 / floor |" in printed[-1]
     assert all(row[3] in (True, False) for row in goals(r)) and "| goal (issue 5" in printed[-1]
 
@@ -52,8 +64,7 @@ def test_a_lever_is_measured_against_its_baseline_in_one_run(tmp_path):
     shutil.copytree(DEFAULT_BUNDLE, lever)
     main(["guidance-interval", "--bundle", str(lever), "800,999"])
     printed = []
-    rows = run_against_bench(lever, DEFAULT_BUNDLE, repeats=2, clients=2, requests=2, rounds=1,
-                             print_fn=printed.append)
+    rows = run_against_bench(lever, DEFAULT_BUNDLE, repeats=2, clients=2, requests=2, rounds=1, print_fn=printed.append)
     for name in ("baseline", "this"):
         assert sorted(rows[name]["latency"]) == [1, 2, 3] and all(s > 0 for s in rows[name]["latency"].values())
         assert rows[name]["throughput"] > 0
@@ -76,8 +87,9 @@ def test_the_timeline_bench_measures_every_length():
     from tools.bench import run_timeline_bench
 
     printed = []
-    rows = run_timeline_bench(DEFAULT_BUNDLE, seconds=(10, 25), person_counts=(1,), repeats=1,
-                              print_fn=printed.append)["rows"]
+    rows = run_timeline_bench(DEFAULT_BUNDLE, seconds=(10, 25), person_counts=(1,), repeats=1, print_fn=printed.append)[
+        "rows"
+    ]
     assert [(r["seconds"], r["windows"]) for r in rows] == [(10, 1), (25, 4)]  # 500 frames: 100 + 3 x 134
     short, long = rows
     assert short["chunks"] == 0 and long["chunks"] >= 2  # one window sends its result alone

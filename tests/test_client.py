@@ -1,5 +1,6 @@
 """The typed client (service/client.py) against a live server on the shipped bundle: sync and async, files,
 the progress stream, jobs, errors, and retries on 429 that wait the Retry-After the server sends."""
+
 import asyncio
 import hashlib
 import time
@@ -41,12 +42,16 @@ def test_the_sync_client_generates_saves_streams_and_runs_jobs(server, tmp_path)
         assert client.capabilities()["fps"] == 20
         motion = client.generate("two people shake hands", persons=2, seed=4, steps=10)
         assert isinstance(motion, MotionResponse) and len(motion.persons) == 2 and motion.seed == 4
-        raw = httpx.post(f"{server.url}/v1/motions", json={"text": "two people shake hands", "persons": 2,
-                                                           "seed": 4, "steps": 10}, timeout=60).json()
+        raw = httpx.post(
+            f"{server.url}/v1/motions",
+            json={"text": "two people shake hands", "persons": 2, "seed": 4, "steps": 10},
+            timeout=60,
+        ).json()
         # the JSON names rig_id only for a motion on an uploaded rig; the typed response has it as None
         assert motion.rig_id is None and "rig_id" not in raw
-        assert motion.model_dump(mode="json", exclude={"timing", "rig_id"}) == {k: v for k, v in raw.items()
-                                                                              if k != "timing"}
+        assert motion.model_dump(mode="json", exclude={"timing", "rig_id"}) == {
+            k: v for k, v in raw.items() if k != "timing"
+        }
 
         glb = client.save("two people shake hands", tmp_path / "scene.glb", persons=2, seed=4, steps=10)
         assert len(GlbReader(glb.read_bytes()).gltf.skins) == 2
@@ -97,8 +102,10 @@ def test_errors_name_the_status_and_the_fields(server):
             client.generate("a crowd", persons=3)
         assert refused.value.status == 422 and refused.value.fields[0]["field"] == "persons"
     with Client(server.url) as client:  # the server's own answers to bodies its schema refuses
-        answers = [client.http.post("/v1/motions", json=body).json()["error"]
-                   for body in ({"text": "a person walks", "duration": -1}, {"text": ""})]
+        answers = [
+            client.http.post("/v1/motions", json=body).json()["error"]
+            for body in ({"text": "a person walks", "duration": -1}, {"text": ""})
+        ]
     offline = Client("http://127.0.0.1:9")  # nothing listens: the body is checked before it is sent
     for options, answer in zip(({"text": "a person walks", "duration": -1}, {"text": ""}), answers):
         with pytest.raises(ServiceError) as refused:
@@ -112,8 +119,9 @@ def test_the_async_client_makes_many_motions_at_once(server):
         async with AsyncClient(url) as client:
             stream = [event async for event in client.stream("a person waves", seed=9, steps=10)]
             assert stream[-1].kind == "result"
-            return await asyncio.gather(*(client.generate("a person waves", seed=seed, steps=10)
-                                          for seed in range(8))), stream[-1].data
+            return await asyncio.gather(
+                *(client.generate("a person waves", seed=seed, steps=10) for seed in range(8))
+            ), stream[-1].data
 
     motions, streamed = asyncio.run(backend(server.url))
     assert [m.seed for m in motions] == list(range(8)) and len({m.id for m in motions}) == 8
@@ -131,6 +139,6 @@ def test_a_429_is_retried_after_the_seconds_the_server_asks(live_server):
         statuses = [status for status, _ in transport.answers]
         refused = [at for status, at in transport.answers if status == 429]
         assert refused, statuses  # the key's slot was taken when generate first asked
-        retried = next(at for status, at in transport.answers[transport.answers.index((429, refused[0])) + 1:])
+        retried = next(at for status, at in transport.answers[transport.answers.index((429, refused[0])) + 1 :])
         assert retried - refused[0] >= 0.95  # the server's Retry-After: 1
         assert statuses.count(200) >= 2 and 500 not in statuses

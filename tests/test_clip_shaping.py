@@ -1,5 +1,6 @@
 """The clip as a game engine wants it (model/clip_shaping.py), through the API on the shipped bundle:
 root motion or in place, a loop whose end meets its start, and the exact duration asked for."""
+
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
@@ -75,7 +76,7 @@ def test_a_loop_ends_where_it_starts(client, in_place):
     steps = np.linalg.norm(np.diff(joints, axis=0), axis=-1).max(-1)
     assert np.linalg.norm(closing - keys[-2], axis=-1).max() <= steps.max()
     # Only the end is blended: the first three quarters are the clip as sampled.
-    np.testing.assert_allclose(joints[:3 * FPS], sampled[:3 * FPS], atol=1e-4)
+    np.testing.assert_allclose(joints[: 3 * FPS], sampled[: 3 * FPS], atol=1e-4)
     assert np.abs(relative(joints[-1]) - relative(sampled[-1])).max() > 0.01
 
 

@@ -1,6 +1,7 @@
 """Contacts measured in corpus motion and planned for requests from the text bank (model/contacts.py,
 service/engine.py): a handshake's hands meet with the persons kept an arm's length apart, a push's hands
 land on the front of the partner's chest; the contacts are a bundle file of their own."""
+
 from __future__ import annotations
 
 import shutil
@@ -66,8 +67,9 @@ def test_a_generated_push_measures_both_hands_on_the_front_of_the_chest():
     pusher = clip.facts["roles"].index("pusher")
     contacts = measure_contacts(joints)
     # Stored as the later person's hands on the earlier one's chest, whoever pushed in the clip.
-    assert sorted((c.person_a, c.joint_a, c.person_b, c.joint_b) for c in contacts) == \
-        sorted((0, CHEST, 1, hand) for hand in WRISTS)
+    assert sorted((c.person_a, c.joint_a, c.person_b, c.joint_b) for c in contacts) == sorted(
+        (0, CHEST, 1, hand) for hand in WRISTS
+    )
     for contact in contacts:
         assert MEET < contact.joint_distance < TORSO_CONTACT_DISTANCE  # not touching the joint: on the chest
         assert contact.offset[2] > MEET  # in front of the chest, in the pushed person's body frame
@@ -98,8 +100,9 @@ def test_the_bundle_plans_and_meets_a_handshake_in_held_out_wording(shipped_engi
 @pytest.mark.parametrize("text", PUSHES)
 def test_the_bundle_plans_a_push_s_hands_onto_the_chest_front(shipped_engine, text):
     motion = planned(shipped_engine, {"text": text, "duration": 4})
-    on_torso = [c for c in motion.contacts
-                if JOINT_INDEX[c["joint"]] in WRISTS and JOINT_INDEX[c["contact"]["joint"]] in TORSO]
+    on_torso = [
+        c for c in motion.contacts if JOINT_INDEX[c["joint"]] in WRISTS and JOINT_INDEX[c["contact"]["joint"]] in TORSO
+    ]
     assert on_torso, f"the shipped bank plans no hand on the torso for {text!r}: {motion.contacts}"
     for contact in on_torso:
         hand = motion.joints[contact["person"]][contact["frame"], JOINT_INDEX[contact["joint"]]]
@@ -139,9 +142,12 @@ def test_a_clap_plans_a_contact_within_one_person(shipped_engine):
 def test_a_contact_within_one_person_meets_where_one_arm_alone_falls_short(shipped_engine):
     """Both of its joints go halfway (a clap's hands), so that a sampled arm hanging far from the other
     need not reach across the body alone; a couple holding hands plans the hands of the two instead."""
-    clap, couple = shipped_engine.generate_many([
-        resolve(MotionRequest(text="a man applauds", seed=0), shipped_engine),
-        resolve(MotionRequest(text="a couple dances together holding hands", persons=2, seed=0), shipped_engine)])
+    clap, couple = shipped_engine.generate_many(
+        [
+            resolve(MotionRequest(text="a man applauds", seed=0), shipped_engine),
+            resolve(MotionRequest(text="a couple dances together holding hands", persons=2, seed=0), shipped_engine),
+        ]
+    )
     own = [c for c in clap.contacts if c["person"] == c["contact"]["person"]]
     assert own, "the sentences this wording grounds in plan a contact within one person"
     assert all(c["error"] < 0.01 for c in own)

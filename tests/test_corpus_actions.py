@@ -1,5 +1,6 @@
 """Realism and truthfulness of the single-person motion synthesizer (model/data/corpus/rig.py, actions.py,
 phrasing.py), measured on generated clips."""
+
 import re
 
 import numpy as np
@@ -315,20 +316,31 @@ PHRASED = [
     {"action": "walk", "direction": "left", "pace": "normal"},
     {"action": "walk", "direction": "forward", "turn": "right"},
     {"action": "walk", "direction": "forward", "circle": "clockwise"},
-    {"action": "jog"}, {"action": "run", "speed": 3.0},
+    {"action": "jog"},
+    {"action": "run", "speed": 3.0},
     {"action": "jump", "direction": "in_place", "reps": 2},
     {"action": "jump", "direction": "forward", "reps": 1},
-    {"action": "squat", "reps": 3}, {"action": "crouch", "stand_up": True},
+    {"action": "squat", "reps": 3},
+    {"action": "crouch", "stand_up": True},
     {"action": "crouch", "stand_up": False},
-    {"action": "wave", "hand": "left", "reps": 2}, {"action": "wave", "hand": "both", "reps": 3},
-    {"action": "clap", "reps": 4}, {"action": "punch", "hand": "right", "reps": 2},
-    {"action": "punch", "hand": "both", "reps": 4}, {"action": "kick", "foot": "left", "reps": 1},
-    {"action": "raise_hands", "hand": "left"}, {"action": "raise_hands", "hand": "both"},
-    {"action": "bow", "angle": 0.4}, {"action": "bow", "angle": 0.7}, {"action": "bow", "angle": 1.0},
-    {"action": "turn", "direction": "left"}, {"action": "spin", "direction": "right", "turns": 2},
-    {"action": "stretch", "style": "overhead"}, {"action": "stretch", "style": "side", "first": "left"},
+    {"action": "wave", "hand": "left", "reps": 2},
+    {"action": "wave", "hand": "both", "reps": 3},
+    {"action": "clap", "reps": 4},
+    {"action": "punch", "hand": "right", "reps": 2},
+    {"action": "punch", "hand": "both", "reps": 4},
+    {"action": "kick", "foot": "left", "reps": 1},
+    {"action": "raise_hands", "hand": "left"},
+    {"action": "raise_hands", "hand": "both"},
+    {"action": "bow", "angle": 0.4},
+    {"action": "bow", "angle": 0.7},
+    {"action": "bow", "angle": 1.0},
+    {"action": "turn", "direction": "left"},
+    {"action": "spin", "direction": "right", "turns": 2},
+    {"action": "stretch", "style": "overhead"},
+    {"action": "stretch", "style": "side", "first": "left"},
     {"action": "stretch", "style": "arms_out"},
-    {"action": "stand", "look_around": True}, {"action": "stand", "look_around": False},
+    {"action": "stand", "look_around": True},
+    {"action": "stand", "look_around": False},
 ]
 
 

@@ -1,5 +1,6 @@
 """The corpus writer (layout, determinism, statistics), read back by the InterHuman loader, and the
 `freemotion corpus` / `freemotion preview` commands."""
+
 import json
 import subprocess
 import sys
@@ -41,8 +42,11 @@ def clip_rows(corpus):
 
 def data_files(corpus):
     """Every file whose bytes a seed fixes: all but meta.json (timing) and stats.npz (zip timestamps)."""
-    return {p.relative_to(corpus).as_posix(): p.read_bytes() for p in sorted(corpus.rglob("*"))
-            if p.is_file() and p.name not in ("meta.json", "stats.npz")}
+    return {
+        p.relative_to(corpus).as_posix(): p.read_bytes()
+        for p in sorted(corpus.rglob("*"))
+        if p.is_file() and p.name not in ("meta.json", "stats.npz")
+    }
 
 
 def test_layout_and_files(corpus):
@@ -69,8 +73,10 @@ def test_layout_and_files(corpus):
 def test_person_one_is_canonical(corpus):
     """Person 1 starts above the origin facing +Z; nobody's joints go below the floor at y = 0."""
     for row in clip_rows(corpus):
-        people = [np.load(corpus / "motions_processed" / f"person{k}" / f"{row['id']}.npy")[:, :66].reshape(-1, 22, 3)
-                  for k in range(1, int(row["persons"]) + 1)]
+        people = [
+            np.load(corpus / "motions_processed" / f"person{k}" / f"{row['id']}.npy")[:, :66].reshape(-1, 22, 3)
+            for k in range(1, int(row["persons"]) + 1)
+        ]
         first = people[0][0]
         assert np.allclose(first[0, [0, 2]], 0.0, atol=1e-5)
         across = first[2] - first[1] + first[17] - first[16]  # right minus left
@@ -99,7 +105,8 @@ def test_meta(corpus):
     rows = clip_rows(corpus)
     assert sum(meta["counts"]["kinds"].values()) == sum(meta["counts"]["persons"].values()) == CLIPS
     assert meta["counts"]["persons"] == {
-        str(n): sum(int(r["persons"]) == n for r in rows) for n in sorted({int(r["persons"]) for r in rows})}
+        str(n): sum(int(r["persons"]) == n for r in rows) for n in sorted({int(r["persons"]) for r in rows})
+    }
     assert meta["frames"] == sum(int(r["frames"]) for r in rows)
     assert meta["elapsed_seconds"] > 0
 
@@ -108,8 +115,11 @@ def test_stats_are_those_of_the_train_split(corpus):
     mean, std = load_stats(corpus / "stats.npz")
     assert mean.shape == std.shape == (FEATURE_DIM,) and (std > 0).all()
     rows = {r["id"]: int(r["persons"]) for r in clip_rows(corpus)}
-    train = [np.load(corpus / "motions_processed" / f"person{k}" / f"{i}.npy")
-             for i in read_split(corpus, "train") for k in range(1, rows[i] + 1)]
+    train = [
+        np.load(corpus / "motions_processed" / f"person{k}" / f"{i}.npy")
+        for i in read_split(corpus, "train")
+        for k in range(1, rows[i] + 1)
+    ]
     expected_mean, expected_std = compute_stats(train)
     np.testing.assert_allclose(mean, expected_mean, atol=1e-6)
     np.testing.assert_allclose(std, expected_std, atol=1e-6)
@@ -230,7 +240,12 @@ def test_commands_do_not_import_torch(tmp_path):
         f"main(['preview', '--kind', {kind!r}, '--out', {str(tmp_path / 'p.png')!r}])\n"
         "assert 'torch' not in sys.modules, 'torch was imported'\n"
     )
-    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
-                            cwd=Path(__file__).resolve().parents[1])
+    result = subprocess.run(
+        [sys.executable, "-c", script],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=Path(__file__).resolve().parents[1],
+    )
     assert result.returncode == 0, result.stderr
     assert (tmp_path / "p.png").exists()

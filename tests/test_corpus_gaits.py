@@ -1,5 +1,6 @@
 """The gaits and moves on the spot of model/data/corpus/gaits.py (sneak, limp, skip, hop, dance, turn), measured
 on generated clips: what defines each kind, its texts, and its motion-check quantity."""
+
 import re
 
 import numpy as np
@@ -161,8 +162,13 @@ def test_texts_are_varied_and_true(name):
                 assert {"45", "90", "135"} & said <= {str(facts["angle"])}, text
                 assert ("quarter" in said or "ninety" in said) <= (facts["angle"] == 90), text
             if name == "dance":
-                keyword = {"side step": "side", "step touch": "clap", "twist": "twist", "disco": "disco",
-                           "fist pump": "fist"}[facts["style"]]
+                keyword = {
+                    "side step": "side",
+                    "step touch": "clap",
+                    "twist": "twist",
+                    "disco": "disco",
+                    "fist pump": "fist",
+                }[facts["style"]]
                 assert keyword in text.lower(), text
             assert not {"creep", "tiptoe", "prowl", "hobble", "frolic", "boogie"} & said
     assert len(texts) >= 15, texts

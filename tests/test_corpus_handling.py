@@ -1,5 +1,6 @@
 """The object-handling and gesture kinds (model/data/corpus/handling.py) do what their texts say, measured on
 generated clips; their motion-check quantities meet their goals on the corpus."""
+
 import functools
 import re
 
@@ -49,8 +50,9 @@ def test_the_named_hands_reach_the_floor_and_hold_the_object_at_the_right_end(na
             assert (lowest[side] < 0.35) == (side in hands), (clip.facts, lowest)
         # Holding: the hands are up in front of the body; the clip starts or ends with it (no idle arms).
         holding_frame = -1 if name == "pick_up" else 0
-        ahead = np.sum((joints[holding_frame, WRISTS] - joints[holding_frame, 0]) * facing_direction(
-            joints[holding_frame]), -1)
+        ahead = np.sum(
+            (joints[holding_frame, WRISTS] - joints[holding_frame, 0]) * facing_direction(joints[holding_frame]), -1
+        )
         for side in hands:
             assert ahead[side] > 0.2 and joints[holding_frame, WRISTS[side], 1] > 0.75
         empty = 0 if name == "pick_up" else -1

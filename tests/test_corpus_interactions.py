@@ -1,5 +1,6 @@
 """Two-person interactions and groups (model/data/corpus/interactions.py, groups.py, scene_text.py): valid
 human motion for every person, contacts that really meet, and text that is true of the facts."""
+
 import re
 from functools import cache
 
@@ -147,7 +148,7 @@ def test_push_reaches_the_chest_and_the_other_staggers_back(seed):
     pusher, pushed = joints[roles.index("pusher")], joints[roles.index("pushed")]
     contact = clip.facts["contact"][0]
     for side in ("left", "right"):
-        local = in_frame_of(pushed[contact:contact + 1], pusher[contact:contact + 1, WRIST[side]])[0]
+        local = in_frame_of(pushed[contact : contact + 1], pusher[contact : contact + 1, WRIST[side]])[0]
         assert 0.05 < local[2] < 0.2 and abs(local[0]) < 0.15 and abs(local[1]) < 0.15, local
     away = pushed[0, 0] - pusher[0, 0]
     away = away / horizontal(away)
@@ -172,8 +173,8 @@ def test_punch_is_blocked_or_dodged(seed):
         else:
             assert np.linalg.norm(fist[hit] - defender[before, HEAD]) < 0.25, "aimed at the face"
             assert np.linalg.norm(fist[hit] - defender[hit, HEAD]) > 0.2, "the head got away"
-            local = in_frame_of(defender[before:before + 1], defender[hit:hit + 1, HEAD])[0]
-            rest = in_frame_of(defender[before:before + 1], defender[before:before + 1, HEAD])[0]
+            local = in_frame_of(defender[before : before + 1], defender[hit : hit + 1, HEAD])[0]
+            rest = in_frame_of(defender[before : before + 1], defender[before : before + 1, HEAD])[0]
             shift = local - rest
             if f["dodge"] == "duck":
                 assert shift[1] < -0.12
@@ -268,22 +269,36 @@ def test_mirror_raises_the_opposite_arm():
 
 # ---------------------------------------------------------------- text
 ROLE_WORDS = {
-    ("follow", "leader"): r"ahead|leads|in front|follow", ("follow", "follower"): r"follow|behind",
-    ("chase", "chaser"): r"chase|after|catch", ("chase", "fleer"): r"away|chased|flee",
-    ("push", "pusher"): r"\b(pushes|shoves)\b", ("push", "pushed"): r"pushed|shoved|stagger|stumble",
+    ("follow", "leader"): r"ahead|leads|in front|follow",
+    ("follow", "follower"): r"follow|behind",
+    ("chase", "chaser"): r"chase|after|catch",
+    ("chase", "fleer"): r"away|chased|flee",
+    ("push", "pusher"): r"\b(pushes|shoves)\b",
+    ("push", "pushed"): r"pushed|shoved|stagger|stumble",
     ("punch_and_defend", "puncher"): r"punch|swing",
     ("punch_and_defend", "defender"): r"block|dodge|duck|lean|sway|defend|avoid",
-    ("hand_over", "giver"): r"hand|give|pass", ("hand_over", "receiver"): r"take|receive|accept",
-    ("mirror_each_other", "mirror"): r"mirror|cop|imitat", ("stand_in_circle", "speaker"): r"talk|speak|explain",
-    ("stand_in_circle", "listener"): r"listen|looking", ("wave_at_one", "waver"): r"wave",
-    ("hug", "hugger"): r"hug|embrace|arms around", ("shake_hands", "greeter"): r"shake|handshake",
-    ("high_five", "greeter"): r"high five|high-five", ("dance_facing", "dancer"): r"danc|bounce",
-    ("bow_to_each_other", "bower"): r"bow", ("wave_at_each_other", "waver"): r"wave",
-    ("help_up", "helper"): r"pull|help", ("help_up", "sitter"): r"sit|floor|ground",
-    ("pass_object", "giver"): r"toss|lob|throw", ("pass_object", "receiver"): r"catch",
-    ("lead_by_hand", "leader"): r"lead|ahead|pull", ("lead_by_hand", "follower"): r"follow|led|behind",
-    ("wrestle", "wrestler"): r"wrestl|grappl|grip|grab", ("ring_dance", "dancer"): r"hand",
-    ("dance_hand_in_hand", "dancer"): r"hand", ("carry_together", "carrier"): r"carr|hold",
+    ("hand_over", "giver"): r"hand|give|pass",
+    ("hand_over", "receiver"): r"take|receive|accept",
+    ("mirror_each_other", "mirror"): r"mirror|cop|imitat",
+    ("stand_in_circle", "speaker"): r"talk|speak|explain",
+    ("stand_in_circle", "listener"): r"listen|looking",
+    ("wave_at_one", "waver"): r"wave",
+    ("hug", "hugger"): r"hug|embrace|arms around",
+    ("shake_hands", "greeter"): r"shake|handshake",
+    ("high_five", "greeter"): r"high five|high-five",
+    ("dance_facing", "dancer"): r"danc|bounce",
+    ("bow_to_each_other", "bower"): r"bow",
+    ("wave_at_each_other", "waver"): r"wave",
+    ("help_up", "helper"): r"pull|help",
+    ("help_up", "sitter"): r"sit|floor|ground",
+    ("pass_object", "giver"): r"toss|lob|throw",
+    ("pass_object", "receiver"): r"catch",
+    ("lead_by_hand", "leader"): r"lead|ahead|pull",
+    ("lead_by_hand", "follower"): r"follow|led|behind",
+    ("wrestle", "wrestler"): r"wrestl|grappl|grip|grab",
+    ("ring_dance", "dancer"): r"hand",
+    ("dance_hand_in_hand", "dancer"): r"hand",
+    ("carry_together", "carrier"): r"carr|hold",
 }
 
 
@@ -347,11 +362,21 @@ def test_text_is_true_of_the_facts(name):
 
 ORDINAL = r"the (first|second) (?:person|one)"
 ORDER_VERBS = {  # a verb right after an ordinal subject tells that person's role
-    "chase": {"chases": "chaser", "runs after": "chaser", "tries to catch": "chaser", "runs away": "fleer",
-              "is chased": "fleer"},
+    "chase": {
+        "chases": "chaser",
+        "runs after": "chaser",
+        "tries to catch": "chaser",
+        "runs away": "fleer",
+        "is chased": "fleer",
+    },
     "push": {"pushes": "pusher", "shoves": "pusher", "is pushed": "pushed"},
-    "follow": {"walks ahead": "leader", "leads": "leader", "walks forward": "leader", "follows": "follower",
-               "walks behind": "follower"},
+    "follow": {
+        "walks ahead": "leader",
+        "leads": "leader",
+        "walks forward": "leader",
+        "follows": "follower",
+        "walks behind": "follower",
+    },
     "hand_over": {"hands": "giver", "gives": "giver", "passes": "giver", "holds out": "giver", "takes": "receiver"},
 }
 
@@ -370,8 +395,10 @@ def test_first_and_second_person_are_in_clip_order(name):
     assert checked > 5
 
 
-FILLER = set("a an the two three four one of them people persons person pair couple friends group other another "
-             "someone somebody first second man woman and".split())
+FILLER = set(
+    "a an the two three four one of them people persons person pair couple friends group other another "
+    "someone somebody first second man woman and".split()
+)
 
 
 @pytest.mark.parametrize("name", sorted(SCENES))
@@ -384,7 +411,7 @@ def test_at_least_five_phrasings(name):
         nouns = sorted((s.noun for s in phrasing.ADULTS), key=len, reverse=True)
         for noun in nouns:
             if text.lower().startswith(noun + " "):
-                text = text[len(noun):]
+                text = text[len(noun) :]
                 break
         return " ".join(w for w in re.findall(r"[a-z-]+", text.lower()) if w not in FILLER)
 

@@ -1,6 +1,7 @@
 """Partner kinds that hold on to each other (model/data/corpus/partners.py): the contacts are exact, the
 bodies keep their distance, and each kind does what defines it; the motion check's corpus medians of
 these kinds meet their goals."""
+
 from functools import cache
 
 import numpy as np
@@ -17,8 +18,15 @@ TOUCH = 0.05
 WRIST = {"left": JOINT_INDEX["left_wrist"], "right": JOINT_INDEX["right_wrist"]}
 SHOULDERS = [JOINT_INDEX["left_shoulder"], JOINT_INDEX["right_shoulder"]]
 CHEST = JOINT_INDEX["spine3"]
-PARTNER_KINDS = ("help_up", "dance_hand_in_hand", "carry_together", "pass_object", "wrestle", "lead_by_hand",
-                 "ring_dance")
+PARTNER_KINDS = (
+    "help_up",
+    "dance_hand_in_hand",
+    "carry_together",
+    "pass_object",
+    "wrestle",
+    "lead_by_hand",
+    "ring_dance",
+)
 
 
 @cache
@@ -104,7 +112,7 @@ def test_the_receiver_catches_with_both_hands_up(seed):
     assert (before < joints[receiver][catch, CHEST, 1] - 0.2).all(), "and down before the throw"
     assert gap(hands[0], hands[1]) < 0.2
     throwing = joints[giver][:, WRIST[f["hands"][giver]]]
-    assert np.ptp(throwing[release - FPS:release + 1, 1]) > 0.2, "the throwing arm swings"
+    assert np.ptp(throwing[release - FPS : release + 1, 1]) > 0.2, "the throwing arm swings"
     assert pelvis_gap(joints, 0, 1).min() > 1.4
 
 
@@ -154,8 +162,10 @@ def test_the_ring_holds_hands_all_round_and_goes_the_named_way(seed):
     for k in range(n):
         others = [j for i, j in enumerate(joints) if i != k]
         for side in ("left", "right"):
-            closest = np.min([gap(joints[k][start:, WRIST[side]][:, None], o[start:, list(WRIST.values())]).min(-1)
-                              for o in others], axis=0)
+            closest = np.min(
+                [gap(joints[k][start:, WRIST[side]][:, None], o[start:, list(WRIST.values())]).min(-1) for o in others],
+                axis=0,
+            )
             assert (closest < TOUCH).all(), f"person {k}'s {side} hand"
     assert min(pelvis_gap(joints, a, b).min() for a in range(n) for b in range(a + 1, n)) > 0.6
     centre = np.mean([j[:, 0] for j in joints], axis=0)

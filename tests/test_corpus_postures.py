@@ -2,6 +2,7 @@
 and stumbling do what their facts and texts say, measured on generated clips; the motion check's
 quantities for them meet their goals on the corpus. Validity (bones, floor, sliding feet, speeds) and
 text truth of every SINGLE kind are checked in test_corpus_actions.py."""
+
 import re
 
 import numpy as np
@@ -150,14 +151,14 @@ def test_crawling_moves_hands_and_knees_in_turn_over_the_planned_distance():
             assert (np.sum(moving[1:] & ~moving[:-1], axis=0) == facts["strides"]).all(), name
         # One limb of a pair at a time: the two hands never swing together, nor the two knees.
         assert not swinging["hands"].all(-1).any() and not swinging["knees"].all(-1).any()
-        assert (joints[down][:, WRISTS, 1].max() > 0.08), "the hands lift off the floor to move"
+        assert joints[down][:, WRISTS, 1].max() > 0.08, "the hands lift off the floor to move"
 
 
 def test_falling_goes_down_the_named_way_and_gets_up():
     for seed in range(8):
         clip, joints = generate("fall", seed)
         head = joints[:, HEAD, 1]
-        assert head.min() < FALLEN and head[int(head.argmin()):].max() > UPRIGHT
+        assert head.min() < FALLEN and head[int(head.argmin()) :].max() > UPRIGHT
         assert fall_and_rise(joints, FPS) > 0 and standing_at_end(clip, joints)
         low = int(head.argmin())
         forward = facing_direction(joints[0])

@@ -1,6 +1,7 @@
 """The Kubernetes manifests (deploy/kubernetes) against what they deploy: the image's port and user (the
 Dockerfile), the probes' routes (the app), every environment variable a real setting with a valid value,
 and the job store the pods share (the Redis of redis.yaml)."""
+
 from pathlib import Path
 from urllib.parse import urlsplit
 
@@ -30,9 +31,13 @@ def service_env(manifests: dict) -> dict:
 
 def test_the_deployment_runs_the_image_as_the_dockerfile_builds_it(monkeypatch):
     manifests = documents()
-    assert set(manifests) == {("Deployment", "freemotion"), ("Service", "freemotion"),
-                              ("HorizontalPodAutoscaler", "freemotion"), ("Deployment", "freemotion-redis"),
-                              ("Service", "freemotion-redis")}
+    assert set(manifests) == {
+        ("Deployment", "freemotion"),
+        ("Service", "freemotion"),
+        ("HorizontalPodAutoscaler", "freemotion"),
+        ("Deployment", "freemotion-redis"),
+        ("Service", "freemotion-redis"),
+    }
     pod = manifests["Deployment", "freemotion"]["spec"]["template"]["spec"]
     (container,) = pod["containers"]
     dockerfile = (REPO / "Dockerfile").read_text()
@@ -48,8 +53,10 @@ def test_the_deployment_runs_the_image_as_the_dockerfile_builds_it(monkeypatch):
     assert pod["terminationGracePeriodSeconds"] > settings.drain_timeout  # in-flight motions drain first
     assert float(container["resources"]["requests"]["cpu"]) == settings.threads  # a thread per core
     for name in ("freemotion", "freemotion-redis"):
-        assert manifests["Service", name]["spec"]["selector"] == \
-            manifests["Deployment", name]["spec"]["selector"]["matchLabels"]
+        assert (
+            manifests["Service", name]["spec"]["selector"]
+            == manifests["Deployment", name]["spec"]["selector"]["matchLabels"]
+        )
 
 
 def test_the_pods_share_their_jobs_in_the_redis_beside_them():
@@ -66,8 +73,9 @@ def test_the_probes_ask_the_routes_that_answer_them():
     (container,) = documents()["Deployment", "freemotion"]["spec"]["template"]["spec"]["containers"]
     probes = [container[probe]["httpGet"]["path"] for probe in ("readinessProbe", "livenessProbe", "startupProbe")]
     assert probes == ["/readyz", "/healthz", "/readyz"]  # ready: the bundle is loaded and verified (503 before)
-    with TestClient(create_app(Settings(bundle=DEFAULT_BUNDLE, allowed_hosts=["*"])),
-                    base_url="http://freemotion.default.svc") as client:
+    with TestClient(
+        create_app(Settings(bundle=DEFAULT_BUNDLE, allowed_hosts=["*"])), base_url="http://freemotion.default.svc"
+    ) as client:
         assert all(client.get(path).status_code == 200 for path in probes)
 
 

@@ -1,4 +1,5 @@
 """Docs generated from the code stay equal to what the code generates now."""
+
 from service.settings import Settings
 from tools.settings_table import DOC, settings_doc
 

@@ -26,12 +26,33 @@ from service.settings import Settings
 
 torch.set_num_threads(1)
 TINY = MODEL_CONFIGS["tiny"]()
-FAST = TrainConfig(steps=100, batch=8, lr=2e-3, warmup_steps=0, log_every=5, val_every=100, val_batches=1,
-                   sample_prompts=1, sample_steps=2, threads=1)
+FAST = TrainConfig(
+    steps=100,
+    batch=8,
+    lr=2e-3,
+    warmup_steps=0,
+    log_every=5,
+    val_every=100,
+    val_batches=1,
+    sample_prompts=1,
+    sample_steps=2,
+    threads=1,
+)
 HELD_OUT = 24  # test and val clips per person count 1 and 2 (the writer's 5 % would give four or five)
-CFG = ev.EvalConfig(seeds=1, clips=HELD_OUT, spatial_clips=4, group_clips=2, steps=10, batch=8,
-                    r_precision_batch=4, mm_prompts=2, mm_generations=2, probe_seconds=2.0, check_seeds=1,
-                    threads=1)
+CFG = ev.EvalConfig(
+    seeds=1,
+    clips=HELD_OUT,
+    spatial_clips=4,
+    group_clips=2,
+    steps=10,
+    batch=8,
+    r_precision_batch=4,
+    mm_prompts=2,
+    mm_generations=2,
+    probe_seconds=2.0,
+    check_seeds=1,
+    threads=1,
+)
 quiet = lambda message: None  # noqa: E731
 
 
@@ -48,8 +69,8 @@ def resplit(corpus):
         val = HELD_OUT if persons <= 2 else 0
         assert len(ids) > test + val, (persons, len(ids))
         splits["test"] += ids[:test]
-        splits["val"] += ids[test:test + val]
-        splits["train"] += ids[test + val:]
+        splits["val"] += ids[test : test + val]
+        splits["train"] += ids[test + val :]
     for name, ids in splits.items():
         (corpus / "split" / f"{name}.txt").write_text("".join(f"{i}\n" for i in sorted(ids)))
 
@@ -86,13 +107,21 @@ def test_the_eval_scores_exactly_what_the_server_serves(trained):
     the HTTP server for the same body and seed."""
     _, bundle, _ = trained
     server = ev.Server(Engine(bundle, threads=CFG.threads), CFG)
-    requests = [server.request("a person walks forward", 30, 7),
-                server.request("two people shake hands", 24, 8, persons=2, mode="parallel"),
-                server.request("a person jumps", 16, 9, targets=(TargetRequest(0, 0, 3, (0.2, 0.9, 0.1)),))]
-    bodies = [{"text": "a person walks forward", "duration": 1.5, "seed": 7},  # the same, as a user posts them
-              {"text": "two people shake hands", "persons": 2, "duration": 1.2, "seed": 8, "mode": "parallel"},
-              {"text": "a person jumps", "duration": 0.8, "seed": 9,
-               "targets": [{"person": 0, "joint": "pelvis", "frame": 3, "position": [0.2, 0.9, 0.1]}]}]
+    requests = [
+        server.request("a person walks forward", 30, 7),
+        server.request("two people shake hands", 24, 8, persons=2, mode="parallel"),
+        server.request("a person jumps", 16, 9, targets=(TargetRequest(0, 0, 3, (0.2, 0.9, 0.1)),)),
+    ]
+    bodies = [
+        {"text": "a person walks forward", "duration": 1.5, "seed": 7},  # the same, as a user posts them
+        {"text": "two people shake hands", "persons": 2, "duration": 1.2, "seed": 8, "mode": "parallel"},
+        {
+            "text": "a person jumps",
+            "duration": 0.8,
+            "seed": 9,
+            "targets": [{"person": 0, "joint": "pelvis", "frame": 3, "position": [0.2, 0.9, 0.1]}],
+        },
+    ]
     bodies = [{**body, "steps": CFG.steps} for body in bodies]
     batched = server.serve(requests)
     engine = Engine(bundle, threads=1)
@@ -142,8 +171,9 @@ def test_real_fid_is_small_next_to_noise(trained, results):
         test = ev.first_clips(corpus, "test", {persons: HELD_OUT}, TINY.max_frames)[persons]
         scale = np.std(np.concatenate([p for c in test for p in c.persons]), axis=0)
         noise = [[rng.standard_normal(p.shape).astype(np.float32) * scale for p in c.persons] for c in test]
-        noise_fid = frechet_distance(evaluator.embed_motion(noise),
-                                     evaluator.embed_motion([c.persons for c in reference]))
+        noise_fid = frechet_distance(
+            evaluator.embed_motion(noise), evaluator.embed_motion([c.persons for c in reference])
+        )
         assert results[part]["rows"][ev.REAL]["fid"]["mean"] < 0.5 * noise_fid, part
 
 
@@ -175,8 +205,9 @@ def test_targets_are_a_trajectory_within_the_api_limit_or_sparse_keyframes():
     assert all(0 <= t.position[1] for t in targets)
     # as a user would send them: the API takes them, and they resolve to the same
     parsed = MotionRequest(text="x", persons=2, duration=0.5, targets=[t.echo for t in targets]).targets
-    assert [(t.person, t.joint_index, t.frame, tuple(t.position)) for t in parsed] == \
-        [(t.person, t.joint, t.frame, t.position) for t in targets]
+    assert [(t.person, t.joint_index, t.frame, tuple(t.position)) for t in parsed] == [
+        (t.person, t.joint, t.frame, t.position) for t in targets
+    ]
 
 
 def test_served_motion_reaches_its_targets(results):
@@ -218,12 +249,24 @@ def test_report_names_the_bundle_and_every_part(trained, results):
     _, bundle, _ = trained
     manifest = verify_bundle(bundle)
     assert results["bundle"]["files"] == manifest.files and results["bundle"]["sampler"] == manifest.sampler.to_dict()
-    assert {stage: info["step"] for stage, info in results["bundle"]["training"].items()} == \
-        {"1": FAST.steps, "2": FAST.steps, "spatial": FAST.steps}
+    assert {stage: info["step"] for stage, info in results["bundle"]["training"].items()} == {
+        "1": FAST.steps,
+        "2": FAST.steps,
+        "spatial": FAST.steps,
+    }
     report = ev.format_report(results)
-    for title in ("Bundle", "Motion check", "verbs the corpus never uses", "Text-to-motion, single person",
-                  "Text-to-motion, two persons", "Spatial control, single person", "Groups", "Semantic probes",
-                  "single-person", "Wall time"):
+    for title in (
+        "Bundle",
+        "Motion check",
+        "verbs the corpus never uses",
+        "Text-to-motion, single person",
+        "Text-to-motion, two persons",
+        "Spatial control, single person",
+        "Groups",
+        "Semantic probes",
+        "single-person",
+        "Wall time",
+    ):
         assert title in report
     assert "10 ddim steps, guidance 3.5" in report
     assert all(p.name in report for p in PROBES)
@@ -262,8 +305,13 @@ def test_cli_eval_passes_its_settings_writes_json_and_embeds(trained, results, m
 
 def test_parts_run_alone_and_report_only_themselves(trained):
     corpus, bundle, evaluator = trained
-    partial = ev.evaluate(corpus, Engine(bundle, threads=CFG.threads), evaluator,
-                          replace(CFG, parts=("motion", "probes"), parallel=False), log=quiet)
+    partial = ev.evaluate(
+        corpus,
+        Engine(bundle, threads=CFG.threads),
+        evaluator,
+        replace(CFG, parts=("motion", "probes"), parallel=False),
+        log=quiet,
+    )
     assert set(partial["seconds"]) == {"motion", "probes", "total"}
     assert "single" not in partial and "groups" not in partial and "probes_parallel" not in partial
     report = ev.format_report(partial)
@@ -280,8 +328,19 @@ def test_cli_eval_runs_some_parts_and_never_embeds_them(trained, monkeypatch, tm
     seen = {}
     monkeypatch.setattr(ev, "evaluate", lambda *args: seen.setdefault("cfg", args[3]) and {})
     monkeypatch.setattr(ev, "format_report", lambda results: "")
-    args = ["eval", "--corpus", str(corpus), "--bundle", str(bundle), "--evaluator", str(evaluator),
-            "--out", str(tmp_path / "eval.json"), "--clips", "40"]
+    args = [
+        "eval",
+        "--corpus",
+        str(corpus),
+        "--bundle",
+        str(bundle),
+        "--evaluator",
+        str(evaluator),
+        "--out",
+        str(tmp_path / "eval.json"),
+        "--clips",
+        "40",
+    ]
     assert main(args + ["--parts", "single, probes"]) == 0
     assert seen["cfg"].parts == ("single", "probes")
     with pytest.raises(SystemExit, match="leave out --parts"):
@@ -315,7 +374,7 @@ def test_compare_calls_only_gaps_beyond_both_intervals(results):
     assert same["counts"]["unseen-wording goals met"] == [[met, len(motion_goals.KINDS)]] * 2
     passed, trials = same["counts"]["probes passed"][0]
     assert same["counts"]["probes passed"] == [[passed, trials]] * 2 and 0 <= passed <= trials
-    worse_fid = shifted(results, "single", "fid", ev.FULL, 10.0)   # the baseline's FID far higher
+    worse_fid = shifted(results, "single", "fid", ev.FULL, 10.0)  # the baseline's FID far higher
     better_top1 = shifted(results, "pair", "r_precision_top1", ev.FULL, 2.0)  # its top1 far higher
     verdicts = {(r["set"], r["metric"]): r["verdict"] for r in ev.compare(results, worse_fid, "worse_fid")["rows"]}
     assert verdicts[("single", "fid")] == "better" and verdicts[("single", "r_precision_top1")] == "within the spread"
@@ -335,8 +394,17 @@ def test_cli_eval_against_reads_the_baseline_first(trained, results, monkeypatch
     corpus, bundle, evaluator = trained
     calls = []
     monkeypatch.setattr(ev, "evaluate", lambda *args: calls.append(args) or json.loads(json.dumps(results)))
-    args = ["eval", "--corpus", str(corpus), "--bundle", str(bundle), "--evaluator", str(evaluator),
-            "--out", str(tmp_path / "eval.json")]
+    args = [
+        "eval",
+        "--corpus",
+        str(corpus),
+        "--bundle",
+        str(bundle),
+        "--evaluator",
+        str(evaluator),
+        "--out",
+        str(tmp_path / "eval.json"),
+    ]
     with pytest.raises(SystemExit, match="--against"):
         main(args + ["--against", str(tmp_path / "missing.json")])
     (tmp_path / "other.json").write_text('{"rows": []}')

@@ -23,8 +23,17 @@ def trained(tmp_path_factory):
     corpus = tmp_path_factory.mktemp("evaluator_corpus")
     build_corpus(corpus, 64, seed=5, workers=1, progress=False)
     out = corpus / "evaluator.pt"
-    history = train_evaluator(corpus, out, steps=50, batch=16, seed=0, config=EvaluatorConfig.tiny(),
-                              lr=2e-3, eval_every=25, log=lambda message: None)
+    history = train_evaluator(
+        corpus,
+        out,
+        steps=50,
+        batch=16,
+        seed=0,
+        config=EvaluatorConfig.tiny(),
+        lr=2e-3,
+        eval_every=25,
+        log=lambda message: None,
+    )
     return corpus, out, history
 
 
@@ -42,8 +51,26 @@ def test_the_evaluator_command_trains_and_saves(trained, tmp_path):
 
     corpus, _, _ = trained
     out = tmp_path / "cli_evaluator.pt"
-    assert main(["evaluator", "--corpus", str(corpus), "--out", str(out), "--steps", "3", "--batch", "8",
-                 "--config", "tiny", "--threads", "1"]) == 0
+    assert (
+        main(
+            [
+                "evaluator",
+                "--corpus",
+                str(corpus),
+                "--out",
+                str(out),
+                "--steps",
+                "3",
+                "--batch",
+                "8",
+                "--config",
+                "tiny",
+                "--threads",
+                "1",
+            ]
+        )
+        == 0
+    )
     clips = [load_clip(corpus, clip_id).features for clip_id in read_split(corpus, "val")[:2]]
     assert load_evaluator(out).embed_motion(clips).shape == (2, EvaluatorConfig.tiny().embed_dim)
 
@@ -122,6 +149,8 @@ def test_contrastive_loss_treats_repeated_sentences_as_positives():
     # With distinct sentences it is the usual CLIP loss.
     distinct = torch.tensor([0, 1, 2])
     logits = torch.randn(3, 3)
-    expected = (torch.nn.functional.cross_entropy(logits, torch.arange(3))
-                + torch.nn.functional.cross_entropy(logits.T, torch.arange(3))) / 2
+    expected = (
+        torch.nn.functional.cross_entropy(logits, torch.arange(3))
+        + torch.nn.functional.cross_entropy(logits.T, torch.arange(3))
+    ) / 2
     assert torch.allclose(contrastive_loss(logits, distinct), expected)

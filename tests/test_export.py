@@ -74,9 +74,17 @@ def perturbed(params, scale=0.1):
 
 def checkpoint(stage, module, mean, std):
     """A dict shaped like model/training/train.py's checkpoints (what export reads of them)."""
-    return {"stage": stage, "step": STEPS[stage], "elapsed": 1.5 * STEPS[stage], "finished": True,
-            "model": module.state_dict(), "model_config": asdict(TINY), "mean": torch.from_numpy(mean),
-            "std": torch.from_numpy(std), "val_loss": {}}
+    return {
+        "stage": stage,
+        "step": STEPS[stage],
+        "elapsed": 1.5 * STEPS[stage],
+        "finished": True,
+        "model": module.state_dict(),
+        "model_config": asdict(TINY),
+        "mean": torch.from_numpy(mean),
+        "std": torch.from_numpy(std),
+        "val_loss": {},
+    }
 
 
 @pytest.fixture(scope="module")
@@ -96,8 +104,13 @@ def run(tmp_path_factory):
     torch.save(checkpoint("2", interaction, mean, std), run_dir / CHECKPOINTS["2"])
     perturbed(interaction.trainable_parameters())  # the spatial stage moves it on: export must take this one
     torch.save(checkpoint("spatial", interaction, mean, std), run_dir / CHECKPOINTS["spatial"])
-    return {"dir": run_dir, "generation": generation.eval(), "interaction": interaction.eval(),
-            "mean": mean, "std": std}
+    return {
+        "dir": run_dir,
+        "generation": generation.eval(),
+        "interaction": interaction.eval(),
+        "mean": mean,
+        "std": std,
+    }
 
 
 @pytest.fixture(scope="module")
@@ -112,8 +125,26 @@ def bundle(run, tmp_path_factory):
 def fp32_bundle(run, tmp_path_factory):
     """The same run through the command line, text encoder in float32, served with DPM-Solver++ at 20 steps."""
     out = tmp_path_factory.mktemp("bundle_fp32")
-    assert main(["export", "--run", str(run["dir"]), "--out", str(out), "--int8-text", "off",
-                 "--steps", "20", "--solver", "dpm++", "--guidance", "2.5"]) == 0
+    assert (
+        main(
+            [
+                "export",
+                "--run",
+                str(run["dir"]),
+                "--out",
+                str(out),
+                "--int8-text",
+                "off",
+                "--steps",
+                "20",
+                "--solver",
+                "dpm++",
+                "--guidance",
+                "2.5",
+            ]
+        )
+        == 0
+    )
     return out
 
 
@@ -181,8 +212,9 @@ def test_an_interaction_module_with_partner_frames_exports_and_reads_back(tmp_pa
     rng = np.random.default_rng(0)
     example = random_denoiser_inputs(cfg, 2, 13, 2, rng)
     path = tmp_path / INTERACTION
-    onnx_export(module, tuple(torch.from_numpy(example[key]) for key in INTERACTION_INPUTS), path,
-                INTERACTION_INPUTS, "x0")
+    onnx_export(
+        module, tuple(torch.from_numpy(example[key]) for key in INTERACTION_INPUTS), path, INTERACTION_INPUTS, "x0"
+    )
     assert denoiser_parity(module, path, INTERACTION_INPUTS, [(3, 13, k) for k in range(4)], rng) <= MAX_RELATIVE_ERROR
     state = read_state_dict(InteractionModule(GenerationModule(cfg)), path)
     torch.testing.assert_close(state["partner.weight"], module.partner.weight.detach())
@@ -324,7 +356,7 @@ def test_verify_bundle_names_a_changed_manifest(bundle_copy):
     text = path.read_text()
     mean_start = text.index('"mean"')
     digit = next(i for i in range(mean_start, len(text)) if text[i] in "123456789")
-    path.write_text(text[:digit] + str(int(text[digit]) % 9 + 1) + text[digit + 1:])  # still valid JSON
+    path.write_text(text[:digit] + str(int(text[digit]) % 9 + 1) + text[digit + 1 :])  # still valid JSON
     with pytest.raises(BundleError, match=MANIFEST):
         verify_bundle(bundle_copy)
     path.unlink()
@@ -362,8 +394,13 @@ np.savez(out, text=text, x_t=x_t, t=t, first=first, second=second)
 
 def test_the_bundle_runs_without_torch(bundle, run, encoder, tmp_path):
     out = tmp_path / "outputs.npz"
-    result = subprocess.run([sys.executable, "-c", TORCH_FREE, str(bundle["dir"]), str(out)], cwd=REPO,
-                            capture_output=True, text=True, timeout=120)
+    result = subprocess.run(
+        [sys.executable, "-c", TORCH_FREE, str(bundle["dir"]), str(out)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert result.returncode == 0, result.stderr
     outputs = np.load(out)
     assert cosines(outputs["text"], encoder.encode(["two people shake hands", "a man waves"])).min() >= MIN_TEXT_COSINE
@@ -433,12 +470,17 @@ def test_the_typed_manifest_reads_and_writes_the_shipped_record_unchanged():
 
 
 def test_an_older_sampler_record_reads_as_the_defaults_it_had_and_another_format_is_refused():
-    old = {"schedule": "cosine", "prediction": "x0", "num_train_steps": 1000, "steps": 50, "guidance_scale": 2.5,
-           "eta": 0.0}  # exported before the solver choice, the guidance interval and partner guidance
+    old = {
+        "schedule": "cosine",
+        "prediction": "x0",
+        "num_train_steps": 1000,
+        "steps": 50,
+        "guidance_scale": 2.5,
+        "eta": 0.0,
+    }  # exported before the solver choice, the guidance interval and partner guidance
     sampler = SamplerConfig.from_dict(old)
     assert (sampler.solver, sampler.guidance_interval, sampler.partner_guidance) == ("ddim", None, 1.0)
     assert sampler.to_dict() == {**old, "solver": "ddim"}
     record = json.loads((DEFAULT_BUNDLE / MANIFEST).read_text())
     with pytest.raises(BundleError, match="format version 2, this code reads 1"):
         Manifest.from_dict({**record, "format_version": 2})
-

@@ -160,8 +160,9 @@ def test_mirror_matches_forward_kinematics_and_is_an_involution():
     rng = np.random.default_rng(5)
     joints, rotations, offsets = random_motion(rng, scale=1.1, yaw=0.5)
     mirrored_joints, mirrored_rotations = mirror(joints, rotations)
-    np.testing.assert_allclose(forward_kinematics(mirrored_rotations, mirrored_joints[:, 0], offsets)[0],
-                               mirrored_joints, atol=1e-12)
+    np.testing.assert_allclose(
+        forward_kinematics(mirrored_rotations, mirrored_joints[:, 0], offsets)[0], mirrored_joints, atol=1e-12
+    )
     left, right = JOINT_INDEX["left_wrist"], JOINT_INDEX["right_wrist"]
     np.testing.assert_allclose(mirrored_joints[:, right], joints[:, left] * [-1, 1, 1])
     back_joints, back_rotations = mirror(mirrored_joints, mirrored_rotations)
@@ -170,15 +171,18 @@ def test_mirror_matches_forward_kinematics_and_is_an_involution():
     assert mirror(joints)[1] is None
 
 
-@pytest.mark.parametrize("text, expected", [
-    ("A person turns left, then Right.", "A person turns right, then Left."),
-    ("LEFT hand up; leftward step; rightmost spot", "RIGHT hand up; rightward step; leftmost spot"),
-    ("spins clockwise", "spins counterclockwise"),
-    ("spins counterclockwise", "spins clockwise"),
-    ("Counter-clockwise and anticlockwise", "Clockwise and clockwise"),
-    ("Clockwise, left-handed", "Counterclockwise, right-handed"),
-    ("a bright, upright, alright copyright", "a bright, upright, alright copyright"),
-])
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        ("A person turns left, then Right.", "A person turns right, then Left."),
+        ("LEFT hand up; leftward step; rightmost spot", "RIGHT hand up; rightward step; leftmost spot"),
+        ("spins clockwise", "spins counterclockwise"),
+        ("spins counterclockwise", "spins clockwise"),
+        ("Counter-clockwise and anticlockwise", "Clockwise and clockwise"),
+        ("Clockwise, left-handed", "Counterclockwise, right-handed"),
+        ("a bright, upright, alright copyright", "a bright, upright, alright copyright"),
+    ],
+)
 def test_mirror_text(text, expected):
     assert mirror_text(text) == expected
 

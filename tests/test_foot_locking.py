@@ -1,6 +1,7 @@
 """Foot locking (model/foot_locking.py): stances of the contact channels hold their place, the skeleton
 keeps its bone lengths, the lock eases in and out, targets still win, and the served model's jog skates
 less with it than without."""
+
 from dataclasses import replace
 
 import numpy as np
@@ -26,15 +27,19 @@ def sliding_walk():
     features = clip_features(find_generator("walk")(np.random.default_rng(0), FPS))[0].astype(np.float64)
     fit = fit_skeleton(features_to_joints(features), features_to_rotations(features))
     seconds = np.arange(len(fit.root)) / FPS
-    wobble = 0.04 * np.stack([np.sin(2 * np.pi * seconds / 0.9), 0 * seconds,
-                              np.cos(2 * np.pi * seconds / 0.7) - 1], -1)
+    wobble = 0.04 * np.stack(
+        [np.sin(2 * np.pi * seconds / 0.9), 0 * seconds, np.cos(2 * np.pi * seconds / 0.7) - 1], -1
+    )
     return fit, features[:, CONTACTS], replace(fit, root=fit.root + wobble)
 
 
 def stance_toes(joints, contacts):
     """Per debounced stance, the toe joint's positions over it."""
-    return [joints[start:stop, leg[3]] for leg, channels in LEGS
-            for start, stop in stances((contacts[:, list(channels)] > 0.5).any(-1), FPS)]
+    return [
+        joints[start:stop, leg[3]]
+        for leg, channels in LEGS
+        for start, stop in stances((contacts[:, list(channels)] > 0.5).any(-1), FPS)
+    ]
 
 
 def travel(positions) -> float:
@@ -89,29 +94,45 @@ def test_a_clip_locks_its_feet_as_any_clip_it_begins(sliding_walk):
         other = replace(sliding, root=root)
         settled = settled_before(other.joints()[:final], later[:final] > 0.5, final, FPS) - blend - 1
         assert settled > final - 2 * FPS  # a walk's stances end every step: little is held back
-        np.testing.assert_allclose(lock_feet(other, later, FPS).joints()[:settled],
-                                   lock_feet(sliding, contacts, FPS).joints()[:settled], atol=1e-9)
+        np.testing.assert_allclose(
+            lock_feet(other, later, FPS).joints()[:settled],
+            lock_feet(sliding, contacts, FPS).joints()[:settled],
+            atol=1e-9,
+        )
 
 
 def test_targets_are_still_reached(shipped_engine):
-    request = resolve(MotionRequest.model_validate({
-        "text": "a person walks forward", "duration": 4.0, "seed": 0, "targets": [
-        {"person": 0, "joint": "left_foot", "time": 1.0, "position": [0.1, 0.03, 0.8]},
-        {"person": 0, "joint": "pelvis", "time": 2.0, "position": [0.2, 0.9, 2.0]},
-        {"person": 0, "joint": "right_wrist", "time": 3.0, "position": [0.0, 1.4, 3.0]}]}), shipped_engine)
+    request = resolve(
+        MotionRequest.model_validate(
+            {
+                "text": "a person walks forward",
+                "duration": 4.0,
+                "seed": 0,
+                "targets": [
+                    {"person": 0, "joint": "left_foot", "time": 1.0, "position": [0.1, 0.03, 0.8]},
+                    {"person": 0, "joint": "pelvis", "time": 2.0, "position": [0.2, 0.9, 2.0]},
+                    {"person": 0, "joint": "right_wrist", "time": 3.0, "position": [0.0, 1.4, 3.0]},
+                ],
+            }
+        ),
+        shipped_engine,
+    )
     motion = shipped_engine.generate(request)
     assert max(target["error"] for target in motion.targets) < 1e-4
     assert bone_lengths(motion.joints[0]).std(axis=0).max() < 1e-4  # one rigid skeleton (output rounding)
 
 
 def test_the_served_jog_skates_less_with_locking(shipped_engine, shipped_bundle):
-    requests = [resolve(MotionRequest(text="a woman jogs forward", duration=4.0, seed=seed), shipped_engine)
-                for seed in range(3)]
+    requests = [
+        resolve(MotionRequest(text="a woman jogs forward", duration=4.0, seed=seed), shipped_engine)
+        for seed in range(3)
+    ]
     free = Engine(shipped_bundle, foot_locking=False)
     locked_motions, free_motions = shipped_engine.generate_many(requests), free.generate_many(requests)
     locked, unlocked = [m.joints[0] for m in locked_motions], [m.joints[0] for m in free_motions]
     assert foot_skating_ratio(locked) < foot_skating_ratio(unlocked) / 2
-    assert np.mean([stance_onsets_per_second(j) for j in locked]) <= np.mean([stance_onsets_per_second(j)
-                                                                               for j in unlocked])
+    assert np.mean([stance_onsets_per_second(j) for j in locked]) <= np.mean(
+        [stance_onsets_per_second(j) for j in unlocked]
+    )
     assert free.variant == {"foot_locking": False}
     assert {m.id for m in locked_motions}.isdisjoint(m.id for m in free_motions)  # the ids tell them apart

@@ -1,4 +1,5 @@
 """GLB and BVH export on real corpus motion, read back by independent readers (pygltflib, bvhio)."""
+
 import io
 import json
 import re
@@ -47,8 +48,7 @@ FRAMES = 4 * MODEL_FPS  # the service's default 4 s
 def corpus_persons(kind: str, seed: int = 3):
     """[(joints (T, 22, 3), local rotations (T, 21, 3, 3))] of one generated scene, canonical frame."""
     features = clip_features(find_generator(kind)(np.random.default_rng(seed), MODEL_FPS))
-    return [(features_to_joints(f)[:FRAMES].astype(np.float64), features_to_rotations(f)[:FRAMES])
-            for f in features]
+    return [(features_to_joints(f)[:FRAMES].astype(np.float64), features_to_rotations(f)[:FRAMES]) for f in features]
 
 
 def wobble_bones(joints, rng, relative=0.0075):
@@ -87,8 +87,11 @@ def test_rotation_helpers():
     rng = np.random.default_rng(0)
     a, b = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
     turned = np.einsum("tij,tj->ti", swing(a, b), a)
-    np.testing.assert_allclose(turned / np.linalg.norm(turned, axis=-1, keepdims=True),
-                               b / np.linalg.norm(b, axis=-1, keepdims=True), atol=1e-9)
+    np.testing.assert_allclose(
+        turned / np.linalg.norm(turned, axis=-1, keepdims=True),
+        b / np.linalg.norm(b, axis=-1, keepdims=True),
+        atol=1e-9,
+    )
     flipped = swing(a[:1], -a[:1])[0]  # opposite directions: a half turn, still a rotation
     np.testing.assert_allclose(flipped @ a[0], -a[0], atol=1e-9)
     np.testing.assert_allclose(np.linalg.det(flipped), 1.0, atol=1e-9)
@@ -112,8 +115,9 @@ def test_fit_is_exact_on_a_rigid_skeleton(walk, use_hint):
     if use_hint:  # the corpus rotations are recovered, twists and leaves included
         np.testing.assert_allclose(fit.rotations[:, 1:], hint, atol=1e-4)
     else:
-        np.testing.assert_allclose(fit.rotations[:, leaves], np.broadcast_to(np.eye(3), (FRAMES, len(leaves), 3, 3)),
-                                   atol=1e-12)
+        np.testing.assert_allclose(
+            fit.rotations[:, leaves], np.broadcast_to(np.eye(3), (FRAMES, len(leaves), 3, 3)), atol=1e-12
+        )
 
 
 def test_fit_on_wobbling_bone_lengths(handshake, noisy_handshake):
@@ -128,8 +132,9 @@ def test_fit_on_wobbling_bone_lengths(handshake, noisy_handshake):
                 c = CHILDREN[j][0]
                 bone = positions[:, c] - positions[:, j]
                 aim = joints[:, c] - positions[:, j]
-                sine = np.linalg.norm(np.cross(bone, aim), axis=-1) / (np.linalg.norm(bone, axis=-1)
-                                                                       * np.linalg.norm(aim, axis=-1))
+                sine = np.linalg.norm(np.cross(bone, aim), axis=-1) / (
+                    np.linalg.norm(bone, axis=-1) * np.linalg.norm(aim, axis=-1)
+                )
                 assert sine.max() < 1e-9, JOINT_NAMES[j]
         # Errors grow along a chain by no more than each bone's length mismatch (triangle inequality):
         # nothing is lost beyond what fixed bone lengths make unavoidable.
@@ -144,8 +149,12 @@ def test_fit_is_exact_for_a_person_built_unlike_the_standard_skeleton(walk):
     rarely has the standard hip width or collar height, and a fixed layout would miss it every frame."""
     joints, hint = walk
     offsets = STANDARD_OFFSETS.copy()
-    for name, change in (("left_hip", [0.03, -0.02, 0.01]), ("right_hip", [-0.03, -0.02, 0.01]),
-                         ("left_collar", [0.0, -0.04, 0.02]), ("right_collar", [0.0, -0.04, 0.02])):
+    for name, change in (
+        ("left_hip", [0.03, -0.02, 0.01]),
+        ("right_hip", [-0.03, -0.02, 0.01]),
+        ("left_collar", [0.0, -0.04, 0.02]),
+        ("right_collar", [0.0, -0.04, 0.02]),
+    ):
         offsets[JOINT_INDEX[name]] += change
     rotations = np.concatenate([fit_skeleton(joints, hint).rotations[:, :1], hint], axis=1)
     built = forward_kinematics(rotations, joints[:, 0], offsets)[0]
@@ -156,18 +165,19 @@ def test_reach_targets_meets_them_locally_on_the_rigid_skeleton(walk):
     joints, hint = walk
     fit = fit_skeleton(joints, hint)
     start = fit.joints()
-    targets = [(40, JOINT_INDEX["right_wrist"], start[40, JOINT_INDEX["right_wrist"]] + [0.04, 0.03, -0.02]),
-               (40, JOINT_INDEX["left_foot"], start[40, JOINT_INDEX["left_foot"]] + [0.0, 0.03, 0.03]),
-               (60, 0, start[60, 0] + [0.05, 0.0, -0.04]),
-               (61, 0, start[61, 0] + [0.05, 0.0, -0.04])]  # a trajectory: no fade between its frames
+    targets = [
+        (40, JOINT_INDEX["right_wrist"], start[40, JOINT_INDEX["right_wrist"]] + [0.04, 0.03, -0.02]),
+        (40, JOINT_INDEX["left_foot"], start[40, JOINT_INDEX["left_foot"]] + [0.0, 0.03, 0.03]),
+        (60, 0, start[60, 0] + [0.05, 0.0, -0.04]),
+        (61, 0, start[61, 0] + [0.05, 0.0, -0.04]),
+    ]  # a trajectory: no fade between its frames
     reached = reach_targets(fit, targets).joints()
     for frame, joint, position in targets:
         assert np.linalg.norm(reached[frame, joint] - position) < 1e-3
     np.testing.assert_allclose(bone_lengths(reached), bone_lengths(start), atol=1e-9)  # still rigid
     changed = joint_errors(reached, start).max(axis=1)
-    assert changed[:40 - TARGET_FADE].max() < 1e-9 and changed[62 + TARGET_FADE:].max() < 1e-9  # only nearby
+    assert changed[: 40 - TARGET_FADE].max() < 1e-9 and changed[62 + TARGET_FADE :].max() < 1e-9  # only nearby
     assert changed[40 - TARGET_FADE] > 0 and changed[40 - TARGET_FADE] < changed[40]  # faded in, no pop
-
 
 
 @pytest.mark.parametrize("drop", [0.6, -0.08])
@@ -207,17 +217,25 @@ def test_quaternions_and_euler_angles_round_trip():
 VALIDATOR = Path(__file__).with_name("gltf_validator")  # `npm ci` there installs the Khronos validator
 
 
-@pytest.mark.skipif(not (VALIDATOR / "node_modules" / "gltf-validator").is_dir() or shutil.which("node") is None,
-                    reason="the glTF-Validator is not installed: npm ci --prefix tests/gltf_validator")
+@pytest.mark.skipif(
+    not (VALIDATOR / "node_modules" / "gltf-validator").is_dir() or shutil.which("node") is None,
+    reason="the glTF-Validator is not installed: npm ci --prefix tests/gltf_validator",
+)
 def test_the_khronos_gltf_validator_finds_no_error_and_no_warning(handshake, tmp_path):
     hints = [h for _, h in handshake]
-    files = {"smpl.glb": write_glb([j for j, _ in handshake], MODEL_FPS, rotation_hints=hints),
-             "mixamo.glb": write_glb([j for j, _ in handshake], MODEL_FPS, rotation_hints=hints,
-                                     joint_names=RIGS["mixamo"])}
+    files = {
+        "smpl.glb": write_glb([j for j, _ in handshake], MODEL_FPS, rotation_hints=hints),
+        "mixamo.glb": write_glb([j for j, _ in handshake], MODEL_FPS, rotation_hints=hints, joint_names=RIGS["mixamo"]),
+    }
     for name, data in files.items():
         (tmp_path / name).write_bytes(data)
-    done = subprocess.run(["node", str(VALIDATOR / "validate.js"), *(str(tmp_path / name) for name in files)],
-                          capture_output=True, text=True, timeout=120, check=True)
+    done = subprocess.run(
+        ["node", str(VALIDATOR / "validate.js"), *(str(tmp_path / name) for name in files)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
     reports = [json.loads(line) for line in done.stdout.splitlines()]
     assert reports == [{"errors": 0, "warnings": 0, "messages": []}] * len(files), reports
 
@@ -233,7 +251,7 @@ def test_glb_reproduces_the_joints(handshake, noisy_handshake):
     names = ["person_1", "person_1_body", "person_2", "person_2_body"]
     assert [gltf.nodes[n].name for n in gltf.scenes[0].nodes] == names
     for person, (skin, joints) in enumerate(zip(gltf.skins, noisy_handshake)):
-        person_node, mesh_node = gltf.scenes[0].nodes[2 * person:2 * person + 2]
+        person_node, mesh_node = gltf.scenes[0].nodes[2 * person : 2 * person + 2]
         assert gltf.nodes[mesh_node].skin == person and gltf.nodes[person_node].children == [skin.joints[0]]
         assert [gltf.nodes[n].name for n in skin.joints] == [f"person_{person + 1}_{name}" for name in JOINT_NAMES]
         for j, node in enumerate(skin.joints):  # the joint hierarchy is ours
@@ -268,7 +286,7 @@ def test_glb_reproduces_the_joints(handshake, noisy_handshake):
             skinned = np.einsum("vij,vj->vi", skinning[owners], np.c_[vertices, np.ones(len(vertices))])[:, :3]
             for b, (parent, child) in enumerate(BONES):
                 tips = skinned[[24 * b + 5, 24 * b + 2]]  # the pair's parent tip and child tip
-                assert (owners[24 * b: 24 * b + 24] == parent).all()
+                assert (owners[24 * b : 24 * b + 24] == parent).all()
                 assert joint_errors(tips, joints[f, [parent, child]]).max() < TOLERANCE
 
 

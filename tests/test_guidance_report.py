@@ -1,5 +1,6 @@
 """`python -m tools guidance-report` on the shipped bundle: every kind of target is met, and the report prints
 the naturalness, handshake and latency figures it promises."""
+
 import numpy as np
 import pytest
 
@@ -19,7 +20,8 @@ def test_report_measures_every_target_kind_on_the_shipped_bundle():
         assert np.isfinite([row["skating_guided"], row["accel_guided"], row["accel_free"]]).all()
         assert row["accel_free"] > 0
     assert [(r["prompt"], r["contact"], r["separation"], r["mode"]) for r in results["handshake"]] == [
-        (p, *setting) for p in HANDSHAKE_PROMPTS for setting in HANDSHAKE_SETTINGS]
+        (p, *setting) for p in HANDSHAKE_PROMPTS for setting in HANDSHAKE_SETTINGS
+    ]
     for row in results["handshake"]:
         if row["contact"] == "targets":  # the hands meet, the collision term on or off
             assert row["met"] == 1.0 and row["wrist_min_max"] <= 0.02, row

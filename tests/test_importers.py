@@ -1,6 +1,7 @@
 """The exported files in an importer nobody here wrote: Blender's own glTF and BVH importers, run headless
 (Debian's blender package; tests/blender_import.py is the script Blender runs). Skipped where Blender is
 absent; .ci/run installs it."""
+
 import base64
 import json
 import shutil
@@ -17,17 +18,34 @@ from service.formats.glb import write_glb
 from service.formats.rigs import RIGS
 
 BLENDER = shutil.which("blender")
-pytestmark = pytest.mark.skipif(BLENDER is None, reason="Blender is not installed (Debian: apt-get install blender "
-                                                        "python3-numpy)")
+pytestmark = pytest.mark.skipif(
+    BLENDER is None, reason="Blender is not installed (Debian: apt-get install blender python3-numpy)"
+)
 SCRIPT = __file__.replace("test_importers.py", "blender_import.py")
 
 
 def blender_import(kind: str, data: bytes, tmp_path) -> dict:
     source, out = tmp_path / f"motion.{kind}", tmp_path / f"{kind}.json"
     source.write_bytes(data)
-    done = subprocess.run([BLENDER, "--background", "--factory-startup", "--python-exit-code", "1", "--python",
-                           SCRIPT, "--", kind, str(source), str(out), str(MODEL_FPS)],
-                          capture_output=True, text=True, timeout=300)
+    done = subprocess.run(
+        [
+            BLENDER,
+            "--background",
+            "--factory-startup",
+            "--python-exit-code",
+            "1",
+            "--python",
+            SCRIPT,
+            "--",
+            kind,
+            str(source),
+            str(out),
+            str(MODEL_FPS),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     return json.loads(out.read_text())
 
@@ -68,8 +86,9 @@ def test_blender_imports_the_bvh(handshake, tmp_path):
 def test_blender_finds_the_mixamo_bones(handshake, tmp_path):
     """The mixamo rig: Blender's importers name the bones as Mixamo does, one armature a person."""
     persons, hints = [joints for joints, _ in handshake], [r for _, r in handshake]
-    glb = blender_import("glb", write_glb(persons, MODEL_FPS, rotation_hints=hints, joint_names=RIGS["mixamo"]),
-                         tmp_path)
+    glb = blender_import(
+        "glb", write_glb(persons, MODEL_FPS, rotation_hints=hints, joint_names=RIGS["mixamo"]), tmp_path
+    )
     assert [a["name"] for a in glb["armatures"]] == ["person_1", "person_2"]
     bvh = blender_import("bvh", write_bvh(persons[0], MODEL_FPS, hints[0], RIGS["mixamo"]).encode(), tmp_path)
     for armature, joints in [*zip(glb["armatures"], persons), (bvh["armatures"][0], persons[0])]:
@@ -88,16 +107,20 @@ def on_the_rigs(shipped_bundle):
     from service.app import create_app
     from service.settings import Settings
 
-    bodies = {"glb": {"text": "two people shake hands", "persons": 2, "seed": 5, "duration": 2},
-              "bvh": {"text": "a person walks forward", "seed": 5, "duration": 2}}
+    bodies = {
+        "glb": {"text": "two people shake hands", "persons": 2, "seed": 5, "duration": 2},
+        "bvh": {"text": "a person walks forward", "seed": 5, "duration": 2},
+    }
     served = {}
     with TestClient(create_app(Settings(bundle=shipped_bundle)), base_url="http://localhost") as client:
         for fmt, data in (("glb", glb_rig("ue5")), ("bvh", bvh_rig("mixamo").encode())):
             upload = client.post("/v1/rigs", json={"format": fmt, "data": base64.b64encode(data).decode()})
             assert upload.status_code == 201, upload.text
             request = {**bodies[fmt], "rig_id": upload.json()["id"]}
-            served[fmt] = (client.post("/v1/motions", json=request).json(),
-                           client.post("/v1/motions", json={**request, "format": fmt}).content)
+            served[fmt] = (
+                client.post("/v1/motions", json=request).json(),
+                client.post("/v1/motions", json={**request, "format": fmt}).content,
+            )
     return served
 
 
@@ -112,4 +135,4 @@ def test_blender_plays_the_motion_on_the_users_rig_where_the_json_puts_it(on_the
         imported = np.array(armature["positions"])[:, order]
         joints = np.array(person["joints"])
         assert len(imported) >= len(joints)  # the GLB has one key more: the clip's end instant
-        assert joint_errors(imported[:len(joints)], joints).max() < TOLERANCE
+        assert joint_errors(imported[: len(joints)], joints).max() < TOLERANCE

@@ -3,6 +3,7 @@ redis-server of the test's own (tests/redis_server.py), as replicas behind a loa
 on one is polled, fetched and deleted on another; deleting it there stops its work; finished jobs outlive
 a restart; a job whose server is killed fails within its lease; max_jobs and each key's share hold
 across servers; results expire."""
+
 import hashlib
 import json
 import time
@@ -47,8 +48,12 @@ def fresh_redis():
 def replicas(redis_server):
     """Two servers on database 0, and a client of each."""
     settings = {"job_store": redis_server.url(0), "job_lease": LEASE, "max_persons": 3}
-    with Server(**settings) as a, Server(**settings) as b, httpx.Client(base_url=a.url, timeout=60) as on_a, \
-            httpx.Client(base_url=b.url, timeout=60) as on_b:
+    with (
+        Server(**settings) as a,
+        Server(**settings) as b,
+        httpx.Client(base_url=a.url, timeout=60) as on_a,
+        httpx.Client(base_url=b.url, timeout=60) as on_b,
+    ):
         yield a, b, on_a, on_b
 
 
@@ -139,11 +144,20 @@ def test_finished_jobs_outlive_a_restart_and_running_ones_fail(live_server, fres
 
 def test_max_jobs_and_each_keys_share_hold_across_servers(redis_server):
     keys = ["alice-key", "bob-key"]
-    settings = {"job_store": redis_server.url(1), "job_lease": LEASE, "max_persons": 3, "max_jobs": 2,
-                "api_keys": [hashlib.sha256(key.encode()).hexdigest() for key in keys]}
+    settings = {
+        "job_store": redis_server.url(1),
+        "job_lease": LEASE,
+        "max_persons": 3,
+        "max_jobs": 2,
+        "api_keys": [hashlib.sha256(key.encode()).hexdigest() for key in keys],
+    }
     alice, bob = ({"X-API-Key": key} for key in keys)
-    with Server(**settings) as one, Server(**settings) as two, \
-            httpx.Client(base_url=one.url, timeout=60) as on_one, httpx.Client(base_url=two.url, timeout=60) as on_two:
+    with (
+        Server(**settings) as one,
+        Server(**settings) as two,
+        httpx.Client(base_url=one.url, timeout=60) as on_one,
+        httpx.Client(base_url=two.url, timeout=60) as on_two,
+    ):
         first = on_one.post("/v1/jobs", json=SHORT, headers=alice).headers["location"]
         assert eventually(lambda: status(on_two, first, headers=alice) == "done", 30)
         slow = on_two.post("/v1/jobs", json=SLOW, headers=bob).headers["location"]
@@ -162,15 +176,26 @@ def test_max_jobs_and_each_keys_share_hold_across_servers(redis_server):
 
 def test_a_keys_motions_in_flight_are_bounded_across_servers(redis_server):
     key = "carol-key"
-    settings = {"job_store": redis_server.url(2), "job_lease": LEASE, "max_persons": 3, "key_max_concurrent": 1,
-                "api_keys": [hashlib.sha256(key.encode()).hexdigest()]}
+    settings = {
+        "job_store": redis_server.url(2),
+        "job_lease": LEASE,
+        "max_persons": 3,
+        "key_max_concurrent": 1,
+        "api_keys": [hashlib.sha256(key.encode()).hexdigest()],
+    }
     carol = {"X-API-Key": key}
-    with Server(**settings) as one, Server(**settings) as two, \
-            httpx.Client(base_url=one.url, timeout=60) as on_one, httpx.Client(base_url=two.url, timeout=60) as on_two:
+    with (
+        Server(**settings) as one,
+        Server(**settings) as two,
+        httpx.Client(base_url=one.url, timeout=60) as on_one,
+        httpx.Client(base_url=two.url, timeout=60) as on_two,
+    ):
         slow = on_one.post("/v1/jobs", json=SLOW, headers=carol).headers["location"]  # holds her one slot
-        for refused in (on_two.post("/v1/motions", json=SHORT, headers=carol),
-                        on_two.post("/v1/jobs", json=SHORT, headers=carol),
-                        on_one.post("/v1/motions", json=SHORT, headers=carol)):
+        for refused in (
+            on_two.post("/v1/motions", json=SHORT, headers=carol),
+            on_two.post("/v1/jobs", json=SHORT, headers=carol),
+            on_one.post("/v1/motions", json=SHORT, headers=carol),
+        ):
             assert refused.status_code == 429 and refused.headers["retry-after"] == "1"
             assert "key_max_concurrent" in refused.json()["error"]["message"]
         assert on_two.delete(slow, headers=carol).status_code == 204 and one.wait_until_idle(5)
@@ -182,11 +207,19 @@ def test_the_slot_of_a_killed_server_lapses_within_its_lease(redis_server):
     from tools.bench import Server as ServedProcess
 
     key = "dave-key"
-    settings = {"job_store": redis_server.url(3), "job_lease": LEASE, "max_persons": 3, "key_max_concurrent": 1,
-                "api_keys": json.dumps([hashlib.sha256(key.encode()).hexdigest()])}
+    settings = {
+        "job_store": redis_server.url(3),
+        "job_lease": LEASE,
+        "max_persons": 3,
+        "key_max_concurrent": 1,
+        "api_keys": json.dumps([hashlib.sha256(key.encode()).hexdigest()]),
+    }
     dave = {"X-API-Key": key}
-    with ServedProcess(DEFAULT_BUNDLE, **settings) as doomed, Server(**{**settings, "api_keys": json.loads(
-            settings["api_keys"])}) as survivor, httpx.Client(base_url=survivor.url, timeout=60) as client:
+    with (
+        ServedProcess(DEFAULT_BUNDLE, **settings) as doomed,
+        Server(**{**settings, "api_keys": json.loads(settings["api_keys"])}) as survivor,
+        httpx.Client(base_url=survivor.url, timeout=60) as client,
+    ):
         assert httpx.post(f"{doomed.url}/v1/jobs", json=SLOW, headers=dave, timeout=60).status_code == 202
         assert client.post("/v1/motions", json=SHORT, headers=dave).status_code == 429
         doomed.process.kill()
@@ -198,8 +231,13 @@ def test_the_slot_of_a_killed_server_lapses_within_its_lease(redis_server):
 def test_a_keys_motions_go_on_without_the_redis_bounded_on_each_server(fresh_redis):
     key = "erin-key"
     digest = hashlib.sha256(key.encode()).hexdigest()
-    settings = {"job_store": fresh_redis.url(), "job_lease": LEASE, "max_persons": 3, "key_max_concurrent": 1,
-                "api_keys": [digest]}
+    settings = {
+        "job_store": fresh_redis.url(),
+        "job_lease": LEASE,
+        "max_persons": 3,
+        "key_max_concurrent": 1,
+        "api_keys": [digest],
+    }
     erin = {"X-API-Key": key}
     with Server(**settings) as server, httpx.Client(base_url=server.url, timeout=60) as client:
         fresh_redis.stop()
@@ -217,8 +255,12 @@ def short_lived(redis_server):
     that takes it kills it."""
     from tools.bench import Server as ServedProcess
 
-    with ServedProcess(DEFAULT_BUNDLE, job_store=redis_server.url(0), job_lease=LEASE, job_ttl=1.0,
-                       max_persons=3) as server, httpx.Client(base_url=server.url, timeout=60) as client:
+    with (
+        ServedProcess(
+            DEFAULT_BUNDLE, job_store=redis_server.url(0), job_lease=LEASE, job_ttl=1.0, max_persons=3
+        ) as server,
+        httpx.Client(base_url=server.url, timeout=60) as client,
+    ):
         yield server, client
 
 
@@ -260,5 +302,5 @@ def test_a_server_whose_redis_does_not_answer_does_not_start(fresh_redis):
 
 @pytest.mark.parametrize("value", ["redis", "http://cache:6379", "redis://cache:port/0"])
 def test_the_job_store_is_memory_or_a_redis_url(value):
-    with pytest.raises(ValueError, match="job_store is \"memory\" or a Redis URL"):
+    with pytest.raises(ValueError, match='job_store is "memory" or a Redis URL'):
         Settings(job_store=value)

@@ -1,5 +1,6 @@
 """Long requests on the shipped bundle: the progress stream read by a real SSE client (httpx-sse), and the
 jobs API polled by many clients at once; cancelling, bounds and expiry."""
+
 import asyncio
 import hashlib
 import threading
@@ -75,8 +76,10 @@ def test_a_streamed_glb_is_fetched_from_the_link(client):
 
 def test_the_stream_reports_the_place_in_the_queue(live_server):
     # One lane, one request at a time: the stream waits for the job before it.
-    with live_server(max_persons=3, max_batch=1, light_seconds=1000) as server, \
-            httpx.Client(base_url=server.url, timeout=120) as client:
+    with (
+        live_server(max_persons=3, max_batch=1, light_seconds=1000) as server,
+        httpx.Client(base_url=server.url, timeout=120) as client,
+    ):
         blocker = client.post("/v1/jobs", json={**TWO, "steps": 100})
         assert blocker.status_code == 202
         assert eventually(lambda: client.get(blocker.headers["location"]).json()["status"] == "running", 30)
@@ -102,6 +105,7 @@ def test_jobs_under_concurrent_polling(server, client):
 
     async def run(url: str):
         async with httpx.AsyncClient(base_url=url, timeout=60) as client:
+
             async def one(seed: int):
                 accepted = await client.post("/v1/jobs", json={**TWO, "seed": seed})
                 assert accepted.status_code == 202, accepted.text
@@ -144,10 +148,14 @@ def test_deleting_a_job_cancels_it(server, client):
 
 def test_the_job_store_is_bounded_and_results_expire(live_server):
     # One lane, one request at a time: the first job ends first.
-    with live_server(max_persons=3, max_batch=1, light_seconds=1000, max_jobs=2, job_ttl=1.0) as server, \
-            httpx.Client(base_url=server.url, timeout=60) as client:
-        first, second = (client.post("/v1/jobs", json=body).headers["location"]
-                         for body in ({**TWO, "steps": 60}, {**TWO, "steps": 30}))
+    with (
+        live_server(max_persons=3, max_batch=1, light_seconds=1000, max_jobs=2, job_ttl=1.0) as server,
+        httpx.Client(base_url=server.url, timeout=60) as client,
+    ):
+        first, second = (
+            client.post("/v1/jobs", json=body).headers["location"]
+            for body in ({**TWO, "steps": 60}, {**TWO, "steps": 30})
+        )
         full = client.post("/v1/jobs", json=TWO)
         assert full.status_code == 429 and int(full.headers["retry-after"]) >= 1
         assert "max_jobs" in full.json()["error"]["message"]
@@ -206,9 +214,12 @@ def test_refusals_come_before_any_work(server, client, path):
 def test_streams_and_jobs_run_beside_plain_requests(server, client):
     """A thread of plain requests while a stream runs: each gets its own motion."""
     plain = []
-    worker = threading.Thread(target=lambda: plain.extend(
-        client.post("/v1/motions", json={"text": "a person walks", "seed": s, "steps": 10}).status_code
-        for s in range(4)))
+    worker = threading.Thread(
+        target=lambda: plain.extend(
+            client.post("/v1/motions", json={"text": "a person walks", "seed": s, "steps": 10}).status_code
+            for s in range(4)
+        )
+    )
     worker.start()
     stream = events(client, {**TWO, "seed": 1})
     worker.join(60)

@@ -109,21 +109,43 @@ def test_resampling_is_linear_for_positions_and_slerp_for_rotations():
     spin = axis_angle_to_matrix(axis * 2.0 * times[:, None])  # constant angular velocity, 2 rad/s
     line = np.stack([times, 1.0 - 2.0 * times, 0.5 * times], -1)[:, None]
     new_times = np.arange(resampled_frame_count(frames, source, target)) / target
-    np.testing.assert_allclose(resample_positions(line, source, target)[:, 0],
-                               np.stack([new_times, 1.0 - 2.0 * new_times, 0.5 * new_times], -1), atol=1e-12)
+    np.testing.assert_allclose(
+        resample_positions(line, source, target)[:, 0],
+        np.stack([new_times, 1.0 - 2.0 * new_times, 0.5 * new_times], -1),
+        atol=1e-12,
+    )
     # Slerp of a uniform spin is exact at every time, also between frames (linear blending is not).
-    np.testing.assert_allclose(resample_rotations(spin[:, None], source, target)[:, 0],
-                               axis_angle_to_matrix(axis * 2.0 * new_times[:, None]), atol=1e-9)
+    np.testing.assert_allclose(
+        resample_rotations(spin[:, None], source, target)[:, 0],
+        axis_angle_to_matrix(axis * 2.0 * new_times[:, None]),
+        atol=1e-9,
+    )
 
 
 # ---------------------------------------------------------------- BVH importer on a known skeleton
 MIXAMO_NAMES = {
-    "pelvis": "Hips", "left_hip": "LeftUpLeg", "right_hip": "RightUpLeg", "spine1": "Spine",
-    "left_knee": "LeftLeg", "right_knee": "RightLeg", "spine2": "Spine1", "left_ankle": "LeftFoot",
-    "right_ankle": "RightFoot", "spine3": "Spine2", "left_foot": "LeftToeBase", "right_foot": "RightToeBase",
-    "neck": "Neck", "left_collar": "LeftShoulder", "right_collar": "RightShoulder", "head": "Head",
-    "left_shoulder": "LeftArm", "right_shoulder": "RightArm", "left_elbow": "LeftForeArm",
-    "right_elbow": "RightForeArm", "left_wrist": "LeftHand", "right_wrist": "RightHand",
+    "pelvis": "Hips",
+    "left_hip": "LeftUpLeg",
+    "right_hip": "RightUpLeg",
+    "spine1": "Spine",
+    "left_knee": "LeftLeg",
+    "right_knee": "RightLeg",
+    "spine2": "Spine1",
+    "left_ankle": "LeftFoot",
+    "right_ankle": "RightFoot",
+    "spine3": "Spine2",
+    "left_foot": "LeftToeBase",
+    "right_foot": "RightToeBase",
+    "neck": "Neck",
+    "left_collar": "LeftShoulder",
+    "right_collar": "RightShoulder",
+    "head": "Head",
+    "left_shoulder": "LeftArm",
+    "right_shoulder": "RightArm",
+    "left_elbow": "LeftForeArm",
+    "right_elbow": "RightForeArm",
+    "left_wrist": "LeftHand",
+    "right_wrist": "RightHand",
 }
 END_SITES = {"head": (0.0, 0.14, 0.0), "left_foot": (0.0, -0.03, 0.06), "right_foot": (0.0, -0.03, 0.06)}
 FINGERS = {"left_wrist": (0.08, 0.0, 0.0), "right_wrist": (-0.08, 0.0, 0.0)}  # unmapped joints
@@ -142,8 +164,13 @@ def write_mixamo_bvh(path, motion: SmoothMotion, frames, fps, axes, rest_frame=F
     def joint(j, depth):
         pad = "  " * depth
         kind = "ROOT" if j == 0 else "JOINT"
-        lines.extend([f"{pad}{kind} mixamorig:{MIXAMO_NAMES[JOINT_NAMES[j]]}", pad + "{",
-                      f"{pad}  OFFSET {vec(STANDARD_OFFSETS[j])}"])
+        lines.extend(
+            [
+                f"{pad}{kind} mixamorig:{MIXAMO_NAMES[JOINT_NAMES[j]]}",
+                pad + "{",
+                f"{pad}  OFFSET {vec(STANDARD_OFFSETS[j])}",
+            ]
+        )
         if j == 0:
             lines.append(f"{pad}  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation")
         else:
@@ -153,15 +180,22 @@ def write_mixamo_bvh(path, motion: SmoothMotion, frames, fps, axes, rest_frame=F
             joint(child, depth + 1)
         name = JOINT_NAMES[j]
         if name in FINGERS:
-            lines.extend([f"{pad}  JOINT mixamorig:{MIXAMO_NAMES[name]}Index1", pad + "  {",
-                          f"{pad}    OFFSET {vec(FINGERS[name])}",
-                          f"{pad}    CHANNELS 3 Zrotation Xrotation Yrotation",
-                          f"{pad}    End Site", pad + "    {", f"{pad}      OFFSET {vec((0.0, 0.0, 0.03))}",
-                          pad + "    }", pad + "  }"])
+            lines.extend(
+                [
+                    f"{pad}  JOINT mixamorig:{MIXAMO_NAMES[name]}Index1",
+                    pad + "  {",
+                    f"{pad}    OFFSET {vec(FINGERS[name])}",
+                    f"{pad}    CHANNELS 3 Zrotation Xrotation Yrotation",
+                    f"{pad}    End Site",
+                    pad + "    {",
+                    f"{pad}      OFFSET {vec((0.0, 0.0, 0.03))}",
+                    pad + "    }",
+                    pad + "  }",
+                ]
+            )
             columns.append("finger")
         if name in END_SITES:
-            lines.extend([f"{pad}  End Site", pad + "  {", f"{pad}    OFFSET {vec(END_SITES[name])}",
-                          pad + "  }"])
+            lines.extend([f"{pad}  End Site", pad + "  {", f"{pad}    OFFSET {vec(END_SITES[name])}", pad + "  }"])
         lines.append(pad + "}")
 
     joint(0, 0)
@@ -180,8 +214,9 @@ def write_mixamo_bvh(path, motion: SmoothMotion, frames, fps, axes, rest_frame=F
     lines += [" ".join(f"{v:.6f}" for v in row) for row in rows]
     Path(path).write_text("\n".join(lines) + "\n")
     # The file's local turn B = Rz Rx Ry (its coordinates) is axes^T B axes in ours.
-    return axes.T @ (rot_z(np.radians(angles[..., 0])) @ rot_x(np.radians(angles[..., 1]))
-                     @ rot_y(np.radians(angles[..., 2]))) @ axes, root
+    return axes.T @ (
+        rot_z(np.radians(angles[..., 0])) @ rot_x(np.radians(angles[..., 1])) @ rot_y(np.radians(angles[..., 2]))
+    ) @ axes, root
 
 
 FACING_X = rot_y(np.pi / 2)  # a rest pose facing +X instead of +Z
@@ -238,8 +273,9 @@ def test_our_fk_of_the_bvh_matches_bvhio():
     for frame in (0, 101, len(bvh.motion) - 1):
         hierarchy.loadPose(frame)
         for joint, _, _ in hierarchy.layout():
-            np.testing.assert_allclose(positions[frame, bvh.names.index(joint.Name)],
-                                       np.array(joint.PositionWorld), atol=1e-3)  # bvhio is float32
+            np.testing.assert_allclose(
+                positions[frame, bvh.names.index(joint.Name)], np.array(joint.PositionWorld), atol=1e-3
+            )  # bvhio is float32
 
 
 @needs_cmu
@@ -330,9 +366,15 @@ def raw_interhuman(motion: SmoothMotion, frames, fps=30, seed=0):
     local, root = motion.sample(frames, fps)
     joints_z_up = forward_kinematics(local, root)[0] @ Z_UP_TO_Y_UP  # p_z = W^T p_y
     junk = np.random.default_rng(seed).normal(size=(frames, RAW_JUNK_POSITIONS + RAW_JUNK_ROTATIONS))
-    return np.concatenate([joints_z_up.reshape(frames, -1), junk[:, :RAW_JUNK_POSITIONS],
-                           matrix_to_6d(local[:, 1:]).reshape(frames, -1), junk[:, RAW_JUNK_POSITIONS:]],
-                          axis=-1).astype(np.float32)
+    return np.concatenate(
+        [
+            joints_z_up.reshape(frames, -1),
+            junk[:, :RAW_JUNK_POSITIONS],
+            matrix_to_6d(local[:, 1:]).reshape(frames, -1),
+            junk[:, RAW_JUNK_POSITIONS:],
+        ],
+        axis=-1,
+    ).astype(np.float32)
 
 
 def write_clip(root: Path, clip_id, motions, scene_texts, person_texts=None):
@@ -354,8 +396,10 @@ def write_splits(root: Path, splits, ignored):
 
 
 SCENE = ["two people shake hands.", "they greet each other with a handshake.", "a handshake."]
-PERSON_TEXTS = [["he reaches out his right hand.", "one extends a hand.", "a hand goes out."],
-                ["she takes the hand.", "the other shakes it.", "a hand is taken."]]
+PERSON_TEXTS = [
+    ["he reaches out his right hand.", "one extends a hand.", "a hand goes out."],
+    ["she takes the hand.", "the other shakes it.", "a hand is taken."],
+]
 
 
 @pytest.fixture

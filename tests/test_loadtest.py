@@ -1,6 +1,7 @@
 """The load-test kit (tools/locustfile.py) run as its users would run it: locust headless for 30 seconds
 against a live server on loopback, with a queue small enough that it saturates. 429s are the service
 shedding load, and expected; nothing else may fail."""
+
 import csv
 import subprocess
 import sys
@@ -15,10 +16,32 @@ pytestmark = pytest.mark.slow  # `pytest -m slow` runs it, as .ci/run does after
 def test_a_30_second_locust_run_fails_only_with_429(live_server, tmp_path):
     with live_server(max_persons=2, max_queue=4, max_batch=2) as server:
         done = subprocess.run(
-            [Path(sys.executable).with_name("locust"), "-f", str(LOCUSTFILE), "--host", server.url, "--headless",
-             "--users", "12", "--spawn-rate", "12", "--run-time", "30s", "--stop-timeout", "10",
-             "--csv", str(tmp_path / "run"), "--only-summary", "--exit-code-on-error", "0"],
-            capture_output=True, text=True, timeout=120, cwd=tmp_path)
+            [
+                Path(sys.executable).with_name("locust"),
+                "-f",
+                str(LOCUSTFILE),
+                "--host",
+                server.url,
+                "--headless",
+                "--users",
+                "12",
+                "--spawn-rate",
+                "12",
+                "--run-time",
+                "30s",
+                "--stop-timeout",
+                "10",
+                "--csv",
+                str(tmp_path / "run"),
+                "--only-summary",
+                "--exit-code-on-error",
+                "0",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            cwd=tmp_path,
+        )
         assert done.returncode == 0, done.stderr[-3000:]
         assert server.wait_until_idle(30)
     with open(tmp_path / "run_stats.csv") as file:

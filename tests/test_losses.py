@@ -60,8 +60,9 @@ def test_velocity_loss_of_a_constant_drift():
     valid[:, -1] = False
     assert velocity(jumped, target, valid).item() == pytest.approx(0.01 / 3)
     wild = torch.cat([pred, target + 10 * torch.randn_like(target)])
-    assert velocity(wild, torch.cat([target, target]), all_valid(2, frames),
-                    sample_weight=torch.tensor([1.0, 0.0])).item() == pytest.approx(0.01 / 3)
+    assert velocity(
+        wild, torch.cat([target, target]), all_valid(2, frames), sample_weight=torch.tensor([1.0, 0.0])
+    ).item() == pytest.approx(0.01 / 3)
 
 
 def test_stretched_bone_gives_the_exact_bone_length_loss():
@@ -76,8 +77,12 @@ def test_stretched_bone_gives_the_exact_bone_length_loss():
 
 def test_body_shape_sees_a_narrowed_body_that_bone_lengths_miss():
     target = standing()
-    leg = [j for j in range(NUM_JOINTS) if j == JOINT_INDEX["left_hip"] or PARENTS[j] in
-           (JOINT_INDEX["left_hip"], JOINT_INDEX["left_knee"], JOINT_INDEX["left_ankle"])]
+    leg = [
+        j
+        for j in range(NUM_JOINTS)
+        if j == JOINT_INDEX["left_hip"]
+        or PARENTS[j] in (JOINT_INDEX["left_hip"], JOINT_INDEX["left_knee"], JOINT_INDEX["left_ankle"])
+    ]
     pelvis = target[0, 0, 0]
     swing = torch.tensor(np.array([[np.cos(0.3), np.sin(0.3), 0], [-np.sin(0.3), np.cos(0.3), 0], [0, 0, 1]]))
     narrowed = target.clone()  # the left leg swung in about the pelvis (the z axis): every bone keeps its length
@@ -105,8 +110,9 @@ def test_pose_sees_the_facing_that_shape_misses_and_ignores_the_place():
     assert bone_length(about_face, target, all_valid()).item() == pytest.approx(0.0, abs=1e-20)
     # Turned half round, every joint's offset from the pelvis flips its x and z: the exact mean square.
     offsets = (target - target[..., :1, :])[..., [0, 2]]
-    assert pose(about_face, target, all_valid()).item() == pytest.approx(((2 * offsets) ** 2).sum().item()
-                                                                         / (6 * NUM_JOINTS * 3))
+    assert pose(about_face, target, all_valid()).item() == pytest.approx(
+        ((2 * offsets) ** 2).sum().item() / (6 * NUM_JOINTS * 3)
+    )
     moved = target + torch.tensor([2.0, 0.3, -1.0], dtype=torch.float64)
     assert pose(moved, target, all_valid()).item() == pytest.approx(0.0, abs=1e-20)  # the pose, not the place
     skipped = torch.tensor([0.0])  # a sample too noisy for the geometric terms
@@ -123,9 +129,9 @@ def test_foot_contact_penalises_only_planted_feet():
 
     contacts = torch.zeros(1, frames, 4)
     contacts[..., channel] = 1.0
-    assert foot_contact(pred, contacts, valid).item() == pytest.approx(0.05 ** 2 / 3)
+    assert foot_contact(pred, contacts, valid).item() == pytest.approx(0.05**2 / 3)
     assert foot_contact(pred, 1.0 - contacts, valid).item() == 0.0  # the other feet are still
-    assert foot_contact(pred, torch.ones(1, frames, 4), valid).item() == pytest.approx(0.05 ** 2 / 12)
+    assert foot_contact(pred, torch.ones(1, frames, 4), valid).item() == pytest.approx(0.05**2 / 12)
     assert foot_contact(pred, contacts, valid, sample_weight=torch.zeros(1)).item() == 0.0
 
 
@@ -134,7 +140,7 @@ def test_foot_contact_of_a_frame_is_about_the_step_to_the_next():
     right_foot = JOINT_INDEX["right_foot"]
     pred[0, 2:, right_foot, 2] += 0.04  # the only step that moves: frame 1 -> 2
     channel = FOOT_JOINTS.index(right_foot)
-    for planted_frame, expected in ((0, 0.0), (1, 0.04 ** 2 / 3), (2, 0.0), (3, 0.0)):
+    for planted_frame, expected in ((0, 0.0), (1, 0.04**2 / 3), (2, 0.0), (3, 0.0)):
         contacts = torch.zeros(1, 4, 4)
         contacts[0, planted_frame, channel] = 1.0
         assert foot_contact(pred, contacts, all_valid(frames=4)).item() == pytest.approx(expected)
@@ -150,7 +156,7 @@ def point_person(batch, frames, x):
 def test_distance_map_counts_pairs_the_prediction_puts_near():
     frames = 4
     cond = point_person(1, frames, 0.5)[:, None]  # K = 1
-    target = point_person(1, frames, 0.2)          # true distance 0.3
+    target = point_person(1, frames, 0.2)  # true distance 0.3
     valid, cond_valid = all_valid(frames=frames), torch.ones(1, 1, frames, dtype=torch.bool)
     near = interaction(point_person(1, frames, 0.0), target, cond, valid, cond_valid)
     assert near["distance_map"].item() == pytest.approx((0.5 - 0.3) ** 2)
@@ -192,8 +198,8 @@ def test_interaction_masks_padded_persons_frames_and_samples():
     valid, cond_valid = all_valid(2, frames), torch.ones(2, 2, frames, dtype=torch.bool)
     cond_valid[:, 1] = False  # the second person is padding: its distances (0.12 vs 0.08) never count
     valid[:, 3] = False
-    pred[:, 3] = 0.9          # nor does the target's padded frame
-    pred[1] = -0.3            # nor a sample weighted out
+    pred[:, 3] = 0.9  # nor does the target's padded frame
+    pred[1] = -0.3  # nor a sample weighted out
     terms = interaction(pred, target, cond, valid, cond_valid, sample_weight=torch.tensor([1.0, 0.0]))
     assert terms["distance_map"].item() == pytest.approx(0.04)
     assert terms["joint_affinity"].item() == 0.0
@@ -203,8 +209,9 @@ def test_interaction_gradient_is_finite_where_joints_coincide():
     frames = 2
     cond = point_person(1, frames, 0.5)[:, None]
     pred = point_person(1, frames, 0.5).requires_grad_(True)  # distance exactly 0
-    terms = interaction(pred, point_person(1, frames, 0.48), cond, all_valid(frames=frames),
-                        torch.ones(1, 1, frames, dtype=torch.bool))
+    terms = interaction(
+        pred, point_person(1, frames, 0.48), cond, all_valid(frames=frames), torch.ones(1, 1, frames, dtype=torch.bool)
+    )
     LossWeights().total(terms).backward()
     assert torch.isfinite(pred.grad).all()
 

@@ -1,5 +1,6 @@
 """`python -m tools motion-check` on the shipped bundle at a tiny size: every kind is measured on served and
 corpus motion, the quantities mean what they say, and the table carries them."""
+
 import re
 
 import numpy as np
@@ -22,8 +23,9 @@ from tools.motion_check import motion_check
 
 
 def test_the_quantities_tell_the_corpus_kinds_apart():
-    walk, run, jump, squat, wave, stand = (scene_from_generator(kind, 0, 20).joints[0]
-                                           for kind in ("walk", "run", "jump", "squat", "wave", "stand"))
+    walk, run, jump, squat, wave, stand = (
+        scene_from_generator(kind, 0, 20).joints[0] for kind in ("walk", "run", "jump", "squat", "wave", "stand")
+    )
     assert 0.7 < net_speed(walk, 20) < 2.0 < net_speed(run, 20)
     assert net_speed(stand, 20) < 0.2 and pelvis_rise(stand, 20) < 0.05 and pelvis_drop(stand, 20) < 0.05
     assert pelvis_rise(jump, 20) > 0.12 and pelvis_drop(squat, 20) > 0.25
@@ -45,8 +47,10 @@ def test_a_still_figure_measures_zero():
 
 
 def test_the_command_prints_every_kind_and_the_probes(capsys):
-    assert main(["motion-check", "--bundle", str(DEFAULT_BUNDLE), "--seeds", "1", "--steps", "4",
-                 "--guidance", "1,3.5"]) == 0
+    assert (
+        main(["motion-check", "--bundle", str(DEFAULT_BUNDLE), "--seeds", "1", "--steps", "4", "--guidance", "1,3.5"])
+        == 0
+    )
     printed = capsys.readouterr().out
     for kind in KINDS:
         rows = [line for line in printed.splitlines() if line.startswith(f"| {kind.name} |")]
@@ -65,12 +69,19 @@ def test_bad_guidance_is_refused():
 
 def test_unseen_wording_uses_verbs_the_corpus_never_writes():
     """The held-out prompts stay held out: each has a pair of words the generator's texts never write."""
+
     def pairs(text):
         words = re.findall(r"[a-z]+", text.lower())
         return set(zip(words, words[1:]))
 
-    written = set().union(*(pairs(text) for i in range(400) for clip in [draw_clip(0, i, 20)]
-                            for text in [clip.scene_text, *clip.person_texts]))
+    written = set().union(
+        *(
+            pairs(text)
+            for i in range(400)
+            for clip in [draw_clip(0, i, 20)]
+            for text in [clip.scene_text, *clip.person_texts]
+        )
+    )
     for kind in KINDS:
         prompts = UNSEEN_WORDING[kind.name]
         assert len(prompts) == 3 and not set(prompts) & set(kind.prompts)

@@ -36,9 +36,9 @@ def trained_interaction(cfg=CFG, seed=0):
 def inputs(k, frames=T, seed=1):
     g = torch.Generator().manual_seed(seed)
     valid = torch.ones(B, frames, dtype=torch.bool)
-    valid[1, frames - 4:] = False
+    valid[1, frames - 4 :] = False
     cond_valid = torch.ones(B, k, frames, dtype=torch.bool)
-    cond_valid[0, :, frames - 3:] = False
+    cond_valid[0, :, frames - 3 :] = False
     return dict(
         x_t=torch.randn(B, frames, CFG.feature_dim, generator=g),
         t=torch.tensor([5, 700]),
@@ -58,7 +58,7 @@ def hints(frames=T, hinted=(2, 7), joint=0):
     mask = torch.zeros(B, frames, CFG.hint_joints, dtype=torch.bool)
     for f in hinted:
         mask[:, f, joint] = True
-        hint[:, f, 3 * joint:3 * joint + 3] = torch.tensor([0.5, -1.0, 2.0])
+        hint[:, f, 3 * joint : 3 * joint + 3] = torch.tensor([0.5, -1.0, 2.0])
     return hint, mask
 
 
@@ -100,8 +100,11 @@ def test_generation_ignores_padding_content_and_length():
     noisy[~valid] = 1e3 * torch.randn(int((~valid).sum()), CFG.feature_dim)
     torch.testing.assert_close(generation(**dict(batch, x_t=noisy))[valid], reference[valid])
     # Extra padded frames at the end change nothing either (frame encodings count from frame 0).
-    longer = dict(batch, x_t=torch.cat([batch["x_t"], torch.randn(B, 5, CFG.feature_dim)], 1),
-                  valid=torch.cat([valid, torch.zeros(B, 5, dtype=torch.bool)], 1))
+    longer = dict(
+        batch,
+        x_t=torch.cat([batch["x_t"], torch.randn(B, 5, CFG.feature_dim)], 1),
+        valid=torch.cat([valid, torch.zeros(B, 5, dtype=torch.bool)], 1),
+    )
     torch.testing.assert_close(generation(**longer)[:, :T][valid], reference[valid])
 
 
@@ -146,10 +149,13 @@ def test_control_branch_starts_as_a_copy_of_the_generation_module():
     interaction = InteractionModule(generation).eval()
     batch = inputs(2)
     seen = {"generation": [], "control": []}
-    hooks = [block.register_forward_hook(lambda m, a, out: seen["generation"].append(out))
-             for block in generation.blocks]
-    hooks += [block.register_forward_hook(lambda m, a, out: seen["control"].append(out[:, :T]))
-              for block in interaction.blocks]
+    hooks = [
+        block.register_forward_hook(lambda m, a, out: seen["generation"].append(out)) for block in generation.blocks
+    ]
+    hooks += [
+        block.register_forward_hook(lambda m, a, out: seen["control"].append(out[:, :T]))
+        for block in interaction.blocks
+    ]
     interaction(**batch)
     for hook in hooks:
         hook.remove()
@@ -236,17 +242,17 @@ def test_hints_act_only_on_hinted_frames_input():
     # Uncontrolled slots are ignored, and a controlled joint at exactly 0 still counts as a target.
     garbage = hint.clone()
     garbage[..., 3:] = 7.0
-    torch.testing.assert_close(interaction(**batch, hint=garbage, hint_mask=hint_mask),
-                               interaction(**batch, hint=hint, hint_mask=hint_mask))
-    assert not torch.allclose(interaction(**batch, hint=torch.zeros_like(hint), hint_mask=hint_mask), plain,
-                              atol=1e-3)
+    torch.testing.assert_close(
+        interaction(**batch, hint=garbage, hint_mask=hint_mask), interaction(**batch, hint=hint, hint_mask=hint_mask)
+    )
+    assert not torch.allclose(interaction(**batch, hint=torch.zeros_like(hint), hint_mask=hint_mask), plain, atol=1e-3)
 
 
 def test_no_nan_with_fully_padded_persons():
     interaction = trained_interaction().train()
     batch = inputs(2)
-    batch["cond_valid"][:] = False     # every other person is padding
-    batch["valid"][0] = False          # and so is the first sample's target
+    batch["cond_valid"][:] = False  # every other person is padding
+    batch["valid"][0] = False  # and so is the first sample's target
     hint, hint_mask = hints()
     out = interaction(**batch, hint=hint, hint_mask=hint_mask)
     assert torch.isfinite(out).all()
@@ -285,20 +291,31 @@ def one_row(cfg, k, frames, device="cpu"):
     """A batch of 1 with k others and hints, as the service calls the interaction module."""
     batch = {key: value[:1].to(device) for key, value in inputs(k, frames).items()}
     hint, hint_mask = hints(frames)
-    return dict(batch, text=torch.randn(1, cfg.text_dim, device=device),
-                hint=hint[:1].to(device), hint_mask=hint_mask[:1].to(device))
+    return dict(
+        batch,
+        text=torch.randn(1, cfg.text_dim, device=device),
+        hint=hint[:1].to(device),
+        hint_mask=hint_mask[:1].to(device),
+    )
 
 
-@pytest.mark.parametrize("cfg, frames, device", [(CFG, T, "cpu"), (NON_SQUARE, T, "cpu"),
-                                                 (dataclasses.replace(NON_SQUARE, partner_frames=True), T, "cpu"),
-                                                 # the shipped size: shapes only, so full size is free
-                                                 (ModelConfig.cpu_default(), 80, "meta")])
+@pytest.mark.parametrize(
+    "cfg, frames, device",
+    [
+        (CFG, T, "cpu"),
+        (NON_SQUARE, T, "cpu"),
+        (dataclasses.replace(NON_SQUARE, partner_frames=True), T, "cpu"),
+        # the shipped size: shapes only, so full size is free
+        (ModelConfig.cpu_default(), 80, "meta"),
+    ],
+)
 def test_denoiser_flops_match_torch_flop_counter(cfg, frames, device):
     with torch.device(device):
         generation = GenerationModule(cfg).eval()
         interaction = InteractionModule(generation).eval()
-    assert counted_flops(generation, **generation_inputs(one_row(cfg, 0, frames, device))) == \
-        denoiser_flops(cfg, frames, None)
+    assert counted_flops(generation, **generation_inputs(one_row(cfg, 0, frames, device))) == denoiser_flops(
+        cfg, frames, None
+    )
     for k in (0, 1, 2):
         assert counted_flops(interaction, **one_row(cfg, k, frames, device)) == denoiser_flops(cfg, frames, k)
 
@@ -316,8 +333,7 @@ def test_default_cpu_attention_kernel_is_invisible_to_the_flop_counter():
 
 def test_request_flops_is_the_sum_of_its_denoiser_calls():
     for persons in (1, 2, 3):
-        calls = [denoiser_flops(NON_SQUARE, T, None)] + [denoiser_flops(NON_SQUARE, T, k)
-                                                         for k in range(1, persons)]
+        calls = [denoiser_flops(NON_SQUARE, T, None)] + [denoiser_flops(NON_SQUARE, T, k) for k in range(1, persons)]
         assert request_flops(NON_SQUARE, T, persons, steps=7) == 7 * 2 * sum(calls)
         # outside the guidance interval a step runs one row, not the pair
         assert request_flops(NON_SQUARE, T, persons, steps=7, guided_steps=2) == (2 * 2 + 5) * sum(calls)

@@ -7,6 +7,7 @@ the image), and starts `freemotion serve` from that environment with FREEMOTION_
 
 It needs the package index (pip's cache makes repeat runs faster) and takes a minute or two.
 """
+
 from __future__ import annotations
 
 import json
@@ -36,8 +37,11 @@ def instructions(text: str) -> list[tuple[str, str]]:
     """(INSTRUCTION, arguments) of a Dockerfile: comment lines dropped, continuation lines joined."""
     lines = [line for line in text.splitlines() if not line.lstrip().startswith("#")]
     joined = re.sub(r"\\\n\s*", " ", "\n".join(lines))
-    return [(line.split(None, 1)[0].upper(), (line.split(None, 1) + [""])[1].strip())
-            for line in joined.splitlines() if line.strip()]
+    return [
+        (line.split(None, 1)[0].upper(), (line.split(None, 1) + [""])[1].strip())
+        for line in joined.splitlines()
+        if line.strip()
+    ]
 
 
 def stages(text: str) -> list[list[tuple[str, str]]]:
@@ -52,7 +56,7 @@ def stages(text: str) -> list[list[tuple[str, str]]]:
 
 def exec_form(args: str) -> list[str]:
     """The JSON argument list of a CMD (or of HEALTHCHECK's CMD, after its options)."""
-    return json.loads(args[args.index("["):])
+    return json.loads(args[args.index("[") :])
 
 
 def healthcheck_command(text: str) -> list[str]:
@@ -62,8 +66,11 @@ def healthcheck_command(text: str) -> list[str]:
 
 def script_calls(stage: list[tuple[str, str]]) -> list[list[str]]:
     """The install-serving.sh arguments of each RUN of a stage that calls it."""
-    return [args.split(INSTALL_SCRIPT.name, 1)[1].split() for instruction, args in stage
-            if instruction == "RUN" and INSTALL_SCRIPT.name in args]
+    return [
+        args.split(INSTALL_SCRIPT.name, 1)[1].split()
+        for instruction, args in stage
+        if instruction == "RUN" and INSTALL_SCRIPT.name in args
+    ]
 
 
 # ---------------------------------------------------------------- the Dockerfile, read
@@ -94,8 +101,16 @@ def test_dockerfile_is_a_slim_multi_stage_non_root_serving_image():
 def test_dockerignore_keeps_local_state_out_of_the_context():
     ignored = set((REPO / ".dockerignore").read_text().split())
     assert {".venv", "runs", "data", ".git", "**/__pycache__", "tests"} <= ignored
-    assert not ignored & {"bundle", "model", "service", "export", "docker", "requirements", "pyproject.toml",
-                          "README.md"}
+    assert not ignored & {
+        "bundle",
+        "model",
+        "service",
+        "export",
+        "docker",
+        "requirements",
+        "pyproject.toml",
+        "README.md",
+    }
 
 
 # ---------------------------------------------------------------- dependencies: ranges and locks
@@ -135,8 +150,9 @@ def test_the_readme_and_ci_install_through_the_locks():
     test_cmd = next(block for block in blocks if "pytest" in block)
     assert "--require-hashes -r requirements/serve.txt" in serve_cmd and "--no-deps -e ." in serve_cmd
     assert "--require-hashes -r requirements/dev.txt" in test_cmd and "--no-deps -e ." in test_cmd
-    ci = [re.sub(r"--no-input --progress-bar off ", "", line)
-          for line in (REPO / ".ci" / "run").read_text().splitlines()]
+    ci = [
+        re.sub(r"--no-input --progress-bar off ", "", line) for line in (REPO / ".ci" / "run").read_text().splitlines()
+    ]
     slow_run = ".venv/bin/python -m pytest -q -m slow"  # the tests the default run leaves out, named in the README
     assert ci[-2:] == [f"({test_cmd})", slow_run] and f"`{slow_run}`" in readme  # a subshell: its failure stops CI
     assert "--require-hashes" in INSTALL_SCRIPT.read_text()
@@ -159,8 +175,9 @@ def copy_build_sources(dest: Path) -> None:
 
 
 def run(command: list, env: dict, cwd: Path, timeout: float = 900) -> subprocess.CompletedProcess:
-    return subprocess.run([str(part) for part in command], env=env, cwd=cwd, capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run(
+        [str(part) for part in command], env=env, cwd=cwd, capture_output=True, text=True, timeout=timeout
+    )
 
 
 @pytest.fixture(scope="module")
@@ -175,8 +192,9 @@ def serving(tmp_path_factory):
     env["PATH"] = f"{venv / 'bin'}{os.pathsep}{env['PATH']}"
     for call in (["wheels", src, wheels], ["install", wheels]):
         done = run(["sh", INSTALL_SCRIPT, *call], env, cwd=root)
-        assert done.returncode == 0, \
+        assert done.returncode == 0, (
             f"install-serving.sh {call[0]} failed:\n{done.stdout[-3000:]}\n{done.stderr[-3000:]}"
+        )
     return {"root": root, "src": src, "wheels": wheels, "venv": venv, "env": env}
 
 
@@ -185,8 +203,11 @@ def test_the_wheel_holds_the_packages_and_nothing_else(serving):
     names = zipfile.ZipFile(wheel).namelist()
     top_levels = {name.split("/")[0] for name in names if not name.split("/")[0].endswith(".dist-info")}
     assert top_levels == set(PACKAGES)
-    subpackages = {str(init.parent.relative_to(serving["src"])) for package in PACKAGES
-                   for init in (serving["src"] / package).rglob("__init__.py")}
+    subpackages = {
+        str(init.parent.relative_to(serving["src"]))
+        for package in PACKAGES
+        for init in (serving["src"] / package).rglob("__init__.py")
+    }
     assert subpackages <= {str(Path(name).parent) for name in names if name.endswith("/__init__.py")}
     assert not [name for name in names if name.endswith((".onnx", ".pyc")) or "tokenizer.json" in name]
     assert not [path.name for path in serving["wheels"].glob("*.whl") if path.name.lower().startswith("torch")]
@@ -198,8 +219,16 @@ def test_the_install_is_torch_free_and_imports_from_site_packages(serving):
     assert no_torch.returncode != 0 and "No module named 'torch'" in no_torch.stderr
 
     # cwd is outside the repository, so these can only come from the venv.
-    where = run([python, "-c", "import model.skeleton, model.features, service.app, export.bundle; "
-                 "print(model.skeleton.__file__, service.app.__file__)"], serving["env"], cwd=serving["root"])
+    where = run(
+        [
+            python,
+            "-c",
+            "import model.skeleton, model.features, service.app, export.bundle; "
+            "print(model.skeleton.__file__, service.app.__file__)",
+        ],
+        serving["env"],
+        cwd=serving["root"],
+    )
     assert where.returncode == 0, where.stderr
     site_packages = str(serving["venv"] / "lib")
     assert all(path.startswith(site_packages) and "site-packages" in path for path in where.stdout.split())
@@ -212,8 +241,9 @@ def free_port() -> int:
 
 
 def status_of(url: str, body: dict | None = None, timeout: float = 5) -> tuple[int, bytes]:
-    request = urllib.request.Request(url, data=None if body is None else json.dumps(body).encode(),
-                                     headers={"Content-Type": "application/json"})
+    request = urllib.request.Request(
+        url, data=None if body is None else json.dumps(body).encode(), headers={"Content-Type": "application/json"}
+    )
     try:
         with urllib.request.urlopen(request, timeout=timeout) as response:
             return response.status, response.read()
@@ -224,8 +254,12 @@ def status_of(url: str, body: dict | None = None, timeout: float = 5) -> tuple[i
 def test_an_install_without_a_bundle_says_what_to_set(serving):
     """A wheel carries no bundle: `freemotion serve` stops at start-up and names the variable to set."""
     env = {key: value for key, value in serving["env"].items() if key != "FREEMOTION_BUNDLE"}
-    done = run([serving["venv"] / "bin" / "freemotion", "serve", "--port", str(free_port())], env,
-               cwd=serving["root"], timeout=120)
+    done = run(
+        [serving["venv"] / "bin" / "freemotion", "serve", "--port", str(free_port())],
+        env,
+        cwd=serving["root"],
+        timeout=120,
+    )
     assert done.returncode != 0
     assert "FREEMOTION_BUNDLE" in done.stderr and "no model bundle" in done.stderr, done.stderr[-2000:]
 
@@ -238,12 +272,18 @@ def test_the_server_starts_from_the_install_and_generates(serving):
     healthcheck = healthcheck_command(DOCKERFILE.read_text())
     # The image's check, pointed at this server: its `python` is the venv's, its port this one.
     healthcheck = [str(serving["venv"] / "bin" / healthcheck[0])] + [
-        part.replace(f":{IMAGE_PORT}/", f":{port}/") for part in healthcheck[1:]]
+        part.replace(f":{IMAGE_PORT}/", f":{port}/") for part in healthcheck[1:]
+    ]
     assert any(f":{port}/healthz" in part for part in healthcheck)
 
     with open(log_path, "w") as log:
-        server = subprocess.Popen([serving["venv"] / "bin" / "freemotion", "serve", "--host", "127.0.0.1",
-                                   "--port", str(port)], env=env, cwd=serving["root"], stdout=log, stderr=log)
+        server = subprocess.Popen(
+            [serving["venv"] / "bin" / "freemotion", "serve", "--host", "127.0.0.1", "--port", str(port)],
+            env=env,
+            cwd=serving["root"],
+            stdout=log,
+            stderr=log,
+        )
     try:
         deadline = time.monotonic() + READY_TIMEOUT_S
         while True:
@@ -253,21 +293,28 @@ def test_the_server_starts_from_the_install_and_generates(serving):
                     break
             except OSError:
                 pass  # not listening yet
-            assert time.monotonic() < deadline, \
-                f"not ready after {READY_TIMEOUT_S} s:\n{log_path.read_text()[-4000:]}"
+            assert time.monotonic() < deadline, f"not ready after {READY_TIMEOUT_S} s:\n{log_path.read_text()[-4000:]}"
             time.sleep(0.5)
 
-        status, body = status_of(f"{base}/v1/motions", {"text": "two people shake hands", "persons": 2,
-                                                        "steps": 5, "duration": 1}, timeout=120)
+        status, body = status_of(
+            f"{base}/v1/motions",
+            {"text": "two people shake hands", "persons": 2, "steps": 5, "duration": 1},
+            timeout=120,
+        )
         assert status == 200, body[:2000]
         motion = json.loads(body)
         assert len(motion["persons"]) == 2
         assert all(len(person["joints"]) == motion["frames"] for person in motion["persons"])
 
         # The viewer and the three.js files its page imports come from the installed package.
-        for path in ("/viewer/", "/viewer/viewer.js", "/viewer/vendor/three/build/three.module.js",
-                     "/viewer/vendor/three/build/three.core.js", "/viewer/vendor/three/LICENSE",
-                     "/viewer/vendor/three/examples/jsm/loaders/GLTFLoader.js"):
+        for path in (
+            "/viewer/",
+            "/viewer/viewer.js",
+            "/viewer/vendor/three/build/three.module.js",
+            "/viewer/vendor/three/build/three.core.js",
+            "/viewer/vendor/three/LICENSE",
+            "/viewer/vendor/three/examples/jsm/loaders/GLTFLoader.js",
+        ):
             assert status_of(base + path)[0] == 200, path
 
         check = run(healthcheck, env, cwd=serving["root"], timeout=30)

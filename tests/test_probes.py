@@ -1,4 +1,5 @@
 """Every probe passes on corpus motion of the matching kind and fails on people standing still."""
+
 import itertools
 import re
 from functools import cache
@@ -31,11 +32,13 @@ SEEDS = range(6)
 
 def sequence(names):
     """A clip performing the single actions `names` one after another (ACTIONS' plan and perform)."""
+
     def generate(rng, fps):
         actor = Actor(Traits.sample(rng), fps, rng)
         steps = [(name, ACTIONS[name][0](actor, 4.3)) for name in names]
         body = perform(actor, Stance.neutral(np.zeros(2), 0.0, actor.traits), steps)
         return Clip([body.person()], "", [""], "sequence", fps)
+
     return generate
 
 
@@ -134,13 +137,27 @@ def test_probe_fails_when_standing_still(probe):
     assert row["passes"] == 0, row
 
 
-@pytest.mark.parametrize("probe_name, other", [
-    ("wave_left", "wave_right"), ("wave_right", "wave_left"), ("veer_left", "veer_right"),
-    ("veer_right", "veer_left"), ("walk_forward", "walk_backward"), ("walk_backward", "walk_forward"),
-    ("jump_forward", "jump"), ("bow", "squat"), ("squat", "bow"), ("punch", "jump"), ("hug", "handshake"),
-    ("high_five", "handshake"), ("punch_at", "high_five"), ("side_by_side", "follow"),
-    ("follow", "side_by_side"), ("queue", "group_walk"),
-])
+@pytest.mark.parametrize(
+    "probe_name, other",
+    [
+        ("wave_left", "wave_right"),
+        ("wave_right", "wave_left"),
+        ("veer_left", "veer_right"),
+        ("veer_right", "veer_left"),
+        ("walk_forward", "walk_backward"),
+        ("walk_backward", "walk_forward"),
+        ("jump_forward", "jump"),
+        ("bow", "squat"),
+        ("squat", "bow"),
+        ("punch", "jump"),
+        ("hug", "handshake"),
+        ("high_five", "handshake"),
+        ("punch_at", "high_five"),
+        ("side_by_side", "follow"),
+        ("follow", "side_by_side"),
+        ("queue", "group_walk"),
+    ],
+)
 def test_probe_tells_its_motion_from_a_similar_one(probe_name, other):
     """Left from right, forward from backward, a bow from a squat: the checks read what differs."""
     probe = PROBES_BY_NAME[probe_name]
@@ -181,10 +198,18 @@ def test_measurements_on_constructed_motion():
 
 
 def test_pass_table_lists_every_probe_and_the_overall_rate():
-    rows = [{"name": "walk_forward", "prompt": "p1", "persons": 1, "trials": 4, "passes": 3,
-             "pass_rate": 0.75, "mean_value": 1.5},
-            {"name": "hug", "prompt": "p2", "persons": 2, "trials": 4, "passes": 1,
-             "pass_rate": 0.25, "mean_value": 0.3}]
+    rows = [
+        {
+            "name": "walk_forward",
+            "prompt": "p1",
+            "persons": 1,
+            "trials": 4,
+            "passes": 3,
+            "pass_rate": 0.75,
+            "mean_value": 1.5,
+        },
+        {"name": "hug", "prompt": "p2", "persons": 2, "trials": 4, "passes": 1, "pass_rate": 0.25, "mean_value": 0.3},
+    ]
     table = format_probe_table(rows).splitlines()
     assert len(table) == 4 and table[1].startswith("walk_forward") and "3/4" in table[1]
     assert table[-1].split() == ["overall", "50.0%"]

@@ -4,6 +4,7 @@ with the one-box server, pushed past Ray's queue, and one replica's process kill
 
 Marked slow (Ray and its replicas take tens of seconds to start); .ci/run runs it.
 """
+
 import json
 import os
 import signal
@@ -28,8 +29,16 @@ SMALL = {"text": "a person walks forward", "duration": 1.0, "steps": 2, "seed": 
 
 @pytest.fixture(scope="module")
 def ray_server(shipped_bundle):
-    with ServeProcess(shipped_bundle, ray=True, ray_min_replicas=2, ray_max_replicas=2, threads=1, max_persons=2,
-                      ray_max_ongoing_requests=MAX_ONGOING, ray_max_queued_requests=MAX_QUEUED) as server:
+    with ServeProcess(
+        shipped_bundle,
+        ray=True,
+        ray_min_replicas=2,
+        ray_max_replicas=2,
+        threads=1,
+        max_persons=2,
+        ray_max_ongoing_requests=MAX_ONGOING,
+        ray_max_queued_requests=MAX_QUEUED,
+    ) as server:
         yield server
 
 
@@ -80,8 +89,9 @@ def test_ray_answers_as_the_one_box_server_does(ray_server, one_box, method, pat
 
 def test_the_progress_stream_ends_in_the_same_motion(ray_server, one_box):
     def streamed(url):
-        with httpx.stream("POST", url + "/v1/motions", json=SMALL, headers={"accept": "text/event-stream"},
-                          timeout=60) as response:
+        with httpx.stream(
+            "POST", url + "/v1/motions", json=SMALL, headers={"accept": "text/event-stream"}, timeout=60
+        ) as response:
             assert response.status_code == 200
             kinds, data = [], None
             for line in response.iter_lines():
@@ -96,10 +106,10 @@ def test_the_progress_stream_ends_in_the_same_motion(ray_server, one_box):
 
 
 def test_requests_spread_over_both_replicas(ray_server):
-    with httpx.Client(base_url=ray_server.url, timeout=60) as client, \
-            ThreadPoolExecutor(4) as pool:
-        answers = list(pool.map(lambda seed: client.post("/v1/motions", json={**SMALL, "steps": 10, "seed": seed}),
-                                range(24)))
+    with httpx.Client(base_url=ray_server.url, timeout=60) as client, ThreadPoolExecutor(4) as pool:
+        answers = list(
+            pool.map(lambda seed: client.post("/v1/motions", json={**SMALL, "steps": 10, "seed": seed}), range(24))
+        )
     assert {answer.status_code for answer in answers} == {200}
     served = Counter(answer.headers[REPLICA_HEADER] for answer in answers)
     assert len(served) == 2, served
@@ -108,10 +118,16 @@ def test_requests_spread_over_both_replicas(ray_server):
 def test_past_rays_queue_clients_get_429_with_retry_after(ray_server):
     """More requests at once than the replicas take plus Ray's queue: the rest are refused at once."""
     burst = 2 * MAX_ONGOING + MAX_QUEUED + 8
-    with httpx.Client(base_url=ray_server.url, timeout=120, limits=httpx.Limits(max_connections=burst)) as client, \
-            ThreadPoolExecutor(burst) as pool:
-        answers = list(pool.map(lambda seed: client.post("/v1/motions", json={**SMALL, "duration": 4.0, "steps": 30,
-                                                                              "seed": seed}), range(burst)))
+    with (
+        httpx.Client(base_url=ray_server.url, timeout=120, limits=httpx.Limits(max_connections=burst)) as client,
+        ThreadPoolExecutor(burst) as pool,
+    ):
+        answers = list(
+            pool.map(
+                lambda seed: client.post("/v1/motions", json={**SMALL, "duration": 4.0, "steps": 30, "seed": seed}),
+                range(burst),
+            )
+        )
     statuses = Counter(answer.status_code for answer in answers)
     assert set(statuses) == {200, 429}, statuses
     assert statuses[200] >= 2 * MAX_ONGOING
@@ -136,10 +152,12 @@ def test_a_killed_replica_fails_its_requests_cleanly_and_comes_back(ray_server):
             while time.monotonic() < stop:
                 started = time.monotonic()
                 try:
-                    answer = client.post("/v1/motions", json={k: v for k, v in SMALL.items() if k != "seed"} | {
-                        "steps": 10})  # no seed: the proxy draws one, so that a retry is the same motion
-                    answers.append((started, time.monotonic() - started, answer.status_code,
-                                    answer.headers.get(REPLICA_HEADER)))
+                    answer = client.post(
+                        "/v1/motions", json={k: v for k, v in SMALL.items() if k != "seed"} | {"steps": 10}
+                    )  # no seed: the proxy draws one, so that a retry is the same motion
+                    answers.append(
+                        (started, time.monotonic() - started, answer.status_code, answer.headers.get(REPLICA_HEADER))
+                    )
                 except httpx.HTTPError as error:
                     answers.append((started, time.monotonic() - started, type(error).__name__, None))
 

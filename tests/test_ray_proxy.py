@@ -1,5 +1,6 @@
 """The Ray proxy's guard (service/ray_proxy.py) as ASGI middleware in front of a recording app, without Ray:
 what reaches the replicas, and what it answers itself."""
+
 import json
 
 from starlette.applications import Starlette

@@ -1,4 +1,5 @@
 """The README's examples run as written, against a live server."""
+
 import re
 import shutil
 import subprocess
@@ -39,8 +40,10 @@ def test_the_python_client_example_makes_its_motions_and_files(live_server, tmp_
     assert '"http://127.0.0.1:8000"' in example
     with live_server() as server:
         script = tmp_path / "client_example.py"
-        script.write_text(example.replace('"http://127.0.0.1:8000"', f'"{server.url}"')
-                          + "\nprint(len(motion.persons), clip.frames, [s.frames for s in clip.segments])\n")
+        script.write_text(
+            example.replace('"http://127.0.0.1:8000"', f'"{server.url}"')
+            + "\nprint(len(motion.persons), clip.frames, [s.frames for s in clip.segments])\n"
+        )
         done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["2", "140", "[80,", "60]"]

@@ -1,5 +1,6 @@
 """docs/training.md's training recipe, command by command, at tiny budgets: what a newcomer runs to make the
 next model works from a fresh clone (the shipped bundle as the starting point, no checkpoints)."""
+
 import re
 import shlex
 from pathlib import Path
@@ -16,7 +17,7 @@ TRAINING = Path(__file__).resolve().parents[1] / "docs" / "training.md"
 def recipe() -> list[list[str]]:
     """The commands of docs/training.md's full recipe block, each as the arguments of `freemotion`."""
     text = TRAINING.read_text()
-    block = text[text.index("The full recipe"):].split("```")[1]
+    block = text[text.index("The full recipe") :].split("```")[1]
     return [shlex.split(line)[1:] for line in block.strip().splitlines()]
 
 
@@ -31,8 +32,15 @@ def tiny(args: list[str], runs: Path) -> list[str]:
 @pytest.mark.slow
 def test_the_readme_recipe_runs_at_tiny_budgets(tmp_path):
     commands = recipe()
-    assert [args[0] for args in commands] == ["corpus", "train", "train", "train", "export", "text-bank",
-                                              "guidance-interval"]
+    assert [args[0] for args in commands] == [
+        "corpus",
+        "train",
+        "train",
+        "train",
+        "export",
+        "text-bank",
+        "guidance-interval",
+    ]
     assert all("--partner-frames" in args for args in commands if args[0] == "train")
     for args in commands:
         assert main(tiny(args, tmp_path)) == 0, args

@@ -1,6 +1,7 @@
 """Motion on a user's own rig (issue 29): uploads, their refusals, and the retargeted motion in every format,
 on the shipped bundle, with rigs the tests build (tests/rig_builder.py: an A-pose, bones along X, rest
 rotations that are not identity, short legs and long arms, fingers and twist bones)."""
+
 import base64
 import io
 import json
@@ -42,11 +43,13 @@ def upload(client, data: bytes, fmt: str = "glb", **extra):
     return client.post("/v1/rigs", json={"format": fmt, "data": base64.b64encode(data).decode(), **extra})
 
 
-RIGS = {"mixamo-glb": (lambda: glb_rig("mixamo"), "glb", None),
-        "ue5-glb": (lambda: glb_rig("ue5"), "glb", None),
-        "custom-glb": (lambda: glb_rig("custom"), "glb", joint_map("custom")),
-        "mixamo-bvh": (lambda: bvh_rig("mixamo").encode(), "bvh", None),
-        "vrm-glb": (lambda: glb_rig("vrm"), "glb", None)}
+RIGS = {
+    "mixamo-glb": (lambda: glb_rig("mixamo"), "glb", None),
+    "ue5-glb": (lambda: glb_rig("ue5"), "glb", None),
+    "custom-glb": (lambda: glb_rig("custom"), "glb", joint_map("custom")),
+    "mixamo-bvh": (lambda: bvh_rig("mixamo").encode(), "bvh", None),
+    "vrm-glb": (lambda: glb_rig("vrm"), "glb", None),
+}
 
 
 @pytest.fixture(scope="module")
@@ -118,16 +121,23 @@ def test_names_are_compared_across_namespaces_and_three_js_stripping():
     assert plain("Armature|thigh_l") == "thighl" and plain("L_Hip") == "lhip"
 
 
-@pytest.mark.parametrize("make, fmt, field, words", [
-    (lambda: bvh_rig("mixamo", leave_out=("legL",)), "bvh", "data", "left_knee"),
-    (lambda: glb_rig("mixamo", skin=False), "glb", "data", "no skin"),
-    (lambda: b"glTF not really", "glb", "data", "not a GLB"),
-    (lambda: b"HIERARCHY\nROOT Hips\n{ OFFSET 0 0 0 }\n", "bvh", "data", "skeleton"),
-    (lambda: b"\xff\xfe", "bvh", "data", "BVH"),
-    (lambda: glb_rig("custom"), "glb", "data", "joint_map"),
-    (lambda: re.sub(r"(JOINT mixamorig:LeftLeg\n\s*\{\n\s*OFFSET) [^\n]*", r"\1 0 0 0", bvh_rig("mixamo")), "bvh",
-     "data", "same place"),
-])
+@pytest.mark.parametrize(
+    "make, fmt, field, words",
+    [
+        (lambda: bvh_rig("mixamo", leave_out=("legL",)), "bvh", "data", "left_knee"),
+        (lambda: glb_rig("mixamo", skin=False), "glb", "data", "no skin"),
+        (lambda: b"glTF not really", "glb", "data", "not a GLB"),
+        (lambda: b"HIERARCHY\nROOT Hips\n{ OFFSET 0 0 0 }\n", "bvh", "data", "skeleton"),
+        (lambda: b"\xff\xfe", "bvh", "data", "BVH"),
+        (lambda: glb_rig("custom"), "glb", "data", "joint_map"),
+        (
+            lambda: re.sub(r"(JOINT mixamorig:LeftLeg\n\s*\{\n\s*OFFSET) [^\n]*", r"\1 0 0 0", bvh_rig("mixamo")),
+            "bvh",
+            "data",
+            "same place",
+        ),
+    ],
+)
 def test_a_rig_that_cannot_take_the_motion_is_a_422_with_the_reason(client, make, fmt, field, words):
     data = make()
     response = upload(client, data if isinstance(data, bytes) else data.encode(), fmt)
@@ -136,15 +146,22 @@ def test_a_rig_that_cannot_take_the_motion_is_a_422_with_the_reason(client, make
     assert words in error["message"] and error["fields"][0]["field"] == field, error
 
 
-@pytest.mark.parametrize("body, field", [
-    ({"format": "glb", "data": "not base64!"}, "data"),
-    ({"format": "fbx", "data": "AAAA"}, "format"),
-    ({"format": "glb", "data": base64.b64encode(glb_rig("custom")).decode(), "joint_map": {"knee": "Bone01"}},
-     "joint_map.knee.[key]"),
-    ({"format": "glb", "data": base64.b64encode(glb_rig("custom")).decode(), "joint_map": {"left_knee": "Nope"}},
-     "joint_map.left_knee"),
-    ({"format": "glb", "data": "AAAA", "extra": 1}, "extra"),
-])
+@pytest.mark.parametrize(
+    "body, field",
+    [
+        ({"format": "glb", "data": "not base64!"}, "data"),
+        ({"format": "fbx", "data": "AAAA"}, "format"),
+        (
+            {"format": "glb", "data": base64.b64encode(glb_rig("custom")).decode(), "joint_map": {"knee": "Bone01"}},
+            "joint_map.knee.[key]",
+        ),
+        (
+            {"format": "glb", "data": base64.b64encode(glb_rig("custom")).decode(), "joint_map": {"left_knee": "Nope"}},
+            "joint_map.left_knee",
+        ),
+        ({"format": "glb", "data": "AAAA", "extra": 1}, "extra"),
+    ],
+)
 def test_bad_upload_fields_are_422s_naming_them(client, body, field):
     response = client.post("/v1/rigs", json=body)
     assert response.status_code == 422, response.text
@@ -173,8 +190,7 @@ def test_the_memory_store_is_bounded_and_forgets_after_its_ttl():
     import asyncio
 
     store = MemoryRigStore(max_rigs=2, ttl=0.2)
-    rigs = [UserRig(f"{i:032x}", "bvh", "smpl", ("a",), (-1,), np.eye(3)[None], np.zeros((1, 3)), {})
-            for i in range(3)]
+    rigs = [UserRig(f"{i:032x}", "bvh", "smpl", ("a",), (-1,), np.eye(3)[None], np.zeros((1, 3)), {}) for i in range(3)]
 
     async def run():
         for rig in rigs:
@@ -199,8 +215,11 @@ def bone_angles(positions, names, ours_joints, mapping):
     degrees between its world direction and ours on every frame."""
     rig = {name: j for j, name in enumerate(names)}
     angles = {}
-    for our_parent, our_child in ((JOINT_NAMES[p], JOINT_NAMES[c]) for c, p in enumerate(
-            [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19]) if p >= 0):
+    for our_parent, our_child in (
+        (JOINT_NAMES[p], JOINT_NAMES[c])
+        for c, p in enumerate([-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19])
+        if p >= 0
+    ):
         if our_parent in ("pelvis", "spine3") and our_child not in ("spine1", "neck"):
             continue  # a branching joint's bone is the one down its chain; the others start its children
         theirs = positions[:, rig[mapping[our_child]]] - positions[:, rig[mapping[our_parent]]]
@@ -216,8 +235,9 @@ def test_every_mapped_bone_follows_our_direction_on_every_frame(client, uploaded
     assert served["joint_names"] == uploaded[rig]["joints"] and served["id"] == ours["id"]
     positions = np.array(served["persons"][0]["joints"])
     assert positions.shape == (ours["frames"], len(served["joint_names"]), 3)
-    angles = bone_angles(positions, served["joint_names"], np.array(ours["persons"][0]["joints"]),
-                         uploaded[rig]["mapped"])
+    angles = bone_angles(
+        positions, served["joint_names"], np.array(ours["persons"][0]["joints"]), uploaded[rig]["mapped"]
+    )
     assert len(angles) == 17  # 21 bones less those from the pelvis to the hips and from spine3 to the collars
     worst = max(a.max() for a in angles.values())
     assert worst < DIRECTION_TOLERANCE, {bone: round(float(a.max()), 3) for bone, a in angles.items()}
@@ -240,12 +260,21 @@ def test_feet_stay_on_the_floor_and_root_travel_scales_with_leg_length(client, u
     mine = np.array(ours["persons"][0]["joints"])
     rig = build_rig("glb", glb_rig("mixamo"))
     m = rig.mapping
-    rig_leg = np.mean([np.linalg.norm(rig.rest_positions[m[f"{s}_knee"]] - rig.rest_positions[m[f"{s}_hip"]])
-                       + np.linalg.norm(rig.rest_positions[m[f"{s}_ankle"]] - rig.rest_positions[m[f"{s}_knee"]])
-                       for s in ("left", "right")])
+    rig_leg = np.mean(
+        [
+            np.linalg.norm(rig.rest_positions[m[f"{s}_knee"]] - rig.rest_positions[m[f"{s}_hip"]])
+            + np.linalg.norm(rig.rest_positions[m[f"{s}_ankle"]] - rig.rest_positions[m[f"{s}_knee"]])
+            for s in ("left", "right")
+        ]
+    )
     fit = fit_skeleton(mine)
-    our_leg = np.mean([np.linalg.norm(fit.offsets[JOINT_INDEX[f"{s}_knee"]])
-                       + np.linalg.norm(fit.offsets[JOINT_INDEX[f"{s}_ankle"]]) for s in ("left", "right")])
+    our_leg = np.mean(
+        [
+            np.linalg.norm(fit.offsets[JOINT_INDEX[f"{s}_knee"]])
+            + np.linalg.norm(fit.offsets[JOINT_INDEX[f"{s}_ankle"]])
+            for s in ("left", "right")
+        ]
+    )
     pelvis = names.index(uploaded["mixamo-glb"]["mapped"]["pelvis"])
     travel = np.linalg.norm(positions[-1, pelvis, [0, 2]] - positions[0, pelvis, [0, 2]])
     our_travel = np.linalg.norm(mine[-1, 0, [0, 2]] - mine[0, 0, [0, 2]])
@@ -307,8 +336,10 @@ def test_with_a_redis_job_store_a_rig_uploaded_to_one_server_serves_on_another(s
         pytest.skip("redis-server is not installed (Debian: apt-get install redis-server)")
     with RedisServer() as server:
         settings = Settings(bundle=shipped_bundle, job_store=server.url(5), max_rigs=2)
-        with TestClient(create_app(settings), base_url=LOCAL) as a, \
-                TestClient(create_app(settings), base_url=LOCAL) as b:
+        with (
+            TestClient(create_app(settings), base_url=LOCAL) as a,
+            TestClient(create_app(settings), base_url=LOCAL) as b,
+        ):
             answers = [upload(a, glb_rig(naming)).json() for naming in ("mixamo", "ue5")]
             served = b.post("/v1/motions", json={**WALK, "duration": 1, "rig_id": answers[0]["id"]})
             assert served.status_code == 200 and served.json()["joint_names"] == answers[0]["joints"]
@@ -348,22 +379,30 @@ def test_the_readme_and_the_api_doc_show_an_upload_and_a_request_with_a_rig_id()
 VALIDATOR = Path(__file__).with_name("gltf_validator")  # `npm ci` there installs the Khronos validator
 
 
-@pytest.mark.skipif(not (VALIDATOR / "node_modules" / "gltf-validator").is_dir() or shutil.which("node") is None,
-                    reason="the glTF-Validator is not installed: npm ci --prefix tests/gltf_validator")
+@pytest.mark.skipif(
+    not (VALIDATOR / "node_modules" / "gltf-validator").is_dir() or shutil.which("node") is None,
+    reason="the glTF-Validator is not installed: npm ci --prefix tests/gltf_validator",
+)
 def test_the_khronos_gltf_validator_finds_no_error_in_a_glb_on_a_rig(client, uploaded, tmp_path):
     path = tmp_path / "two.glb"
-    path.write_bytes(rig_positions(client, uploaded["ue5-glb"]["id"], "glb", text="two people shake hands",
-                                   persons=2).content)
-    done = subprocess.run(["node", str(VALIDATOR / "validate.js"), str(path)], capture_output=True, text=True,
-                          timeout=120, check=True)
+    path.write_bytes(
+        rig_positions(client, uploaded["ue5-glb"]["id"], "glb", text="two people shake hands", persons=2).content
+    )
+    done = subprocess.run(
+        ["node", str(VALIDATOR / "validate.js"), str(path)], capture_output=True, text=True, timeout=120, check=True
+    )
     report = json.loads(done.stdout.splitlines()[0])
     assert report["errors"] == 0 and report["warnings"] == 0, report
 
 
 def test_a_progress_stream_with_a_rig_id_ends_with_the_motion_on_the_rig(client, uploaded):
     rig = uploaded["custom-glb"]
-    with client.stream("POST", "/v1/motions", json={**WALK, "duration": 1, "rig_id": rig["id"]},
-                       headers={"Accept": "text/event-stream"}) as response:
+    with client.stream(
+        "POST",
+        "/v1/motions",
+        json={**WALK, "duration": 1, "rig_id": rig["id"]},
+        headers={"Accept": "text/event-stream"},
+    ) as response:
         assert response.status_code == 200
         text = "".join(response.iter_text())
     result = text.split("event: result")[1].split("data: ", 1)[1].split("\n")[0]

@@ -141,18 +141,25 @@ def test_partner_guidance_extrapolates_the_interaction_module_from_the_person_al
     from model.inference import GENERATION_MODULE, INTERACTION_MODULE, ModelCall, partner_guided
 
     rng = np.random.default_rng(6)
-    feeds = {"x_t": rng.normal(size=(2, T, D)), "t": np.array([500, 500]), "text": rng.normal(size=(2, 8)),
-             "valid": np.ones((2, T), bool)}
+    feeds = {
+        "x_t": rng.normal(size=(2, T, D)),
+        "t": np.array([500, 500]),
+        "text": rng.normal(size=(2, 8)),
+        "valid": np.ones((2, T), bool),
+    }
     first = ModelCall(GENERATION_MODULE, feeds)
-    second = ModelCall(INTERACTION_MODULE, {**feeds, "cond": rng.normal(size=(2, 1, T, D)),
-                                            "cond_valid": np.ones((2, 1, T), bool)})
+    second = ModelCall(
+        INTERACTION_MODULE, {**feeds, "cond": rng.normal(size=(2, 1, T, D)), "cond_valid": np.ones((2, 1, T), bool)}
+    )
     one_row = second.with_step(feeds["x_t"][:1], feeds["t"][:1], guided=False)
     seen = []
 
     def run(calls):  # each module predicts a constant of its own, the interaction module's per row
         seen.append([call.module for call in calls])
-        outputs = {GENERATION_MODULE: (np.full((1, T, D), 1.0), np.full((1, T, D), 2.0)),
-                   INTERACTION_MODULE: (np.full((1, T, D), 5.0), np.full((1, T, D), 4.0))}
+        outputs = {
+            GENERATION_MODULE: (np.full((1, T, D), 1.0), np.full((1, T, D), 2.0)),
+            INTERACTION_MODULE: (np.full((1, T, D), 5.0), np.full((1, T, D), 4.0)),
+        }
         return [outputs[call.module] if call.rows == 2 else outputs[call.module][0] for call in calls]
 
     alone, (cond, uncond), single = partner_guided(run, [first, second, one_row], 3.0)
@@ -168,8 +175,7 @@ def test_partner_guidance_extrapolates_the_interaction_module_from_the_person_al
 def test_a_guidance_interval_guides_only_its_timesteps():
     denoise = smooth_gaussian_denoiser()
     pair = lambda x, t: (denoise(x, t), 0.5 * denoise(x, t))
-    task = SamplingTask((B, T, D), np.random.default_rng(5), steps=10, guidance_scale=3.5,
-                        guidance_interval=(300, 800))
+    task = SamplingTask((B, T, D), np.random.default_rng(5), steps=10, guidance_scale=3.5, guidance_interval=(300, 800))
     guided = []
     while not task.done:
         guided.append(task.guided)
@@ -181,6 +187,7 @@ def test_a_guidance_interval_guides_only_its_timesteps():
     def guided_in(low, high):
         def combined(x, t):
             return classifier_free_guidance(*pair(x, t), 3.5) if low <= t[0] <= high else denoise(x, t)
+
         return combined
 
     a = sample(pair, (B, T, D), np.random.default_rng(5), steps=10, guidance_scale=3.5, guidance_interval=(300, 800))
@@ -327,6 +334,7 @@ def test_huber_target_loss_gradient_and_landing():
 def standing_person(frames=T):
     """(1, T, 22, 3) a person standing still at the origin (the rest pose, feet on the floor)."""
     from model.skeleton import STANDARD_OFFSETS
+
     rest = np.zeros((22, 3))
     for joint in range(1, 22):
         rest[joint] = rest[PARENTS[joint]] + STANDARD_OFFSETS[joint]
@@ -384,7 +392,7 @@ def test_guidance_reaches_a_target_without_sliding_planted_feet():
     mean, std = feature_stats()
     positions = standing_person()
     x0 = np.zeros((1, T, D), np.float32)
-    x0[..., :66] = ((positions.reshape(1, T, 66) - mean[:66]) / std[:66])
+    x0[..., :66] = (positions.reshape(1, T, 66) - mean[:66]) / std[:66]
     targets = np.zeros_like(positions)
     mask = np.zeros(positions.shape[:-1], bool)
     targets[0, 20, 0] = positions[0, 20, 0] + [0.3, 0.0, 0.0]
@@ -425,8 +433,7 @@ def test_dpm_solver_first_and_last_steps_are_ddim_and_the_rest_second_order():
 
 def test_dpm_solver_is_closer_to_the_ode_solution_than_ddim_in_few_steps():
     denoise = smooth_gaussian_denoiser()
-    run = lambda steps, solver=None: sample(denoise, (B, T, D), np.random.default_rng(17), steps, 1.0,
-                                             solver=solver)
+    run = lambda steps, solver=None: sample(denoise, (B, T, D), np.random.default_rng(17), steps, 1.0, solver=solver)
     reference = run(500)
     ddim_error = np.abs(run(10) - reference).mean()
     dpm_error = np.abs(run(10, DPMSolverPP()) - reference).mean()
@@ -459,8 +466,9 @@ def test_explicit_guidance_reduces_target_error_with_dpm_solver():
     mean, std = feature_stats()
     targets, mask = random_targets(np.random.default_rng(9), mean, std)
     denoise = smooth_gaussian_denoiser()
-    run = lambda guidance: sample(denoise, (B, T, D), np.random.default_rng(10), 20, 1.0, guidance,
-                                  solver=DPMSolverPP())
+    run = lambda guidance: sample(
+        denoise, (B, T, D), np.random.default_rng(10), 20, 1.0, guidance, solver=DPMSolverPP()
+    )
     free_x0 = run(None)
     guided_x0 = run(SpatialGuidance(mean, std, targets, mask))
     free = target_error(free_x0, mean, std, targets, mask)

@@ -1,4 +1,5 @@
 """The service through HTTP, on the shipped model bundle (bundle/): what a fresh clone serves."""
+
 import io
 import json
 import logging
@@ -65,10 +66,12 @@ def test_one_two_and_three_persons(client, persons):
 
 
 def test_targets_are_met(client):
-    targets = [{"person": 1, "joint": "right_wrist", "frame": 40, "position": [0.3, 1.1, 0.5]},
-               {"person": 1, "joint": JOINT_INDEX["pelvis"], "time": 0.52, "position": [0.2, 0.9, 1.3]},
-               {"person": 0, "joint": "head", "frame": 79, "position": [0.0, 1.6, 0.4]},
-               {"person": 0, "joint": "left_foot", "frame": 20, "position": [0.2, 0.05, 0.3]}]
+    targets = [
+        {"person": 1, "joint": "right_wrist", "frame": 40, "position": [0.3, 1.1, 0.5]},
+        {"person": 1, "joint": JOINT_INDEX["pelvis"], "time": 0.52, "position": [0.2, 0.9, 1.3]},
+        {"person": 0, "joint": "head", "frame": 79, "position": [0.0, 1.6, 0.4]},
+        {"person": 0, "joint": "left_foot", "frame": 20, "position": [0.2, 0.05, 0.3]},
+    ]
     base = {"text": TEXT, "persons": 2, "seed": 11}
     free, guided = post(client, base), post(client, {**base, "targets": targets})
     assert guided.status_code == 200
@@ -91,8 +94,10 @@ def test_contact_targets_meet_with_the_pelvises_kept_apart(client, owner, mode):
     """A handshake as contacts: the right wrists meet over the middle of the clip, whichever person the
     request gives the contact to and in either mode, while the collision term keeps the pelvises apart."""
     frames = range(30, 51, 5)
-    targets = [{"person": owner, "joint": "right_wrist", "frame": f,
-                "contact": {"person": 1 - owner, "joint": "right_wrist"}} for f in frames]
+    targets = [
+        {"person": owner, "joint": "right_wrist", "frame": f, "contact": {"person": 1 - owner, "joint": "right_wrist"}}
+        for f in frames
+    ]
     response = post(client, {"text": TEXT, "persons": 2, "seed": 3, "targets": targets, "mode": mode})
     assert response.status_code == 200, response.text
     first, second = joints_of(response, 0), joints_of(response, 1)
@@ -129,8 +134,9 @@ def test_separation_yields_where_the_request_places_the_pelvis(shipped_bundle):
     """A pelvis target near another person is the user's placement: separation must not fight it there."""
     engine = Engine(shipped_bundle, threads=1)
     frames, place = 10, [0.0, 0.9, 0.0]
-    guidance = engine.pipeline.guidance(engine.pipeline.target_arrays([(3, JOINT_INDEX["pelvis"], place)], frames),
-                               [np.zeros((frames, 22, 3))])
+    guidance = engine.pipeline.guidance(
+        engine.pipeline.target_arrays([(3, JOINT_INDEX["pelvis"], place)], frames), [np.zeros((frames, 22, 3))]
+    )
     positions = np.zeros((1, frames, 22, 3))
     positions[..., 0, :] = place
     positions[..., 0, 0] = 0.1  # 10 cm from the other pelvis, 0.1 m off the target
@@ -164,8 +170,10 @@ def test_glb_and_bvh_reproduce_the_json_joints(client, tmp_path):
         times = glb.tracks[glb.gltf.skins[k].joints[0], "translation"][0]
         np.testing.assert_allclose(times, np.arange(len(joints) + 1) / 20, atol=1e-6)
         assert times[-1] == pytest.approx(4.0)
-        rebuilt_by_format = (("glb", glb.skin_joints(k)[:-1]),
-                             ("bvh", bvhio_world_positions(bvh[k], tmp_path / f"{k}.bvh")))
+        rebuilt_by_format = (
+            ("glb", glb.skin_joints(k)[:-1]),
+            ("bvh", bvhio_world_positions(bvh[k], tmp_path / f"{k}.bvh")),
+        )
         for name, rebuilt in rebuilt_by_format:
             error = np.linalg.norm(rebuilt - joints, axis=-1)
             assert rebuilt.shape == joints.shape and error.max() < FORMAT_TOLERANCE, (name, k, error.max())
@@ -189,8 +197,13 @@ def test_the_mixamo_rig_names_the_joints_in_every_format(client):
 
 
 def test_parallel_mode_makes_every_person_in_one_loop(client):
-    body = {"text": "three people stand in a circle and talk", "persons": 3, "seed": 8, "mode": "parallel",
-            "duration": 3}
+    body = {
+        "text": "three people stand in a circle and talk",
+        "persons": 3,
+        "seed": 8,
+        "mode": "parallel",
+        "duration": 3,
+    }
     response = post(client, body)
     assert response.status_code == 200
     motion = MotionResponse.model_validate(response.json())
@@ -216,8 +229,13 @@ def without_timing(response) -> str:
 
 
 def test_same_seed_is_byte_identical_and_other_seeds_differ(client):
-    body = {"text": TEXT, "persons": 2, "seed": 42, "steps": 8,
-            "targets": [{"person": 1, "joint": "left_wrist", "frame": 5, "position": [0.1, 1.0, 0.3]}]}
+    body = {
+        "text": TEXT,
+        "persons": 2,
+        "seed": 42,
+        "steps": 8,
+        "targets": [{"person": 1, "joint": "left_wrist", "frame": 5, "position": [0.1, 1.0, 0.3]}],
+    }
     first, second = post(client, body), post(client, body)
     # Everything up to the timing (the last key, the only one that may differ) is the same bytes.
     assert first.content.split(b'"timing"')[0] == second.content.split(b'"timing"')[0]
@@ -286,8 +304,10 @@ BAD_REQUESTS = [
     ({"segments": [{"text": "a", "duration": 2}], "duration": 2}, "body"),
     ({}, "body"),
     ({"persons": 2, "segments": [{"text": "a", "duration": 2, "person_texts": ["x"]}]}, "segments"),
-    ({"segments": [{"text": "a", "duration": 2}, {"text": "b", "duration": 1}], "targets": target(frame=60)},
-     "targets[0].frame"),  # 3 s at 20 fps: frames 0..59
+    (
+        {"segments": [{"text": "a", "duration": 2}, {"text": "b", "duration": 1}], "targets": target(frame=60)},
+        "targets[0].frame",
+    ),  # 3 s at 20 fps: frames 0..59
     ({"segments": [{"text": "a", "duration": 2}], "targets": target(frame=None, time=2.5)}, "targets[0].time"),
     ({"text": "a", "persons": 2, "targets": target(person=2)}, "targets[0].person"),
     ({"text": "a", "targets": target(time=0.1)}, "targets[0]"),  # frame and time
@@ -298,13 +318,19 @@ BAD_REQUESTS = [
     ({"text": "a", "targets": {"person": 0}}, "targets"),
     ({"text": "a", "persons": 2, "targets": target(contact={"person": 1, "joint": "head"})}, "targets[0]"),  # both
     ({"text": "a", "persons": 2, "targets": target(position=None, contact={"person": 0, "joint": 0})}, "targets[0]"),
-    ({"text": "a", "persons": 2, "targets": target(position=None, contact={"person": 2, "joint": 0})},
-     "targets[0].contact.person"),
-    ({"text": "a", "persons": 2, "targets": target(position=None, contact={"person": 1, "joint": "nose"})},
-     "targets[0].contact.joint"),
+    (
+        {"text": "a", "persons": 2, "targets": target(position=None, contact={"person": 2, "joint": 0})},
+        "targets[0].contact.person",
+    ),
+    (
+        {"text": "a", "persons": 2, "targets": target(position=None, contact={"person": 1, "joint": "nose"})},
+        "targets[0].contact.joint",
+    ),
     # Finite but outside the scene: refused before any work, never a 500 after it.
-    ({"text": "walk", "seed": 1, "targets": target(joint="pelvis", frame=5, position=[1.7e308, 0.0, 0.0])},
-     "targets[0].position"),
+    (
+        {"text": "walk", "seed": 1, "targets": target(joint="pelvis", frame=5, position=[1.7e308, 0.0, 0.0])},
+        "targets[0].position",
+    ),
     ({"text": "a", "targets": target(position=[1e6, 1.0, 0.0])}, "targets[0].position"),
     ({"text": "a", "targets": target(position=[0.0, 1.0, -100.5])}, "targets[0].position"),
     ({"text": "a", "targets": target(position=[0.0, -0.01, 0.0])}, "targets[0].position"),
@@ -319,12 +345,21 @@ BAD_REQUESTS = [
     ({"text": "\uffff\ufffe\ufdd0"}, "text"),  # noncharacters
 ]
 RAW_BAD_REQUESTS = [  # bodies json= cannot send
-    (b'{"text": "a", "targets": [{"person": 0, "joint": 0, "frame": 0, "position": [NaN, 0, 0]}]}',
-     "targets[0].position[0]", 422),
-    (b'{"text": "a", "targets": [{"person": 0, "joint": 0, "frame": 0, "position": [0, Infinity, 0]}]}',
-     "targets[0].position[1]", 422),
-    (b'{"text": "a", "targets": [{"person": 0, "joint": 0, "frame": 0, "position": [0, 0, 1e999]}]}',
-     "targets[0].position[2]", 422),
+    (
+        b'{"text": "a", "targets": [{"person": 0, "joint": 0, "frame": 0, "position": [NaN, 0, 0]}]}',
+        "targets[0].position[0]",
+        422,
+    ),
+    (
+        b'{"text": "a", "targets": [{"person": 0, "joint": 0, "frame": 0, "position": [0, Infinity, 0]}]}',
+        "targets[0].position[1]",
+        422,
+    ),
+    (
+        b'{"text": "a", "targets": [{"person": 0, "joint": 0, "frame": 0, "position": [0, 0, 1e999]}]}',
+        "targets[0].position[2]",
+        422,
+    ),
     (b'{"text": "a", "duration": NaN}', "duration", 422),
     (b'{"text": "a", ', "body", 400),
     (b"\xff\xfe", "body", 400),
@@ -350,8 +385,16 @@ def test_bad_json_gets_a_4xx_naming_the_field(client, content, field, status):
     assert_names_the_field(response, field, status)
 
 
-@pytest.mark.parametrize("content_type", ["text/plain", "text/json", "application/x-www-form-urlencoded",
-                                          "multipart/form-data; boundary=x", "application/jsonl"])
+@pytest.mark.parametrize(
+    "content_type",
+    [
+        "text/plain",
+        "text/json",
+        "application/x-www-form-urlencoded",
+        "multipart/form-data; boundary=x",
+        "application/jsonl",
+    ],
+)
 def test_a_body_that_is_not_sent_as_json_is_a_415(client, content_type):
     response = client.post("/v1/motions", content=b'{"text": "a"}', headers={"Content-Type": content_type})
     assert_names_the_field(response, "body", 415)
@@ -362,8 +405,10 @@ def test_error_answers_stay_small_whatever_the_request_holds(client):
     assert many_keys.status_code == 422 and len(many_keys.content) < 64 * 1024
     error = many_keys.json()["error"]
     assert error["message"].startswith("10000 fields break the contract") and len(error["fields"]) == 50
-    long_names = client.post("/v1/motions", json={"text": "a", "targets": [
-        {"person": 0, "joint": "x" * 3000, "frame": 0, "position": [0, 1, 0]}] * 64})
+    long_names = client.post(
+        "/v1/motions",
+        json={"text": "a", "targets": [{"person": 0, "joint": "x" * 3000, "frame": 0, "position": [0, 1, 0]}] * 64},
+    )
     assert long_names.status_code == 422 and len(long_names.content) < 64 * 1024
     assert "more characters" in long_names.json()["error"]["fields"][0]["rule"]
     long_id = client.get("/v1/jobs/" + "j" * 10_000)
@@ -389,16 +434,18 @@ def test_a_body_without_a_content_type_is_a_415(client):
 
 @pytest.mark.parametrize("content_type", ["application/json; charset=utf-8", "application/vnd.api+json"])
 def test_json_media_types_are_parsed(client, content_type):
-    response = client.post("/v1/motions", content=b'{"text": "a", "steps": 2, "duration": 1}',
-                           headers={"Content-Type": content_type})
+    response = client.post(
+        "/v1/motions", content=b'{"text": "a", "steps": 2, "duration": 1}', headers={"Content-Type": content_type}
+    )
     assert response.status_code == 200, response.text
 
 
 def test_a_body_that_is_not_utf8_is_a_400_naming_the_body(client):
     response = client.post("/v1/motions", content=b'{"text": "\xff\xfe"}', headers={"Content-Type": "application/json"})
     assert_names_the_field(response, "body", 400)
-    assert response.json()["error"]["fields"] == [{"field": "body", "rule": "the body must be valid JSON in UTF-8",
-                                                    "type": "json_invalid"}]
+    assert response.json()["error"]["fields"] == [
+        {"field": "body", "rule": "the body must be valid JSON in UTF-8", "type": "json_invalid"}
+    ]
 
 
 def test_an_oversized_body_is_a_413_that_closes_the_connection(client):
@@ -418,6 +465,7 @@ def test_the_server_stays_healthy_after_bad_input(client):
 def test_an_internal_error_is_a_500_with_the_logged_request_id(shipped_bundle, caplog):
     app = create_app(Settings(bundle=shipped_bundle))
     with TestClient(app, base_url=LOCAL, raise_server_exceptions=False) as client:
+
         def fail(calls):
             raise RuntimeError("the denoiser fell over")
 
@@ -532,8 +580,10 @@ def test_openapi_says_what_the_server_enforces(client):
     assert list(metrics) == ["text/plain"]
     # Whole request schemas per person count, with a text or with segments: person_texts exactly that long (in
     # each segment too), targets among those persons, the duration at most max_duration.
-    variants = {(v["properties"].get("persons", {}).get("const"), "segments" in v["required"]): v
-                for v in schema["components"]["schemas"]["MotionRequest"]["anyOf"]}
+    variants = {
+        (v["properties"].get("persons", {}).get("const"), "segments" in v["required"]): v
+        for v in schema["components"]["schemas"]["MotionRequest"]["anyOf"]
+    }
     assert set(variants) == {(persons, timeline) for persons in (None, *range(1, 9)) for timeline in (False, True)}
     with_text, with_segments = variants[3, False], variants[3, True]
     assert with_text["properties"]["persons"]["maximum"] == 8
@@ -570,8 +620,13 @@ print(len(response.content))
 
 @pytest.mark.parametrize("fmt", ["json", "glb"])
 def test_the_serving_process_never_imports_torch(shipped_bundle, fmt):
-    result = subprocess.run([sys.executable, "-c", TORCH_FREE, str(shipped_bundle), fmt], cwd=REPO, capture_output=True,
-                            text=True, timeout=300)
+    result = subprocess.run(
+        [sys.executable, "-c", TORCH_FREE, str(shipped_bundle), fmt],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert result.returncode == 0, result.stderr
     assert int(result.stdout) > 1000
 
@@ -599,22 +654,56 @@ def test_cli_generate_writes_each_format(shipped_bundle, tmp_path, monkeypatch, 
     # The same engine as the service: the same request gives the same motion.
     with TestClient(create_app(Settings(bundle=shipped_bundle)), base_url=LOCAL) as client:
         served = post(client, {"text": TEXT, "persons": 2, "seed": 7, "steps": 5, "duration": 1})
-    assert without_timing(served) == json.dumps({k: v for k, v in json.loads(
-        (tmp_path / "scene.json").read_text()).items() if k != "timing"})
+    assert without_timing(served) == json.dumps(
+        {k: v for k, v in json.loads((tmp_path / "scene.json").read_text()).items() if k != "timing"}
+    )
 
 
 def test_cli_generate_takes_targets_and_the_mode(shipped_bundle, tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("FREEMOTION_BUNDLE", str(shipped_bundle))
     target = {"person": 1, "joint": "pelvis", "time": 0.8, "position": [1.0, 0.9, 1.5]}
-    assert main(["generate", TEXT, "--persons", "2", "--seed", "3", "--steps", "5", "--duration", "1", "--mode",
-                 "parallel", "--contacts", "none", "--targets", json.dumps([target]),
-                 "--out", str(tmp_path / "scene.json")]) == 0
+    assert (
+        main(
+            [
+                "generate",
+                TEXT,
+                "--persons",
+                "2",
+                "--seed",
+                "3",
+                "--steps",
+                "5",
+                "--duration",
+                "1",
+                "--mode",
+                "parallel",
+                "--contacts",
+                "none",
+                "--targets",
+                json.dumps([target]),
+                "--out",
+                str(tmp_path / "scene.json"),
+            ]
+        )
+        == 0
+    )
     scene = MotionResponse.model_validate_json((tmp_path / "scene.json").read_text())
     assert scene.targets[0].error < 0.02 and scene.contacts == []
     assert "targets within" in capsys.readouterr().out
     with TestClient(create_app(Settings(bundle=shipped_bundle)), base_url=LOCAL) as client:
-        served = post(client, {"text": TEXT, "persons": 2, "seed": 3, "steps": 5, "duration": 1, "mode": "parallel",
-                               "contacts": "none", "targets": [target]})
+        served = post(
+            client,
+            {
+                "text": TEXT,
+                "persons": 2,
+                "seed": 3,
+                "steps": 5,
+                "duration": 1,
+                "mode": "parallel",
+                "contacts": "none",
+                "targets": [target],
+            },
+        )
     assert served.json()["persons"] == json.loads((tmp_path / "scene.json").read_text())["persons"]
     with pytest.raises(SystemExit):
         main(["generate", TEXT, "--targets", "[{", "--out", str(tmp_path / "a.json")])

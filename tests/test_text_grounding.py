@@ -1,5 +1,6 @@
 """Text grounding: the protected words, the bank's neighbours, its file in a bundle, the text-bank command
 and the engine that serves it (on a copy of the shipped bundle with a bank of real sentences)."""
+
 import json
 import shutil
 
@@ -24,25 +25,28 @@ DIM = 384
 def unit(*axes) -> np.ndarray:
     """A unit vector over the first axes of a DIM-d space, weighted as given."""
     vector = np.zeros(DIM, dtype=np.float32)
-    vector[:len(axes)] = axes
+    vector[: len(axes)] = axes
     return vector / np.linalg.norm(vector)
 
 
 # ---------------------------------------------------------------- protected words
-@pytest.mark.parametrize("text, side, count, direction", [
-    ("A guy waves hello with his left-hand", {"left"}, set(), set()),
-    ("someone claps twice", set(), {"twice"}, set()),
-    ("someone claps 2 times, then jumps three times", set(), {"twice", "thrice"}, set()),
-    ("he kicks five times with the right leg", {"right"}, {"five times"}, set()),
-    ("the two bow to each other", set(), set(), set()),  # persons, not repetitions
-    ("three people walk forwards", set(), set(), {"forward"}),
-    ("she takes a few steps backwards", set(), set(), {"backward"}),
-    ("spins counter-clockwise", set(), set(), {"counterclockwise"}),
-    ("turns anticlockwise, then clockwise", set(), set(), {"counterclockwise", "clockwise"}),
-    ("a man walks in a circle", set(), set(), set()),
-    ("a person raises both arms above his head", {"both"}, set(), set()),
-    ("both of them wave with the left hand", {"left"}, set(), set()),  # both persons: not a side
-])
+@pytest.mark.parametrize(
+    "text, side, count, direction",
+    [
+        ("A guy waves hello with his left-hand", {"left"}, set(), set()),
+        ("someone claps twice", set(), {"twice"}, set()),
+        ("someone claps 2 times, then jumps three times", set(), {"twice", "thrice"}, set()),
+        ("he kicks five times with the right leg", {"right"}, {"five times"}, set()),
+        ("the two bow to each other", set(), set(), set()),  # persons, not repetitions
+        ("three people walk forwards", set(), set(), {"forward"}),
+        ("she takes a few steps backwards", set(), set(), {"backward"}),
+        ("spins counter-clockwise", set(), set(), {"counterclockwise"}),
+        ("turns anticlockwise, then clockwise", set(), set(), {"counterclockwise", "clockwise"}),
+        ("a man walks in a circle", set(), set(), set()),
+        ("a person raises both arms above his head", {"both"}, set(), set()),
+        ("both of them wave with the left hand", {"left"}, set(), set()),  # both persons: not a side
+    ],
+)
 def test_protected_words_name_sides_repetitions_and_directions(text, side, count, direction):
     assert protected_words(text) == {"side": side, "count": count, "direction": direction}
 
@@ -50,8 +54,13 @@ def test_protected_words_name_sides_repetitions_and_directions(text, side, count
 # ---------------------------------------------------------------- the bank's neighbours
 @pytest.fixture
 def bank():
-    texts = ["a person waves with the left hand", "a person waves with the right hand",
-             "a person walks forward", "a person walks forward slowly", "a person jumps twice"]
+    texts = [
+        "a person waves with the left hand",
+        "a person waves with the right hand",
+        "a person walks forward",
+        "a person walks forward slowly",
+        "a person jumps twice",
+    ]
     vectors = [unit(1, 0.2), unit(1, 0.1), unit(0, 1), unit(0, 1, 0.1), unit(0, 0, 1)]
     return TextBank(texts, np.stack(vectors), neighbours=2)
 
@@ -124,8 +133,13 @@ def test_build_keeps_every_combination_of_protected_words():
 
 
 # ---------------------------------------------------------------- in a bundle, served
-SENTENCES = ["A person walks forward.", "A person jumps up once.", "A person waves with their left hand.",
-             "A person waves with their right hand.", "Two people shake hands."]
+SENTENCES = [
+    "A person walks forward.",
+    "A person jumps up once.",
+    "A person waves with their left hand.",
+    "A person waves with their right hand.",
+    "Two people shake hands.",
+]
 
 
 @pytest.fixture(scope="module")
@@ -141,8 +155,13 @@ def grounded_bundle(shipped_bundle, shipped_engine, tmp_path_factory):
 def test_add_text_bank_lists_the_file_and_clears_the_eval(grounded_bundle):
     manifest = verify_bundle(grounded_bundle)
     assert TEXT_BANK in manifest.files and manifest.eval is None
-    assert manifest.text_grounding == {"file": TEXT_BANK, "texts": 5, "neighbours": 1, "min_similarity": 0.0,
-                                          "source": {"test": "five sentences"}}
+    assert manifest.text_grounding == {
+        "file": TEXT_BANK,
+        "texts": 5,
+        "neighbours": 1,
+        "min_similarity": 0.0,
+        "source": {"test": "five sentences"},
+    }
 
 
 def test_a_changed_bank_is_refused(grounded_bundle, tmp_path):
@@ -165,13 +184,27 @@ def test_engine_conditions_on_the_nearest_sentence(grounded_bundle):
 
 
 def test_responses_name_the_texts_a_person_was_grounded_in(grounded_bundle):
-    body = {"text": "two men greet each other", "person_texts": ["a man trudges ahead", "a man waves the left hand"],
-            "persons": 2, "duration": 1.0, "steps": 4, "seed": 1}
-    for grounding, expected in ((True, [["A person walks forward.", "Two people shake hands."],
-                                         ["A person waves with their left hand.", "Two people shake hands."]]),
-                                (False, [[], []])):
-        with TestClient(create_app(Settings(bundle=grounded_bundle, text_grounding=grounding)),
-                        base_url="http://localhost") as client:
+    body = {
+        "text": "two men greet each other",
+        "person_texts": ["a man trudges ahead", "a man waves the left hand"],
+        "persons": 2,
+        "duration": 1.0,
+        "steps": 4,
+        "seed": 1,
+    }
+    for grounding, expected in (
+        (
+            True,
+            [
+                ["A person walks forward.", "Two people shake hands."],
+                ["A person waves with their left hand.", "Two people shake hands."],
+            ],
+        ),
+        (False, [[], []]),
+    ):
+        with TestClient(
+            create_app(Settings(bundle=grounded_bundle, text_grounding=grounding)), base_url="http://localhost"
+        ) as client:
             assert client.get("/v1/capabilities").json()["defaults"]["text_grounding"] is grounding
             response = client.post("/v1/motions", json=body)
             assert response.status_code == 200, response.text
@@ -183,9 +216,11 @@ def write_corpus(root, rng):
     """A corpus layout with cached embeddings of its texts, and generated motions (a handshake for the
     handshake clip, whose contacts the command measures)."""
     splits = {"train": ["000", "001"], "test": ["002"]}
-    texts = {"000": (["A man waves with his left hand."], ["A man waves with his left hand."]),
-             "001": (["Two people shake hands."], ["One offers a hand.", "The other takes it."]),
-             "002": (["A held-out test sentence."], [])}
+    texts = {
+        "000": (["A man waves with his left hand."], ["A man waves with his left hand."]),
+        "001": (["Two people shake hands."], ["One offers a hand.", "The other takes it."]),
+        "002": (["A held-out test sentence."], []),
+    }
     (root / "split").mkdir(parents=True)
     (root / "annots").mkdir()
     for split, ids in splits.items():
@@ -195,10 +230,15 @@ def write_corpus(root, rng):
         for k, text in enumerate(persons, 1):
             (root / "separate_annots" / f"text{k}").mkdir(parents=True, exist_ok=True)
             (root / "separate_annots" / f"text{k}" / f"{clip}.txt").write_text(text + "\n")
-    every = sorted({t for scene, persons in texts.values() for t in scene + persons}
-                   | {mirror_text(t) for scene, persons in texts.values() for t in scene + persons})
-    np.savez(root / "text_embeddings.npz", texts=np.array(every),
-             embeddings=rng.normal(size=(len(every), DIM)).astype(np.float32))
+    every = sorted(
+        {t for scene, persons in texts.values() for t in scene + persons}
+        | {mirror_text(t) for scene, persons in texts.values() for t in scene + persons}
+    )
+    np.savez(
+        root / "text_embeddings.npz",
+        texts=np.array(every),
+        embeddings=rng.normal(size=(len(every), DIM)).astype(np.float32),
+    )
     (root / "meta.json").write_text(json.dumps({"generator_version": "test", "seed": 5, "clips": 3}))
     for clip, kind in (("000", "wave"), ("001", "shake_hands"), ("002", "wave")):
         for k, features in enumerate(clip_features(find_generator(kind)(np.random.default_rng(0), MODEL_FPS)), 1):
@@ -213,8 +253,13 @@ def test_text_bank_command_banks_the_train_texts_and_their_mirrors(shipped_bundl
     assert main(["text-bank", "--bundle", str(bundle), "--corpus", str(corpus), "--neighbours", "3"]) == 0
     manifest = json.loads((bundle / MANIFEST).read_text())
     bank = load_text_bank(bundle, verify_bundle(bundle))
-    assert sorted(bank.texts) == ["A man waves with his left hand.", "A man waves with his right hand.",
-                                  "One offers a hand.", "The other takes it.", "Two people shake hands."]
+    assert sorted(bank.texts) == [
+        "A man waves with his left hand.",
+        "A man waves with his right hand.",
+        "One offers a hand.",
+        "The other takes it.",
+        "Two people shake hands.",
+    ]
     assert (manifest["text_grounding"]["neighbours"], manifest["text_grounding"]["min_similarity"]) == (3, 0.5)
     assert manifest["text_grounding"]["source"]["corpus"] == {"generator_version": "test", "seed": 5, "clips": 3}
     assert "5 of 5 training texts" in capsys.readouterr().out

@@ -1,5 +1,6 @@
 """Timelines on the shipped bundle: segments in order, clips past the model's window, chunks streamed while
 the rest is made (model/timeline.py, model/inference.py's TimelineJob, the stream and the jobs API)."""
+
 import json
 
 import numpy as np
@@ -17,8 +18,10 @@ from service.settings import Settings
 LOCAL = "http://localhost"
 FEET = [JOINT_INDEX[name] for name in ("left_ankle", "right_ankle", "left_foot", "right_foot")]
 RIGHT_WRIST = JOINT_INDEX["right_wrist"]
-WALK_THEN_JUMP = [{"text": "a person walks forward", "duration": 4},
-                  {"text": "a person jumps on the spot", "duration": 3}]
+WALK_THEN_JUMP = [
+    {"text": "a person walks forward", "duration": 4},
+    {"text": "a person jumps on the spot", "duration": 3},
+]
 
 
 def frame_steps(joints) -> np.ndarray:
@@ -68,7 +71,9 @@ def test_two_segments_play_in_order_without_a_pop_at_the_seam(shipped_engine):
         joints = motion.joints[0]
         assert motion.frames == 140
         assert [(s["start_frame"], s["frames"], s["texts"]) for s in motion.segments] == [
-            (0, 80, ["a person walks forward"]), (80, 60, ["a person jumps on the spot"])]
+            (0, 80, ["a person walks forward"]),
+            (80, 60, ["a person jumps on the spot"]),
+        ]
         # It walks, then jumps: it travels in the first segment; in the second it stays and leaves the floor.
         assert horizontal_speed(joints, slice(0, 60)) > 0.5
         assert horizontal_speed(joints, slice(85, 140)) < 0.4
@@ -79,7 +84,7 @@ def test_two_segments_play_in_order_without_a_pop_at_the_seam(shipped_engine):
         # the blend beyond the 95th percentile of the clip's steps elsewhere.
         second = shipped_engine.windows(request)[1]
         steps = frame_steps(joints)
-        elsewhere = np.percentile(np.r_[steps[:second.start - 1], steps[80:]], 95)
+        elsewhere = np.percentile(np.r_[steps[: second.start - 1], steps[80:]], 95)
         assert steps[second.start - 1] <= elsewhere and steps[79] <= elsewhere, (seed, steps[[second.start - 1, 79]])
 
 
@@ -99,9 +104,23 @@ def test_a_long_text_is_one_continuous_clip(shipped_engine):
 
 @pytest.mark.parametrize("mode", ["recursive", "parallel"])
 def test_an_approach_then_a_handshake_starts_apart_and_meets(shipped_engine, mode):
-    requests = [resolve(MotionRequest.model_validate({"persons": 2, "seed": seed, "mode": mode, "segments": [
-        {"text": "two people walk toward each other", "duration": 3},
-        {"text": "two people shake hands", "duration": 3}]}), shipped_engine) for seed in range(4)]
+    requests = [
+        resolve(
+            MotionRequest.model_validate(
+                {
+                    "persons": 2,
+                    "seed": seed,
+                    "mode": mode,
+                    "segments": [
+                        {"text": "two people walk toward each other", "duration": 3},
+                        {"text": "two people shake hands", "duration": 3},
+                    ],
+                }
+            ),
+            shipped_engine,
+        )
+        for seed in range(4)
+    ]
     apart = 0
     for motion in shipped_engine.generate_many(requests):
         first, second = motion.joints
@@ -114,8 +133,14 @@ def test_an_approach_then_a_handshake_starts_apart_and_meets(shipped_engine, mod
 
 def test_targets_anywhere_on_the_timeline_are_reached(shipped_engine):
     target = {"person": 0, "joint": "pelvis", "time": 25.0, "position": [2.0, 0.9, 12.0]}
-    motion = shipped_engine.generate(resolve(MotionRequest.model_validate(
-        {"text": "a person walks forward", "duration": 30, "seed": 3, "targets": [target]}), shipped_engine))
+    motion = shipped_engine.generate(
+        resolve(
+            MotionRequest.model_validate(
+                {"text": "a person walks forward", "duration": 30, "seed": 3, "targets": [target]}
+            ),
+            shipped_engine,
+        )
+    )
     assert motion.targets[0]["resolved_frame"] == 500 and motion.targets[0]["error"] < 0.01
 
 
@@ -152,8 +177,9 @@ def test_the_stream_sends_each_window_as_a_chunk_before_the_result(client):
     assert streamed.shape == (400, 22, 3)
     assert np.abs(streamed - np.array(result.persons[0].joints)).max() < 1e-4  # what was played is the result
     # A motion of one window has no chunks: the result is all of it.
-    short = client.post("/v1/motions", json={"text": "a person waves", "steps": 5},
-                        headers={"Accept": "text/event-stream"})
+    short = client.post(
+        "/v1/motions", json={"text": "a person waves", "steps": 5}, headers={"Accept": "text/event-stream"}
+    )
     assert "chunk" not in [kind for kind, _ in events(short)]
 
 
@@ -178,11 +204,29 @@ def test_a_jobs_chunks_are_fetched_as_they_come(client):
 def test_the_cli_takes_segments(shipped_bundle, tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("FREEMOTION_BUNDLE", str(shipped_bundle))
     out = tmp_path / "timeline.json"
-    assert main(["generate", "--segment", "a person walks forward:2", "--segment", "a person waves: hello:1.5",
-                 "--seed", "1", "--steps", "5", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "generate",
+                "--segment",
+                "a person walks forward:2",
+                "--segment",
+                "a person waves: hello:1.5",
+                "--seed",
+                "1",
+                "--steps",
+                "5",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     motion = MotionResponse.model_validate_json(out.read_text())
-    assert motion.frames == 70 and [s.texts for s in motion.segments] == [["a person walks forward"],
-                                                                          ["a person waves: hello"]]
+    assert motion.frames == 70 and [s.texts for s in motion.segments] == [
+        ["a person walks forward"],
+        ["a person waves: hello"],
+    ]
     with pytest.raises(SystemExit):
         main(["generate", "--segment", "no seconds", "--out", str(out)])
     with pytest.raises(SystemExit, match="segments"):

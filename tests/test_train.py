@@ -43,8 +43,18 @@ from model.training.train import (
 torch.set_num_threads(1)
 TINY = MODEL_CONFIGS["tiny"]()
 # A few steps at a larger learning rate than the real run's, so 30 steps move the tiny model visibly.
-FAST = TrainConfig(steps=30, batch=8, lr=2e-3, warmup_steps=0, log_every=1, val_every=10, val_batches=2,
-                   sample_prompts=2, sample_steps=5, threads=1)
+FAST = TrainConfig(
+    steps=30,
+    batch=8,
+    lr=2e-3,
+    warmup_steps=0,
+    log_every=1,
+    val_every=10,
+    val_batches=2,
+    sample_prompts=2,
+    sample_steps=5,
+    threads=1,
+)
 
 
 @pytest.fixture(scope="module")
@@ -252,8 +262,15 @@ def test_resume_after_a_time_budget_continues_exactly(corpus, tmp_path):
     train(corpus, whole, model_config=TINY, cfg=cfg, progress=False)
     for stage in CHECKPOINTS:
         # A fake clock, one second a step: a 6-second budget stops the stage after step 6.
-        train(corpus, split, stages=(stage,), model_config=TINY, cfg=replace(cfg, minutes=0.1),
-              clock=itertools.count().__next__, progress=False)
+        train(
+            corpus,
+            split,
+            stages=(stage,),
+            model_config=TINY,
+            cfg=replace(cfg, minutes=0.1),
+            clock=itertools.count().__next__,
+            progress=False,
+        )
         assert load_checkpoint(split / CHECKPOINTS[stage])["step"] == 6
         train(corpus, split, stages=(stage,), model_config=TINY, cfg=cfg, resume=True, progress=False)
         records = {name: events(read_log(name), "train", stage) for name in (whole, split)}
@@ -276,11 +293,21 @@ def test_ema_weights_are_served_and_resume_exactly(corpus, tmp_path):
     train(corpus, whole, stages=("1",), model_config=TINY, cfg=cfg, progress=False)
     checkpoint = load_checkpoint(whole / CHECKPOINTS["1"])
     assert checkpoint["ema_updates"] == 8
-    differs = [not torch.equal(checkpoint["model"][k], checkpoint["trained_model"][k]) for k in checkpoint["model"]
-               if checkpoint["model"][k].is_floating_point()]
+    differs = [
+        not torch.equal(checkpoint["model"][k], checkpoint["trained_model"][k])
+        for k in checkpoint["model"]
+        if checkpoint["model"][k].is_floating_point()
+    ]
     assert any(differs)  # an average of the trajectory, not its last point
-    train(corpus, split, stages=("1",), model_config=TINY, cfg=replace(cfg, minutes=0.1),
-          clock=itertools.count().__next__, progress=False)  # stopped after step 6
+    train(
+        corpus,
+        split,
+        stages=("1",),
+        model_config=TINY,
+        cfg=replace(cfg, minutes=0.1),
+        clock=itertools.count().__next__,
+        progress=False,
+    )  # stopped after step 6
     train(corpus, split, stages=("1",), model_config=TINY, cfg=cfg, resume=True, progress=False)
     resumed = load_checkpoint(split / CHECKPOINTS["1"])
     for key in checkpoint["model"]:
@@ -296,16 +323,28 @@ def initial_weights(corpus) -> InitialWeights:
         for p in [*generation.parameters(), *interaction.parameters()]:
             p.add_(torch.randn_like(p) * 0.1)
     mean, std = load_stats(corpus / "stats.npz")
-    return InitialWeights(TINY, generation.state_dict(), interaction.state_dict(), mean, std,
-                          {"bundle": "elsewhere", "content_sha256": "0" * 64})
+    return InitialWeights(
+        TINY,
+        generation.state_dict(),
+        interaction.state_dict(),
+        mean,
+        std,
+        {"bundle": "elsewhere", "content_sha256": "0" * 64},
+    )
 
 
 def test_stages_1_and_2_start_from_initial_weights(corpus, tmp_path):
     """At a learning rate of 0 nothing moves: stage 1 is the initial generation module, stage 2 its
     control branch on top of this run's stage 1, and every checkpoint names where it started."""
     initial = initial_weights(corpus)
-    train(corpus, tmp_path, stages=("1", "2", "spatial"), cfg=replace(FAST, steps=2, lr=0.0), progress=False,
-          initial=initial)
+    train(
+        corpus,
+        tmp_path,
+        stages=("1", "2", "spatial"),
+        cfg=replace(FAST, steps=2, lr=0.0),
+        progress=False,
+        initial=initial,
+    )
     stage1, stage2 = (load_checkpoint(tmp_path / CHECKPOINTS[stage]) for stage in ("1", "2"))
     for key, value in initial.generation.items():
         torch.testing.assert_close(stage1["model"][key], value, rtol=0, atol=0)
@@ -335,10 +374,24 @@ def test_a_run_from_initial_weights_keeps_their_feature_statistics(corpus, tmp_p
 def test_a_run_from_initial_weights_may_add_partner_frames_only(corpus, tmp_path):
     initial = initial_weights(corpus)
     with pytest.raises(ValueError, match="partner_frames only"):
-        train(corpus, tmp_path, stages=("1",), model_config=replace(TINY, d_model=64), cfg=replace(FAST, steps=2),
-              progress=False, initial=initial)
-    train(corpus, tmp_path, stages=("1", "2"), model_config=replace(TINY, partner_frames=True),
-          cfg=replace(FAST, steps=2, lr=0.0), progress=False, initial=initial)
+        train(
+            corpus,
+            tmp_path,
+            stages=("1",),
+            model_config=replace(TINY, d_model=64),
+            cfg=replace(FAST, steps=2),
+            progress=False,
+            initial=initial,
+        )
+    train(
+        corpus,
+        tmp_path,
+        stages=("1", "2"),
+        model_config=replace(TINY, partner_frames=True),
+        cfg=replace(FAST, steps=2, lr=0.0),
+        progress=False,
+        initial=initial,
+    )
     stage2 = load_checkpoint(tmp_path / CHECKPOINTS["2"])
     assert stage2["model_config"]["partner_frames"]
     assert not stage2["model"]["partner.weight"].any()  # zero-initialised, and nothing moved at lr 0
@@ -347,8 +400,21 @@ def test_a_run_from_initial_weights_may_add_partner_frames_only(corpus, tmp_path
 def test_cli_train_runs_a_stage_and_refuses_an_open_ended_run(corpus, tmp_path):
     from service.cli import main
 
-    args = ["train", "--corpus", str(corpus), "--out", str(tmp_path), "--config", "tiny", "--batch", "4",
-            "--threads", "1", "--stage", "1"]
+    args = [
+        "train",
+        "--corpus",
+        str(corpus),
+        "--out",
+        str(tmp_path),
+        "--config",
+        "tiny",
+        "--batch",
+        "4",
+        "--threads",
+        "1",
+        "--stage",
+        "1",
+    ]
     with pytest.raises(SystemExit):
         main(args)  # neither --steps nor --minutes
     assert main(args + ["--steps", "3"]) == 0
@@ -364,17 +430,64 @@ def test_cli_train_runs_a_stage_and_refuses_an_open_ended_run(corpus, tmp_path):
     with pytest.raises(SystemExit, match="takes the bundle's network"):
         main(args + ["--steps", "3", "--init-from", "bundle"])  # --config tiny is not the bundle's
     with pytest.raises(SystemExit, match="freemotion train: no model bundle"):
-        main(["train", "--corpus", str(corpus), "--out", str(tmp_path / "other"), "--steps", "3",
-              "--init-from", str(tmp_path / "no_bundle")])
+        main(
+            [
+                "train",
+                "--corpus",
+                str(corpus),
+                "--out",
+                str(tmp_path / "other"),
+                "--steps",
+                "3",
+                "--init-from",
+                str(tmp_path / "no_bundle"),
+            ]
+        )
 
 
 def test_cli_train_sets_the_recipe_and_the_network_size(corpus, tmp_path):
     from service.cli import main
 
-    assert main(["train", "--corpus", str(corpus), "--out", str(tmp_path), "--config", "tiny", "--batch", "4",
-                 "--threads", "1", "--stage", "1", "--steps", "2", "--warmup", "50", "--lr-floor", "0.2",
-                 "--timestep-power", "0.5", "--loss-weight", "velocity=3", "--loss-weight", "foot_contact=1",
-                 "--d-model", "48", "--blocks", "3", "--ff-dim", "96", "--text-gain", "4"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "--corpus",
+                str(corpus),
+                "--out",
+                str(tmp_path),
+                "--config",
+                "tiny",
+                "--batch",
+                "4",
+                "--threads",
+                "1",
+                "--stage",
+                "1",
+                "--steps",
+                "2",
+                "--warmup",
+                "50",
+                "--lr-floor",
+                "0.2",
+                "--timestep-power",
+                "0.5",
+                "--loss-weight",
+                "velocity=3",
+                "--loss-weight",
+                "foot_contact=1",
+                "--d-model",
+                "48",
+                "--blocks",
+                "3",
+                "--ff-dim",
+                "96",
+                "--text-gain",
+                "4",
+            ]
+        )
+        == 0
+    )
     checkpoint = load_checkpoint(tmp_path / CHECKPOINTS["1"])
     recipe, size = checkpoint["train_config"], checkpoint["model_config"]
     assert (recipe["warmup_steps"], recipe["lr_floor"], recipe["timestep_power"]) == (50, 0.2, 0.5)

@@ -1,6 +1,7 @@
 """The web viewer in a real browser: Debian's Chromium driven by Playwright (its pip package, with
 executable_path; Playwright's own browser download cannot work offline). Skipped where Chromium is absent;
 .ci/run installs it. Marked slow: `pytest -m slow` runs it, as .ci/run does after the default suite."""
+
 import base64
 import io
 import json
@@ -16,11 +17,22 @@ from servers import Server
 from model.skeleton import JOINT_NAMES
 
 CHROMIUM = shutil.which("chromium")
-pytestmark = [pytest.mark.slow, pytest.mark.server, pytest.mark.skipif(
-    CHROMIUM is None, reason="Chromium is not installed (Debian: apt-get install chromium)")]
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.server,
+    pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (Debian: apt-get install chromium)"),
+]
 # Headless and offline: WebGL on the CPU (SwiftShader), and none of Chromium's own calls home.
-FLAGS = ["--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"]
+FLAGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
 SEED = 7
 
 
@@ -130,8 +142,10 @@ def test_a_timeline_of_segments_is_sent_and_played_whole(page):
     with page.expect_request(lambda request: request.url.endswith("/v1/motions")) as sent:
         page.click("#generate")
     body = json.loads(sent.value.post_data)
-    assert body["segments"] == [{"text": "a person walks forward", "duration": 2},
-                                {"text": "a person waves", "duration": 2.5}]
+    assert body["segments"] == [
+        {"text": "a person walks forward", "duration": 2},
+        {"text": "a person waves", "duration": 2.5},
+    ]
     assert "text" not in body and "duration" not in body
     page.wait_for_selector("body[data-state=playing]", timeout=60_000)
     assert "2 segments" in page.text_content("#status")
@@ -183,7 +197,8 @@ def test_three_js_plays_the_glb_on_the_rig_and_on_the_users_character_where_the_
     test rig: an A-pose, bones along X, rest rotations, an armature scaled 0.01), and the same motion played
     on the uploaded character itself by the viewer's own characterClip, put every joint where the JSON does."""
     character = base64.b64encode(glb_rig("mixamo")).decode()
-    found = page.evaluate("""async (character) => {
+    found = page.evaluate(
+        """async (character) => {
         const THREE = await import("three");
         const { GLTFLoader } = await import("three/addons/loaders/GLTFLoader.js");
         const { characterClip } = await import("/viewer/character.js");
@@ -214,7 +229,9 @@ def test_three_js_plays_the_glb_on_the_rig_and_on_the_users_character_where_the_
         });
         return {frames, positions, joints: frames.map((frame) => served.persons[0].joints[frame]),
                 names: served.joint_names};
-    }""", character)
+    }""",
+        character,
+    )
     assert "mixamorig:LeftHandIndex3" in found["names"]
     for positions in found["positions"]:
         error = np.linalg.norm(np.array(positions, dtype=float) - np.array(found["joints"]), axis=-1)

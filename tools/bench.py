@@ -18,6 +18,7 @@ on loopback) and measures, in one run on this machine, so that every ratio compa
 
 Prints one table and writes it, with the machine description, to --out (docs/benchmarks.md).
 """
+
 from __future__ import annotations
 
 import os
@@ -68,16 +69,23 @@ class Server:
         with socket.socket() as probe:
             probe.bind(("127.0.0.1", 0))
             self.port = probe.getsockname()[1]
-        env = {**os.environ, "FREEMOTION_BUNDLE": str(bundle),
-               **{f"FREEMOTION_{k.upper()}": str(v) for k, v in settings.items()}}
+        env = {
+            **os.environ,
+            "FREEMOTION_BUNDLE": str(bundle),
+            **{f"FREEMOTION_{k.upper()}": str(v) for k, v in settings.items()},
+        }
         started = time.perf_counter()
         # The server's log goes to a file: an undrained pipe fills after a few hundred requests' log
         # lines and then blocks the server's event loop on its next write. Its own session, so that
         # close() reaches every process it started (Ray's among them).
         self.log = tempfile.TemporaryFile()
-        self.process = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--port", str(self.port)]
-                                        + ["--ray"] * ray, env=env, stdout=subprocess.DEVNULL, stderr=self.log,
-                                        start_new_session=True)
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "service.cli", "serve", "--port", str(self.port)] + ["--ray"] * ray,
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=self.log,
+            start_new_session=True,
+        )
         self.url = f"http://127.0.0.1:{self.port}"
         replicas = int(settings.get("ray_min_replicas", 1)) if ray else 0
         while not self.answering(replicas):
@@ -130,8 +138,7 @@ class Server:
 
 
 def body(persons: int, seed: int) -> dict:
-    return {"text": "people walk around and greet each other", "persons": persons, "duration": DURATION,
-            "seed": seed}
+    return {"text": "people walk around and greet each other", "persons": persons, "duration": DURATION, "seed": seed}
 
 
 def timed_post(client: httpx.Client, payload: dict) -> float:
@@ -163,14 +170,21 @@ def measure_latency(server: Server, repeats: int, person_counts=LATENCY_PERSONS)
 
 def measure_load(server: Server, clients: int, requests: int) -> dict:
     """`requests` 1-person requests from `clients` concurrent clients, each waiting for its answer."""
-    with httpx.Client(base_url=server.url, timeout=600,
-                      limits=httpx.Limits(max_connections=clients)) as client, ThreadPoolExecutor(clients) as pool:
+    with (
+        httpx.Client(base_url=server.url, timeout=600, limits=httpx.Limits(max_connections=clients)) as client,
+        ThreadPoolExecutor(clients) as pool,
+    ):
         timed_post(client, body(1, 0))
         start = time.perf_counter()
         times = list(pool.map(lambda seed: timed_post(client, body(1, seed)), range(requests)))
         elapsed = time.perf_counter() - start
-    return {"clients": clients, "requests": requests, "throughput": requests / elapsed,
-            "p50_s": percentiles(times)[0], "p95_s": percentiles(times)[1]}
+    return {
+        "clients": clients,
+        "requests": requests,
+        "throughput": requests / elapsed,
+        "p50_s": percentiles(times)[0],
+        "p95_s": percentiles(times)[1],
+    }
 
 
 def matmul_peak_gflops(size: int = 2048, seconds: float = 2.0) -> float:
@@ -196,9 +210,12 @@ def median_call_s(run, repeats: int = 30) -> float:
 
 def generation_feeds(engine: Engine, rows: int, frames: int) -> dict:
     rng = np.random.default_rng(0)
-    return {"x_t": rng.standard_normal((rows, frames, engine.feature_dim), dtype=np.float32),
-            "t": np.full(rows, 500, np.int64), "text": rng.standard_normal((rows, 384), dtype=np.float32),
-            "valid": np.ones((rows, frames), bool)}
+    return {
+        "x_t": rng.standard_normal((rows, frames, engine.feature_dim), dtype=np.float32),
+        "t": np.full(rows, 500, np.int64),
+        "text": rng.standard_normal((rows, 384), dtype=np.float32),
+        "valid": np.ones((rows, frames), bool),
+    }
 
 
 def measure_denoiser(engine: Engine, config: ModelConfig, frames: int, repeats: int) -> list[dict]:
@@ -207,8 +224,13 @@ def measure_denoiser(engine: Engine, config: ModelConfig, frames: int, repeats: 
     for batch in (2, 32):
         feeds = generation_feeds(engine, batch, frames)
         seconds = median_call_s(partial(engine.denoisers.sessions[GENERATION_MODULE].run, None, feeds), repeats)
-        rows.append({"rows": batch, "ms": 1000 * seconds,
-                     "gflops": batch * denoiser_flops(config, frames, None) / seconds / 1e9})
+        rows.append(
+            {
+                "rows": batch,
+                "ms": 1000 * seconds,
+                "gflops": batch * denoiser_flops(config, frames, None) / seconds / 1e9,
+            }
+        )
     return rows
 
 
@@ -236,13 +258,24 @@ def measure_session_variants(bundle, engine: Engine, frames: int, repeats: int) 
         for key, value in change.get("config", {}).items():
             options.add_session_config_entry(key, value)
         session = ort.InferenceSession(str(Path(bundle) / GENERATION), options, providers=["CPUExecutionProvider"])
-        timings = {batch: 1000 * median_call_s(partial(session.run, None, generation_feeds(engine, batch, frames)),
-                                               repeats) for batch in (2, 32)}
+        timings = {
+            batch: 1000 * median_call_s(partial(session.run, None, generation_feeds(engine, batch, frames)), repeats)
+            for batch in (2, 32)
+        }
         rows.append({"variant": name, "ms_2": timings[2], "ms_32": timings[32]})
-    rows.append({"variant": "service, IO binding (inputs bound in place, output preallocated)",
-                 **{f"ms_{batch}": 1000 * median_call_s(bound_call(engine.denoisers.sessions[GENERATION_MODULE],
-                                                                   generation_feeds(engine, batch, frames)), repeats)
-                    for batch in (2, 32)}})
+    rows.append(
+        {
+            "variant": "service, IO binding (inputs bound in place, output preallocated)",
+            **{
+                f"ms_{batch}": 1000
+                * median_call_s(
+                    bound_call(engine.denoisers.sessions[GENERATION_MODULE], generation_feeds(engine, batch, frames)),
+                    repeats,
+                )
+                for batch in (2, 32)
+            },
+        }
+    )
     return rows
 
 
@@ -262,8 +295,9 @@ def bound_call(session, feeds: dict):
     return call
 
 
-def measure_torch_vs_onnxruntime(engine: Engine, config: ModelConfig, frames: int, steps: int,
-                                 repeats: int) -> dict | None:
+def measure_torch_vs_onnxruntime(
+    engine: Engine, config: ModelConfig, frames: int, steps: int, repeats: int
+) -> dict | None:
     """One 1-person sampling loop (the numpy sampler, `steps` calls of the guidance pair) on each."""
     try:
         import torch
@@ -281,10 +315,10 @@ def measure_torch_vs_onnxruntime(engine: Engine, config: ModelConfig, frames: in
     feeds = {"text": np.concatenate([text, np.zeros_like(text)]), "valid": np.ones((2, frames), bool)}
 
     def onnx_fn(x_t, t):
-        x0 = engine.denoisers.sessions[GENERATION_MODULE].run(None, {"x_t": np.concatenate([x_t, x_t]),
-                                                            "t": np.concatenate([t, t]), **feeds})[0]
+        x0 = engine.denoisers.sessions[GENERATION_MODULE].run(
+            None, {"x_t": np.concatenate([x_t, x_t]), "t": np.concatenate([t, t]), **feeds}
+        )[0]
         return x0[:1], x0[1:]
-
 
     def loop(fn):
         return median_call_s(lambda: sample(fn, shape, np.random.default_rng(2), steps=steps), repeats)
@@ -298,6 +332,7 @@ def measure_breakdown(engine: Engine, repeats: int = 3) -> dict:
     rest of the loop (classifier-free guidance, sampler steps, separation guidance, skeleton fit), and
     the encoding of each output format, milliseconds: the request of median total time of `repeats`."""
     from service.formats.encoding import encode
+
     model_s = 0.0
     run = engine.run
 
@@ -330,40 +365,66 @@ def measure_breakdown(engine: Engine, repeats: int = 3) -> dict:
 
 def soak(server: Server, requests: int, clients: int = 4) -> float:
     with httpx.Client(base_url=server.url, timeout=600) as client, ThreadPoolExecutor(clients) as pool:
-        list(pool.map(lambda seed: client.post("/v1/motions", json={**SOAK_BODY, "seed": seed}).raise_for_status(),
-                      range(requests)))
+        list(
+            pool.map(
+                lambda seed: client.post("/v1/motions", json={**SOAK_BODY, "seed": seed}).raise_for_status(),
+                range(requests),
+            )
+        )
     return server.rss_mb()
 
 
 # ---------------------------------------------------------------- the run and its table
 def machine_description() -> str:
-    model = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                  if line.startswith("model name")), platform.processor()) if Path("/proc/cpuinfo").exists() else ""
+    model = (
+        next(
+            (
+                line.split(":", 1)[1].strip()
+                for line in Path("/proc/cpuinfo").read_text().splitlines()
+                if line.startswith("model name")
+            ),
+            platform.processor(),
+        )
+        if Path("/proc/cpuinfo").exists()
+        else ""
+    )
     import onnxruntime
-    return (f"{model}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}, "
-            f"onnxruntime {onnxruntime.__version__}")
+
+    return (
+        f"{model}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}, "
+        f"onnxruntime {onnxruntime.__version__}"
+    )
 
 
-def run_bench(bundle, repeats: int = 5, load_requests: int = 32, soak_requests: int = SOAK_REQUESTS,
-              person_counts=LATENCY_PERSONS, client_counts=CLIENTS, call_repeats: int = 30,
-              print_fn=print) -> dict:
+def run_bench(
+    bundle,
+    repeats: int = 5,
+    load_requests: int = 32,
+    soak_requests: int = SOAK_REQUESTS,
+    person_counts=LATENCY_PERSONS,
+    client_counts=CLIENTS,
+    call_repeats: int = 30,
+    print_fn=print,
+) -> dict:
     """call_repeats: timed calls per single-call figure (a median); the sampler loops run a sixth as often."""
     engine = Engine(bundle)
     config = engine.manifest.model_config
     frames = clip_frames(DURATION, engine.fps)
-    results = {"machine": machine_description(), "bundle": str(bundle), "frames": frames,
-               "steps": engine.default_steps}
+    results = {"machine": machine_description(), "bundle": str(bundle), "frames": frames, "steps": engine.default_steps}
     print_fn("measuring the matmul peak and the denoiser ...")
     results["peak_gflops"] = matmul_peak_gflops()
     results["denoiser"] = measure_denoiser(engine, config, frames, call_repeats)
     results["sessions"] = measure_session_variants(bundle, engine, frames, call_repeats)
-    results["torch"] = measure_torch_vs_onnxruntime(engine, config, frames, engine.default_steps,
-                                                    max(1, call_repeats // 6))
+    results["torch"] = measure_torch_vs_onnxruntime(
+        engine, config, frames, engine.default_steps, max(1, call_repeats // 6)
+    )
     guided = engine.guided_steps(resolve(MotionRequest(**body(1, 0)), engine))
     results["guided_steps"] = guided
     results["request_gflop"] = request_flops(config, frames, 1, engine.default_steps, guided) / 1e9
-    results["floor_s"] = {persons: request_flops(config, frames, persons, engine.default_steps, guided)
-                          / 1e9 / results["peak_gflops"] for persons in person_counts}
+    results["floor_s"] = {
+        persons: request_flops(config, frames, persons, engine.default_steps, guided) / 1e9 / results["peak_gflops"]
+        for persons in person_counts
+    }
     results["breakdown"] = measure_breakdown(engine)
     del engine
     results["load"] = {}
@@ -374,8 +435,10 @@ def run_bench(bundle, repeats: int = 5, load_requests: int = 32, soak_requests: 
                 print_fn("latency ...")
                 results["latency"] = measure_latency(server, repeats, person_counts)
             print_fn(f"load, batching {setting} ...")
-            results["load"][setting] = [measure_load(server, clients, max(load_requests // 4, clients * 2)
-                                                     if clients == 1 else load_requests) for clients in client_counts]
+            results["load"][setting] = [
+                measure_load(server, clients, max(load_requests // 4, clients * 2) if clients == 1 else load_requests)
+                for clients in client_counts
+            ]
             if setting == "on":
                 print_fn(f"{soak_requests} requests for the memory soak ...")
                 results["rss_warm_mb"] = server.rss_mb()  # onnxruntime's arenas grown to the largest batches
@@ -390,29 +453,44 @@ def run_bench(bundle, repeats: int = 5, load_requests: int = 32, soak_requests: 
 def format_report(r: dict) -> str:
     on, off = r["load"]["on"], r["load"]["off"]
     single_p50 = on[0]["p50_s"]
-    lines = [f"Machine: {r['machine']}", f"Bundle: {r['bundle']}; {r['frames']} frames (4 s), {r['steps']} steps", "",
-             "| latency, one request at a time | p50 (s) | p95 (s) | FLOP floor (s) | p50 / floor "
-             "| parallel mode p50 (s) | p95 (s) |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        f"Machine: {r['machine']}",
+        f"Bundle: {r['bundle']}; {r['frames']} frames (4 s), {r['steps']} steps",
+        "",
+        "| latency, one request at a time | p50 (s) | p95 (s) | FLOP floor (s) | p50 / floor "
+        "| parallel mode p50 (s) | p95 (s) |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for row in r["latency"]:
-        parallel = (f"{row['parallel_p50_s']:.3f} | {row['parallel_p95_s']:.3f}" if "parallel_p50_s" in row
-                    else "- | -")
+        parallel = f"{row['parallel_p50_s']:.3f} | {row['parallel_p95_s']:.3f}" if "parallel_p50_s" in row else "- | -"
         floor = r["floor_s"][row["persons"]]
-        lines.append(f"| {row['persons']} person{'s' if row['persons'] > 1 else ''} | {row['p50_s']:.3f} | "
-                     f"{row['p95_s']:.3f} | {floor:.3f} | {row['p50_s'] / floor:.1f} | {parallel} |")
-    lines += ["", "| clients | batching on: req/s | p95 (s) | batching off: req/s | p95 (s) | on / off |",
-              "|---|---|---|---|---|---|"]
+        lines.append(
+            f"| {row['persons']} person{'s' if row['persons'] > 1 else ''} | {row['p50_s']:.3f} | "
+            f"{row['p95_s']:.3f} | {floor:.3f} | {row['p50_s'] / floor:.1f} | {parallel} |"
+        )
+    lines += [
+        "",
+        "| clients | batching on: req/s | p95 (s) | batching off: req/s | p95 (s) | on / off |",
+        "|---|---|---|---|---|---|",
+    ]
     for a, b in zip(on, off):
-        lines.append(f"| {a['clients']} | {a['throughput']:.2f} | {a['p95_s']:.2f} | {b['throughput']:.2f} | "
-                     f"{b['p95_s']:.2f} | {a['throughput'] / b['throughput']:.2f} |")
+        lines.append(
+            f"| {a['clients']} | {a['throughput']:.2f} | {a['p95_s']:.2f} | {b['throughput']:.2f} | "
+            f"{b['p95_s']:.2f} | {a['throughput'] / b['throughput']:.2f} |"
+        )
     most = on[-1]
-    lines += ["", f"p95 at {most['clients']} clients (batching on) / ({most['clients']} x the 1-client p50): "
-                  f"{most['p95_s']:.2f} / {most['clients'] * single_p50:.2f} = "
-                  f"{most['p95_s'] / (most['clients'] * single_p50):.2f}"]
+    lines += [
+        "",
+        f"p95 at {most['clients']} clients (batching on) / ({most['clients']} x the 1-client p50): "
+        f"{most['p95_s']:.2f} / {most['clients'] * single_p50:.2f} = "
+        f"{most['p95_s'] / (most['clients'] * single_p50):.2f}",
+    ]
     if r["torch"]:
         t = r["torch"]
-        lines.append(f"sampler loop, 1 person, {t['steps']} steps: onnxruntime {t['onnxruntime_s']:.3f} s, torch eager "
-                     f"{t['torch_s']:.3f} s: onnxruntime is {t['ratio']:.2f}x faster")
+        lines.append(
+            f"sampler loop, 1 person, {t['steps']} steps: onnxruntime {t['onnxruntime_s']:.3f} s, torch eager "
+            f"{t['torch_s']:.3f} s: onnxruntime is {t['ratio']:.2f}x faster"
+        )
     else:
         lines.append("sampler loop on torch eager: not measured (torch is not installed; the train extra has it)")
     lines += ["", "| a 2-person 4 s request, in process | ms |", "|---|---|"]
@@ -421,18 +499,23 @@ def format_report(r: dict) -> str:
     lines += [f"| {row['variant']} | {row['ms_2']:.2f} | {row['ms_32']:.2f} |" for row in r["sessions"]]
     lines += ["", f"fp32 matmul peak (numpy, 2048^2): {r['peak_gflops']:.1f} GFLOP/s"]
     for row in r["denoiser"]:
-        lines.append(f"generation module, {row['rows']} rows x {r['frames']} frames: {row['ms']:.2f} ms a call, "
-                     f"{row['gflops']:.1f} GFLOP/s = {100 * row['gflops'] / r['peak_gflops']:.0f} % of peak")
-    lines += [f"compute limit: {r['request_gflop']:.2f} GFLOP a 1-person request ({r['guided_steps']} of "
-              f"{r['steps']} steps guided, 2 rows; the others 1) -> {r['compute_limit_rps']:.2f} req/s "
-              f"at peak; achieved at {most['clients']} clients: {most['throughput']:.2f} req/s = "
-              f"{100 * r['achieved_fraction']:.0f} % of it",
-              f"resident memory: {r['rss_start_mb']:.0f} MB after start-up, {r['rss_warm_mb']:.0f} MB after the "
-              f"latency and load runs, {r['rss_soak_mb']:.1f} MB after {r['soak_requests']} more requests "
-              f"({r['rss_soak_mb'] - r['rss_warm_mb']:+.1f} MB over them); start to ready: {r['ready_s']:.1f} s"]
+        lines.append(
+            f"generation module, {row['rows']} rows x {r['frames']} frames: {row['ms']:.2f} ms a call, "
+            f"{row['gflops']:.1f} GFLOP/s = {100 * row['gflops'] / r['peak_gflops']:.0f} % of peak"
+        )
+    lines += [
+        f"compute limit: {r['request_gflop']:.2f} GFLOP a 1-person request ({r['guided_steps']} of "
+        f"{r['steps']} steps guided, 2 rows; the others 1) -> {r['compute_limit_rps']:.2f} req/s "
+        f"at peak; achieved at {most['clients']} clients: {most['throughput']:.2f} req/s = "
+        f"{100 * r['achieved_fraction']:.0f} % of it",
+        f"resident memory: {r['rss_start_mb']:.0f} MB after start-up, {r['rss_warm_mb']:.0f} MB after the "
+        f"latency and load runs, {r['rss_soak_mb']:.1f} MB after {r['soak_requests']} more requests "
+        f"({r['rss_soak_mb'] - r['rss_warm_mb']:+.1f} MB over them); start to ready: {r['ready_s']:.1f} s",
+    ]
     lines += ["", "| goal (issue 5, this machine) | wanted | measured | met |", "|---|---|---|---|"]
-    lines += [f"| {goal} | {wanted} | {measured} | {'yes' if met else 'no'} |"
-              for goal, wanted, measured, met in goals(r)]
+    lines += [
+        f"| {goal} | {wanted} | {measured} | {'yes' if met else 'no'} |" for goal, wanted, measured, met in goals(r)
+    ]
     return "\n".join(lines)
 
 
@@ -443,24 +526,50 @@ def goals(r: dict) -> list[tuple[str, str, str, bool]]:
     ratios = [a["throughput"] / b["throughput"] for a, b in zip(on, off)]
     starve = on[-1]["p95_s"] / (on[-1]["clients"] * on[0]["p50_s"])
     peak = [100 * row["gflops"] / r["peak_gflops"] for row in r["denoiser"]]
-    rows = [("2-person p50", "<= 0.5 s", f"{two['p50_s']:.3f} s" if two else "not measured",
-             bool(two) and two["p50_s"] <= 0.5)]
+    rows = [
+        (
+            "2-person p50",
+            "<= 0.5 s",
+            f"{two['p50_s']:.3f} s" if two else "not measured",
+            bool(two) and two["p50_s"] <= 0.5,
+        )
+    ]
     for row in r["latency"]:
         if row["persons"] <= 3:  # the floor goals: within 1.5x alone, 2x with partners to condition on
             bound, ratio = (1.5 if row["persons"] == 1 else 2.0), row["p50_s"] / r["floor_s"][row["persons"]]
-            rows.append((f"{row['persons']}-person p50 / its FLOP floor", f"<= {bound:g}", f"{ratio:.1f}",
-                         ratio <= bound))
+            rows.append(
+                (f"{row['persons']}-person p50 / its FLOP floor", f"<= {bound:g}", f"{ratio:.1f}", ratio <= bound)
+            )
     rows += [
-            (f"throughput at {on[-1]['clients']} clients / compute limit", ">= 85 %",
-             f"{100 * r['achieved_fraction']:.0f} %", r["achieved_fraction"] >= 0.85),
-            ("batching on / off, every load level", ">= 1", " / ".join(f"{x:.2f}" for x in ratios), min(ratios) >= 1),
-            (f"p95 at {on[-1]['clients']} clients / ({on[-1]['clients']} x 1-client p50)", "<= 1.5", f"{starve:.2f}",
-             starve <= 1.5),
-            ("denoiser GFLOP/s / matmul peak", ">= 70 %", " / ".join(f"{x:.0f} %" for x in peak) + " (rows "
-             + " / ".join(str(row["rows"]) for row in r["denoiser"]) + ")", max(peak) >= 70),
-            ("resident memory, and its growth over the soak", "<= 1 GB, flat",
-             f"{r['rss_soak_mb']:.0f} MB, {r['rss_soak_mb'] - r['rss_warm_mb']:+.1f} MB",
-             r["rss_soak_mb"] <= 1024 and r["rss_soak_mb"] - r["rss_warm_mb"] < 0.05 * r["rss_warm_mb"])]
+        (
+            f"throughput at {on[-1]['clients']} clients / compute limit",
+            ">= 85 %",
+            f"{100 * r['achieved_fraction']:.0f} %",
+            r["achieved_fraction"] >= 0.85,
+        ),
+        ("batching on / off, every load level", ">= 1", " / ".join(f"{x:.2f}" for x in ratios), min(ratios) >= 1),
+        (
+            f"p95 at {on[-1]['clients']} clients / ({on[-1]['clients']} x 1-client p50)",
+            "<= 1.5",
+            f"{starve:.2f}",
+            starve <= 1.5,
+        ),
+        (
+            "denoiser GFLOP/s / matmul peak",
+            ">= 70 %",
+            " / ".join(f"{x:.0f} %" for x in peak)
+            + " (rows "
+            + " / ".join(str(row["rows"]) for row in r["denoiser"])
+            + ")",
+            max(peak) >= 70,
+        ),
+        (
+            "resident memory, and its growth over the soak",
+            "<= 1 GB, flat",
+            f"{r['rss_soak_mb']:.0f} MB, {r['rss_soak_mb'] - r['rss_warm_mb']:+.1f} MB",
+            r["rss_soak_mb"] <= 1024 and r["rss_soak_mb"] - r["rss_warm_mb"] < 0.05 * r["rss_warm_mb"],
+        ),
+    ]
     if r["torch"]:
         ratio = r["torch"]["ratio"]
         rows.insert(len(rows) - 2, ("onnxruntime / torch eager", ">= 1.25", f"{ratio:.2f}", ratio >= 1.25))
@@ -498,8 +607,9 @@ def measure_estimates(bundle, bodies=ESTIMATED_BODIES) -> list[dict]:
             lane, estimate = admission.estimate(request)
             start = time.perf_counter()
             admission.submit(request).future.result()
-            rows.append({"body": body, "lane": lane.name, "estimate_s": estimate,
-                         "actual_s": time.perf_counter() - start})
+            rows.append(
+                {"body": body, "lane": lane.name, "estimate_s": estimate, "actual_s": time.perf_counter() - start}
+            )
     finally:
         admission.stop()
     return rows
@@ -520,8 +630,10 @@ def run_admission_bench(bundle, heavy_requests: int = 8, light_repeats: int = 10
         refused = client.post("/v1/motions", json=TOO_LARGE_BODY)
         r["too_large"] = {"status": refused.status_code, "seconds": time.perf_counter() - start}
         with ThreadPoolExecutor(heavy_requests) as pool:
-            heavy = [pool.submit(lambda s: client.post("/v1/motions", json={**HEAVY_BODY, "seed": s}), s)
-                     for s in range(heavy_requests)]
+            heavy = [
+                pool.submit(lambda s: client.post("/v1/motions", json={**HEAVY_BODY, "seed": s}), s)
+                for s in range(heavy_requests)
+            ]
             time.sleep(1.0)  # all admitted and running
             r["light_loaded_s"] = [timed_post(client, {**LIGHT_BODY, "seed": s}) for s in range(light_repeats)]
             r["heavy_running_after_light"] = sum(not f.done() for f in heavy)
@@ -541,23 +653,32 @@ def run_admission_bench(bundle, heavy_requests: int = 8, light_repeats: int = 10
 
 
 def format_admission_report(r: dict) -> str:
-    return "\n".join([
-        f"light request {r['light_body']}, heavy request {r['heavy_body']} x {r['heavy_requests']}",
-        "| measure | value |", "|---|---|",
-        f"| light p50 alone | {r['light_alone_p50_s']:.3f} s |",
-        f"| light p50 with {r['heavy_requests']} heavy in flight | {r['light_loaded_p50_s']:.3f} s "
-        f"(heavy still running after the light ones: {r['heavy_running_after_light']}) |",
-        f"| loaded / alone (goal <= 3) | {r['ratio']:.2f} |",
-        f"| heavy statuses | {r['heavy_statuses']}, all done in {r['heavy_total_s']:.1f} s |",
-        f"| too large (8 persons, 10 s, 200 steps) | {r['too_large']['status']} in "
-        f"{1000 * r['too_large']['seconds']:.0f} ms |",
-        f"| resident memory | {r['rss_start_mb']:.0f} MB warm, {r['rss_peak_mb']:.0f} MB with the heavy jobs, "
-        f"{r['rss_after_heavy_mb']:.0f} MB right after, {r['rss_settled_mb']:.0f} MB 2 s later |",
-        "", "Admission's estimate of large requests, each alone:", "",
-        "| persons | seconds | steps | lane | estimate | actual | actual / estimate |", "|---|---|---|---|---|---|---|",
-        *(f"| {e['body']['persons']} | {e['body']['duration']:g} | {e['body']['steps']} | {e['lane']} | "
-          f"{e['estimate_s']:.1f} s | {e['actual_s']:.1f} s | {e['actual_s'] / e['estimate_s']:.2f} |"
-          for e in r["estimates"])])
+    return "\n".join(
+        [
+            f"light request {r['light_body']}, heavy request {r['heavy_body']} x {r['heavy_requests']}",
+            "| measure | value |",
+            "|---|---|",
+            f"| light p50 alone | {r['light_alone_p50_s']:.3f} s |",
+            f"| light p50 with {r['heavy_requests']} heavy in flight | {r['light_loaded_p50_s']:.3f} s "
+            f"(heavy still running after the light ones: {r['heavy_running_after_light']}) |",
+            f"| loaded / alone (goal <= 3) | {r['ratio']:.2f} |",
+            f"| heavy statuses | {r['heavy_statuses']}, all done in {r['heavy_total_s']:.1f} s |",
+            f"| too large (8 persons, 10 s, 200 steps) | {r['too_large']['status']} in "
+            f"{1000 * r['too_large']['seconds']:.0f} ms |",
+            f"| resident memory | {r['rss_start_mb']:.0f} MB warm, {r['rss_peak_mb']:.0f} MB with the heavy jobs, "
+            f"{r['rss_after_heavy_mb']:.0f} MB right after, {r['rss_settled_mb']:.0f} MB 2 s later |",
+            "",
+            "Admission's estimate of large requests, each alone:",
+            "",
+            "| persons | seconds | steps | lane | estimate | actual | actual / estimate |",
+            "|---|---|---|---|---|---|---|",
+            *(
+                f"| {e['body']['persons']} | {e['body']['duration']:g} | {e['body']['steps']} | {e['lane']} | "
+                f"{e['estimate_s']:.1f} s | {e['actual_s']:.1f} s | {e['actual_s'] / e['estimate_s']:.2f} |"
+                for e in r["estimates"]
+            ),
+        ]
+    )
 
 
 # ---------------------------------------------------------------- timelines: cost by windows, the first chunk
@@ -580,8 +701,9 @@ def streamed_timeline(client: httpx.Client, payload: dict) -> dict:
     return {"first_chunk_s": total if first is None else first, "total_s": total, "chunks": chunks}
 
 
-def run_timeline_bench(bundle, seconds=TIMELINE_SECONDS, person_counts=(1, 2), repeats: int = 3,
-                       print_fn=print) -> dict:
+def run_timeline_bench(
+    bundle, seconds=TIMELINE_SECONDS, person_counts=(1, 2), repeats: int = 3, print_fn=print
+) -> dict:
     """Streamed requests of one text `seconds` long, one at a time: the windows each is made in, the time to
     its first chunk and to its result (medians of `repeats` seeds), the result's time per window, and the
     chunks it came in."""
@@ -594,21 +716,38 @@ def run_timeline_bench(bundle, seconds=TIMELINE_SECONDS, person_counts=(1, 2), r
                 runs = [streamed_timeline(client, {**body, "seed": seed}) for seed in range(repeats)]
                 windows = len(engine.windows(resolve(MotionRequest(**body), engine)))
                 first, total = (float(np.median([run[key] for run in runs])) for key in ("first_chunk_s", "total_s"))
-                rows.append({"persons": persons, "seconds": duration, "windows": windows, "first_chunk_s": first,
-                             "total_s": total, "per_window_s": total / windows, "chunks": runs[0]["chunks"]})
-    lines = [f"'{TIMELINE_TEXT}', streamed (Accept: text/event-stream), one request at a time; medians of {repeats} "
-             "seeds", "", "| persons | seconds | windows | chunks | first chunk (s) | result (s) | first / result | "
-             "result per window (s) |", "|---|---|---|---|---|---|---|---|"]
-    lines += [f"| {r['persons']} | {r['seconds']} | {r['windows']} | {r['chunks']} | {r['first_chunk_s']:.2f} | "
-              f"{r['total_s']:.2f} | {r['first_chunk_s'] / r['total_s']:.2f} | {r['per_window_s']:.2f} |" for r in rows]
+                rows.append(
+                    {
+                        "persons": persons,
+                        "seconds": duration,
+                        "windows": windows,
+                        "first_chunk_s": first,
+                        "total_s": total,
+                        "per_window_s": total / windows,
+                        "chunks": runs[0]["chunks"],
+                    }
+                )
+    lines = [
+        f"'{TIMELINE_TEXT}', streamed (Accept: text/event-stream), one request at a time; medians of {repeats} seeds",
+        "",
+        "| persons | seconds | windows | chunks | first chunk (s) | result (s) | first / result | "
+        "result per window (s) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {r['persons']} | {r['seconds']} | {r['windows']} | {r['chunks']} | {r['first_chunk_s']:.2f} | "
+        f"{r['total_s']:.2f} | {r['first_chunk_s'] / r['total_s']:.2f} | {r['per_window_s']:.2f} |"
+        for r in rows
+    ]
     print_fn("\n".join(lines))
     return {"rows": rows}
 
 
 # ---------------------------------------------------------------- Ray Serve: the overhead of replicas
-RAY_LAYOUTS = {"one process, 2 threads": {"threads": 2},
-               "Ray Serve, 2 replicas x 1 thread": {"ray": True, "ray_min_replicas": 2, "ray_max_replicas": 2,
-                                                    "threads": 1}}
+RAY_LAYOUTS = {
+    "one process, 2 threads": {"threads": 2},
+    "Ray Serve, 2 replicas x 1 thread": {"ray": True, "ray_min_replicas": 2, "ray_max_replicas": 2, "threads": 1},
+}
 
 
 def run_ray_bench(bundle, clients: int = 16, requests: int = 96, print_fn=print) -> dict:
@@ -620,17 +759,25 @@ def run_ray_bench(bundle, clients: int = 16, requests: int = 96, print_fn=print)
         with Server(bundle, max_queue=64, ray_max_ongoing_requests=clients, **settings) as server:
             rows[name] = {**measure_load(server, clients, requests), "ready_s": server.ready_s}
     base = rows["one process, 2 threads"]["throughput"]
-    lines = [f"{clients} clients, {requests} requests of 1 person, 4 s", "",
-             "| layout | req/s | p50 (s) | p95 (s) | / one process | start to ready (s) |", "|---|---|---|---|---|---|"]
-    lines += [f"| {name} | {row['throughput']:.2f} | {row['p50_s']:.2f} | {row['p95_s']:.2f} | "
-              f"{row['throughput'] / base:.2f} | {row['ready_s']:.1f} |" for name, row in rows.items()]
+    lines = [
+        f"{clients} clients, {requests} requests of 1 person, 4 s",
+        "",
+        "| layout | req/s | p50 (s) | p95 (s) | / one process | start to ready (s) |",
+        "|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {name} | {row['throughput']:.2f} | {row['p50_s']:.2f} | {row['p95_s']:.2f} | "
+        f"{row['throughput'] / base:.2f} | {row['ready_s']:.1f} |"
+        for name, row in rows.items()
+    ]
     print_fn("\n".join(lines))
     return rows
 
 
 # ---------------------------------------------------------------- a lever: one bundle against another
-def run_against_bench(bundle, baseline, repeats: int = 7, clients: int = 16, requests: int = 64, rounds: int = 2,
-                      print_fn=print) -> dict:
+def run_against_bench(
+    bundle, baseline, repeats: int = 7, clients: int = 16, requests: int = 64, rounds: int = 2, print_fn=print
+) -> dict:
     """The serving goals' figures of `bundle` and of `baseline` (e.g. the shipped one), both servers up at
     once and measured in turns, so that the machine's drift falls on both alike: p50 of 1, 2 and
     3-person 4 s requests one at a time (each seed on one server, then the other, the order swapped
@@ -655,16 +802,29 @@ def run_against_bench(bundle, baseline, repeats: int = 7, clients: int = 16, req
         for _ in range(rounds):
             for name in names:
                 load[name].append(measure_load(servers[name], clients, requests)["throughput"])
-    rows = {name: {"latency": {persons: float(np.median(times)) for persons, times in latency[name].items()},
-                   "throughput": float(np.mean(load[name]))} for name in names}
+    rows = {
+        name: {
+            "latency": {persons: float(np.median(times)) for persons, times in latency[name].items()},
+            "throughput": float(np.mean(load[name])),
+        }
+        for name in names
+    }
     base, this = rows["baseline"], rows["this"]
-    lines = [f"{bundle} against {baseline}: p50 of {repeats} requests each, in turns; {clients} clients x {requests} "
-             f"requests, {rounds} rounds in turns", "",
-             "| figure | baseline | this | this / baseline |", "|---|---|---|---|"]
+    lines = [
+        f"{bundle} against {baseline}: p50 of {repeats} requests each, in turns; {clients} clients x {requests} "
+        f"requests, {rounds} rounds in turns",
+        "",
+        "| figure | baseline | this | this / baseline |",
+        "|---|---|---|---|",
+    ]
     for persons, seconds in base["latency"].items():
-        lines.append(f"| {persons}-person p50 (s) | {seconds:.3f} | {this['latency'][persons]:.3f} | "
-                     f"{this['latency'][persons] / seconds:.2f} |")
-    lines.append(f"| {clients} clients (req/s) | {base['throughput']:.2f} | {this['throughput']:.2f} | "
-                 f"{this['throughput'] / base['throughput']:.2f} |")
+        lines.append(
+            f"| {persons}-person p50 (s) | {seconds:.3f} | {this['latency'][persons]:.3f} | "
+            f"{this['latency'][persons] / seconds:.2f} |"
+        )
+    lines.append(
+        f"| {clients} clients (req/s) | {base['throughput']:.2f} | {this['throughput']:.2f} | "
+        f"{this['throughput'] / base['throughput']:.2f} |"
+    )
     print_fn("\n".join(lines))
     return rows

@@ -15,6 +15,7 @@ any corpus template):
 Target positions come from the bundle's own statistics where a height is needed (the corpus's mean
 pelvis and head heights), so the paths are plausible for any model trained on the corpus.
 """
+
 from __future__ import annotations
 
 import time
@@ -95,16 +96,31 @@ class TargetKind:
 
 
 TARGET_KINDS = (
-    TargetKind("pelvis path, straight", 1, ("a person walks forward", "someone strolls toward the camera"),
-               straight_walk_targets),
-    TargetKind("pelvis path, curved", 1, ("a person walks and veers to the left", "a man paces back and forth"),
-               curved_walk_targets),
-    TargetKind("right wrist reach", 1, ("a person reaches forward with the right hand",
-                                        "someone picks an apple from a tree"), reach_targets),
-    TargetKind("head keyframes (bow)", 1, ("a person bows", "someone bends down to look at the floor"),
-               bow_targets),
-    TargetKind("person 2 pelvis placed", 2, ("two people talk to each other", "two friends chat face to face"),
-               placement_targets),
+    TargetKind(
+        "pelvis path, straight",
+        1,
+        ("a person walks forward", "someone strolls toward the camera"),
+        straight_walk_targets,
+    ),
+    TargetKind(
+        "pelvis path, curved",
+        1,
+        ("a person walks and veers to the left", "a man paces back and forth"),
+        curved_walk_targets,
+    ),
+    TargetKind(
+        "right wrist reach",
+        1,
+        ("a person reaches forward with the right hand", "someone picks an apple from a tree"),
+        reach_targets,
+    ),
+    TargetKind("head keyframes (bow)", 1, ("a person bows", "someone bends down to look at the floor"), bow_targets),
+    TargetKind(
+        "person 2 pelvis placed",
+        2,
+        ("two people talk to each other", "two friends chat face to face"),
+        placement_targets,
+    ),
 )
 HANDSHAKE_PROMPTS = ("two people shake hands", "two colleagues greet each other with a firm handshake")
 
@@ -119,8 +135,21 @@ def mean_acceleration(joints: np.ndarray, fps: float) -> float:
 def generate(engine, text: str, persons: int, seed: int, steps: int | None, targets=(), mode: str = "recursive"):
     """One motion with these targets only: no contacts planned from the text, so that "none" is the model
     alone."""
-    return engine.generate(resolve(MotionRequest(text=text, persons=persons, duration=DURATION, seed=seed, steps=steps,
-                                                 targets=list(targets), mode=mode, contacts="none"), engine))
+    return engine.generate(
+        resolve(
+            MotionRequest(
+                text=text,
+                persons=persons,
+                duration=DURATION,
+                seed=seed,
+                steps=steps,
+                targets=list(targets),
+                mode=mode,
+                contacts="none",
+            ),
+            engine,
+        )
+    )
 
 
 def measure_kind(engine, kind: TargetKind, seeds: int, steps: int | None) -> dict:
@@ -136,12 +165,21 @@ def measure_kind(engine, kind: TargetKind, seeds: int, steps: int | None) -> dic
             guided.append(motion.joints[person])
             free.append(generate(engine, prompt, kind.persons, seed, steps).joints[person])
     skating = foot_skating_ratio(guided, engine.fps), foot_skating_ratio(free, engine.fps)
-    accel = (np.mean([mean_acceleration(j, engine.fps) for j in guided]),
-             np.mean([mean_acceleration(j, engine.fps) for j in free]))
-    return {"kind": kind.name, "targets": len(targets), "clips": len(guided),
-            "mean_error": float(np.mean(errors)), "max_error": float(np.max(errors)),
-            "skating_guided": skating[0], "skating_free": skating[1],
-            "accel_guided": float(accel[0]), "accel_free": float(accel[1])}
+    accel = (
+        np.mean([mean_acceleration(j, engine.fps) for j in guided]),
+        np.mean([mean_acceleration(j, engine.fps) for j in free]),
+    )
+    return {
+        "kind": kind.name,
+        "targets": len(targets),
+        "clips": len(guided),
+        "mean_error": float(np.mean(errors)),
+        "max_error": float(np.max(errors)),
+        "skating_guided": skating[0],
+        "skating_free": skating[1],
+        "accel_guided": float(accel[0]),
+        "accel_free": float(accel[1]),
+    }
 
 
 def hands_apart(a: np.ndarray, b: np.ndarray) -> float:
@@ -152,13 +190,20 @@ def hands_apart(a: np.ndarray, b: np.ndarray) -> float:
 
 def handshake_contacts(frames: int) -> list[dict]:
     """Person 1's right wrist meets person 0's over the middle fifth of the clip, every 5 frames."""
-    return [{"person": 1, "joint": RIGHT_WRIST, "frame": f, "contact": {"person": 0, "joint": RIGHT_WRIST}}
-            for f in range(2 * frames // 5, 3 * frames // 5 + 1, 5)]
+    return [
+        {"person": 1, "joint": RIGHT_WRIST, "frame": f, "contact": {"person": 0, "joint": RIGHT_WRIST}}
+        for f in range(2 * frames // 5, 3 * frames // 5 + 1, 5)
+    ]
 
 
 HANDSHAKE_SETTINGS = (  # (contact targets, separation, mode)
-    ("none", "on", "recursive"), ("none", "off", "recursive"), ("targets", "on", "recursive"),
-    ("targets", "off", "recursive"), ("none", "on", "parallel"), ("targets", "on", "parallel"))
+    ("none", "on", "recursive"),
+    ("none", "off", "recursive"),
+    ("targets", "on", "recursive"),
+    ("targets", "off", "recursive"),
+    ("none", "on", "parallel"),
+    ("targets", "on", "parallel"),
+)
 
 
 def measure_handshake(engines: dict, seeds: int, steps: int | None) -> list[dict]:
@@ -175,12 +220,20 @@ def measure_handshake(engines: dict, seeds: int, steps: int | None) -> list[dict
                 wrist.append(hands_apart(a, b))
                 pelvis.append(np.linalg.norm(a[:, PELVIS] - b[:, PELVIS], axis=-1).min())
                 scenes.append([a, b])
-            rows.append({"prompt": prompt, "contact": contact, "separation": separation, "mode": mode,
-                         "clips": seeds, "wrist_min_mean": float(np.mean(wrist)),
-                         "wrist_min_max": float(np.max(wrist)),
-                         "met": float(np.mean(np.array(wrist) < HANDSHAKE_REACH)),
-                         "pelvis_min_mean": float(np.mean(pelvis)),
-                         "pelvis_close_frames": root_proximity_fraction(scenes)})
+            rows.append(
+                {
+                    "prompt": prompt,
+                    "contact": contact,
+                    "separation": separation,
+                    "mode": mode,
+                    "clips": seeds,
+                    "wrist_min_mean": float(np.mean(wrist)),
+                    "wrist_min_max": float(np.max(wrist)),
+                    "met": float(np.mean(np.array(wrist) < HANDSHAKE_REACH)),
+                    "pelvis_min_mean": float(np.mean(pelvis)),
+                    "pelvis_close_frames": root_proximity_fraction(scenes),
+                }
+            )
     return rows
 
 
@@ -198,29 +251,38 @@ def measure_latency(engine, steps: int | None, repeats: int) -> list[dict]:
 
 # ---------------------------------------------------------------- the report
 def format_report(results: dict) -> str:
-    lines = [f"guidance report: {results['bundle']} ({results['content_sha256'][:12]}), {results['seeds']} seeds, "
-             f"{results['steps']} steps, {DURATION:g} s clips at {results['fps']} fps", "",
-             "targets (error in m; skating ratio and mean joint acceleration m/s^2: guided / unguided = ratio)",
-             f"{'kind':<26}{'targets':>8}{'clips':>6}{'mean err':>10}{'max err':>9}"
-             f"{'skating':>26}{'acceleration':>26}"]
+    lines = [
+        f"guidance report: {results['bundle']} ({results['content_sha256'][:12]}), {results['seeds']} seeds, "
+        f"{results['steps']} steps, {DURATION:g} s clips at {results['fps']} fps",
+        "",
+        "targets (error in m; skating ratio and mean joint acceleration m/s^2: guided / unguided = ratio)",
+        f"{'kind':<26}{'targets':>8}{'clips':>6}{'mean err':>10}{'max err':>9}{'skating':>26}{'acceleration':>26}",
+    ]
     for r in results["targets"]:
         guided, free = r["skating_guided"], r["skating_free"]
         skating = f"{guided:.3f} / {free:.3f} = {ratio(guided, free)}"
         accel = f"{r['accel_guided']:.2f} / {r['accel_free']:.2f} = {ratio(r['accel_guided'], r['accel_free'])}"
-        lines.append(f"{r['kind']:<26}{r['targets']:>8}{r['clips']:>6}{r['mean_error']:>10.4f}{r['max_error']:>9.4f}"
-                     f"{skating:>26}{accel:>26}")
-    lines += ["", f"handshake (2 persons; distances in m; met = clips whose same-side wrists come within "
-                  f"{HANDSHAKE_REACH:g} m)",
-              f"{'prompt':<56}{'contact':>8}{'separation':>11}{'mode':>10}{'wrist min':>10}{'worst':>7}{'met':>6}"
-              f"{'pelvis min':>11}{'< 0.3 m':>9}"]
+        lines.append(
+            f"{r['kind']:<26}{r['targets']:>8}{r['clips']:>6}{r['mean_error']:>10.4f}{r['max_error']:>9.4f}"
+            f"{skating:>26}{accel:>26}"
+        )
+    lines += [
+        "",
+        f"handshake (2 persons; distances in m; met = clips whose same-side wrists come within {HANDSHAKE_REACH:g} m)",
+        f"{'prompt':<56}{'contact':>8}{'separation':>11}{'mode':>10}{'wrist min':>10}{'worst':>7}{'met':>6}"
+        f"{'pelvis min':>11}{'< 0.3 m':>9}",
+    ]
     for r in results["handshake"]:
-        lines.append(f"{r['prompt']:<56}{r['contact']:>8}{r['separation']:>11}{r['mode']:>10}"
-                     f"{r['wrist_min_mean']:>10.3f}"
-                     f"{r['wrist_min_max']:>7.3f}"
-                     f"{r['met']:>6.2f}{r['pelvis_min_mean']:>11.3f}{r['pelvis_close_frames']:>9.3f}")
+        lines.append(
+            f"{r['prompt']:<56}{r['contact']:>8}{r['separation']:>11}{r['mode']:>10}"
+            f"{r['wrist_min_mean']:>10.3f}"
+            f"{r['wrist_min_max']:>7.3f}"
+            f"{r['met']:>6.2f}{r['pelvis_min_mean']:>11.3f}{r['pelvis_close_frames']:>9.3f}"
+        )
     lines += ["", f"latency ({DURATION:g} s requests, median of {results['latency'][0]['repeats']})"]
-    lines += [f"  {r['persons']} person{'s' if r['persons'] > 1 else ' '}  {r['median_s']:.2f} s"
-              for r in results["latency"]]
+    lines += [
+        f"  {r['persons']} person{'s' if r['persons'] > 1 else ' '}  {r['median_s']:.2f} s" for r in results["latency"]
+    ]
     lines.append(f"\nmeasured in {results['elapsed_s']:.0f} s")
     return "\n".join(lines)
 
@@ -229,18 +291,29 @@ def ratio(guided: float, free: float) -> str:
     return f"{guided / free:.2f}" if free > 0 else "n/a"
 
 
-def guidance_report(bundle_dir, seeds: int = 4, steps: int | None = None, latency_repeats: int = LATENCY_REPEATS,
-                    threads: int = 2, print_fn=print) -> dict:
+def guidance_report(
+    bundle_dir,
+    seeds: int = 4,
+    steps: int | None = None,
+    latency_repeats: int = LATENCY_REPEATS,
+    threads: int = 2,
+    print_fn=print,
+) -> dict:
     """Measure the engine of `bundle_dir` (separation on, its default, and off for the handshake block),
     print the report and return its figures."""
     start = time.perf_counter()
     engine = Engine(bundle_dir, threads=threads)
     without_separation = Engine(bundle_dir, threads=threads, separation=False)
-    results = {"bundle": str(bundle_dir), "content_sha256": engine.manifest.content_sha256, "seeds": seeds,
-               "steps": steps or engine.default_steps, "fps": engine.fps,
-               "targets": [measure_kind(engine, kind, seeds, steps) for kind in TARGET_KINDS],
-               "handshake": measure_handshake({"on": engine, "off": without_separation}, seeds, steps),
-               "latency": measure_latency(engine, steps, latency_repeats)}
+    results = {
+        "bundle": str(bundle_dir),
+        "content_sha256": engine.manifest.content_sha256,
+        "seeds": seeds,
+        "steps": steps or engine.default_steps,
+        "fps": engine.fps,
+        "targets": [measure_kind(engine, kind, seeds, steps) for kind in TARGET_KINDS],
+        "handshake": measure_handshake({"on": engine, "off": without_separation}, seeds, steps),
+        "latency": measure_latency(engine, steps, latency_repeats),
+    }
     results["elapsed_s"] = time.perf_counter() - start
     print_fn(format_report(results))
     return results

@@ -13,6 +13,7 @@ is reported as a failure named "429 busy" so its count shows, and the user then 
 the server sent, as a well-behaved client does. Any 5xx is a real failure. FREEMOTION_API_KEY, where
 the deployment wants a key, is sent on every request.
 """
+
 import os
 import random
 
@@ -52,8 +53,10 @@ class MotionUser(HttpUser):
 
     @task(6)
     def one_person(self):
-        self.motion("1 person json", text=random.choice(["a person walks forward", "a person jumps",
-                                                          "someone waves with the right hand"]))
+        self.motion(
+            "1 person json",
+            text=random.choice(["a person walks forward", "a person jumps", "someone waves with the right hand"]),
+        )
 
     @task(3)
     def two_persons(self):
@@ -69,8 +72,11 @@ class MotionUser(HttpUser):
 
     @task(1)
     def pelvis_target(self):
-        self.motion("1 person + target", text="a person walks to a spot", targets=[
-            {"person": 0, "joint": "pelvis", "time": 3.5, "position": [1.0, 0.93, 2.5]}])
+        self.motion(
+            "1 person + target",
+            text="a person walks to a spot",
+            targets=[{"person": 0, "joint": "pelvis", "time": 3.5, "position": [1.0, 0.93, 2.5]}],
+        )
 
     @task(1)
     def capabilities(self):

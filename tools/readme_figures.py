@@ -4,6 +4,7 @@ README's copy equal to this.
 
     python tools/readme_figures.py          # rewrites the table in README.md
 """
+
 from __future__ import annotations
 
 import re
@@ -43,14 +44,17 @@ def figures_table(bundle=DEFAULT_BUNDLE) -> str:
         return f"{sum(row['met'] for row in record[part])} of {len(record[part])}"
 
     real = lambda key: f"{single['Real'][key]['mean']:.3f} / {pair['Real'][key]['mean']:.3f}"  # noqa: E731
-    return "\n".join([
-        f"| set | R-precision top-1 (Real {real('r_precision_top1')}) | FID (Real {real('fid')}) | motion goals met "
-        "| unseen wording: goals met | probes pass |",
-        "|---|---|---|---|---|---|",
-        f"| single person | {figure(single[model]['r_precision_top1'])} | {figure(single[model]['fid'])} | "
-        f"{met('motion')} | {met('unseen')} | {probe_rate(record['probes'], True)} |",
-        f"| two persons | {figure(pair[model]['r_precision_top1'])} | {figure(pair[model]['fid'])} | | | "
-        f"{probe_rate(record['probes'], False)} |"])
+    return "\n".join(
+        [
+            f"| set | R-precision top-1 (Real {real('r_precision_top1')}) | FID (Real {real('fid')}) "
+            "| motion goals met | unseen wording: goals met | probes pass |",
+            "|---|---|---|---|---|---|",
+            f"| single person | {figure(single[model]['r_precision_top1'])} | {figure(single[model]['fid'])} | "
+            f"{met('motion')} | {met('unseen')} | {probe_rate(record['probes'], True)} |",
+            f"| two persons | {figure(pair[model]['r_precision_top1'])} | {figure(pair[model]['fid'])} | | | "
+            f"{probe_rate(record['probes'], False)} |",
+        ]
+    )
 
 
 def with_figures(readme: str, table: str) -> str:

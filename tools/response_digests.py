@@ -6,6 +6,7 @@ byte-identical output: run it on two commits with the same bundle and compare th
 Every request has a seed, so the motion is determined; what is not (the request id, the timings) is
 left out of the digest: JSON bodies lose those keys, GLB files the same keys of their JSON chunk.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,16 +27,35 @@ REQUESTS = [
     {"text": "a woman waves with her left hand", "seed": 4, "format": "glb"},
     {"text": "two people shake hands", "persons": 2, "seed": 5},
     {"text": "two people shake hands", "persons": 2, "seed": 5, "mode": "parallel"},
-    {"text": "two friends hug", "persons": 2, "seed": 6, "format": "glb",
-     "person_texts": ["a man hugs his friend", "a woman hugs her friend"]},
+    {
+        "text": "two friends hug",
+        "persons": 2,
+        "seed": 6,
+        "format": "glb",
+        "person_texts": ["a man hugs his friend", "a woman hugs her friend"],
+    },
     {"text": "three people walk along together", "persons": 3, "seed": 7, "duration": 3.0},
-    {"text": "a person walks to a spot", "seed": 8,
-     "targets": [{"person": 0, "joint": "pelvis", "time": 3.0, "position": [1.0, 0.9, 2.0]}]},
-    {"text": "two people give each other a high five", "persons": 2, "seed": 9,
-     "targets": [{"person": 0, "joint": "right_wrist", "time": 2.0,
-                  "contact": {"person": 1, "joint": "left_wrist"}}]},
-    {"persons": 2, "seed": 10, "segments": [{"text": "two people walk toward each other", "duration": 3.0},
-                                            {"text": "two people shake hands", "duration": 8.0}]},
+    {
+        "text": "a person walks to a spot",
+        "seed": 8,
+        "targets": [{"person": 0, "joint": "pelvis", "time": 3.0, "position": [1.0, 0.9, 2.0]}],
+    },
+    {
+        "text": "two people give each other a high five",
+        "persons": 2,
+        "seed": 9,
+        "targets": [
+            {"person": 0, "joint": "right_wrist", "time": 2.0, "contact": {"person": 1, "joint": "left_wrist"}}
+        ],
+    },
+    {
+        "persons": 2,
+        "seed": 10,
+        "segments": [
+            {"text": "two people walk toward each other", "duration": 3.0},
+            {"text": "two people shake hands", "duration": 8.0},
+        ],
+    },
     {"text": "a person jogs in a circle", "seed": 11, "duration": 4.0, "loop": True, "format": "glb"},
 ]
 
@@ -55,7 +75,7 @@ def digest(content: bytes, media_type: str) -> str:
         chunks, offset = [], 12
         while offset < len(content):
             length, kind = struct.unpack_from("<II", content, offset)
-            data = content[offset + 8:offset + 8 + length]
+            data = content[offset + 8 : offset + 8 + length]
             if kind == 0x4E4F534A:  # JSON
                 data = json.dumps(stable(json.loads(data)), sort_keys=True).encode()
             chunks.append(data)
@@ -72,8 +92,11 @@ def main() -> None:
     with TestClient(create_app(settings), base_url="http://localhost") as client:
         for body in REQUESTS:
             response = client.post("/v1/motions", json=body)
-            print(response.status_code, digest(response.content, response.headers["content-type"]),
-                  json.dumps(body, sort_keys=True))
+            print(
+                response.status_code,
+                digest(response.content, response.headers["content-type"]),
+                json.dumps(body, sort_keys=True),
+            )
 
 
 if __name__ == "__main__":

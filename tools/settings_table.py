@@ -1,5 +1,6 @@
 """Write docs/settings.md from the settings' own descriptions (service/settings.py), so the table of
 FREEMOTION_* variables never drifts from the code: `python tools/settings_table.py`."""
+
 from pathlib import Path
 
 from service.settings import settings_table

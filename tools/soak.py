@@ -9,6 +9,7 @@ A 429 is the service shedding load (the kit names it "429 busy" and waits the Re
 failure counts against the deployment. Under Ray the memory is the replicas' together: a killed
 replica's successor starts cold.
 """
+
 from __future__ import annotations
 
 import csv
@@ -58,21 +59,50 @@ def killer(stop: threading.Event, every: float, kills: list) -> None:
             kills.append((time.monotonic(), pids[0]))
 
 
-def run_soak(bundle, minutes: float, users: int, ray: bool = False, kill_every: float | None = None,
-             print_fn=print) -> dict:
+def run_soak(
+    bundle, minutes: float, users: int, ray: bool = False, kill_every: float | None = None, print_fn=print
+) -> dict:
     """The soak of `minutes` at `users` locust users; `kill_every` seconds (Ray only) a replica is killed."""
     warm = min(WARM_SECONDS, 15 * minutes)
-    r = {"minutes": minutes, "users": users, "layout": LAYOUTS[ray], "kill_every": kill_every, "kills": [],
-         "warm_s": warm}
+    r = {
+        "minutes": minutes,
+        "users": users,
+        "layout": LAYOUTS[ray],
+        "kill_every": kill_every,
+        "kills": [],
+        "warm_s": warm,
+    }
     with Server(bundle, **RAY_LAYOUTS[LAYOUTS[ray]]) as server, tempfile.TemporaryDirectory() as out:
         stop = threading.Event()
         if kill_every:
             threading.Thread(target=killer, args=(stop, kill_every, r["kills"]), daemon=True).start()
         locust = subprocess.Popen(
-            [Path(sys.executable).with_name("locust"), "-f", str(LOCUSTFILE), "--host", server.url, "--headless",
-             "--users", str(users), "--spawn-rate", str(users), "--run-time", f"{int(minutes * 60)}s",
-             "--stop-timeout", "30", "--csv", str(Path(out) / "soak"), "--only-summary", "--exit-code-on-error", "0"],
-            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=out)
+            [
+                Path(sys.executable).with_name("locust"),
+                "-f",
+                str(LOCUSTFILE),
+                "--host",
+                server.url,
+                "--headless",
+                "--users",
+                str(users),
+                "--spawn-rate",
+                str(users),
+                "--run-time",
+                f"{int(minutes * 60)}s",
+                "--stop-timeout",
+                "30",
+                "--csv",
+                str(Path(out) / "soak"),
+                "--only-summary",
+                "--exit-code-on-error",
+                "0",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=out,
+        )
         time.sleep(warm)
         r["rss_warm_mb"] = serving_rss_mb(server, ray)
         _, errors = locust.communicate()
@@ -97,12 +127,16 @@ def run_soak(bundle, minutes: float, users: int, ray: bool = False, kill_every: 
 def format_soak_report(r: dict) -> str:
     killed = f", a replica killed every {r['kill_every']:g} s ({len(r['kills'])} kills)" if r["kill_every"] else ""
     unexpected = sum(n for kind, n in r["failures_by_kind"].items() if kind != "429 busy")
-    rows = [f"{r['minutes']:g} minutes, {r['users']} locust users, {r['layout']}{killed}", "",
-            "| measure | value |", "|---|---|",
-            f"| requests | {r['requests']} |",
-            f"| failures | {r['failures']} ({unexpected} not 429) |",
-            *(f"| failures: {kind} | {n} |" for kind, n in sorted(r["failures_by_kind"].items())),
-            f"| latency p50 / p95 / p99 | {r['p50_ms']:.0f} / {r['p95_ms']:.0f} / {r['p99_ms']:.0f} ms |",
-            f"| resident memory | {r['rss_warm_mb']:.0f} MB warm (after {r['warm_s']:.0f} s), "
-            f"{r['rss_end_mb']:.0f} MB at the end ({r['rss_end_mb'] - r['rss_warm_mb']:+.0f} MB) |"]
+    rows = [
+        f"{r['minutes']:g} minutes, {r['users']} locust users, {r['layout']}{killed}",
+        "",
+        "| measure | value |",
+        "|---|---|",
+        f"| requests | {r['requests']} |",
+        f"| failures | {r['failures']} ({unexpected} not 429) |",
+        *(f"| failures: {kind} | {n} |" for kind, n in sorted(r["failures_by_kind"].items())),
+        f"| latency p50 / p95 / p99 | {r['p50_ms']:.0f} / {r['p95_ms']:.0f} / {r['p99_ms']:.0f} ms |",
+        f"| resident memory | {r['rss_warm_mb']:.0f} MB warm (after {r['warm_s']:.0f} s), "
+        f"{r['rss_end_mb']:.0f} MB at the end ({r['rss_end_mb'] - r['rss_warm_mb']:+.0f} MB) |",
+    ]
     return "\n".join(rows)

@@ -1,6 +1,7 @@
 """Guidance on the x0 prediction: classifier-free guidance, and explicit spatial guidance (joint targets,
 separation from other persons) with analytic gradients on the position features (numpy only).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -249,14 +250,20 @@ class SpatialGuidance:
         if self.targets is not None:
             terms.append((1.0, target_loss_and_grad(positions, self.targets, self.mask, delta)))
             if self.reach_joints:
-                terms.append((1.0, reach_loss_and_grad(positions, self.targets, self.mask, self.reach_joints,
-                                                       self.reach_margin)))
+                terms.append(
+                    (1.0, reach_loss_and_grad(positions, self.targets, self.mask, self.reach_joints, self.reach_margin))
+                )
         if self.other_roots_xz is not None:
-            terms.append((self.separation_weight, separation_loss_and_grad(
-                positions, self.other_roots_xz, self.radius, self.frame_mask)))
+            terms.append(
+                (
+                    self.separation_weight,
+                    separation_loss_and_grad(positions, self.other_roots_xz, self.radius, self.frame_mask),
+                )
+            )
         if self.band_roots_xz is not None:
-            terms.append((1.0, distance_band_loss_and_grad(positions, self.band_roots_xz, self.band_low,
-                                                           self.band_high, delta)))
+            terms.append(
+                (1.0, distance_band_loss_and_grad(positions, self.band_roots_xz, self.band_low, self.band_high, delta))
+            )
         for weight, (term_loss, term_grad) in terms:
             loss, grad = loss + weight * term_loss, grad + weight * term_grad
         return loss, grad
@@ -278,8 +285,9 @@ class SpatialGuidance:
                 # (the move's support would, and the smooth move with it: batching then changed motion).
                 banded = (self.band_low > 0) | np.isfinite(self.band_high)  # (B, Q, T)
                 active |= banded.any(axis=1)[..., None]
-            out[..., :1, [0, 2]] = smooth_in_time(body[..., :1, [0, 2]], active, self.body_seconds * self.fps,
-                                                  self.body_constant)
+            out[..., :1, [0, 2]] = smooth_in_time(
+                body[..., :1, [0, 2]], active, self.body_seconds * self.fps, self.body_constant
+            )
         else:
             out += body
         if self.limb_seconds > 0 and self.mask is not None:

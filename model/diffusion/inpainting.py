@@ -7,6 +7,7 @@ built from the replaced x0, so the noisy sample the model sees next carries the 
 frames after them are made to follow; a weight that falls across the given frames crossfades into the
 new motion, so that the sample's last x0 already holds the blend.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

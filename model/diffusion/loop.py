@@ -2,6 +2,7 @@
 The model is a callable that predicts x0 and knows nothing of sampling: training validates through a
 torch callable, the service through onnxruntime sessions.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -40,10 +41,17 @@ class SamplingTask:
     initial noise (eta 0).
     """
 
-    def __init__(self, shape: tuple, rng: np.random.Generator, steps: int = DEFAULT_STEPS,
-                 guidance_scale: float = DEFAULT_GUIDANCE_SCALE, spatial_guidance: SpatialGuidance | None = None,
-                 solver: Solver | None = None, guidance_interval: tuple[int, int] | None = None,
-                 known: KnownFrames | None = None):
+    def __init__(
+        self,
+        shape: tuple,
+        rng: np.random.Generator,
+        steps: int = DEFAULT_STEPS,
+        guidance_scale: float = DEFAULT_GUIDANCE_SCALE,
+        spatial_guidance: SpatialGuidance | None = None,
+        solver: Solver | None = None,
+        guidance_interval: tuple[int, int] | None = None,
+        known: KnownFrames | None = None,
+    ):
         self.solver = solver or DDIMSolver()
         self.known = known
         self.guidance_interval = guidance_interval

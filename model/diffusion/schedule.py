@@ -1,4 +1,5 @@
 """The noise schedule shared by training, the solvers and explicit guidance (numpy only)."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -6,6 +6,7 @@ A solver holds the maths and no state of a run: what a multistep solver carries 
 next comes back in StepOutput.state and goes in again with the next step, so one solver object serves
 every run at once (SamplingTask keeps the state of its own).
 """
+
 from __future__ import annotations
 
 import math
@@ -65,8 +66,9 @@ class Solver(ABC):
         return np.sqrt(a) * x0 + np.sqrt(1.0 - a) * noise
 
     @abstractmethod
-    def step(self, x0_pred: np.ndarray, t: int, t_prev: int, sample: np.ndarray, pred_noise=None,
-             state=None) -> StepOutput:
+    def step(
+        self, x0_pred: np.ndarray, t: int, t_prev: int, sample: np.ndarray, pred_noise=None, state=None
+    ) -> StepOutput:
         """x_t -> x_{t_prev} from the x0 prediction; `state` is what this solver's previous step of the same
         run returned in StepOutput.state (None at a run's first step)."""
 
@@ -76,8 +78,9 @@ class DDIMSolver(Solver):
 
     name = "ddim"
 
-    def step(self, x0_pred: np.ndarray, t: int, t_prev: int, sample: np.ndarray, pred_noise=None,
-             state=None) -> StepOutput:
+    def step(
+        self, x0_pred: np.ndarray, t: int, t_prev: int, sample: np.ndarray, pred_noise=None, state=None
+    ) -> StepOutput:
         """x_t -> x_{t_prev}: keep the noise direction and move to the lower noise level around x0_pred.
 
         pred_noise defaults to the one implied by (sample, x0_pred). Explicit guidance passes the noise
@@ -108,8 +111,9 @@ class DPMSolverPP(Solver):
         a = self.alpha_bar(t)
         return 0.5 * math.log(a / (1.0 - a))
 
-    def step(self, x0_pred: np.ndarray, t: int, t_prev: int, sample: np.ndarray, pred_noise=None,
-             state=None) -> StepOutput:
+    def step(
+        self, x0_pred: np.ndarray, t: int, t_prev: int, sample: np.ndarray, pred_noise=None, state=None
+    ) -> StepOutput:
         """x_t -> x_{t_prev}. pred_noise as in DDIMSolver.step: its offset from the noise implied by
         x0_pred (explicit guidance) passes through as DDIM's does, so guidance acts the same with either
         solver; without it the step is DPM-Solver++(2M)'s from (x_t, x0_pred) and the state alone."""

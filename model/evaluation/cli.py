@@ -4,14 +4,18 @@ torch only when it runs.
 
 A subcommand is a pair: `_add_NAME(subparsers)` declares its arguments and sets `run=_run_NAME`.
 """
+
 from __future__ import annotations
 
 
 # ---------------------------------------------------------------- evaluator
 def _add_evaluator(subparsers) -> None:
-    p = subparsers.add_parser("evaluator", help="train the contrastive text-motion evaluator that eval uses",
-                              description="Train the contrastive text-motion evaluator on the corpus's train split "
-                                          "(scene texts, 1-2 persons); validation retrieval is printed as it goes.")
+    p = subparsers.add_parser(
+        "evaluator",
+        help="train the contrastive text-motion evaluator that eval uses",
+        description="Train the contrastive text-motion evaluator on the corpus's train split "
+        "(scene texts, 1-2 persons); validation retrieval is printed as it goes.",
+    )
     p.add_argument("--corpus", required=True, help="corpus directory (InterHuman layout with stats.npz)")
     p.add_argument("--out", required=True, help="evaluator checkpoint to write (e.g. runs/evaluator.pt)")
     p.add_argument("--steps", type=int, default=1200, help="optimiser steps (default 1200)")

@@ -35,6 +35,7 @@ targets stay fixed) and reported as mean +- 1.96 std / sqrt(n).
 
 Clips longer than the bundle's max_frames are cut to it (the generated and the real motion alike).
 """
+
 from __future__ import annotations
 
 import time
@@ -56,8 +57,9 @@ from model.request import GenerationRequest, SegmentRequest, TargetRequest
 from model.skeleton import HINT_JOINTS, JOINT_NAMES, NUM_JOINTS
 
 # Streams of np.random.default_rng([seed, STREAM, ...]): each part draws its own request seeds.
-(ORDER_STREAM, TEXT_STREAM, SPATIAL_STREAM, GROUP_STREAM, PROBE_STREAM, HINT_STREAM, CHECK_STREAM,
- UNSEEN_STREAM) = range(1, 9)
+(ORDER_STREAM, TEXT_STREAM, SPATIAL_STREAM, GROUP_STREAM, PROBE_STREAM, HINT_STREAM, CHECK_STREAM, UNSEEN_STREAM) = (
+    range(1, 9)
+)
 TRAJECTORY, KEYFRAMES = "pelvis trajectory", "keyframes"
 REAL, GENERATION_ONLY, FULL, PARALLEL = "Real", "generation module only", "full model", "full model, parallel mode"
 SERVED = "served"
@@ -71,19 +73,19 @@ PARTS = ("motion", "unseen", "single", "pair", "spatial_single", "spatial_pair",
 @dataclass(frozen=True)
 class EvalConfig:
     seeds: int = 3
-    clips: int = 96              # per text-to-motion set
-    spatial_clips: int = 32      # per spatial set (target kinds alternate over them)
-    group_clips: int = 16        # per group size (3 and 4 persons)
-    steps: int | None = None     # sampler steps; None: the bundle's default, as served
+    clips: int = 96  # per text-to-motion set
+    spatial_clips: int = 32  # per spatial set (target kinds alternate over them)
+    group_clips: int = 16  # per group size (3 and 4 persons)
+    steps: int | None = None  # sampler steps; None: the bundle's default, as served
     guidance_scale: float | None = None  # None: the bundle's default, as served
-    parallel: bool = True        # also the rows of mode "parallel" (pair, groups, probes)
-    batch: int = 32              # requests in flight at once, their model calls batched
+    parallel: bool = True  # also the rows of mode "parallel" (pair, groups, probes)
+    batch: int = 32  # requests in flight at once, their model calls batched
     r_precision_batch: int = 32
     mm_prompts: int = 8
     mm_generations: int = 4
     keyframes: int = 5
-    probe_seconds: float = 6.0   # 120 frames: the longest training window
-    check_seeds: int = 10        # the motion checks' seeds per prompt: with fewer, a median near a goal flips
+    probe_seconds: float = 6.0  # 120 frames: the longest training window
+    check_seeds: int = 10  # the motion checks' seeds per prompt: with fewer, a median near a goal flips
     threads: int = 2
     split: str = "test"
     reference_split: str = "val"
@@ -92,11 +94,11 @@ class EvalConfig:
     def __post_init__(self):
         unknown = sorted(set(self.parts) - set(PARTS))
         if unknown or not self.parts:
-            raise ValueError(f"parts must be some of {', '.join(PARTS)}"
-                             + (f", not {', '.join(unknown)}" if unknown else ""))
+            raise ValueError(
+                f"parts must be some of {', '.join(PARTS)}" + (f", not {', '.join(unknown)}" if unknown else "")
+            )
         if self.clips < self.r_precision_batch:
-            raise ValueError(f"clips ({self.clips}) must be at least one R-precision batch "
-                             f"({self.r_precision_batch})")
+            raise ValueError(f"clips ({self.clips}) must be at least one R-precision batch ({self.r_precision_batch})")
         if self.mm_generations < 2 or not 1 <= self.mm_prompts <= self.clips:
             raise ValueError("MModality needs 1..clips prompts and at least 2 generations each")
 
@@ -137,16 +139,28 @@ class Server:
     def fps(self) -> int:
         return self.engine.fps
 
-    def request(self, text: str, frames: int, seed: int, persons: int = 1, person_texts: list[str] | None = None,
-                mode: str = "recursive", targets: tuple[TargetRequest, ...] = ()) -> GenerationRequest:
+    def request(
+        self,
+        text: str,
+        frames: int,
+        seed: int,
+        persons: int = 1,
+        person_texts: list[str] | None = None,
+        mode: str = "recursive",
+        targets: tuple[TargetRequest, ...] = (),
+    ) -> GenerationRequest:
         """What a user's request for this clip resolves to: the served model's steps and guidance unless the
         evaluation names its own, planned contacts as served."""
         cfg, engine = self.cfg, self.engine
         return GenerationRequest(
-            segments=(SegmentRequest(text, frames, tuple(person_texts or [text] * persons)),), persons=persons,
-            seed=seed, steps=cfg.steps or engine.default_steps,
+            segments=(SegmentRequest(text, frames, tuple(person_texts or [text] * persons)),),
+            persons=persons,
+            seed=seed,
+            steps=cfg.steps or engine.default_steps,
             guidance=cfg.guidance_scale if cfg.guidance_scale is not None else engine.default_guidance,
-            mode=mode, targets=tuple(targets))
+            mode=mode,
+            targets=tuple(targets),
+        )
 
     def serve(self, requests: list[GenerationRequest]) -> list[Motion]:
         return self.engine.generate_many(requests, self.cfg.batch)
@@ -154,8 +168,10 @@ class Server:
     def features(self, motion: Motion) -> list[np.ndarray]:
         """Per person, the (T, 262) features of the served joints (the evaluator's input)."""
         root = np.broadcast_to(np.eye(3), (motion.frames, 1, 3, 3))
-        return [motion_to_features(joints, np.concatenate([root, rotations], axis=1), self.fps)
-                for joints, rotations in zip(motion.joints, motion.rotations)]
+        return [
+            motion_to_features(joints, np.concatenate([root, rotations], axis=1), self.fps)
+            for joints, rotations in zip(motion.joints, motion.rotations)
+        ]
 
 
 def request_seed(*stream) -> int:
@@ -186,8 +202,13 @@ def first_clips(corpus, split: str, wanted: dict[int, int], max_frames: int) -> 
         persons = len(record.features)
         if record.scene_texts and persons in found and len(found[persons]) < wanted[persons]:
             texts = [lines[0] for lines in record.person_texts if lines]
-            found[persons].append(Clip([f[:max_frames] for f in record.features], record.scene_texts[0],
-                                       texts if len(texts) == persons else None))
+            found[persons].append(
+                Clip(
+                    [f[:max_frames] for f in record.features],
+                    record.scene_texts[0],
+                    texts if len(texts) == persons else None,
+                )
+            )
         if all(len(found[p]) >= n for p, n in wanted.items()):
             break
     return found
@@ -205,10 +226,14 @@ def summarize_rows(rows: dict) -> dict:
 # ---------------------------------------------------------------- 1. text-to-motion
 def embedding_metrics(text, motion, reference, order, rng, cfg: EvalConfig) -> dict[str, float]:
     top = metrics.r_precision(text[order], motion[order], cfg.r_precision_batch)
-    return {"r_precision_top1": top[0], "r_precision_top2": top[1], "r_precision_top3": top[2],
-            "fid": metrics.frechet_distance(motion, reference),
-            "mm_dist": metrics.matching_distance(text, motion),
-            "diversity": metrics.diversity(motion, min(300, len(motion)), rng)}
+    return {
+        "r_precision_top1": top[0],
+        "r_precision_top2": top[1],
+        "r_precision_top3": top[2],
+        "fid": metrics.frechet_distance(motion, reference),
+        "mm_dist": metrics.matching_distance(text, motion),
+        "diversity": metrics.diversity(motion, min(300, len(motion)), rng),
+    }
 
 
 def served_scenes(server: Server, procedure: str, clips: list[Clip], seed: int, stream: int) -> list[list[np.ndarray]]:
@@ -216,23 +241,42 @@ def served_scenes(server: Server, procedure: str, clips: list[Clip], seed: int, 
     module only) one single-person request per person."""
     if procedure == GENERATION_ONLY:
         flat = [(c, p) for c, clip in enumerate(clips) for p in range(len(clip.persons))]
-        requests = [server.request(clips[c].scene_text, clips[c].frames, request_seed(seed, stream, c, p),
-                                   person_texts=clips[c].person_texts and [clips[c].person_texts[p]]) for c, p in flat]
+        requests = [
+            server.request(
+                clips[c].scene_text,
+                clips[c].frames,
+                request_seed(seed, stream, c, p),
+                person_texts=clips[c].person_texts and [clips[c].person_texts[p]],
+            )
+            for c, p in flat
+        ]
         scenes = [[] for _ in clips]
         for (c, _), motion in zip(flat, server.serve(requests)):
             scenes[c] += server.features(motion)
         return scenes
-    requests = [server.request(clip.scene_text, clip.frames, request_seed(seed, stream, c), len(clip.persons),
-                               clip.person_texts, MODES[procedure]) for c, clip in enumerate(clips)]
+    requests = [
+        server.request(
+            clip.scene_text,
+            clip.frames,
+            request_seed(seed, stream, c),
+            len(clip.persons),
+            clip.person_texts,
+            MODES[procedure],
+        )
+        for c, clip in enumerate(clips)
+    ]
     return [server.features(motion) for motion in server.serve(requests)]
 
 
-def text_to_motion(server: Server, evaluator, text_vectors, clips: list[Clip], reference: list[Clip],
-                   seeds, cfg: EvalConfig) -> dict:
+def text_to_motion(
+    server: Server, evaluator, text_vectors, clips: list[Clip], reference: list[Clip], seeds, cfg: EvalConfig
+) -> dict:
     persons = len(clips[0].persons)
     if len(clips) < cfg.r_precision_batch or len(reference) < 2:
-        raise ValueError(f"{persons}-person set: {len(clips)} {cfg.split} clips (R-precision needs "
-                         f"{cfg.r_precision_batch}) and {len(reference)} {cfg.reference_split} clips (FID needs 2)")
+        raise ValueError(
+            f"{persons}-person set: {len(clips)} {cfg.split} clips (R-precision needs "
+            f"{cfg.r_precision_batch}) and {len(reference)} {cfg.reference_split} clips (FID needs 2)"
+        )
     text = evaluator.embed_text(np.stack([text_vectors[c.scene_text] for c in clips]))
     reference_motion = evaluator.embed_motion([c.persons for c in reference])
     real_motion = evaluator.embed_motion([c.persons for c in clips])
@@ -248,12 +292,18 @@ def text_to_motion(server: Server, evaluator, text_vectors, clips: list[Clip], r
             measured[name] = embedding_metrics(text, motion, reference_motion, order, rng, cfg)
             repeated = evaluator.embed_motion(served_scenes(server, name, repeated_clips, seed, TEXT_STREAM + 100))
             measured[name]["mmodality"] = metrics.multimodality(
-                repeated.reshape(cfg.mm_prompts, cfg.mm_generations, -1), rng=rng)
+                repeated.reshape(cfg.mm_prompts, cfg.mm_generations, -1), rng=rng
+            )
         for name, values in measured.items():
             for metric, value in values.items():
                 rows[name][metric].append(value)
-    return {"persons": persons, "clips": len(clips), "reference_clips": len(reference),
-            "mmodality_samples": f"{cfg.mm_prompts} prompts x {cfg.mm_generations}", "rows": summarize_rows(rows)}
+    return {
+        "persons": persons,
+        "clips": len(clips),
+        "reference_clips": len(reference),
+        "mmodality_samples": f"{cfg.mm_prompts} prompts x {cfg.mm_generations}",
+        "rows": summarize_rows(rows),
+    }
 
 
 # ---------------------------------------------------------------- 2. spatial control
@@ -286,10 +336,16 @@ def scene_clamped(joints: np.ndarray) -> np.ndarray:
 def targets_of(joints: np.ndarray, mask: np.ndarray, person: int) -> tuple[TargetRequest, ...]:
     """Targets for the masked joints at their real positions, as a user's would be."""
     positions = scene_clamped(joints)
-    return tuple(TargetRequest(person, int(j), int(f), tuple(positions[f, j].tolist()),
-                               echo={"person": person, "joint": JOINT_NAMES[j], "frame": int(f),
-                                     "position": positions[f, j].tolist()})
-                 for f, j in zip(*np.nonzero(mask)))
+    return tuple(
+        TargetRequest(
+            person,
+            int(j),
+            int(f),
+            tuple(positions[f, j].tolist()),
+            echo={"person": person, "joint": JOINT_NAMES[j], "frame": int(f), "position": positions[f, j].tolist()},
+        )
+        for f, j in zip(*np.nonzero(mask))
+    )
 
 
 def spatial_control(server: Server, clips: list[Clip], target: int, seeds, cfg: EvalConfig) -> dict:
@@ -305,19 +361,31 @@ def spatial_control(server: Server, clips: list[Clip], target: int, seeds, cfg: 
     for seed in seeds:
         requests = []
         for i, clip in enumerate(clips):
-            texts = clip.person_texts and clip.person_texts[:target + 1]
-            requests.append(server.request(clip.scene_text, clip.frames, request_seed(seed, SPATIAL_STREAM, target, i),
-                                           target + 1, texts, targets=targets[i]))
+            texts = clip.person_texts and clip.person_texts[: target + 1]
+            requests.append(
+                server.request(
+                    clip.scene_text,
+                    clip.frames,
+                    request_seed(seed, SPATIAL_STREAM, target, i),
+                    target + 1,
+                    texts,
+                    targets=targets[i],
+                )
+            )
         joints = [motion.joints[target] for motion in server.serve(requests)]
         for kind, chosen in kinds.items():
             rows[kind][REAL]["foot_skating"].append(metrics.foot_skating_ratio([real[i] for i in chosen], server.fps))
-            errors = metrics.spatial_control_errors([joints[i] for i in chosen], [references[i] for i in chosen],
-                                                    [drawn[i][1] for i in chosen])
+            errors = metrics.spatial_control_errors(
+                [joints[i] for i in chosen], [references[i] for i in chosen], [drawn[i][1] for i in chosen]
+            )
             errors["foot_skating"] = metrics.foot_skating_ratio([joints[i] for i in chosen], server.fps)
             for metric, value in errors.items():
                 rows[kind][SERVED][metric].append(value)
-    return {"person": target + 1, "clips": {kind: len(chosen) for kind, chosen in kinds.items()},
-            "rows": {kind: summarize_rows(kind_rows) for kind, kind_rows in rows.items()}}
+    return {
+        "person": target + 1,
+        "clips": {kind: len(chosen) for kind, chosen in kinds.items()},
+        "rows": {kind: summarize_rows(kind_rows) for kind, kind_rows in rows.items()},
+    }
 
 
 # ---------------------------------------------------------------- 3. groups
@@ -332,9 +400,17 @@ def groups(server: Server, clips_by_size: dict[int, list[Clip]], seeds, cfg: Eva
         for name in procedures:
             generated = []
             for seed in seeds:
-                requests = [server.request(clip.scene_text, clip.frames, request_seed(seed, GROUP_STREAM, size, c),
-                                           size, clip.person_texts, MODES[name])
-                            for c, clip in enumerate(clips)]
+                requests = [
+                    server.request(
+                        clip.scene_text,
+                        clip.frames,
+                        request_seed(seed, GROUP_STREAM, size, c),
+                        size,
+                        clip.person_texts,
+                        MODES[name],
+                    )
+                    for c, clip in enumerate(clips)
+                ]
                 generated.append(metrics.root_proximity_fraction([m.joints for m in server.serve(requests)]))
             result[str(size)][name] = summary(generated)
     return result
@@ -345,8 +421,10 @@ def probes(server: Server, seeds, cfg: EvalConfig, mode: str = "recursive") -> l
     """run_probes over the served motion in `mode`; every probe and seed is drawn up front, in one batch."""
     frames = round(cfg.probe_seconds * server.fps)
     keys = [(probe.prompt, probe.persons, seed) for seed in seeds for probe in PROBES]
-    requests = [server.request(prompt, frames, request_seed(seed, PROBE_STREAM, i), persons, mode=mode)
-                for i, (prompt, persons, seed) in enumerate(keys)]
+    requests = [
+        server.request(prompt, frames, request_seed(seed, PROBE_STREAM, i), persons, mode=mode)
+        for i, (prompt, persons, seed) in enumerate(keys)
+    ]
     drawn = {key: motion.joints for key, motion in zip(keys, server.serve(requests))}
     return run_probes(lambda prompt, persons, seed: drawn[prompt, persons, seed], seeds)
 
@@ -357,8 +435,11 @@ def motion_kinds(server: Server, cfg: EvalConfig, kinds=motion_goals.KINDS, stre
     rows = []
     for kind in kinds:
         frames = round(kind.duration * server.fps)
-        requests = [server.request(prompt, frames, request_seed(stream, p, s), kind.persons)
-                    for p, prompt in enumerate(kind.prompts) for s in range(cfg.check_seeds)]
+        requests = [
+            server.request(prompt, frames, request_seed(stream, p, s), kind.persons)
+            for p, prompt in enumerate(kind.prompts)
+            for s in range(cfg.check_seeds)
+        ]
         values = [kind.measure(kind.measured(motion.joints), server.fps) for motion in server.serve(requests)]
         guidance = server.engine.default_guidance if cfg.guidance_scale is None else cfg.guidance_scale
         rows.append(motion_goals.kind_row(kind, values, motion_goals.corpus_median(kind, server.fps), guidance))
@@ -366,8 +447,9 @@ def motion_kinds(server: Server, cfg: EvalConfig, kinds=motion_goals.KINDS, stre
 
 
 # ---------------------------------------------------------------- all of it
-def evaluate(corpus, engine: ServingEngine, evaluator_path, cfg: EvalConfig = EvalConfig(), encoder=None,
-             log=print) -> dict:
+def evaluate(
+    corpus, engine: ServingEngine, evaluator_path, cfg: EvalConfig = EvalConfig(), encoder=None, log=print
+) -> dict:
     """The parts of the evaluation (module docstring) that cfg.parts names, of the bundle `engine` serves
     (made with cfg.threads); returns a JSON-ready dict."""
     start = time.perf_counter()
@@ -384,10 +466,16 @@ def evaluate(corpus, engine: ServingEngine, evaluator_path, cfg: EvalConfig = Ev
     text_vectors = sentence_embeddings(corpus, scene_texts, encoder)
     seeds = range(cfg.seeds)
     manifest = server.engine.manifest
-    results = {"config": asdict(cfg), "bundle": {"path": str(Path(engine.bundle_dir).resolve()),
-                                                 "files": manifest.files,
-                                                 "training": manifest.training, "sampler": manifest.sampler.to_dict()},
-               "seconds": {}}
+    results = {
+        "config": asdict(cfg),
+        "bundle": {
+            "path": str(Path(engine.bundle_dir).resolve()),
+            "files": manifest.files,
+            "training": manifest.training,
+            "sampler": manifest.sampler.to_dict(),
+        },
+        "seconds": {},
+    }
 
     def timed(part, fn, *args):
         if part.removesuffix("_parallel") not in cfg.parts:
@@ -399,10 +487,10 @@ def evaluate(corpus, engine: ServingEngine, evaluator_path, cfg: EvalConfig = Ev
 
     timed("motion", motion_kinds, server, cfg)
     timed("unseen", motion_kinds, server, cfg, motion_goals.UNSEEN_KINDS, UNSEEN_STREAM)
-    timed("single", text_to_motion, server, evaluator, text_vectors, test[1][:cfg.clips], reference[1], seeds, cfg)
-    timed("pair", text_to_motion, server, evaluator, text_vectors, test[2][:cfg.clips], reference[2], seeds, cfg)
-    timed("spatial_single", spatial_control, server, test[1][:cfg.spatial_clips], 0, seeds, cfg)
-    timed("spatial_pair", spatial_control, server, test[2][:cfg.spatial_clips], 1, seeds, cfg)
+    timed("single", text_to_motion, server, evaluator, text_vectors, test[1][: cfg.clips], reference[1], seeds, cfg)
+    timed("pair", text_to_motion, server, evaluator, text_vectors, test[2][: cfg.clips], reference[2], seeds, cfg)
+    timed("spatial_single", spatial_control, server, test[1][: cfg.spatial_clips], 0, seeds, cfg)
+    timed("spatial_pair", spatial_control, server, test[2][: cfg.spatial_clips], 1, seeds, cfg)
     timed("groups", groups, server, {size: test[size] for size in (3, 4)}, seeds, cfg)
     timed("probes", probes, server, seeds, cfg)
     if cfg.parallel:
@@ -412,11 +500,23 @@ def evaluate(corpus, engine: ServingEngine, evaluator_path, cfg: EvalConfig = Ev
 
 
 # ---------------------------------------------------------------- report
-T2M_COLUMNS = {"r_precision_top1": "R-prec top1", "r_precision_top2": "top2", "r_precision_top3": "top3",
-               "fid": "FID", "mm_dist": "MM Dist", "diversity": "Diversity", "mmodality": "MModality"}
-SPATIAL_COLUMNS = {"average_error": "avg err (m)", "trajectory_error_0.2": "traj err 0.2",
-                   "trajectory_error_0.5": "traj err 0.5", "location_error_0.2": "loc err 0.2",
-                   "location_error_0.5": "loc err 0.5", "foot_skating": "foot skating"}
+T2M_COLUMNS = {
+    "r_precision_top1": "R-prec top1",
+    "r_precision_top2": "top2",
+    "r_precision_top3": "top3",
+    "fid": "FID",
+    "mm_dist": "MM Dist",
+    "diversity": "Diversity",
+    "mmodality": "MModality",
+}
+SPATIAL_COLUMNS = {
+    "average_error": "avg err (m)",
+    "trajectory_error_0.2": "traj err 0.2",
+    "trajectory_error_0.5": "traj err 0.5",
+    "location_error_0.2": "loc err 0.2",
+    "location_error_0.5": "loc err 0.5",
+    "foot_skating": "foot skating",
+}
 
 
 def markdown_table(header: list[str], rows: list[list[str]]) -> str:
@@ -463,16 +563,33 @@ def compare(results: dict, baseline: dict, baseline_name: str) -> dict:
 
 def format_comparison(comparison: dict) -> str:
     """`compare`'s result as a markdown section."""
-    rows = [[row["set"], T2M_COLUMNS[row["metric"]], metrics.format_interval(row["new"]["values"]),
-             metrics.format_interval(row["baseline"]["values"]), row["verdict"]] for row in comparison["rows"]]
-    rows += [["-", name, f"{new[0]} of {new[1]} ({new[0] / new[1]:.0%})",
-              f"{old[0]} of {old[1]} ({old[0] / old[1]:.0%})", "-"]
-             for name, (new, old) in comparison["counts"].items()]
+    rows = [
+        [
+            row["set"],
+            T2M_COLUMNS[row["metric"]],
+            metrics.format_interval(row["new"]["values"]),
+            metrics.format_interval(row["baseline"]["values"]),
+            row["verdict"],
+        ]
+        for row in comparison["rows"]
+    ]
+    rows += [
+        [
+            "-",
+            name,
+            f"{new[0]} of {new[1]} ({new[0] / new[1]:.0%})",
+            f"{old[0]} of {old[1]} ({old[0] / old[1]:.0%})",
+            "-",
+        ]
+        for name, (new, old) in comparison["counts"].items()
+    ]
     columns = ["set", "figure", "this bundle", "baseline", "verdict"]
     text = f"### Against {comparison['baseline']}\n" + markdown_table(columns, rows)
     if not comparison["comparable"]:
-        text += ("\n\nThe Real rows differ: the baseline was scored with another evaluator or other clips, "
-                 "so these figures do not compare. Score both with the same evaluator.")
+        text += (
+            "\n\nThe Real rows differ: the baseline was scored with another evaluator or other clips, "
+            "so these figures do not compare. Score both with the same evaluator."
+        )
     return text
 
 
@@ -480,15 +597,19 @@ def format_report(results: dict) -> str:
     """The results of `evaluate` as markdown tables."""
     cfg, bundle, parts = results["config"], results["bundle"], []
     n = cfg["seeds"]
-    stages = [[stage, info["checkpoint"], str(info["step"]), f"{info['elapsed_s'] / 60:.1f}"]
-              for stage, info in bundle["training"].items()]
+    stages = [
+        [stage, info["checkpoint"], str(info["step"]), f"{info['elapsed_s'] / 60:.1f}"]
+        for stage, info in bundle["training"].items()
+    ]
     sampler = bundle["sampler"]
-    parts.append(f"### Bundle {bundle['path']} (generation.onnx {bundle['files']['generation.onnx']['sha256'][:12]})\n"
-                 + markdown_table(["stage", "checkpoint", "steps", "minutes"], stages)
-                 + f"\n\nServed through the engine: {cfg['steps'] or sampler['steps']} {sampler['solver']} steps, "
-                   f"guidance {sampler['guidance_scale'] if cfg['guidance_scale'] is None else cfg['guidance_scale']}, "
-                   f"{n} seeds "
-                   f"(mean ±1.96 std/sqrt({n})).")
+    parts.append(
+        f"### Bundle {bundle['path']} (generation.onnx {bundle['files']['generation.onnx']['sha256'][:12]})\n"
+        + markdown_table(["stage", "checkpoint", "steps", "minutes"], stages)
+        + f"\n\nServed through the engine: {cfg['steps'] or sampler['steps']} {sampler['solver']} steps, "
+        f"guidance {sampler['guidance_scale'] if cfg['guidance_scale'] is None else cfg['guidance_scale']}, "
+        f"{n} seeds "
+        f"(mean ±1.96 std/sqrt({n}))."
+    )
     if "motion" in results:
         parts.append("### Motion check\n" + motion_goals.format_rows(results["motion"]))
     if "unseen" in results:
@@ -498,35 +619,49 @@ def format_report(results: dict) -> str:
             continue
         t2m = results[part]
         rows = [[name] + [cell(row, metric) for metric in T2M_COLUMNS] for name, row in t2m["rows"].items()]
-        parts.append(f"### Text-to-motion, {title} ({t2m['clips']} {cfg['split']} clips; FID against "
-                     f"{t2m['reference_clips']} {cfg['reference_split']} clips; "
-                     f"MModality {t2m['mmodality_samples']})\n"
-                     + markdown_table(["row"] + list(T2M_COLUMNS.values()), rows))
+        parts.append(
+            f"### Text-to-motion, {title} ({t2m['clips']} {cfg['split']} clips; FID against "
+            f"{t2m['reference_clips']} {cfg['reference_split']} clips; "
+            f"MModality {t2m['mmodality_samples']})\n" + markdown_table(["row"] + list(T2M_COLUMNS.values()), rows)
+        )
     for part, title in (("spatial_single", "single person"), ("spatial_pair", "person 2 of a two-person request")):
         if part not in results:
             continue
         spatial = results[part]
-        rows = [[kind, name] + [cell(row, metric) for metric in SPATIAL_COLUMNS]
-                for kind, kind_rows in spatial["rows"].items() for name, row in kind_rows.items()]
+        rows = [
+            [kind, name] + [cell(row, metric) for metric in SPATIAL_COLUMNS]
+            for kind, kind_rows in spatial["rows"].items()
+            for name, row in kind_rows.items()
+        ]
         clips = ", ".join(f"{count} with {kind}" for kind, count in spatial["clips"].items())
-        parts.append(f"### Spatial control, {title} ({clips})\n"
-                     + markdown_table(["targets", "row"] + list(SPATIAL_COLUMNS.values()), rows))
+        parts.append(
+            f"### Spatial control, {title} ({clips})\n"
+            + markdown_table(["targets", "row"] + list(SPATIAL_COLUMNS.values()), rows)
+        )
     if "groups" in results:
         generated = [name for name in (FULL, PARALLEL) if all(name in g for g in results["groups"].values())]
-        rows = [[size, str(g["clips"]), f"{g[REAL]:.3f}"] + [metrics.format_interval(g[name]["values"])
-                                                             for name in generated]
-                for size, g in results["groups"].items()]
-        parts.append(f"### Groups: fraction of frames with two pelvises closer than {metrics.PROXIMITY} m\n"
-                     + markdown_table(["persons", "clips", REAL, *generated], rows))
+        rows = [
+            [size, str(g["clips"]), f"{g[REAL]:.3f}"]
+            + [metrics.format_interval(g[name]["values"]) for name in generated]
+            for size, g in results["groups"].items()
+        ]
+        parts.append(
+            f"### Groups: fraction of frames with two pelvises closer than {metrics.PROXIMITY} m\n"
+            + markdown_table(["persons", "clips", REAL, *generated], rows)
+        )
     for part, name in (("probes", FULL), ("probes_parallel", PARALLEL)):
         if part in results:
-            parts.append(f"### Semantic probes ({name}, {cfg['probe_seconds']:g} s, {n} seeds)\n```\n"
-                         + format_probe_table(results[part])
-                         + f"\n```\n{motion_goals.probe_rates(results[part])} pass.")
+            parts.append(
+                f"### Semantic probes ({name}, {cfg['probe_seconds']:g} s, {n} seeds)\n```\n"
+                + format_probe_table(results[part])
+                + f"\n```\n{motion_goals.probe_rates(results[part])} pass."
+            )
     if "comparison" in results:
         parts.append(format_comparison(results["comparison"]))
     seconds = results["seconds"]
-    parts.append("Wall time: " + ", ".join(f"{part} {s:.1f} s" for part, s in seconds.items() if part != "total")
-                 + f"; total {seconds['total'] / 60:.1f} min.")
+    parts.append(
+        "Wall time: "
+        + ", ".join(f"{part} {s:.1f} s" for part, s in seconds.items() if part != "total")
+        + f"; total {seconds['total'] / 60:.1f} min."
+    )
     return "\n\n".join(parts)
-

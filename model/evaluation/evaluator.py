@@ -11,6 +11,7 @@ key-padding-masked, so one encoder reads 1- and 2-person clips. Text encoder: an
 learnable temperature; clips in a batch that share a text are all positives of it (soft targets), as
 a template corpus repeats sentences.
 """
+
 from __future__ import annotations
 
 import math
@@ -34,15 +35,15 @@ TEXT_CACHE = "text_embeddings.npz"
 
 @dataclass(frozen=True)
 class EvaluatorConfig:
-    text_dim: int = 384     # MiniLM sentence embedding
-    embed_dim: int = 512    # the shared embedding space
+    text_dim: int = 384  # MiniLM sentence embedding
+    embed_dim: int = 512  # the shared embedding space
     d_model: int = 256
     layers: int = 4
     heads: int = 4
     ff_dim: int = 512
     dropout: float = 0.1
-    patch: int = 8          # frames per motion token (0.4 s at 20 fps)
-    max_frames: int = 200   # longer clips are cut to their first max_frames
+    patch: int = 8  # frames per motion token (0.4 s at 20 fps)
+    max_frames: int = 200  # longer clips are cut to their first max_frames
     max_persons: int = 2
     temperature: float = 0.07  # initial; learnt
 
@@ -61,8 +62,9 @@ class MotionEncoder(nn.Module):
         self.time_embedding = nn.Parameter(torch.randn(math.ceil(config.max_frames / config.patch), d) * 0.02)
         self.person_embedding = nn.Parameter(torch.randn(config.max_persons, d) * 0.02)
         self.query = nn.Parameter(torch.randn(d) * 0.02)
-        layer = nn.TransformerEncoderLayer(d, config.heads, config.ff_dim, config.dropout,
-                                           activation="gelu", batch_first=True, norm_first=True)
+        layer = nn.TransformerEncoderLayer(
+            d, config.heads, config.ff_dim, config.dropout, activation="gelu", batch_first=True, norm_first=True
+        )
         self.transformer = nn.TransformerEncoder(layer, config.layers, enable_nested_tensor=False)
         self.norm = nn.LayerNorm(d)
         self.out = nn.Linear(d, config.embed_dim)
@@ -84,8 +86,12 @@ class MotionEncoder(nn.Module):
 class TextHead(nn.Module):
     def __init__(self, config: EvaluatorConfig):
         super().__init__()
-        self.mlp = nn.Sequential(nn.Linear(config.text_dim, config.embed_dim), nn.GELU(),
-                                 nn.Dropout(config.dropout), nn.Linear(config.embed_dim, config.embed_dim))
+        self.mlp = nn.Sequential(
+            nn.Linear(config.text_dim, config.embed_dim),
+            nn.GELU(),
+            nn.Dropout(config.dropout),
+            nn.Linear(config.embed_dim, config.embed_dim),
+        )
 
     def forward(self, sentence: torch.Tensor) -> torch.Tensor:
         return F.normalize(self.mlp(sentence), dim=-1)
@@ -117,9 +123,9 @@ class Evaluator(nn.Module):
         valid = torch.zeros(len(clips), persons, frames, dtype=torch.bool)
         for i, clip in enumerate(clips):
             for p, features in enumerate(clip):
-                x = torch.as_tensor(np.asarray(features)[:config.max_frames, :MOTION_DIM], dtype=torch.float32)
-                motion[i, p, :len(x)] = (x - self.mean) / self.std
-                valid[i, p, :len(x)] = True
+                x = torch.as_tensor(np.asarray(features)[: config.max_frames, :MOTION_DIM], dtype=torch.float32)
+                motion[i, p, : len(x)] = (x - self.mean) / self.std
+                valid[i, p, : len(x)] = True
         return motion, valid
 
     def logits(self, motion_embeddings, text_embeddings) -> torch.Tensor:
@@ -129,8 +135,7 @@ class Evaluator(nn.Module):
     def embed_motion(self, clips, batch_size: int = 64) -> np.ndarray:
         """(N, embed_dim) float32 embeddings of N clips, each a list of per-person (T, 262) features."""
         self.eval()
-        out = [self.motion_encoder(*self.prepare(clips[i:i + batch_size]))
-               for i in range(0, len(clips), batch_size)]
+        out = [self.motion_encoder(*self.prepare(clips[i : i + batch_size])) for i in range(0, len(clips), batch_size)]
         return torch.cat(out).numpy()
 
     @torch.no_grad()
@@ -173,6 +178,7 @@ def sentence_embeddings(corpus_dir, texts, encoder=None) -> dict[str, np.ndarray
     if missing:
         if encoder is None:
             from model.text_encoder import SentenceEncoder
+
             encoder = SentenceEncoder.from_package()
         cache.update(zip(missing, np.asarray(encoder.encode(missing), dtype=np.float32)))
         keys = sorted(cache)
@@ -215,9 +221,19 @@ def retrieval(model: Evaluator, split: Split, sentences: torch.Tensor) -> dict[s
     return result
 
 
-def train_evaluator(corpus_dir, out_path, steps: int = 1200, batch: int = 64, seed: int = 0,
-                    config: EvaluatorConfig | None = None, lr: float = 5e-4, weight_decay: float = 0.01,
-                    eval_every: int = 250, encoder=None, log=print) -> dict:
+def train_evaluator(
+    corpus_dir,
+    out_path,
+    steps: int = 1200,
+    batch: int = 64,
+    seed: int = 0,
+    config: EvaluatorConfig | None = None,
+    lr: float = 5e-4,
+    weight_decay: float = 0.01,
+    eval_every: int = 250,
+    encoder=None,
+    log=print,
+) -> dict:
     """Train on the corpus's train split (scene texts), validate on val, save to out_path.
 
     The motion statistics are the corpus's stats.npz; the sentence embeddings are computed once and
@@ -236,8 +252,10 @@ def train_evaluator(corpus_dir, out_path, steps: int = 1200, batch: int = 64, se
         raise ValueError(f"{corpus_dir}: fewer than two usable train clips")
     cached = sentence_embeddings(corpus_dir, list(sentence_index), encoder)
     sentences = torch.as_tensor(np.stack([cached[t] for t in sentence_index]))
-    log(f"evaluator: {len(train.clips)} train / {len(val.clips)} val clips, {len(sentence_index)} sentences, "
-        f"loaded in {time.perf_counter() - start:.1f} s")
+    log(
+        f"evaluator: {len(train.clips)} train / {len(val.clips)} val clips, {len(sentence_index)} sentences, "
+        f"loaded in {time.perf_counter() - start:.1f} s"
+    )
 
     mean, std = load_stats(Path(corpus_dir) / "stats.npz")
     model = Evaluator(config, mean, std)
@@ -270,8 +288,11 @@ def train_evaluator(corpus_dir, out_path, steps: int = 1200, batch: int = 64, se
             scores = retrieval(model, val, sentences)
             history["val"].append({"step": step, **scores})
             window = history["loss"][-eval_every:]
-            log(f"step {step}/{steps}  loss {np.mean(window):.3f}  temperature "
-                f"{1 / model.log_scale.exp().item():.3f}  val " + "  ".join(f"{k} {v:.3f}" for k, v in scores.items())
-                + f"  ({time.perf_counter() - start:.0f} s)")
+            log(
+                f"step {step}/{steps}  loss {np.mean(window):.3f}  temperature "
+                f"{1 / model.log_scale.exp().item():.3f}  val "
+                + "  ".join(f"{k} {v:.3f}" for k, v in scores.items())
+                + f"  ({time.perf_counter() - start:.0f} s)"
+            )
     save_evaluator(model, out_path, history)
     return history

@@ -5,6 +5,7 @@ the other: R-precision, FID, MM Dist, Diversity, MModality (InterGen/T2M convent
 (T, 22, 3) joint positions in metres at the model frame rate: spatial-control errors, foot skating, stance
 onsets and the root proximity of groups. `summarize` turns repeats into mean +- 1.96 std / sqrt(n).
 """
+
 from __future__ import annotations
 
 import numpy as np

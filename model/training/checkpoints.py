@@ -1,5 +1,6 @@
 """A training run's files: the checkpoint of each stage in the run directory, what training writes and
 `freemotion export` reads (torch), and the weights a run may start from instead of from scratch."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -22,11 +23,11 @@ def load_checkpoint(path) -> dict:
 class Run:
     generation: GenerationModule
     interaction: InteractionModule
-    hinted: bool                 # spatial.pt was found: its hint encoder is trained
+    hinted: bool  # spatial.pt was found: its hint encoder is trained
     config: ModelConfig
     mean: np.ndarray
     std: np.ndarray
-    checkpoints: dict            # stage -> file, step, elapsed, finished, init_from
+    checkpoints: dict  # stage -> file, step, elapsed, finished, init_from
 
 
 def load_run(run_dir) -> Run:
@@ -45,10 +46,23 @@ def load_run(run_dir) -> Run:
     generation.load_state_dict(checkpoints["1"]["model"])
     interaction = InteractionModule(GenerationModule(config))
     interaction.load_state_dict(checkpoints["spatial" if "spatial" in found else "2"]["model"])
-    info = {stage: {"file": str(found[stage]), **{key: c[key] for key in ("step", "elapsed", "finished")},
-                    "init_from": c.get("init_from")} for stage, c in checkpoints.items()}
-    return Run(generation.eval(), interaction.eval(), "spatial" in found, config,
-               checkpoints["1"]["mean"].numpy(), checkpoints["1"]["std"].numpy(), info)
+    info = {
+        stage: {
+            "file": str(found[stage]),
+            **{key: c[key] for key in ("step", "elapsed", "finished")},
+            "init_from": c.get("init_from"),
+        }
+        for stage, c in checkpoints.items()
+    }
+    return Run(
+        generation.eval(),
+        interaction.eval(),
+        "spatial" in found,
+        config,
+        checkpoints["1"]["mean"].numpy(),
+        checkpoints["1"]["std"].numpy(),
+        info,
+    )
 
 
 @dataclass(frozen=True)

@@ -3,55 +3,93 @@ runs.
 
 A subcommand is a pair: `_add_NAME(subparsers)` declares its arguments and sets `run=_run_NAME`.
 """
+
 from __future__ import annotations
 
 
 # ---------------------------------------------------------------- train
 def _add_train(subparsers) -> None:
-    p = subparsers.add_parser("train", help="train the denoisers (stage 1, stage 2, spatial control)",
-                              description="Train the generation module (stage 1), the interaction module (stage 2) "
-                                          "and its spatial control (spatial) on a corpus; checkpoints and log.jsonl "
-                                          "go to --out.")
+    p = subparsers.add_parser(
+        "train",
+        help="train the denoisers (stage 1, stage 2, spatial control)",
+        description="Train the generation module (stage 1), the interaction module (stage 2) "
+        "and its spatial control (spatial) on a corpus; checkpoints and log.jsonl "
+        "go to --out.",
+    )
     p.add_argument("--corpus", required=True, help="corpus directory (InterHuman layout with stats.npz)")
     p.add_argument("--out", required=True, help="run directory: stage1.pt, stage2.pt, spatial.pt, log.jsonl")
-    p.add_argument("--stage", choices=("1", "2", "spatial", "all"), default="all",
-                   help="stage to train; all runs 1, 2, spatial in turn (default all)")
+    p.add_argument(
+        "--stage",
+        choices=("1", "2", "spatial", "all"),
+        default="all",
+        help="stage to train; all runs 1, 2, spatial in turn (default all)",
+    )
     p.add_argument("--steps", type=int, help="optimiser steps per stage (the cosine schedule's length)")
-    p.add_argument("--minutes", type=float, help="wall-clock budget per stage: stops and saves when spent "
-                                                 "(without --steps the cosine schedule spans it)")
+    p.add_argument(
+        "--minutes",
+        type=float,
+        help="wall-clock budget per stage: stops and saves when spent (without --steps the cosine schedule spans it)",
+    )
     p.add_argument("--batch", type=int, default=32, help="batch size (default 32)")
     p.add_argument("--crop", type=int, default=120, help="longest training window in frames (default 120)")
-    p.add_argument("--config", choices=("cpu_default", "tiny"), default="cpu_default",
-                   help="network size (default cpu_default)")
+    p.add_argument(
+        "--config", choices=("cpu_default", "tiny"), default="cpu_default", help="network size (default cpu_default)"
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of initialisation and data order (default 0)")
     p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     p.add_argument("--val-every", type=int, default=250, help="validation and checkpoint interval (default 250)")
-    p.add_argument("--lr", type=float,
-                   help="peak learning rate (default: each stage's own, model/training/train.py STAGE_LR)")
-    p.add_argument("--ema-decay", type=float, default=0.0,
-                   help="decay of an exponential moving average of the weights, which the checkpoints then serve "
-                        "(default 0: none)")
+    p.add_argument(
+        "--lr", type=float, help="peak learning rate (default: each stage's own, model/training/train.py STAGE_LR)"
+    )
+    p.add_argument(
+        "--ema-decay",
+        type=float,
+        default=0.0,
+        help="decay of an exponential moving average of the weights, which the checkpoints then serve "
+        "(default 0: none)",
+    )
     p.add_argument("--warmup", type=int, default=200, help="linear warm-up steps (default 200)")
-    p.add_argument("--lr-floor", type=float, default=0.0,
-                   help="the cosine schedule ends at this fraction of the peak learning rate (default 0)")
-    p.add_argument("--timestep-power", type=float, default=1.0,
-                   help="training timesteps t = 1000 u^p, u uniform: below 1 the noisier steps come up more often "
-                        "(default 1: uniform)")
-    p.add_argument("--loss-weight", action="append", default=[], metavar="TERM=WEIGHT",
-                   help="override one loss weight of model/training/losses.py LossWeights, e.g. velocity=3 "
-                        "(repeatable)")
+    p.add_argument(
+        "--lr-floor",
+        type=float,
+        default=0.0,
+        help="the cosine schedule ends at this fraction of the peak learning rate (default 0)",
+    )
+    p.add_argument(
+        "--timestep-power",
+        type=float,
+        default=1.0,
+        help="training timesteps t = 1000 u^p, u uniform: below 1 the noisier steps come up more often "
+        "(default 1: uniform)",
+    )
+    p.add_argument(
+        "--loss-weight",
+        action="append",
+        default=[],
+        metavar="TERM=WEIGHT",
+        help="override one loss weight of model/training/losses.py LossWeights, e.g. velocity=3 (repeatable)",
+    )
     p.add_argument("--d-model", type=int, help="transformer width (default: the --config's)")
     p.add_argument("--blocks", type=int, help="transformer blocks (default: the --config's)")
     p.add_argument("--ff-dim", type=int, help="feed-forward width (default: the --config's)")
-    p.add_argument("--text-gain", type=float, help="factor on the sentence embedding before the network's text "
-                                                   "linear (default: the --config's)")
-    p.add_argument("--partner-frames", action="store_true",
-                   help="the interaction module also reads the others' features of each frame directly "
-                        "(model/config.py partner_frames; allowed with --init-from: the new layer starts at zero)")
-    p.add_argument("--init-from", metavar="BUNDLE",
-                   help="start stages 1 and 2 from the weights of this model bundle (e.g. bundle, the shipped one) "
-                        "instead of from scratch; the network size is the bundle's (--partner-frames may be "
-                        "added), and its feature statistics normalise the corpus, which may be a wider one")
+    p.add_argument(
+        "--text-gain",
+        type=float,
+        help="factor on the sentence embedding before the network's text linear (default: the --config's)",
+    )
+    p.add_argument(
+        "--partner-frames",
+        action="store_true",
+        help="the interaction module also reads the others' features of each frame directly "
+        "(model/config.py partner_frames; allowed with --init-from: the new layer starts at zero)",
+    )
+    p.add_argument(
+        "--init-from",
+        metavar="BUNDLE",
+        help="start stages 1 and 2 from the weights of this model bundle (e.g. bundle, the shipped one) "
+        "instead of from scratch; the network size is the bundle's (--partner-frames may be "
+        "added), and its feature statistics normalise the corpus, which may be a wider one",
+    )
     p.add_argument("--resume", action="store_true", help="continue from the checkpoints in --out")
     p.set_defaults(run=_run_train)
 
@@ -89,17 +127,37 @@ def _run_train(args) -> int:
     from export.onnx_weights import read_bundle
     from model.training.train import MODEL_CONFIGS, STAGES, TrainConfig, train
 
-    cfg = TrainConfig(steps=args.steps, minutes=args.minutes, batch=args.batch, crop_frames=args.crop,
-                      seed=args.seed, threads=args.threads, val_every=args.val_every, lr=args.lr,
-                      ema_decay=args.ema_decay, warmup_steps=args.warmup, lr_floor=args.lr_floor,
-                      timestep_power=args.timestep_power, loss_weights=_loss_weights(args.loss_weight))
-    sizes = {name: value for name, value in (("d_model", args.d_model), ("n_blocks", args.blocks),
-                                             ("ff_dim", args.ff_dim), ("text_gain", args.text_gain))
-             if value is not None}
+    cfg = TrainConfig(
+        steps=args.steps,
+        minutes=args.minutes,
+        batch=args.batch,
+        crop_frames=args.crop,
+        seed=args.seed,
+        threads=args.threads,
+        val_every=args.val_every,
+        lr=args.lr,
+        ema_decay=args.ema_decay,
+        warmup_steps=args.warmup,
+        lr_floor=args.lr_floor,
+        timestep_power=args.timestep_power,
+        loss_weights=_loss_weights(args.loss_weight),
+    )
+    sizes = {
+        name: value
+        for name, value in (
+            ("d_model", args.d_model),
+            ("n_blocks", args.blocks),
+            ("ff_dim", args.ff_dim),
+            ("text_gain", args.text_gain),
+        )
+        if value is not None
+    }
     stages = STAGES if args.stage == "all" else (args.stage,)
     if args.init_from and (sizes or args.config != "cpu_default"):
-        raise SystemExit("freemotion train: --init-from takes the bundle's network: leave out --config, --d-model, "
-                         "--blocks, --ff-dim and --text-gain")
+        raise SystemExit(
+            "freemotion train: --init-from takes the bundle's network: leave out --config, --d-model, "
+            "--blocks, --ff-dim and --text-gain"
+        )
     try:
         initial = read_bundle(args.init_from) if args.init_from else None
         network = initial.config if initial is not None else MODEL_CONFIGS[args.config]()

@@ -8,6 +8,7 @@ Every term is a mean over the entries its masks select, pooled over the batch (0
 selected). `valid` (B, T) marks real frames. `sample_weight` (B,) selects the samples that take the
 geometric terms (`geometric_sample_weight(t)`); None means all of them.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -18,7 +19,7 @@ from model.skeleton import BONES, FOOT_JOINTS, NUM_JOINTS
 
 # Geometric terms only where x0 is predictable enough to have a shape: t <= 700 of 1000 steps.
 GEOMETRIC_MAX_T = 700
-NEAR = 1.0   # m: the distance map counts joint pairs the prediction puts closer than this
+NEAR = 1.0  # m: the distance map counts joint pairs the prediction puts closer than this
 TOUCH = 0.1  # m: joint affinity pulls together joint pairs closer than this in the ground truth
 
 
@@ -29,12 +30,12 @@ class LossWeights:
     reconstruction: float = 1.0
     velocity: float = 30.0
     bone_length: float = 10.0
-    body_shape: float = 30.0     # not in the release: see body_shape()
+    body_shape: float = 30.0  # not in the release: see body_shape()
     foot_contact: float = 30.0
-    pose: float = 0.0            # off in the shipped recipe: see pose()
-    distance_map: float = 3.0    # stage 2 only
+    pose: float = 0.0  # off in the shipped recipe: see pose()
+    distance_map: float = 3.0  # stage 2 only
     joint_affinity: float = 3.0  # stage 2 only
-    reach: float = 0.0           # stage 2 only; not in the release: see interaction()
+    reach: float = 0.0  # stage 2 only; not in the release: see interaction()
 
     def total(self, terms: dict[str, torch.Tensor]) -> torch.Tensor:
         """Weighted sum of the terms computed, keyed by loss name."""

@@ -10,6 +10,7 @@ copy of the trained generation module (the control branch) reads the target toge
 of already generated persons and adds its features into the frozen generation module, block by block,
 through zero-initialised linears.
 """
+
 from __future__ import annotations
 
 import copy
@@ -74,8 +75,7 @@ class SelfAttention(nn.Module):
         batch, tokens, width = h.shape
         qkv = self.qkv(self.norm(h, emb)).reshape(batch, tokens, 3, self.n_heads, width // self.n_heads)
         q, k, v = qkv.permute(2, 0, 3, 1, 4)  # each (B, heads, tokens, head width)
-        y = F.scaled_dot_product_attention(q, k, v, attn_mask=bias,
-                                           dropout_p=self.dropout if self.training else 0.0)
+        y = F.scaled_dot_product_attention(q, k, v, attn_mask=bias, dropout_p=self.dropout if self.training else 0.0)
         return self.out(y.transpose(1, 2).reshape(batch, tokens, width))
 
 
@@ -114,8 +114,9 @@ class Embedding(nn.Module):
         super().__init__()
         self.d_model = cfg.d_model
         self.motion = nn.Linear(cfg.feature_dim, cfg.d_model)
-        self.timestep = nn.Sequential(nn.Linear(cfg.d_model, cfg.d_model), nn.SiLU(),
-                                      nn.Linear(cfg.d_model, cfg.d_model))
+        self.timestep = nn.Sequential(
+            nn.Linear(cfg.d_model, cfg.d_model), nn.SiLU(), nn.Linear(cfg.d_model, cfg.d_model)
+        )
         self.text = nn.Linear(cfg.text_dim, cfg.d_model)
         self.text_gain = cfg.text_gain
 
@@ -185,8 +186,15 @@ class HintEncoder(nn.Module):
     def __init__(self, cfg: ModelConfig):
         super().__init__()
         d, joints = cfg.d_model, cfg.hint_joints
-        self.net = nn.Sequential(nn.Linear(4 * joints, d), nn.SiLU(), nn.Linear(d, d), nn.SiLU(),
-                                 nn.Linear(d, d), nn.SiLU(), zero_init(nn.Linear(d, d)))
+        self.net = nn.Sequential(
+            nn.Linear(4 * joints, d),
+            nn.SiLU(),
+            nn.Linear(d, d),
+            nn.SiLU(),
+            nn.Linear(d, d),
+            nn.SiLU(),
+            zero_init(nn.Linear(d, d)),
+        )
 
     def forward(self, hint, hint_mask):
         """hint (B, T, 3 J) normalised joint positions; hint_mask (B, T, J) bool: joint j controlled."""
@@ -217,8 +225,7 @@ class InteractionModule(nn.Module):
         self.cfg = cfg
         self.embed = copy.deepcopy(generation.embed)  # one input Linear and PE for target and others
         self.blocks = nn.ModuleList([InteractiveBlock(block) for block in generation.blocks])
-        self.injections = nn.ModuleList([zero_init(nn.Linear(cfg.d_model, cfg.d_model))
-                                         for _ in range(cfg.n_blocks)])
+        self.injections = nn.ModuleList([zero_init(nn.Linear(cfg.d_model, cfg.d_model)) for _ in range(cfg.n_blocks)])
         self.hint_encoder = HintEncoder(cfg)
         self.partner = zero_init(nn.Linear(cfg.feature_dim, cfg.d_model)) if cfg.partner_frames else None
         for p in self.trainable_parameters():  # the copies of an already frozen module must train

@@ -29,6 +29,7 @@ text (the service's case when a request has no per-person texts); with probabili
 zero vector (classifier-free guidance's unconditional branch). Sentence embeddings come from the
 corpus's cache (model.evaluation.evaluator.sentence_embeddings), computed once with MiniLM.
 """
+
 from __future__ import annotations
 
 import json
@@ -79,26 +80,26 @@ STAGE_LR = {"1": 3e-3, "2": 1e-3, "spatial": 1e-3}
 
 @dataclass(frozen=True)
 class TrainConfig:
-    steps: int | None = None       # per stage; also the length of the cosine schedule
-    minutes: float | None = None   # per stage: stop (and save) once this much wall time is spent
+    steps: int | None = None  # per stage; also the length of the cosine schedule
+    minutes: float | None = None  # per stage: stop (and save) once this much wall time is spent
     batch: int = 32
-    crop_frames: int = 120         # longest training window (6 s); shorter clips are taken whole
-    lr: float | None = None        # peak learning rate; None: STAGE_LR's for each stage
+    crop_frames: int = 120  # longest training window (6 s); shorter clips are taken whole
+    lr: float | None = None  # peak learning rate; None: STAGE_LR's for each stage
     weight_decay: float = 2e-5
-    warmup_steps: int = 200        # at most a tenth of `steps`
-    lr_floor: float = 0.0          # the cosine decays to lr * lr_floor instead of 0
-    timestep_power: float = 1.0    # t = N u^p for u uniform in [0, 1): p < 1 draws noisier steps more often
+    warmup_steps: int = 200  # at most a tenth of `steps`
+    lr_floor: float = 0.0  # the cosine decays to lr * lr_floor instead of 0
+    timestep_power: float = 1.0  # t = N u^p for u uniform in [0, 1): p < 1 draws noisier steps more often
     loss_weights: losses.LossWeights = losses.LossWeights()
-    ema_decay: float = 0.0         # > 0: keep an exponential moving average of the weights; it is what the
-                                   # checkpoint's "model" holds (validated, exported, continued by the next stage)
+    ema_decay: float = 0.0  # > 0: keep an exponential moving average of the weights; it is what the
+    # checkpoint's "model" holds (validated, exported, continued by the next stage)
     grad_clip: float = 0.5
     text_dropout: float = 0.1
     scene_as_person_text: float = 0.3
-    mirror: bool = True            # train on mirror images (mirrored texts) half of the time
-    hint_share: float = 0.8        # spatial stage: samples with hints
-    single_share: float = 0.5      # spatial stage: K = 0 samples (one person alone)
+    mirror: bool = True  # train on mirror images (mirrored texts) half of the time
+    hint_share: float = 0.8  # spatial stage: samples with hints
+    single_share: float = 0.5  # spatial stage: K = 0 samples (one person alone)
     log_every: int = 10
-    val_every: int = 250           # also the checkpoint interval
+    val_every: int = 250  # also the checkpoint interval
     val_batches: int = 4
     sample_prompts: int = 4
     sample_steps: int = 20
@@ -111,8 +112,9 @@ class TrainConfig:
             raise ValueError("give steps or minutes (per stage)")
 
     def finished(self, step: int, elapsed: float) -> bool:
-        return ((self.steps is not None and step >= self.steps)
-                or (self.minutes is not None and elapsed >= 60.0 * self.minutes))
+        return (self.steps is not None and step >= self.steps) or (
+            self.minutes is not None and elapsed >= 60.0 * self.minutes
+        )
 
     def learning_rate(self, step: int, elapsed: float) -> float:
         """Linear warm-up, then cosine decay to lr * lr_floor over `steps`; over the time budget when steps
@@ -131,7 +133,7 @@ class TrainConfig:
 class Scene:
     """One clip as training reads it."""
 
-    persons: list[np.ndarray]      # (T, 262) float32 normalised features per person
+    persons: list[np.ndarray]  # (T, 262) float32 normalised features per person
     scene_texts: list[str]
     person_texts: list[list[str]]  # per person, line-aligned with scene_texts ([] if not annotated)
 
@@ -150,11 +152,13 @@ class FeatureMirror:
         xyz = (3 * twin[:, None] + np.arange(3)).ravel()
         sixd = (6 * (twin[1:, None] - 1) + np.arange(6)).ravel()  # the rotations are of joints 1..21
         contacts = np.array([FOOT_JOINTS.index(MIRROR[j]) for j in FOOT_JOINTS])
-        source = np.concatenate([POSITIONS.start + xyz, DISPLACEMENTS.start + xyz, ROTATIONS.start + sixd,
-                                 CONTACTS.start + contacts])
+        source = np.concatenate(
+            [POSITIONS.start + xyz, DISPLACEMENTS.start + xyz, ROTATIONS.start + sixd, CONTACTS.start + contacts]
+        )
         sixd_sign = matrix_to_6d(np.outer(flip, flip))  # (M R M)_ij = flip_i flip_j R_ij
-        sign = np.concatenate([np.tile(flip, 2 * NUM_JOINTS), np.tile(sixd_sign, NUM_JOINTS - 1),
-                               np.ones(len(contacts))])
+        sign = np.concatenate(
+            [np.tile(flip, 2 * NUM_JOINTS), np.tile(sixd_sign, NUM_JOINTS - 1), np.ones(len(contacts))]
+        )
         # z = (x - mean) / std and x' = sign * x[source], so z' = scale * z[source] + shift.
         self.source = source
         self.scale = (sign * std[source] / std).astype(np.float32)
@@ -166,8 +170,11 @@ class FeatureMirror:
 
 def load_scenes(root, split: str, mean, std, fps: float) -> list[Scene]:
     """Every clip of `split` that has a scene text, normalised."""
-    return [Scene([normalize(f, mean, std) for f in record.features], record.scene_texts, record.person_texts)
-            for record in iter_interhuman(root, split, fps) if record.scene_texts]
+    return [
+        Scene([normalize(f, mean, std) for f in record.features], record.scene_texts, record.person_texts)
+        for record in iter_interhuman(root, split, fps)
+        if record.scene_texts
+    ]
 
 
 class TextTable:
@@ -266,8 +273,9 @@ def draw_hint_mask(rng, frames: int) -> np.ndarray:
     return mask
 
 
-def condition_text(table: TextTable, scene: Scene, person: int, line: int, scene_as_person: bool,
-                   mirrored: bool = False) -> np.ndarray:
+def condition_text(
+    table: TextTable, scene: Scene, person: int, line: int, scene_as_person: bool, mirrored: bool = False
+) -> np.ndarray:
     """(enc(individual text) + enc(scene text)) / 2; the scene text where no individual text exists."""
     scene_text = scene.scene_texts[line]
     texts = scene.person_texts[person]
@@ -286,8 +294,9 @@ def draw_timesteps(rng, size: int, power: float) -> np.ndarray:
     return np.minimum(steps, SOLVER.num_train_steps - 1)
 
 
-def make_batch(examples: list[Example], scenes: list[Scene], data: TrainingData, rng, cfg: TrainConfig,
-               timesteps=None) -> dict:
+def make_batch(
+    examples: list[Example], scenes: list[Scene], data: TrainingData, rng, cfg: TrainConfig, timesteps=None
+) -> dict:
     """Crop (windows of at most cfg.crop_frames), mirror, pad to the longest example, draw timesteps and
     noise, and q-sample x_t; numpy, then torch.
 
@@ -310,8 +319,10 @@ def make_batch(examples: list[Example], scenes: list[Scene], data: TrainingData,
     text = np.zeros((batch, data.texts.vectors.shape[1]), dtype=np.float32)
     for i, (example, (start, length)) in enumerate(zip(examples, crops)):
         scene = scenes[example.scene]
-        windows = {person: scene.persons[person][start:start + length]
-                   for person in dict.fromkeys([0, example.target, *example.others])}
+        windows = {
+            person: scene.persons[person][start : start + length]
+            for person in dict.fromkeys([0, example.target, *example.others])
+        }
         if start > 0:  # a window from the middle of the clip: into its own first frame's canonical frame
             raw = recanonicalize_features([denormalize(w, data.mean, data.std) for w in windows.values()])
             windows = {person: normalize(w, data.mean, data.std) for person, w in zip(windows, raw)}
@@ -331,9 +342,17 @@ def make_batch(examples: list[Example], scenes: list[Scene], data: TrainingData,
     if timesteps is None:
         timesteps = draw_timesteps(rng, batch, cfg.timestep_power)
     noise = rng.standard_normal(x0.shape, dtype=np.float32)
-    arrays = dict(x0=x0, x_t=SOLVER.add_noise(x0, noise, timesteps), t=np.asarray(timesteps, dtype=np.int64),
-                  text=text, valid=valid, cond=cond, cond_valid=cond_valid,
-                  hint=x0[..., POSITIONS] * np.repeat(hint_mask, 3, -1), hint_mask=hint_mask)
+    arrays = dict(
+        x0=x0,
+        x_t=SOLVER.add_noise(x0, noise, timesteps),
+        t=np.asarray(timesteps, dtype=np.int64),
+        text=text,
+        valid=valid,
+        cond=cond,
+        cond_valid=cond_valid,
+        hint=x0[..., POSITIONS] * np.repeat(hint_mask, 3, -1),
+        hint_mask=hint_mask,
+    )
     return {key: torch.from_numpy(np.ascontiguousarray(value)) for key, value in arrays.items()}
 
 
@@ -348,8 +367,9 @@ def predict(model, x_t, t, text, valid, cond=None, cond_valid=None, hint=None, h
 def loss_terms(model, batch: dict, mean: torch.Tensor, std: torch.Tensor, stage: str) -> dict:
     """The loss terms of model/training/losses.py on one batch (weight them with LossWeights.total)."""
     hints = {"hint": batch["hint"], "hint_mask": batch["hint_mask"]} if stage == "spatial" else {}
-    pred = predict(model, batch["x_t"], batch["t"], batch["text"], batch["valid"],
-                   batch["cond"], batch["cond_valid"], **hints)
+    pred = predict(
+        model, batch["x_t"], batch["t"], batch["text"], batch["valid"], batch["cond"], batch["cond_valid"], **hints
+    )
     x0, valid = batch["x0"], batch["valid"]
     target = denormalize(x0, mean, std)
     pred_joints, target_joints = features_to_joints(denormalize(pred, mean, std)), features_to_joints(target)
@@ -364,8 +384,7 @@ def loss_terms(model, batch: dict, mean: torch.Tensor, std: torch.Tensor, stage:
     }
     if stage != "1":  # K = 0 batches of the spatial stage give 0 (no pairs), so every record has the keys
         cond_joints = features_to_joints(denormalize(batch["cond"], mean, std))
-        terms.update(losses.interaction(pred_joints, target_joints, cond_joints, valid, batch["cond_valid"],
-                                        geometric))
+        terms.update(losses.interaction(pred_joints, target_joints, cond_joints, valid, batch["cond_valid"], geometric))
     return terms
 
 
@@ -409,17 +428,19 @@ def trainable_parameters(model) -> list[torch.nn.Parameter]:
 def torch_denoiser(model, text, valid, cond=None, cond_valid=None, hint=None, hint_mask=None):
     """The numpy sampler's denoise_fn for a torch module: the conditional and the unconditional (zero
     text; others and hints kept) halves as one batch of 2B, returned as the pair."""
+
     def twice(x):
         return None if x is None else torch.cat([x, x])
 
     text2 = torch.cat([text, torch.zeros_like(text)])
-    fixed = dict(valid=twice(valid), cond=twice(cond), cond_valid=twice(cond_valid),
-                 hint=twice(hint), hint_mask=twice(hint_mask))
+    fixed = dict(
+        valid=twice(valid), cond=twice(cond), cond_valid=twice(cond_valid), hint=twice(hint), hint_mask=twice(hint_mask)
+    )
 
     @torch.no_grad()
     def denoise(x_t: np.ndarray, t: np.ndarray):
         out = predict(model, twice(torch.from_numpy(x_t)), twice(torch.from_numpy(t)), text2, **fixed).numpy()
-        return out[:len(x_t)], out[len(x_t):]
+        return out[: len(x_t)], out[len(x_t) :]
 
     return denoise
 
@@ -432,24 +453,40 @@ def sample_validation(model, stage: str, data: TrainingData, cfg: TrainConfig) -
     mean absolute bone-length error (m) against the real person and, with hints, the hint error (m).
     """
     scenes = data.val
-    chosen = [s for s in range(len(scenes)) if stage != "2" or len(scenes[s].persons) >= 2][:cfg.sample_prompts]
+    chosen = [s for s in range(len(scenes)) if stage != "2" or len(scenes[s].persons) >= 2][: cfg.sample_prompts]
     if not chosen:
         return None
-    examples = [Example(s, len(scenes[s].persons) - 1 if stage == "2" else 0,
-                        tuple(range(len(scenes[s].persons) - 1)) if stage == "2" else ())
-                for s in chosen]
+    examples = [
+        Example(
+            s,
+            len(scenes[s].persons) - 1 if stage == "2" else 0,
+            tuple(range(len(scenes[s].persons) - 1)) if stage == "2" else (),
+        )
+        for s in chosen
+    ]
     lengths = [min(len(scenes[e.scene].persons[0]), cfg.crop_frames) for e in examples]
     rng = np.random.default_rng([cfg.seed, VAL_STREAM])
-    batch = make_batch(examples, scenes, data, rng, replace(cfg, scene_as_person_text=0.0, text_dropout=0.0),
-                       timesteps=np.zeros(len(examples), int))
+    batch = make_batch(
+        examples,
+        scenes,
+        data,
+        rng,
+        replace(cfg, scene_as_person_text=0.0, text_dropout=0.0),
+        timesteps=np.zeros(len(examples), int),
+    )
     inputs = {key: batch[key] for key in ("text", "valid", "cond", "cond_valid")}
     if stage == "spatial":
         hint_mask = torch.zeros_like(batch["hint_mask"])
         hint_mask[..., JOINT_INDEX["pelvis"]] = batch["valid"]
         inputs.update(hint=batch["x0"][..., POSITIONS] * hint_mask.repeat_interleave(3, -1), hint_mask=hint_mask)
     model.eval()
-    generated = sample(torch_denoiser(model, **inputs), tuple(batch["x0"].shape), rng,
-                       steps=cfg.sample_steps, guidance_scale=cfg.guidance_scale)
+    generated = sample(
+        torch_denoiser(model, **inputs),
+        tuple(batch["x0"].shape),
+        rng,
+        steps=cfg.sample_steps,
+        guidance_scale=cfg.guidance_scale,
+    )
     to_joints = lambda z, n: features_to_joints(denormalize(np.asarray(z)[:n], data.mean, data.std))  # noqa: E731
     fake = [to_joints(g, n) for g, n in zip(generated, lengths)]
     real = [to_joints(x, n) for x, n in zip(batch["x0"].numpy(), lengths)]
@@ -457,8 +494,9 @@ def sample_validation(model, stage: str, data: TrainingData, cfg: TrainConfig) -
         "prompts": [scenes[e.scene].scene_texts[0] for e in examples],
         "foot_skating": foot_skating_ratio(fake),
         "foot_skating_real": foot_skating_ratio(real),
-        "bone_length_error": float(np.mean([np.abs(bone_lengths(f) - bone_lengths(r)).mean()
-                                            for f, r in zip(fake, real)])),
+        "bone_length_error": float(
+            np.mean([np.abs(bone_lengths(f) - bone_lengths(r)).mean() for f, r in zip(fake, real)])
+        ),
     }
     if stage == "spatial":
         masks = [m[:n].numpy() for m, n in zip(inputs["hint_mask"], lengths)]
@@ -490,9 +528,17 @@ def validation_loss(model, batches: list[dict], mean, std, stage: str, weights: 
     return _mean_terms(records)
 
 
-def train_stage(stage: str, data: TrainingData, run_dir: Path, model_config: ModelConfig, cfg: TrainConfig,
-                resume: bool, clock=time.perf_counter, progress: bool = True,
-                initial: InitialWeights | None = None) -> dict:
+def train_stage(
+    stage: str,
+    data: TrainingData,
+    run_dir: Path,
+    model_config: ModelConfig,
+    cfg: TrainConfig,
+    resume: bool,
+    clock=time.perf_counter,
+    progress: bool = True,
+    initial: InitialWeights | None = None,
+) -> dict:
     """Train one stage to its step count or time budget, checkpointing every val_every steps and at the
     end (also on Ctrl-C). Returns the last validation record ({} without validation data)."""
     path, log = run_dir / CHECKPOINTS[stage], RunLog(run_dir / LOG_FILE)
@@ -504,9 +550,13 @@ def train_stage(stage: str, data: TrainingData, run_dir: Path, model_config: Mod
     model = build_model(stage, run_dir, model_config, initial)
     parameters = trainable_parameters(model)
     optimizer = torch.optim.AdamW(parameters, lr=cfg.lr, weight_decay=cfg.weight_decay)
-    averaged = (torch.optim.swa_utils.AveragedModel(
-        model, multi_avg_fn=torch.optim.swa_utils.get_ema_multi_avg_fn(cfg.ema_decay), use_buffers=True)
-        if cfg.ema_decay > 0 else None)
+    averaged = (
+        torch.optim.swa_utils.AveragedModel(
+            model, multi_avg_fn=torch.optim.swa_utils.get_ema_multi_avg_fn(cfg.ema_decay), use_buffers=True
+        )
+        if cfg.ema_decay > 0
+        else None
+    )
     served = averaged.module if averaged is not None else model  # what validation and the checkpoint's model see
     rng = np.random.default_rng([cfg.seed, STAGES.index(stage)])
     step, elapsed, val = 0, 0.0, {}
@@ -534,18 +584,34 @@ def train_stage(stage: str, data: TrainingData, run_dir: Path, model_config: Mod
     val_cfg = replace(cfg, mirror=False, text_dropout=0.0)
     val_drawer, val_rng = ExampleDrawer(stage, data.val, val_cfg), np.random.default_rng([cfg.seed, VAL_STREAM])
     spread = np.linspace(0, SOLVER.num_train_steps - 1, cfg.batch).astype(int)
-    val_batches = [make_batch(val_drawer.draw_batch(val_rng, cfg.batch), data.val, data, val_rng, val_cfg, spread)
-                   for _ in range(cfg.val_batches if val_drawer.available() else 0)]
+    val_batches = [
+        make_batch(val_drawer.draw_batch(val_rng, cfg.batch), data.val, data, val_rng, val_cfg, spread)
+        for _ in range(cfg.val_batches if val_drawer.available() else 0)
+    ]
 
     def save():
-        averages = {} if averaged is None else {"trained_model": model.state_dict(),
-                                                 "ema_updates": int(averaged.n_averaged)}
-        torch.save({"stage": stage, "step": step, "elapsed": elapsed, "finished": cfg.finished(step, elapsed),
-                    "model": served.state_dict(), **averages, "optimizer": optimizer.state_dict(),
-                    "rng": {"numpy": rng.bit_generator.state, "torch": torch.get_rng_state()},
-                    "model_config": asdict(model_config), "train_config": asdict(cfg),
-                    "mean": mean_t, "std": std_t, "val_loss": val,
-                    "init_from": None if initial is None else initial.source}, path)
+        averages = (
+            {} if averaged is None else {"trained_model": model.state_dict(), "ema_updates": int(averaged.n_averaged)}
+        )
+        torch.save(
+            {
+                "stage": stage,
+                "step": step,
+                "elapsed": elapsed,
+                "finished": cfg.finished(step, elapsed),
+                "model": served.state_dict(),
+                **averages,
+                "optimizer": optimizer.state_dict(),
+                "rng": {"numpy": rng.bit_generator.state, "torch": torch.get_rng_state()},
+                "model_config": asdict(model_config),
+                "train_config": asdict(cfg),
+                "mean": mean_t,
+                "std": std_t,
+                "val_loss": val,
+                "init_from": None if initial is None else initial.source,
+            },
+            path,
+        )
 
     def validate():
         nonlocal val
@@ -599,8 +665,13 @@ def train_stage(stage: str, data: TrainingData, run_dir: Path, model_config: Mod
     return val
 
 
-def load_training_data(corpus, model_config: ModelConfig, cfg: TrainConfig, encoder=None,
-                       stats: tuple[np.ndarray, np.ndarray] | None = None) -> TrainingData:
+def load_training_data(
+    corpus,
+    model_config: ModelConfig,
+    cfg: TrainConfig,
+    encoder=None,
+    stats: tuple[np.ndarray, np.ndarray] | None = None,
+) -> TrainingData:
     """Train and val scenes, the embeddings of their texts (and mirrored texts), normalised with `stats`
     (mean, std), by default the corpus's own."""
     mean, std = stats if stats is not None else load_stats(Path(corpus) / "stats.npz")
@@ -608,14 +679,22 @@ def load_training_data(corpus, model_config: ModelConfig, cfg: TrainConfig, enco
     val = load_scenes(corpus, "val", mean, std, model_config.fps)
     table = TextTable(corpus, train + val, cfg.mirror, encoder)
     if table.vectors.shape[1] != model_config.text_dim:
-        raise ValueError(f"text embeddings are {table.vectors.shape[1]}-d, "
-                         f"the model takes {model_config.text_dim}")
+        raise ValueError(f"text embeddings are {table.vectors.shape[1]}-d, the model takes {model_config.text_dim}")
     return TrainingData(train, val, table, FeatureMirror(mean, std), mean, std)
 
 
-def train(corpus, run_dir, stages=STAGES, model_config: ModelConfig | None = None,
-          cfg: TrainConfig | None = None, resume: bool = False, encoder=None, clock=time.perf_counter,
-          progress: bool = True, initial: InitialWeights | None = None) -> dict:
+def train(
+    corpus,
+    run_dir,
+    stages=STAGES,
+    model_config: ModelConfig | None = None,
+    cfg: TrainConfig | None = None,
+    resume: bool = False,
+    encoder=None,
+    clock=time.perf_counter,
+    progress: bool = True,
+    initial: InitialWeights | None = None,
+) -> dict:
     """Run `stages` in order into `run_dir`, from scratch or from `initial`: its network (which the run may
     extend by partner_frames only) and its feature statistics, which normalise the corpus in place of
     the corpus's own, because the weights are only meaningful in the features they were trained on (so a
@@ -624,17 +703,24 @@ def train(corpus, run_dir, stages=STAGES, model_config: ModelConfig | None = Non
     loss of each stage."""
     model_config = model_config or (initial.config if initial is not None else ModelConfig.cpu_default())
     if initial is not None and replace(model_config, partner_frames=initial.config.partner_frames) != initial.config:
-        raise ValueError(f"{initial.source['bundle']} holds the network {asdict(initial.config)}: a run from it "
-                         f"may add partner_frames only, not {asdict(model_config)}")
+        raise ValueError(
+            f"{initial.source['bundle']} holds the network {asdict(initial.config)}: a run from it "
+            f"may add partner_frames only, not {asdict(model_config)}"
+        )
     cfg = cfg or TrainConfig(steps=1000)
     cfg = replace(cfg, crop_frames=min(cfg.crop_frames, model_config.max_frames))
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(cfg.threads)
     start = time.perf_counter()
-    data = load_training_data(corpus, model_config, cfg, encoder,
-                              stats=None if initial is None else (initial.mean, initial.std))
-    print(f"loaded {len(data.train)} train and {len(data.val)} val clips, {len(data.texts.index)} texts "
-          f"in {time.perf_counter() - start:.1f} s")
-    return {stage: train_stage(stage, data, run_dir, model_config, cfg, resume, clock, progress, initial)
-            for stage in stages}
+    data = load_training_data(
+        corpus, model_config, cfg, encoder, stats=None if initial is None else (initial.mean, initial.std)
+    )
+    print(
+        f"loaded {len(data.train)} train and {len(data.val)} val clips, {len(data.texts.index)} texts "
+        f"in {time.perf_counter() - start:.1f} s"
+    )
+    return {
+        stage: train_stage(stage, data, run_dir, model_config, cfg, resume, clock, progress, initial)
+        for stage in stages
+    }

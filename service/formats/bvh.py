@@ -5,6 +5,7 @@ axes are ours (Y up, the person faces +Z). The hierarchy uses our joint names; t
 Xposition Yposition Zposition Zrotation Yrotation Xrotation channels, every other joint Zrotation
 Yrotation Xrotation, i.e. local = Rz @ Ry @ Rx (intrinsic, in the order listed), angles in degrees.
 """
+
 from __future__ import annotations
 
 import io
@@ -19,8 +20,13 @@ from model.skeleton import JOINT_INDEX, JOINT_NAMES, STANDARD_OFFSETS
 UNITS_PER_METRE = 100.0
 UNIX = 3  # the zip format's code of the system whose file modes external_attr holds
 # End Site offsets of the leaves for a standard adult (metres): top of the head, hand tips, toe tips.
-END_SITES = {"head": (0.0, 0.14, 0.0), "left_wrist": (0.09, 0.0, 0.0), "right_wrist": (-0.09, 0.0, 0.0),
-             "left_foot": (0.0, 0.0, 0.06), "right_foot": (0.0, 0.0, 0.06)}
+END_SITES = {
+    "head": (0.0, 0.14, 0.0),
+    "left_wrist": (0.09, 0.0, 0.0),
+    "right_wrist": (-0.09, 0.0, 0.0),
+    "left_foot": (0.0, 0.0, 0.06),
+    "right_foot": (0.0, 0.0, 0.06),
+}
 
 
 def matrix_to_euler_zyx(matrix) -> np.ndarray:
@@ -43,14 +49,18 @@ def hierarchy_lines(offsets, end_sites, joint_names, children=CHILDREN, root: in
         pad = "  " * depth
         keyword = "ROOT" if depth == 0 else "JOINT"
         channels = "6 Xposition Yposition Zposition" if depth == 0 else "3"
-        lines.extend([f"{pad}{keyword} {joint_names[j]}", f"{pad}{{",
-                      f"{pad}  OFFSET {_numbers(offsets[j])}",
-                      f"{pad}  CHANNELS {channels} Zrotation Yrotation Xrotation"])
+        lines.extend(
+            [
+                f"{pad}{keyword} {joint_names[j]}",
+                f"{pad}{{",
+                f"{pad}  OFFSET {_numbers(offsets[j])}",
+                f"{pad}  CHANNELS {channels} Zrotation Yrotation Xrotation",
+            ]
+        )
         for child in children[j]:
             joint(child, depth + 1)
         if not children[j]:
-            lines.extend([f"{pad}  End Site", f"{pad}  {{", f"{pad}    OFFSET {_numbers(end_sites[j])}",
-                          f"{pad}  }}"])
+            lines.extend([f"{pad}  End Site", f"{pad}  {{", f"{pad}    OFFSET {_numbers(end_sites[j])}", f"{pad}  }}"])
         lines.append(f"{pad}}}")
 
     joint(root, 0)

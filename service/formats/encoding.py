@@ -1,4 +1,5 @@
 """A Motion in the format a request asked for: JSON, GLB, or BVH (a zip of one file per person)."""
+
 from __future__ import annotations
 
 import json
@@ -21,23 +22,38 @@ def motion_json(motion: Motion, manifest: Manifest, rig: str = "smpl", user_rig:
     parents, people = list(skeleton.parents), motion.joints
     if user_rig is not None:
         names, parents, people = list(user_rig.names), list(user_rig.parents), rig_joints(motion, user_rig)
-    return {"id": motion.id, "fps": motion.fps, "frames": motion.frames, "joint_names": names,
-            "parents": parents, "seed": motion.seed,
-            **({"rig_id": user_rig.id} if user_rig is not None else {}),
-            "persons": [{"text": text, "grounded_in": list(grounded_in), "joints": joints.tolist()}
-                        for text, grounded_in, joints in zip(motion.texts, motion.grounded_in, people)],
-            "targets": motion.targets, "contacts": motion.contacts, "segments": motion.segments,
-            "timing": motion.timing}
+    return {
+        "id": motion.id,
+        "fps": motion.fps,
+        "frames": motion.frames,
+        "joint_names": names,
+        "parents": parents,
+        "seed": motion.seed,
+        **({"rig_id": user_rig.id} if user_rig is not None else {}),
+        "persons": [
+            {"text": text, "grounded_in": list(grounded_in), "joints": joints.tolist()}
+            for text, grounded_in, joints in zip(motion.texts, motion.grounded_in, people)
+        ],
+        "targets": motion.targets,
+        "contacts": motion.contacts,
+        "segments": motion.segments,
+        "timing": motion.timing,
+    }
 
 
 def chunk_json(chunk: Chunk, index: int, clip_frames: int) -> dict:
-    return {"index": index, "last": chunk.first + chunk.frames == clip_frames, "first_frame": chunk.first,
-            "frames": chunk.frames,
-            "persons": [{"joints": joints.tolist()} for joints in chunk.joints]}
+    return {
+        "index": index,
+        "last": chunk.first + chunk.frames == clip_frames,
+        "first_frame": chunk.first,
+        "frames": chunk.frames,
+        "persons": [{"joints": joints.tolist()} for joints in chunk.joints],
+    }
 
 
-def encode(motion: Motion, fmt: str, manifest: Manifest, rig: str = "smpl",
-           user_rig: UserRig | None = None) -> tuple[bytes, str, str]:
+def encode(
+    motion: Motion, fmt: str, manifest: Manifest, rig: str = "smpl", user_rig: UserRig | None = None
+) -> tuple[bytes, str, str]:
     """(bytes, media type, file name) of the motion in one of the request formats, its skeleton's
     joints named as the rig names them (service/formats/rigs.py), or retargeted to a user's rig
     (service/formats/retarget.py)."""
@@ -49,14 +65,25 @@ def encode(motion: Motion, fmt: str, manifest: Manifest, rig: str = "smpl",
         kind = "bvh" if fmt == "bvh" and len(motion.joints) == 1 else "zip" if fmt == "bvh" else "glb"
         return rig_files(motion, user_rig, fmt), MEDIA_TYPES[kind], f"{motion.id}.{kind}"
     if fmt == "glb":
-        data = write_glb(motion.joints, motion.fps, rotation_hints=motion.rotations, closing=motion.closing,
-                         joint_names=None if rig == "smpl" else names)
+        data = write_glb(
+            motion.joints,
+            motion.fps,
+            rotation_hints=motion.rotations,
+            closing=motion.closing,
+            joint_names=None if rig == "smpl" else names,
+        )
         return data, MEDIA_TYPES["glb"], f"{motion.id}.glb"
     if len(motion.joints) == 1:
-        return (write_bvh(motion.joints[0], motion.fps, motion.rotations[0], names).encode(), MEDIA_TYPES["bvh"],
-                f"{motion.id}.bvh")
-    return (write_bvh_zip(motion.joints, motion.fps, motion.rotations, joint_names=names), MEDIA_TYPES["zip"],
-            f"{motion.id}.zip")
+        return (
+            write_bvh(motion.joints[0], motion.fps, motion.rotations[0], names).encode(),
+            MEDIA_TYPES["bvh"],
+            f"{motion.id}.bvh",
+        )
+    return (
+        write_bvh_zip(motion.joints, motion.fps, motion.rotations, joint_names=names),
+        MEDIA_TYPES["zip"],
+        f"{motion.id}.zip",
+    )
 
 
 def download_headers(fmt: str, filename: str) -> dict:

@@ -11,6 +11,7 @@ Node names join the person and the joint with "_" (person_1_pelvis): three.js st
 from names, so only letters, digits and "_" survive every common loader. The animation drives the
 pelvis translation and every joint rotation (LINEAR, times = frame / fps).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -19,12 +20,23 @@ import pygltflib as gl
 from model.kinematics import CHILDREN, fit_skeleton
 from model.skeleton import BONES, JOINT_NAMES, NUM_JOINTS, forward_kinematics, matrix_to_axis_angle
 
-PALETTE = ((0.85, 0.33, 0.24), (0.25, 0.5, 0.85), (0.3, 0.7, 0.35), (0.9, 0.7, 0.2),
-           (0.6, 0.35, 0.75), (0.2, 0.7, 0.75), (0.85, 0.45, 0.65), (0.55, 0.55, 0.55))
+PALETTE = (
+    (0.85, 0.33, 0.24),
+    (0.25, 0.5, 0.85),
+    (0.3, 0.7, 0.35),
+    (0.9, 0.7, 0.2),
+    (0.6, 0.35, 0.75),
+    (0.2, 0.7, 0.75),
+    (0.85, 0.45, 0.65),
+    (0.55, 0.55, 0.55),
+)
 RING_AT = 0.25  # where along the bone the octahedron is widest
 RING_RADIUS = (0.12, 0.01, 0.04)  # fraction of the bone length, clipped to [min, max] metres
-_COMPONENTS = {np.dtype(np.float32): gl.FLOAT, np.dtype(np.uint8): gl.UNSIGNED_BYTE,
-               np.dtype(np.uint16): gl.UNSIGNED_SHORT}
+_COMPONENTS = {
+    np.dtype(np.float32): gl.FLOAT,
+    np.dtype(np.uint8): gl.UNSIGNED_BYTE,
+    np.dtype(np.uint16): gl.UNSIGNED_SHORT,
+}
 _TYPES = {1: gl.SCALAR, 3: gl.VEC3, 4: gl.VEC4, 16: gl.MAT4}
 
 
@@ -54,15 +66,20 @@ class Binary:
     def accessor(self, array, target=None, bounds=False) -> int:
         array = np.ascontiguousarray(array)
         data = array.tobytes()
-        self.gltf.bufferViews.append(gl.BufferView(buffer=0, byteOffset=self.size, byteLength=len(data),
-                                                   target=target))
+        self.gltf.bufferViews.append(gl.BufferView(buffer=0, byteOffset=self.size, byteLength=len(data), target=target))
         self.chunks.append(data + b"\0" * (-len(data) % 4))
         self.size += len(self.chunks[-1])
         flat = array.reshape(len(array), -1)
-        self.gltf.accessors.append(gl.Accessor(
-            bufferView=len(self.gltf.bufferViews) - 1, componentType=_COMPONENTS[array.dtype],
-            count=len(array), type=_TYPES[flat.shape[1]],
-            min=flat.min(0).tolist() if bounds else None, max=flat.max(0).tolist() if bounds else None))
+        self.gltf.accessors.append(
+            gl.Accessor(
+                bufferView=len(self.gltf.bufferViews) - 1,
+                componentType=_COMPONENTS[array.dtype],
+                count=len(array),
+                type=_TYPES[flat.shape[1]],
+                min=flat.min(0).tolist() if bounds else None,
+                max=flat.max(0).tolist() if bounds else None,
+            )
+        )
         return len(self.gltf.accessors) - 1
 
     def finish(self) -> None:
@@ -84,8 +101,10 @@ def bone_octahedra(rest_positions, bones=BONES):
         side /= np.linalg.norm(side)
         up = np.cross(direction, side)  # (side, up, direction) is right-handed: the ring turns about it
         radius = np.clip(RING_RADIUS[0] * length, low, high)
-        ring = [start + RING_AT * (end - start) + radius * (np.cos(a) * side + np.sin(a) * up)
-                for a in np.arange(4) * np.pi / 2]
+        ring = [
+            start + RING_AT * (end - start) + radius * (np.cos(a) * side + np.sin(a) * up)
+            for a in np.arange(4) * np.pi / 2
+        ]
         for i in range(4):  # counter-clockwise seen from outside
             a, b = ring[i], ring[(i + 1) % 4]
             vertices += [a, b, end, b, a, start]
@@ -97,8 +116,9 @@ def bone_octahedra(rest_positions, bones=BONES):
     return vertices, np.repeat(normals, 3, axis=0), np.array(owners)
 
 
-def add_skin(gltf: gl.GLTF2, binary: Binary, name: str, first: int, bind_rotations, bind_positions,
-             scale: float = 1.0) -> int:
+def add_skin(
+    gltf: gl.GLTF2, binary: Binary, name: str, first: int, bind_rotations, bind_positions, scale: float = 1.0
+) -> int:
     """A skin over the joint nodes first, first + 1, ... in their bind pose (world rotations (J, 3, 3) and
     positions (J, 3), under a uniform world scale); returns its index."""
     inverse_bind = np.tile(np.eye(4), (len(bind_positions), 1, 1))
@@ -106,9 +126,14 @@ def add_skin(gltf: gl.GLTF2, binary: Binary, name: str, first: int, bind_rotatio
     inverse_bind[:, :3, 3] = -np.einsum("jab,jb->ja", inverse_bind[:, :3, :3], bind_positions)
     if scale != 1.0:
         inverse_bind[:, :3] /= scale
-    gltf.skins.append(gl.Skin(
-        name=name, joints=list(range(first, first + len(inverse_bind))), skeleton=first,
-        inverseBindMatrices=binary.accessor(np.swapaxes(inverse_bind, 1, 2).reshape(-1, 16).astype(np.float32))))
+    gltf.skins.append(
+        gl.Skin(
+            name=name,
+            joints=list(range(first, first + len(inverse_bind))),
+            skeleton=first,
+            inverseBindMatrices=binary.accessor(np.swapaxes(inverse_bind, 1, 2).reshape(-1, 16).astype(np.float32)),
+        )
+    )
     return len(gltf.skins) - 1
 
 
@@ -118,16 +143,25 @@ def add_body(gltf: gl.GLTF2, binary: Binary, name: str, color, bind_positions, b
     vertices, normals, owners = bone_octahedra(bind_positions, bones)
     weights = np.zeros((len(vertices), 4), np.float32)
     weights[:, 0] = 1.0
-    gltf.materials.append(gl.Material(name=name, doubleSided=True, pbrMetallicRoughness=gl.PbrMetallicRoughness(
-        baseColorFactor=[*color, 1.0], metallicFactor=0.0, roughnessFactor=0.8)))
+    gltf.materials.append(
+        gl.Material(
+            name=name,
+            doubleSided=True,
+            pbrMetallicRoughness=gl.PbrMetallicRoughness(
+                baseColorFactor=[*color, 1.0], metallicFactor=0.0, roughnessFactor=0.8
+            ),
+        )
+    )
     index_type = np.uint8 if len(bind_positions) <= 256 else np.uint16
     attributes = gl.Attributes(
         POSITION=binary.accessor(vertices.astype(np.float32), gl.ARRAY_BUFFER, bounds=True),
         NORMAL=binary.accessor(normals.astype(np.float32), gl.ARRAY_BUFFER),
         JOINTS_0=binary.accessor(np.pad(owners[:, None], ((0, 0), (0, 3))).astype(index_type), gl.ARRAY_BUFFER),
-        WEIGHTS_0=binary.accessor(weights, gl.ARRAY_BUFFER))
-    gltf.meshes.append(gl.Mesh(name=name, primitives=[
-        gl.Primitive(attributes=attributes, material=len(gltf.materials) - 1)]))
+        WEIGHTS_0=binary.accessor(weights, gl.ARRAY_BUFFER),
+    )
+    gltf.meshes.append(
+        gl.Mesh(name=name, primitives=[gl.Primitive(attributes=attributes, material=len(gltf.materials) - 1)])
+    )
     gltf.nodes.append(gl.Node(name=f"{name}_body", mesh=len(gltf.meshes) - 1, skin=skin))
     return len(gltf.nodes) - 1
 
@@ -141,10 +175,14 @@ def _add_skinned_skeleton(gltf: gl.GLTF2, binary: Binary, fit, name: str, color,
     first = len(gltf.nodes)
     bind = forward_kinematics(np.broadcast_to(np.eye(3), (NUM_JOINTS, 3, 3)), fit.root[0], fit.offsets)[0]
     for j in range(NUM_JOINTS):
-        gltf.nodes.append(gl.Node(
-            name=f"{name}_{JOINT_NAMES[j]}" if joint_names is None else joint_names[j],
-            children=[first + c for c in CHILDREN[j]],
-            translation=(bind[0] if j == 0 else fit.offsets[j]).tolist(), rotation=[0.0, 0.0, 0.0, 1.0]))
+        gltf.nodes.append(
+            gl.Node(
+                name=f"{name}_{JOINT_NAMES[j]}" if joint_names is None else joint_names[j],
+                children=[first + c for c in CHILDREN[j]],
+                translation=(bind[0] if j == 0 else fit.offsets[j]).tolist(),
+                rotation=[0.0, 0.0, 0.0, 1.0],
+            )
+        )
     skin = add_skin(gltf, binary, name, first, np.broadcast_to(np.eye(3), (NUM_JOINTS, 3, 3)), bind)
     body = add_body(gltf, binary, name, color, bind, BONES, skin)
     gltf.nodes[person].children = [first]
@@ -158,10 +196,14 @@ def _add_tracks(animation: gl.Animation, binary: Binary, fit, pelvis_node: int, 
     tracks = [(pelvis_node, "translation", fit.root)]
     tracks += [(pelvis_node + j, "rotation", quaternions[:, j]) for j in range(NUM_JOINTS)]
     for node, path, values in tracks:
-        animation.samplers.append(gl.AnimationSampler(
-            input=times, output=binary.accessor(values.astype(np.float32)), interpolation="LINEAR"))
-        animation.channels.append(gl.AnimationChannel(
-            sampler=len(animation.samplers) - 1, target=gl.AnimationChannelTarget(node=node, path=path)))
+        animation.samplers.append(
+            gl.AnimationSampler(input=times, output=binary.accessor(values.astype(np.float32)), interpolation="LINEAR")
+        )
+        animation.channels.append(
+            gl.AnimationChannel(
+                sampler=len(animation.samplers) - 1, target=gl.AnimationChannelTarget(node=node, path=path)
+            )
+        )
 
 
 def write_glb(persons, fps: float, names=None, rotation_hints=None, closing=None, joint_names=None) -> bytes:

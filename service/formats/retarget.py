@@ -22,6 +22,7 @@ The floor of the rig's rest pose is y = 0 where its feet stand just above it (re
 found from its ankles: they stand as high above it as ours do (ANKLE_HEIGHT), scaled. Output positions
 are metres, Y up, that floor at y = 0.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -78,7 +79,7 @@ def _chain_child(ours: int, candidates: dict[int, int]) -> int | None:
     next of ours down the spine for the pelvis and spine3, down the limb otherwise."""
     for chain in [CHAINS[SPINE_CHAIN]] + [c for i, c in enumerate(CHAINS) if i != SPINE_CHAIN]:
         if ours in chain:
-            for after in chain[chain.index(ours) + 1:]:
+            for after in chain[chain.index(ours) + 1 :]:
                 if after in candidates:
                     return candidates[after]
     return None
@@ -129,8 +130,12 @@ def leg_length(positions, hip: int, knee: int, ankle: int) -> float:
 
 
 def _mean_leg(positions, index) -> float:
-    return np.mean([leg_length(positions, index[f"{side}_hip"], index[f"{side}_knee"], index[f"{side}_ankle"])
-                    for side in ("left", "right")])
+    return np.mean(
+        [
+            leg_length(positions, index[f"{side}_hip"], index[f"{side}_knee"], index[f"{side}_ankle"])
+            for side in ("left", "right")
+        ]
+    )
 
 
 def rest_floor(rig: UserRig, ankle_height: float) -> float:
@@ -244,21 +249,30 @@ def rig_glb(motion: Motion, rig: UserRig, names=None) -> bytes:
     binary = Binary(gltf)
     animation = gl.Animation(name="motion")
     children = children_of(rig.parents)
-    bones = [(p, j) for j, p in enumerate(rig.parents)
-             if p >= 0 and np.linalg.norm(rig.rest_positions[j] - rig.rest_positions[p]) > 1e-3]
+    bones = [
+        (p, j)
+        for j, p in enumerate(rig.parents)
+        if p >= 0 and np.linalg.norm(rig.rest_positions[j] - rig.rest_positions[p]) > 1e-3
+    ]
     pelvis, mapped = rig.mapping["pelvis"], sorted(set(rig.mapping.values()))
     times = None
     for index, (person, name) in enumerate(zip(people, names)):
-        rest_local, rest_translation = local_pose(rig, person.rest_positions[None],
-                                                  np.eye(3)[None, None].repeat(len(rig.names), 1))
+        rest_local, rest_translation = local_pose(
+            rig, person.rest_positions[None], np.eye(3)[None, None].repeat(len(rig.names), 1)
+        )
         node = len(gltf.nodes)
         gltf.nodes.append(gl.Node(name=name))
         first = len(gltf.nodes)
         rest_quaternions = matrix_to_quaternion(rest_local[0])
         for j, joint in enumerate(rig.names):
-            gltf.nodes.append(gl.Node(name=joint, children=[first + c for c in children[j]],
-                                      translation=rest_translation[0, j].tolist(),
-                                      rotation=rest_quaternions[j].tolist()))
+            gltf.nodes.append(
+                gl.Node(
+                    name=joint,
+                    children=[first + c for c in children[j]],
+                    translation=rest_translation[0, j].tolist(),
+                    rotation=rest_quaternions[j].tolist(),
+                )
+            )
         roots = [first + j for j, p in enumerate(rig.parents) if p < 0]
         gltf.nodes[node].children = roots
         skin = add_skin(gltf, binary, name, first, rig.rest_rotations, person.rest_positions)
@@ -271,10 +285,16 @@ def rig_glb(motion: Motion, rig: UserRig, names=None) -> bytes:
         tracks = [(first + pelvis, "translation", translation[:, pelvis])]
         tracks += [(first + j, "rotation", quaternions[:, j]) for j in mapped]
         for target, path, values in tracks:
-            animation.samplers.append(gl.AnimationSampler(
-                input=times[0], output=binary.accessor(values.astype(np.float32)), interpolation="LINEAR"))
-            animation.channels.append(gl.AnimationChannel(
-                sampler=len(animation.samplers) - 1, target=gl.AnimationChannelTarget(node=target, path=path)))
+            animation.samplers.append(
+                gl.AnimationSampler(
+                    input=times[0], output=binary.accessor(values.astype(np.float32)), interpolation="LINEAR"
+                )
+            )
+            animation.channels.append(
+                gl.AnimationChannel(
+                    sampler=len(animation.samplers) - 1, target=gl.AnimationChannelTarget(node=target, path=path)
+                )
+            )
     gltf.animations.append(animation)
     binary.finish()
     return b"".join(gltf.save_to_bytes())
@@ -288,8 +308,11 @@ def rig_bvh(person: RigMotion, rig: UserRig, fps: float) -> str:
     root = [j for j, p in enumerate(rig.parents) if p < 0][0]
     rest = person.rest_positions
     offsets = np.array([rest[j] - rest[p] if p >= 0 else np.zeros(3) for j, p in enumerate(rig.parents)])
-    end_sites = {j: 0.25 * offsets[j] * UNITS_PER_METRE if rig.parents[j] >= 0 else np.array([0.0, 10.0, 0.0])
-                 for j in range(len(rig.names)) if not children[j]}
+    end_sites = {
+        j: 0.25 * offsets[j] * UNITS_PER_METRE if rig.parents[j] >= 0 else np.array([0.0, 10.0, 0.0])
+        for j in range(len(rig.names))
+        if not children[j]
+    }
     local = person.deltas.copy()
     for j, p in enumerate(rig.parents):
         if p >= 0:
@@ -312,4 +335,3 @@ def rig_files(motion: Motion, rig: UserRig, fmt: str) -> bytes:
 def rig_joints(motion: Motion, rig: UserRig) -> list[np.ndarray]:
     """Each person's (T, J, 3) world positions of the rig's joints, metres."""
     return [person.positions for person in retargeted(motion, rig)]
-

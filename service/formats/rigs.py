@@ -7,6 +7,7 @@ pose is the same T-pose either way: Y up, facing +Z, arms along +X and -X, every
 identity, bone offsets those fitted to the person. three.js drops ":" from node names, so it shows
 these bones as "mixamorigHips" and so on, as it does for any Mixamo file.
 """
+
 from model.data.loaders.bvh import MIXAMO
 from model.skeleton import JOINT_NAMES
 

@@ -14,6 +14,7 @@ pelvis, the head and both leg and arm chains (hip, knee, ankle; shoulder, elbow,
 one before; what lacks them is a RigError naming what is missing. Every other bone (fingers, twist bones,
 end bones) is unmapped and keeps its rest.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -30,8 +31,22 @@ from model.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS
 MAX_RIG_JOINTS = 512  # joints of one rig; a game character has a few hundred at the most
 MAX_EXTENT = 1000.0  # metres from the origin a joint may lie
 MIN_BONE = 1e-4  # metres: a mapped bone shorter than this has no direction
-REQUIRED = ("pelvis", "head", "left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle",
-            "left_shoulder", "left_elbow", "left_wrist", "right_shoulder", "right_elbow", "right_wrist")
+REQUIRED = (
+    "pelvis",
+    "head",
+    "left_hip",
+    "left_knee",
+    "left_ankle",
+    "right_hip",
+    "right_knee",
+    "right_ankle",
+    "left_shoulder",
+    "left_elbow",
+    "left_wrist",
+    "right_shoulder",
+    "right_elbow",
+    "right_wrist",
+)
 FORMATS = ("glb", "bvh")
 
 
@@ -63,22 +78,43 @@ class UserRig:
         """The answer to its upload: id, joints, mapped {ours: theirs}, unmapped."""
         mapped = set(self.mapping.values())
         ours_first = sorted(self.mapping.items(), key=lambda item: JOINT_INDEX[item[0]])
-        return {"id": self.id, "format": self.format, "convention": self.convention, "joints": list(self.names),
-                "parents": list(self.parents),
-                "mapped": {ours: self.names[j] for ours, j in ours_first},
-                "unmapped": [name for j, name in enumerate(self.names) if j not in mapped]}
+        return {
+            "id": self.id,
+            "format": self.format,
+            "convention": self.convention,
+            "joints": list(self.names),
+            "parents": list(self.parents),
+            "mapped": {ours: self.names[j] for ours, j in ours_first},
+            "unmapped": [name for j, name in enumerate(self.names) if j not in mapped],
+        }
 
     def to_json(self) -> str:
-        return json.dumps({"id": self.id, "format": self.format, "convention": self.convention,
-                           "names": self.names, "parents": self.parents,
-                           "rest_rotations": self.rest_rotations.round(9).tolist(),
-                           "rest_positions": self.rest_positions.round(9).tolist(), "mapping": self.mapping})
+        return json.dumps(
+            {
+                "id": self.id,
+                "format": self.format,
+                "convention": self.convention,
+                "names": self.names,
+                "parents": self.parents,
+                "rest_rotations": self.rest_rotations.round(9).tolist(),
+                "rest_positions": self.rest_positions.round(9).tolist(),
+                "mapping": self.mapping,
+            }
+        )
 
     @classmethod
     def from_json(cls, text: str | bytes) -> UserRig:
         d = json.loads(text)
-        return cls(d["id"], d["format"], d["convention"], tuple(d["names"]), tuple(d["parents"]),
-                   np.array(d["rest_rotations"]), np.array(d["rest_positions"]), dict(d["mapping"]))
+        return cls(
+            d["id"],
+            d["format"],
+            d["convention"],
+            tuple(d["names"]),
+            tuple(d["parents"]),
+            np.array(d["rest_rotations"]),
+            np.array(d["rest_positions"]),
+            dict(d["mapping"]),
+        )
 
 
 def rig_id(fmt: str, data: bytes, joint_map: dict | None) -> str:
@@ -114,34 +150,99 @@ def _left_word(name: str) -> str:
 
 
 CONVENTIONS = {
-    "mixamo": _sided({"left_hip": ["leftupleg"], "left_knee": ["leftleg"], "left_ankle": ["leftfoot"],
-                      "left_foot": ["lefttoebase"], "left_collar": ["leftshoulder"], "left_shoulder": ["leftarm"],
-                      "left_elbow": ["leftforearm"], "left_wrist": ["lefthand"]},
-                     {"pelvis": ["hips"], "spine1": ["spine"], "spine2": ["spine1"], "spine3": ["spine2"],
-                      "neck": ["neck"], "head": ["head"]}, _left_word),
+    "mixamo": _sided(
+        {
+            "left_hip": ["leftupleg"],
+            "left_knee": ["leftleg"],
+            "left_ankle": ["leftfoot"],
+            "left_foot": ["lefttoebase"],
+            "left_collar": ["leftshoulder"],
+            "left_shoulder": ["leftarm"],
+            "left_elbow": ["leftforearm"],
+            "left_wrist": ["lefthand"],
+        },
+        {
+            "pelvis": ["hips"],
+            "spine1": ["spine"],
+            "spine2": ["spine1"],
+            "spine3": ["spine2"],
+            "neck": ["neck"],
+            "head": ["head"],
+        },
+        _left_word,
+    ),
     # UE4's mannequin has spine_01..03, UE5's spine_01..05 (its clavicles on spine_05).
-    "ue": _sided({"left_hip": ["thighl"], "left_knee": ["calfl"], "left_ankle": ["footl"], "left_foot": ["balll"],
-                  "left_collar": ["claviclel"], "left_shoulder": ["upperarml"], "left_elbow": ["lowerarml"],
-                  "left_wrist": ["handl"]},
-                 {"pelvis": ["pelvis"], "spine1": ["spine01"], "spine2": ["spine03", "spine02"],
-                  "spine3": ["spine05", "spine03"], "neck": ["neck01"], "head": ["head"]},
-                 lambda n: n[:-1] + "r"),
-    "vrm": _sided({"left_hip": ["leftupperleg"], "left_knee": ["leftlowerleg"], "left_ankle": ["leftfoot"],
-                   "left_foot": ["lefttoes"], "left_collar": ["leftshoulder"], "left_shoulder": ["leftupperarm"],
-                   "left_elbow": ["leftlowerarm"], "left_wrist": ["lefthand"]},
-                  {"pelvis": ["hips"], "spine1": ["spine"], "spine2": ["chest"], "spine3": ["upperchest", "chest"],
-                   "neck": ["neck"], "head": ["head"]}, _left_word),
-    "smpl": _sided({name: [plain(name), plain(name.replace("left_", "l_"))] for name in JOINT_NAMES
-                    if name.startswith("left_")},
-                   {name: [plain(name)] for name in JOINT_NAMES if not name.startswith(("left_", "right_"))},
-                   lambda n: n.replace("left", "right") if n.startswith("left") else "r" + n[1:]),
+    "ue": _sided(
+        {
+            "left_hip": ["thighl"],
+            "left_knee": ["calfl"],
+            "left_ankle": ["footl"],
+            "left_foot": ["balll"],
+            "left_collar": ["claviclel"],
+            "left_shoulder": ["upperarml"],
+            "left_elbow": ["lowerarml"],
+            "left_wrist": ["handl"],
+        },
+        {
+            "pelvis": ["pelvis"],
+            "spine1": ["spine01"],
+            "spine2": ["spine03", "spine02"],
+            "spine3": ["spine05", "spine03"],
+            "neck": ["neck01"],
+            "head": ["head"],
+        },
+        lambda n: n[:-1] + "r",
+    ),
+    "vrm": _sided(
+        {
+            "left_hip": ["leftupperleg"],
+            "left_knee": ["leftlowerleg"],
+            "left_ankle": ["leftfoot"],
+            "left_foot": ["lefttoes"],
+            "left_collar": ["leftshoulder"],
+            "left_shoulder": ["leftupperarm"],
+            "left_elbow": ["leftlowerarm"],
+            "left_wrist": ["lefthand"],
+        },
+        {
+            "pelvis": ["hips"],
+            "spine1": ["spine"],
+            "spine2": ["chest"],
+            "spine3": ["upperchest", "chest"],
+            "neck": ["neck"],
+            "head": ["head"],
+        },
+        _left_word,
+    ),
+    "smpl": _sided(
+        {name: [plain(name), plain(name.replace("left_", "l_"))] for name in JOINT_NAMES if name.startswith("left_")},
+        {name: [plain(name)] for name in JOINT_NAMES if not name.startswith(("left_", "right_"))},
+        lambda n: n.replace("left", "right") if n.startswith("left") else "r" + n[1:],
+    ),
 }
 # VRM 0.x and 1.0 name the humanoid bones alike (camelCase); their extension says which node is which.
-VRM_BONES = {"hips": "pelvis", "spine": "spine1", "chest": "spine2", "upperChest": "spine3", "neck": "neck",
-             "head": "head", **{f"{side}{bone}": f"{side}_{ours}" for side in ("left", "right") for bone, ours in
-                                (("UpperLeg", "hip"), ("LowerLeg", "knee"), ("Foot", "ankle"), ("Toes", "foot"),
-                                 ("Shoulder", "collar"), ("UpperArm", "shoulder"), ("LowerArm", "elbow"),
-                                 ("Hand", "wrist"))}}
+VRM_BONES = {
+    "hips": "pelvis",
+    "spine": "spine1",
+    "chest": "spine2",
+    "upperChest": "spine3",
+    "neck": "neck",
+    "head": "head",
+    **{
+        f"{side}{bone}": f"{side}_{ours}"
+        for side in ("left", "right")
+        for bone, ours in (
+            ("UpperLeg", "hip"),
+            ("LowerLeg", "knee"),
+            ("Foot", "ankle"),
+            ("Toes", "foot"),
+            ("Shoulder", "collar"),
+            ("UpperArm", "shoulder"),
+            ("LowerArm", "elbow"),
+            ("Hand", "wrist"),
+        )
+    },
+}
 
 
 def _assigned(names: list[str], table: dict[str, list[str]]) -> dict[str, int]:
@@ -175,8 +276,11 @@ def _vrm_mapping(gltf: gl.GLTF2, node_joint: dict[int, int]) -> dict[str, int]:
     else:
         bones = (extensions.get("VRM") or {}).get("humanoid", {}).get("humanBones") or []
         pairs = [(entry.get("bone"), entry.get("node")) for entry in bones if isinstance(entry, dict)]
-    return {VRM_BONES[bone]: node_joint[node] for bone, node in pairs
-            if bone in VRM_BONES and isinstance(node, int) and node in node_joint}
+    return {
+        VRM_BONES[bone]: node_joint[node]
+        for bone, node in pairs
+        if bone in VRM_BONES and isinstance(node, int) and node in node_joint
+    }
 
 
 # ---------------------------------------------------------------- GLB and BVH skeletons
@@ -190,9 +294,13 @@ def _node_matrix(node: gl.Node) -> np.ndarray:
     if not norm > 1e-9:
         raise RigError(f"node {node.name!r} has a zero rotation quaternion")
     x, y, z, w = np.array([x, y, z, w]) / norm
-    rotation = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    rotation = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
     matrix = np.eye(4)
     matrix[:3, :3] = rotation * np.array(node.scale if node.scale is not None else (1.0, 1.0, 1.0))[None, :]
     matrix[:3, 3] = node.translation if node.translation is not None else (0.0, 0.0, 0.0)
@@ -288,8 +396,7 @@ def read_bvh_rig(data: bytes) -> tuple[list[str], list[int], np.ndarray, np.ndar
     kept = [j for j, channels in enumerate(bvh.channels) if channels or not bvh.names[j].endswith("_end")]
     new = {j: i for i, j in enumerate(kept)}
     parents = [new.get(bvh.parents[j], -1) for j in kept]
-    return ([bvh.names[j] for j in kept], parents, np.broadcast_to(np.eye(3), (len(kept), 3, 3)).copy(),
-            rest[kept])
+    return ([bvh.names[j] for j in kept], parents, np.broadcast_to(np.eye(3), (len(kept), 3, 3)).copy(), rest[kept])
 
 
 # ---------------------------------------------------------------- the rig
@@ -304,16 +411,20 @@ def _ancestor(parents, joint: int, above: int) -> bool:
 def _checked_mapping(names, parents, mapping: dict[str, int]) -> None:
     missing = [ours for ours in REQUIRED if ours not in mapping]
     if missing:
-        raise RigError(f"the rig lacks joints it needs: {', '.join(missing)} (a rig needs the pelvis, the head, "
-                       "and hip, knee and ankle of each leg, shoulder, elbow and wrist of each arm); name them "
-                       "in joint_map as {our joint: your joint}")
+        raise RigError(
+            f"the rig lacks joints it needs: {', '.join(missing)} (a rig needs the pelvis, the head, "
+            "and hip, knee and ankle of each leg, shoulder, elbow and wrist of each arm); name them "
+            "in joint_map as {our joint: your joint}"
+        )
     for ours, j in mapping.items():
         k = PARENTS[JOINT_INDEX[ours]]
         while k >= 0 and JOINT_NAMES[k] not in mapping:
             k = PARENTS[k]
         if k >= 0 and not _ancestor(parents, j, mapping[JOINT_NAMES[k]]):
-            raise RigError(f"{ours} is {names[j]!r}, which is not below {JOINT_NAMES[k]} "
-                           f"({names[mapping[JOINT_NAMES[k]]]!r}) in the rig's hierarchy")
+            raise RigError(
+                f"{ours} is {names[j]!r}, which is not below {JOINT_NAMES[k]} "
+                f"({names[mapping[JOINT_NAMES[k]]]!r}) in the rig's hierarchy"
+            )
 
 
 def _bones_have_length(names, parents, positions, mapping) -> None:
@@ -328,8 +439,10 @@ def _bones_have_length(names, parents, positions, mapping) -> None:
             while above >= 0 and above != j and above not in mapped:
                 above = parents[above]
             if k in mapped and above == j and np.linalg.norm(positions[k] - positions[j]) < MIN_BONE:
-                raise RigError(f"{names[j]!r} ({mapped[j]}) and {names[k]!r} ({mapped[k]}) are at the same place: "
-                               "a mapped bone needs a length")
+                raise RigError(
+                    f"{names[j]!r} ({mapped[j]}) and {names[k]!r} ({mapped[k]}) are at the same place: "
+                    "a mapped bone needs a length"
+                )
 
 
 def _pelvis_tree(names, parents, rotations, positions, mapping):
@@ -345,9 +458,13 @@ def _pelvis_tree(names, parents, rotations, positions, mapping):
 
     kept = [j for j in range(len(names)) if root_of(j) == top]
     new = {j: i for i, j in enumerate(kept)}
-    return ([names[j] for j in kept], [new.get(parents[j], -1) for j in kept],
-            np.asarray(rotations, dtype=np.float64)[kept], np.asarray(positions, dtype=np.float64)[kept],
-            {ours: new[j] for ours, j in mapping.items()})
+    return (
+        [names[j] for j in kept],
+        [new.get(parents[j], -1) for j in kept],
+        np.asarray(rotations, dtype=np.float64)[kept],
+        np.asarray(positions, dtype=np.float64)[kept],
+        {ours: new[j] for ours, j in mapping.items()},
+    )
 
 
 def build_rig(fmt: str, data: bytes, joint_map: dict[str, str] | None = None) -> UserRig:
@@ -376,8 +493,9 @@ def _built(fmt: str, data: bytes, joint_map: dict[str, str] | None) -> UserRig:
         index = {name: j for j, name in enumerate(names)}
         for ours, theirs in joint_map.items():
             if ours not in JOINT_INDEX:
-                raise RigError(f"joint_map names {ours!r}, which is not one of our joints ({', '.join(JOINT_NAMES)})",
-                               "joint_map")
+                raise RigError(
+                    f"joint_map names {ours!r}, which is not one of our joints ({', '.join(JOINT_NAMES)})", "joint_map"
+                )
             if theirs not in index:
                 raise RigError(f"joint_map.{ours} is {theirs!r}, which is no joint of the rig", f"joint_map.{ours}")
         twice = [theirs for theirs in set(joint_map.values()) if list(joint_map.values()).count(theirs) > 1]
@@ -392,8 +510,18 @@ def _built(fmt: str, data: bytes, joint_map: dict[str, str] | None) -> UserRig:
     _checked_mapping(names, parents, mapping)
     names, parents, rotations, positions, mapping = _pelvis_tree(names, parents, rotations, positions, mapping)
     if not np.abs(positions).max() < MAX_EXTENT:
-        raise RigError(f"the rig's joints lie up to {np.abs(positions).max():.3g} m from the origin: at most "
-                       f"{MAX_EXTENT:g} m (a glTF is in metres)")
+        raise RigError(
+            f"the rig's joints lie up to {np.abs(positions).max():.3g} m from the origin: at most "
+            f"{MAX_EXTENT:g} m (a glTF is in metres)"
+        )
     _bones_have_length(names, parents, positions, mapping)
-    return UserRig(rig_id(fmt, data, joint_map), fmt, convention, tuple(names), tuple(parents),
-                   np.asarray(rotations, dtype=np.float64), positions, mapping)
+    return UserRig(
+        rig_id(fmt, data, joint_map),
+        fmt,
+        convention,
+        tuple(names),
+        tuple(parents),
+        np.asarray(rotations, dtype=np.float64),
+        positions,
+        mapping,
+    )
