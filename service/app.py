@@ -77,7 +77,7 @@ def create_app(settings: Settings | None = None, send_request_id: bool = True) -
             )
             state.jobs = await opened_job_store(settings, engine.manifest)
             state.rigs = rig_store(state.jobs, settings.max_rigs, settings.rig_ttl)
-            state.key_slots = await opened_key_slots(settings)
+            state.key_slots = key_slots(settings, state.jobs)
         except (BundleError, StoreUnreachable) as error:
             log.error("refusing to start: %s", error)
             raise
@@ -93,8 +93,8 @@ def create_app(settings: Settings | None = None, send_request_id: bool = True) -
         )
         yield
         state.engine = None
+        await state.key_slots.close()  # its last releases go through the job store's Redis, still open
         await state.jobs.close()  # before the batchers stop: a shared store fails its jobs, not cancels them
-        await state.key_slots.close()
         state.admission.stop()
 
     app = FastAPIOffline(
@@ -149,9 +149,9 @@ async def opened_job_store(settings: Settings, manifest: Manifest) -> JobStore:
     return await RedisJobStore.connect(settings.job_store, *limits, settings.job_lease, manifest)
 
 
-async def opened_key_slots(settings: Settings) -> KeySlots:
-    """Each API key's motion slots where the job store is: this process's memory, or the shared Redis, so
-    that key_max_concurrent holds across the replicas."""
-    if settings.job_store == MEMORY_STORE:
-        return MemoryKeySlots(settings.key_max_concurrent)
-    return await RedisKeySlots.connect(settings.job_store, settings.key_max_concurrent, settings.job_lease)
+def key_slots(settings: Settings, jobs: JobStore) -> KeySlots:
+    """Each API key's motion slots where the job store is: this process's memory, or the job store's own
+    Redis (its client, already answering), so that key_max_concurrent holds across the replicas."""
+    if isinstance(jobs, RedisJobStore):
+        return RedisKeySlots(jobs.redis, jobs.where, settings.key_max_concurrent, settings.job_lease)
+    return MemoryKeySlots(settings.key_max_concurrent)

@@ -22,9 +22,6 @@ from contextlib import suppress
 from redis.asyncio import Redis
 from redis.exceptions import RedisError
 
-from service.job_store_redis import REDIS_TIMEOUT, shown
-from service.jobs import StoreUnreachable
-
 log = logging.getLogger("freemotion.service")
 Release = Callable[[], None]  # gives the slot back: called once, on the event loop
 
@@ -108,17 +105,6 @@ class RedisKeySlots(KeySlots):
         self.pending: set[asyncio.Task] = set()  # releases on their way to Redis
         self.renewer = asyncio.get_running_loop().create_task(self.renew_forever(lease / 4))
 
-    @classmethod
-    async def connect(cls, url: str, limit: int, lease: float) -> RedisKeySlots:
-        """The slots in the Redis at `url`, once it answers (StoreUnreachable where it does not)."""
-        redis = Redis.from_url(url, socket_connect_timeout=REDIS_TIMEOUT, socket_timeout=REDIS_TIMEOUT)
-        try:
-            await redis.ping()
-        except RedisError as error:
-            await redis.aclose()
-            raise StoreUnreachable(shown(url), error) from error
-        return cls(redis, shown(url), limit, lease)
-
     async def take(self, digest: str) -> Release:
         slot = secrets.token_hex(8)
         try:
@@ -168,4 +154,3 @@ class RedisKeySlots(KeySlots):
             await self.renewer
         if self.pending:
             await asyncio.gather(*self.pending, return_exceptions=True)
-        await self.redis.aclose()
