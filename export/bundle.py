@@ -55,6 +55,7 @@ class SamplerConfig:
     guidance_scale: float = DEFAULT_GUIDANCE_SCALE
     guidance_interval: tuple[int, int] | None = None  # timesteps of classifier-free guidance (None: every one)
     partner_guidance: float = 1.0  # model.inference.partner_guided's scale (1: the interaction module as trained)
+    partner_interval: tuple[int, int] | None = None  # timesteps of partner guidance (None: every one)
     num_train_steps: int = 1000
     schedule: str = "cosine"
     prediction: str = "x0"
@@ -65,8 +66,10 @@ class SamplerConfig:
         """Bundles exported before a field existed read as its default: DDIM, guidance at every step, no
         partner guidance."""
         known = {key: value for key, value in record.items() if key in cls.__dataclass_fields__}
-        interval = known.get("guidance_interval")
-        return cls(**dict(known, guidance_interval=None if interval is None else (int(interval[0]), int(interval[1]))))
+        for name in ("guidance_interval", "partner_interval"):
+            if known.get(name) is not None:
+                known[name] = (int(known[name][0]), int(known[name][1]))
+        return cls(**known)
 
     def to_dict(self) -> dict:
         record = {
@@ -82,6 +85,8 @@ class SamplerConfig:
             record["guidance_interval"] = list(self.guidance_interval)
         if self.partner_guidance != 1.0:
             record["partner_guidance"] = self.partner_guidance
+        if self.partner_interval is not None:
+            record["partner_interval"] = list(self.partner_interval)
         return record
 
 
@@ -335,23 +340,29 @@ def set_guidance_interval(bundle_dir, interval: tuple[int, int] | None) -> Manif
     step), written into its manifest's sampler record. The eval record is cleared: its figures were
     measured with the old sampler."""
     manifest = verify_bundle(bundle_dir)
-    if interval is not None:
-        low, high = interval
-        if not 0 <= low <= high < manifest.sampler.num_train_steps:
-            raise ValueError(
-                f"a guidance interval is 0 <= low <= high < {manifest.sampler.num_train_steps}, not {interval}"
-            )
-        interval = (int(low), int(high))
-    sampler = replace(manifest.sampler, guidance_interval=interval)
+    sampler = replace(manifest.sampler, guidance_interval=checked_interval(interval, manifest.sampler))
     return write_manifest(bundle_dir, replace(manifest, sampler=sampler, eval=None))
 
 
-def set_partner_guidance(bundle_dir, scale: float) -> Manifest:
+def checked_interval(interval: tuple[int, int] | None, sampler: SamplerConfig) -> tuple[int, int] | None:
+    """A sampler interval of timesteps (low, high) as ints, or ValueError if it does not lie in the
+    schedule; None (every step) as it is."""
+    if interval is None:
+        return None
+    low, high = interval
+    if not 0 <= low <= high < sampler.num_train_steps:
+        raise ValueError(f"an interval of timesteps is 0 <= low <= high < {sampler.num_train_steps}, not {interval}")
+    return int(low), int(high)
+
+
+def set_partner_guidance(bundle_dir, scale: float, interval: tuple[int, int] | None = None) -> Manifest:
     """Serve the bundle's interaction module with partner guidance `scale` (model.inference.partner_guided;
-    1: as trained), written into its manifest's sampler record. The eval record is cleared: its figures
-    were measured with the old sampler."""
+    1: as trained) at timesteps low <= t <= high of `interval` (None: every step), written into its
+    manifest's sampler record. The eval record is cleared: its figures were measured with the old
+    sampler."""
     manifest = verify_bundle(bundle_dir)
     if not scale >= 1.0:
         raise ValueError(f"a partner guidance scale is at least 1 (1: none), not {scale}")
-    sampler = replace(manifest.sampler, partner_guidance=float(scale))
+    interval = checked_interval(interval, manifest.sampler)
+    sampler = replace(manifest.sampler, partner_guidance=float(scale), partner_interval=interval)
     return write_manifest(bundle_dir, replace(manifest, sampler=sampler, eval=None))

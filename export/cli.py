@@ -185,14 +185,22 @@ def _run_guidance_interval(args) -> int:
     from export.bundle import BundleError, set_guidance_interval
 
     try:
-        interval = None if args.interval == "all" else tuple(int(bound) for bound in args.interval.split(","))
-        if interval is not None and len(interval) != 2:
-            raise ValueError(f"the interval is LOW,HIGH, not {args.interval}")
-        manifest = set_guidance_interval(args.bundle, interval)
+        manifest = set_guidance_interval(args.bundle, parsed_interval(args.interval))
     except (BundleError, ValueError) as error:
         raise SystemExit(f"freemotion guidance-interval: {error}") from None
     print(f"{args.bundle}: guidance at {manifest.sampler.guidance_interval or 'every step'}")
     return 0
+
+
+def parsed_interval(text: str) -> tuple[int, int] | None:
+    """LOW,HIGH as a pair of timesteps; `all` as None (every step)."""
+    if text == "all":
+        return None
+    try:
+        low, high = (int(bound) for bound in text.split(","))
+    except ValueError:
+        raise ValueError(f"an interval is LOW,HIGH or all, not {text}") from None
+    return low, high
 
 
 # ---------------------------------------------------------------- partner-guidance
@@ -202,12 +210,18 @@ def _add_partner_guidance(subparsers) -> None:
         help="set how strongly a bundle's interaction module follows the other persons",
         description="Serve --bundle with partner guidance SCALE: the interaction module's "
         "prediction is extrapolated away from the generation module's prediction "
-        "of the same person alone (1: the interaction module as trained). Each "
-        "interaction call then adds a generation call. Clears the bundle's eval "
-        "record: run `freemotion eval --embed` again.",
+        "of the same person alone (1: the interaction module as trained), at the "
+        "steps of --interval. Each such interaction call adds a generation call. "
+        "Clears the bundle's eval record: run `freemotion eval --embed` again.",
     )
     p.add_argument("--bundle", required=True, help="bundle directory (from `freemotion export`)")
     p.add_argument("scale", type=float, help="at least 1, e.g. 2.0; 1 turns it off")
+    p.add_argument(
+        "--interval",
+        default="all",
+        help="LOW,HIGH: only at timesteps LOW <= t <= HIGH, e.g. 0,199 for the last, least noisy "
+        "steps; `all` (the default) at every step",
+    )
     p.set_defaults(run=_run_partner_guidance)
 
 
@@ -215,10 +229,11 @@ def _run_partner_guidance(args) -> int:
     from export.bundle import BundleError, set_partner_guidance
 
     try:
-        manifest = set_partner_guidance(args.bundle, args.scale)
+        manifest = set_partner_guidance(args.bundle, args.scale, parsed_interval(args.interval))
     except (BundleError, ValueError) as error:
         raise SystemExit(f"freemotion partner-guidance: {error}") from None
-    print(f"{args.bundle}: partner guidance {manifest.sampler.partner_guidance:g}")
+    sampler = manifest.sampler
+    print(f"{args.bundle}: partner guidance {sampler.partner_guidance:g} at {sampler.partner_interval or 'every step'}")
     return 0
 
 

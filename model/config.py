@@ -109,13 +109,24 @@ def denoiser_flops(cfg: ModelConfig, frames: int, others: int | None) -> int:
     return control_branch + generation
 
 
-def request_flops(cfg: ModelConfig, frames: int, persons: int, steps: int, guided_steps: int | None = None) -> int:
+def request_flops(
+    cfg: ModelConfig,
+    frames: int,
+    persons: int,
+    steps: int,
+    guided_steps: int | None = None,
+    partnered_steps: tuple[int, int] = (0, 0),
+) -> int:
     """Floating-point operations of one recursive request: every step runs the generation module for
     person 0 and the interaction module with K = k for person k = 1 .. persons - 1, on 2 rows (the
     classifier-free guidance pair) at each of the `guided_steps` (None: every step) and on 1 row at the
-    others, as the sampler's guidance interval leaves them."""
+    others, as the sampler's guidance interval leaves them. Partner guidance adds the generation module
+    beside each interaction call at `partnered_steps` (on 2 rows at the first count, on 1 at the second)."""
     guided = steps if guided_steps is None else guided_steps
-    if not 0 <= guided <= steps:
-        raise ValueError("guided_steps must lie in 0 .. steps")
-    per_row = denoiser_flops(cfg, frames, None) + sum(denoiser_flops(cfg, frames, k) for k in range(1, persons))
-    return (steps + guided) * per_row
+    partnered_two, partnered_one = partnered_steps
+    if not 0 <= guided <= steps or not 0 <= partnered_two + partnered_one <= steps:
+        raise ValueError("guided_steps and partnered_steps must each lie in 0 .. steps")
+    generation = denoiser_flops(cfg, frames, None)
+    per_row = generation + sum(denoiser_flops(cfg, frames, k) for k in range(1, persons))
+    partner_rows = 2 * partnered_two + partnered_one
+    return (steps + guided) * per_row + (persons - 1) * partner_rows * generation

@@ -12,7 +12,8 @@ and the targets reached exactly on it, so every output format carries the same m
 model call runs the conditional and the unconditional (zero text) half of classifier-free guidance
 as one batch of 2; a step outside the guidance interval runs the conditional row alone.
 Partner guidance (`partner_guided`, the bundle's choice) does the same for the other persons: the
-interaction module's prediction is extrapolated from the generation module's of the person alone.
+interaction module's prediction is extrapolated from the generation module's of the person alone, at
+the timesteps of its own interval.
 Explicit guidance (model.diffusion SpatialGuidance) pulls the person toward their targets and, for
 k >= 1, keeps their pelvis apart from the earlier persons'.
 
@@ -44,6 +45,7 @@ from model.diffusion import (
     SpatialGuidance,
     classifier_free_guidance,
     fade_out,
+    is_guided,
     joint_positions,
 )
 from model.features import (
@@ -121,17 +123,28 @@ class Denoiser(Protocol):
 GENERATION_INPUTS = ("x_t", "t", "text", "valid")
 
 
-def partner_guided(run: Callable[[list[ModelCall]], list], calls: list[ModelCall], scale: float) -> list:
+def partner_guided(
+    run: Callable[[list[ModelCall]], list],
+    calls: list[ModelCall],
+    scale: float,
+    interval: tuple[int, int] | None = None,
+) -> list:
     """`run(calls)` (a Denoiser's run) with the interaction module's predictions extrapolated away from
     the generation module's prediction of the same person alone, by `scale`: classifier-free guidance on
     the other persons, as the text's is on the text (the interaction module is the frozen generation
     module plus its control branch, so the generation module is the interaction module without the
     others). 1 is the interaction module as trained; above it, what the others change (where to stand,
-    where a hand goes) is made stronger. Each interaction call adds a generation call on the same rows,
-    run in the same batch as every other call."""
-    if scale == 1.0:
+    where a hand goes) is made stronger. Only calls at timesteps low <= t <= high of `interval` are
+    guided (None: every one): the hands meet in the late, less noisy steps, so a few of them buy most of
+    it. Each guided interaction call adds a generation call on the same rows, run in the same batch as
+    every other call."""
+    partnered = [
+        i
+        for i, call in enumerate(calls)
+        if call.module == INTERACTION_MODULE and is_guided(int(call.feeds["t"][0]), scale, interval)
+    ]
+    if not partnered:
         return run(calls)
-    partnered = [i for i, call in enumerate(calls) if call.module == INTERACTION_MODULE]
     alone = [
         ModelCall(GENERATION_MODULE, {name: calls[i].feeds[name] for name in GENERATION_INPUTS}) for i in partnered
     ]

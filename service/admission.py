@@ -71,12 +71,12 @@ class CostModel:
         }
         text = np.zeros(engine.manifest.model_config.text_dim, np.float32)
 
-        def fastest(call, times: int = repeats) -> float:
-            denoisers.run([call])  # warm-up: first runs allocate
+        def fastest(call, times: int = repeats) -> float:  # the module alone: request_seconds adds partner guidance
+            denoisers.run_batched([call])  # warm-up: first runs allocate
             seconds = []
             for _ in range(times):
                 start = time.perf_counter()
-                denoisers.run([call])
+                denoisers.run_batched([call])
                 seconds.append(time.perf_counter() - start)
             return min(seconds)
 
@@ -116,21 +116,34 @@ class CostModel:
         power = max(1.0, math.log(tb / ta) / math.log(nb / na))
         return tb * (n / nb) ** power
 
-    def request_seconds(self, request: GenerationRequest, windows: list[int], guided_steps: int | None = None) -> float:
+    def request_seconds(
+        self,
+        request: GenerationRequest,
+        windows: list[int],
+        guided_steps: int | None = None,
+        partnered_steps: tuple[int, int] = (0, 0),
+    ) -> float:
         """Compute of the whole request alone: in each of its windows (their frames: Engine.windows), every
         person's model calls at every step, and the margin. guided_steps: how many steps run both rows of
-        classifier-free guidance (None: all of them)."""
+        classifier-free guidance (None: all of them); partnered_steps: how many add partner guidance's
+        generation call to each interaction call, on two rows and on one (Engine.partnered_steps)."""
         steps, persons = request.steps, request.persons
         guided = steps if guided_steps is None else guided_steps
         if request.mode == "parallel" and persons > 1:
             calls = [(INTERACTION_MODULE, persons - 1)] * persons
         else:
             calls = [(GENERATION_MODULE, 0)] + [(INTERACTION_MODULE, k) for k in range(1, persons)]
-        seconds = sum(
-            self.call_seconds(module, others, frames) * (guided + (steps - guided) * self.one_row.get(module, 1.0))
-            for frames in windows
-            for module, others in calls
-        )
+        partnered_two, partnered_one = partnered_steps
+        seconds = 0.0
+        for frames in windows:
+            for module, others in calls:
+                seconds += self.call_seconds(module, others, frames) * (
+                    guided + (steps - guided) * self.one_row.get(module, 1.0)
+                )
+                if module == INTERACTION_MODULE:
+                    seconds += self.call_seconds(GENERATION_MODULE, 0, frames) * (
+                        partnered_two + partnered_one * self.one_row.get(GENERATION_MODULE, 1.0)
+                    )
         return NUMPY_MARGIN * seconds + PER_PERSON_SECONDS * persons * len(windows)
 
 
@@ -175,9 +188,7 @@ class Admission:
         self._admitting = threading.Lock()
         metrics = BatcherMetrics(registry)
         self.light = Lane("light", engine, engine.denoisers, settings, metrics, settings.max_batch)
-        heavy = Denoisers(
-            engine.bundle_dir, settings.heavy_threads, memory_arena=False, partner_guidance=engine.partner_guidance
-        )
+        heavy = engine.new_denoisers(settings.heavy_threads, memory_arena=False)
         # Only the heavy lane takes the largest requests: a light request is small by definition.
         self.heavy = Lane(
             "heavy",
@@ -202,12 +213,12 @@ class Admission:
 
     def estimate(self, request: GenerationRequest) -> tuple[Lane, float]:
         """The lane the request runs in and its estimated seconds of compute there."""
-        guided = self.engine.guided_steps(request)
+        steps = self.engine.guided_steps(request), self.engine.partnered_steps(request)
         windows = [window.frames for window in self.engine.windows(request)]
-        light = self.light.cost.request_seconds(request, windows, guided)
+        light = self.light.cost.request_seconds(request, windows, *steps)
         if light <= self.settings.light_seconds:
             return self.light, light
-        return self.heavy, self.heavy.cost.request_seconds(request, windows, guided)
+        return self.heavy, self.heavy.cost.request_seconds(request, windows, *steps)
 
     def submit(self, request: GenerationRequest) -> Ticket:
         """Refuse the request (TooCostly, Busy) or plan it, which embeds its texts in the calling thread,

@@ -59,17 +59,24 @@ class Denoisers:
     """A bundle's two denoiser sessions, a model.inference.Denoiser: the model calls of one batcher lane
     (each lane has its own, so that two lanes run at once without sharing a thread pool)."""
 
-    def __init__(self, bundle_dir: Path, threads: int, memory_arena: bool = True, partner_guidance: float = 1.0):
+    def __init__(
+        self,
+        bundle_dir: Path,
+        threads: int,
+        memory_arena: bool = True,
+        partner_guidance: float = 1.0,
+        partner_interval: tuple[int, int] | None = None,
+    ):
         self.sessions = {
             GENERATION_MODULE: onnx_session(bundle_dir / GENERATION, threads, memory_arena),
             INTERACTION_MODULE: onnx_session(bundle_dir / INTERACTION, threads, memory_arena),
         }
-        self.partner_guidance = partner_guidance
+        self.partner_guidance, self.partner_interval = partner_guidance, partner_interval
 
     def run(self, calls: list[ModelCall]) -> list:
         """Each call's (x0_cond, x0_uncond), or x0_cond of a 1-row call, the interaction module's under
         the bundle's partner guidance (model.inference.partner_guided)."""
-        return partner_guided(self.run_batched, calls, self.partner_guidance)
+        return partner_guided(self.run_batched, calls, self.partner_guidance, self.partner_interval)
 
     def run_batched(self, calls: list[ModelCall]) -> list:
         """Each call's outputs, running compatible calls (same module and number of conditioning persons)
@@ -119,8 +126,8 @@ class Engine:
         )
         self.tokenizer = Tokenizer.from_file(str(bundle_dir / TOKENIZER))
         self.text_encoder = onnx_session(bundle_dir / TEXT_ENCODER, threads)
-        self.partner_guidance = sampler.partner_guidance
-        self.denoisers = Denoisers(bundle_dir, threads, partner_guidance=self.partner_guidance)
+        self.partner_guidance, self.partner_interval = sampler.partner_guidance, sampler.partner_interval
+        self.denoisers = self.new_denoisers(threads)
         record = manifest.text_grounding
         self.text_bank = load_text_bank(bundle_dir, manifest) if grounding else None
         self.variant = {}  # settings that move the motion off the bundle's own: motion ids tell them apart
@@ -241,6 +248,22 @@ class Engine:
             segments=tuple(segment for segment, _ in segments) if request.timeline else (),
             max_window=self.max_frames,
         )
+
+    def new_denoisers(self, threads: int, memory_arena: bool = True) -> Denoisers:
+        """Sessions of the bundle's two denoisers for one batcher lane, under its partner guidance."""
+        return Denoisers(self.bundle_dir, threads, memory_arena, self.partner_guidance, self.partner_interval)
+
+    def partnered_steps(self, request: GenerationRequest) -> tuple[int, int]:
+        """How many of the request's sampler steps add partner guidance's generation call to each
+        interaction call: (those with classifier-free guidance's two rows, those with one)."""
+        two_rows = one_row = 0
+        for t in self.pipeline.solver.timesteps(request.steps):
+            if is_guided(int(t), self.partner_guidance, self.partner_interval):
+                if is_guided(int(t), request.guidance, self.pipeline.guidance_interval):
+                    two_rows += 1
+                else:
+                    one_row += 1
+        return two_rows, one_row
 
     def guided_steps(self, request: GenerationRequest) -> int:
         """How many of the request's sampler steps run classifier-free guidance (two model rows a call;

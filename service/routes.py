@@ -170,6 +170,9 @@ def capabilities(request: Request, engine: Engine = Depends(loaded_engine), _: s
             "mode": "recursive",
             # timesteps (of num_train_steps) that run classifier-free guidance; null: every step
             "guidance_interval": engine.pipeline.guidance_interval,
+            # the interaction module extrapolated from the person alone (1: off), at these timesteps (null: all)
+            "partner_guidance": engine.partner_guidance,
+            "partner_interval": engine.partner_interval,
             "format": "json",
             "separation": engine.pipeline.separation,
             "text_grounding": engine.text_bank is not None,

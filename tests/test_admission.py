@@ -12,8 +12,8 @@ import httpx
 import pytest
 from servers import eventually
 
-from model.inference import INTERACTION_MODULE
-from service.admission import Admission, CostModel, tokens
+from model.inference import GENERATION_MODULE, INTERACTION_MODULE
+from service.admission import NUMPY_MARGIN, Admission, CostModel, tokens
 from service.batcher import Batcher, Busy, QueueTimeout
 from service.engine import Engine
 from service.schemas import MotionRequest, resolve
@@ -213,3 +213,24 @@ def test_unguided_steps_are_costed_as_the_single_rows_they_run(admission):
     engine.pipeline = replace(admission.engine.pipeline, guidance_interval=(600, 999))
     assert engine.guided_steps(request) == steps * 2 // 5  # DDIM 50: timesteps 980, 960, ... 0
     assert engine.guided_steps(resolve(MotionRequest(text="a", guidance=1.0), engine)) == 0
+
+
+def test_partner_guidance_is_costed_as_the_generation_calls_it_adds(admission):
+    cost = admission.light.cost
+    pair = resolve(MotionRequest(text="a", persons=2), admission.engine)
+    alone = resolve(MotionRequest(text="a"), admission.engine)
+    windows = [window.frames for window in admission.engine.windows(pair)]
+    generation_row = cost.call_seconds(GENERATION_MODULE, 0, windows[0]) * cost.one_row[GENERATION_MODULE]
+    plain = cost.request_seconds(pair, windows, guided_steps=10)
+    partnered = cost.request_seconds(pair, windows, guided_steps=10, partnered_steps=(0, 10))
+    assert partnered - plain == pytest.approx(NUMPY_MARGIN * 10 * generation_row)
+    # One person has no interaction call to guide.
+    assert cost.request_seconds(alone, windows, 10, (0, 10)) == cost.request_seconds(alone, windows, 10)
+    # The engine counts the steps from the bundle's scale and interval.
+    engine = copy.copy(admission.engine)
+    engine.partner_guidance, engine.partner_interval = 1.0, None
+    assert engine.partnered_steps(pair) == (0, 0)
+    engine.partner_guidance = 2.0
+    assert sum(engine.partnered_steps(pair)) == pair.steps
+    engine.partner_interval = (0, 199)
+    assert engine.partnered_steps(pair) == (0, pair.steps // 5)  # DDIM 50: timesteps 980, 960, ... 0

@@ -341,6 +341,16 @@ def test_request_flops_is_the_sum_of_its_denoiser_calls():
         request_flops(NON_SQUARE, T, 1, steps=7, guided_steps=8)
 
 
+def test_partner_guidance_adds_a_generation_call_beside_each_interaction_call():
+    generation = denoiser_flops(NON_SQUARE, T, None)
+    for persons in (1, 2, 3):
+        plain = request_flops(NON_SQUARE, T, persons, steps=7, guided_steps=2)
+        partnered = request_flops(NON_SQUARE, T, persons, steps=7, guided_steps=2, partnered_steps=(1, 3))
+        assert partnered - plain == (persons - 1) * (2 * 1 + 3) * generation  # the pair's rows, then single rows
+    with pytest.raises(ValueError):
+        request_flops(NON_SQUARE, T, 2, steps=7, partnered_steps=(4, 4))
+
+
 def test_cpu_default_request_is_tens_of_gflop():
     """The figure ModelConfig.cpu_default quotes: 2 persons, 4 s (80 frames), 50 steps."""
     assert 10e9 < request_flops(ModelConfig.cpu_default(), 80, persons=2, steps=50) < 100e9

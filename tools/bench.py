@@ -418,11 +418,14 @@ def run_bench(
     results["torch"] = measure_torch_vs_onnxruntime(
         engine, config, frames, engine.default_steps, max(1, call_repeats // 6)
     )
-    guided = engine.guided_steps(resolve(MotionRequest(**body(1, 0)), engine))
+    request = resolve(MotionRequest(**body(1, 0)), engine)
+    guided, partnered = engine.guided_steps(request), engine.partnered_steps(request)
     results["guided_steps"] = guided
     results["request_gflop"] = request_flops(config, frames, 1, engine.default_steps, guided) / 1e9
     results["floor_s"] = {
-        persons: request_flops(config, frames, persons, engine.default_steps, guided) / 1e9 / results["peak_gflops"]
+        persons: request_flops(config, frames, persons, engine.default_steps, guided, partnered)
+        / 1e9
+        / results["peak_gflops"]
         for persons in person_counts
     }
     results["breakdown"] = measure_breakdown(engine)
