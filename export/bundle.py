@@ -55,7 +55,8 @@ class SamplerConfig:
     guidance_scale: float = DEFAULT_GUIDANCE_SCALE
     guidance_interval: tuple[int, int] | None = None  # timesteps of classifier-free guidance (None: every one)
     partner_guidance: float = 1.0  # model.inference.partner_guided's scale (1: the interaction module as trained)
-    partner_interval: tuple[int, int] | None = None  # timesteps of partner guidance (None: every one)
+    # timesteps of partner guidance: intervals (low, high), both ends included (None: every step)
+    partner_intervals: tuple[tuple[int, int], ...] | None = None
     num_train_steps: int = 1000
     schedule: str = "cosine"
     prediction: str = "x0"
@@ -66,9 +67,10 @@ class SamplerConfig:
         """Bundles exported before a field existed read as its default: DDIM, guidance at every step, no
         partner guidance."""
         known = {key: value for key, value in record.items() if key in cls.__dataclass_fields__}
-        for name in ("guidance_interval", "partner_interval"):
-            if known.get(name) is not None:
-                known[name] = (int(known[name][0]), int(known[name][1]))
+        if known.get("guidance_interval") is not None:
+            known["guidance_interval"] = (int(known["guidance_interval"][0]), int(known["guidance_interval"][1]))
+        if known.get("partner_intervals") is not None:
+            known["partner_intervals"] = tuple((int(low), int(high)) for low, high in known["partner_intervals"])
         return cls(**known)
 
     def to_dict(self) -> dict:
@@ -85,8 +87,8 @@ class SamplerConfig:
             record["guidance_interval"] = list(self.guidance_interval)
         if self.partner_guidance != 1.0:
             record["partner_guidance"] = self.partner_guidance
-        if self.partner_interval is not None:
-            record["partner_interval"] = list(self.partner_interval)
+        if self.partner_intervals is not None:
+            record["partner_intervals"] = [list(interval) for interval in self.partner_intervals]
         return record
 
 
@@ -355,14 +357,14 @@ def checked_interval(interval: tuple[int, int] | None, sampler: SamplerConfig) -
     return int(low), int(high)
 
 
-def set_partner_guidance(bundle_dir, scale: float, interval: tuple[int, int] | None = None) -> Manifest:
+def set_partner_guidance(bundle_dir, scale: float, intervals: list[tuple[int, int]] | None = None) -> Manifest:
     """Serve the bundle's interaction module with partner guidance `scale` (model.inference.partner_guided;
-    1: as trained) at timesteps low <= t <= high of `interval` (None: every step), written into its
-    manifest's sampler record. The eval record is cleared: its figures were measured with the old
-    sampler."""
+    1: as trained) at the timesteps low <= t <= high of each of `intervals` (None or empty: every
+    step), written into its manifest's sampler record. The eval record is cleared: its figures were
+    measured with the old sampler."""
     manifest = verify_bundle(bundle_dir)
     if not scale >= 1.0:
         raise ValueError(f"a partner guidance scale is at least 1 (1: none), not {scale}")
-    interval = checked_interval(interval, manifest.sampler)
-    sampler = replace(manifest.sampler, partner_guidance=float(scale), partner_interval=interval)
+    checked = tuple(sorted(checked_interval(interval, manifest.sampler) for interval in intervals or ())) or None
+    sampler = replace(manifest.sampler, partner_guidance=float(scale), partner_intervals=checked)
     return write_manifest(bundle_dir, replace(manifest, sampler=sampler, eval=None))

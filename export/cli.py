@@ -211,16 +211,18 @@ def _add_partner_guidance(subparsers) -> None:
         description="Serve --bundle with partner guidance SCALE: the interaction module's "
         "prediction is extrapolated away from the generation module's prediction "
         "of the same person alone (1: the interaction module as trained), at the "
-        "steps of --interval. Each such interaction call adds a generation call. "
+        "timesteps of each --interval. Each such interaction call adds a generation call. "
         "Clears the bundle's eval record: run `freemotion eval --embed` again.",
     )
     p.add_argument("--bundle", required=True, help="bundle directory (from `freemotion export`)")
     p.add_argument("scale", type=float, help="at least 1, e.g. 2.0; 1 turns it off")
     p.add_argument(
         "--interval",
-        default="all",
-        help="LOW,HIGH: only at timesteps LOW <= t <= HIGH, e.g. 0,199 for the last, least noisy "
-        "steps; `all` (the default) at every step",
+        action="append",
+        default=[],
+        help="LOW,HIGH: at timesteps LOW <= t <= HIGH only (of the schedule's training steps, 0 the "
+        "cleanest); repeat it for more, e.g. --interval 0,199 --interval 800,999 for the last and "
+        "the first steps of 50; none: every step",
     )
     p.set_defaults(run=_run_partner_guidance)
 
@@ -229,11 +231,16 @@ def _run_partner_guidance(args) -> int:
     from export.bundle import BundleError, set_partner_guidance
 
     try:
-        manifest = set_partner_guidance(args.bundle, args.scale, parsed_interval(args.interval))
+        intervals = [parsed_interval(text) for text in args.interval]
+        if None in intervals:
+            raise ValueError("an --interval is LOW,HIGH: leave it out to guide every step")
+        manifest = set_partner_guidance(args.bundle, args.scale, intervals)
     except (BundleError, ValueError) as error:
         raise SystemExit(f"freemotion partner-guidance: {error}") from None
     sampler = manifest.sampler
-    print(f"{args.bundle}: partner guidance {sampler.partner_guidance:g} at {sampler.partner_interval or 'every step'}")
+    print(
+        f"{args.bundle}: partner guidance {sampler.partner_guidance:g} at {sampler.partner_intervals or 'every step'}"
+    )
     return 0
 
 

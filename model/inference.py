@@ -13,7 +13,7 @@ model call runs the conditional and the unconditional (zero text) half of classi
 as one batch of 2; a step outside the guidance interval runs the conditional row alone.
 Partner guidance (`partner_guided`, the bundle's choice) does the same for the other persons: the
 interaction module's prediction is extrapolated from the generation module's of the person alone, at
-the timesteps of its own interval.
+the timesteps of its own intervals.
 Explicit guidance (model.diffusion SpatialGuidance) pulls the person toward their targets and, for
 k >= 1, keeps their pelvis apart from the earlier persons'.
 
@@ -45,7 +45,6 @@ from model.diffusion import (
     SpatialGuidance,
     classifier_free_guidance,
     fade_out,
-    is_guided,
     joint_positions,
 )
 from model.features import (
@@ -123,25 +122,34 @@ class Denoiser(Protocol):
 GENERATION_INPUTS = ("x_t", "t", "text", "valid")
 
 
+Intervals = tuple[tuple[int, int], ...]
+
+
+def partner_guided_at(t: int, scale: float, intervals: Intervals | None) -> bool:
+    """Whether partner guidance runs at timestep t: a scale above 1, and t in one of the intervals
+    (low, high), both ends included (None: every step)."""
+    return scale != 1.0 and (intervals is None or any(low <= t <= high for low, high in intervals))
+
+
 def partner_guided(
     run: Callable[[list[ModelCall]], list],
     calls: list[ModelCall],
     scale: float,
-    interval: tuple[int, int] | None = None,
+    intervals: Intervals | None = None,
 ) -> list:
     """`run(calls)` (a Denoiser's run) with the interaction module's predictions extrapolated away from
     the generation module's prediction of the same person alone, by `scale`: classifier-free guidance on
     the other persons, as the text's is on the text (the interaction module is the frozen generation
     module plus its control branch, so the generation module is the interaction module without the
     others). 1 is the interaction module as trained; above it, what the others change (where to stand,
-    where a hand goes) is made stronger. Only calls at timesteps low <= t <= high of `interval` are
-    guided (None: every one): the hands meet in the late, less noisy steps, so a few of them buy most of
-    it. Each guided interaction call adds a generation call on the same rows, run in the same batch as
-    every other call."""
+    where a hand goes) is made stronger. Only calls at timesteps in `intervals` are guided (None: every
+    one): where the persons stand is settled in the first, noisiest steps and where the hands meet in the
+    last, so a few steps at each end buy most of it. Each guided interaction call adds a generation call
+    on the same rows, run in the same batch as every other call."""
     partnered = [
         i
         for i, call in enumerate(calls)
-        if call.module == INTERACTION_MODULE and is_guided(int(call.feeds["t"][0]), scale, interval)
+        if call.module == INTERACTION_MODULE and partner_guided_at(int(call.feeds["t"][0]), scale, intervals)
     ]
     if not partnered:
         return run(calls)

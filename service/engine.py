@@ -25,6 +25,7 @@ from model.diffusion import SOLVERS, is_guided
 from model.inference import (
     GENERATION_MODULE,
     INTERACTION_MODULE,
+    Intervals,
     Job,
     ModelCall,
     Motion,
@@ -33,6 +34,7 @@ from model.inference import (
     PlannedTarget,
     generate,
     partner_guided,
+    partner_guided_at,
     start_job,
 )
 from model.request import GenerationRequest
@@ -65,18 +67,18 @@ class Denoisers:
         threads: int,
         memory_arena: bool = True,
         partner_guidance: float = 1.0,
-        partner_interval: tuple[int, int] | None = None,
+        partner_intervals: Intervals | None = None,
     ):
         self.sessions = {
             GENERATION_MODULE: onnx_session(bundle_dir / GENERATION, threads, memory_arena),
             INTERACTION_MODULE: onnx_session(bundle_dir / INTERACTION, threads, memory_arena),
         }
-        self.partner_guidance, self.partner_interval = partner_guidance, partner_interval
+        self.partner_guidance, self.partner_intervals = partner_guidance, partner_intervals
 
     def run(self, calls: list[ModelCall]) -> list:
         """Each call's (x0_cond, x0_uncond), or x0_cond of a 1-row call, the interaction module's under
         the bundle's partner guidance (model.inference.partner_guided)."""
-        return partner_guided(self.run_batched, calls, self.partner_guidance, self.partner_interval)
+        return partner_guided(self.run_batched, calls, self.partner_guidance, self.partner_intervals)
 
     def run_batched(self, calls: list[ModelCall]) -> list:
         """Each call's outputs, running compatible calls (same module and number of conditioning persons)
@@ -126,7 +128,7 @@ class Engine:
         )
         self.tokenizer = Tokenizer.from_file(str(bundle_dir / TOKENIZER))
         self.text_encoder = onnx_session(bundle_dir / TEXT_ENCODER, threads)
-        self.partner_guidance, self.partner_interval = sampler.partner_guidance, sampler.partner_interval
+        self.partner_guidance, self.partner_intervals = sampler.partner_guidance, sampler.partner_intervals
         self.denoisers = self.new_denoisers(threads)
         record = manifest.text_grounding
         self.text_bank = load_text_bank(bundle_dir, manifest) if grounding else None
@@ -251,14 +253,14 @@ class Engine:
 
     def new_denoisers(self, threads: int, memory_arena: bool = True) -> Denoisers:
         """Sessions of the bundle's two denoisers for one batcher lane, under its partner guidance."""
-        return Denoisers(self.bundle_dir, threads, memory_arena, self.partner_guidance, self.partner_interval)
+        return Denoisers(self.bundle_dir, threads, memory_arena, self.partner_guidance, self.partner_intervals)
 
     def partnered_steps(self, request: GenerationRequest) -> tuple[int, int]:
         """How many of the request's sampler steps add partner guidance's generation call to each
         interaction call: (those with classifier-free guidance's two rows, those with one)."""
         two_rows = one_row = 0
         for t in self.pipeline.solver.timesteps(request.steps):
-            if is_guided(int(t), self.partner_guidance, self.partner_interval):
+            if partner_guided_at(int(t), self.partner_guidance, self.partner_intervals):
                 if is_guided(int(t), request.guidance, self.pipeline.guidance_interval):
                     two_rows += 1
                 else:

@@ -172,7 +172,7 @@ def capabilities(request: Request, engine: Engine = Depends(loaded_engine), _: s
             "guidance_interval": engine.pipeline.guidance_interval,
             # the interaction module extrapolated from the person alone (1: off), at these timesteps (null: all)
             "partner_guidance": engine.partner_guidance,
-            "partner_interval": engine.partner_interval,
+            "partner_intervals": engine.partner_intervals,
             "format": "json",
             "separation": engine.pipeline.separation,
             "text_grounding": engine.text_bank is not None,

@@ -228,9 +228,11 @@ def test_partner_guidance_is_costed_as_the_generation_calls_it_adds(admission):
     assert cost.request_seconds(alone, windows, 10, (0, 10)) == cost.request_seconds(alone, windows, 10)
     # The engine counts the steps from the bundle's scale and interval.
     engine = copy.copy(admission.engine)
-    engine.partner_guidance, engine.partner_interval = 1.0, None
+    engine.partner_guidance, engine.partner_intervals = 1.0, None
     assert engine.partnered_steps(pair) == (0, 0)
     engine.partner_guidance = 2.0
     assert sum(engine.partnered_steps(pair)) == pair.steps
-    engine.partner_interval = (0, 199)
+    engine.partner_intervals = ((0, 199),)
     assert engine.partnered_steps(pair) == (0, pair.steps // 5)  # DDIM 50: timesteps 980, 960, ... 0
+    engine.partner_intervals = ((0, 199), (800, 999))  # the guided steps too, on both rows
+    assert engine.partnered_steps(pair) == (engine.guided_steps(pair), pair.steps // 5)

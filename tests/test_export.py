@@ -438,7 +438,7 @@ def test_partner_guidance_is_served_from_the_manifest(tmp_path):
     np.testing.assert_array_equal(Engine(copy).generate(pair).joints[1], plain[1].joints[1])
 
 
-def test_partner_guidance_at_an_interval_guides_only_its_steps(tmp_path):
+def test_partner_guidance_at_intervals_guides_only_their_steps(tmp_path):
     from service.cli import main
     from service.engine import Engine
     from service.schemas import MotionRequest, resolve
@@ -448,23 +448,23 @@ def test_partner_guidance_at_an_interval_guides_only_its_steps(tmp_path):
     pair = MotionRequest(text="two people shake hands", persons=2, duration=1.0, steps=10, seed=2)
     assert main(["partner-guidance", "--bundle", str(copy), "2", "--interval", "0,199"]) == 0
     sampler = verify_bundle(copy).sampler
-    assert (sampler.partner_guidance, sampler.partner_interval) == (2.0, (0, 199))
+    assert (sampler.partner_guidance, sampler.partner_intervals) == (2.0, ((0, 199),))
     late = Engine(copy)
     assert late.partnered_steps(resolve(pair, late)) == (0, 2)  # DDIM 10: timesteps 900 ... 100, 0
     assert late.partnered_steps(resolve(MotionRequest(text="a", steps=50), late)) == (0, 10)
     late_motion = late.generate(resolve(pair, late)).joints[1]
+    assert main(["partner-guidance", "--bundle", str(copy), "2", "--interval", "800,999", "--interval", "0,199"]) == 0
+    assert verify_bundle(copy).sampler.partner_intervals == ((0, 199), (800, 999))
+    both_ends = Engine(copy)
+    assert both_ends.partnered_steps(resolve(pair, both_ends)) == (2, 2)  # 900 and 800 on the guided pair
     assert main(["partner-guidance", "--bundle", str(copy), "2"]) == 0
     every = Engine(copy)
-    assert every.partner_interval is None and every.partnered_steps(resolve(pair, every)) == (
-        2,
-        8,
-    )  # guided at 900 and 800
+    assert every.partner_intervals is None and every.partnered_steps(resolve(pair, every)) == (2, 8)
     plain = Engine(DEFAULT_BUNDLE).generate(resolve(pair, every)).joints[1]
     # A few late steps move the second person, and less than guiding every step does.
-    assert (
-        0.001 < np.abs(late_motion - plain).max() < np.abs(every.generate(resolve(pair, every)).joints[1] - plain).max()
-    )
-    for bad in ("199,0", "0,1000", "0", "late"):
+    moved = np.abs(late_motion - plain).max()
+    assert 0.001 < moved < np.abs(every.generate(resolve(pair, every)).joints[1] - plain).max()
+    for bad in ("199,0", "0,1000", "0", "late", "all"):
         with pytest.raises(SystemExit):
             main(["partner-guidance", "--bundle", str(copy), "2", "--interval", bad])
 

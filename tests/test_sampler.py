@@ -170,15 +170,15 @@ def test_partner_guidance_extrapolates_the_interaction_module_from_the_person_al
     np.testing.assert_allclose(single, 1.0 + 3.0 * (5.0 - 1.0))  # a 1-row call from the 1-row call alone
     seen.clear()
     assert partner_guided(run, [second], 1.0)[0][0][0, 0, 0] == 5.0 and seen == [[INTERACTION_MODULE]]
-    # With an interval, a call at a timestep outside it is the interaction module's own, with no call added.
+    # With intervals, a call at a timestep outside them is the interaction module's own, with no call added.
     late = second.with_step(feeds["x_t"][:1], np.array([100]), guided=False)
     seen.clear()
-    kept, guided = partner_guided(run, [one_row, late], 3.0, interval=(0, 199))
+    kept, guided = partner_guided(run, [one_row, late], 3.0, ((0, 199), (900, 999)))
     assert seen == [[INTERACTION_MODULE, INTERACTION_MODULE, GENERATION_MODULE]]
     np.testing.assert_allclose(kept, 5.0)  # t = 500
     np.testing.assert_allclose(guided, 1.0 + 3.0 * (5.0 - 1.0))  # t = 100
     seen.clear()
-    assert partner_guided(run, [one_row], 3.0, interval=(0, 199))[0][0, 0, 0] == 5.0 and seen == [[INTERACTION_MODULE]]
+    assert partner_guided(run, [one_row], 3.0, ((0, 199),))[0][0, 0, 0] == 5.0 and seen == [[INTERACTION_MODULE]]
 
 
 def test_a_guidance_interval_guides_only_its_timesteps():

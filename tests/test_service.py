@@ -501,7 +501,7 @@ def test_capabilities(client, shipped_bundle):
     assert caps["defaults"]["steps"] == manifest["sampler"]["steps"] and caps["defaults"]["duration"] == 4.0
     assert caps["defaults"]["guidance_interval"] == manifest["sampler"].get("guidance_interval")
     assert caps["defaults"]["partner_guidance"] == manifest["sampler"].get("partner_guidance", 1.0)
-    assert caps["defaults"]["partner_interval"] == manifest["sampler"].get("partner_interval")
+    assert caps["defaults"]["partner_intervals"] == manifest["sampler"].get("partner_intervals")
     assert set(caps["formats"]) == {"json", "glb", "bvh"}
     assert caps["limits"]["scene"] == {"max_abs_x": 100.0, "max_abs_z": 100.0, "min_y": 0.0, "max_y": 3.0}
     # The manifest's evaluation names files of the machine that measured it by absolute path: none is shown.
