@@ -420,14 +420,17 @@ def test_partner_guidance_is_served_from_the_manifest(tmp_path):
 
     copy = tmp_path / "bundle"
     shutil.copytree(DEFAULT_BUNDLE, copy)
+    assert main(["partner-guidance", "--bundle", str(copy), "1"]) == 0  # off: the interaction module as trained
+    assert verify_bundle(copy).sampler.partner_guidance == 1.0
+    unguided = Engine(copy)
     assert main(["partner-guidance", "--bundle", str(copy), "2.5"]) == 0
     manifest = verify_bundle(copy)  # still a whole bundle, its hash renewed
     assert manifest.sampler.partner_guidance == 2.5 and manifest.eval is None
-    engine, shipped = Engine(copy), Engine(DEFAULT_BUNDLE)
+    engine = Engine(copy)
     assert engine.partner_guidance == 2.5
     alone = resolve(MotionRequest(text="a person jumps", duration=1.0, steps=10, seed=2), engine)
     pair = resolve(MotionRequest(text="two people shake hands", persons=2, duration=1.0, steps=10, seed=2), engine)
-    guided, plain = engine.generate_many([alone, pair]), shipped.generate_many([alone, pair])
+    guided, plain = engine.generate_many([alone, pair]), unguided.generate_many([alone, pair])
     np.testing.assert_array_equal(guided[0].joints[0], plain[0].joints[0])  # one person: no interaction module
     np.testing.assert_array_equal(guided[1].joints[0], plain[1].joints[0])
     assert np.abs(guided[1].joints[1] - plain[1].joints[1]).max() > 0.01  # the second person follows the first more
@@ -460,7 +463,8 @@ def test_partner_guidance_at_intervals_guides_only_their_steps(tmp_path):
     assert main(["partner-guidance", "--bundle", str(copy), "2"]) == 0
     every = Engine(copy)
     assert every.partner_intervals is None and every.partnered_steps(resolve(pair, every)) == (2, 8)
-    plain = Engine(DEFAULT_BUNDLE).generate(resolve(pair, every)).joints[1]
+    assert main(["partner-guidance", "--bundle", str(copy), "1"]) == 0
+    plain = Engine(copy).generate(resolve(pair, every)).joints[1]
     # A few late steps move the second person, and less than guiding every step does.
     moved = np.abs(late_motion - plain).max()
     assert 0.001 < moved < np.abs(every.generate(resolve(pair, every)).joints[1] - plain).max()

@@ -40,10 +40,12 @@ def test_the_readme_recipe_runs_at_tiny_budgets(tmp_path):
         "export",
         "text-bank",
         "guidance-interval",
+        "partner-guidance",
     ]
     assert all("--partner-frames" in args for args in commands if args[0] == "train")
     for args in commands:
         assert main(tiny(args, tmp_path)) == 0, args
-    manifest = verify_bundle(tmp_path / "bundle_v8")
+    manifest = verify_bundle(tmp_path / "bundle_v10")
     assert manifest.model_config.partner_frames and manifest.sampler.guidance_interval == (800, 999)
+    assert (manifest.sampler.partner_guidance, manifest.sampler.partner_intervals) == (2.0, ((0, 199), (800, 999)))
     assert manifest.spatial_control
