@@ -46,13 +46,20 @@ def _run_serve(args) -> int:
     import uvicorn
 
     from service.app import create_app
-    from service.server import uvicorn_config
-    from service.settings import Settings
+    from service.server import serve_workers, uvicorn_config
+    from service.settings import MEMORY_STORE, Settings
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     settings = Settings()
     if args.ray:
         return _run_ray(settings, args)
+    if settings.workers > 1:
+        if settings.job_store == MEMORY_STORE:
+            raise SystemExit(
+                f"freemotion serve: {settings.workers} workers need FREEMOTION_JOB_STORE, a Redis URL: with each "
+                "worker's own memory a job or rig made by one worker is unknown to the others"
+            )
+        return serve_workers(settings, args.host, args.port)
     server = uvicorn.Server(uvicorn_config(create_app(settings), settings, args.host, args.port))
     server.run()
     return 0 if server.started else 1

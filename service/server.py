@@ -15,6 +15,7 @@ import uuid
 import h11
 import uvicorn
 from uvicorn.protocols.http.h11_impl import H11Protocol
+from uvicorn.supervisors import Multiprocess
 
 from service.errors import error_body
 from service.settings import Settings
@@ -26,7 +27,7 @@ HEAD_END = b"\r\n\r\n"
 
 
 class HeaderDeadlineProtocol(H11Protocol):
-    header_timeout = 10.0  # set per server by `protocol_with_header_deadline`
+    """The deadline is the server's config's `header_timeout` (uvicorn_config sets it)."""
 
     def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
         super().connection_made(transport)
@@ -35,7 +36,7 @@ class HeaderDeadlineProtocol(H11Protocol):
 
     def arm_header_timer(self) -> None:
         if self.header_timer is None:
-            self.header_timer = self.loop.call_later(self.header_timeout, self.headers_too_slow)
+            self.header_timer = self.loop.call_later(self.config.header_timeout, self.headers_too_slow)
 
     def cancel_header_timer(self) -> None:
         if self.header_timer is not None:
@@ -96,23 +97,33 @@ class HeaderDeadlineProtocol(H11Protocol):
             self.transport.close()
 
 
-def protocol_with_header_deadline(seconds: float) -> type[HeaderDeadlineProtocol]:
-    return type("HeaderDeadlineProtocol", (HeaderDeadlineProtocol,), {"header_timeout": seconds})
-
-
 def uvicorn_config(
     app, settings: Settings, host: str | None = None, port: int | None = None, **options
 ) -> uvicorn.Config:
     """The server's connection limits from the settings: header deadline, keep-alive, how many
-    connections and requests at once (past it 503), and the drain time after SIGTERM."""
-    return uvicorn.Config(
+    connections and requests at once (past it 503), and the drain time after SIGTERM. The config
+    pickles (uvicorn sends it to each worker process), so the deadline is an attribute of it."""
+    config = uvicorn.Config(
         app,
         host=host or settings.host,
         port=port or settings.port,
-        http=protocol_with_header_deadline(settings.header_timeout),
+        http=HeaderDeadlineProtocol,
         timeout_keep_alive=settings.keep_alive,
         limit_concurrency=settings.max_connections,
         timeout_graceful_shutdown=settings.drain_timeout,
         h11_max_incomplete_event_size=MAX_HEADER_BYTES,
         **options,
     )
+    config.header_timeout = settings.header_timeout
+    return config
+
+
+def serve_workers(settings: Settings, host: str | None = None, port: int | None = None) -> int:
+    """`settings.workers` server processes on one socket, each with the whole app (its own engine,
+    lanes and batchers, so no process waits on another's interpreter lock), under uvicorn's supervisor,
+    which starts a worker again when one dies. Each worker reads the settings from the environment
+    (FREEMOTION_*), as this process did; host and port are the command line's."""
+    config = uvicorn_config("service.app:create_app", settings, host, port, factory=True, workers=settings.workers)
+    socket = config.bind_socket()
+    Multiprocess(config, sockets=[socket]).run()
+    return 0

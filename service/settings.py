@@ -57,6 +57,14 @@ class Settings(BaseSettings):
         ),
     )
 
+    workers: int = Field(
+        1,
+        ge=1,
+        description=(
+            "server processes of `freemotion serve` on one socket, each with its own engine, lanes and batchers; "
+            "more than 1 needs job_store a Redis URL, so that every worker answers for every job and rig"
+        ),
+    )
     threads: int = Field(2, ge=1, description="onnxruntime intra-op threads of the light lane's sessions")
     heavy_threads: int = Field(1, ge=1, description="onnxruntime intra-op threads of the heavy lane's sessions")
     light_seconds: float = Field(
@@ -255,6 +263,7 @@ SETTING_GROUPS = {
         "text_grounding",
     ],
     "Admission and batching (service/admission.py)": [
+        "workers",
         "threads",
         "heavy_threads",
         "light_seconds",

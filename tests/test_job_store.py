@@ -2,10 +2,14 @@
 redis-server of the test's own (tests/redis_server.py), as replicas behind a load balancer do. A job made
 on one is polled, fetched and deleted on another; deleting it there stops its work; finished jobs outlive
 a restart; a job whose server is killed fails within its lease; max_jobs and each key's share hold
-across servers; results expire."""
+across servers; results expire; `freemotion serve`'s workers on one box share them too."""
 
 import hashlib
 import json
+import os
+import signal
+import subprocess
+import sys
 import time
 
 import httpx
@@ -304,3 +308,37 @@ def test_a_server_whose_redis_does_not_answer_does_not_start(fresh_redis):
 def test_the_job_store_is_memory_or_a_redis_url(value):
     with pytest.raises(ValueError, match='job_store is "memory" or a Redis URL'):
         Settings(job_store=value)
+
+
+def worker_pids(pid: int) -> set[int]:
+    """The worker processes `freemotion serve` started: its children that multiprocessing spawned."""
+    children = open(f"/proc/{pid}/task/{pid}/children").read().split()
+    return {int(child) for child in children if "spawn_main" in open(f"/proc/{child}/cmdline").read()}
+
+
+def test_workers_on_one_box_share_the_socket_the_jobs_and_outlive_a_killed_one(redis_server):
+    from tools.bench import Server as ServedProcess
+
+    settings = {"workers": 2, "threads": 1, "job_store": redis_server.url(5), "max_persons": 3}
+    with ServedProcess(DEFAULT_BUNDLE, **settings) as served:
+        assert eventually(lambda: len(worker_pids(served.process.pid)) == 2, 60)
+        first = worker_pids(served.process.pid)
+        location = httpx.post(f"{served.url}/v1/jobs", json=SHORT, timeout=60).headers["location"]
+        # Each request on a new connection, whichever worker accepts it, finds the job.
+        assert eventually(lambda: httpx.get(served.url + location, timeout=60).json()["status"] == "done", 30)
+        assert all(httpx.get(served.url + location, timeout=60).status_code == 200 for _ in range(8))
+        os.kill(min(first), signal.SIGKILL)
+        assert all(httpx.post(f"{served.url}/v1/motions", json=SHORT, timeout=60).status_code == 200 for _ in range(3))
+        assert eventually(lambda: len(worker_pids(served.process.pid) - first) == 1, 60)  # started again
+
+
+def test_workers_without_a_shared_job_store_refuse_to_start():
+    env = {**os.environ, "FREEMOTION_WORKERS": "2", "FREEMOTION_BUNDLE": str(DEFAULT_BUNDLE)}
+    served = subprocess.run(
+        [sys.executable, "-m", "service.cli", "serve", "--port", "0"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert served.returncode != 0 and "2 workers need FREEMOTION_JOB_STORE, a Redis URL" in served.stderr
