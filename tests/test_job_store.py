@@ -1,5 +1,5 @@
 """The shared job store (service/job_store_redis.py) through the HTTP API: servers sharing one real
-redis-server of the test's own (tests/redis_server.py), as replicas behind a load balancer do. A job made
+redis-server of the test's own (tools/redis_server.py), as replicas behind a load balancer do. A job made
 on one is polled, fetched and deleted on another; deleting it there stops its work; finished jobs outlive
 a restart; a job whose server is killed fails within its lease; max_jobs and each key's share hold
 across servers; results expire; `freemotion serve`'s workers on one box share them too."""
@@ -16,12 +16,12 @@ import httpx
 import pytest
 from fastapi.testclient import TestClient
 from httpx_sse import connect_sse
-from redis_server import REDIS_SERVER, RedisServer
 from servers import Server, eventually
 
 from service.app import create_app
 from service.jobs import StoreUnreachable
 from service.settings import DEFAULT_BUNDLE, Settings
+from tools.redis_server import REDIS_SERVER, RedisServer
 
 pytestmark = pytest.mark.server
 SHORT = {"text": "a person waves", "duration": 2, "steps": 10}

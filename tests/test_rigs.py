@@ -16,7 +16,6 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 from readers import GlbReader, bvhio_world_positions
-from redis_server import REDIS_SERVER, RedisServer
 from rig_builder import bvh_rig, glb_rig, joint_map, named_skeleton
 
 from model.kinematics import fit_skeleton
@@ -26,6 +25,7 @@ from service.client import Client, ServiceError
 from service.formats.user_rig import UserRig, build_rig, plain
 from service.rig_store import MemoryRigStore
 from service.settings import Settings
+from tools.redis_server import REDIS_SERVER, RedisServer
 
 LOCAL = "http://localhost"
 DIRECTION_TOLERANCE = 2.0  # degrees: the bar for every mapped bone on every frame

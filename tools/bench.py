@@ -117,6 +117,18 @@ class Server:
     def rss_mb(self) -> float:
         return rss_mb(self.process.pid)
 
+    def tree_rss_mb(self) -> float:
+        """Resident memory of the server and every process it started (workers, their supervisor)."""
+        pids, seen = [self.process.pid], 0.0
+        while pids:
+            pid = pids.pop()
+            seen += rss_mb(pid)
+            try:
+                pids += [int(child) for child in open(f"/proc/{pid}/task/{pid}/children").read().split()]
+            except OSError:
+                pass
+        return seen
+
     def close(self) -> None:
         self.process.terminate()
         try:
@@ -761,19 +773,71 @@ def run_ray_bench(bundle, clients: int = 16, requests: int = 96, print_fn=print)
         print_fn(f"{name} ...")
         with Server(bundle, max_queue=64, ray_max_ongoing_requests=clients, **settings) as server:
             rows[name] = {**measure_load(server, clients, requests), "ready_s": server.ready_s}
-    base = rows["one process, 2 threads"]["throughput"]
-    lines = [
-        f"{clients} clients, {requests} requests of 1 person, 4 s",
-        "",
-        "| layout | req/s | p50 (s) | p95 (s) | / one process | start to ready (s) |",
-        "|---|---|---|---|---|---|",
-    ]
-    lines += [
-        f"| {name} | {row['throughput']:.2f} | {row['p50_s']:.2f} | {row['p95_s']:.2f} | "
-        f"{row['throughput'] / base:.2f} | {row['ready_s']:.1f} |"
-        for name, row in rows.items()
-    ]
-    print_fn("\n".join(lines))
+    title = f"{clients} clients, {requests} requests of 1 person, 4 s"
+    print_fn(layout_table(title, rows, {"start to ready (s)": lambda row: f"{row['ready_s']:.1f}"}))
+    return rows
+
+
+def layout_table(title: str, rows: dict, extra: dict) -> str:
+    """Server layouts side by side: throughput, latency, the throughput over the first layout's, then
+    the `extra` columns (header -> a row's cell)."""
+    base = next(iter(rows.values()))["throughput"]
+    header = ["layout", "req/s", "p50 (s)", "p95 (s)", "/ one process", *extra]
+    lines = [title, "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for name, row in rows.items():
+        cells = [name, f"{row['throughput']:.2f}", f"{row['p50_s']:.2f}", f"{row['p95_s']:.2f}"]
+        cells += [f"{row['throughput'] / base:.2f}", *(cell(row) for cell in extra.values())]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def run_workers_bench(
+    bundle, workers: int = 2, clients: int = 16, requests: int = 64, rounds: int = 3, print_fn=print
+) -> dict:
+    """One `freemotion serve` of 2 threads against `workers` worker processes of 1 thread each
+    (FREEMOTION_WORKERS, sharing a redis-server of the bench's own), both up at once and measured in
+    turns: throughput and latency of 1-person 4 s requests at `clients` concurrent clients (`rounds`
+    rounds each, the order swapped every round), then the p50 of one request at a time, and each
+    layout's resident memory (the workers' and their supervisor's)."""
+    from tools.redis_server import REDIS_SERVER, RedisServer
+
+    if REDIS_SERVER is None:
+        raise SystemExit("python -m tools bench --workers needs redis-server (Debian: apt-get install redis-server)")
+    names = ("one process, 2 threads", f"{workers} workers x 1 thread")
+    with (
+        RedisServer() as redis,
+        Server(bundle, max_queue=64) as one,
+        Server(bundle, max_queue=64, workers=workers, threads=1, job_store=redis.url(0)) as many,
+    ):
+        servers = dict(zip(names, (one, many)))
+        for server in servers.values():  # every worker answering: one request each from as many clients
+            measure_load(server, workers, 2 * workers)
+        load = {name: [] for name in names}
+        for turn in range(rounds):
+            for name in names if turn % 2 == 0 else names[::-1]:
+                load[name].append(measure_load(servers[name], clients, requests))
+        alone = {}
+        for name, server in servers.items():
+            with httpx.Client(base_url=server.url, timeout=600) as client:
+                alone[name] = percentiles([timed_post(client, body(1, seed)) for seed in range(8)])[0]
+        memory = {name: server.tree_rss_mb() for name, server in servers.items()}
+    rows = {
+        name: {
+            "throughput": float(np.mean([m["throughput"] for m in load[name]])),
+            "p50_s": float(np.median([m["p50_s"] for m in load[name]])),
+            "p95_s": float(np.median([m["p95_s"] for m in load[name]])),
+            "alone_p50_s": alone[name],
+            "rss_mb": memory[name],
+        }
+        for name in names
+    }
+    extra = {
+        "one request alone, p50 (s)": lambda row: f"{row['alone_p50_s']:.3f}",
+        "resident memory (MB)": lambda row: f"{row['rss_mb']:.0f}",
+    }
+    print_fn(
+        layout_table(f"{clients} clients x {requests} requests of 1 person, 4 s, {rounds} rounds in turns", rows, extra)
+    )
     return rows
 
 

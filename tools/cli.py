@@ -128,6 +128,14 @@ def _add_bench(subparsers) -> None:
         help="only the Ray Serve run: throughput at 16 clients of one process against 2 replicas x 1 "
         "thread on Ray Serve (printed, not written; needs the ray extra)",
     )
+    p.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help="only the workers run: throughput at 16 clients and one request alone, of one process of 2 "
+        "threads against N worker processes of 1 thread (FREEMOTION_WORKERS; needs redis-server) "
+        "(printed, not written)",
+    )
     p.set_defaults(run=_run_bench)
 
 
@@ -146,6 +154,7 @@ def _run_bench(args) -> int:
             run_bench,
             run_ray_bench,
             run_timeline_bench,
+            run_workers_bench,
         )
     except ImportError as error:  # its HTTP client comes with the dev extra
         raise SystemExit(f"python -m tools bench needs the dev extra (pip install -e '.[dev]'): {error}") from None
@@ -160,6 +169,9 @@ def _run_bench(args) -> int:
         return 0
     if args.against:
         run_against_bench(args.bundle or Settings().bundle, args.against)
+        return 0
+    if args.workers:
+        run_workers_bench(args.bundle or Settings().bundle, args.workers)
         return 0
     try:
         results = run_bench(

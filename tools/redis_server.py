@@ -1,6 +1,7 @@
-"""A redis-server of the test's own, on a free loopback port in a temporary directory, for the tests of the
-shared job store (tests/test_job_store.py). Debian's package brings the binary: `apt-get install
-redis-server` (.ci/run does that where it runs as root); the tests skip, saying so, where it is absent."""
+"""A redis-server of our own, on a free loopback port in a temporary directory: for the tests of the shared
+job store (tests/test_job_store.py) and for the bench of workers on one box (`python -m tools bench
+--workers`). Debian's package brings the binary: `apt-get install redis-server` (.ci/run does that
+where it runs as root); the tests skip, saying so, where it is absent."""
 
 import shutil
 import socket
