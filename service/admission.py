@@ -213,12 +213,12 @@ class Admission:
 
     def estimate(self, request: GenerationRequest) -> tuple[Lane, float]:
         """The lane the request runs in and its estimated seconds of compute there."""
-        steps = self.engine.guided_steps(request), self.engine.partnered_steps(request)
+        step_counts = self.engine.guided_steps(request), self.engine.partnered_steps(request)
         windows = [window.frames for window in self.engine.windows(request)]
-        light = self.light.cost.request_seconds(request, windows, *steps)
+        light = self.light.cost.request_seconds(request, windows, *step_counts)
         if light <= self.settings.light_seconds:
             return self.light, light
-        return self.heavy, self.heavy.cost.request_seconds(request, windows, *steps)
+        return self.heavy, self.heavy.cost.request_seconds(request, windows, *step_counts)
 
     def submit(self, request: GenerationRequest) -> Ticket:
         """Refuse the request (TooCostly, Busy) or plan it, which embeds its texts in the calling thread,

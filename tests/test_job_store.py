@@ -21,6 +21,7 @@ from servers import Server, eventually
 from service.app import create_app
 from service.jobs import StoreUnreachable
 from service.settings import DEFAULT_BUNDLE, Settings
+from tools.bench import child_pids
 from tools.redis_server import REDIS_SERVER, RedisServer
 
 pytestmark = pytest.mark.server
@@ -312,8 +313,7 @@ def test_the_job_store_is_memory_or_a_redis_url(value):
 
 def worker_pids(pid: int) -> set[int]:
     """The worker processes `freemotion serve` started: its children that multiprocessing spawned."""
-    children = open(f"/proc/{pid}/task/{pid}/children").read().split()
-    return {int(child) for child in children if "spawn_main" in open(f"/proc/{child}/cmdline").read()}
+    return {child for child in child_pids(pid) if "spawn_main" in open(f"/proc/{child}/cmdline").read()}
 
 
 def test_workers_on_one_box_share_the_socket_the_jobs_and_outlive_a_killed_one(redis_server):

@@ -50,6 +50,14 @@ SOAK_REQUESTS = 2000
 SOAK_BODY = {"text": "a person nods", "duration": 0.5, "steps": 2}  # small, so the soak measures memory, not compute
 
 
+def child_pids(pid: int) -> list[int]:
+    """The processes that process `pid` started (none once it is gone)."""
+    try:
+        return [int(child) for child in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
 def rss_mb(pid: int) -> float:
     """Resident memory of process `pid` in MB (NaN once it is gone)."""
     try:
@@ -123,10 +131,7 @@ class Server:
         while pids:
             pid = pids.pop()
             seen += rss_mb(pid)
-            try:
-                pids += [int(child) for child in open(f"/proc/{pid}/task/{pid}/children").read().split()]
-            except OSError:
-                pass
+            pids += child_pids(pid)
         return seen
 
     def close(self) -> None:
