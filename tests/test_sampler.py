@@ -14,13 +14,12 @@ from model.diffusion import (
     sample,
 )
 from model.diffusion.guidance import (
-    hold_planted,
-    planted_stretches,
+    Controlled,
+    PlantedFeet,
+    Reach,
     reach_chains,
-    reach_loss_and_grad,
     separation_loss_and_grad,
     smooth_in_time,
-    target_loss_and_grad,
 )
 from model.features import foot_contacts
 from model.skeleton import FOOT_JOINTS, JOINT_INDEX, PARENTS
@@ -264,9 +263,9 @@ def test_target_gradient_matches_finite_differences():
     mean, std = feature_stats()
     targets, mask = random_targets(rng, mean, std)
     z = rng.normal(size=(B, T, D))
-    loss = lambda z: target_loss_and_grad(joint_positions(z, mean, std), targets, mask)[0]
+    loss = lambda z: Controlled.of(targets, mask).target_loss_and_grad(joint_positions(z, mean, std))[0]
     # Chain rule through p = z * std + mean: dL/dz = std * dL/dp on the position dims, zero elsewhere.
-    grad_p = target_loss_and_grad(joint_positions(z, mean, std), targets, mask)[1]
+    grad_p = Controlled.of(targets, mask).target_loss_and_grad(joint_positions(z, mean, std))[1]
     grad_z = np.zeros_like(z)
     grad_z[..., :66] = grad_p.reshape(B, T, 66) * std[:66]
     b, f, j = np.argwhere(mask)[0]
@@ -326,8 +325,8 @@ def test_huber_target_loss_gradient_and_landing():
     delta = 0.05
     b, f, j = np.argwhere(mask)[0]
     positions[b, f, j] = targets[b, f, j] + [0.02, -0.01, 0.01]  # one joint within delta of its target
-    loss_fn = lambda p: target_loss_and_grad(p, targets, mask, delta)[0]
-    grad = target_loss_and_grad(positions, targets, mask, delta)[1]
+    loss_fn = lambda p: Controlled.of(targets, mask).target_loss_and_grad(p, delta)[0]
+    grad = Controlled.of(targets, mask).target_loss_and_grad(positions, delta)[1]
     for index in [(b, f, j, k) for k in range(3)] + [tuple(np.argwhere(mask)[1]) + (0,)]:
         step = np.zeros_like(positions)
         step[index] = 1e-6
@@ -366,8 +365,8 @@ def test_reach_moves_the_body_only_for_targets_out_of_reach():
     near, far = positions.copy(), positions.copy()
     near[0, 20, wrist] = positions[0, 20, JOINT_INDEX["right_shoulder"]] + [0.0, -0.1, 0.3]  # the arm alone
     far[0, 20, wrist] += [0.0, 0.0, 1.5]  # 1.5 m ahead: the person must step forward
-    assert reach_loss_and_grad(positions, near, mask)[0][0] == 0
-    loss, grad = reach_loss_and_grad(positions, far, mask)
+    assert Reach.of(Controlled.of(near, mask)).loss_and_grad(positions)[0][0] == 0
+    loss, grad = Reach.of(Controlled.of(far, mask)).loss_and_grad(positions)
     assert loss[0] > 0.5
     assert np.count_nonzero(grad) == 2 and np.count_nonzero(grad[0, 20, 0, [0, 2]]) == 2
     assert grad[0, 20, 0, 2] < 0  # descent moves the pelvis toward +Z, toward the target
@@ -387,11 +386,12 @@ def test_smooth_in_time_interpolates_the_moves():
 
 def test_hold_planted_shifts_a_planted_foot_without_sliding_it():
     positions = standing_person()
-    labels = planted_stretches(positions, 20)
+    planted = PlantedFeet(positions, 20)
+    labels = planted.labels
     assert (labels > 0).all() and len(np.unique(labels)) == 4  # both feet stand the whole clip
     move = np.zeros_like(positions)
     move[0, :, :, 0] = np.linspace(0.0, 0.4, T)[:, None]  # a correction that would drag the body sideways
-    held = hold_planted(move, labels)
+    held = planted.hold(move)
     feet = held[0][:, FOOT_JOINTS]
     np.testing.assert_allclose(feet[..., 0], 0.2, atol=1e-9)  # each foot shifts by the stretch's mean
     np.testing.assert_allclose(held[0, :, 0], move[0, :, 0])  # the rest of the body moves as asked

@@ -33,29 +33,47 @@ def joint_positions(z: np.ndarray, mean: np.ndarray, std: np.ndarray) -> np.ndar
     return (z[..., POSITIONS] * std[POSITIONS] + mean[POSITIONS]).reshape(z.shape[:-1] + (NUM_JOINTS, 3))
 
 
-def target_loss_and_grad(positions, targets, mask, delta: float = 0.0):
-    """OmniControl's loss, sum over controlled (frame, joint) of ||p - target||_2 (a norm, not squared:
-    every controlled joint is pulled with the same strength however far it is), per sample.
+@dataclass(frozen=True)
+class Controlled:
+    """A target mask's controlled (sample, frame, joint) entries and their targets, found once: guidance
+    evaluates its losses on the same entries at every iteration of every step, and a mask is sparse."""
 
-    delta > 0 makes it a Huber loss: within delta of its target a joint's loss is d^2 / (2 delta) and
-    its gradient (p - target) / delta, so a descent step of delta lands it on the target instead of
-    oscillating one step around it.
-    positions, targets (B, T, 22, 3) metres; mask (B, T, 22) bool. Returns loss (B,), dL/dp.
-    Computed on the controlled entries alone: a mask is sparse.
-    """
-    b, t, j = np.nonzero(mask)
-    diff = positions[b, t, j] - targets[b, t, j]
-    dist = np.linalg.norm(diff, axis=-1)
-    unit = diff / np.maximum(dist, 1e-9)[:, None]  # subgradient 0 on a joint that sits on its target
-    if delta <= 0:
-        loss, slope = dist, unit
-    else:
-        near = dist < delta
-        loss = np.where(near, dist**2 / (2 * delta), dist - delta / 2)
-        slope = np.where(near[:, None], diff / delta, unit)
-    grad = np.zeros(positions.shape, np.result_type(positions, targets))
-    grad[b, t, j] = slope
-    return np.bincount(b, loss, minlength=len(positions)), grad
+    b: np.ndarray
+    t: np.ndarray
+    j: np.ndarray
+    points: np.ndarray  # (N, 3) metres, the targets of the entries
+
+    @classmethod
+    def of(cls, targets, mask) -> Controlled:
+        """targets (B, T, 22, 3) metres; mask (B, T, 22) bool."""
+        b, t, j = np.nonzero(mask)
+        return cls(b, t, j, targets[b, t, j])
+
+    def where(self, keep) -> Controlled:
+        return Controlled(self.b[keep], self.t[keep], self.j[keep], self.points[keep])
+
+    def target_loss_and_grad(self, positions, delta: float = 0.0):
+        """OmniControl's loss, sum over the controlled entries of ||p - target||_2 (a norm, not squared:
+        every controlled joint is pulled with the same strength however far it is), per sample.
+
+        delta > 0 makes it a Huber loss: within delta of its target a joint's loss is d^2 / (2 delta) and
+        its gradient (p - target) / delta, so a descent step of delta lands it on the target instead of
+        oscillating one step around it.
+        positions (B, T, 22, 3) metres. Returns loss (B,), dL/dp.
+        """
+        b, t, j = self.b, self.t, self.j
+        diff = positions[b, t, j] - self.points
+        dist = np.linalg.norm(diff, axis=-1)
+        unit = diff / np.maximum(dist, 1e-9)[:, None]  # subgradient 0 on a joint that sits on its target
+        if delta <= 0:
+            loss, slope = dist, unit
+        else:
+            near = dist < delta
+            loss = np.where(near, dist**2 / (2 * delta), dist - delta / 2)
+            slope = np.where(near[:, None], diff / delta, unit)
+        grad = np.zeros(positions.shape, np.result_type(positions, self.points))
+        grad[b, t, j] = slope
+        return np.bincount(b, loss, minlength=len(positions)), grad
 
 
 def separation_loss_and_grad(positions, other_roots_xz, radius, frame_mask=None):
@@ -82,7 +100,7 @@ def distance_band_loss_and_grad(positions, band_roots_xz, low, high, delta: floa
 
     band_roots_xz (B, Q, T, 2): the other persons' pelvis xz (metres); low, high (B, Q, T): the band per
     frame (0 and inf where free). delta > 0: within delta outside the band the gradient shrinks in
-    proportion (as target_loss_and_grad's Huber loss), so a descent step of delta lands on the band's
+    proportion (as Controlled.target_loss_and_grad's Huber loss), so a descent step of delta lands on the band's
     edge instead of jumping across the band. Returns loss (B,), dL/dp (nonzero on pelvis x, z only).
     """
     offset = positions[:, None, :, 0, [0, 2]] - band_roots_xz  # (B, Q, T, 2)
@@ -115,30 +133,46 @@ def reach_chains(joints_turned: int) -> tuple[np.ndarray, np.ndarray]:
     return bases, bones
 
 
-def reach_loss_and_grad(positions, targets, mask, joints_turned: int = 2, margin: float = 0.0):
-    """Hinge sum over controlled (frame, joint), the pelvis aside, of (d - reach): d the distance from
-    the joint's chain base (reach_chains) to the target, reach the length of the chain's bones (this
-    person's, measured on `positions`) less `margin`, so that the limb ends a little bent rather than
+@dataclass(frozen=True)
+class Reach:
+    """A hinge sum over controlled entries, the pelvis aside, of (d - reach): d the distance from the
+    joint's chain base (reach_chains) to the target, reach the length of the chain's bones (this
+    person's, measured on the positions) less `margin`, so that the limb ends a little bent rather than
     locked straight. Where a target is out of the limb's reach the body has to move.
 
-    Returns loss (B,), dL/dp (nonzero on pelvis x, z only: the body as a whole steps toward what it
-    reaches for, carry_body moving the base with it; it does not levitate).
+    Holds what does not change between evaluations: the entries, each one's chain base and the bones of
+    their chains.
     """
-    bases, bones = reach_chains(joints_turned)
-    b, t, j = np.nonzero(mask)
-    b, t, j = b[j != 0], t[j != 0], j[j != 0]
-    chained = bones[np.unique(j)].any(axis=0)  # the bones of the controlled joints' chains
-    parents, children = np.array(BONES)[chained].T
-    lengths = np.linalg.norm(positions[:, :, children] - positions[:, :, parents], axis=-1)  # (B, T, bones)
-    reach = np.median(lengths, axis=1) @ bones[:, chained].T - margin  # (B, 22)
-    offset = targets[b, t, j] - positions[b, t, bases[j]]  # (N, 3) from each controlled joint's base
-    dist = np.linalg.norm(offset, axis=-1)
-    excess = dist - reach[b, j]
-    out = excess > 0
-    grad = np.zeros_like(positions)
-    pull = offset[out, ::2] / np.maximum(dist[out], 1e-9)[:, None]
-    np.add.at(grad[..., 0, ::2], (b[out], t[out]), -pull)  # pelvis x, z
-    return np.bincount(b[out], excess[out], minlength=len(positions)), grad
+
+    entries: Controlled
+    bases: np.ndarray  # (N,) each entry's chain base
+    parents: np.ndarray  # (bones,) the chains' bones, from parent joint
+    children: np.ndarray  # to child joint
+    chain_bones: np.ndarray  # (bones, 22) 0/1: the bones on each joint's chain
+    margin: float
+
+    @classmethod
+    def of(cls, controlled: Controlled, joints_turned: int = 2, margin: float = 0.0) -> Reach:
+        bases, bones = reach_chains(joints_turned)
+        entries = controlled.where(controlled.j != 0)
+        chained = bones[np.unique(entries.j)].any(axis=0)  # the bones of the controlled joints' chains
+        parents, children = np.array(BONES)[chained].T
+        return cls(entries, bases[entries.j], parents, children, bones[:, chained].T, margin)
+
+    def loss_and_grad(self, positions):
+        """Loss (B,), dL/dp (nonzero on pelvis x, z only: the body as a whole steps toward what it reaches
+        for, carry_body moving the base with it; it does not levitate)."""
+        b, t, j = self.entries.b, self.entries.t, self.entries.j
+        lengths = np.linalg.norm(positions[:, :, self.children] - positions[:, :, self.parents], axis=-1)
+        reach = np.median(lengths, axis=1) @ self.chain_bones - self.margin  # (B, 22)
+        offset = self.entries.points - positions[b, t, self.bases]  # (N, 3) from each controlled joint's base
+        dist = np.linalg.norm(offset, axis=-1)
+        excess = dist - reach[b, j]
+        out = excess > 0
+        grad = np.zeros_like(positions)
+        pull = offset[out, ::2] / np.maximum(dist[out], 1e-9)[:, None]
+        np.add.at(grad[..., 0, ::2], (b[out], t[out]), -pull)  # pelvis x, z
+        return np.bincount(b[out], excess[out], minlength=len(positions)), grad
 
 
 def smooth_in_time(move, active, sigma: float, constant: float = 0.0, ridge: float = 1e-2):
@@ -151,10 +185,25 @@ def smooth_in_time(move, active, sigma: float, constant: float = 0.0, ridge: flo
     shift of the whole clip). On the active frames it is K (K + ridge)^-1 of the move, a contraction,
     so gradient steps through it still descend.
     """
-    smooth = np.zeros_like(move)
+    return smoothed(move, smoothing_maps(active, sigma, constant, ridge))
+
+
+def smoothing_maps(active, sigma: float, constant: float = 0.0, ridge: float = 1e-2) -> list[tuple]:
+    """smooth_in_time's maps for one active set, (sample, joint, active frames, gaussian_process_mean)
+    per sample and joint active anywhere: guidance conditions on the same frames over its iterations."""
+    frames = active.shape[1]
+    maps = []
     for b, j in zip(*np.nonzero(active.any(axis=1))):
         on = np.flatnonzero(active[b, :, j])
-        smooth[b, :, j] = gaussian_process_mean(move.shape[1], tuple(on), sigma, constant, ridge) @ move[b, on, j]
+        maps.append((b, j, on, gaussian_process_mean(frames, tuple(on), sigma, constant, ridge)))
+    return maps
+
+
+def smoothed(move, maps: list[tuple]):
+    """smooth_in_time of `move` under the maps of its active set (smoothing_maps)."""
+    smooth = np.zeros_like(move)
+    for b, j, on, mean in maps:
+        smooth[b, :, j] = mean @ move[b, on, j]
     return smooth
 
 
@@ -171,28 +220,30 @@ def gaussian_process_mean(frames: int, on: tuple[int, ...], sigma: float, consta
     return mean
 
 
-def planted_stretches(positions, fps: float) -> np.ndarray:
-    """(B, T, 4) labels of the FOOT_JOINTS' planted stretches (runs of contact frames by
-    model.features.foot_contacts), each run its own positive number, 0 where not in contact."""
-    contact = np.stack([foot_contacts(p, fps) > 0 for p in positions]).transpose(0, 2, 1)  # (B, 4, T)
-    before = np.zeros_like(contact)
-    before[..., 1:] = contact[..., :-1]
-    starts = contact & ~before
-    labels = np.cumsum(starts.ravel()).reshape(contact.shape) * contact
-    return labels.transpose(0, 2, 1)
+class PlantedFeet:
+    """The FOOT_JOINTS' planted stretches of some positions (runs of contact frames by
+    model.features.foot_contacts), found once: a correction may shift a planted foot, never slide it."""
 
+    def __init__(self, positions, fps: float):
+        contact = np.stack([foot_contacts(p, fps) > 0 for p in positions]).transpose(0, 2, 1)  # (B, 4, T)
+        before = np.zeros_like(contact)
+        before[..., 1:] = contact[..., :-1]
+        starts = contact & ~before
+        # (B, T, 4): each stretch its own positive number, 0 where not in contact
+        self.labels = (np.cumsum(starts.ravel()).reshape(contact.shape) * contact).transpose(0, 2, 1)
+        self.flat = self.labels.ravel()
+        self.counts = np.maximum(np.bincount(self.flat), 1)
+        self.planted = (self.flat > 0)[:, None]
 
-def hold_planted(move, labels) -> np.ndarray:
-    """move (B, T, 22, 3) with each planted stretch's foot joint moving by its mean xz move over the
-    stretch: a correction may shift a planted foot, never slide it."""
-    feet = move[:, :, FOOT_JOINTS, ::2]  # (B, T, 4, 2): x, z
-    flat = labels.ravel()
-    counts = np.maximum(np.bincount(flat), 1)
-    means = np.stack([np.bincount(flat, weights=feet[..., k].ravel()) / counts for k in range(2)], -1)
-    held = np.where((flat > 0)[:, None], means[flat], feet.reshape(-1, 2)).reshape(feet.shape)
-    out = move.copy()
-    out[:, :, FOOT_JOINTS, ::2] = held
-    return out
+    def hold(self, move) -> np.ndarray:
+        """move (B, T, 22, 3) with each planted stretch's foot joint moving by its mean xz move over the
+        stretch."""
+        feet = move[:, :, FOOT_JOINTS, ::2]  # (B, T, 4, 2): x, z
+        means = np.stack([np.bincount(self.flat, weights=feet[..., k].ravel()) / self.counts for k in range(2)], -1)
+        held = np.where(self.planted, means[self.flat], feet.reshape(-1, 2)).reshape(feet.shape)
+        out = move.copy()
+        out[:, :, FOOT_JOINTS, ::2] = held
+        return out
 
 
 @dataclass
@@ -243,16 +294,34 @@ class SpatialGuidance:
     keep_planted: bool = True
     fps: float = MODEL_FPS
 
+    def __post_init__(self):
+        # What every evaluation reads and no iteration changes: the controlled entries and their chains,
+        # the limbs' smoothing maps, and the frames that condition the body's move whatever it is.
+        self.controlled = self.reach = None
+        self.limb_maps = None
+        self.body_conditioned = None
+        if self.targets is not None:
+            self.controlled = Controlled.of(self.targets, self.mask)
+            if self.reach_joints:
+                self.reach = Reach.of(self.controlled, self.reach_joints, self.reach_margin)
+            if self.limb_seconds > 0:
+                self.limb_maps = smoothing_maps(self.mask, self.limb_seconds * self.fps)
+            self.body_conditioned = self.mask[..., :1]  # a pelvis on its target keeps it: a move of 0 there
+        if self.band_roots_xz is not None:
+            # Every banded frame conditions the body's move, a move of 0 where the distance is in its band:
+            # which frames those are then never flips with a rounding-level change of the x0 (the move's
+            # support would, and the smooth move with it: batching then changed motion).
+            banded = ((self.band_low > 0) | np.isfinite(self.band_high)).any(axis=1)[..., None]  # (B, T, 1)
+            self.body_conditioned = banded if self.body_conditioned is None else self.body_conditioned | banded
+
     def loss_and_grad(self, positions, delta: float = 0.0):
         """Total loss (B,) and dL/dp (B, T, 22, 3) of positions in metres."""
         loss, grad = np.zeros(len(positions)), np.zeros_like(positions)
         terms = []
-        if self.targets is not None:
-            terms.append((1.0, target_loss_and_grad(positions, self.targets, self.mask, delta)))
-            if self.reach_joints:
-                terms.append(
-                    (1.0, reach_loss_and_grad(positions, self.targets, self.mask, self.reach_joints, self.reach_margin))
-                )
+        if self.controlled is not None:
+            terms.append((1.0, self.controlled.target_loss_and_grad(positions, delta)))
+            if self.reach is not None:
+                terms.append((1.0, self.reach.loss_and_grad(positions)))
         if self.other_roots_xz is not None:
             terms.append(
                 (
@@ -277,21 +346,15 @@ class SpatialGuidance:
         out = np.zeros_like(move)
         if self.body_seconds > 0:
             active = np.any(body[..., :1, :] != 0, -1)  # separation and reach frames
-            if self.mask is not None:
-                active |= self.mask[..., :1]  # a pelvis on its target keeps it: a move of 0 there
-            if self.band_roots_xz is not None:
-                # Every banded frame conditions the body's move, a move of 0 where the distance is in its
-                # band: which frames those are then never flips with a rounding-level change of the x0
-                # (the move's support would, and the smooth move with it: batching then changed motion).
-                banded = (self.band_low > 0) | np.isfinite(self.band_high)  # (B, Q, T)
-                active |= banded.any(axis=1)[..., None]
+            if self.body_conditioned is not None:
+                active |= self.body_conditioned
             out[..., :1, [0, 2]] = smooth_in_time(
                 body[..., :1, [0, 2]], active, self.body_seconds * self.fps, self.body_constant
             )
         else:
             out += body
-        if self.limb_seconds > 0 and self.mask is not None:
-            out += smooth_in_time(limbs, self.mask, self.limb_seconds * self.fps)
+        if self.limb_maps is not None:
+            out += smoothed(limbs, self.limb_maps)
         else:
             out += limbs
         return out
@@ -307,12 +370,12 @@ class SpatialGuidance:
             if not grad.any():  # nothing to correct (the usual case of the separation term alone)
                 break
             if planted is None and self.keep_planted:
-                planted = planted_stretches(positions, self.fps)
+                planted = PlantedFeet(positions, self.fps)
             move = self.smooth_move(-step * grad)
             if self.carry_body:
                 move[..., 1:, [0, 2]] += move[..., :1, [0, 2]]
             if planted is not None:
-                move = hold_planted(move, planted)
+                move = planted.hold(move)
             positions = positions + move
             if np.abs(move).max() < self.tolerance:
                 break
