@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import onnxruntime as ort
+from threadpoolctl import threadpool_limits
 from tokenizers import Tokenizer
 
 from export.bundle import GENERATION, INTERACTION, TEXT_ENCODER, TOKENIZER, BundleError, load_text_bank, verify_bundle
@@ -42,6 +43,7 @@ from model.text_grounding import Grounding
 from model.timeline import Segment, Window, segment_starts, timeline_windows
 
 CLIP_SHAPE = ("loop", "in_place")  # request options that reshape the sampled clip (model/clip_shaping.py)
+WIDE_GENERATION_ROWS = 8  # a generation-module batch of this many rows runs on the lane's threads (Denoisers)
 
 
 def onnx_session(path: Path, threads: int, memory_arena: bool = True) -> ort.InferenceSession:
@@ -59,7 +61,14 @@ def onnx_session(path: Path, threads: int, memory_arena: bool = True) -> ort.Inf
 
 class Denoisers:
     """A bundle's two denoiser sessions, a model.inference.Denoiser: the model calls of one batcher lane
-    (each lane has its own, so that two lanes run at once without sharing a thread pool)."""
+    (each lane has its own, so that two lanes run at once without sharing a thread pool).
+
+    The generation module runs a batch of fewer than WIDE_GENERATION_ROWS rows on one thread whatever
+    `threads` says: so thin a call loses more to a second thread's wake-ups than it gains, and an idle
+    pool would spin beside the interaction module's when the two alternate (partner guidance). Wider
+    batches, and every interaction-module call (several times wider a row), run on `threads`
+    (docs/performance.md). Both sessions give the same bytes.
+    """
 
     def __init__(
         self,
@@ -70,15 +79,24 @@ class Denoisers:
         partner_intervals: Intervals | None = None,
     ):
         self.sessions = {
-            GENERATION_MODULE: onnx_session(bundle_dir / GENERATION, threads, memory_arena),
+            GENERATION_MODULE: onnx_session(bundle_dir / GENERATION, 1, memory_arena),
             INTERACTION_MODULE: onnx_session(bundle_dir / INTERACTION, threads, memory_arena),
         }
+        self.wide_generation = (
+            onnx_session(bundle_dir / GENERATION, threads, memory_arena)
+            if threads > 1
+            else self.sessions[GENERATION_MODULE]
+        )
         self.partner_guidance, self.partner_intervals = partner_guidance, partner_intervals
 
     def run(self, calls: list[ModelCall]) -> list:
         """Each call's (x0_cond, x0_uncond), or x0_cond of a 1-row call, the interaction module's under
         the bundle's partner guidance (model.inference.partner_guided)."""
         return partner_guided(self.run_batched, calls, self.partner_guidance, self.partner_intervals)
+
+    def session(self, module: str, rows: int) -> ort.InferenceSession:
+        wide = module == GENERATION_MODULE and rows >= WIDE_GENERATION_ROWS
+        return self.wide_generation if wide else self.sessions[module]
 
     def run_batched(self, calls: list[ModelCall]) -> list:
         """Each call's outputs, running compatible calls (same module and number of conditioning persons)
@@ -93,7 +111,7 @@ class Denoisers:
                 name: np.concatenate([calls[i].padded(name, longest) for i in members])
                 for name in calls[members[0]].feeds
             }
-            x0 = self.sessions[module].run(None, feeds)[0]
+            x0 = self.session(module, len(feeds["x_t"])).run(None, feeds)[0]
             row = 0
             for i in members:
                 rows = x0[row : row + calls[i].rows, : calls[i].frames]
@@ -110,6 +128,9 @@ class Engine:
         self, bundle_dir, threads: int = 2, separation: bool = True, grounding: bool = True, foot_locking: bool = True
     ):
         self.bundle_dir = bundle_dir = Path(bundle_dir)
+        # numpy's BLAS on one thread, for the process: the sampler's numpy half multiplies small matrices,
+        # and BLAS's idle threads spin on the cores that onnxruntime's threads then wait for.
+        threadpool_limits(1, user_api="blas")
         self.manifest = manifest = verify_bundle(bundle_dir)  # raises BundleError naming the bad file
         self.max_frames = manifest.model_config.max_frames
         sampler = manifest.sampler
@@ -127,7 +148,10 @@ class Engine:
             guidance_interval=sampler.guidance_interval,
         )
         self.tokenizer = Tokenizer.from_file(str(bundle_dir / TOKENIZER))
-        self.text_encoder = onnx_session(bundle_dir / TEXT_ENCODER, threads)
+        # One thread: a request's few short texts gain next to nothing from a second, and the encoder runs
+        # on the request's own thread beside the lanes, where an idle pool of its own would spin on their
+        # cores.
+        self.text_encoder = onnx_session(bundle_dir / TEXT_ENCODER, 1)
         self.partner_guidance, self.partner_intervals = sampler.partner_guidance, sampler.partner_intervals
         self.denoisers = self.new_denoisers(threads)
         record = manifest.text_grounding

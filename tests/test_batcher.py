@@ -79,6 +79,24 @@ def test_batched_and_unbatched_generation_give_the_same_motion(shipped_engine):
         assert [t["error"] for t in one.targets] == pytest.approx([t["error"] for t in many.targets], abs=1e-3)
 
 
+def test_wide_generation_batches_run_on_the_lanes_threads_with_the_same_bytes(shipped_engine):
+    """Thin generation-module calls stay on one thread, wide batches take the lane's threads, and the two
+    sessions agree to the bit, so that the motion never depends on how many rows were batched."""
+    from threadpoolctl import threadpool_info
+
+    from model.inference import GENERATION_MODULE, INTERACTION_MODULE
+    from service.engine import WIDE_GENERATION_ROWS
+    from tools.bench import generation_feeds
+
+    denoisers = shipped_engine.denoisers
+    thin, wide = (denoisers.session(GENERATION_MODULE, rows) for rows in (1, WIDE_GENERATION_ROWS))
+    assert thin is not wide and denoisers.session(INTERACTION_MODULE, 1) is denoisers.sessions[INTERACTION_MODULE]
+    feeds = generation_feeds(shipped_engine, WIDE_GENERATION_ROWS, 40)
+    assert np.array_equal(thin.run(None, feeds)[0], wide.run(None, feeds)[0])
+    # numpy's BLAS is held to one thread, so that its idle threads never spin on onnxruntime's cores.
+    assert {pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"} == {1}
+
+
 @pytest.mark.parametrize("seed", [1, 2])
 def test_planned_contacts_batched_with_other_lengths_meet_as_alone(shipped_engine, seed):
     """A handshake's planned contacts (many contact frames and a pelvis band) steer sampling hard, which
