@@ -1,6 +1,8 @@
 """`python -m tools bench` (and soak) end to end, on the shipped bundle with a real server, at a tiny size: every
 measurement it promises is taken and lands in the table (the figures themselves go to docs/benchmarks.md)."""
 
+from pathlib import Path
+
 import pytest
 
 from service.settings import DEFAULT_BUNDLE
@@ -64,7 +66,11 @@ def test_a_lever_is_measured_against_its_baseline_in_one_run(tmp_path):
     shutil.copytree(DEFAULT_BUNDLE, lever)
     main(["guidance-interval", "--bundle", str(lever), "800,999"])
     printed = []
-    rows = run_against_bench(lever, DEFAULT_BUNDLE, repeats=2, clients=2, requests=2, rounds=1, print_fn=printed.append)
+    checkout = Path(__file__).parents[1]  # the baseline's code: a checkout (here this one, from its own folder)
+    rows = run_against_bench(
+        lever, DEFAULT_BUNDLE, checkout, repeats=2, clients=2, requests=2, rounds=1, print_fn=printed.append
+    )
+    assert f"served by {checkout}" in printed[-1]
     for name in ("baseline", "this"):
         assert sorted(rows[name]["latency"]) == [1, 2, 3] and all(s > 0 for s in rows[name]["latency"].values())
         assert rows[name]["throughput"] > 0

@@ -73,7 +73,8 @@ class Server:
     """`freemotion serve` in a subprocess on a free loopback port, with FREEMOTION_* overrides; `ray`: the
     same on Ray Serve (`--ray`, a local Ray instance), ready once every one of its replicas answers."""
 
-    def __init__(self, bundle, ray: bool = False, **settings):
+    def __init__(self, bundle, ray: bool = False, code: Path | None = None, **settings):
+        """code: the checkout whose `freemotion serve` runs (this one by default)."""
         with socket.socket() as probe:
             probe.bind(("127.0.0.1", 0))
             self.port = probe.getsockname()[1]
@@ -90,6 +91,7 @@ class Server:
         self.process = subprocess.Popen(
             [sys.executable, "-m", "service.cli", "serve", "--port", str(self.port)] + ["--ray"] * ray,
             env=env,
+            cwd=code,
             stdout=subprocess.DEVNULL,
             stderr=self.log,
             start_new_session=True,
@@ -848,15 +850,26 @@ def run_workers_bench(
 
 # ---------------------------------------------------------------- a lever: one bundle against another
 def run_against_bench(
-    bundle, baseline, repeats: int = 7, clients: int = 16, requests: int = 64, rounds: int = 2, print_fn=print
+    bundle,
+    baseline,
+    baseline_code: Path | None = None,
+    repeats: int = 7,
+    clients: int = 16,
+    requests: int = 64,
+    rounds: int = 2,
+    print_fn=print,
 ) -> dict:
-    """The serving goals' figures of `bundle` and of `baseline` (e.g. the shipped one), both servers up at
-    once and measured in turns, so that the machine's drift falls on both alike: p50 of 1, 2 and
-    3-person 4 s requests one at a time (each seed on one server, then the other, the order swapped
-    every seed), and the throughput of 1-person requests from `clients` concurrent clients (each server
-    `rounds` times in turn; the mean)."""
+    """The serving goals' figures of `bundle` and of `baseline` (e.g. the shipped one) served by the code
+    of `baseline_code` (another checkout; this one by default), both servers up at once and measured in
+    turns, so that the machine's drift falls on both alike: p50 of 1, 2 and 3-person 4 s requests one
+    at a time (each seed on one server, then the other, the order swapped every seed), and the
+    throughput of 1-person requests from `clients` concurrent clients (each server `rounds` times in
+    turn; the mean)."""
     names = ("baseline", "this")
-    with Server(baseline, max_queue=64) as base_server, Server(bundle, max_queue=64) as this_server:
+    with (
+        Server(baseline, code=baseline_code, max_queue=64) as base_server,
+        Server(bundle, max_queue=64) as this_server,
+    ):
         servers = dict(zip(names, (base_server, this_server)))
         latency = {name: {} for name in names}
         clients_of = {name: httpx.Client(base_url=server.url, timeout=600) for name, server in servers.items()}
@@ -883,7 +896,8 @@ def run_against_bench(
     }
     base, this = rows["baseline"], rows["this"]
     lines = [
-        f"{bundle} against {baseline}: p50 of {repeats} requests each, in turns; {clients} clients x {requests} "
+        f"{bundle} against {baseline}{f' served by {baseline_code}' if baseline_code else ''}: p50 of {repeats} "
+        f"requests each, in turns; {clients} clients x {requests} "
         f"requests, {rounds} rounds in turns",
         "",
         "| figure | baseline | this | this / baseline |",

@@ -117,6 +117,12 @@ def _add_bench(subparsers) -> None:
         "against BUNDLE (e.g. the shipped one), in one run (printed, not written)",
     )
     p.add_argument(
+        "--against-code",
+        metavar="DIR",
+        help="only a lever's figures as --against gives them, of this checkout's code against the code of "
+        "the checkout at DIR (e.g. `git worktree add DIR HEAD~1`), both serving --bundle",
+    )
+    p.add_argument(
         "--timeline",
         action="store_true",
         help="only the timeline run: streamed 10, 20, 30 and 60 s requests of 1 and 2 persons, their "
@@ -167,8 +173,9 @@ def _run_bench(args) -> int:
     if args.timeline:
         run_timeline_bench(args.bundle or Settings().bundle)
         return 0
-    if args.against:
-        run_against_bench(args.bundle or Settings().bundle, args.against)
+    if args.against or args.against_code:
+        bundle = Path(args.bundle or Settings().bundle).resolve()
+        run_against_bench(bundle, Path(args.against).resolve() if args.against else bundle, args.against_code)
         return 0
     if args.workers:
         run_workers_bench(args.bundle or Settings().bundle, args.workers)
