@@ -71,7 +71,6 @@ MAX_SEED = 2**32 - 1
 MAX_TARGETS = 64
 SCENE_HALF_WIDTH, SCENE_HEIGHT = 100.0, 3.0
 GENERATION_MODULE, INTERACTION_MODULE = "generation", "interaction"
-FRAME_AXIS = {"x_t": 1, "valid": 1, "cond": 2, "cond_valid": 2, "hint": 1, "hint_mask": 1}  # other inputs have none
 
 
 @dataclass(frozen=True)
@@ -87,9 +86,12 @@ class ModelCall:
         return self.feeds["valid"].shape[1]
 
     @property
-    def batch_key(self) -> tuple[str, int]:
-        """Calls with the same key run as one batch: the same module and number of conditioning persons."""
-        return self.module, len(self.feeds["cond"][0]) if "cond" in self.feeds else 0
+    def batch_key(self) -> tuple[str, int, int]:
+        """Calls with the same key run as one batch: the same module, number of conditioning persons and
+        frames. Frames padded to a longer call's would change the rounding of the row's result, which
+        explicit guidance can amplify into another motion; at equal frames a row comes out of any batch
+        bit for bit as it does alone."""
+        return self.module, len(self.feeds["cond"][0]) if "cond" in self.feeds else 0, self.frames
 
     @property
     def rows(self) -> int:
@@ -102,15 +104,6 @@ class ModelCall:
                 self.module, {**self.feeds, "x_t": np.concatenate([x_t, x_t]), "t": np.concatenate([t, t])}
             )
         return ModelCall(self.module, {**{name: array[:1] for name, array in self.feeds.items()}, "x_t": x_t, "t": t})
-
-    def padded(self, name: str, frames: int) -> np.ndarray:
-        """Input `name` with zeros (masks: False) appended up to `frames`."""
-        array = self.feeds[name]
-        if name not in FRAME_AXIS or array.shape[FRAME_AXIS[name]] == frames:
-            return array
-        widths = [(0, 0)] * array.ndim
-        widths[FRAME_AXIS[name]] = (0, frames - array.shape[FRAME_AXIS[name]])
-        return np.pad(array, widths)
 
 
 class Denoiser(Protocol):

@@ -5,16 +5,16 @@ admission gave it, and `backlog()` sums what is left of them for admission's nex
 
 Each request is a Job (model/inference.py): a sampling task per person, person k starting when person
 k-1 is done (or, mode "parallel", all persons in lockstep). Every tick the batcher takes the next call
-of each active job, runs compatible ones as one onnxruntime batch (Denoisers.run: same module and number
-of conditioning persons, frames padded under the masks) and advances each job with the numpy sampler.
+of each active job, runs compatible ones as one onnxruntime batch (Denoisers.run: same module, number of
+conditioning persons and frames) and advances each job with the numpy sampler.
 Waiting requests join at the next tick, up to max_batch active jobs; a job whose person finishes starts
 the next person in the same tick's follow-up.
 
 Bounded: at most max_queue requests wait; past that `submit` raises QueueFull at once. A request that
 waits longer than queue_timeout for a slot fails with QueueTimeout. (service/busy.py answers them 429
 and 503, with Retry-After.) A ticket whose future is cancelled (deadline, client gone) is dropped at the
-next tick, freeing its slot. Batching changes float rounding only, never the motion: a seed gives the same joints within
-1 mm with batching on or off (max_batch 1).
+next tick, freeing its slot. Batching never changes the motion: a call batches only with calls of its
+own frame count, so a seed gives the same joints, bit for bit, with batching on or off (max_batch 1).
 """
 
 from __future__ import annotations

@@ -99,22 +99,18 @@ class Denoisers:
         return self.wide_generation if wide else self.sessions[module]
 
     def run_batched(self, calls: list[ModelCall]) -> list:
-        """Each call's outputs, running compatible calls (same module and number of conditioning persons)
-        as one onnxruntime batch, frames padded to the longest with the masks off."""
+        """Each call's outputs, running compatible calls (ModelCall.batch_key: same module, number of
+        conditioning persons and frames) as one onnxruntime batch."""
         results: list = [None] * len(calls)
         groups: dict[tuple, list[int]] = {}
         for i, call in enumerate(calls):
             groups.setdefault(call.batch_key, []).append(i)
-        for (module, _), members in groups.items():
-            longest = max(calls[i].frames for i in members)
-            feeds = {
-                name: np.concatenate([calls[i].padded(name, longest) for i in members])
-                for name in calls[members[0]].feeds
-            }
+        for (module, _, _), members in groups.items():
+            feeds = {name: np.concatenate([calls[i].feeds[name] for i in members]) for name in calls[members[0]].feeds}
             x0 = self.session(module, len(feeds["x_t"])).run(None, feeds)[0]
             row = 0
             for i in members:
-                rows = x0[row : row + calls[i].rows, : calls[i].frames]
+                rows = x0[row : row + calls[i].rows]
                 results[i] = (rows[:1], rows[1:]) if calls[i].rows == 2 else rows
                 row += calls[i].rows
         return results

@@ -75,8 +75,8 @@ def test_batched_and_unbatched_generation_give_the_same_motion(shipped_engine):
     for one, many in zip(alone, batched):
         assert one.seed == many.seed and one.id == many.id
         for a, b in zip(one.joints, many.joints):
-            assert a.shape == b.shape and np.abs(a - b).max() < 1e-3  # within 1 mm on every joint
-        assert [t["error"] for t in one.targets] == pytest.approx([t["error"] for t in many.targets], abs=1e-3)
+            assert np.array_equal(a, b)  # bit for bit: calls batch only at equal frames
+        assert [t["error"] for t in one.targets] == [t["error"] for t in many.targets]
 
 
 def test_wide_generation_batches_run_on_the_lanes_threads_with_the_same_bytes(shipped_engine):
@@ -98,20 +98,23 @@ def test_wide_generation_batches_run_on_the_lanes_threads_with_the_same_bytes(sh
 
 
 @pytest.mark.parametrize("seed", [1, 2])
-def test_planned_contacts_batched_with_other_lengths_meet_as_alone(shipped_engine, seed):
-    """A handshake's planned contacts (many contact frames and a pelvis band) steer sampling hard, which
-    can amplify the rounding-level differences of a padded batch far beyond the 1 mm above: on some
-    seeds the second person takes another path (the first is the same to 1 mm). Its contacts meet
-    either way, within the planned pelvis band."""
+def test_planned_contacts_batched_with_other_lengths_come_out_as_alone(shipped_engine, seed):
+    """A handshake's planned contacts (many contact frames and a pelvis band) steer sampling hard enough
+    to amplify a rounding-level change of a model call into another path for the second person (seed 1
+    did, 0.49 m, while calls were padded to the longest of a batch). Batched beside a 6-second 2-person
+    request, whose interaction calls have other frames, the handshake comes out bit for bit as alone."""
     handshake = resolve(MotionRequest(text="two people shake hands", persons=2, duration=4, seed=seed), shipped_engine)
-    other_length = resolve(MotionRequest(**REQUESTS[3]), shipped_engine)  # 6 s: the handshake's calls padded to it
+    other_length = resolve(MotionRequest(**REQUESTS[3]), shipped_engine)
+    rows = []
+    run = shipped_engine.denoisers.run
+    engine = copy.copy(shipped_engine)
+    engine.run = lambda calls: rows.append(len(calls)) or run(calls)
     alone = shipped_engine.generate(handshake)
-    batched = shipped_engine.generate_many([handshake, other_length])[0]
-    assert alone.contacts and [c["joint"] for c in alone.contacts] == [c["joint"] for c in batched.contacts]
-    assert np.abs(alone.joints[0] - batched.joints[0]).max() < 1e-3
-    for one, many in zip(alone.contacts, batched.contacts):
-        assert one["error"] < 0.05 and many["error"] < 0.05
-        assert many["pelvis_distance"] == pytest.approx(one["pelvis_distance"], abs=0.1)  # the planned band's width
+    batched = engine.generate_many([handshake, other_length])[0]
+    assert max(rows) == 2  # the two requests' calls went through the denoiser together
+    assert alone.contacts and alone.contacts == batched.contacts
+    for a, b in zip(alone.joints, batched.joints):
+        assert np.array_equal(a, b)
 
 
 def test_the_batcher_runs_plans_and_never_embeds_text(shipped_engine, monkeypatch):
