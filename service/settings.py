@@ -76,7 +76,10 @@ class Settings(BaseSettings):
         ),
     )
     max_batch: int = Field(
-        8, ge=1, le=64, description=("requests denoised together in the light lane, their model calls batched (1: off)")
+        16,
+        ge=1,
+        le=64,
+        description=("requests denoised together in the light lane, their model calls batched (1: off)"),
     )
     heavy_max_batch: int = Field(
         1,
