@@ -65,8 +65,15 @@ class Settings(BaseSettings):
             "more than 1 needs job_store a Redis URL, so that every worker answers for every job and rig"
         ),
     )
-    threads: int = Field(2, ge=1, description="onnxruntime intra-op threads of the light lane's sessions")
-    heavy_threads: int = Field(1, ge=1, description="onnxruntime intra-op threads of the heavy lane's sessions")
+    threads: int = Field(
+        2,
+        ge=1,
+        description=(
+            "onnxruntime intra-op threads of the light lane's interaction-module calls and generation batches "
+            "of 8 rows or more (thinner calls and the text encoder run on one)"
+        ),
+    )
+    heavy_threads: int = Field(1, ge=1, description="the same, of the heavy lane")
     light_seconds: float = Field(
         2.0,
         gt=0,

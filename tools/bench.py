@@ -36,6 +36,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 from httpx_sse import connect_sse
+from threadpoolctl import threadpool_limits
 
 from model.config import ModelConfig, denoiser_flops, request_flops
 from model.inference import GENERATION_MODULE
@@ -207,13 +208,15 @@ def measure_load(server: Server, clients: int, requests: int) -> dict:
 
 
 def matmul_peak_gflops(size: int = 2048, seconds: float = 2.0) -> float:
-    """Best fp32 GFLOP/s of numpy's matrix multiply (its BLAS on every core) over a few seconds."""
+    """Best fp32 GFLOP/s of numpy's matrix multiply (its BLAS on every core, whatever an engine in this
+    process holds it to) over a few seconds."""
     a, b = (np.random.default_rng(i).standard_normal((size, size), dtype=np.float32) for i in (0, 1))
     best, end = 0.0, time.perf_counter() + seconds
-    while time.perf_counter() < end:
-        start = time.perf_counter()
-        a @ b
-        best = max(best, 2 * size**3 / (time.perf_counter() - start) / 1e9)
+    with threadpool_limits(os.cpu_count(), user_api="blas"):
+        while time.perf_counter() < end:
+            start = time.perf_counter()
+            a @ b
+            best = max(best, 2 * size**3 / (time.perf_counter() - start) / 1e9)
     return best
 
 
