@@ -40,7 +40,7 @@ from threadpoolctl import threadpool_limits
 
 from model.config import ModelConfig, denoiser_flops, request_flops
 from model.inference import GENERATION_MODULE
-from service.engine import Engine
+from service.engine import WIDE_GENERATION_ROWS, Engine
 from service.schemas import MotionRequest, clip_frames, resolve
 
 DURATION = 4.0
@@ -245,7 +245,8 @@ def measure_denoiser(engine: Engine, config: ModelConfig, frames: int, repeats: 
     rows = []
     for batch in (2, 32):
         feeds = generation_feeds(engine, batch, frames)
-        seconds = median_call_s(partial(engine.denoisers.sessions[GENERATION_MODULE].run, None, feeds), repeats)
+        session = engine.denoisers.session(GENERATION_MODULE, batch)  # the service's for this many rows
+        seconds = median_call_s(partial(session.run, None, feeds), repeats)
         rows.append(
             {
                 "rows": batch,
@@ -256,11 +257,11 @@ def measure_denoiser(engine: Engine, config: ModelConfig, frames: int, repeats: 
     return rows
 
 
-SESSION_VARIANTS = {  # each a change from the service's session (service/engine.py onnx_session)
-    "service (2 threads, all graph optimisations, spinning)": {},
+SESSION_VARIANTS = {  # each a change from a 2-thread lane's wide session (service/engine.py Denoisers)
+    f"2 threads, all graph optimisations, spinning (the service's from {WIDE_GENERATION_ROWS} rows)": {},
     "basic graph optimisations only": {"graph_optimization_level": "ORT_ENABLE_BASIC"},
     "no graph optimisations": {"graph_optimization_level": "ORT_DISABLE_ALL"},
-    "1 intra-op thread": {"intra_op_num_threads": 1},
+    f"1 intra-op thread (the service's under {WIDE_GENERATION_ROWS} rows)": {"intra_op_num_threads": 1},
     "no thread spinning": {"config": {"session.intra_op.allow_spinning": "0"}},
 }
 
@@ -291,7 +292,9 @@ def measure_session_variants(bundle, engine: Engine, frames: int, repeats: int) 
             **{
                 f"ms_{batch}": 1000
                 * median_call_s(
-                    bound_call(engine.denoisers.sessions[GENERATION_MODULE], generation_feeds(engine, batch, frames)),
+                    bound_call(
+                        engine.denoisers.session(GENERATION_MODULE, batch), generation_feeds(engine, batch, frames)
+                    ),
                     repeats,
                 )
                 for batch in (2, 32)
