@@ -35,6 +35,7 @@ from model.training.train import (
     draw_hint_mask,
     draw_timesteps,
     load_training_data,
+    loss_terms,
     make_batch,
     torch_denoiser,
     train,
@@ -212,6 +213,27 @@ def test_timestep_power_leans_toward_noisy_steps_within_the_chain():
     assert abs(uniform.mean() - 500) < 15
     assert abs(noisy.mean() - 667) < 15  # E[u^0.5] = 2/3
     assert np.mean(noisy >= 500) > 0.7
+
+
+def test_interaction_terms_reach_the_noisy_samples_only_up_to_their_bound(data):
+    """At t = 900 the geometric terms are off (t <= 700), and so are the interaction terms by default;
+    interaction_max_t moves their bound alone."""
+    rng = np.random.default_rng(0)
+    examples = ExampleDrawer("2", data.train, FAST).draw_batch(rng, 4)
+    batch = make_batch(examples, data.train, data, rng, FAST, np.full(4, 900))
+    model = InteractionModule(GenerationModule(TINY))
+    mean, std = torch.from_numpy(data.mean), torch.from_numpy(data.std)
+    with torch.no_grad():
+        default, below, at = (
+            loss_terms(model, batch, mean, std, "2", **bound)
+            for bound in ({}, {"interaction_max_t": 899}, {"interaction_max_t": 900})
+        )
+    for terms in (default, below, at):
+        assert terms["velocity"] == 0 and terms["pose"] == 0 and terms["reconstruction"] > 0
+    assert default["reach"] == below["reach"] == 0 and default["distance_map"] == 0
+    assert at["reach"] > 0
+    with pytest.raises(ValueError, match="a timestep"):
+        replace(FAST, interaction_max_t=SOLVER.num_train_steps)
 
 
 def test_loss_weights_weight_the_trained_loss(corpus, tmp_path):
@@ -425,6 +447,8 @@ def test_cli_train_runs_a_stage_and_refuses_an_open_ended_run(corpus, tmp_path):
     assert checkpoint["step"] == 5 and checkpoint["train_config"]["lr"] == 5e-4
     with pytest.raises(SystemExit, match="the terms are"):
         main(args + ["--steps", "3", "--loss-weight", "speed=3"])
+    with pytest.raises(SystemExit, match="a timestep, 0 to 999"):
+        main(args + ["--steps", "3", "--interaction-max-t", "1000"])
     with pytest.raises(SystemExit, match="multiple of n_heads"):
         main(args + ["--steps", "3", "--d-model", "33"])
     with pytest.raises(SystemExit, match="takes the bundle's network"):
@@ -484,6 +508,8 @@ def test_cli_train_sets_the_recipe_and_the_network_size(corpus, tmp_path):
                 "96",
                 "--text-gain",
                 "4",
+                "--interaction-max-t",
+                "999",
             ]
         )
         == 0
@@ -492,6 +518,7 @@ def test_cli_train_sets_the_recipe_and_the_network_size(corpus, tmp_path):
     recipe, size = checkpoint["train_config"], checkpoint["model_config"]
     assert (recipe["warmup_steps"], recipe["lr_floor"], recipe["timestep_power"]) == (50, 0.2, 0.5)
     assert (recipe["loss_weights"]["velocity"], recipe["loss_weights"]["foot_contact"]) == (3.0, 1.0)
+    assert recipe["interaction_max_t"] == 999
     assert recipe["loss_weights"]["body_shape"] == losses.LossWeights().body_shape
     assert (size["d_model"], size["n_blocks"], size["ff_dim"], size["text_gain"]) == (48, 3, 96, 4.0)
     assert checkpoint["model"]["embed.motion.weight"].shape == (48, size["feature_dim"])

@@ -63,6 +63,13 @@ def _add_train(subparsers) -> None:
         "(default 1: uniform)",
     )
     p.add_argument(
+        "--interaction-max-t",
+        type=int,
+        help="stages 2 and spatial: the interaction loss terms (distance map, joint affinity, reach) on the "
+        "samples noised to at most this timestep; 999: every one (default: the other geometric terms' "
+        "bound, model/training/losses.py GEOMETRIC_MAX_T)",
+    )
+    p.add_argument(
         "--loss-weight",
         action="append",
         default=[],
@@ -115,6 +122,8 @@ def _loss_weights(overrides: list[str]):
 def _run_train(args) -> int:
     if args.steps is None and args.minutes is None:
         raise SystemExit("freemotion train: give --steps or --minutes (per stage)")
+    if args.interaction_max_t is not None and not 0 <= args.interaction_max_t <= 999:
+        raise SystemExit(f"freemotion train: --interaction-max-t is a timestep, 0 to 999: not {args.interaction_max_t}")
     import os
 
     # Idle OpenMP threads sleep instead of spinning (read when torch loads): next to another torch
@@ -141,6 +150,7 @@ def _run_train(args) -> int:
         lr_floor=args.lr_floor,
         timestep_power=args.timestep_power,
         loss_weights=_loss_weights(args.loss_weight),
+        **({} if args.interaction_max_t is None else {"interaction_max_t": args.interaction_max_t}),
     )
     sizes = {
         name: value

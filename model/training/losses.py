@@ -42,8 +42,9 @@ class LossWeights:
         return sum(getattr(self, name) * value for name, value in terms.items())
 
 
-def geometric_sample_weight(t: torch.Tensor) -> torch.Tensor:
-    return (t <= GEOMETRIC_MAX_T).float()
+def geometric_sample_weight(t: torch.Tensor, max_t: int = GEOMETRIC_MAX_T) -> torch.Tensor:
+    """1 for the samples noised to at most `max_t`, which take the geometric terms; 0 for the others."""
+    return (t <= max_t).float()
 
 
 def _masked_mean(values, mask):

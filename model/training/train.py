@@ -90,6 +90,9 @@ class TrainConfig:
     lr_floor: float = 0.0  # the cosine decays to lr * lr_floor instead of 0
     timestep_power: float = 1.0  # t = N u^p for u uniform in [0, 1): p < 1 draws noisier steps more often
     loss_weights: losses.LossWeights = losses.LossWeights()
+    # Stages 2 and spatial: the interaction terms on the samples noised to at most this (999: every one).
+    # Where two persons stand is settled at the noisy end, past the other geometric terms' bound.
+    interaction_max_t: int = losses.GEOMETRIC_MAX_T
     ema_decay: float = 0.0  # > 0: keep an exponential moving average of the weights; it is what the
     # checkpoint's "model" holds (validated, exported, continued by the next stage)
     grad_clip: float = 0.5
@@ -110,6 +113,10 @@ class TrainConfig:
     def __post_init__(self):
         if self.steps is None and self.minutes is None:
             raise ValueError("give steps or minutes (per stage)")
+        if not 0 <= self.interaction_max_t < SOLVER.num_train_steps:
+            raise ValueError(
+                f"interaction_max_t is a timestep, 0 to {SOLVER.num_train_steps - 1}: not {self.interaction_max_t}"
+            )
 
     def finished(self, step: int, elapsed: float) -> bool:
         return (self.steps is not None and step >= self.steps) or (
@@ -364,8 +371,16 @@ def predict(model, x_t, t, text, valid, cond=None, cond_valid=None, hint=None, h
     return model(x_t, t, text, valid, cond, cond_valid, hint, hint_mask)
 
 
-def loss_terms(model, batch: dict, mean: torch.Tensor, std: torch.Tensor, stage: str) -> dict:
-    """The loss terms of model/training/losses.py on one batch (weight them with LossWeights.total)."""
+def loss_terms(
+    model,
+    batch: dict,
+    mean: torch.Tensor,
+    std: torch.Tensor,
+    stage: str,
+    interaction_max_t: int = losses.GEOMETRIC_MAX_T,
+) -> dict:
+    """The loss terms of model/training/losses.py on one batch (weight them with LossWeights.total); the
+    interaction terms on the samples noised to at most `interaction_max_t`."""
     hints = {"hint": batch["hint"], "hint_mask": batch["hint_mask"]} if stage == "spatial" else {}
     pred = predict(
         model, batch["x_t"], batch["t"], batch["text"], batch["valid"], batch["cond"], batch["cond_valid"], **hints
@@ -384,7 +399,10 @@ def loss_terms(model, batch: dict, mean: torch.Tensor, std: torch.Tensor, stage:
     }
     if stage != "1":  # K = 0 batches of the spatial stage give 0 (no pairs), so every record has the keys
         cond_joints = features_to_joints(denormalize(batch["cond"], mean, std))
-        terms.update(losses.interaction(pred_joints, target_joints, cond_joints, valid, batch["cond_valid"], geometric))
+        interacting = losses.geometric_sample_weight(batch["t"], interaction_max_t)
+        terms.update(
+            losses.interaction(pred_joints, target_joints, cond_joints, valid, batch["cond_valid"], interacting)
+        )
     return terms
 
 
@@ -519,11 +537,13 @@ def _mean_terms(records: list[dict]) -> dict:
 
 
 @torch.no_grad()
-def validation_loss(model, batches: list[dict], mean, std, stage: str, weights: losses.LossWeights) -> dict:
+def validation_loss(
+    model, batches: list[dict], mean, std, stage: str, weights: losses.LossWeights, interaction_max_t: int
+) -> dict:
     model.eval()
     records = []
     for batch in batches:
-        terms = loss_terms(model, batch, mean, std, stage)
+        terms = loss_terms(model, batch, mean, std, stage, interaction_max_t)
         records.append({"loss": weights.total(terms).item(), **{k: v.item() for k, v in terms.items()}})
     return _mean_terms(records)
 
@@ -616,7 +636,7 @@ def train_stage(
     def validate():
         nonlocal val
         if val_batches:
-            val = validation_loss(served, val_batches, mean_t, std_t, stage, weights)
+            val = validation_loss(served, val_batches, mean_t, std_t, stage, weights, cfg.interaction_max_t)
             log.write("val", stage=stage, step=step, elapsed=round(elapsed, 2), **val)
             shown["val"] = f"{val['loss']:.3f}"
             bar.set_postfix(shown)
@@ -633,7 +653,7 @@ def train_stage(
             for group in optimizer.param_groups:
                 group["lr"] = lr
             batch = make_batch(drawer.draw_batch(rng, cfg.batch), data.train, data, rng, cfg)
-            terms = loss_terms(model, batch, mean_t, std_t, stage)
+            terms = loss_terms(model, batch, mean_t, std_t, stage, cfg.interaction_max_t)
             total = weights.total(terms)
             optimizer.zero_grad(set_to_none=True)
             total.backward()
