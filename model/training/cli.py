@@ -122,8 +122,6 @@ def _loss_weights(overrides: list[str]):
 def _run_train(args) -> int:
     if args.steps is None and args.minutes is None:
         raise SystemExit("freemotion train: give --steps or --minutes (per stage)")
-    if args.interaction_max_t is not None and not 0 <= args.interaction_max_t <= 999:
-        raise SystemExit(f"freemotion train: --interaction-max-t is a timestep, 0 to 999: not {args.interaction_max_t}")
     import os
 
     # Idle OpenMP threads sleep instead of spinning (read when torch loads): next to another torch
@@ -136,22 +134,26 @@ def _run_train(args) -> int:
     from export.onnx_weights import read_bundle
     from model.training.train import MODEL_CONFIGS, STAGES, TrainConfig, train
 
-    cfg = TrainConfig(
-        steps=args.steps,
-        minutes=args.minutes,
-        batch=args.batch,
-        crop_frames=args.crop,
-        seed=args.seed,
-        threads=args.threads,
-        val_every=args.val_every,
-        lr=args.lr,
-        ema_decay=args.ema_decay,
-        warmup_steps=args.warmup,
-        lr_floor=args.lr_floor,
-        timestep_power=args.timestep_power,
-        loss_weights=_loss_weights(args.loss_weight),
-        **({} if args.interaction_max_t is None else {"interaction_max_t": args.interaction_max_t}),
-    )
+    interaction_max_t = TrainConfig.interaction_max_t if args.interaction_max_t is None else args.interaction_max_t
+    try:
+        cfg = TrainConfig(
+            steps=args.steps,
+            minutes=args.minutes,
+            batch=args.batch,
+            crop_frames=args.crop,
+            seed=args.seed,
+            threads=args.threads,
+            val_every=args.val_every,
+            lr=args.lr,
+            ema_decay=args.ema_decay,
+            warmup_steps=args.warmup,
+            lr_floor=args.lr_floor,
+            timestep_power=args.timestep_power,
+            loss_weights=_loss_weights(args.loss_weight),
+            interaction_max_t=interaction_max_t,
+        )
+    except ValueError as error:  # TrainConfig's checks, e.g. a bound that is not a timestep
+        raise SystemExit(f"freemotion train: {error}") from None
     sizes = {
         name: value
         for name, value in (
