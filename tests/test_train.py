@@ -32,6 +32,7 @@ from model.training.train import (
     Scene,
     TrainConfig,
     condition_text,
+    condition_texts,
     draw_hint_mask,
     draw_timesteps,
     load_training_data,
@@ -133,9 +134,9 @@ def test_hint_masks_pick_few_joints_at_some_frames():
 def test_condition_text_is_the_mean_and_a_single_text_gives_its_embedding(data):
     table = data.texts
     scene = next(s for s in data.train if len(s.persons) >= 2)
-    both = condition_text(table, scene, 1, 0, scene_as_person=False)
+    both = condition_text(table, condition_texts(scene, 1, 0, scene_as_person=False))
     np.testing.assert_allclose(both, (table[scene.person_texts[1][0]] + table[scene.scene_texts[0]]) / 2)
-    alone = condition_text(table, scene, 1, 0, scene_as_person=True)
+    alone = condition_text(table, condition_texts(scene, 1, 0, scene_as_person=True))
     np.testing.assert_allclose(alone, table[scene.scene_texts[0]])
 
 
@@ -157,6 +158,33 @@ def test_make_batch_crops_pads_mirrors_noises_and_hints(data):
     hinted = batch["hint_mask"].repeat_interleave(3, -1)
     assert (batch["hint"][~hinted] == 0).all()
     assert torch.equal(batch["hint"][hinted], batch["x0"][..., POSITIONS][hinted])
+
+
+def test_sided_mirroring_keeps_the_corpus_side_of_texts_that_name_none(data):
+    """A text with no side word mirrors to itself, so mirroring its clip would teach the model the
+    other side for the same words (a left-handed handshake half of the time)."""
+
+    def one_text(scene: Scene) -> Scene:  # a single text line, so the chosen text is known
+        return Scene([p[:20] for p in scene.persons], scene.scene_texts[:1], [t[:1] for t in scene.person_texts])
+
+    def names_a_side(scene: Scene) -> bool:
+        return any(mirror_text(t) != t for t in scene.scene_texts[:1] + scene.person_texts[0][:1])
+
+    sided = one_text(next(s for s in data.train if names_a_side(s)))
+    plain = one_text(next(s for s in data.train if not names_a_side(s)))
+    examples = [Example(scene=0, target=0, mirrored=True), Example(scene=1, target=0, mirrored=True)]
+    cfg = replace(FAST, mirror="sided", text_dropout=0.0, scene_as_person_text=0.0)
+    batch = make_batch(examples, [sided, plain], data, np.random.default_rng(0), cfg, np.array([3, 3]))
+    np.testing.assert_allclose(batch["x0"][0].numpy(), data.mirror(sided.persons[0]))
+    np.testing.assert_allclose(batch["x0"][1].numpy(), plain.persons[0])
+    texts = [mirror_text(sided.person_texts[0][0]), mirror_text(sided.scene_texts[0])]
+    np.testing.assert_allclose(batch["text"][0].numpy(), (data.texts[texts[0]] + data.texts[texts[1]]) / 2)
+    everything = make_batch(examples, [sided, plain], data, np.random.default_rng(0), replace(cfg, mirror="all"))
+    np.testing.assert_allclose(everything["x0"][1].numpy(), data.mirror(plain.persons[0]))
+    drawer, rng = ExampleDrawer("1", data.train, replace(FAST, mirror="none")), np.random.default_rng(0)
+    assert not any(drawer.draw(rng).mirrored for _ in range(50))
+    with pytest.raises(ValueError, match="mirror is one of all, sided, none"):
+        replace(FAST, mirror="left")
 
 
 def test_windows_from_the_middle_of_a_clip_begin_canonical(data):
@@ -449,6 +477,8 @@ def test_cli_train_runs_a_stage_and_refuses_an_open_ended_run(corpus, tmp_path):
         main(args + ["--steps", "3", "--loss-weight", "speed=3"])
     with pytest.raises(SystemExit, match="a timestep, 0 to 999"):
         main(args + ["--steps", "3", "--interaction-max-t", "1000"])
+    with pytest.raises(SystemExit, match="mirror is one of"):
+        main(args + ["--steps", "3", "--mirror", "left"])
     with pytest.raises(SystemExit, match="multiple of n_heads"):
         main(args + ["--steps", "3", "--d-model", "33"])
     with pytest.raises(SystemExit, match="takes the bundle's network"):
@@ -510,6 +540,8 @@ def test_cli_train_sets_the_recipe_and_the_network_size(corpus, tmp_path):
                 "4",
                 "--interaction-max-t",
                 "999",
+                "--mirror",
+                "sided",
             ]
         )
         == 0
@@ -518,7 +550,7 @@ def test_cli_train_sets_the_recipe_and_the_network_size(corpus, tmp_path):
     recipe, size = checkpoint["train_config"], checkpoint["model_config"]
     assert (recipe["warmup_steps"], recipe["lr_floor"], recipe["timestep_power"]) == (50, 0.2, 0.5)
     assert (recipe["loss_weights"]["velocity"], recipe["loss_weights"]["foot_contact"]) == (3.0, 1.0)
-    assert recipe["interaction_max_t"] == 999
+    assert recipe["interaction_max_t"] == 999 and recipe["mirror"] == "sided"
     assert recipe["loss_weights"]["body_shape"] == losses.LossWeights().body_shape
     assert (size["d_model"], size["n_blocks"], size["ff_dim"], size["text_gain"]) == (48, 3, 96, 4.0)
     assert checkpoint["model"]["embed.motion.weight"].shape == (48, size["feature_dim"])

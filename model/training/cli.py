@@ -70,6 +70,12 @@ def _add_train(subparsers) -> None:
         "bound, model/training/losses.py GEOMETRIC_MAX_T)",
     )
     p.add_argument(
+        "--mirror",
+        default="all",
+        help="mirror images half of the time: of every example (all, the default), only of those whose "
+        "texts name a side (sided: a text with no side keeps the corpus's side), or none",
+    )
+    p.add_argument(
         "--loss-weight",
         action="append",
         default=[],
@@ -151,6 +157,7 @@ def _run_train(args) -> int:
             timestep_power=args.timestep_power,
             loss_weights=_loss_weights(args.loss_weight),
             interaction_max_t=interaction_max_t,
+            mirror=args.mirror,
         )
     except ValueError as error:  # TrainConfig's checks, e.g. a bound that is not a timestep
         raise SystemExit(f"freemotion train: {error}") from None

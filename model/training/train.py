@@ -18,7 +18,8 @@ Files in the run directory:
         from a few validation texts, their foot skating and bone-length error; hint error in the
         spatial stage)
 
-Augmentation: the mirror image (FeatureMirror, texts through mirror_text) half of the time, and a
+Augmentation: the mirror image (FeatureMirror, texts through mirror_text) half of the time (of every
+example, or with TrainConfig.mirror "sided" only of those whose texts name a side), and a
 random window of at most crop_frames frames of longer clips, turned into its own first frame's
 canonical frame (person 1 at the origin facing +Z, as every generated motion begins); a batch is
 padded to its longest window.
@@ -66,6 +67,7 @@ from model.training.checkpoints import CHECKPOINTS, InitialWeights, load_checkpo
 from model.training.network import GenerationModule, InteractionModule
 
 STAGES = ("1", "2", "spatial")
+MIRROR_MODES = ("all", "sided", "none")  # TrainConfig.mirror
 LOG_FILE = "log.jsonl"
 MODEL_CONFIGS = {
     "cpu_default": ModelConfig.cpu_default,
@@ -98,7 +100,9 @@ class TrainConfig:
     grad_clip: float = 0.5
     text_dropout: float = 0.1
     scene_as_person_text: float = 0.3
-    mirror: bool = True  # train on mirror images (mirrored texts) half of the time
+    # Mirror images (mirrored texts) half of the time: "all" examples, only those whose texts name a
+    # side ("sided": a side-free text keeps the corpus's own side, e.g. a right-handed handshake), "none".
+    mirror: str = "all"
     hint_share: float = 0.8  # spatial stage: samples with hints
     single_share: float = 0.5  # spatial stage: K = 0 samples (one person alone)
     log_every: int = 10
@@ -113,6 +117,8 @@ class TrainConfig:
     def __post_init__(self):
         if self.steps is None and self.minutes is None:
             raise ValueError("give steps or minutes (per stage)")
+        if self.mirror not in MIRROR_MODES:
+            raise ValueError(f"mirror is one of {', '.join(MIRROR_MODES)}: not {self.mirror!r}")
         if not 0 <= self.interaction_max_t < SOLVER.num_train_steps:
             raise ValueError(
                 f"interaction_max_t is a timestep, 0 to {SOLVER.num_train_steps - 1}: not {self.interaction_max_t}"
@@ -252,7 +258,7 @@ class ExampleDrawer:
             alone = not self.groups or rng.random() < self.cfg.single_share
             example = self._alone(rng) if alone else self._with_others(rng)
             example = replace(example, hinted=bool(rng.random() < self.cfg.hint_share))
-        return replace(example, mirrored=bool(self.cfg.mirror and rng.random() < 0.5))
+        return replace(example, mirrored=bool(self.cfg.mirror != "none" and rng.random() < 0.5))
 
     def draw_batch(self, rng, size: int) -> list[Example]:
         """`size` examples with the same number of others. A batch is padded to its largest K and
@@ -280,15 +286,16 @@ def draw_hint_mask(rng, frames: int) -> np.ndarray:
     return mask
 
 
-def condition_text(
-    table: TextTable, scene: Scene, person: int, line: int, scene_as_person: bool, mirrored: bool = False
-) -> np.ndarray:
-    """(enc(individual text) + enc(scene text)) / 2; the scene text where no individual text exists."""
+def condition_texts(scene: Scene, person: int, line: int, scene_as_person: bool) -> tuple[str, str]:
+    """The person's text of one line and the scene's; the scene text twice where no individual text exists."""
     scene_text = scene.scene_texts[line]
     texts = scene.person_texts[person]
-    person_text = scene_text if scene_as_person or line >= len(texts) else texts[line]
-    if mirrored:
-        scene_text, person_text = mirror_text(scene_text), mirror_text(person_text)
+    return (scene_text if scene_as_person or line >= len(texts) else texts[line]), scene_text
+
+
+def condition_text(table: TextTable, texts: tuple[str, str], mirrored: bool = False) -> np.ndarray:
+    """(enc(individual text) + enc(scene text)) / 2, of the mirrored texts for a mirror image."""
+    person_text, scene_text = (mirror_text(text) for text in texts) if mirrored else texts
     return (table[person_text] + table[scene_text]) / 2
 
 
@@ -333,7 +340,10 @@ def make_batch(
         if start > 0:  # a window from the middle of the clip: into its own first frame's canonical frame
             raw = recanonicalize_features([denormalize(w, data.mean, data.std) for w in windows.values()])
             windows = {person: normalize(w, data.mean, data.std) for person, w in zip(windows, raw)}
-        if example.mirrored:
+        line = int(rng.integers(len(scene.scene_texts)))
+        texts = condition_texts(scene, example.target, line, rng.random() < cfg.scene_as_person_text)
+        mirrored = example.mirrored and (cfg.mirror == "all" or any(mirror_text(t) != t for t in texts))
+        if mirrored:
             windows = {person: data.mirror(w) for person, w in windows.items()}
         x0[i, :length] = windows[example.target]
         valid[i, :length] = True
@@ -342,10 +352,8 @@ def make_batch(
             cond_valid[i, k, :length] = True
         if example.hinted:
             hint_mask[i, :length] = draw_hint_mask(rng, length)
-        line = int(rng.integers(len(scene.scene_texts)))
-        scene_as_person = rng.random() < cfg.scene_as_person_text
         if rng.random() >= cfg.text_dropout:
-            text[i] = condition_text(data.texts, scene, example.target, line, scene_as_person, example.mirrored)
+            text[i] = condition_text(data.texts, texts, mirrored)
     if timesteps is None:
         timesteps = draw_timesteps(rng, batch, cfg.timestep_power)
     noise = rng.standard_normal(x0.shape, dtype=np.float32)
@@ -601,7 +609,7 @@ def train_stage(
         raise ValueError(f"stage {stage}: the training split has no suitable clips")
     # Fixed examples, crops, noise and timesteps (spread over the whole chain), as they are (no mirror
     # images) and with their texts: a loss comparable across steps.
-    val_cfg = replace(cfg, mirror=False, text_dropout=0.0)
+    val_cfg = replace(cfg, mirror="none", text_dropout=0.0)
     val_drawer, val_rng = ExampleDrawer(stage, data.val, val_cfg), np.random.default_rng([cfg.seed, VAL_STREAM])
     spread = np.linspace(0, SOLVER.num_train_steps - 1, cfg.batch).astype(int)
     val_batches = [
@@ -697,7 +705,7 @@ def load_training_data(
     mean, std = stats if stats is not None else load_stats(Path(corpus) / "stats.npz")
     train = load_scenes(corpus, "train", mean, std, model_config.fps)
     val = load_scenes(corpus, "val", mean, std, model_config.fps)
-    table = TextTable(corpus, train + val, cfg.mirror, encoder)
+    table = TextTable(corpus, train + val, cfg.mirror != "none", encoder)
     if table.vectors.shape[1] != model_config.text_dim:
         raise ValueError(f"text embeddings are {table.vectors.shape[1]}-d, the model takes {model_config.text_dim}")
     return TrainingData(train, val, table, FeatureMirror(mean, std), mean, std)
