@@ -71,7 +71,6 @@ def _add_train(subparsers) -> None:
     )
     p.add_argument(
         "--mirror",
-        default="all",
         help="mirror images half of the time: of every example (all, the default), only of those whose "
         "texts name a side (sided: a text with no side keeps the corpus's side), or none",
     )
@@ -140,7 +139,7 @@ def _run_train(args) -> int:
     from export.onnx_weights import read_bundle
     from model.training.train import MODEL_CONFIGS, STAGES, TrainConfig, train
 
-    interaction_max_t = TrainConfig.interaction_max_t if args.interaction_max_t is None else args.interaction_max_t
+    given = {"interaction_max_t": args.interaction_max_t, "mirror": args.mirror}  # else TrainConfig's defaults
     try:
         cfg = TrainConfig(
             steps=args.steps,
@@ -156,8 +155,7 @@ def _run_train(args) -> int:
             lr_floor=args.lr_floor,
             timestep_power=args.timestep_power,
             loss_weights=_loss_weights(args.loss_weight),
-            interaction_max_t=interaction_max_t,
-            mirror=args.mirror,
+            **{name: value for name, value in given.items() if value is not None},
         )
     except ValueError as error:  # TrainConfig's checks, e.g. a bound that is not a timestep
         raise SystemExit(f"freemotion train: {error}") from None
