@@ -1,3 +1,5 @@
+import threading
+
 import numpy as np
 import pytest
 import torch
@@ -154,3 +156,36 @@ def test_contrastive_loss_treats_repeated_sentences_as_positives():
         + torch.nn.functional.cross_entropy(logits.T, torch.arange(3))
     ) / 2
     assert torch.allclose(contrastive_loss(logits, distinct), expected)
+
+
+def test_two_writers_can_fill_the_cache_at_once(tmp_path):
+    # Two evaluations of one corpus at once each add their missing sentences; neither may fail on the
+    # other's half-written temporary file, and the cache stays readable.
+    barrier = threading.Barrier(2)
+    # A cache large enough that writing it takes many of the interpreter's thread switches.
+    stored = [f"stored sentence {i}" for i in range(4000)]
+    np.savez(tmp_path / TEXT_CACHE, texts=np.array(stored), embeddings=np.zeros((len(stored), 384), np.float32))
+
+    class Together:
+        def encode(self, texts):
+            barrier.wait()  # both writers reach the cache's write together
+            return np.full((len(texts), 384), len(texts[0]), dtype=np.float32)
+
+    for round_ in range(3):
+        errors, texts = [], [f"sentence {round_} of writer {w} " + "x" * w for w in range(2)]
+
+        def write(text, errors=errors):
+            try:
+                assert sentence_embeddings(tmp_path, [text], encoder=Together())[text][0] == len(text)
+            except Exception as error:  # reported below, from the test's own thread
+                errors.append(error)
+
+        writers = [threading.Thread(target=write, args=(text,)) for text in texts]
+        for writer in writers:
+            writer.start()
+        for writer in writers:
+            writer.join()
+        assert errors == []
+        with np.load(tmp_path / TEXT_CACHE) as stored:
+            assert set(stored["texts"].tolist()) & set(texts)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [TEXT_CACHE]  # no temporary left behind

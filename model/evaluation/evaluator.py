@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import os
+import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -182,9 +183,15 @@ def sentence_embeddings(corpus_dir, texts, encoder=None) -> dict[str, np.ndarray
             encoder = SentenceEncoder.from_package()
         cache.update(zip(missing, np.asarray(encoder.encode(missing), dtype=np.float32)))
         keys = sorted(cache)
-        temporary = path.with_suffix(".tmp.npz")
-        np.savez(temporary, texts=np.array(keys), embeddings=np.stack([cache[k] for k in keys]))
-        os.replace(temporary, path)  # readers never see a half-written cache
+        # A temporary of this writer's own, so that two evaluations of one corpus at once do not write
+        # into one file; readers never see a half-written cache, and the last writer's cache stays.
+        with tempfile.NamedTemporaryFile(dir=path.parent, prefix=".text_embeddings.", suffix=".npz", delete=False) as f:
+            try:
+                np.savez(f, texts=np.array(keys), embeddings=np.stack([cache[k] for k in keys]))
+            except BaseException:
+                os.unlink(f.name)
+                raise
+        os.replace(f.name, path)
     return {text: cache[text] for text in texts}
 
 
