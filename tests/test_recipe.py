@@ -42,10 +42,11 @@ def test_the_readme_recipe_runs_at_tiny_budgets(tmp_path):
         "guidance-interval",
         "partner-guidance",
     ]
-    assert all("--partner-frames" in args for args in commands if args[0] == "train")
+    trains = [args for args in commands if args[0] == "train"]
+    assert all("--partner-frames" in args and "--mirror" in args for args in trains)
     for args in commands:
         assert main(tiny(args, tmp_path)) == 0, args
-    manifest = verify_bundle(tmp_path / "bundle_v10")
+    manifest = verify_bundle(tmp_path / "bundle_v12")
     assert manifest.model_config.partner_frames and manifest.sampler.guidance_interval == (800, 999)
-    assert (manifest.sampler.partner_guidance, manifest.sampler.partner_intervals) == (2.0, ((0, 199), (800, 999)))
+    assert (manifest.sampler.partner_guidance, manifest.sampler.partner_intervals) == (3.0, ((0, 199), (800, 999)))
     assert manifest.spatial_control
