@@ -610,20 +610,36 @@ class ParallelJob(Job):
 
     def advance(self, outputs: list) -> None:
         pipeline = self.pipeline
-        if self.estimates is not None:
-            joints = [joint_positions(z, pipeline.mean, pipeline.std) for z in self.estimates]
-            for k, task in enumerate(self.tasks):
-                if k in self.in_contact:
-                    self.resolve_targets(k, joints)
-                elif not pipeline.separation and not self.band_lists[k]:
-                    continue  # nothing in k's guidance depends on the estimates
-                others = [j for i, j in enumerate(joints) if i != k] if pipeline.separation else []
-                task.spatial_guidance = pipeline.guidance(self.targets[k], others, self.bands(k, joints))
-        for task, output in zip(self.tasks, outputs):
+        joints = (
+            None
+            if self.estimates is None
+            else [joint_positions(z, pipeline.mean, pipeline.std) for z in self.estimates]
+        )
+        # The last step guides the persons in turn, each against the earlier persons' final x0: what the
+        # separation term, a contact or a band holds between two persons then holds in the motion
+        # returned, and not only against the other's estimate of the step before (every other step moves
+        # all persons at once, on those estimates).
+        last = self.tasks[0].index == len(self.tasks[0].timesteps) - 1
+        for k, (task, output) in enumerate(zip(self.tasks, outputs)):
+            if joints is not None:
+                self.guide(k, task, joints)
             task.advance(output)
+            if last and joints is not None:
+                joints[k] = joint_positions(task.x0[0], pipeline.mean, pipeline.std)
         self.estimates = [task.x0[0] for task in self.tasks]
         if self.tasks[0].done:
             self.settle_all()
+
+    def guide(self, k: int, task: SamplingTask, joints: list[np.ndarray]) -> None:
+        """Person k's explicit guidance against the other persons' `joints` (every person's, k's own
+        aside): the separation term, k's contacts placed on theirs, and k's distance bands."""
+        pipeline = self.pipeline
+        if k in self.in_contact:
+            self.resolve_targets(k, joints)
+        elif not pipeline.separation and not self.band_lists[k]:
+            return  # nothing in k's guidance depends on the others
+        others = [j for i, j in enumerate(joints) if i != k] if pipeline.separation else []
+        task.spatial_guidance = pipeline.guidance(self.targets[k], others, self.bands(k, joints))
 
     def settle_all(self) -> None:
         """Every person's final motion from the last estimates, contacts placed on the earlier persons'."""

@@ -196,6 +196,23 @@ def test_the_mixamo_rig_names_the_joints_in_every_format(client):
     assert "ROOT mixamorig:Hips" in text and "JOINT mixamorig:RightHand" in text and "pelvis" not in text
 
 
+def test_parallel_mode_keeps_the_pelvises_apart_on_every_seed(shipped_engine):
+    """Mode parallel's last step guides the persons in turn, each against the earlier persons' final x0,
+    so what the separation term holds between two persons holds in the motion returned: a handshake's
+    wrists meet over frames 30-50 at arm's length whatever the seed."""
+    frames = range(30, 51, 5)
+    targets = [
+        {"person": 1, "joint": "right_wrist", "frame": f, "contact": {"person": 0, "joint": "right_wrist"}}
+        for f in frames
+    ]
+    body = {"text": TEXT, "persons": 2, "targets": targets, "mode": "parallel"}
+    requests = [resolve(MotionRequest.model_validate({**body, "seed": seed}), shipped_engine) for seed in range(6)]
+    for motion in shipped_engine.generate_many(requests):
+        first, second = motion.joints
+        assert np.mean([t["error"] for t in motion.targets]) <= TARGET_TOLERANCE
+        assert np.linalg.norm(first[:, 0, [0, 2]] - second[:, 0, [0, 2]], axis=-1).min() > 0.25
+
+
 def test_parallel_mode_makes_every_person_in_one_loop(client):
     body = {
         "text": "three people stand in a circle and talk",

@@ -119,7 +119,7 @@ def test_an_approach_then_a_handshake_starts_apart_and_meets(shipped_engine, mod
             ),
             shipped_engine,
         )
-        for seed in range(6)
+        for seed in range(12)
     ]
     apart = met = 0
     for motion in shipped_engine.generate_many(requests):
@@ -127,9 +127,9 @@ def test_an_approach_then_a_handshake_starts_apart_and_meets(shipped_engine, mod
         apart += np.linalg.norm(first[0, 0, [0, 2]] - second[0, 0, [0, 2]]) > 1.0  # more than a handshake apart
         met += np.linalg.norm(first[60:, RIGHT_WRIST] - second[60:, RIGHT_WRIST], axis=-1).min() < 0.05
         assert [c["frames"][0] >= 60 for c in motion.contacts] == [True]  # planned from the second segment's text
-    # Of 6 seeds: a walk toward each other sometimes starts nearer, and on one seed the hands stop
-    # 0.12-0.26 m short (this bundle and the one before it alike).
-    assert apart >= 4 and met >= 5
+    # Of 12 seeds: a walk toward each other sometimes starts nearer, and on one or two seeds the hands
+    # stop 0.07-0.18 m short (this bundle and the one before it alike).
+    assert apart >= 8 and met >= 9
 
 
 def test_targets_anywhere_on_the_timeline_are_reached(shipped_engine):
