@@ -89,20 +89,28 @@ def test_targets_are_met(client):
     assert np.mean(unguided) > 5 * TARGET_TOLERANCE  # the targets are not where the motion goes anyway
 
 
+HANDSHAKE_FRAMES = range(30, 51, 5)
+
+
+def handshake_contacts(owner: int) -> list[dict]:
+    """A handshake as contact targets of person `owner`: the right wrists meet over HANDSHAKE_FRAMES."""
+    return [
+        {"person": owner, "joint": "right_wrist", "frame": f, "contact": {"person": 1 - owner, "joint": "right_wrist"}}
+        for f in HANDSHAKE_FRAMES
+    ]
+
+
 @pytest.mark.parametrize("owner, mode", [(0, "recursive"), (1, "recursive"), (1, "parallel")])
 def test_contact_targets_meet_with_the_pelvises_kept_apart(client, owner, mode):
     """A handshake as contacts: the right wrists meet over the middle of the clip, whichever person the
     request gives the contact to and in either mode, while the collision term keeps the pelvises apart."""
-    frames = range(30, 51, 5)
-    targets = [
-        {"person": owner, "joint": "right_wrist", "frame": f, "contact": {"person": 1 - owner, "joint": "right_wrist"}}
-        for f in frames
-    ]
+    targets = handshake_contacts(owner)
     response = post(client, {"text": TEXT, "persons": 2, "seed": 3, "targets": targets, "mode": mode})
     assert response.status_code == 200, response.text
     first, second = joints_of(response, 0), joints_of(response, 1)
     wrist = JOINT_INDEX["right_wrist"]
-    apart = np.linalg.norm(first[list(frames), wrist] - second[list(frames), wrist], axis=-1)
+    frames = list(HANDSHAKE_FRAMES)
+    apart = np.linalg.norm(first[frames, wrist] - second[frames, wrist], axis=-1)
     reported = [t["error"] for t in response.json()["targets"]]
     np.testing.assert_allclose(reported, apart, atol=1e-4)  # the error is the wrists' distance
     assert np.mean(reported) <= TARGET_TOLERANCE, reported
@@ -200,12 +208,7 @@ def test_parallel_mode_keeps_the_pelvises_apart_on_every_seed(shipped_engine):
     """Mode parallel's last step guides the persons in turn, each against the earlier persons' final x0,
     so what the separation term holds between two persons holds in the motion returned: a handshake's
     wrists meet over frames 30-50 at arm's length whatever the seed."""
-    frames = range(30, 51, 5)
-    targets = [
-        {"person": 1, "joint": "right_wrist", "frame": f, "contact": {"person": 0, "joint": "right_wrist"}}
-        for f in frames
-    ]
-    body = {"text": TEXT, "persons": 2, "targets": targets, "mode": "parallel"}
+    body = {"text": TEXT, "persons": 2, "targets": handshake_contacts(1), "mode": "parallel"}
     requests = [resolve(MotionRequest.model_validate({**body, "seed": seed}), shipped_engine) for seed in range(6)]
     for motion in shipped_engine.generate_many(requests):
         first, second = motion.joints

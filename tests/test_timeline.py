@@ -128,8 +128,8 @@ def test_an_approach_then_a_handshake_starts_apart_and_meets(shipped_engine, mod
         met += np.linalg.norm(first[60:, RIGHT_WRIST] - second[60:, RIGHT_WRIST], axis=-1).min() < 0.05
         assert [c["frames"][0] >= 60 for c in motion.contacts] == [True]  # planned from the second segment's text
     # Of 12 seeds: a walk toward each other sometimes starts nearer, and on one or two seeds the hands
-    # stop 0.07-0.18 m short (this bundle and the one before it alike).
-    assert apart >= 8 and met >= 9
+    # stop 0.07-0.18 m short (this bundle and the one before it alike): 5 of 6 met before, as 10 of 12.
+    assert apart >= 8 and met >= 10
 
 
 def test_targets_anywhere_on_the_timeline_are_reached(shipped_engine):
