@@ -6,7 +6,13 @@ import pytest
 
 from service.settings import DEFAULT_BUNDLE
 from tools.cli import main
-from tools.guidance_report import HANDSHAKE_PROMPTS, HANDSHAKE_SETTINGS, TARGET_KINDS, guidance_report
+from tools.guidance_report import (
+    HANDSHAKE_PROMPTS,
+    HANDSHAKE_SETTINGS,
+    PLANNED_PROMPTS,
+    TARGET_KINDS,
+    guidance_report,
+)
 
 
 @pytest.mark.slow  # the whole report, tens of seconds: `pytest -m slow` (and .ci/run) runs it
@@ -25,10 +31,14 @@ def test_report_measures_every_target_kind_on_the_shipped_bundle():
     for row in results["handshake"]:
         if row["contact"] == "targets":  # the hands meet, the collision term on or off
             assert row["met"] == 1.0 and row["wrist_min_max"] <= 0.02, row
+    assert [r["prompt"] for r in results["planned"]] == list(PLANNED_PROMPTS)
+    for row in results["planned"]:  # every touching prompt plans a contact, and nearly all meet
+        assert row["contacts"] >= 1 and row["met"] >= row["contacts"] - 1, row
     assert [r["persons"] for r in results["latency"]] == [1, 2, 3]
     assert all(r["median_s"] > 0 for r in results["latency"])
     report = printed[0]
     assert all(k.name in report for k in TARGET_KINDS) and "handshake" in report and "3 persons" in report
+    assert "planned contacts" in report
 
 
 def test_the_command_names_a_bad_bundle(tmp_path):

@@ -15,10 +15,11 @@ from service.cli import dispatch
 def _add_guidance_report(subparsers) -> None:
     p = subparsers.add_parser(
         "guidance-report",
-        help="measure explicit guidance on a bundle (errors, naturalness, handshake contact, latency)",
+        help="measure explicit guidance on a bundle (errors, naturalness, contacts, latency)",
         description="Generate with the engine over seeds and prompts: target errors per kind "
         "of target with foot skating and joint accelerations guided vs unguided, "
-        "a handshake with the separation term on and off, and the latency of 1-3 "
+        "a handshake with the separation term on and off, the contacts planned for "
+        "touching prompts and how many meet, and the latency of 1-3 "
         "person requests; prints the tables.",
     )
     p.add_argument("--bundle", help="model bundle directory (default FREEMOTION_BUNDLE or the committed bundle/)")

@@ -11,6 +11,8 @@ any corpus template):
                parallel mode: the closest same-side
                wrists (the contact must survive), the closest pelvises, frames with pelvises closer
                than 0.3 m;
+  planned      the contacts planned from the text (model/contacts.py) for touching prompts: how many meet,
+               the worst miss, and the pelvis distance kept against the corpus's;
   latency      median time of 1-, 2- and 3-person 4-second requests.
 Target positions come from the bundle's own statistics where a height is needed (the corpus's mean
 pelvis and head heights), so the paths are plausible for any model trained on the corpus.
@@ -34,6 +36,7 @@ WALK_SPEED = 1.2  # m/s along the synthesised pelvis paths
 PATH_EVERY = 8  # frames between pelvis path targets
 TURN_RADIUS = 2.5  # m, the curved path veers left on this circle
 HANDSHAKE_REACH = 0.15  # m: same-side wrists closer than this at some frame count as having met
+PLANNED_REACH = 0.1  # m: a planned contact whose error is under this met (model.contacts.CONTACT_DISTANCE)
 LATENCY_REPEATS = 3
 
 PELVIS, HEAD, RIGHT_WRIST = JOINT_INDEX["pelvis"], JOINT_INDEX["head"], JOINT_INDEX["right_wrist"]
@@ -123,6 +126,18 @@ TARGET_KINDS = (
     ),
 )
 HANDSHAKE_PROMPTS = ("two people shake hands", "two colleagues greet each other with a firm handshake")
+PLANNED_PROMPTS = (  # two of each kind of touch the corpus holds, most worded unlike its templates
+    *HANDSHAKE_PROMPTS,
+    "two friends give each other a high five",
+    "two friends slap hands up high",
+    "the two celebrate with a high five",
+    "two people hug",
+    "two people embrace",
+    "a man shoves his friend away",
+    "one person pushes the other backwards",
+    "one person hands an object to the other",
+    "a woman passes a cup to her friend",
+)
 
 
 # ---------------------------------------------------------------- measures
@@ -237,6 +252,36 @@ def measure_handshake(engines: dict, seeds: int, steps: int | None) -> list[dict
     return rows
 
 
+def measure_planned(engine, seeds: int, steps: int | None) -> list[dict]:
+    """Per PLANNED_PROMPTS, 2 persons, contacts planned as served: the planned contacts over the seeds,
+    how many came within PLANNED_REACH of their planned point, the worst error, and the median pelvis
+    distance at the contacts between the persons against the corpus's."""
+    rows = []
+    for prompt in PLANNED_PROMPTS:
+        contacts = []
+        for seed in range(seeds):
+            request = MotionRequest(text=prompt, persons=2, duration=DURATION, seed=seed, steps=steps)
+            contacts += engine.generate(resolve(request, engine)).contacts
+        errors = [c["error"] for c in contacts]
+        between = [c for c in contacts if c["planned_pelvis_distance"] is not None]  # not a clap's own hands
+        rows.append(
+            {
+                "prompt": prompt,
+                "clips": seeds,
+                "contacts": len(contacts),
+                "met": sum(e < PLANNED_REACH for e in errors),
+                "worst": max(errors, default=float("nan")),
+                "pelvis": median_of(between, "pelvis_distance"),
+                "planned_pelvis": median_of(between, "planned_pelvis_distance"),
+            }
+        )
+    return rows
+
+
+def median_of(contacts: list[dict], key: str) -> float:
+    return float(np.median([c[key] for c in contacts])) if contacts else float("nan")
+
+
 def measure_latency(engine, steps: int | None, repeats: int) -> list[dict]:
     rows = []
     for persons in (1, 2, 3):
@@ -279,6 +324,17 @@ def format_report(results: dict) -> str:
             f"{r['wrist_min_max']:>7.3f}"
             f"{r['met']:>6.2f}{r['pelvis_min_mean']:>11.3f}{r['pelvis_close_frames']:>9.3f}"
         )
+    lines += [
+        "",
+        f"planned contacts (2 persons, as served; met = error under {PLANNED_REACH:g} m; pelvis distance at the "
+        "contacts, median, m)",
+        f"{'prompt':<56}{'clips':>6}{'contacts':>9}{'met':>5}{'worst':>7}{'pelvis':>8}{'corpus':>8}",
+    ]
+    lines += [
+        f"{r['prompt']:<56}{r['clips']:>6}{r['contacts']:>9}{r['met']:>5}{r['worst']:>7.3f}{r['pelvis']:>8.2f}"
+        f"{r['planned_pelvis']:>8.2f}"
+        for r in results["planned"]
+    ]
     lines += ["", f"latency ({DURATION:g} s requests, median of {results['latency'][0]['repeats']})"]
     lines += [
         f"  {r['persons']} person{'s' if r['persons'] > 1 else ' '}  {r['median_s']:.2f} s" for r in results["latency"]
@@ -312,6 +368,7 @@ def guidance_report(
         "fps": engine.fps,
         "targets": [measure_kind(engine, kind, seeds, steps) for kind in TARGET_KINDS],
         "handshake": measure_handshake({"on": engine, "off": without_separation}, seeds, steps),
+        "planned": measure_planned(engine, seeds, steps),
         "latency": measure_latency(engine, steps, latency_repeats),
     }
     results["elapsed_s"] = time.perf_counter() - start
