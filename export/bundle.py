@@ -276,8 +276,9 @@ def embed_eval(bundle_dir, results: dict) -> Manifest:
     return write_manifest(bundle_dir, replace(manifest, eval=results))
 
 
-def load_text_bank(bundle_dir, manifest: Manifest) -> TextBank | None:
-    """The bundle's text bank with its contacts where it has them; None without a bank."""
+def load_text_bank(bundle_dir, manifest: Manifest, contacts: bool = True) -> TextBank | None:
+    """The bundle's text bank with its contacts where it has them (and `contacts` asks for them: measuring
+    them again reads only the bank); None without a bank."""
     record = manifest.text_grounding
     if not record:
         return None
@@ -286,7 +287,7 @@ def load_text_bank(bundle_dir, manifest: Manifest) -> TextBank | None:
         bundle_dir / TEXT_BANK,
         int(record["neighbours"]),
         float(record.get("min_similarity", 0.0)),
-        bundle_dir / CONTACTS if record.get("contacts") else None,
+        bundle_dir / CONTACTS if contacts and record.get("contacts") else None,
     )
 
 
@@ -315,7 +316,7 @@ def add_text_bank(bundle_dir, bank: TextBank, source: dict) -> Manifest:
     left as it is, only the contacts are new, and the record (which names the files it measured) stays."""
     bundle_dir = Path(bundle_dir)
     manifest = verify_bundle(bundle_dir)
-    old = load_text_bank(bundle_dir, manifest)
+    old = load_text_bank(bundle_dir, manifest, contacts=False)
     same_texts = (
         old is not None
         and old.texts == bank.texts

@@ -117,7 +117,7 @@ def _run_text_bank(args) -> int:
     if args.contacts_only:
         try:
             manifest = verify_bundle(args.bundle)
-            bank = load_text_bank(args.bundle, manifest)
+            bank = load_text_bank(args.bundle, manifest, contacts=False)
             if bank is None:
                 raise BundleError(f"{args.bundle} has no text bank to measure contacts for")
             manifest = add_text_bank(

@@ -11,7 +11,9 @@ TORSO_CONTACT_DISTANCE of longest, and keeps its offset, where the hand sits rel
 the partner's body frame, so that planning puts the hand on the torso's front and not inside it. Its
 timing is a fraction of the clip, so that it carries over to a request of another length, and the
 persons' horizontal pelvis distance during it is kept: reaching for a contact must not pull two bodies
-into each other.
+into each other. Where a hand meets the other person's joint, the earlier person's hand also keeps its place
+in their own body frame (`body_point`): the person made first knows nothing of the later one, and a high
+five's hand has to be up where the partner can reach it.
 
 Each text of the text bank gets the consensus of the contacts of the corpus clips it stands for
 (`consensus`): those found in at least MIN_SUPPORT of the clips, with the median timing and distances.
@@ -38,7 +40,7 @@ from model.skeleton import (
     MIRROR,
     NUM_JOINTS,
     STANDARD_OFFSETS,
-    facing_direction,
+    body_axes,
     forward_kinematics,
 )
 
@@ -68,6 +70,9 @@ TABLE_COLUMNS = (
     "offset_x",
     "offset_y",
     "offset_z",
+    "body_x",
+    "body_y",
+    "body_z",
 )
 
 
@@ -77,14 +82,6 @@ def _rest_distances() -> np.ndarray:
 
 
 SELF_PAIRS = np.triu(_rest_distances() >= SELF_CONTACT_REST_DISTANCE, 1)  # (22, 22) joint pairs that may touch
-
-
-def body_axes(joints: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) a person's body frame from their joints (..., 22, 3): rows left, up and forward (their
-    facing, model.skeleton.facing_direction), world unit vectors."""
-    forward = facing_direction(joints)
-    up = np.broadcast_to(np.array([0.0, 1.0, 0.0]), forward.shape)
-    return np.stack([np.cross(up, forward), up, forward], axis=-2)
 
 
 def contact_point(joints: np.ndarray, joint: int, offset: tuple[float, float, float]) -> np.ndarray:
@@ -102,7 +99,9 @@ class Contact:
     `joint_distance` apart then (metres, median), and the pelvises `pelvis_distance` horizontally (0
     within one person). `support`: the share of clips that show it (1 for one clip). `offset`: for a
     contact at a distance, where joint_b (a hand) sits relative to joint_a (a torso joint) in person_a's
-    body frame (body_axes: left, up, forward; metres, median); zero where the joints meet."""
+    body frame (body_axes: left, up, forward; metres, median); zero where the joints meet. `body_point`:
+    where joint_a is a hand that meets the other person's joint, its place relative to person_a's pelvis in
+    their own body frame (median); zero otherwise."""
 
     person_a: int
     joint_a: int
@@ -114,6 +113,7 @@ class Contact:
     pelvis_distance: float
     support: float = 1.0
     offset: tuple[float, float, float] = NO_OFFSET
+    body_point: tuple[float, float, float] = NO_OFFSET
 
     @property
     def key(self) -> tuple[int, int, int, int]:
@@ -124,8 +124,15 @@ class Contact:
         a, b = int(MIRROR[self.joint_a]), int(MIRROR[self.joint_b])
         if self.person_a == self.person_b and a > b:
             a, b = b, a
-        x, y, z = self.offset
-        return replace(self, joint_a=a, joint_b=b, offset=(-x, y, z) if x else self.offset)
+        return replace(
+            self, joint_a=a, joint_b=b, offset=mirrored_point(self.offset), body_point=mirrored_point(self.body_point)
+        )
+
+
+def mirrored_point(point: tuple[float, float, float]) -> tuple[float, float, float]:
+    """A point in a body frame (left, up, forward) with left and right swapped."""
+    x, y, z = point
+    return (-x, y, z) if x else point
 
 
 def _longest_run(flags: np.ndarray) -> tuple[int, int]:
@@ -165,11 +172,19 @@ def torso_contact(toucher: np.ndarray, hand: int, partner: np.ndarray, pelvis: n
     )
 
 
+def body_point(joints: np.ndarray, joint: int) -> tuple[float, float, float]:
+    """The median place of `joint` relative to the pelvis in the person's own body frame (body_axes), over
+    their joints (T, 22, 3)."""
+    local = np.einsum("tij,tj->ti", body_axes(joints), joints[:, joint] - joints[:, JOINT_INDEX["pelvis"]])
+    return tuple(float(v) for v in np.median(local, axis=0))
+
+
 def measure_contacts(joints: list[np.ndarray]) -> list[Contact]:
     """The contacts of one clip, persons' joints (T, 22, 3) each in one frame: per pair of joints, its
-    longest stretch within CONTACT_DISTANCE if it lasts CONTACT_FRAMES frames; and for two persons whose
-    joints meet nowhere, each hand's torso_contact with the other, kept as the later person's hand on the
-    earlier person's torso (the module's docstring says why)."""
+    longest stretch within CONTACT_DISTANCE if it lasts CONTACT_FRAMES frames (between two persons, with a
+    hand's body_point over it); and for two persons whose joints meet nowhere, each hand's torso_contact
+    with the other, kept as the later person's hand on the earlier person's torso (the module's docstring
+    says why)."""
     frames = len(joints[0])
     contacts = []
     for a in range(len(joints)):
@@ -183,6 +198,7 @@ def measure_contacts(joints: list[np.ndarray]) -> list[Contact]:
                 first, end = _longest_run(close[:, joint_a, joint_b])
                 if end - first < CONTACT_FRAMES:
                     continue
+                held_out = a != b and joint_a in HANDS  # a hand the partner has to find
                 contacts.append(
                     Contact(
                         a,
@@ -193,6 +209,7 @@ def measure_contacts(joints: list[np.ndarray]) -> list[Contact]:
                         end / frames,
                         float(np.median(distance[first:end, joint_a, joint_b])),
                         float(np.median(pelvis[first:end])),
+                        body_point=body_point(joints[a][first:end], int(joint_a)) if held_out else NO_OFFSET,
                     )
                 )
             if a == b or any((c.person_a, c.person_b) == (a, b) for c in contacts):
@@ -234,9 +251,15 @@ def consensus(clips: list[list[Contact]], min_support: float = MIN_SUPPORT) -> l
     for key, contacts in sorted(found.items()):
         support = len(contacts) / len(clips)
         if support >= min_support:
-            columns = np.array([(c.start, c.end, c.joint_distance, c.pelvis_distance, *c.offset) for c in contacts])
-            start, end, joint_distance, pelvis_distance, *offset = (float(v) for v in np.median(columns, axis=0))
-            agreed.append(Contact(*key, start, end, joint_distance, pelvis_distance, support, tuple(offset)))
+            columns = np.array(
+                [(c.start, c.end, c.joint_distance, c.pelvis_distance, *c.offset, *c.body_point) for c in contacts]
+            )
+            start, end, joint_distance, pelvis_distance, *points = (float(v) for v in np.median(columns, axis=0))
+            agreed.append(
+                Contact(
+                    *key, start, end, joint_distance, pelvis_distance, support, tuple(points[:3]), tuple(points[3:])
+                )
+            )
     return agreed
 
 
@@ -255,6 +278,7 @@ def contact_table(per_text: list[list[Contact]]) -> np.ndarray:
             c.pelvis_distance,
             c.support,
             *c.offset,
+            *c.body_point,
         )
         for i, contacts in enumerate(per_text)
         for c in contacts
@@ -267,7 +291,7 @@ def table_contacts(table: np.ndarray, texts: int) -> list[tuple[Contact, ...]]:
     per_text: list[list[Contact]] = [[] for _ in range(texts)]
     for row in np.asarray(table, dtype=np.float64):
         text, person_a, joint_a, person_b, joint_b = (int(v) for v in row[:5])
-        start, end, joint_distance, pelvis_distance, support, *offset = (float(v) for v in row[5:])
+        start, end, joint_distance, pelvis_distance, support, *points = (float(v) for v in row[5:])
         per_text[text].append(
             Contact(
                 person_a,
@@ -279,7 +303,8 @@ def table_contacts(table: np.ndarray, texts: int) -> list[tuple[Contact, ...]]:
                 joint_distance,
                 pelvis_distance,
                 support,
-                tuple(offset),
+                tuple(points[:3]),
+                tuple(points[3:]),
             )
         )
     return [tuple(contacts) for contacts in per_text]
@@ -296,7 +321,13 @@ def load_contacts(path, texts: int) -> list[tuple[Contact, ...]]:
     with np.load(path, allow_pickle=False) as stored:
         if int(stored["texts"]) != texts:
             raise ValueError(f"{path} holds the contacts of {int(stored['texts'])} texts, the bank has {texts}")
-        return table_contacts(stored["contacts"], texts)
+        table = stored["contacts"]
+        if table.shape[1] != len(TABLE_COLUMNS):
+            raise ValueError(
+                f"{path} has {table.shape[1]} columns, not the {len(TABLE_COLUMNS)} of {', '.join(TABLE_COLUMNS)}: "
+                "measure them again with `freemotion text-bank --contacts-only`"
+            )
+        return table_contacts(table, texts)
 
 
 def corpus_contacts(root, split: str = "train") -> dict[str, list[list[Contact]]]:
@@ -316,6 +347,9 @@ def corpus_contacts(root, split: str = "train") -> dict[str, list[list[Contact]]
 
 # ---------------------------------------------------------------- planning a request's contacts
 DISTANCE_TOLERANCE = 0.1  # metres either side of the corpus's pelvis distance that a planned contact keeps
+# Metres from its body_point within which the earlier person's hand is left as the model made it: the
+# place only brings a hand that is elsewhere (by the hip, for a high five) to where the partner reaches it.
+HELD_RADIUS = 0.1
 TARGET_SPACING = 0.25  # seconds between the contact targets of one stretch
 
 
@@ -324,7 +358,8 @@ class PlannedContact:
     """Joint `joint_b` of person `person_b` meets joint `joint_a` of person `person_a` (person_a <=
     person_b), moved by `offset` in person_a's body frame (contact_point; zero where the joints meet), at
     each of `frames`, their pelvises `low` to `high` apart horizontally meanwhile (persons apart; within
-    one person no band)."""
+    one person no band). Where `body_point` is not zero, joint_a is held there meanwhile, relative to
+    person_a's pelvis in their own body frame (Contact.body_point)."""
 
     person_a: int
     joint_a: int
@@ -335,6 +370,7 @@ class PlannedContact:
     low: float
     high: float
     offset: tuple[float, float, float] = NO_OFFSET
+    body_point: tuple[float, float, float] = NO_OFFSET
 
 
 def plan_contacts(
@@ -362,7 +398,16 @@ def plan_contacts(
         )
         planned.append(
             PlannedContact(
-                c.person_a, c.joint_a, c.person_b, c.joint_b, tuple(picked), c.pelvis_distance, low, high, c.offset
+                c.person_a,
+                c.joint_a,
+                c.person_b,
+                c.joint_b,
+                tuple(picked),
+                c.pelvis_distance,
+                low,
+                high,
+                c.offset,
+                c.body_point,
             )
         )
     return sorted(planned, key=lambda p: (p.person_a, p.person_b, p.frames[0], p.joint_a, p.joint_b))

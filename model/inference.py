@@ -37,7 +37,7 @@ from typing import Protocol
 import numpy as np
 
 from model.clip_shaping import closing_pose, in_place, shaped
-from model.contacts import NO_OFFSET, PlannedContact, contact_outcome, contact_point
+from model.contacts import HELD_RADIUS, NO_OFFSET, PlannedContact, contact_outcome, contact_point
 from model.diffusion import (
     KnownFrames,
     SamplingTask,
@@ -46,6 +46,7 @@ from model.diffusion import (
     classifier_free_guidance,
     fade_out,
     joint_positions,
+    nearest_within,
 )
 from model.features import (
     CONTACTS,
@@ -61,7 +62,7 @@ from model.features import (
 from model.foot_locking import BLEND as LOCK_BLEND
 from model.foot_locking import CONTACT_THRESHOLD, lock_feet, settled_before
 from model.kinematics import BODY_FADE, SkeletonFit, fit_skeleton, reach_targets
-from model.skeleton import JOINT_NAMES, NUM_JOINTS
+from model.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS
 from model.timeline import Segment, Window, segment_starts, timeline_windows
 
 OUTPUT_DECIMALS = 5  # joints are returned to 0.01 mm: every format encodes these same numbers
@@ -278,18 +279,20 @@ class Pipeline:
         )
         return ModelCall(INTERACTION_MODULE, feeds)
 
-    def guidance(self, targets, others_joints: list[np.ndarray], bands=None) -> SpatialGuidance | None:
-        """Explicit guidance toward the targets, within the distance `bands` (roots, low, high: Job.bands)
-        and, on by default, apart from the earlier persons' roots. Where the request places this person's
-        pelvis the target wins: no separation on those frames."""
+    def guidance(self, targets, others_joints: list[np.ndarray], bands=None, on_body=None) -> SpatialGuidance | None:
+        """Explicit guidance toward the targets and the places `on_body` (target_arrays of points in the
+        person's own body frame), within the distance `bands` (roots, low, high: Job.bands) and, on by
+        default, apart from the earlier persons' roots. Where the request places this person's pelvis the
+        target wins: no separation on those frames."""
         other_roots = None
         if self.separation and others_joints:
             other_roots = np.stack([j[:, 0, [0, 2]] for j in others_joints])[None]  # (1, P, T, 2)
-        if targets is None and other_roots is None and bands is None:
+        if targets is None and other_roots is None and bands is None and on_body is None:
             return None
         positions, mask = targets if targets is not None else (None, None)
         separated_frames = None if mask is None else ~mask[:, :, 0]
         band_roots, low, high = bands if bands is not None else (None, None, None)
+        body_points, body_mask = on_body if on_body is not None else (None, None)
         return SpatialGuidance(
             self.mean,
             self.std,
@@ -300,6 +303,9 @@ class Pipeline:
             band_roots_xz=band_roots,
             band_low=low,
             band_high=high,
+            body_points=body_points,
+            body_mask=body_mask,
+            body_radius=HELD_RADIUS,
         )
 
 
@@ -344,6 +350,14 @@ class Job(ABC):
                 self.band_lists[contact.person_b].append(
                     (contact.person_a, contact.frames[0], contact.frames[-1], contact.low, contact.high)
                 )
+        # Per person, (frame, joint, point) places in their own body frame (Controlled.placed_on_body): the
+        # earlier person's joint of a planned contact, held where the corpus holds it, so that the later
+        # person can reach it.
+        self.body_lists = [[] for _ in range(plan.persons)]
+        for contact in plan.contacts:
+            if any(contact.body_point):
+                self.body_lists[contact.person_a] += [(f, contact.joint_a, contact.body_point) for f in contact.frames]
+        self.on_body = [pipeline.target_arrays(places, plan.frames) for places in self.body_lists]
         self.resolved: list[list] = [[] for _ in range(plan.persons)]  # per person, positions only
         self.targets: list = [None] * plan.persons  # per person, target_arrays of `resolved`
         self.apart: list = [None] * plan.persons  # per person, reach_targets' `apart` of their bands
@@ -399,7 +413,9 @@ class Job(ABC):
             self.noise(k),
             steps=self.steps,
             guidance_scale=self.plan.guidance_scale,
-            spatial_guidance=pipeline.guidance(self.targets[k], others_joints, self.bands(k, others_joints)),
+            spatial_guidance=pipeline.guidance(
+                self.targets[k], others_joints, self.bands(k, others_joints), self.on_body[k]
+            ),
             solver=pipeline.solver,
             guidance_interval=pipeline.guidance_interval,
             known=self.known_frames(k),
@@ -429,6 +445,18 @@ class Job(ABC):
                 targets += [(f, j, middle), (f, p[1], middle)]
         return targets
 
+    def body_places(self, k: int, fit: SkeletonFit, first: int = 0) -> list[tuple]:
+        """Person k's places in their own body frame within the fit's frames (from the clip's frame `first`,
+        numbered from it) as (frame, joint, position) targets on the fit's body: where the joint lies
+        further than HELD_RADIUS from its place, the point within it nearest the joint."""
+        joints = fit.joints()
+        places = []
+        for f, j, point in within(self.body_lists[k], first, len(joints)):
+            place = contact_point(joints[f], JOINT_INDEX["pelvis"], point)
+            if np.linalg.norm(joints[f, j] - place) > HELD_RADIUS:
+                places.append((f, j, nearest_within(joints[f, j], place, HELD_RADIUS)))
+        return places
+
     def resolve_targets(self, k: int, joints: list[np.ndarray]) -> None:
         """Person k's targets as positions, each contact at its other person's joint in `joints` (per
         person (T, 22, 3), the earlier persons at least; a contact with a person not in it is left out),
@@ -453,7 +481,8 @@ class Job(ABC):
         if pipeline.foot_locking:
             fit = lock_feet(fit, features[:, CONTACTS], pipeline.fps, targets)
         apart = None if self.apart[k] is None else tuple(a[:, first : first + len(z)] for a in self.apart[k])
-        return reach_targets(fit, targets + self.own_contacts(k, fit, first), apart=apart), z
+        on_body = self.own_contacts(k, fit, first) + self.body_places(k, fit, first)
+        return reach_targets(fit, targets + on_body, apart=apart), z
 
     def moved(self, fit: SkeletonFit, z: np.ndarray, transform) -> tuple[SkeletonFit, np.ndarray]:
         """The fit and its features under a rigid transform of the scene."""
@@ -639,7 +668,7 @@ class ParallelJob(Job):
         elif not pipeline.separation and not self.band_lists[k]:
             return  # nothing in k's guidance depends on the others
         others = [j for i, j in enumerate(joints) if i != k] if pipeline.separation else []
-        task.spatial_guidance = pipeline.guidance(self.targets[k], others, self.bands(k, joints))
+        task.spatial_guidance = pipeline.guidance(self.targets[k], others, self.bands(k, joints), self.on_body[k])
 
     def settle_all(self) -> None:
         """Every person's final motion from the last estimates, contacts placed on the earlier persons'."""

@@ -212,3 +212,11 @@ def facing_direction(joints) -> np.ndarray:
     across[..., 1] = 0.0
     forward = np.cross(np.array([0.0, 1.0, 0.0]), across)
     return forward / np.maximum(np.linalg.norm(forward, axis=-1, keepdims=True), 1e-12)
+
+
+def body_axes(joints) -> np.ndarray:
+    """(..., 3, 3) a person's body frame from their joints (..., 22, 3): rows left, up and forward (their
+    facing, facing_direction), world unit vectors."""
+    forward = facing_direction(joints)
+    up = np.broadcast_to(np.array([0.0, 1.0, 0.0]), forward.shape)
+    return np.stack([np.cross(up, forward), up, forward], axis=-2)

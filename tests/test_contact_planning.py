@@ -16,13 +16,15 @@ from export.bundle import CONTACTS, BundleError, verify_bundle, write_manifest
 from model.contacts import (
     DISTANCE_TOLERANCE,
     MIN_SUPPORT,
+    TABLE_COLUMNS,
     TORSO,
     TORSO_CONTACT_DISTANCE,
     consensus,
     contact_point,
+    load_contacts,
     measure_contacts,
 )
-from model.data.corpus.interactions import push, shake_hands
+from model.data.corpus.interactions import high_five, push, shake_hands
 from model.skeleton import JOINT_INDEX
 from service.app import create_app
 from service.engine import Engine
@@ -61,6 +63,19 @@ def test_consensus_keeps_what_most_clips_show_and_mirrors_sides():
     assert {mirrored.joint_a, mirrored.joint_b} <= WRISTS and mirrored.joint_a != agreed[0].joint_a
 
 
+@pytest.mark.parametrize("kind, low, high", [(high_five, 0.6, 0.9), (shake_hands, 0.05, 0.35)])
+def test_the_first_person_s_hand_keeps_its_place_on_their_body(kind, low, high):
+    clip = kind(np.random.default_rng(0), 20)
+    joints = [p.joints() for p in clip.persons]
+    (contact,) = [c for c in measure_contacts(joints) if c.person_a != c.person_b]
+    left, up, forward = contact.body_point
+    assert low < up < high and forward > 0.2  # over the head or at the waist, before the body
+    first, end = int(contact.start * clip.persons[0].frames), int(np.ceil(contact.end * clip.persons[0].frames))
+    placed = contact_point(joints[0][first:end], JOINT_INDEX["pelvis"], contact.body_point)
+    assert np.linalg.norm(placed - joints[0][first:end, contact.joint_a], axis=-1).max() < MEET  # a shake pumps
+    assert contact.mirrored().body_point == (-left, up, forward)
+
+
 def test_a_generated_push_measures_both_hands_on_the_front_of_the_chest():
     clip = push(np.random.default_rng(0), 20)
     joints = [p.joints() for p in clip.persons]
@@ -97,6 +112,15 @@ def test_the_bundle_plans_and_meets_a_handshake_in_held_out_wording(shipped_engi
         assert measured == pytest.approx(contact["pelvis_distance"], abs=1e-4)
 
 
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_the_first_person_holds_up_the_hand_that_the_second_high_fives(shipped_engine, seed):
+    motion = planned(shipped_engine, {"text": "two friends give each other a high five", "seed": seed})
+    (contact,) = motion.contacts  # the right hands
+    first = motion.joints[contact["contact"]["person"]][contact["frame"]]
+    assert first[JOINT_INDEX[contact["contact"]["joint"]], 1] > first[JOINT_INDEX["neck"], 1]  # up high, not by the hip
+    assert contact["error"] < MEET and contact["pelvis_distance"] >= ARM_LENGTH_APART
+
+
 @pytest.mark.parametrize("text", PUSHES)
 def test_the_bundle_plans_a_push_s_hands_onto_the_chest_front(shipped_engine, text):
     motion = planned(shipped_engine, {"text": text, "duration": 4})
@@ -114,6 +138,13 @@ def test_the_bundle_plans_a_push_s_hands_onto_the_chest_front(shipped_engine, te
 def test_a_changed_contacts_file_is_refused(shipped_bundle, tmp_path):
     with pytest.raises(BundleError, match=CONTACTS):
         verify_bundle(flipped_copy(shipped_bundle, tmp_path, CONTACTS))
+
+
+def test_a_contacts_file_of_other_columns_is_refused_with_the_way_out(tmp_path):
+    path = tmp_path / "contacts.npz"
+    np.savez(path, contacts=np.zeros((1, len(TABLE_COLUMNS) - 3), np.float32), texts=np.int64(1))  # no body_x..z
+    with pytest.raises(ValueError, match="text-bank --contacts-only"):
+        load_contacts(path, 1)
 
 
 def test_a_bundle_without_contacts_plans_nothing(shipped_bundle, tmp_path):

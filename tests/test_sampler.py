@@ -413,6 +413,42 @@ def test_guidance_reaches_a_target_without_sliding_planted_feet():
     assert (foot_contacts(guided[0], 20) > 0).all()
 
 
+def test_a_place_on_the_body_moves_the_joint_to_it_wherever_the_body_faces():
+    mean, std = feature_stats()
+    quarter_turn = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])  # facing +X: left is -Z
+    positions = standing_person() @ quarter_turn + [1.0, 0.0, 2.0]
+    x0 = np.zeros((1, T, D), np.float32)
+    x0[..., :66] = (positions.reshape(1, T, 66) - mean[:66]) / std[:66]
+    wrist, point = JOINT_INDEX["right_wrist"], [-0.25, 0.6, 0.35]  # right of, above and before the pelvis
+    points, mask = np.zeros_like(positions), np.zeros(positions.shape[:-1], bool)
+    points[0, 18:23, wrist], mask[0, 18:23, wrist] = point, True
+    guidance = SpatialGuidance(mean, std, body_points=points, body_mask=mask)
+    guided = joint_positions(guidance(x0, 0.0), mean, std)
+    placed = positions[0, 18:23, 0] + [0.35, 0.6, 0.25]  # forward is +X, the right -Z's opposite
+    assert np.linalg.norm(guided[0, 18:23, wrist] - placed, axis=-1).max() < 0.01
+    np.testing.assert_allclose(guided[0, :, 0], positions[0, :, 0], atol=1e-6)  # the body stays
+    rise = guided[0, :, wrist, 1] - positions[0, :, wrist, 1]
+    assert rise[0] < 0.1 * rise[20] and np.all(np.diff(rise[:19]) > 0)  # the hand rises to it, smoothly
+
+
+def test_a_joint_near_its_place_on_the_body_is_left_as_it_is():
+    mean, std = feature_stats()
+    positions = standing_person()
+    x0 = np.zeros((1, T, D), np.float32)
+    x0[..., :66] = (positions.reshape(1, T, 66) - mean[:66]) / std[:66]
+    wrist, other = JOINT_INDEX["right_wrist"], JOINT_INDEX["left_wrist"]
+    points, mask = np.zeros_like(positions), np.zeros(positions.shape[:-1], bool)
+    # The right wrist's place 5 cm from where it hangs; the left wrist's up before the chest, 0.5 m off.
+    points[0, 20, wrist] = positions[0, 20, wrist] - positions[0, 20, 0] + [0.0, 0.05, 0.0]
+    points[0, 20, other] = [0.2, 0.3, 0.3]
+    mask[0, 20, [wrist, other]] = True
+    guidance = SpatialGuidance(mean, std, body_points=points, body_mask=mask, body_radius=0.1)
+    guided = joint_positions(guidance(x0, 0.0), mean, std)
+    np.testing.assert_allclose(guided[0, :, wrist], positions[0, :, wrist], atol=1e-6)  # within the radius
+    place = positions[0, 20, 0] + points[0, 20, other]  # facing +Z: left is +X
+    assert np.linalg.norm(guided[0, 20, other] - place) == pytest.approx(0.1, abs=0.01)  # brought to the radius
+
+
 def test_dpm_solver_first_and_last_steps_are_ddim_and_the_rest_second_order():
     rng = np.random.default_rng(16)
     x0, x0_next, x_t, noise = rng.normal(size=(4, B, T, D)).astype(np.float32)

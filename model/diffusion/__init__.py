@@ -7,7 +7,13 @@ inpainting KnownFrames: given frames kept by replacement on each step (a window 
 loop       SamplingTask, one run as a state machine a batcher can interleave, and `sample`, the loop
 """
 
-from model.diffusion.guidance import DEFAULT_GUIDANCE_SCALE, SpatialGuidance, classifier_free_guidance, joint_positions
+from model.diffusion.guidance import (
+    DEFAULT_GUIDANCE_SCALE,
+    SpatialGuidance,
+    classifier_free_guidance,
+    joint_positions,
+    nearest_within,
+)
 from model.diffusion.inpainting import KnownFrames, fade_out
 from model.diffusion.loop import SamplingTask, is_guided, sample
 from model.diffusion.schedule import cosine_alphas_cumprod
@@ -29,5 +35,6 @@ __all__ = [
     "fade_out",
     "joint_positions",
     "is_guided",
+    "nearest_within",
     "sample",
 ]

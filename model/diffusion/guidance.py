@@ -10,7 +10,7 @@ from functools import lru_cache
 import numpy as np
 
 from model.features import MODEL_FPS, POSITIONS, foot_contacts
-from model.skeleton import BONES, FOOT_JOINTS, NUM_JOINTS, PARENTS
+from model.skeleton import BONES, FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS, PARENTS, body_axes
 
 DEFAULT_GUIDANCE_SCALE = 3.5
 
@@ -33,6 +33,14 @@ def joint_positions(z: np.ndarray, mean: np.ndarray, std: np.ndarray) -> np.ndar
     return (z[..., POSITIONS] * std[POSITIONS] + mean[POSITIONS]).reshape(z.shape[:-1] + (NUM_JOINTS, 3))
 
 
+def nearest_within(points: np.ndarray, centres: np.ndarray, radius: float) -> np.ndarray:
+    """(..., 3) the point of each ball of `radius` around `centres` nearest `points` (the point itself
+    where it lies inside)."""
+    offset = points - centres
+    distance = np.linalg.norm(offset, axis=-1, keepdims=True)
+    return centres + offset * (np.minimum(distance, radius) / np.maximum(distance, 1e-12))
+
+
 @dataclass(frozen=True)
 class Controlled:
     """A target mask's controlled (sample, frame, joint) entries and their targets, found once: guidance
@@ -51,6 +59,17 @@ class Controlled:
 
     def where(self, keep) -> Controlled:
         return Controlled(self.b[keep], self.t[keep], self.j[keep], self.points[keep])
+
+    def placed_on_body(self, positions, radius: float = 0.0) -> Controlled:
+        """The entries with their points read as places in the person's own body frame (body_axes: left,
+        up, forward) from their pelvis, placed on `positions` (B, T, 22, 3) metres: where the body is now,
+        so that a descent moves the joint to its place on the body and not the body. Each target is the
+        point nearest the joint within `radius` of its place (nearest_within): a joint that is that near
+        already is left as it is."""
+        b, t = self.b, self.t
+        frames = positions[b, t]  # (N, 22, 3)
+        placed = frames[:, JOINT_INDEX["pelvis"]] + np.einsum("ni,nij->nj", self.points, body_axes(frames))
+        return Controlled(b, t, self.j, nearest_within(frames[np.arange(len(b)), self.j], placed, radius))
 
     def target_loss_and_grad(self, positions, delta: float = 0.0):
         """OmniControl's loss, sum over the controlled entries of ||p - target||_2 (a norm, not squared:
@@ -248,8 +267,8 @@ class PlantedFeet:
 
 @dataclass
 class SpatialGuidance:
-    """Gradient steps on the predicted x0 toward joint targets, away from other persons' roots and within
-    distance bands of them.
+    """Gradient steps on the predicted x0 toward joint targets and places on the person's own body, away
+    from other persons' roots and within distance bands of them.
 
     Called on the (classifier-free guided) x0 after every model call; `sample` then takes the DDIM step
     with the model's own noise estimate, so the correction enters x_{t-k} as signal and the network
@@ -275,6 +294,11 @@ class SpatialGuidance:
     band_roots_xz: np.ndarray | None = None  # (B, Q, T, 2) metres: pelvises this one keeps a distance band to
     band_low: np.ndarray | None = None  # (B, Q, T) metres, 0 where free
     band_high: np.ndarray | None = None  # (B, Q, T) metres, inf where free
+    # Targets in the person's own body frame (Controlled.placed_on_body): a joint held at a place relative
+    # to their pelvis and facing, wherever the body goes.
+    body_points: np.ndarray | None = None  # (B, T, 22, 3) metres: left, up, forward of the pelvis
+    body_mask: np.ndarray | None = None  # (B, T, 22) bool
+    body_radius: float = 0.0  # metres: a joint this near its place on the body is left where it is
     radius: float = 0.3  # metres; the evaluation counts roots closer than 0.3 m as a collision
     separation_weight: float = 1.0
     scale: float = 2.0
@@ -297,16 +321,19 @@ class SpatialGuidance:
     def __post_init__(self):
         # What every evaluation reads and no iteration changes: the controlled entries and their chains,
         # the limbs' smoothing maps, and the frames that condition the body's move whatever it is.
-        self.controlled = self.reach = None
+        self.controlled = self.reach = self.on_body = None
         self.limb_maps = None
         self.body_conditioned = None
         if self.targets is not None:
             self.controlled = Controlled.of(self.targets, self.mask)
             if self.reach_joints:
                 self.reach = Reach.of(self.controlled, self.reach_joints, self.reach_margin)
-            if self.limb_seconds > 0:
-                self.limb_maps = smoothing_maps(self.mask, self.limb_seconds * self.fps)
             self.body_conditioned = self.mask[..., :1]  # a pelvis on its target keeps it: a move of 0 there
+        if self.body_points is not None:
+            self.on_body = Controlled.of(self.body_points, self.body_mask)
+        masks = [m for m in (self.mask, self.body_mask) if m is not None]
+        if masks and self.limb_seconds > 0:
+            self.limb_maps = smoothing_maps(np.logical_or.reduce(masks), self.limb_seconds * self.fps)
         if self.band_roots_xz is not None:
             # Every banded frame conditions the body's move, a move of 0 where the distance is in its band:
             # which frames those are then never flips with a rounding-level change of the x0 (the move's
@@ -322,6 +349,9 @@ class SpatialGuidance:
             terms.append((1.0, self.controlled.target_loss_and_grad(positions, delta)))
             if self.reach is not None:
                 terms.append((1.0, self.reach.loss_and_grad(positions)))
+        if self.on_body is not None:
+            placed = self.on_body.placed_on_body(positions, self.body_radius)
+            terms.append((1.0, placed.target_loss_and_grad(positions, delta)))
         if self.other_roots_xz is not None:
             terms.append(
                 (
