@@ -161,21 +161,20 @@ def torso_contact(toucher: np.ndarray, hand: int, partner: np.ndarray, pelvis: n
     if end - first < CONTACT_FRAMES:
         return None
     span, joint = slice(first, end), TORSO[best]
-    local = np.einsum("tij,tj->ti", body_axes(partner[span]), toucher[span, hand] - partner[span, joint])
     return (
         joint,
         first,
         end,
         float(np.median(distance[span, best])),
         float(np.median(pelvis[span])),
-        tuple(float(v) for v in np.median(local, axis=0)),
+        median_place(partner[span], toucher[span, hand], joint),
     )
 
 
-def body_point(joints: np.ndarray, joint: int) -> tuple[float, float, float]:
-    """The median place of `joint` relative to the pelvis in the person's own body frame (body_axes), over
-    their joints (T, 22, 3)."""
-    local = np.einsum("tij,tj->ti", body_axes(joints), joints[:, joint] - joints[:, JOINT_INDEX["pelvis"]])
+def median_place(joints: np.ndarray, points: np.ndarray, anchor: int) -> tuple[float, float, float]:
+    """The median place of `points` (T, 3) relative to joint `anchor` of a person in their body frame
+    (body_axes), over their joints (T, 22, 3)."""
+    local = np.einsum("tij,tj->ti", body_axes(joints), points - joints[:, anchor])
     return tuple(float(v) for v in np.median(local, axis=0))
 
 
@@ -199,6 +198,7 @@ def measure_contacts(joints: list[np.ndarray]) -> list[Contact]:
                 if end - first < CONTACT_FRAMES:
                     continue
                 held_out = a != b and joint_a in HANDS  # a hand the partner has to find
+                span = joints[a][first:end]
                 contacts.append(
                     Contact(
                         a,
@@ -209,7 +209,9 @@ def measure_contacts(joints: list[np.ndarray]) -> list[Contact]:
                         end / frames,
                         float(np.median(distance[first:end, joint_a, joint_b])),
                         float(np.median(pelvis[first:end])),
-                        body_point=body_point(joints[a][first:end], int(joint_a)) if held_out else NO_OFFSET,
+                        body_point=median_place(span, span[:, joint_a], JOINT_INDEX["pelvis"])
+                        if held_out
+                        else NO_OFFSET,
                     )
                 )
             if a == b or any((c.person_a, c.person_b) == (a, b) for c in contacts):

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from model.contacts import CONTACT_DISTANCE
 from model.evaluation.metrics import foot_skating_ratio, root_proximity_fraction
 from model.skeleton import JOINT_INDEX
 from service.engine import Engine
@@ -36,7 +37,7 @@ WALK_SPEED = 1.2  # m/s along the synthesised pelvis paths
 PATH_EVERY = 8  # frames between pelvis path targets
 TURN_RADIUS = 2.5  # m, the curved path veers left on this circle
 HANDSHAKE_REACH = 0.15  # m: same-side wrists closer than this at some frame count as having met
-PLANNED_REACH = 0.1  # m: a planned contact whose error is under this met (model.contacts.CONTACT_DISTANCE)
+PLANNED_REACH = CONTACT_DISTANCE  # m: a planned contact whose error is under this met
 LATENCY_REPEATS = 3
 
 PELVIS, HEAD, RIGHT_WRIST = JOINT_INDEX["pelvis"], JOINT_INDEX["head"], JOINT_INDEX["right_wrist"]

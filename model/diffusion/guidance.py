@@ -69,7 +69,7 @@ class Controlled:
         b, t = self.b, self.t
         frames = positions[b, t]  # (N, 22, 3)
         placed = frames[:, JOINT_INDEX["pelvis"]] + np.einsum("ni,nij->nj", self.points, body_axes(frames))
-        return Controlled(b, t, self.j, nearest_within(frames[np.arange(len(b)), self.j], placed, radius))
+        return Controlled(b, t, self.j, nearest_within(positions[b, t, self.j], placed, radius))
 
     def target_loss_and_grad(self, positions, delta: float = 0.0):
         """OmniControl's loss, sum over the controlled entries of ||p - target||_2 (a norm, not squared:
