@@ -12,6 +12,8 @@ imports this to check a bundle before it loads it).
     contacts.npz        optional: the contacts measured for the bank's texts (model.contacts.save_contacts),
                         which the service plans; listed where that record has "contacts". A file of its own:
                         measuring the contacts again rewrites it, not the bank
+    turns.npz           optional: the turns measured for the bank's texts (model.turns.save_turns), which
+                        the service plans; listed where that record has "turns", and rewritten with contacts.npz
     manifest.json       everything else the service needs (see export.onnx_export.build_manifest), with the
                         sha256 and size of each file above and the sha256 of its own content
 """
@@ -29,6 +31,8 @@ from model.config import ModelConfig
 from model.contacts import CONTACT_DISTANCE, CONTACT_FRAMES, MIN_SUPPORT, TORSO_CONTACT_DISTANCE, save_contacts
 from model.diffusion import DEFAULT_GUIDANCE_SCALE, DEFAULT_STEPS
 from model.text_grounding import TextBank
+from model.turns import MIN_SUPPORT as TURN_SUPPORT
+from model.turns import MIN_TURN, TURN_FRACTIONS, save_turns
 
 FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
@@ -39,6 +43,7 @@ INTERACTION = "interaction.onnx"
 FILES = (TEXT_ENCODER, TOKENIZER, GENERATION, INTERACTION)
 TEXT_BANK = "text_bank.npz"
 CONTACTS = "contacts.npz"
+TURNS = "turns.npz"
 
 
 class BundleError(Exception):
@@ -193,7 +198,8 @@ class Manifest:
     def files_of(self) -> tuple[str, ...]:
         """The files a bundle with this manifest consists of."""
         record = self.text_grounding or {}
-        return FILES + ((TEXT_BANK,) if record else ()) + ((CONTACTS,) if record.get("contacts") else ())
+        measured = tuple(name for name, key in ((CONTACTS, "contacts"), (TURNS, "turns")) if record.get(key))
+        return FILES + ((TEXT_BANK,) if record else ()) + measured
 
 
 def file_sha256(path: Path) -> str:
@@ -277,8 +283,8 @@ def embed_eval(bundle_dir, results: dict) -> Manifest:
 
 
 def load_text_bank(bundle_dir, manifest: Manifest, contacts: bool = True) -> TextBank | None:
-    """The bundle's text bank with its contacts where it has them (and `contacts` asks for them: measuring
-    them again reads only the bank); None without a bank."""
+    """The bundle's text bank with its contacts and turns where it has them (and `contacts` asks for them:
+    measuring them again reads only the bank); None without a bank."""
     record = manifest.text_grounding
     if not record:
         return None
@@ -288,32 +294,62 @@ def load_text_bank(bundle_dir, manifest: Manifest, contacts: bool = True) -> Tex
         int(record["neighbours"]),
         float(record.get("min_similarity", 0.0)),
         bundle_dir / CONTACTS if contacts and record.get("contacts") else None,
+        bundle_dir / TURNS if contacts and record.get("turns") else None,
     )
 
 
-def _write_contacts(bundle_dir: Path, bank: TextBank) -> dict | None:
-    """The bank's contacts as the bundle's contacts file, and their part of the "text_grounding" record
-    (with the rule they were measured by); None, and no file, for a bank without contacts."""
-    if bank.contacts is None:
-        (bundle_dir / CONTACTS).unlink(missing_ok=True)
-        return None
-    save_contacts(bundle_dir / CONTACTS, bank.contacts)
+def _measured_files(bank: TextBank) -> dict[str, tuple]:
+    """Per "text_grounding" record key, what the bank measured in its texts' clips: the file, the bank's
+    per-text entries (None: it has none), how they are saved, and the rule they were measured by."""
     return {
-        "file": CONTACTS,
-        "texts": sum(1 for contacts in bank.contacts if contacts),
-        "rows": sum(len(contacts) for contacts in bank.contacts),
-        "distance": CONTACT_DISTANCE,
-        "torso_distance": TORSO_CONTACT_DISTANCE,
-        "frames": CONTACT_FRAMES,
-        "min_support": MIN_SUPPORT,
+        "contacts": (
+            CONTACTS,
+            bank.contacts,
+            save_contacts,
+            {
+                "distance": CONTACT_DISTANCE,
+                "torso_distance": TORSO_CONTACT_DISTANCE,
+                "frames": CONTACT_FRAMES,
+                "min_support": MIN_SUPPORT,
+            },
+        ),
+        "turns": (
+            TURNS,
+            bank.turns,
+            save_turns,
+            {
+                "fractions": len(TURN_FRACTIONS),
+                "min_turn_degrees": round(float(np.degrees(MIN_TURN)), 6),
+                "min_support": TURN_SUPPORT,
+            },
+        ),
     }
 
 
+def _write_measured(bundle_dir: Path, bank: TextBank) -> dict[str, dict]:
+    """The bank's contacts and turns as the bundle's files, and their parts of the "text_grounding"
+    record (with the rule each was measured by); no file and no part for what the bank does not carry."""
+    records = {}
+    for key, (name, per_text, save, rule) in _measured_files(bank).items():
+        if per_text is None:
+            (bundle_dir / name).unlink(missing_ok=True)
+            continue
+        save(bundle_dir / name, per_text)
+        records[key] = {
+            "file": name,
+            "texts": sum(1 for measured in per_text if measured),
+            "rows": sum(len(measured) for measured in per_text),
+            **rule,
+        }
+    return records
+
+
 def add_text_bank(bundle_dir, bank: TextBank, source: dict) -> Manifest:
-    """Write `bank` and its contacts into the bundle and name them in the manifest's "text_grounding"
-    record (with `source`, where its texts came from). The eval record is cleared, its figures measured
-    without this bank, unless the bundle's bank had the same texts and vectors: then the bank's file is
-    left as it is, only the contacts are new, and the record (which names the files it measured) stays."""
+    """Write `bank`, its contacts and turns into the bundle and name them in the manifest's
+    "text_grounding" record (with `source`, where its texts came from). The eval record is cleared, its
+    figures measured without this bank, unless the bundle's bank had the same texts and vectors: then the
+    bank's file is left as it is, only what was measured for it is new, and the record (which names the
+    files it measured) stays."""
     bundle_dir = Path(bundle_dir)
     manifest = verify_bundle(bundle_dir)
     old = load_text_bank(bundle_dir, manifest, contacts=False)
@@ -331,9 +367,7 @@ def add_text_bank(bundle_dir, bank: TextBank, source: dict) -> Manifest:
         "min_similarity": bank.min_similarity,
         "source": source,
     }
-    contacts = _write_contacts(bundle_dir, bank)
-    if contacts is not None:
-        record["contacts"] = contacts
+    record.update(_write_measured(bundle_dir, bank))
     kept = manifest.eval if same_texts else None
     return write_manifest(bundle_dir, replace(manifest, text_grounding=record, eval=kept))
 

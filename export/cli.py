@@ -73,10 +73,10 @@ def _add_text_bank(subparsers) -> None:
         help="give a bundle the bank of training texts it grounds requests in",
         description="Write text_bank.npz into --bundle: medoids of the sentence embeddings of "
         "the training texts of --corpus (the train split, and its mirrored texts), "
-        "and contacts.npz: the contacts measured in each one's clips "
-        "(model.contacts); name both in the manifest. The service then conditions "
+        "and contacts.npz and turns.npz: the contacts and turns measured in each one's clips "
+        "(model.contacts, model.turns); name them in the manifest. The service then conditions "
         "on the mean of a request "
-        "text's nearest bank texts (model.text_grounding) and plans their contacts. "
+        "text's nearest bank texts (model.text_grounding) and plans their contacts and turns. "
         "Clears the bundle's eval record unless the bank's texts and vectors stay "
         "as they were: then run `freemotion eval --embed` again.",
     )
@@ -96,7 +96,7 @@ def _add_text_bank(subparsers) -> None:
         "--contacts-only",
         action="store_true",
         help="keep the bundle's bank (its file, and so its eval record) and only measure its texts' "
-        "contacts in --corpus, rewriting contacts.npz; needs no text encoder",
+        "contacts and turns in --corpus, rewriting contacts.npz and turns.npz; needs no text encoder",
     )
     p.set_defaults(run=_run_text_bank)
 
@@ -108,10 +108,10 @@ def _run_text_bank(args) -> int:
     import numpy as np
 
     from export.bundle import TEXT_BANK, BundleError, add_text_bank, load_text_bank, verify_bundle
-    from model.contacts import corpus_contacts
+    from model.contacts import corpus_measures
     from model.data.loaders.interhuman import split_texts
     from model.features import mirror_text
-    from model.text_grounding import build_text_bank, with_contacts
+    from model.text_grounding import build_text_bank, with_measures
 
     corpus = Path(args.corpus)
     if args.contacts_only:
@@ -121,13 +121,14 @@ def _run_text_bank(args) -> int:
             if bank is None:
                 raise BundleError(f"{args.bundle} has no text bank to measure contacts for")
             manifest = add_text_bank(
-                args.bundle, with_contacts(bank, corpus_contacts(corpus, "train")), manifest.text_grounding["source"]
+                args.bundle, with_measures(bank, corpus_measures(corpus, "train")), manifest.text_grounding["source"]
             )
         except (BundleError, ValueError) as error:
             raise SystemExit(f"freemotion text-bank: {error}") from None
         print(
-            f"{args.bundle}: {manifest.text_grounding['contacts']['texts']} of {len(bank)} bank texts with "
-            f"contacts, eval record {'kept' if manifest.eval else 'cleared'}"
+            f"{args.bundle}: of {len(bank)} bank texts {manifest.text_grounding['contacts']['texts']} with "
+            f"contacts and {manifest.text_grounding['turns']['texts']} with turns, "
+            f"eval record {'kept' if manifest.eval else 'cleared'}"
         )
         return 0
     from model.evaluation.evaluator import sentence_embeddings  # the text encoder: the train extra
@@ -145,7 +146,7 @@ def _run_text_bank(args) -> int:
             args.neighbours,
             args.min_similarity,
             args.seed,
-            corpus_contacts(corpus, "train"),
+            corpus_measures(corpus, "train"),
         )
         meta = json.loads((corpus / "meta.json").read_text()) if (corpus / "meta.json").is_file() else {}
         source = {
@@ -160,6 +161,7 @@ def _run_text_bank(args) -> int:
     print(
         f"{args.bundle}: {len(bank)} of {len(texts)} training texts, "
         f"{manifest.text_grounding['contacts']['texts']} with contacts, "
+        f"{manifest.text_grounding['turns']['texts']} with turns, "
         f"{manifest.files[TEXT_BANK]['size'] / 1e6:.1f} MB, "
         f"eval record {'kept' if manifest.eval else 'cleared'}"
     )

@@ -37,6 +37,7 @@ from export.bundle import (
     TEXT_BANK,
     TEXT_ENCODER,
     TOKENIZER,
+    TURNS,
     Manifest,
     SamplerConfig,
     SkeletonRecord,
@@ -320,7 +321,8 @@ def export_bundle(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / MANIFEST).unlink(missing_ok=True)  # an export that fails half-way leaves no bundle behind
-    for name in (TEXT_BANK, CONTACTS):  # another run's bank and contacts; `freemotion text-bank` adds this one's
+    # another run's bank and what was measured for it; `freemotion text-bank` adds this one's
+    for name in (TEXT_BANK, CONTACTS, TURNS):
         (out_dir / name).unlink(missing_ok=True)
     parity = export_denoisers(run, out_dir, np.random.default_rng(seed))
     for name, error in parity.items():

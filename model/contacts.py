@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from model.bank_tables import load_table, save_table
 from model.data.loaders.interhuman import iter_interhuman
 from model.features import features_to_joints, mirror_text
 from model.skeleton import (
@@ -43,6 +44,7 @@ from model.skeleton import (
     body_axes,
     forward_kinematics,
 )
+from model.turns import Turn, measure_turns
 
 CONTACT_DISTANCE = 0.1  # metres between joint centres: a hand on a back sits this far from the spine joint
 CONTACT_FRAMES = 3  # consecutive frames: a joint passing by another is not a contact
@@ -265,33 +267,23 @@ def consensus(clips: list[list[Contact]], min_support: float = MIN_SUPPORT) -> l
     return agreed
 
 
-def contact_table(per_text: list[list[Contact]]) -> np.ndarray:
-    """(rows, TABLE_COLUMNS) float32: every text's contacts, the text's index in the first column."""
+def save_contacts(path, per_text: list[tuple[Contact, ...]]) -> None:
+    """The contacts of a text bank's texts as the bundle's contacts file (model.bank_tables), a row a
+    contact (TABLE_COLUMNS)."""
     rows = [
-        (
-            i,
-            c.person_a,
-            c.joint_a,
-            c.person_b,
-            c.joint_b,
-            c.start,
-            c.end,
-            c.joint_distance,
-            c.pelvis_distance,
-            c.support,
-            *c.offset,
-            *c.body_point,
-        )
+        (i, c.person_a, c.joint_a, c.person_b, c.joint_b, c.start, c.end, c.joint_distance, c.pelvis_distance)
+        + (c.support, *c.offset, *c.body_point)
         for i, contacts in enumerate(per_text)
         for c in contacts
     ]
-    return np.array(rows, dtype=np.float32).reshape(-1, len(TABLE_COLUMNS))
+    save_table(path, "contacts", rows, TABLE_COLUMNS, len(per_text))
 
 
-def table_contacts(table: np.ndarray, texts: int) -> list[tuple[Contact, ...]]:
-    """contact_table read back: per text, its contacts."""
+def load_contacts(path, texts: int) -> list[tuple[Contact, ...]]:
+    """save_contacts read back for a bank of `texts` texts; refuses a file written for another bank."""
+    remedy = ": measure them again with `freemotion text-bank --contacts-only`"
     per_text: list[list[Contact]] = [[] for _ in range(texts)]
-    for row in np.asarray(table, dtype=np.float64):
+    for row in load_table(path, "contacts", TABLE_COLUMNS, texts, remedy):
         text, person_a, joint_a, person_b, joint_b = (int(v) for v in row[:5])
         start, end, joint_distance, pelvis_distance, support, *points = (float(v) for v in row[5:])
         per_text[text].append(
@@ -312,39 +304,24 @@ def table_contacts(table: np.ndarray, texts: int) -> list[tuple[Contact, ...]]:
     return [tuple(contacts) for contacts in per_text]
 
 
-def save_contacts(path, per_text: list[tuple[Contact, ...]]) -> None:
-    """The contacts of a text bank's texts as the bundle's contacts file: contact_table, each row's
-    text an index into the bank's texts."""
-    np.savez(path, contacts=contact_table(per_text), texts=np.int64(len(per_text)))
+# Per text of a corpus split: each of its clips' contacts, and each of its clips' turns (model/turns.py).
+CorpusMeasures = tuple[dict[str, list[list[Contact]]], dict[str, list[list[Turn]]]]
 
 
-def load_contacts(path, texts: int) -> list[tuple[Contact, ...]]:
-    """save_contacts read back for a bank of `texts` texts; refuses a file written for another bank."""
-    with np.load(path, allow_pickle=False) as stored:
-        if int(stored["texts"]) != texts:
-            raise ValueError(f"{path} holds the contacts of {int(stored['texts'])} texts, the bank has {texts}")
-        table = stored["contacts"]
-        if table.shape[1] != len(TABLE_COLUMNS):
-            raise ValueError(
-                f"{path} has {table.shape[1]} columns, not the {len(TABLE_COLUMNS)} of {', '.join(TABLE_COLUMNS)}: "
-                "measure them again with `freemotion text-bank --contacts-only`"
-            )
-        return table_contacts(table, texts)
-
-
-def corpus_contacts(root, split: str = "train") -> dict[str, list[list[Contact]]]:
-    """Per text of the split's clips (scene and person texts), the measured contacts of each clip that
-    has it; a text's mirror (model.features.mirror_text, where it differs) gets the mirrored contacts, as
-    training reads the mirrored clip with the mirrored text."""
-    by_text: dict[str, list[list[Contact]]] = {}
+def corpus_measures(root, split: str = "train") -> CorpusMeasures:
+    """Per text of the split's clips (scene and person texts), the measured contacts and turns of each clip
+    that has it, in one pass over the clips; a text's mirror (model.features.mirror_text, where it differs)
+    gets the mirrored ones, as training reads the mirrored clip with the mirrored text."""
+    measures: CorpusMeasures = ({}, {})
     for record in iter_interhuman(Path(root), split):
-        contacts = measure_contacts([features_to_joints(f.astype(np.float64)) for f in record.features])
-        texts = set(record.scene_texts).union(*record.person_texts)
-        for text in texts:
-            by_text.setdefault(text, []).append(contacts)
-            if mirror_text(text) != text:
-                by_text.setdefault(mirror_text(text), []).append([c.mirrored() for c in contacts])
-    return by_text
+        joints = [features_to_joints(f.astype(np.float64)) for f in record.features]
+        clip = (measure_contacts(joints), measure_turns(joints))
+        for text in set(record.scene_texts).union(*record.person_texts):
+            for by_text, measured in zip(measures, clip):
+                by_text.setdefault(text, []).append(measured)
+                if mirror_text(text) != text:
+                    by_text.setdefault(mirror_text(text), []).append([m.mirrored() for m in measured])
+    return measures
 
 
 # ---------------------------------------------------------------- planning a request's contacts

@@ -15,7 +15,9 @@ Partner guidance (`partner_guided`, the bundle's choice) does the same for the o
 interaction module's prediction is extrapolated from the generation module's of the person alone, at
 the timesteps of its own intervals.
 Explicit guidance (model.diffusion SpatialGuidance) pulls the person toward their targets and, for
-k >= 1, keeps their pelvis apart from the earlier persons'.
+k >= 1, keeps their pelvis apart from the earlier persons'; it also holds what the plan took from the
+corpus clips of the texts the request grounds in: contacts (model/contacts.py) and turns
+(model/turns.py).
 
 Jobs never call a model themselves: `next_calls()` says what they need and `advance(outputs)` takes
 the answers, so a batcher can hold many jobs and run their calls together on any Denoiser (the
@@ -64,6 +66,7 @@ from model.foot_locking import CONTACT_THRESHOLD, lock_feet, settled_before
 from model.kinematics import BODY_FADE, SkeletonFit, fit_skeleton, reach_targets
 from model.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS
 from model.timeline import Segment, Window, segment_starts, timeline_windows
+from model.turns import TURN_TOLERANCE, PlannedTurn, turn_outcome
 
 OUTPUT_DECIMALS = 5  # joints are returned to 0.01 mm: every format encodes these same numbers
 # What a plan may hold (the API states the same limits): seeds of numpy's generator, the targets of one
@@ -197,6 +200,7 @@ class Plan:
     loop: bool = False  # the clip's end leads back into its start (model/clip_shaping.py)
     in_place: bool = False  # the pelvis's horizontal travel taken out
     contacts: tuple[PlannedContact, ...] = ()  # planned from the text (model/contacts.py): targets and bands
+    turns: tuple[PlannedTurn, ...] = ()  # planned from the text (model/turns.py): headings
     # A timeline (model/timeline.py): its segments in order, their frames adding up to `frames`; texts,
     # vectors and grounded_in above are the first segment's. Empty: one segment of those.
     segments: tuple[Segment, ...] = ()
@@ -219,6 +223,7 @@ class Motion:
     closing: list[tuple[np.ndarray, np.ndarray]]  # per person the pose at the clip's end instant: joints
     # (22, 3) and local rotations (21, 3, 3); the GLB's last key
     contacts: list[dict] = field(default_factory=list)  # the plan's contacts, each with its error and distance (m)
+    turns: list[dict] = field(default_factory=list)  # the plan's turns, each with the turn made (degrees)
     segments: list[dict] = field(default_factory=list)  # the timeline: per segment its first frame, frames, texts
 
     @property
@@ -257,6 +262,21 @@ class Pipeline:
             positions[0, frame, joint], mask[0, frame, joint] = position, True
         return positions, mask
 
+    @staticmethod
+    def turn_arrays(turns: list[PlannedTurn], frames: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(headings (1, T), mask (1, T), base frames (1, T)) of one person's planned turns, or None
+        without any."""
+        if not turns:
+            return None
+        headings, mask, bases = np.zeros((1, frames)), np.zeros((1, frames), bool), np.zeros((1, frames), int)
+        for turn in turns:
+            headings[0, list(turn.frames)], mask[0, list(turn.frames)], bases[0, list(turn.frames)] = (
+                turn.headings,
+                True,
+                turn.base,
+            )
+        return headings, mask, bases
+
     def person_feeds(self, text: np.ndarray, frames: int, others: list[np.ndarray], targets) -> ModelCall:
         """The model inputs of one person that stay fixed over their sampling loop: the generation module
         for the first, the interaction module given `others` (normalised (T, 262) each) after; every call
@@ -279,20 +299,23 @@ class Pipeline:
         )
         return ModelCall(INTERACTION_MODULE, feeds)
 
-    def guidance(self, targets, others_joints: list[np.ndarray], bands=None, on_body=None) -> SpatialGuidance | None:
-        """Explicit guidance toward the targets and the places `on_body` (target_arrays of points in the
-        person's own body frame), within the distance `bands` (roots, low, high: Job.bands) and, on by
-        default, apart from the earlier persons' roots. Where the request places this person's pelvis the
-        target wins: no separation on those frames."""
+    def guidance(
+        self, targets, others_joints: list[np.ndarray], bands=None, on_body=None, facing=None
+    ) -> SpatialGuidance | None:
+        """Explicit guidance toward the targets, the places `on_body` (target_arrays of points in the
+        person's own body frame) and the headings `facing` (turn_arrays), within the distance `bands`
+        (roots, low, high: Job.bands) and, on by default, apart from the earlier persons' roots. Where the
+        request places this person's pelvis the target wins: no separation on those frames."""
         other_roots = None
         if self.separation and others_joints:
             other_roots = np.stack([j[:, 0, [0, 2]] for j in others_joints])[None]  # (1, P, T, 2)
-        if targets is None and other_roots is None and bands is None and on_body is None:
+        if targets is None and other_roots is None and bands is None and on_body is None and facing is None:
             return None
         positions, mask = targets if targets is not None else (None, None)
         separated_frames = None if mask is None else ~mask[:, :, 0]
         band_roots, low, high = bands if bands is not None else (None, None, None)
         body_points, body_mask = on_body if on_body is not None else (None, None)
+        turns, turn_mask, turn_bases = facing if facing is not None else (None, None, None)
         return SpatialGuidance(
             self.mean,
             self.std,
@@ -306,6 +329,10 @@ class Pipeline:
             body_points=body_points,
             body_mask=body_mask,
             body_radius=HELD_RADIUS,
+            turns=turns,
+            turn_mask=turn_mask,
+            turn_bases=turn_bases,
+            turn_tolerance=TURN_TOLERANCE,
         )
 
 
@@ -358,6 +385,10 @@ class Job(ABC):
             if any(contact.body_point):
                 self.body_lists[contact.person_a] += [(f, contact.joint_a, contact.body_point) for f in contact.frames]
         self.on_body = [pipeline.target_arrays(places, plan.frames) for places in self.body_lists]
+        # Per person, their planned headings (Facing): the turns the texts their scene grounds in make.
+        self.facing = [
+            pipeline.turn_arrays([t for t in plan.turns if t.person == k], plan.frames) for k in range(plan.persons)
+        ]
         self.resolved: list[list] = [[] for _ in range(plan.persons)]  # per person, positions only
         self.targets: list = [None] * plan.persons  # per person, target_arrays of `resolved`
         self.apart: list = [None] * plan.persons  # per person, reach_targets' `apart` of their bands
@@ -414,7 +445,7 @@ class Job(ABC):
             steps=self.steps,
             guidance_scale=self.plan.guidance_scale,
             spatial_guidance=pipeline.guidance(
-                self.targets[k], others_joints, self.bands(k, others_joints), self.on_body[k]
+                self.targets[k], others_joints, self.bands(k, others_joints), self.on_body[k], self.facing[k]
             ),
             solver=pipeline.solver,
             guidance_interval=pipeline.guidance_interval,
@@ -537,7 +568,8 @@ class Job(ABC):
             timing,
             [(np.round(end.joints()[0], OUTPUT_DECIMALS), end.rotations[0, 1:]) for end in closing],
             [contact_outcome(contact, joints) for contact in plan.contacts],
-            [
+            turns=[turn_outcome(turn, joints) for turn in plan.turns],
+            segments=[
                 {
                     "start_frame": start,
                     "frames": segment.frames,
@@ -668,7 +700,9 @@ class ParallelJob(Job):
         elif not pipeline.separation and not self.band_lists[k]:
             return  # nothing in k's guidance depends on the others
         others = [j for i, j in enumerate(joints) if i != k] if pipeline.separation else []
-        task.spatial_guidance = pipeline.guidance(self.targets[k], others, self.bands(k, joints), self.on_body[k])
+        task.spatial_guidance = pipeline.guidance(
+            self.targets[k], others, self.bands(k, joints), self.on_body[k], self.facing[k]
+        )
 
     def settle_all(self) -> None:
         """Every person's final motion from the last estimates, contacts placed on the earlier persons'."""
@@ -706,7 +740,8 @@ def plan_segments(plan: Plan) -> tuple[Segment, ...]:
 
 def window_plan(plan: Plan, window: Window, transform: Transform) -> Plan:
     """The part of a plan one window makes, in the window's frames and place (`transform`): its segment's
-    texts, and the targets and planned contacts that fall within it."""
+    texts, and the targets, planned contacts and planned turns that fall within it (a turn whose base
+    frame does, on its frames within it)."""
     segment, span = plan_segments(plan)[window.segment], range(window.start, window.stop)
     targets = tuple(
         replace(
@@ -722,6 +757,16 @@ def window_plan(plan: Plan, window: Window, transform: Transform) -> Plan:
         for c in plan.contacts
         if any(f in span for f in c.frames)
     )
+    turns = tuple(
+        replace(
+            t,
+            base=t.base - window.start,
+            frames=tuple(f - window.start for f, _ in kept),
+            headings=tuple(h for _, h in kept),
+        )
+        for t in plan.turns
+        if t.base in span and (kept := [(f, h) for f, h in zip(t.frames, t.headings) if f in span])
+    )
     return replace(
         plan,
         frames=window.frames,
@@ -730,6 +775,7 @@ def window_plan(plan: Plan, window: Window, transform: Transform) -> Plan:
         grounded_in=segment.grounded_in,
         targets=targets,
         contacts=contacts,
+        turns=turns,
         segments=(),
         text_ms=0.0,
         loop=False,

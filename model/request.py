@@ -41,6 +41,7 @@ class GenerationRequest:
     mode: str = "recursive"  # or "parallel"
     targets: tuple[TargetRequest, ...] = ()
     plan_contacts: bool = True  # the contacts of the bank texts the scene text grounds in
+    plan_turns: bool = True  # and their turns
     loop: bool = False
     in_place: bool = False
     timeline: bool = False  # asked as segments: the response lists them as asked

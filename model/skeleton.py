@@ -214,6 +214,12 @@ def facing_direction(joints) -> np.ndarray:
     return forward / np.maximum(np.linalg.norm(forward, axis=-1, keepdims=True), 1e-12)
 
 
+def heading(joints) -> np.ndarray:
+    """(..., T) a person's facing angle about +Y over their frames (yaw_of_direction of facing_direction;
+    radians, 0 for +Z, rising as they turn left), unwrapped along the frames: a spin keeps counting."""
+    return np.unwrap(yaw_of_direction(facing_direction(joints)), axis=-1)
+
+
 def body_axes(joints) -> np.ndarray:
     """(..., 3, 3) a person's body frame from their joints (..., 22, 3): rows left, up and forward (their
     facing, facing_direction), world unit vectors."""

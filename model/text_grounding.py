@@ -15,9 +15,9 @@ PROTECTED class (sides, counts, directions) that a request names restricts the n
 texts that name exactly the same words of that class; a text no bank entry matches keeps its own
 embedding. numpy only: export builds the bank, the service reads it.
 
-The bank may also carry each text's contacts, measured in the corpus clips of that text
-(model/contacts.py), which the service plans for a request grounded in it; they are a file of their own
-(model.contacts.save_contacts), so that measuring them again leaves the bank's file as it is.
+The bank may also carry each text's contacts and turns, measured in the corpus clips of that text
+(model/contacts.py, model/turns.py), which the service plans for a request grounded in it; they are files
+of their own, so that measuring them again leaves the bank's file as it is.
 """
 
 from __future__ import annotations
@@ -28,7 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from model.contacts import Contact, consensus, load_contacts
+from model.contacts import Contact, CorpusMeasures, consensus, load_contacts
+from model.turns import Turn, load_turns, turn_consensus
 
 _NUMBERS = ("one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten")
 _ADVERBS = {"one": "once", "two": "twice", "three": "thrice"}
@@ -47,7 +48,11 @@ def _repetitions() -> dict[str, str]:
 # repetitions only: "the two" and "three people" count persons, which the request's persons field carries.
 PROTECTED: dict[str, dict[str, str]] = {
     # "both hands" is a side too: a request for both arms must not borrow a one-arm sentence.
-    "side": {"left": r"\bleft\b", "right": r"\bright\b", "both": r"\bboth (?:hands|arms|feet|legs|fists|palms)\b"},
+    "side": {
+        "left": r"\bleft(?:wards?)?\b",
+        "right": r"\bright(?:wards?)?\b",
+        "both": r"\bboth (?:hands|arms|feet|legs|fists|palms)\b",
+    },
     "count": _repetitions(),
     "direction": {
         "forward": r"\bforwards?\b",
@@ -89,8 +94,8 @@ class Grounding:
 
 class TextBank:
     """Training texts and their unit embeddings; `neighbours` of them ground a request text whose nearest
-    one is at least `min_similarity` away (cosine). `contacts`: per text, the contacts of its corpus clips
-    (None: the bank has none)."""
+    one is at least `min_similarity` away (cosine). `contacts` and `turns`: per text, those of its corpus
+    clips (None: the bank has none)."""
 
     def __init__(
         self,
@@ -99,6 +104,7 @@ class TextBank:
         neighbours: int,
         min_similarity: float = 0.0,
         contacts: list[tuple[Contact, ...]] | None = None,
+        turns: list[tuple[Turn, ...]] | None = None,
     ):
         if len(texts) != len(vectors) or len(texts) == 0:
             raise ValueError(
@@ -115,6 +121,9 @@ class TextBank:
         if contacts is not None and len(contacts) != len(texts):
             raise ValueError(f"a text bank's contacts are one entry a text: {len(contacts)} for {len(texts)} texts")
         self.contacts = None if contacts is None else [tuple(c) for c in contacts]
+        if turns is not None and len(turns) != len(texts):
+            raise ValueError(f"a text bank's turns are one entry a text: {len(turns)} for {len(texts)} texts")
+        self.turns = None if turns is None else [tuple(t) for t in turns]
         self._index = {text: i for i, text in enumerate(self.texts)}
         self._masks = np.array([_masks(text) for text in self.texts], dtype=np.int64)  # (len, classes)
         self._by_dimension = np.ascontiguousarray(self.vectors.T)  # queries @ it: one BLAS call
@@ -152,6 +161,10 @@ class TextBank:
         """The contacts of each of these bank texts (none where the bank carries no contacts)."""
         return [() if self.contacts is None else self.contacts[self._index[text]] for text in texts]
 
+    def turns_of(self, texts) -> list[tuple[Turn, ...]]:
+        """The turns of each of these bank texts (none where the bank carries no turns)."""
+        return [() if self.turns is None else self.turns[self._index[text]] for text in texts]
+
     def _nearest(self, scores: np.ndarray) -> np.ndarray:
         """The indices of the `neighbours` highest finite scores, highest first (ties: the lower index)."""
         count = min(self.neighbours, int(np.isfinite(scores).sum()))
@@ -161,20 +174,27 @@ class TextBank:
     # ------------------------------------------------------------ the bundle's file
     def save(self, path) -> None:
         """The texts as UTF-8 lines and their vectors in float16 (the neighbour count and similarity floor
-        are the manifest's; the contacts a file of their own, model.contacts.save_contacts)."""
+        are the manifest's; the contacts and turns files of their own)."""
         lines = np.frombuffer("\n".join(self.texts).encode(), dtype=np.uint8)
         np.savez(path, texts=lines, vectors=self.vectors.astype(np.float16))
 
     @classmethod
     def load(
-        cls, path: Path, neighbours: int, min_similarity: float = 0.0, contacts_path: Path | None = None
+        cls,
+        path: Path,
+        neighbours: int,
+        min_similarity: float = 0.0,
+        contacts_path: Path | None = None,
+        turns_path: Path | None = None,
     ) -> TextBank:
-        """The bank saved at `path`, with the contacts saved at `contacts_path` (None: without contacts)."""
+        """The bank saved at `path`, with the contacts and turns saved at `contacts_path` and `turns_path`
+        (None: without them)."""
         with np.load(path, allow_pickle=False) as stored:
             texts = stored["texts"].tobytes().decode().split("\n")
             vectors = stored["vectors"].astype(np.float32)
         contacts = None if contacts_path is None else load_contacts(contacts_path, len(texts))
-        return cls(texts, vectors, neighbours, min_similarity, contacts)
+        turns = None if turns_path is None else load_turns(turns_path, len(texts))
+        return cls(texts, vectors, neighbours, min_similarity, contacts, turns)
 
 
 def medoids(vectors: np.ndarray, size: int, seed: int = 0, iterations: int = 15) -> np.ndarray:
@@ -205,12 +225,12 @@ def build_text_bank(
     neighbours: int,
     min_similarity: float = 0.0,
     seed: int = 0,
-    clip_contacts: dict[str, list[list[Contact]]] | None = None,
+    clips: CorpusMeasures | None = None,
 ) -> TextBank:
     """A bank of about `size` of `texts` and their embeddings: the medoids of each group of texts that
     name the same protected words, a group's share of `size` in proportion to its texts and at least
     one, so that every combination of sides, counts and directions in the texts stays in the bank.
-    clip_contacts: per text, the contacts of each of its clips (model.contacts.corpus_contacts); each
+    clips: per text, the contacts and turns of each of its clips (model.contacts.corpus_measures); each
     bank text then carries their consensus."""
     vectors = np.asarray(vectors, dtype=np.float32)
     groups: dict[tuple[int, ...], list[int]] = {}
@@ -222,16 +242,18 @@ def build_text_bank(
         keep += [members[i] for i in medoids(vectors[members], share, seed)]
     keep.sort()
     bank = TextBank([texts[i] for i in keep], vectors[keep], neighbours, min_similarity)
-    return bank if clip_contacts is None else with_contacts(bank, clip_contacts)
+    return bank if clips is None else with_measures(bank, clips)
 
 
-def with_contacts(bank: TextBank, clip_contacts: dict[str, list[list[Contact]]]) -> TextBank:
-    """The bank, its texts and vectors as they are, each text carrying the consensus of the contacts of
-    its clips (clip_contacts: per text, each clip's, model.contacts.corpus_contacts)."""
+def with_measures(bank: TextBank, clips: CorpusMeasures) -> TextBank:
+    """The bank, its texts and vectors as they are, each text carrying the consensus of the contacts and of
+    the turns of its clips (clips: per text, each clip's, model.contacts.corpus_measures)."""
+    clip_contacts, clip_turns = clips
     return TextBank(
         bank.texts,
         bank.vectors,
         bank.neighbours,
         bank.min_similarity,
         [consensus(clip_contacts.get(text, [])) for text in bank.texts],
+        [turn_consensus(clip_turns.get(text, [])) for text in bank.texts],
     )

@@ -159,6 +159,9 @@ def _add_generate(subparsers) -> None:
     p.add_argument(
         "--contacts", choices=["auto", "none"], help="plan the contacts the text implies (auto, the default) or not"
     )
+    p.add_argument(
+        "--turns", choices=["auto", "none"], help="plan the turns the text implies (auto, the default) or not"
+    )
     p.add_argument("--out", required=True, help="output file: .json, .glb, .bvh (one person) or .zip (BVH per person)")
     p.set_defaults(run=_run_generate)
 
@@ -215,6 +218,7 @@ def _run_generate(args) -> int:
         "targets",
         "mode",
         "contacts",
+        "turns",
     )
     fields = {key: value for key in options if (value := getattr(args, key)) is not None}
 

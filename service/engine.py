@@ -1,5 +1,5 @@
 """The service's runtime: a verified model bundle in onnxruntime (the text encoder and the two denoiser
-sessions, and the text bank and its contacts where the bundle has them), which plans resolved requests
+sessions, and the text bank and its contacts and turns where the bundle has them), which plans resolved requests
 (model.request.GenerationRequest) and runs them as model.inference jobs. Nothing of HTTP: the routes
 resolve their bodies (service/schemas.py resolve) before admission.
 
@@ -41,6 +41,7 @@ from model.inference import (
 from model.request import GenerationRequest
 from model.text_grounding import Grounding
 from model.timeline import Segment, Window, segment_starts, timeline_windows
+from model.turns import PlannedTurn, plan_turns
 
 CLIP_SHAPE = ("loop", "in_place")  # request options that reshape the sampled clip (model/clip_shaping.py)
 WIDE_GENERATION_ROWS = 8  # a generation-module batch of this many rows runs on the lane's threads (Denoisers)
@@ -114,6 +115,16 @@ class Denoisers:
                 results[i] = (rows[:1], rows[1:]) if calls[i].rows == 2 else rows
                 row += calls[i].rows
         return results
+
+
+def held(turn: PlannedTurn, contacts) -> bool:
+    """Whether the turning person touches another person meanwhile (a wrestle's grip, a dance hand in
+    hand): the contact says how they stand to each other, and a turn of one alone would break it."""
+    span = range(turn.base, turn.frames[-1] + 1)
+    return any(
+        c.person_a != c.person_b and turn.person in (c.person_a, c.person_b) and any(f in span for f in c.frames)
+        for c in contacts
+    )
 
 
 class Engine:
@@ -211,20 +222,37 @@ class Engine:
             )
         return segments
 
-    def planned_contacts(self, request: GenerationRequest, segments: list[tuple[Segment, tuple[str, ...]]]):
-        """The contacts of the bank texts each segment's scene text grounds in (model.contacts.plan_contacts),
-        on the whole clip's frames, unless the request turns planning off or brings targets of its own."""
-        if not request.plan_contacts or request.targets or self.text_bank is None:
-            return ()
+    @staticmethod
+    def per_segment(segments: list[tuple[Segment, tuple[str, ...]]], plan_segment) -> tuple:
+        """plan_segment(segment, the bank texts its scene text grounds in) for each segment of the timeline,
+        each planned thing moved to the segment's place in the clip (its frames, and a turn's base frame)."""
         planned = []
         for start, (segment, scene_texts) in zip(segment_starts([s.frames for s, _ in segments]), segments):
-            planned += [
-                replace(contact, frames=tuple(start + f for f in contact.frames))
-                for contact in plan_contacts(
-                    self.text_bank.contacts_of(scene_texts), request.persons, segment.frames, self.fps
-                )
-            ]
+            for item in plan_segment(segment, scene_texts):
+                moved = {"base": start + item.base} if hasattr(item, "base") else {}
+                planned.append(replace(item, frames=tuple(start + f for f in item.frames), **moved))
         return tuple(planned)
+
+    def planned_contacts(self, request: GenerationRequest, segments: list[tuple[Segment, tuple[str, ...]]]):
+        """The contacts of the bank texts each segment's scene text grounds in (model.contacts.plan_contacts),
+        unless the request turns planning off or brings targets of its own."""
+        if not request.plan_contacts or request.targets or self.text_bank is None:
+            return ()
+        bank, persons, fps = self.text_bank, request.persons, self.fps
+        return self.per_segment(
+            segments, lambda segment, texts: plan_contacts(bank.contacts_of(texts), persons, segment.frames, fps)
+        )
+
+    def planned_turns(self, request: GenerationRequest, segments: list[tuple[Segment, tuple[str, ...]]]):
+        """The turns of the bank texts each segment's scene text grounds in (model.turns.plan_turns), each
+        from its segment's first frame, unless the request turns planning off, brings targets of its own
+        or loops (a looped clip ends facing where it starts)."""
+        if not request.plan_turns or request.targets or request.loop or self.text_bank is None:
+            return ()
+        bank, persons, fps = self.text_bank, request.persons, self.fps
+        return self.per_segment(
+            segments, lambda segment, texts: plan_turns(bank.turns_of(texts), persons, segment.frames, fps)
+        )
 
     def motion_id(self, request: GenerationRequest) -> str:
         """Names the motion, not the call: the model, the resolved request and its seed, the clip's shape
@@ -251,6 +279,7 @@ class Engine:
             )
             for t in request.targets
         )
+        contacts = self.planned_contacts(request, segments)
         return Plan(
             motion_id=self.motion_id(request),
             seed=request.seed,
@@ -266,7 +295,8 @@ class Engine:
             text_ms=text_ms,
             loop=request.loop,
             in_place=request.in_place,
-            contacts=self.planned_contacts(request, segments),
+            contacts=contacts,
+            turns=tuple(turn for turn in self.planned_turns(request, segments) if not held(turn, contacts)),
             segments=tuple(segment for segment, _ in segments) if request.timeline else (),
             max_window=self.max_frames,
         )

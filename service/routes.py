@@ -178,6 +178,8 @@ def capabilities(request: Request, engine: Engine = Depends(loaded_engine), _: s
             "text_grounding": engine.text_bank is not None,
             # "auto" plans contacts where the bundle's text bank carries them (model/contacts.py)
             "contacts": "auto" if engine.text_bank is not None and engine.text_bank.contacts else "none",
+            # and turns where it carries them (model/turns.py)
+            "turns": "auto" if engine.text_bank is not None and engine.text_bank.turns else "none",
         },
         "formats": list(FORMATS),
         "rigs": {name: list(names) for name, names in RIGS.items()},

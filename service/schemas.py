@@ -384,6 +384,14 @@ class MotionRequest(BaseModel):
             "none: no planned contacts. A request with targets plans none"
         ),
     )
+    turns: Literal["auto", "none"] = Field(
+        "auto",
+        description=(
+            "auto: where the training clips of the texts the scene text grounds in turn a person the same way (a "
+            "quarter turn to the left, turning around, a spin), that person is turned as far, over the same share "
+            "of their text's time; none: no planned turns. A request with targets, or a loop, plans none"
+        ),
+    )
     # Not part of the motion's id (exclude): the same motion on another skeleton, as with rig.
     rig_id: RigId | None = Field(
         None,
@@ -507,6 +515,7 @@ def resolve(body: MotionRequest, defaults: Defaults) -> GenerationRequest:
         mode=body.mode,
         targets=targets,
         plan_contacts=body.contacts != "none",
+        plan_turns=body.turns != "none",
         loop=body.loop,
         in_place=body.in_place,
         timeline=body.segments is not None,
@@ -614,6 +623,15 @@ class ContactOut(BaseModel):
     )
 
 
+class TurnOut(BaseModel):
+    person: int
+    frames: list[int] = Field(description="[first, last] frame of the planned turn: its text's segment")
+    planned_degrees: float = Field(
+        description="how far the training clips turn over those frames, degrees about +Y, positive to the left"
+    )
+    degrees: float = Field(description="how far the motion turns over those frames (its facing, hips and shoulders)")
+
+
 class SegmentOut(BaseModel):
     start_frame: int
     frames: int
@@ -654,6 +672,10 @@ class MotionResponse(BaseModel):
     contacts: list[ContactOut] = Field(
         default_factory=list,
         description=("the contacts planned from the text (request option contacts), each measured on the motion"),
+    )
+    turns: list[TurnOut] = Field(
+        default_factory=list,
+        description="the turns planned from the text (request option turns), each measured on the motion",
     )
     segments: list[SegmentOut] = Field(
         default_factory=list,

@@ -11,6 +11,7 @@ from tools.guidance_report import (
     HANDSHAKE_SETTINGS,
     PLANNED_PROMPTS,
     TARGET_KINDS,
+    TURN_PROMPTS,
     guidance_report,
 )
 
@@ -34,11 +35,14 @@ def test_report_measures_every_target_kind_on_the_shipped_bundle():
     assert [r["prompt"] for r in results["planned"]] == list(PLANNED_PROMPTS)
     for row in results["planned"]:  # every touching prompt plans a contact, and nearly all meet
         assert row["contacts"] >= 1 and row["met"] >= row["contacts"] - 1, row
+    assert [r["prompt"] for r in results["turns"]] == list(TURN_PROMPTS)
+    for row in results["turns"]:  # every turning prompt plans a turn, and it is made
+        assert np.isfinite(row["planned"]) and row["met"] == row["clips"], row
     assert [r["persons"] for r in results["latency"]] == [1, 2, 3]
     assert all(r["median_s"] > 0 for r in results["latency"])
     report = printed[0]
     assert all(k.name in report for k in TARGET_KINDS) and "handshake" in report and "3 persons" in report
-    assert "planned contacts" in report
+    assert "planned contacts" in report and "planned turns" in report
 
 
 def test_the_command_names_a_bad_bundle(tmp_path):

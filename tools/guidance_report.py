@@ -13,6 +13,9 @@ any corpus template):
                than 0.3 m;
   planned      the contacts planned from the text (model/contacts.py) for touching prompts: how many meet,
                the worst miss, and the pelvis distance kept against the corpus's;
+  turns        the turns planned from the text (model/turns.py) for turning prompts: the planned and the
+               made turn, how many land within TURN_REACH of the plan, against the same prompts with
+               "turns": "none", and the foot skating ratio of both;
   latency      median time of 1-, 2- and 3-person 4-second requests.
 Target positions come from the bundle's own statistics where a height is needed (the corpus's mean
 pelvis and head heights), so the paths are plausible for any model trained on the corpus.
@@ -28,7 +31,8 @@ import numpy as np
 
 from model.contacts import CONTACT_DISTANCE
 from model.evaluation.metrics import foot_skating_ratio, root_proximity_fraction
-from model.skeleton import JOINT_INDEX
+from model.skeleton import JOINT_INDEX, heading
+from model.turns import TURN_TOLERANCE
 from service.engine import Engine
 from service.schemas import MotionRequest, clip_frames, resolve
 
@@ -38,6 +42,7 @@ PATH_EVERY = 8  # frames between pelvis path targets
 TURN_RADIUS = 2.5  # m, the curved path veers left on this circle
 HANDSHAKE_REACH = 0.15  # m: same-side wrists closer than this at some frame count as having met
 PLANNED_REACH = CONTACT_DISTANCE  # m: a planned contact whose error is under this met
+TURN_REACH = float(np.degrees(TURN_TOLERANCE)) + 5.0  # degrees: a made turn this near the planned one met it
 LATENCY_REPEATS = 3
 
 PELVIS, HEAD, RIGHT_WRIST = JOINT_INDEX["pelvis"], JOINT_INDEX["head"], JOINT_INDEX["right_wrist"]
@@ -138,6 +143,14 @@ PLANNED_PROMPTS = (  # two of each kind of touch the corpus holds, most worded u
     "one person pushes the other backwards",
     "one person hands an object to the other",
     "a woman passes a cup to her friend",
+)
+TURN_PROMPTS = (  # worded unlike the corpus's templates: sides, half turns, whole turns, turns on a walk
+    "a man makes a quarter turn to his right",
+    "the girl turns toward her left",
+    "somebody turns all the way around",
+    "she pivots to face the other way",
+    "a kid twirls around twice",
+    "he walks ahead and veers to the left",
 )
 
 
@@ -279,6 +292,36 @@ def measure_planned(engine, seeds: int, steps: int | None) -> list[dict]:
     return rows
 
 
+def measure_turns(engine, seeds: int, steps: int | None) -> list[dict]:
+    """Per TURN_PROMPTS, 1 person, turns planned as served and with "turns": "none": the planned turn
+    (degrees, the first clip's), the median made turn of each, how many planned clips came within
+    TURN_REACH of their plan, and the foot skating ratio of each."""
+    rows = []
+    for prompt in TURN_PROMPTS:
+        made = {}
+        for turns in ("auto", "none"):
+            requests = [
+                resolve(MotionRequest(text=prompt, duration=DURATION, seed=seed, steps=steps, turns=turns), engine)
+                for seed in range(seeds)
+            ]
+            made[turns] = engine.generate_many(requests)
+        planned = [m.turns[0] for m in made["auto"] if m.turns]
+        free = [float(np.degrees(np.diff(heading(m.joints[0])[[0, -1]]))[0]) for m in made["none"]]
+        rows.append(
+            {
+                "prompt": prompt,
+                "clips": seeds,
+                "planned": planned[0]["planned_degrees"] if planned else float("nan"),
+                "made": median_of(planned, "degrees"),
+                "met": sum(abs(t["degrees"] - t["planned_degrees"]) <= TURN_REACH for t in planned),
+                "made_none": float(np.median(free)),
+                "skating": foot_skating_ratio([m.joints[0] for m in made["auto"]], engine.fps),
+                "skating_none": foot_skating_ratio([m.joints[0] for m in made["none"]], engine.fps),
+            }
+        )
+    return rows
+
+
 def median_of(contacts: list[dict], key: str) -> float:
     return float(np.median([c[key] for c in contacts])) if contacts else float("nan")
 
@@ -336,6 +379,17 @@ def format_report(results: dict) -> str:
         f"{r['planned_pelvis']:>8.2f}"
         for r in results["planned"]
     ]
+    lines += [
+        "",
+        f"planned turns (1 person, as served and with turns none; degrees, positive to the left; met = within "
+        f"{TURN_REACH:g} of the plan; foot skating ratio)",
+        f"{'prompt':<56}{'clips':>6}{'planned':>9}{'made':>8}{'met':>5}{'none':>8}{'skating':>9}{'none':>7}",
+    ]
+    lines += [
+        f"{r['prompt']:<56}{r['clips']:>6}{r['planned']:>9.1f}{r['made']:>8.1f}{r['met']:>5}{r['made_none']:>8.1f}"
+        f"{r['skating']:>9.3f}{r['skating_none']:>7.3f}"
+        for r in results["turns"]
+    ]
     lines += ["", f"latency ({DURATION:g} s requests, median of {results['latency'][0]['repeats']})"]
     lines += [
         f"  {r['persons']} person{'s' if r['persons'] > 1 else ' '}  {r['median_s']:.2f} s" for r in results["latency"]
@@ -370,6 +424,7 @@ def guidance_report(
         "targets": [measure_kind(engine, kind, seeds, steps) for kind in TARGET_KINDS],
         "handshake": measure_handshake({"on": engine, "off": without_separation}, seeds, steps),
         "planned": measure_planned(engine, seeds, steps),
+        "turns": measure_turns(engine, seeds, steps),
         "latency": measure_latency(engine, steps, latency_repeats),
     }
     results["elapsed_s"] = time.perf_counter() - start

@@ -10,7 +10,7 @@ from functools import lru_cache
 import numpy as np
 
 from model.features import MODEL_FPS, POSITIONS, foot_contacts
-from model.skeleton import BONES, FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS, PARENTS, body_axes
+from model.skeleton import BONES, FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS, PARENTS, body_axes, heading, rot_y
 
 DEFAULT_GUIDANCE_SCALE = 3.5
 
@@ -93,6 +93,103 @@ class Controlled:
         grad = np.zeros(positions.shape, np.result_type(positions, self.points))
         grad[b, t, j] = slope
         return np.bincount(b, loss, minlength=len(positions)), grad
+
+
+MAX_TURN = np.pi / 2  # radians a planned heading's targets turn a body at most, at one evaluation
+TRAVEL_WINDOW = 10  # frames over which a path's direction is read
+TRAVEL_SPEED = 0.4  # m/s: a pelvis slower than this is not travelling anywhere
+FORWARD = np.pi / 4  # radians: a path this near the facing where it starts goes forward
+
+
+@dataclass(frozen=True)
+class Facing:
+    """Planned headings: at each planned (sample, frame), how far the body should have turned since a base
+    frame (radians about +Y, positive to the left), give or take `tolerance`.
+
+    A heading is not a joint's position, so each evaluation places targets for it: every joint of a
+    planned frame but the pelvis, where the body would be turned about its pelvis by what its heading
+    lacks beyond the tolerance, and the pelvis where the path leads if each of its steps turns with the
+    body (a walk that turns bends its path instead of walking on sideways). A descent toward them turns
+    the body and leaves its pose as the model made it; a frame turned within the tolerance gets targets
+    where its joints are. A frame that
+    lacks more than MAX_TURN is turned MAX_TURN at a time: a target is a place, and a turn of half a circle
+    or more would name the same places as a shorter one the other way (a spin the wrong way round could
+    not be unwound)."""
+
+    b: np.ndarray
+    t: np.ndarray
+    turns: np.ndarray  # (N,) radians
+    bases: np.ndarray  # (N,) the frame each turn counts from
+    tolerance: float = 0.0
+    fps: float = MODEL_FPS
+
+    @classmethod
+    def of(cls, turns, mask, bases, tolerance: float = 0.0, fps: float = MODEL_FPS) -> Facing:
+        """turns (B, T) radians; mask (B, T) bool; bases (B, T) frames."""
+        b, t = np.nonzero(mask)
+        return cls(b, t, turns[b, t], bases[b, t], tolerance, fps)
+
+    @property
+    def mask(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The entries' joints as Controlled's (sample, frame, joint) triples, (N * 22,) each."""
+        joints = np.arange(NUM_JOINTS)
+        return np.repeat(self.b, len(joints)), np.repeat(self.t, len(joints)), np.tile(joints, len(self.b))
+
+    def placed(self, positions, step: float = 0.0) -> Controlled:
+        """The planned frames' joints as targets on positions (B, T, 22, 3) metres, turned to the plan.
+
+        step > 0: each frame turns at most as far as moves its joint furthest from the pelvis by `step`
+        metres, so that every joint lies within a step of its target and a descent step of the Huber loss
+        (Controlled.target_loss_and_grad's delta = step) lands all of them on it: the frame turns as a
+        rigid body. Without it a hand a metre out lags behind the hips, and the limbs stretch."""
+        yaw = heading(positions)  # (B, T), unwrapped along the frames: a spin's plan counts past half a turn
+        lack = yaw[self.b, self.bases] + self.turns - yaw[self.b, self.t]
+        frames = positions[self.b, self.t]  # (N, 22, 3)
+        pelvis = frames[:, :1]
+        most = np.full(len(lack), MAX_TURN)
+        if step > 0:
+            radius = np.linalg.norm((frames - pelvis)[..., ::2], axis=-1).max(axis=1)
+            most = np.minimum(most, step / np.maximum(radius, 1e-6))
+        lack = np.sign(lack) * np.minimum(np.maximum(np.abs(lack) - self.tolerance, 0.0), most)
+        turned = pelvis + np.einsum("nij,nkj->nki", rot_y(lack), frames - pelvis)
+        turned[:, 0] = self.bent_path(positions)
+        b, t, j = self.mask
+        return Controlled(b, t, j, turned.reshape(-1, 3))
+
+    def bent_path(self, positions) -> np.ndarray:
+        """(N, 3) the entries' pelvises on positions (B, T, 22, 3) where the path leads if it goes the way
+        the body faces: each step (xz, frame to frame) between the first and the last entry turned from the
+        path's direction (over TRAVEL_WINDOW frames) to the facing. Steps slower than TRAVEL_SPEED are left
+        as they are (standing, a turn on the spot, has no direction to keep), and so is a path that starts
+        off more than FORWARD from the facing (a walk backwards or sideways)."""
+        targets = positions[self.b, self.t, 0].copy()
+        yaw = heading(positions)
+        for sample in np.unique(self.b):
+            entries = self.b == sample
+            frames = self.t[entries]  # increasing: np.nonzero's order
+            path = positions[sample, :, 0, ::2]  # (T, 2) x, z
+            last = len(path) - 1
+            ahead, behind = (
+                np.minimum(np.arange(len(path)) + TRAVEL_WINDOW // 2, last),
+                np.maximum(np.arange(len(path)) - TRAVEL_WINDOW // 2, 0),
+            )
+            travel = path[ahead] - path[behind]
+            moving = np.linalg.norm(travel, axis=-1) > TRAVEL_SPEED * (ahead - behind) / self.fps
+            moving[: frames[0]] = moving[frames[-1] :] = False
+            if not moving.any():
+                continue
+            direction = np.arctan2(travel[:, 0], travel[:, 1])
+            turn = (yaw[sample] - direction + np.pi) % (2 * np.pi) - np.pi  # to the facing, the short way
+            start = int(np.argmax(moving))  # where the person starts to travel
+            if abs(turn[start]) > FORWARD:
+                continue  # a walk backwards or sideways: its way relative to the facing is not the facing's
+            turn = np.where(moving, turn, 0.0)[:-1]
+            steps = np.diff(path, axis=0)
+            cos, sin = np.cos(turn), np.sin(turn)
+            turned = np.stack([cos * steps[:, 0] + sin * steps[:, 1], cos * steps[:, 1] - sin * steps[:, 0]], -1)
+            bent = path[0] + np.concatenate([np.zeros((1, 2)), np.cumsum(turned, axis=0)])
+            targets[entries, 0], targets[entries, 2] = bent[frames, 0], bent[frames, 1]
+        return targets
 
 
 def separation_loss_and_grad(positions, other_roots_xz, radius, frame_mask=None):
@@ -267,8 +364,8 @@ class PlantedFeet:
 
 @dataclass
 class SpatialGuidance:
-    """Gradient steps on the predicted x0 toward joint targets and places on the person's own body, away
-    from other persons' roots and within distance bands of them.
+    """Gradient steps on the predicted x0 toward joint targets, places on the person's own body and planned
+    headings, away from other persons' roots and within distance bands of them.
 
     Called on the (classifier-free guided) x0 after every model call; `sample` then takes the DDIM step
     with the model's own noise estimate, so the correction enters x_{t-k} as signal and the network
@@ -299,6 +396,11 @@ class SpatialGuidance:
     body_points: np.ndarray | None = None  # (B, T, 22, 3) metres: left, up, forward of the pelvis
     body_mask: np.ndarray | None = None  # (B, T, 22) bool
     body_radius: float = 0.0  # metres: a joint this near its place on the body is left where it is
+    # Planned headings (Facing): how far the body has turned since the first frame at the masked frames.
+    turns: np.ndarray | None = None  # (B, T) radians, positive to the left
+    turn_mask: np.ndarray | None = None  # (B, T) bool
+    turn_bases: np.ndarray | None = None  # (B, T) the frame each planned heading counts from
+    turn_tolerance: float = 0.0  # radians either side of a planned heading that leave the body as it is
     radius: float = 0.3  # metres; the evaluation counts roots closer than 0.3 m as a collision
     separation_weight: float = 1.0
     scale: float = 2.0
@@ -321,7 +423,7 @@ class SpatialGuidance:
     def __post_init__(self):
         # What every evaluation reads and no iteration changes: the controlled entries and their chains,
         # the limbs' smoothing maps, and the frames that condition the body's move whatever it is.
-        self.controlled = self.reach = self.on_body = None
+        self.controlled = self.reach = self.on_body = self.facing = None
         self.limb_maps = None
         self.body_conditioned = None
         if self.targets is not None:
@@ -332,6 +434,14 @@ class SpatialGuidance:
         if self.body_points is not None:
             self.on_body = Controlled.of(self.body_points, self.body_mask)
         masks = [m for m in (self.mask, self.body_mask) if m is not None]
+        if self.turns is not None:
+            self.facing = Facing.of(self.turns, self.turn_mask, self.turn_bases, self.turn_tolerance, self.fps)
+            turned = np.zeros(self.turn_mask.shape + (NUM_JOINTS,), bool)
+            turned[self.facing.mask] = True
+            masks.append(turned)
+            # the path bends at the planned frames and nowhere else: a move of 0 where it already leads there
+            planned = self.turn_mask[..., None]
+            self.body_conditioned = planned if self.body_conditioned is None else self.body_conditioned | planned
         if masks and self.limb_seconds > 0:
             self.limb_maps = smoothing_maps(np.logical_or.reduce(masks), self.limb_seconds * self.fps)
         if self.band_roots_xz is not None:
@@ -352,6 +462,8 @@ class SpatialGuidance:
         if self.on_body is not None:
             placed = self.on_body.placed_on_body(positions, self.body_radius)
             terms.append((1.0, placed.target_loss_and_grad(positions, delta)))
+        if self.facing is not None:
+            terms.append((1.0, self.facing.placed(positions, delta).target_loss_and_grad(positions, delta)))
         if self.other_roots_xz is not None:
             terms.append(
                 (

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from model.features import MODEL_FPS
-from model.skeleton import JOINT_INDEX, facing_direction, yaw_of_direction
+from model.skeleton import JOINT_INDEX, facing_direction, heading
 
 PELVIS, HEAD, NECK, CHEST = (JOINT_INDEX[n] for n in ("pelvis", "head", "neck", "spine3"))
 WRISTS = (JOINT_INDEX["left_wrist"], JOINT_INDEX["right_wrist"])
@@ -54,11 +54,6 @@ def top_speed(joints, seconds: float = 1.0, fps: float = MODEL_FPS) -> float:
     window = min(int(round(seconds * fps)), len(joints) - 1)
     xz = joints[:, PELVIS, [0, 2]]
     return float(np.linalg.norm(xz[window:] - xz[:-window], axis=-1).max() * fps / window)
-
-
-def heading(joints) -> np.ndarray:
-    """(T,) unwrapped facing angle about +Y (radians, 0 = +Z, increasing = turning left)."""
-    return np.unwrap(yaw_of_direction(facing_direction(joints)))
 
 
 def turned(joints) -> float:

@@ -36,6 +36,7 @@ def motion_json(motion: Motion, manifest: Manifest, rig: str = "smpl", user_rig:
         ],
         "targets": motion.targets,
         "contacts": motion.contacts,
+        "turns": motion.turns,
         "segments": motion.segments,
         "timing": motion.timing,
     }
