@@ -44,6 +44,7 @@ FILES = (TEXT_ENCODER, TOKENIZER, GENERATION, INTERACTION)
 TEXT_BANK = "text_bank.npz"
 CONTACTS = "contacts.npz"
 TURNS = "turns.npz"
+MEASURED_FILES = {"contacts": CONTACTS, "turns": TURNS}  # "text_grounding" record key: what was measured
 
 
 class BundleError(Exception):
@@ -198,7 +199,7 @@ class Manifest:
     def files_of(self) -> tuple[str, ...]:
         """The files a bundle with this manifest consists of."""
         record = self.text_grounding or {}
-        measured = tuple(name for name, key in ((CONTACTS, "contacts"), (TURNS, "turns")) if record.get(key))
+        measured = tuple(name for key, name in MEASURED_FILES.items() if record.get(key))
         return FILES + ((TEXT_BANK,) if record else ()) + measured
 
 
@@ -293,17 +294,15 @@ def load_text_bank(bundle_dir, manifest: Manifest, contacts: bool = True) -> Tex
         bundle_dir / TEXT_BANK,
         int(record["neighbours"]),
         float(record.get("min_similarity", 0.0)),
-        bundle_dir / CONTACTS if contacts and record.get("contacts") else None,
-        bundle_dir / TURNS if contacts and record.get("turns") else None,
+        *(bundle_dir / name if contacts and record.get(key) else None for key, name in MEASURED_FILES.items()),
     )
 
 
 def _measured_files(bank: TextBank) -> dict[str, tuple]:
-    """Per "text_grounding" record key, what the bank measured in its texts' clips: the file, the bank's
-    per-text entries (None: it has none), how they are saved, and the rule they were measured by."""
+    """Per "text_grounding" record key (MEASURED_FILES), what the bank measured in its texts' clips: the
+    bank's per-text entries (None: it has none), how they are saved, and the rule they were measured by."""
     return {
         "contacts": (
-            CONTACTS,
             bank.contacts,
             save_contacts,
             {
@@ -314,7 +313,6 @@ def _measured_files(bank: TextBank) -> dict[str, tuple]:
             },
         ),
         "turns": (
-            TURNS,
             bank.turns,
             save_turns,
             {
@@ -330,7 +328,8 @@ def _write_measured(bundle_dir: Path, bank: TextBank) -> dict[str, dict]:
     """The bank's contacts and turns as the bundle's files, and their parts of the "text_grounding"
     record (with the rule each was measured by); no file and no part for what the bank does not carry."""
     records = {}
-    for key, (name, per_text, save, rule) in _measured_files(bank).items():
+    for key, (per_text, save, rule) in _measured_files(bank).items():
+        name = MEASURED_FILES[key]
         if per_text is None:
             (bundle_dir / name).unlink(missing_ok=True)
             continue

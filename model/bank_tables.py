@@ -1,4 +1,4 @@
-"""The bundle's files of what was measured for each text of its text bank (contacts, turns, poses): one
+"""The bundle's files of what was measured for each text of its text bank (contacts, turns): one
 float32 table a file, a row per measured thing, its first column the index of its text in the bank, and
 the bank's size, so that a file written for another bank is refused (numpy only)."""
 

@@ -351,6 +351,10 @@ class PlannedContact:
     offset: tuple[float, float, float] = NO_OFFSET
     body_point: tuple[float, float, float] = NO_OFFSET
 
+    def moved(self, frames: int) -> PlannedContact:
+        """The same contact `frames` later (a segment's, placed in its timeline)."""
+        return replace(self, frames=tuple(f + frames for f in self.frames))
+
 
 def plan_contacts(
     texts_contacts: list[tuple[Contact, ...]], persons: int, frames: int, fps: int

@@ -18,7 +18,7 @@ the model on its own turns rarely, by too little or the wrong way, though the gr
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -117,13 +117,17 @@ class PlannedTurn:
     def total(self) -> float:
         return self.headings[-1]
 
+    def moved(self, frames: int) -> PlannedTurn:
+        """The same turn `frames` later (a segment's, placed in its timeline)."""
+        return replace(self, base=self.base + frames, frames=tuple(f + frames for f in self.frames))
+
 
 def plan_turns(texts_turns: list[tuple[Turn, ...]], persons: int, frames: int, fps: int) -> list[PlannedTurn]:
     """The turns of a request whose text grounds in bank texts with `texts_turns` (nearest first): their
     consensus (MIN_SUPPORT of the texts turn a person the same way, as far as the nearest of them turns
-    them), for the request's persons, as headings every
-    TURN_SPACING from the first frame to the last. The first frame's heading is the base the others count
-    from, planned not to turn: guidance smooths a turn over nearby frames, and the base must not turn along."""
+    them), for the request's persons, as headings every TURN_SPACING from the first frame to the last. The
+    first frame's heading is the base the others count from, planned not to turn: guidance smooths a turn
+    over nearby frames, and the base must not turn along."""
     spacing = max(1, round(TURN_SPACING * fps))
     picked = np.array(sorted({*range(0, frames, spacing), frames - 1}))
     fractions = picked / max(frames - 1, 1)

@@ -11,7 +11,6 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-from dataclasses import replace
 from functools import partial
 from pathlib import Path
 
@@ -225,12 +224,10 @@ class Engine:
     @staticmethod
     def per_segment(segments: list[tuple[Segment, tuple[str, ...]]], plan_segment) -> tuple:
         """plan_segment(segment, the bank texts its scene text grounds in) for each segment of the timeline,
-        each planned thing moved to the segment's place in the clip (its frames, and a turn's base frame)."""
+        each planned contact or turn moved to the segment's place in the clip."""
         planned = []
         for start, (segment, scene_texts) in zip(segment_starts([s.frames for s, _ in segments]), segments):
-            for item in plan_segment(segment, scene_texts):
-                moved = {"base": start + item.base} if hasattr(item, "base") else {}
-                planned.append(replace(item, frames=tuple(start + f for f in item.frames), **moved))
+            planned += [item.moved(start) for item in plan_segment(segment, scene_texts)]
         return tuple(planned)
 
     def planned_contacts(self, request: GenerationRequest, segments: list[tuple[Segment, tuple[str, ...]]]):

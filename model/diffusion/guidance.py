@@ -5,7 +5,7 @@ separation from other persons) with analytic gradients on the position features 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -111,10 +111,9 @@ class Facing:
     lacks beyond the tolerance, and the pelvis where the path leads if each of its steps turns with the
     body (a walk that turns bends its path instead of walking on sideways). A descent toward them turns
     the body and leaves its pose as the model made it; a frame turned within the tolerance gets targets
-    where its joints are. A frame that
-    lacks more than MAX_TURN is turned MAX_TURN at a time: a target is a place, and a turn of half a circle
-    or more would name the same places as a shorter one the other way (a spin the wrong way round could
-    not be unwound)."""
+    where its joints are. A frame that lacks more than MAX_TURN is turned MAX_TURN at a time: a target is
+    a place, and a turn of half a circle or more would name the same places as a shorter one the other way
+    (a spin the wrong way round could not be unwound)."""
 
     b: np.ndarray
     t: np.ndarray
@@ -129,9 +128,10 @@ class Facing:
         b, t = np.nonzero(mask)
         return cls(b, t, turns[b, t], bases[b, t], tolerance, fps)
 
-    @property
+    @cached_property
     def mask(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The entries' joints as Controlled's (sample, frame, joint) triples, (N * 22,) each."""
+        """The entries' joints as Controlled's (sample, frame, joint) triples, (N * 22,) each (found once:
+        every evaluation places targets on the same entries)."""
         joints = np.arange(NUM_JOINTS)
         return np.repeat(self.b, len(joints)), np.repeat(self.t, len(joints)), np.tile(joints, len(self.b))
 
@@ -152,18 +152,18 @@ class Facing:
             most = np.minimum(most, step / np.maximum(radius, 1e-6))
         lack = np.sign(lack) * np.minimum(np.maximum(np.abs(lack) - self.tolerance, 0.0), most)
         turned = pelvis + np.einsum("nij,nkj->nki", rot_y(lack), frames - pelvis)
-        turned[:, 0] = self.bent_path(positions)
+        turned[:, 0] = self.bent_path(positions, yaw)
         b, t, j = self.mask
         return Controlled(b, t, j, turned.reshape(-1, 3))
 
-    def bent_path(self, positions) -> np.ndarray:
-        """(N, 3) the entries' pelvises on positions (B, T, 22, 3) where the path leads if it goes the way
-        the body faces: each step (xz, frame to frame) between the first and the last entry turned from the
-        path's direction (over TRAVEL_WINDOW frames) to the facing. Steps slower than TRAVEL_SPEED are left
-        as they are (standing, a turn on the spot, has no direction to keep), and so is a path that starts
-        off more than FORWARD from the facing (a walk backwards or sideways)."""
+    def bent_path(self, positions, yaw) -> np.ndarray:
+        """(N, 3) the entries' pelvises on positions (B, T, 22, 3), facing `yaw` (B, T) (heading), where the
+        path leads if it goes the way the body faces: each step (xz, frame to frame) between the first and
+        the last entry turned from the path's direction (over TRAVEL_WINDOW frames) to the facing. Steps
+        slower than TRAVEL_SPEED are left as they are (standing, a turn on the spot, has no direction to
+        keep), and so is a path that starts off more than FORWARD from the facing (a walk backwards or
+        sideways)."""
         targets = positions[self.b, self.t, 0].copy()
-        yaw = heading(positions)
         for sample in np.unique(self.b):
             entries = self.b == sample
             frames = self.t[entries]  # increasing: np.nonzero's order
@@ -396,7 +396,7 @@ class SpatialGuidance:
     body_points: np.ndarray | None = None  # (B, T, 22, 3) metres: left, up, forward of the pelvis
     body_mask: np.ndarray | None = None  # (B, T, 22) bool
     body_radius: float = 0.0  # metres: a joint this near its place on the body is left where it is
-    # Planned headings (Facing): how far the body has turned since the first frame at the masked frames.
+    # Planned headings (Facing): how far the body has turned since its base frame at the masked frames.
     turns: np.ndarray | None = None  # (B, T) radians, positive to the left
     turn_mask: np.ndarray | None = None  # (B, T) bool
     turn_bases: np.ndarray | None = None  # (B, T) the frame each planned heading counts from
