@@ -102,6 +102,7 @@ def all_values(rows):
 
 
 # ---------------------------------------------------------------- one inference path
+@pytest.mark.slow
 def test_the_eval_scores_exactly_what_the_server_serves(trained):
     """The eval's batched serving gives each request the motion the service's engine gives it alone, and
     the HTTP server for the same body and seed."""
@@ -146,6 +147,7 @@ def test_request_seeds_are_fixed_per_stream():
 
 
 # ---------------------------------------------------------------- 1. text-to-motion
+@pytest.mark.slow
 def test_text_to_motion_rows_are_sane(results):
     assert list(results["single"]["rows"]) == [ev.REAL, ev.FULL]  # one person: full model = generation module
     assert list(results["pair"]["rows"]) == [ev.REAL, ev.GENERATION_ONLY, ev.FULL, ev.PARALLEL]
@@ -161,6 +163,7 @@ def test_text_to_motion_rows_are_sane(results):
             assert len(row["fid"]["values"]) == CFG.seeds
 
 
+@pytest.mark.slow
 def test_real_fid_is_small_next_to_noise(trained, results):
     """Real's FID (test clips against val clips) is the floor; motions of pure noise are far above it."""
     corpus, _, evaluator_path = trained
@@ -177,6 +180,7 @@ def test_real_fid_is_small_next_to_noise(trained, results):
         assert results[part]["rows"][ev.REAL]["fid"]["mean"] < 0.5 * noise_fid, part
 
 
+@pytest.mark.slow
 def test_held_out_clips_carry_the_texts_a_user_would_send(trained):
     corpus, _, _ = trained
     clips = ev.first_clips(corpus, "test", {1: 3, 2: 3}, 40)
@@ -210,6 +214,7 @@ def test_targets_are_a_trajectory_within_the_api_limit_or_sparse_keyframes():
     ]
 
 
+@pytest.mark.slow
 def test_served_motion_reaches_its_targets(results):
     for part, person in (("spatial_single", 1), ("spatial_pair", 2)):
         spatial = results[part]
@@ -224,6 +229,7 @@ def test_served_motion_reaches_its_targets(results):
 
 
 # ---------------------------------------------------------------- 3, 4, 5 and the report
+@pytest.mark.slow
 def test_groups_probes_and_motion_check(results):
     assert set(results["groups"]) == {"3", "4"}
     for group in results["groups"].values():
@@ -245,6 +251,7 @@ def test_groups_probes_and_motion_check(results):
     assert [row["served_median"] for row in unseen] != [row["served_median"] for row in results["motion"]]
 
 
+@pytest.mark.slow
 def test_report_names_the_bundle_and_every_part(trained, results):
     _, bundle, _ = trained
     manifest = verify_bundle(bundle)
@@ -275,6 +282,7 @@ def test_report_names_the_bundle_and_every_part(trained, results):
     json.dumps(results)  # JSON-ready
 
 
+@pytest.mark.slow
 def test_cli_eval_passes_its_settings_writes_json_and_embeds(trained, results, monkeypatch, capsys, tmp_path):
     from service.cli import main
 
@@ -303,6 +311,7 @@ def test_cli_eval_passes_its_settings_writes_json_and_embeds(trained, results, m
         main(args + ["--clips", "8"])  # fewer clips than one R-precision batch of 32
 
 
+@pytest.mark.slow
 def test_parts_run_alone_and_report_only_themselves(trained):
     corpus, bundle, evaluator = trained
     partial = ev.evaluate(
@@ -321,6 +330,7 @@ def test_parts_run_alone_and_report_only_themselves(trained):
         replace(CFG, parts=("single", "speed"))
 
 
+@pytest.mark.slow
 def test_cli_eval_runs_some_parts_and_never_embeds_them(trained, monkeypatch, tmp_path):
     from service.cli import main
 
@@ -349,6 +359,7 @@ def test_cli_eval_runs_some_parts_and_never_embeds_them(trained, monkeypatch, tm
         main(args + ["--parts", "single,speed"])
 
 
+@pytest.mark.slow
 def test_embedding_refuses_results_of_another_bundle(trained, results):
     _, bundle, _ = trained
     other = json.loads(json.dumps(results))
@@ -366,6 +377,7 @@ def shifted(results, part, metric, row, delta):
     return copy
 
 
+@pytest.mark.slow
 def test_compare_calls_only_gaps_beyond_both_intervals(results):
     same = ev.compare(results, results, "same")
     assert same["comparable"] and {r["set"] for r in same["rows"]} == {"single", "pair"}
@@ -388,6 +400,7 @@ def test_compare_calls_only_gaps_beyond_both_intervals(results):
     assert {r["set"] for r in ev.compare(results, only_single, "only_single")["rows"]} == {"single"}
 
 
+@pytest.mark.slow
 def test_cli_eval_against_reads_the_baseline_first(trained, results, monkeypatch, capsys, tmp_path):
     from service.cli import main
 

@@ -46,6 +46,7 @@ def test_a_still_figure_measures_zero():
     assert [measure(joints, 20) for measure in measures] == [0, 0, 0, 0]
 
 
+@pytest.mark.slow
 def test_the_command_prints_every_kind_and_the_probes(capsys):
     assert (
         main(["motion-check", "--bundle", str(DEFAULT_BUNDLE), "--seeds", "1", "--steps", "4", "--guidance", "1,3.5"])
@@ -89,6 +90,7 @@ def test_unseen_wording_uses_verbs_the_corpus_never_writes():
             assert pairs(prompt) - written, prompt
 
 
+@pytest.mark.slow
 def test_the_command_measures_the_unseen_wording(capsys):
     result = motion_check(DEFAULT_BUNDLE, seeds=1, steps=2, probes=False, unseen_wording=True, print_fn=print)
     assert [row["kind"] for row in result["rows"]] == [kind.name for kind in KINDS]

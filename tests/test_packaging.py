@@ -198,6 +198,7 @@ def serving(tmp_path_factory):
     return {"root": root, "src": src, "wheels": wheels, "venv": venv, "env": env}
 
 
+@pytest.mark.slow
 def test_the_wheel_holds_the_packages_and_nothing_else(serving):
     (wheel,) = serving["wheels"].glob("freemotion-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
@@ -213,6 +214,7 @@ def test_the_wheel_holds_the_packages_and_nothing_else(serving):
     assert not [path.name for path in serving["wheels"].glob("*.whl") if path.name.lower().startswith("torch")]
 
 
+@pytest.mark.slow
 def test_the_install_is_torch_free_and_imports_from_site_packages(serving):
     python = serving["venv"] / "bin" / "python"
     no_torch = run([python, "-c", "import torch"], serving["env"], cwd=serving["root"])
@@ -251,6 +253,7 @@ def status_of(url: str, body: dict | None = None, timeout: float = 5) -> tuple[i
         return error.code, error.read()
 
 
+@pytest.mark.slow
 def test_an_install_without_a_bundle_says_what_to_set(serving):
     """A wheel carries no bundle: `freemotion serve` stops at start-up and names the variable to set."""
     env = {key: value for key, value in serving["env"].items() if key != "FREEMOTION_BUNDLE"}
@@ -264,6 +267,7 @@ def test_an_install_without_a_bundle_says_what_to_set(serving):
     assert "FREEMOTION_BUNDLE" in done.stderr and "no model bundle" in done.stderr, done.stderr[-2000:]
 
 
+@pytest.mark.slow
 def test_the_server_starts_from_the_install_and_generates(serving):
     port = free_port()
     base = f"http://127.0.0.1:{port}"

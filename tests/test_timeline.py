@@ -102,7 +102,7 @@ def test_a_long_text_is_one_continuous_clip(shipped_engine):
     assert np.allclose(joints[0, 0, [0, 2]], 0.0)  # the convention holds for a timeline too
 
 
-@pytest.mark.parametrize("mode", ["recursive", "parallel"])
+@pytest.mark.parametrize("mode", ["recursive", pytest.param("parallel", marks=pytest.mark.slow)])
 def test_an_approach_then_a_handshake_starts_apart_and_meets(shipped_engine, mode):
     requests = [
         resolve(
