@@ -14,6 +14,8 @@ imports this to check a bundle before it loads it).
                         measuring the contacts again rewrites it, not the bank
     turns.npz           optional: the turns measured for the bank's texts (model.turns.save_turns), which
                         the service plans; listed where that record has "turns", and rewritten with contacts.npz
+    heights.npz         optional: the pelvis heights measured for the bank's texts (model.heights.save_heights),
+                        which the service plans; listed where that record has "heights", rewritten with them
     manifest.json       everything else the service needs (see export.onnx_export.build_manifest), with the
                         sha256 and size of each file above and the sha256 of its own content
 """
@@ -30,6 +32,8 @@ import numpy as np
 from model.config import ModelConfig
 from model.contacts import CONTACT_DISTANCE, CONTACT_FRAMES, MIN_SUPPORT, TORSO_CONTACT_DISTANCE, save_contacts
 from model.diffusion import DEFAULT_GUIDANCE_SCALE, DEFAULT_STEPS
+from model.heights import HEIGHT_FRACTIONS, LOW_SHARE, save_heights
+from model.heights import MIN_SUPPORT as HEIGHT_SUPPORT
 from model.text_grounding import TextBank
 from model.turns import MIN_SUPPORT as TURN_SUPPORT
 from model.turns import MIN_TURN, TURN_FRACTIONS, save_turns
@@ -44,7 +48,12 @@ FILES = (TEXT_ENCODER, TOKENIZER, GENERATION, INTERACTION)
 TEXT_BANK = "text_bank.npz"
 CONTACTS = "contacts.npz"
 TURNS = "turns.npz"
-MEASURED_FILES = {"contacts": CONTACTS, "turns": TURNS}  # "text_grounding" record key: what was measured
+HEIGHTS = "heights.npz"
+MEASURED_FILES = {
+    "contacts": CONTACTS,
+    "turns": TURNS,
+    "heights": HEIGHTS,
+}  # "text_grounding" record key: what was measured
 
 
 class BundleError(Exception):
@@ -284,7 +293,7 @@ def embed_eval(bundle_dir, results: dict) -> Manifest:
 
 
 def load_text_bank(bundle_dir, manifest: Manifest, contacts: bool = True) -> TextBank | None:
-    """The bundle's text bank with its contacts and turns where it has them (and `contacts` asks for them:
+    """The bundle's text bank with its contacts, turns and heights where it has them (and `contacts` asks for them:
     measuring them again reads only the bank); None without a bank."""
     record = manifest.text_grounding
     if not record:
@@ -321,11 +330,16 @@ def _measured_files(bank: TextBank) -> dict[str, tuple]:
                 "min_support": TURN_SUPPORT,
             },
         ),
+        "heights": (
+            bank.heights,
+            save_heights,
+            {"fractions": len(HEIGHT_FRACTIONS), "low_share": LOW_SHARE, "min_support": HEIGHT_SUPPORT},
+        ),
     }
 
 
 def _write_measured(bundle_dir: Path, bank: TextBank) -> dict[str, dict]:
-    """The bank's contacts and turns as the bundle's files, and their parts of the "text_grounding"
+    """The bank's contacts, turns and heights as the bundle's files, and their parts of the "text_grounding"
     record (with the rule each was measured by); no file and no part for what the bank does not carry."""
     records = {}
     for key, (per_text, save, rule) in _measured_files(bank).items():
@@ -344,7 +358,7 @@ def _write_measured(bundle_dir: Path, bank: TextBank) -> dict[str, dict]:
 
 
 def add_text_bank(bundle_dir, bank: TextBank, source: dict) -> Manifest:
-    """Write `bank`, its contacts and turns into the bundle and name them in the manifest's
+    """Write `bank`, its contacts, turns and heights into the bundle and name them in the manifest's
     "text_grounding" record (with `source`, where its texts came from). The eval record is cleared, its
     figures measured without this bank, unless the bundle's bank had the same texts and vectors: then the
     bank's file is left as it is, only what was measured for it is new, and the record (which names the

@@ -96,7 +96,8 @@ def _add_text_bank(subparsers) -> None:
         "--contacts-only",
         action="store_true",
         help="keep the bundle's bank (its file, and so its eval record) and only measure its texts' "
-        "contacts and turns in --corpus, rewriting contacts.npz and turns.npz; needs no text encoder",
+        "contacts, turns and pelvis heights in --corpus, rewriting contacts.npz, turns.npz and heights.npz; "
+        "needs no text encoder",
     )
     p.set_defaults(run=_run_text_bank)
 
@@ -127,7 +128,8 @@ def _run_text_bank(args) -> int:
             raise SystemExit(f"freemotion text-bank: {error}") from None
         print(
             f"{args.bundle}: of {len(bank)} bank texts {manifest.text_grounding['contacts']['texts']} with "
-            f"contacts and {manifest.text_grounding['turns']['texts']} with turns, "
+            f"contacts, {manifest.text_grounding['turns']['texts']} with turns and "
+            f"{manifest.text_grounding['heights']['texts']} with heights, "
             f"eval record {'kept' if manifest.eval else 'cleared'}"
         )
         return 0

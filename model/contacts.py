@@ -35,6 +35,7 @@ import numpy as np
 from model.bank_tables import load_table, save_table
 from model.data.loaders.interhuman import iter_interhuman
 from model.features import features_to_joints, mirror_text
+from model.heights import Height, measure_heights
 from model.skeleton import (
     JOINT_INDEX,
     JOINT_NAMES,
@@ -304,18 +305,19 @@ def load_contacts(path, texts: int) -> list[tuple[Contact, ...]]:
     return [tuple(contacts) for contacts in per_text]
 
 
-# Per text of a corpus split: each of its clips' contacts, and each of its clips' turns (model/turns.py).
-CorpusMeasures = tuple[dict[str, list[list[Contact]]], dict[str, list[list[Turn]]]]
+# Per text of a corpus split: each of its clips' contacts, turns (model/turns.py) and pelvis heights
+# (model/heights.py).
+CorpusMeasures = tuple[dict[str, list[list[Contact]]], dict[str, list[list[Turn]]], dict[str, list[list[Height]]]]
 
 
 def corpus_measures(root, split: str = "train") -> CorpusMeasures:
-    """Per text of the split's clips (scene and person texts), the measured contacts and turns of each clip
+    """Per text of the split's clips (scene and person texts), the measured contacts, turns and heights of each clip
     that has it, in one pass over the clips; a text's mirror (model.features.mirror_text, where it differs)
     gets the mirrored ones, as training reads the mirrored clip with the mirrored text."""
-    measures: CorpusMeasures = ({}, {})
+    measures: CorpusMeasures = ({}, {}, {})
     for record in iter_interhuman(Path(root), split):
         joints = [features_to_joints(f.astype(np.float64)) for f in record.features]
-        clip = (measure_contacts(joints), measure_turns(joints))
+        clip = (measure_contacts(joints), measure_turns(joints), measure_heights(joints))
         for text in set(record.scene_texts).union(*record.person_texts):
             for by_text, measured in zip(measures, clip):
                 by_text.setdefault(text, []).append(measured)

@@ -16,8 +16,8 @@ interaction module's prediction is extrapolated from the generation module's of 
 the timesteps of its own intervals.
 Explicit guidance (model.diffusion SpatialGuidance) pulls the person toward their targets and, for
 k >= 1, keeps their pelvis apart from the earlier persons'; it also holds what the plan took from the
-corpus clips of the texts the request grounds in: contacts (model/contacts.py) and turns
-(model/turns.py).
+corpus clips of the texts the request grounds in: contacts (model/contacts.py), turns (model/turns.py) and
+pelvis heights (model/heights.py).
 
 Jobs never call a model themselves: `next_calls()` says what they need and `advance(outputs)` takes
 the answers, so a batcher can hold many jobs and run their calls together on any Denoiser (the
@@ -63,6 +63,7 @@ from model.features import (
 )
 from model.foot_locking import BLEND as LOCK_BLEND
 from model.foot_locking import CONTACT_THRESHOLD, lock_feet, settled_before
+from model.heights import LOW_SHARE, RISE_SLACK, PlannedHeight, height_outcome
 from model.kinematics import BODY_FADE, SkeletonFit, fit_skeleton, reach_targets
 from model.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS
 from model.timeline import Segment, Window, segment_starts, timeline_windows
@@ -201,6 +202,7 @@ class Plan:
     in_place: bool = False  # the pelvis's horizontal travel taken out
     contacts: tuple[PlannedContact, ...] = ()  # planned from the text (model/contacts.py): targets and bands
     turns: tuple[PlannedTurn, ...] = ()  # planned from the text (model/turns.py): headings
+    heights: tuple[PlannedHeight, ...] = ()  # planned from the text (model/heights.py): pelvis heights
     # A timeline (model/timeline.py): its segments in order, their frames adding up to `frames`; texts,
     # vectors and grounded_in above are the first segment's. Empty: one segment of those.
     segments: tuple[Segment, ...] = ()
@@ -224,6 +226,7 @@ class Motion:
     # (22, 3) and local rotations (21, 3, 3); the GLB's last key
     contacts: list[dict] = field(default_factory=list)  # the plan's contacts, each with its error and distance (m)
     turns: list[dict] = field(default_factory=list)  # the plan's turns, each with the turn made (degrees)
+    heights: list[dict] = field(default_factory=list)  # the plan's heights, each with the lowest made
     segments: list[dict] = field(default_factory=list)  # the timeline: per segment its first frame, frames, texts
 
     @property
@@ -277,6 +280,16 @@ class Pipeline:
             )
         return headings, mask, bases
 
+    @staticmethod
+    def height_arrays(heights: list[PlannedHeight], frames: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """(shares (1, T), mask (1, T)) of one person's planned heights, or None without any."""
+        if not heights:
+            return None
+        shares, mask = np.zeros((1, frames)), np.zeros((1, frames), bool)
+        for height in heights:
+            shares[0, list(height.frames)], mask[0, list(height.frames)] = height.shares, True
+        return shares, mask
+
     def person_feeds(self, text: np.ndarray, frames: int, others: list[np.ndarray], targets) -> ModelCall:
         """The model inputs of one person that stay fixed over their sampling loop: the generation module
         for the first, the interaction module given `others` (normalised (T, 262) each) after; every call
@@ -300,22 +313,24 @@ class Pipeline:
         return ModelCall(INTERACTION_MODULE, feeds)
 
     def guidance(
-        self, targets, others_joints: list[np.ndarray], bands=None, on_body=None, facing=None
+        self, targets, others_joints: list[np.ndarray], bands=None, on_body=None, facing=None, lowering=None
     ) -> SpatialGuidance | None:
         """Explicit guidance toward the targets, the places `on_body` (target_arrays of points in the
-        person's own body frame) and the headings `facing` (turn_arrays), within the distance `bands`
+        person's own body frame), the headings `facing` (turn_arrays) and the pelvis heights `lowering`
+        (height_arrays), within the distance `bands`
         (roots, low, high: Job.bands) and, on by default, apart from the earlier persons' roots. Where the
         request places this person's pelvis the target wins: no separation on those frames."""
         other_roots = None
         if self.separation and others_joints:
             other_roots = np.stack([j[:, 0, [0, 2]] for j in others_joints])[None]  # (1, P, T, 2)
-        if targets is None and other_roots is None and bands is None and on_body is None and facing is None:
+        if all(g is None for g in (targets, other_roots, bands, on_body, facing, lowering)):
             return None
         positions, mask = targets if targets is not None else (None, None)
         separated_frames = None if mask is None else ~mask[:, :, 0]
         band_roots, low, high = bands if bands is not None else (None, None, None)
         body_points, body_mask = on_body if on_body is not None else (None, None)
         turns, turn_mask, turn_bases = facing if facing is not None else (None, None, None)
+        heights, height_mask = lowering if lowering is not None else (None, None)
         return SpatialGuidance(
             self.mean,
             self.std,
@@ -333,6 +348,10 @@ class Pipeline:
             turn_mask=turn_mask,
             turn_bases=turn_bases,
             turn_tolerance=TURN_TOLERANCE,
+            heights=heights,
+            height_mask=height_mask,
+            low_share=LOW_SHARE,
+            rise_slack=RISE_SLACK,
         )
 
 
@@ -388,6 +407,10 @@ class Job(ABC):
         # Per person, their planned headings (Facing): the turns the texts their scene grounds in make.
         self.facing = [
             pipeline.turn_arrays([t for t in plan.turns if t.person == k], plan.frames) for k in range(plan.persons)
+        ]
+        # Per person, their planned pelvis heights (Heights): how low the texts their scene grounds in go.
+        self.lowering = [
+            pipeline.height_arrays([h for h in plan.heights if h.person == k], plan.frames) for k in range(plan.persons)
         ]
         self.resolved: list[list] = [[] for _ in range(plan.persons)]  # per person, positions only
         self.targets: list = [None] * plan.persons  # per person, target_arrays of `resolved`
@@ -445,7 +468,12 @@ class Job(ABC):
             steps=self.steps,
             guidance_scale=self.plan.guidance_scale,
             spatial_guidance=pipeline.guidance(
-                self.targets[k], others_joints, self.bands(k, others_joints), self.on_body[k], self.facing[k]
+                self.targets[k],
+                others_joints,
+                self.bands(k, others_joints),
+                self.on_body[k],
+                self.facing[k],
+                self.lowering[k],
             ),
             solver=pipeline.solver,
             guidance_interval=pipeline.guidance_interval,
@@ -569,6 +597,7 @@ class Job(ABC):
             [(np.round(end.joints()[0], OUTPUT_DECIMALS), end.rotations[0, 1:]) for end in closing],
             [contact_outcome(contact, joints) for contact in plan.contacts],
             turns=[turn_outcome(turn, joints) for turn in plan.turns],
+            heights=[height_outcome(height, joints) for height in plan.heights],
             segments=[
                 {
                     "start_frame": start,
@@ -701,7 +730,7 @@ class ParallelJob(Job):
             return  # nothing in k's guidance depends on the others
         others = [j for i, j in enumerate(joints) if i != k] if pipeline.separation else []
         task.spatial_guidance = pipeline.guidance(
-            self.targets[k], others, self.bands(k, joints), self.on_body[k], self.facing[k]
+            self.targets[k], others, self.bands(k, joints), self.on_body[k], self.facing[k], self.lowering[k]
         )
 
     def settle_all(self) -> None:
@@ -740,7 +769,7 @@ def plan_segments(plan: Plan) -> tuple[Segment, ...]:
 
 def window_plan(plan: Plan, window: Window, transform: Transform) -> Plan:
     """The part of a plan one window makes, in the window's frames and place (`transform`): its segment's
-    texts, and the targets, planned contacts and planned turns that fall within it (a turn whose base
+    texts, and the targets, planned contacts, turns and heights that fall within it (a turn whose base
     frame does, on its frames within it)."""
     segment, span = plan_segments(plan)[window.segment], range(window.start, window.stop)
     targets = tuple(
@@ -767,6 +796,11 @@ def window_plan(plan: Plan, window: Window, transform: Transform) -> Plan:
         for t in plan.turns
         if t.base in span and (kept := [(f, h) for f, h in zip(t.frames, t.headings) if f in span])
     )
+    heights = tuple(
+        replace(h, frames=tuple(f - window.start for f, _ in kept), shares=tuple(s for _, s in kept))
+        for h in plan.heights
+        if (kept := [(f, s) for f, s in zip(h.frames, h.shares) if f in span])
+    )
     return replace(
         plan,
         frames=window.frames,
@@ -776,6 +810,7 @@ def window_plan(plan: Plan, window: Window, transform: Transform) -> Plan:
         targets=targets,
         contacts=contacts,
         turns=turns,
+        heights=heights,
         segments=(),
         text_ms=0.0,
         loop=False,

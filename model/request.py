@@ -42,6 +42,7 @@ class GenerationRequest:
     targets: tuple[TargetRequest, ...] = ()
     plan_contacts: bool = True  # the contacts of the bank texts the scene text grounds in
     plan_turns: bool = True  # and their turns
+    plan_heights: bool = True  # and their pelvis heights
     loop: bool = False
     in_place: bool = False
     timeline: bool = False  # asked as segments: the response lists them as asked

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from model.contacts import Contact, CorpusMeasures, consensus, load_contacts
+from model.heights import Height, height_consensus, load_heights
 from model.turns import Turn, load_turns, turn_consensus
 
 _NUMBERS = ("one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten")
@@ -94,8 +95,8 @@ class Grounding:
 
 class TextBank:
     """Training texts and their unit embeddings; `neighbours` of them ground a request text whose nearest
-    one is at least `min_similarity` away (cosine). `contacts` and `turns`: per text, those of its corpus
-    clips (None: the bank has none)."""
+    one is at least `min_similarity` away (cosine). `contacts`, `turns` and `heights`: per text, those of
+    its corpus clips (None: the bank has none)."""
 
     def __init__(
         self,
@@ -105,6 +106,7 @@ class TextBank:
         min_similarity: float = 0.0,
         contacts: list[tuple[Contact, ...]] | None = None,
         turns: list[tuple[Turn, ...]] | None = None,
+        heights: list[tuple[Height, ...]] | None = None,
     ):
         if len(texts) != len(vectors) or len(texts) == 0:
             raise ValueError(
@@ -118,12 +120,9 @@ class TextBank:
         self.vectors = _unit(np.asarray(vectors, dtype=np.float32))
         self.neighbours = neighbours
         self.min_similarity = min_similarity
-        if contacts is not None and len(contacts) != len(texts):
-            raise ValueError(f"a text bank's contacts are one entry a text: {len(contacts)} for {len(texts)} texts")
-        self.contacts = None if contacts is None else [tuple(c) for c in contacts]
-        if turns is not None and len(turns) != len(texts):
-            raise ValueError(f"a text bank's turns are one entry a text: {len(turns)} for {len(texts)} texts")
-        self.turns = None if turns is None else [tuple(t) for t in turns]
+        self.contacts = _per_text("contacts", contacts, len(texts))
+        self.turns = _per_text("turns", turns, len(texts))
+        self.heights = _per_text("heights", heights, len(texts))
         self._index = {text: i for i, text in enumerate(self.texts)}
         self._masks = np.array([_masks(text) for text in self.texts], dtype=np.int64)  # (len, classes)
         self._by_dimension = np.ascontiguousarray(self.vectors.T)  # queries @ it: one BLAS call
@@ -165,6 +164,10 @@ class TextBank:
         """The turns of each of these bank texts (none where the bank carries no turns)."""
         return [() if self.turns is None else self.turns[self._index[text]] for text in texts]
 
+    def heights_of(self, texts) -> list[tuple[Height, ...]]:
+        """The pelvis heights of each of these bank texts (none where the bank carries no heights)."""
+        return [() if self.heights is None else self.heights[self._index[text]] for text in texts]
+
     def _nearest(self, scores: np.ndarray) -> np.ndarray:
         """The indices of the `neighbours` highest finite scores, highest first (ties: the lower index)."""
         count = min(self.neighbours, int(np.isfinite(scores).sum()))
@@ -174,7 +177,7 @@ class TextBank:
     # ------------------------------------------------------------ the bundle's file
     def save(self, path) -> None:
         """The texts as UTF-8 lines and their vectors in float16 (the neighbour count and similarity floor
-        are the manifest's; the contacts and turns files of their own)."""
+        are the manifest's; the contacts, turns and heights files of their own)."""
         lines = np.frombuffer("\n".join(self.texts).encode(), dtype=np.uint8)
         np.savez(path, texts=lines, vectors=self.vectors.astype(np.float16))
 
@@ -186,15 +189,24 @@ class TextBank:
         min_similarity: float = 0.0,
         contacts_path: Path | None = None,
         turns_path: Path | None = None,
+        heights_path: Path | None = None,
     ) -> TextBank:
-        """The bank saved at `path`, with the contacts and turns saved at `contacts_path` and `turns_path`
-        (None: without them)."""
+        """The bank saved at `path`, with the contacts, turns and heights saved at `contacts_path`,
+        `turns_path` and `heights_path` (None: without them)."""
         with np.load(path, allow_pickle=False) as stored:
             texts = stored["texts"].tobytes().decode().split("\n")
             vectors = stored["vectors"].astype(np.float32)
         contacts = None if contacts_path is None else load_contacts(contacts_path, len(texts))
         turns = None if turns_path is None else load_turns(turns_path, len(texts))
-        return cls(texts, vectors, neighbours, min_similarity, contacts, turns)
+        heights = None if heights_path is None else load_heights(heights_path, len(texts))
+        return cls(texts, vectors, neighbours, min_similarity, contacts, turns, heights)
+
+
+def _per_text(name: str, measured: list | None, texts: int) -> list[tuple] | None:
+    """A bank's measure (contacts, turns, heights) as one tuple a text, None where it has none."""
+    if measured is not None and len(measured) != texts:
+        raise ValueError(f"a text bank's {name} are one entry a text: {len(measured)} for {texts} texts")
+    return None if measured is None else [tuple(m) for m in measured]
 
 
 def medoids(vectors: np.ndarray, size: int, seed: int = 0, iterations: int = 15) -> np.ndarray:
@@ -230,7 +242,7 @@ def build_text_bank(
     """A bank of about `size` of `texts` and their embeddings: the medoids of each group of texts that
     name the same protected words, a group's share of `size` in proportion to its texts and at least
     one, so that every combination of sides, counts and directions in the texts stays in the bank.
-    clips: per text, the contacts and turns of each of its clips (model.contacts.corpus_measures); each
+    clips: per text, the contacts, turns and heights of each of its clips (model.contacts.corpus_measures); each
     bank text then carries their consensus."""
     vectors = np.asarray(vectors, dtype=np.float32)
     groups: dict[tuple[int, ...], list[int]] = {}
@@ -246,9 +258,9 @@ def build_text_bank(
 
 
 def with_measures(bank: TextBank, clips: CorpusMeasures) -> TextBank:
-    """The bank, its texts and vectors as they are, each text carrying the consensus of the contacts and of
-    the turns of its clips (clips: per text, each clip's, model.contacts.corpus_measures)."""
-    clip_contacts, clip_turns = clips
+    """The bank, its texts and vectors as they are, each text carrying the consensus of the contacts, the
+    turns and the heights of its clips (clips: per text, each clip's, model.contacts.corpus_measures)."""
+    clip_contacts, clip_turns, clip_heights = clips
     return TextBank(
         bank.texts,
         bank.vectors,
@@ -256,4 +268,5 @@ def with_measures(bank: TextBank, clips: CorpusMeasures) -> TextBank:
         bank.min_similarity,
         [consensus(clip_contacts.get(text, [])) for text in bank.texts],
         [turn_consensus(clip_turns.get(text, [])) for text in bank.texts],
+        [height_consensus(clip_heights.get(text, [])) for text in bank.texts],
     )

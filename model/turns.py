@@ -22,7 +22,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from model.bank_tables import load_table, save_table
+from model.bank_tables import load_per_person, save_per_person
 from model.skeleton import heading
 
 TURN_FRACTIONS = np.linspace(0.0, 1.0, 9)  # where in a clip its heading is kept
@@ -90,16 +90,12 @@ def turn_consensus(clips: list[list[Turn]], min_support: float = MIN_SUPPORT, ne
 def save_turns(path, per_text: list[tuple[Turn, ...]]) -> None:
     """The turns of a text bank's texts as the bundle's turns file (model.bank_tables), a row a turn
     (TABLE_COLUMNS)."""
-    rows = [(i, t.person, *t.headings) for i, turns in enumerate(per_text) for t in turns]
-    save_table(path, "turns", rows, TABLE_COLUMNS, len(per_text))
+    save_per_person(path, "turns", per_text, "headings", TABLE_COLUMNS)
 
 
 def load_turns(path, texts: int) -> list[tuple[Turn, ...]]:
     """save_turns read back for a bank of `texts` texts; refuses a file written for another bank."""
-    per_text: list[list[Turn]] = [[] for _ in range(texts)]
-    for row in load_table(path, "turns", TABLE_COLUMNS, texts):
-        per_text[int(row[0])].append(Turn(int(row[1]), tuple(float(h) for h in row[2:])))
-    return [tuple(turns) for turns in per_text]
+    return load_per_person(path, "turns", TABLE_COLUMNS, texts, Turn)
 
 
 # ---------------------------------------------------------------- planning a request's turns

@@ -162,6 +162,11 @@ def _add_generate(subparsers) -> None:
     p.add_argument(
         "--turns", choices=["auto", "none"], help="plan the turns the text implies (auto, the default) or not"
     )
+    p.add_argument(
+        "--heights",
+        choices=["auto", "none"],
+        help="plan how low the text takes the pelvis (sitting, kneeling: auto, the default) or not",
+    )
     p.add_argument("--out", required=True, help="output file: .json, .glb, .bvh (one person) or .zip (BVH per person)")
     p.set_defaults(run=_run_generate)
 
@@ -219,6 +224,7 @@ def _run_generate(args) -> int:
         "mode",
         "contacts",
         "turns",
+        "heights",
     )
     fields = {key: value for key in options if (value := getattr(args, key)) is not None}
 

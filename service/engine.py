@@ -1,6 +1,6 @@
 """The service's runtime: a verified model bundle in onnxruntime (the text encoder and the two denoiser
-sessions, and the text bank and its contacts and turns where the bundle has them), which plans resolved requests
-(model.request.GenerationRequest) and runs them as model.inference jobs. Nothing of HTTP: the routes
+sessions, and the text bank and its contacts, turns and heights where the bundle has them), which plans resolved
+requests (model.request.GenerationRequest) and runs them as model.inference jobs. Nothing of HTTP: the routes
 resolve their bodies (service/schemas.py resolve) before admission.
 
 No torch anywhere on this path (tests/test_service.py imports it with torch made unimportable).
@@ -22,6 +22,7 @@ from tokenizers import Tokenizer
 from export.bundle import GENERATION, INTERACTION, TEXT_ENCODER, TOKENIZER, BundleError, load_text_bank, verify_bundle
 from model.contacts import plan_contacts
 from model.diffusion import SOLVERS, is_guided
+from model.heights import plan_heights
 from model.inference import (
     GENERATION_MODULE,
     INTERACTION_MODULE,
@@ -224,7 +225,7 @@ class Engine:
     @staticmethod
     def per_segment(segments: list[tuple[Segment, tuple[str, ...]]], plan_segment) -> tuple:
         """plan_segment(segment, the bank texts its scene text grounds in) for each segment of the timeline,
-        each planned contact or turn moved to the segment's place in the clip."""
+        each planned contact, turn or height moved to the segment's place in the clip."""
         planned = []
         for start, (segment, scene_texts) in zip(segment_starts([s.frames for s, _ in segments]), segments):
             planned += [item.moved(start) for item in plan_segment(segment, scene_texts)]
@@ -249,6 +250,16 @@ class Engine:
         bank, persons, fps = self.text_bank, request.persons, self.fps
         return self.per_segment(
             segments, lambda segment, texts: plan_turns(bank.turns_of(texts), persons, segment.frames, fps)
+        )
+
+    def planned_heights(self, request: GenerationRequest, segments: list[tuple[Segment, tuple[str, ...]]]):
+        """The pelvis heights of the bank texts each segment's scene text grounds in
+        (model.heights.plan_heights), unless the request turns planning off or brings targets of its own."""
+        if not request.plan_heights or request.targets or self.text_bank is None:
+            return ()
+        bank, persons, fps = self.text_bank, request.persons, self.fps
+        return self.per_segment(
+            segments, lambda segment, texts: plan_heights(bank.heights_of(texts), persons, segment.frames, fps)
         )
 
     def motion_id(self, request: GenerationRequest) -> str:
@@ -294,6 +305,7 @@ class Engine:
             in_place=request.in_place,
             contacts=contacts,
             turns=tuple(turn for turn in self.planned_turns(request, segments) if not held(turn, contacts)),
+            heights=self.planned_heights(request, segments),
             segments=tuple(segment for segment, _ in segments) if request.timeline else (),
             max_window=self.max_frames,
         )

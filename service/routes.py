@@ -180,6 +180,8 @@ def capabilities(request: Request, engine: Engine = Depends(loaded_engine), _: s
             "contacts": "auto" if engine.text_bank is not None and engine.text_bank.contacts else "none",
             # and turns where it carries them (model/turns.py)
             "turns": "auto" if engine.text_bank is not None and engine.text_bank.turns else "none",
+            # and pelvis heights where it carries them (model/heights.py)
+            "heights": "auto" if engine.text_bank is not None and engine.text_bank.heights else "none",
         },
         "formats": list(FORMATS),
         "rigs": {name: list(names) for name, names in RIGS.items()},

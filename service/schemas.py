@@ -392,6 +392,14 @@ class MotionRequest(BaseModel):
             "of their text's time; none: no planned turns. A request with targets, or a loop, plans none"
         ),
     )
+    heights: Literal["auto", "none"] = Field(
+        "auto",
+        description=(
+            "auto: where the training clips of the texts the scene text grounds in take a person's pelvis low "
+            "(sitting, kneeling, lying, a crouch), that person's pelvis goes as low, over the same share of their "
+            "text's time; none: no planned heights. A request with targets plans none"
+        ),
+    )
     # Not part of the motion's id (exclude): the same motion on another skeleton, as with rig.
     rig_id: RigId | None = Field(
         None,
@@ -516,6 +524,7 @@ def resolve(body: MotionRequest, defaults: Defaults) -> GenerationRequest:
         targets=targets,
         plan_contacts=body.contacts != "none",
         plan_turns=body.turns != "none",
+        plan_heights=body.heights != "none",
         loop=body.loop,
         in_place=body.in_place,
         timeline=body.segments is not None,
@@ -632,6 +641,15 @@ class TurnOut(BaseModel):
     degrees: float = Field(description="how far the motion turns over those frames (its facing, hips and shoulders)")
 
 
+class HeightOut(BaseModel):
+    person: int
+    frames: list[int] = Field(description="[first, last] frame of the planned heights: their text's segment")
+    planned_lowest: float = Field(
+        description="the lowest pelvis height of the training clips over those frames, a share of standing"
+    )
+    lowest: float = Field(description="the motion's lowest pelvis height over those frames, a share of standing")
+
+
 class SegmentOut(BaseModel):
     start_frame: int
     frames: int
@@ -676,6 +694,10 @@ class MotionResponse(BaseModel):
     turns: list[TurnOut] = Field(
         default_factory=list,
         description="the turns planned from the text (request option turns), each measured on the motion",
+    )
+    heights: list[HeightOut] = Field(
+        default_factory=list,
+        description="the pelvis heights planned from the text (request option heights), each measured on the motion",
     )
     segments: list[SegmentOut] = Field(
         default_factory=list,

@@ -9,6 +9,7 @@ from tools.cli import main
 from tools.guidance_report import (
     HANDSHAKE_PROMPTS,
     HANDSHAKE_SETTINGS,
+    HEIGHT_PROMPTS,
     PLANNED_PROMPTS,
     TARGET_KINDS,
     TURN_PROMPTS,
@@ -38,11 +39,14 @@ def test_report_measures_every_target_kind_on_the_shipped_bundle():
     assert [r["prompt"] for r in results["turns"]] == list(TURN_PROMPTS)
     for row in results["turns"]:  # every turning prompt plans a turn, and it is made
         assert np.isfinite(row["planned"]) and row["met"] == row["clips"], row
+    assert [r["prompt"] for r in results["heights"]] == list(HEIGHT_PROMPTS)
+    for row in results["heights"]:  # every low prompt plans a height, and it goes as low
+        assert np.isfinite(row["planned"]) and row["met"] == row["clips"], row
     assert [r["persons"] for r in results["latency"]] == [1, 2, 3]
     assert all(r["median_s"] > 0 for r in results["latency"])
     report = printed[0]
     assert all(k.name in report for k in TARGET_KINDS) and "handshake" in report and "3 persons" in report
-    assert "planned contacts" in report and "planned turns" in report
+    assert "planned contacts" in report and "planned turns" in report and "planned heights" in report
 
 
 def test_the_command_names_a_bad_bundle(tmp_path):

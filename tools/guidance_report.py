@@ -16,6 +16,10 @@ any corpus template):
   turns        the turns planned from the text (model/turns.py) for turning prompts: the planned and the
                made turn, how many land within TURN_REACH of the plan, against the same prompts with
                "turns": "none", and the foot skating ratio of both;
+  heights      the pelvis heights planned from the text (model/heights.py) for sitting, kneeling, lying
+               and crouching prompts: the planned and the made lowest pelvis (share of standing), how many
+               come within HEIGHT_REACH of the plan or lower, against the same prompts with "heights":
+               "none", and the foot skating ratio of both;
   latency      median time of 1-, 2- and 3-person 4-second requests.
 Target positions come from the bundle's own statistics where a height is needed (the corpus's mean
 pelvis and head heights), so the paths are plausible for any model trained on the corpus.
@@ -31,18 +35,21 @@ import numpy as np
 
 from model.contacts import CONTACT_DISTANCE
 from model.evaluation.metrics import foot_skating_ratio, root_proximity_fraction
+from model.heights import standing_height
 from model.skeleton import JOINT_INDEX, heading
 from model.turns import TURN_TOLERANCE
 from service.engine import Engine
 from service.schemas import MotionRequest, clip_frames, resolve
 
-DURATION = 4.0  # seconds, every request
+DURATION = 4.0  # seconds, every request but the height prompts
+HEIGHT_DURATION = 6.0  # seconds of a height prompt: time to go down and stay there
 WALK_SPEED = 1.2  # m/s along the synthesised pelvis paths
 PATH_EVERY = 8  # frames between pelvis path targets
 TURN_RADIUS = 2.5  # m, the curved path veers left on this circle
 HANDSHAKE_REACH = 0.15  # m: same-side wrists closer than this at some frame count as having met
 PLANNED_REACH = CONTACT_DISTANCE  # m: a planned contact whose error is under this met
 TURN_REACH = float(np.degrees(TURN_TOLERANCE)) + 5.0  # degrees: a made turn this near the planned one met it
+HEIGHT_REACH = 0.1  # share of standing: a made lowest pelvis this near the planned one, or lower, met it
 LATENCY_REPEATS = 3
 
 PELVIS, HEAD, RIGHT_WRIST = JOINT_INDEX["pelvis"], JOINT_INDEX["head"], JOINT_INDEX["right_wrist"]
@@ -151,6 +158,13 @@ TURN_PROMPTS = (  # worded unlike the corpus's templates: sides, half turns, who
     "she pivots to face the other way",
     "a kid twirls around twice",
     "he walks ahead and veers to the left",
+)
+HEIGHT_PROMPTS = (  # worded unlike the corpus's templates: down to the floor, to a seat, a knee, a crouch
+    "a woman settles down to sit on the ground",
+    "an old man lowers himself onto a chair",
+    "the man gets down on one knee",
+    "someone stretches out flat on the floor",
+    "a person sneaks forward keeping low",
 )
 
 
@@ -322,6 +336,39 @@ def measure_turns(engine, seeds: int, steps: int | None) -> list[dict]:
     return rows
 
 
+def measure_heights(engine, seeds: int, steps: int | None) -> list[dict]:
+    """Per HEIGHT_PROMPTS, 1 person, heights planned as served and with "heights": "none": the planned
+    lowest pelvis (share of standing, the first clip's), the median made lowest of each, how many planned
+    clips came within HEIGHT_REACH of their plan or lower, and the foot skating ratio of each."""
+    rows = []
+    for prompt in HEIGHT_PROMPTS:
+        made = {}
+        for heights in ("auto", "none"):
+            requests = [
+                resolve(
+                    MotionRequest(text=prompt, duration=HEIGHT_DURATION, seed=seed, steps=steps, heights=heights),
+                    engine,
+                )
+                for seed in range(seeds)
+            ]
+            made[heights] = engine.generate_many(requests)
+        planned = [m.heights[0] for m in made["auto"] if m.heights]
+        free = [float(m.joints[0][:, PELVIS, 1].min() / standing_height(m.joints[0])) for m in made["none"]]
+        rows.append(
+            {
+                "prompt": prompt,
+                "clips": seeds,
+                "planned": planned[0]["planned_lowest"] if planned else float("nan"),
+                "made": median_of(planned, "lowest"),
+                "met": sum(h["lowest"] <= h["planned_lowest"] + HEIGHT_REACH for h in planned),
+                "made_none": float(np.median(free)),
+                "skating": foot_skating_ratio([m.joints[0] for m in made["auto"]], engine.fps),
+                "skating_none": foot_skating_ratio([m.joints[0] for m in made["none"]], engine.fps),
+            }
+        )
+    return rows
+
+
 def median_of(contacts: list[dict], key: str) -> float:
     return float(np.median([c[key] for c in contacts])) if contacts else float("nan")
 
@@ -390,6 +437,17 @@ def format_report(results: dict) -> str:
         f"{r['skating']:>9.3f}{r['skating_none']:>7.3f}"
         for r in results["turns"]
     ]
+    lines += [
+        "",
+        f"planned heights (1 person, {HEIGHT_DURATION:g} s, as served and with heights none; the lowest pelvis, "
+        f"share of standing; met = within {HEIGHT_REACH:g} of the plan or lower; foot skating ratio)",
+        f"{'prompt':<56}{'clips':>6}{'planned':>9}{'made':>8}{'met':>5}{'none':>8}{'skating':>9}{'none':>7}",
+    ]
+    lines += [
+        f"{r['prompt']:<56}{r['clips']:>6}{r['planned']:>9.2f}{r['made']:>8.2f}{r['met']:>5}{r['made_none']:>8.2f}"
+        f"{r['skating']:>9.3f}{r['skating_none']:>7.3f}"
+        for r in results["heights"]
+    ]
     lines += ["", f"latency ({DURATION:g} s requests, median of {results['latency'][0]['repeats']})"]
     lines += [
         f"  {r['persons']} person{'s' if r['persons'] > 1 else ' '}  {r['median_s']:.2f} s" for r in results["latency"]
@@ -425,6 +483,7 @@ def guidance_report(
         "handshake": measure_handshake({"on": engine, "off": without_separation}, seeds, steps),
         "planned": measure_planned(engine, seeds, steps),
         "turns": measure_turns(engine, seeds, steps),
+        "heights": measure_heights(engine, seeds, steps),
         "latency": measure_latency(engine, steps, latency_repeats),
     }
     results["elapsed_s"] = time.perf_counter() - start

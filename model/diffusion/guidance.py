@@ -10,6 +10,7 @@ from functools import cached_property, lru_cache
 import numpy as np
 
 from model.features import MODEL_FPS, POSITIONS, foot_contacts
+from model.heights import standing_height
 from model.skeleton import BONES, FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS, PARENTS, body_axes, heading, rot_y
 
 DEFAULT_GUIDANCE_SCALE = 3.5
@@ -190,6 +191,84 @@ class Facing:
             bent = path[0] + np.concatenate([np.zeros((1, 2)), np.cumsum(turned, axis=0)])
             targets[entries, 0], targets[entries, 2] = bent[frames, 0], bent[frames, 1]
         return targets
+
+
+LEGS_BELOW_HIPS = tuple(
+    JOINT_INDEX[f"{side}_{part}"] for side in ("left", "right") for part in ("knee", "ankle", "foot")
+)
+
+
+@dataclass(frozen=True)
+class Heights:
+    """Planned pelvis heights: at each planned (sample, frame), the pelvis at most `shares` of the person's
+    standing pelvis height (model.heights.standing_height) up.
+
+    Each evaluation places targets for them: every joint of a planned frame above the knees, where the body
+    would be if lowered by what its pelvis stands too high. The legs below the hips get
+    none, so the model folds them under the lowered body (a sit, a kneel, a crouch) as it re-denoises. A
+    plan lowers only where it is low (under `low_share`): a body lower than planned (a squat's bottom, which
+    a plan's medians round off) stays as low, and where the plan stands a body may rise (a jump's flight).
+    It raises only where it stands again after its last low frame (getting up at the end), a body more than
+    `rise_slack` below it: the model would sit on."""
+
+    b: np.ndarray
+    t: np.ndarray
+    shares: np.ndarray  # (N,) share of standing
+    rising: np.ndarray  # (N,) bool: standing again after the plan's last low frame (a get-up's end)
+    low_share: float = 1.0
+    rise_slack: float = 0.0
+
+    @classmethod
+    def of(cls, shares, mask, low_share: float = 1.0, rise_slack: float = 0.0) -> Heights:
+        """shares (B, T); mask (B, T) bool."""
+        b, t = np.nonzero(mask)
+        low = mask & (shares < low_share)
+        frames = low.shape[1]
+        last_low = np.where(low.any(axis=1), frames - 1 - np.argmax(low[:, ::-1], axis=1), frames)
+        rising = (t > last_low[b]) & (shares[b, t] >= low_share)
+        return cls(b, t, shares[b, t], rising, low_share, rise_slack)
+
+    @cached_property
+    def upper(self) -> np.ndarray:
+        """The joints a planned height moves: all above the knees."""
+        return np.array([j for j in range(NUM_JOINTS) if j not in LEGS_BELOW_HIPS])
+
+    @cached_property
+    def mask(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The entries' upper joints as Controlled's (sample, frame, joint) triples (found once)."""
+        joints = self.upper
+        return np.repeat(self.b, len(joints)), np.repeat(self.t, len(joints)), np.tile(joints, len(self.b))
+
+    def drops(self, positions, step: float = 0.0) -> np.ndarray:
+        """(N,) metres each planned frame's body is to come down (negative: up) on positions (B, T, 22, 3)
+        metres, at most `step` either way (every joint then lies within a Huber step of its target, and the
+        body moves as one)."""
+        standing = np.array([standing_height(p) for p in positions])[self.b]
+        share = positions[self.b, self.t, 0, 1] / standing
+        drop = np.maximum(share - self.shares, 0.0) * (self.shares < self.low_share)
+        drop -= np.maximum(self.shares - self.rise_slack - share, 0.0) * self.rising  # negative: a rise
+        return np.clip(drop * standing, -step, step) if step > 0 else drop * standing
+
+    def placed(self, positions, step: float = 0.0, turned: Controlled | None = None) -> Controlled:
+        """The planned frames' upper joints as targets on positions (B, T, 22, 3) metres, lowered toward the
+        plan (drops). `turned`: the targets of planned headings (Facing.placed) on some of the same frames,
+        which come down with the body there, so that a frame planned to turn and to sit does both."""
+        drop = self.drops(positions, step)
+        frames = positions[self.b, self.t][:, self.upper].copy()  # (N, U, 3)
+        frames[..., 1] -= drop[:, None]
+        b, t, j = self.mask
+        lowered = Controlled(b, t, j, frames.reshape(-1, 3))
+        if turned is None:
+            return lowered
+        by_frame = np.zeros(positions.shape[:2])
+        by_frame[self.b, self.t] = drop
+        points = turned.points.copy()
+        points[:, 1] -= by_frame[turned.b, turned.t] * np.isin(turned.j, self.upper)
+        on_turned = np.zeros(positions.shape[:2], bool)
+        on_turned[turned.b, turned.t] = True
+        rest = lowered.where(~on_turned[b, t])
+        kept = (turned.b, turned.t, turned.j, points), (rest.b, rest.t, rest.j, rest.points)
+        return Controlled(*(np.concatenate(pair) for pair in zip(*kept)))
 
 
 def separation_loss_and_grad(positions, other_roots_xz, radius, frame_mask=None):
@@ -401,6 +480,11 @@ class SpatialGuidance:
     turn_mask: np.ndarray | None = None  # (B, T) bool
     turn_bases: np.ndarray | None = None  # (B, T) the frame each planned heading counts from
     turn_tolerance: float = 0.0  # radians either side of a planned heading that leave the body as it is
+    # Planned pelvis heights (Heights): the pelvis's share of standing at the masked frames.
+    heights: np.ndarray | None = None  # (B, T) share of standing
+    height_mask: np.ndarray | None = None  # (B, T) bool
+    low_share: float = 1.0  # a planned height under this lowers a body above it; over it, nothing is lowered
+    rise_slack: float = 0.0  # share of standing below a get-up's end (Heights.rising) that raises the body
     radius: float = 0.3  # metres; the evaluation counts roots closer than 0.3 m as a collision
     separation_weight: float = 1.0
     scale: float = 2.0
@@ -423,7 +507,7 @@ class SpatialGuidance:
     def __post_init__(self):
         # What every evaluation reads and no iteration changes: the controlled entries and their chains,
         # the limbs' smoothing maps, and the frames that condition the body's move whatever it is.
-        self.controlled = self.reach = self.on_body = self.facing = None
+        self.controlled = self.reach = self.on_body = self.facing = self.lowering = None
         self.limb_maps = None
         self.body_conditioned = None
         if self.targets is not None:
@@ -442,6 +526,11 @@ class SpatialGuidance:
             # the path bends at the planned frames and nowhere else: a move of 0 where it already leads there
             planned = self.turn_mask[..., None]
             self.body_conditioned = planned if self.body_conditioned is None else self.body_conditioned | planned
+        if self.heights is not None:
+            self.lowering = Heights.of(self.heights, self.height_mask, self.low_share, self.rise_slack)
+            lowered = np.zeros(self.height_mask.shape + (NUM_JOINTS,), bool)
+            lowered[self.lowering.mask] = True
+            masks.append(lowered)
         if masks and self.limb_seconds > 0:
             self.limb_maps = smoothing_maps(np.logical_or.reduce(masks), self.limb_seconds * self.fps)
         if self.band_roots_xz is not None:
@@ -462,8 +551,11 @@ class SpatialGuidance:
         if self.on_body is not None:
             placed = self.on_body.placed_on_body(positions, self.body_radius)
             terms.append((1.0, placed.target_loss_and_grad(positions, delta)))
-        if self.facing is not None:
-            terms.append((1.0, self.facing.placed(positions, delta).target_loss_and_grad(positions, delta)))
+        turned = None if self.facing is None else self.facing.placed(positions, delta)
+        if self.lowering is not None:  # on the frames planned to turn too, it lowers the turned targets
+            terms.append((1.0, self.lowering.placed(positions, delta, turned).target_loss_and_grad(positions, delta)))
+        elif turned is not None:
+            terms.append((1.0, turned.target_loss_and_grad(positions, delta)))
         if self.other_roots_xz is not None:
             terms.append(
                 (

@@ -37,6 +37,7 @@ def motion_json(motion: Motion, manifest: Manifest, rig: str = "smpl", user_rig:
         "targets": motion.targets,
         "contacts": motion.contacts,
         "turns": motion.turns,
+        "heights": motion.heights,
         "segments": motion.segments,
         "timing": motion.timing,
     }
