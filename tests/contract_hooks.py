@@ -94,7 +94,7 @@ def segment_seconds(segments) -> list:
 def within_max_duration(body: dict) -> dict:
     """A timeline that lasts longer than max_duration in all loses segments from its end until it fits."""
     segments = body.get("segments")
-    while len(segments or []) > 1 and sum(segment_seconds(segments)) > MAX_DURATION:
+    while isinstance(segments, list) and len(segments) > 1 and sum(segment_seconds(segments)) > MAX_DURATION:
         segments.pop()
     return body
 
