@@ -45,6 +45,7 @@ from model.skeleton import (
     body_axes,
     forward_kinematics,
 )
+from model.timeline import spaced_frames
 from model.turns import Turn, measure_turns
 
 CONTACT_DISTANCE = 0.1  # metres between joint centres: a hand on a back sits this far from the spine joint
@@ -367,7 +368,6 @@ def plan_contacts(
     agreed = [c for c in consensus([list(t) for t in texts_contacts]) if c.person_b < persons]
     agreed.sort(key=lambda c: (-c.support, c.start - c.end))
     used, planned = set(), []
-    spacing = max(1, round(TARGET_SPACING * fps))
     for c in agreed:
         ends = {(c.person_a, c.joint_a), (c.person_b, c.joint_b)}
         if ends & used:
@@ -375,7 +375,7 @@ def plan_contacts(
         used |= ends
         first = min(int(c.start * frames), frames - 1)
         last = min(max(first, int(np.ceil(c.end * frames)) - 1), frames - 1)
-        picked = sorted({*range(first, last + 1, spacing), last})
+        picked = spaced_frames(first, last, TARGET_SPACING, fps)
         low, high = (
             (0.0, np.inf)
             if c.person_a == c.person_b

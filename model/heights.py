@@ -26,6 +26,7 @@ import numpy as np
 
 from model.bank_tables import load_per_person, save_per_person
 from model.skeleton import JOINT_INDEX, STANDARD_OFFSETS, standing_pelvis_height
+from model.timeline import spaced_frames
 
 HEIGHT_FRACTIONS = np.linspace(0.0, 1.0, 9)  # where in a clip its pelvis height is kept
 LOW_SHARE = 0.8  # a person whose pelvis never comes below this share of standing kept their height
@@ -131,8 +132,7 @@ def plan_heights(texts_heights: list[tuple[Height, ...]], persons: int, frames: 
     """The heights of a request whose text grounds in bank texts with `texts_heights` (nearest first):
     their consensus (MIN_SUPPORT of the texts take the same persons low, as the nearest of them does), for the
     request's persons, every HEIGHT_SPACING from the first frame to the last."""
-    spacing = max(1, round(HEIGHT_SPACING * fps))
-    picked = np.array(sorted({*range(0, frames, spacing), frames - 1}))
+    picked = np.array(spaced_frames(0, frames - 1, HEIGHT_SPACING, fps))
     fractions = picked / max(frames - 1, 1)
     return [
         PlannedHeight(

@@ -79,3 +79,10 @@ def timeline_windows(lengths: list[int], max_frames: int, fps: int) -> list[Wind
     """The windows a timeline of segments `lengths` frames long is made in at `fps`: `layout` with the
     overlap of OVERLAP_SECONDS (the service's cost estimate and the job lay them out alike)."""
     return layout(lengths, max_frames, round(OVERLAP_SECONDS * fps))
+
+
+def spaced_frames(first: int, last: int, seconds: float, fps: float) -> list[int]:
+    """The frames from `first` to `last` every `seconds` (at least one frame apart), `last` included: where
+    a plan from the text (a contact's targets, a turn's headings, a height's pelvis) places its frames."""
+    step = max(1, round(seconds * fps))
+    return sorted({*range(first, last + 1, step), last})

@@ -24,6 +24,7 @@ import numpy as np
 
 from model.bank_tables import load_per_person, save_per_person
 from model.skeleton import heading
+from model.timeline import spaced_frames
 
 TURN_FRACTIONS = np.linspace(0.0, 1.0, 9)  # where in a clip its heading is kept
 MIN_TURN = np.radians(30.0)  # a person turned less than this from the first to the last frame did not turn
@@ -124,8 +125,7 @@ def plan_turns(texts_turns: list[tuple[Turn, ...]], persons: int, frames: int, f
     them), for the request's persons, as headings every TURN_SPACING from the first frame to the last. The
     first frame's heading is the base the others count from, planned not to turn: guidance smooths a turn
     over nearby frames, and the base must not turn along."""
-    spacing = max(1, round(TURN_SPACING * fps))
-    picked = np.array(sorted({*range(0, frames, spacing), frames - 1}))
+    picked = np.array(spaced_frames(0, frames - 1, TURN_SPACING, fps))
     fractions = picked / max(frames - 1, 1)
     planned = []
     for turn in turn_consensus([list(t) for t in texts_turns], nearest=True):
