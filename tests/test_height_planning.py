@@ -7,9 +7,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from bodies import as_features, corpus_joints, made, standing
 from bundles import flipped_copy
 from fastapi.testclient import TestClient
-from test_turn_planning import as_features, corpus_joints, made, standing
 
 from export.bundle import HEIGHTS, BundleError, verify_bundle
 from model.diffusion.guidance import Heights, SpatialGuidance

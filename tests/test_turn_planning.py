@@ -6,21 +6,19 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from bodies import as_features, corpus_joints, made, standing
 from bundles import flipped_copy
 from fastapi.testclient import TestClient
 
 from export.bundle import TURNS, BundleError, verify_bundle
-from model.data.corpus.build import clip_features, find_generator
 from model.diffusion.guidance import MAX_TURN, Facing, SpatialGuidance
 from model.evaluation.probes import turned
-from model.features import FEATURE_DIM, MODEL_FPS, POSITIONS, features_to_joints
+from model.features import FEATURE_DIM, MODEL_FPS, POSITIONS
 from model.inference import Pipeline
 from model.skeleton import (
     NUM_JOINTS,
-    STANDARD_OFFSETS,
     bone_lengths,
     facing_direction,
-    forward_kinematics,
     heading,
     yaw_of_direction,
 )
@@ -41,15 +39,6 @@ from service.schemas import MotionRequest, resolve
 from service.settings import Settings
 
 SLACK = np.radians(3.0)  # what the final skeleton fit and foot locking may add to a guided heading
-
-
-def corpus_joints(kind: str, seed: int) -> list[np.ndarray]:
-    clip = find_generator(kind)(np.random.default_rng(seed), MODEL_FPS)
-    return [features_to_joints(f.astype(np.float64)) for f in clip_features(clip)], clip.facts
-
-
-def made(engine, body: dict):
-    return engine.generate(resolve(MotionRequest(**{"seed": 0, **body}), engine))
 
 
 def degrees(turn: Turn) -> float:
@@ -112,20 +101,6 @@ def test_the_turns_file_reads_back_and_refuses_another_bank(tmp_path):
 
 
 # ---------------------------------------------------------------- the guidance term
-def standing(frames: int) -> np.ndarray:
-    """(frames, 22, 3) the rest pose facing +Z, its pelvis at 0.9 m."""
-    rest = forward_kinematics(
-        np.broadcast_to(np.eye(3), (NUM_JOINTS, 3, 3)), np.array([0.0, 0.9, 0.0]), STANDARD_OFFSETS
-    )
-    return np.repeat(rest[0][None], frames, axis=0)
-
-
-def as_features(joints: np.ndarray) -> np.ndarray:
-    x0 = np.zeros((1, len(joints), FEATURE_DIM))
-    x0[0, :, POSITIONS] = joints.reshape(len(joints), -1)
-    return x0
-
-
 def quarter_turn_left(frames: int) -> SpatialGuidance:
     """Guidance of one person, in metres (zero mean, unit std), planned to turn a quarter to the left."""
     (planned,) = plan_turns([(Turn(0, tuple(np.pi / 2 * TURN_FRACTIONS)),)], 1, frames, MODEL_FPS)
