@@ -49,11 +49,8 @@ TEXT_BANK = "text_bank.npz"
 CONTACTS = "contacts.npz"
 TURNS = "turns.npz"
 HEIGHTS = "heights.npz"
-MEASURED_FILES = {
-    "contacts": CONTACTS,
-    "turns": TURNS,
-    "heights": HEIGHTS,
-}  # "text_grounding" record key: what was measured
+# "text_grounding" record key: what was measured
+MEASURED_FILES = {"contacts": CONTACTS, "turns": TURNS, "heights": HEIGHTS}
 
 
 class BundleError(Exception):

@@ -158,15 +158,19 @@ class TextBank:
 
     def contacts_of(self, texts) -> list[tuple[Contact, ...]]:
         """The contacts of each of these bank texts (none where the bank carries no contacts)."""
-        return [() if self.contacts is None else self.contacts[self._index[text]] for text in texts]
+        return self._measured(self.contacts, texts)
 
     def turns_of(self, texts) -> list[tuple[Turn, ...]]:
         """The turns of each of these bank texts (none where the bank carries no turns)."""
-        return [() if self.turns is None else self.turns[self._index[text]] for text in texts]
+        return self._measured(self.turns, texts)
 
     def heights_of(self, texts) -> list[tuple[Height, ...]]:
         """The pelvis heights of each of these bank texts (none where the bank carries no heights)."""
-        return [() if self.heights is None else self.heights[self._index[text]] for text in texts]
+        return self._measured(self.heights, texts)
+
+    def _measured(self, per_text: list[tuple] | None, texts) -> list[tuple]:
+        """Each of these bank texts' entry of a measure the bank carries per text (none where it has none)."""
+        return [() if per_text is None else per_text[self._index[text]] for text in texts]
 
     def _nearest(self, scores: np.ndarray) -> np.ndarray:
         """The indices of the `neighbours` highest finite scores, highest first (ties: the lower index)."""
